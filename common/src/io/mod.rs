@@ -1,0 +1,1 @@
+//! Scan readers and writers, transform files and benchmark layouts.

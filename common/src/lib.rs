@@ -1,0 +1,16 @@
+//! Shared foundation of d3former: point clouds, scan I/O, geometry (voxel grid,
+//! kd-tree neighbourhoods, normals, the KPConv pyramid), benchmark metrics and the
+//! types that stages exchange.
+//!
+//! Conventions (see `DESIGN.md`): transforms are `T_target_source` (maps source
+//! points into the target frame), metres, `f32` storage, `f64` pose math.
+
+pub mod cloud;
+pub mod correspondence;
+pub mod geometry;
+pub mod io;
+pub mod metrics;
+pub mod msg;
+
+pub use cloud::{PointCloud, Transform};
+pub use correspondence::Correspondences;

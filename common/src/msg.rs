@@ -1,0 +1,1 @@
+//! Tensor messages over iceoryx2 shared memory (the pipeline engineer fills this in).

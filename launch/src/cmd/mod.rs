@@ -1,0 +1,11 @@
+//! One module per `d3former` subcommand; each owns its `Args` (clap) and `run`.
+
+pub mod bench;
+pub mod demo;
+pub mod eval;
+pub mod launch;
+pub mod register;
+pub mod stage;
+pub mod synth;
+pub mod train;
+pub mod weights;

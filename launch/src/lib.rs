@@ -1,0 +1,8 @@
+//! The `d3former` binary's library half: command implementations, the in-process
+//! registration pipeline, and the multi-process launcher.
+
+pub mod cmd;
+pub mod exit;
+pub mod learned;
+pub mod pipeline;
+pub mod registration;

@@ -1,0 +1,1 @@
+//! In-process registration: one function from two clouds to `T_target_source`.

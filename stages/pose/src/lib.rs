@@ -1,0 +1,1 @@
+//! d3former pose stage.
