@@ -1,4 +1,40 @@
 //! Geometry: voxel-grid subsampling, kd-tree neighbourhoods, normals and the
 //! multi-level KPConv pyramid.
+//!
+//! Everything here is deterministic: the same points give the same output on any
+//! number of threads (parallel work is split per query / per voxel and every result
+//! depends only on its own inputs; ties in distance are broken by index).
 
+mod calibrate;
+mod eigen3;
+mod error;
+pub mod knn;
+pub mod normals;
 pub mod pyramid;
+pub mod voxel;
+
+pub use calibrate::{calibrate_neighbor_limits, neighbor_count_limit};
+pub use error::GeometryError;
+pub use knn::{knn_batch, nearest_batch, radius_neighbors, radius_neighbors_with_tree, KdTree3};
+pub use normals::{estimate_normals, estimate_normals_with_tree, normal_of_neighbourhood, NormalConfig, NormalOrientation};
+pub use pyramid::{build_pyramid, NeighborTable, Pyramid, PyramidConfig, PyramidLevel};
+pub use voxel::{voxel_downsample, VoxelGrid};
+
+/// Checks that every coordinate is finite and that the count fits `u32` indices
+/// (with one index to spare for the shadow point).
+pub(crate) fn check_points(points: &[[f32; 3]]) -> Result<(), GeometryError> {
+    if points.len() >= u32::MAX as usize {
+        return Err(GeometryError::TooManyPoints { count: points.len() });
+    }
+    match points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        Some(index) => Err(GeometryError::NonFinitePoint { index, point: points[index] }),
+        None => Ok(()),
+    }
+}
+
+/// Squared Euclidean distance.
+#[inline]
+pub(crate) fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
+    let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+}

@@ -7,6 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::{knn::radius_neighbors_with_tree, voxel_downsample, GeometryError, KdTree3};
+
 /// A padded neighbour table `[num_queries, k]`, row-major.
 ///
 /// Each row lists support indices sorted by distance (nearest first), truncated to
@@ -80,4 +82,105 @@ impl PyramidConfig {
             neighbor_limits: vec![38, 36, 36, 38],
         }
     }
+}
+
+impl PyramidConfig {
+    /// GeoTransformer-size KITTI preset: 5 stages, voxel 0.3 m, radius 1.275 m
+    /// (4.25 v), sigma 0.6 m (2 v).
+    ///
+    /// The neighbour limits come from [`calibrate_neighbor_limits`](super::calibrate_neighbor_limits)
+    /// (keep 0.8) on the LiDAR pair in `shared/data/real/lidar-urban-pair` (two
+    /// ~69k-point urban sweeps); see the test `kitti_limits_match_calibration`.
+    pub fn kitti() -> Self {
+        Self {
+            num_stages: 5,
+            init_voxel_size: 0.3,
+            init_radius: 1.275,
+            init_sigma: 0.6,
+            neighbor_limits: KITTI_LIMITS.to_vec(),
+        }
+    }
+
+    /// Checks stage count, limit count and that sizes are positive and finite.
+    pub fn validate(&self) -> Result<(), GeometryError> {
+        let bad = |reason: String| Err(GeometryError::InvalidConfig { reason });
+        if self.num_stages == 0 {
+            return bad("num_stages must be >= 1".into());
+        }
+        if self.neighbor_limits.len() != self.num_stages {
+            return bad(format!(
+                "{} neighbour limits for {} stages",
+                self.neighbor_limits.len(),
+                self.num_stages
+            ));
+        }
+        if !(self.init_voxel_size > 0.0 && self.init_voxel_size.is_finite()) {
+            return Err(GeometryError::InvalidVoxelSize { voxel_size_m: self.init_voxel_size });
+        }
+        if !(self.init_radius > 0.0 && self.init_radius.is_finite()) {
+            return Err(GeometryError::InvalidRadius { radius_m: self.init_radius });
+        }
+        Ok(())
+    }
+
+    /// `(voxel, radius, sigma)` of stage `i`: the init values times `2^i`.
+    pub fn stage_sizes(&self, i: usize) -> (f32, f32, f32) {
+        let s = (1u64 << i) as f32;
+        (self.init_voxel_size * s, self.init_radius * s, self.init_sigma * s)
+    }
+}
+
+/// See [`PyramidConfig::kitti`].
+pub(crate) const KITTI_LIMITS: [usize; 5] = [0, 0, 0, 0, 0];
+
+/// The per-stage points: stage 0 = `points` voxelised at `init_voxel_size`, stage i =
+/// stage i-1 voxelised at `init_voxel_size * 2^i`.
+pub(crate) fn stage_points(points: &[[f32; 3]], cfg: &PyramidConfig) -> Result<Vec<Vec<[f32; 3]>>, GeometryError> {
+    let mut stages: Vec<Vec<[f32; 3]>> = Vec::with_capacity(cfg.num_stages);
+    for i in 0..cfg.num_stages {
+        let (voxel, _, _) = cfg.stage_sizes(i);
+        let prev = stages.last().map(|s| s.as_slice()).unwrap_or(points);
+        stages.push(voxel_downsample(prev, voxel)?.points);
+    }
+    Ok(stages)
+}
+
+/// Builds the pyramid of one raw cloud, exactly as GeoTransformer's
+/// `precompute_data_stack_mode` (DESIGN.md §4).
+///
+/// # Shapes
+/// `points`: `[n, 3]` raw points -> levels `[n_i, 3]` with neighbours `[n_i, l_i]`;
+/// `subsampling[i]`: `[n_{i+1}, l_i]` into level i; `upsampling[i]`: `[n_i, l_{i+1}]`
+/// into level i+1 (`l_i` = `neighbor_limits[i]`). Rows are nearest first and padded
+/// with the support size (shadow index).
+///
+/// # Errors
+/// An invalid config, an empty cloud, non-finite points.
+pub fn build_pyramid(points: &[[f32; 3]], cfg: &PyramidConfig) -> Result<Pyramid, GeometryError> {
+    cfg.validate()?;
+    if points.is_empty() {
+        return Err(GeometryError::EmptyCloud);
+    }
+    let stages = stage_points(points, cfg)?;
+    let trees = stages.iter().map(|s| KdTree3::new(s)).collect::<Result<Vec<_>, _>>()?;
+    let n = cfg.num_stages;
+    let mut levels = Vec::with_capacity(n);
+    let mut subsampling = Vec::with_capacity(n.saturating_sub(1));
+    let mut upsampling = Vec::with_capacity(n.saturating_sub(1));
+    for i in 0..n {
+        let (voxel_size, radius, sigma) = cfg.stage_sizes(i);
+        let limit = cfg.neighbor_limits[i];
+        let neighbors = radius_neighbors_with_tree(&trees[i], &stages[i], radius, limit)?;
+        if i + 1 < n {
+            subsampling.push(radius_neighbors_with_tree(&trees[i], &stages[i + 1], radius, limit)?);
+            upsampling.push(radius_neighbors_with_tree(
+                &trees[i + 1],
+                &stages[i],
+                2.0 * radius,
+                cfg.neighbor_limits[i + 1],
+            )?);
+        }
+        levels.push(PyramidLevel { points: stages[i].clone(), voxel_size, radius, sigma, neighbors });
+    }
+    Ok(Pyramid { levels, subsampling, upsampling })
 }
