@@ -131,7 +131,10 @@ impl PyramidConfig {
 }
 
 /// See [`PyramidConfig::kitti`].
-pub(crate) const KITTI_LIMITS: [usize; 5] = [0, 0, 0, 0, 0];
+/// Calibrated (keep 0.8) on both sweeps of `lidar-urban-pair` (69,792 + 69,088 points).
+/// For comparison the same calibration on the 3DMatch pair `redkitchen 0-6` gives
+/// `[36, 35, 36, 37]` against GeoTransformer's published `[38, 36, 36, 38]`.
+pub(crate) const KITTI_LIMITS: [usize; 5] = [61, 75, 91, 71, 68];
 
 /// The per-stage points: stage 0 = `points` voxelised at `init_voxel_size`, stage i =
 /// stage i-1 voxelised at `init_voxel_size * 2^i`.
@@ -183,4 +186,106 @@ pub fn build_pyramid(points: &[[f32; 3]], cfg: &PyramidConfig) -> Result<Pyramid
         levels.push(PyramidLevel { points: stages[i].clone(), voxel_size, radius, sigma, neighbors });
     }
     Ok(Pyramid { levels, subsampling, upsampling })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::dist2;
+
+    /// An 8 x 8 x 8 grid of spacing 1 at cell centres 0.5 .. 7.5, voxel 1: stage 0 =
+    /// 512 points, stage 1 (voxel 2) = 64 at 1, 3, 5, 7, stage 2 (voxel 4) = 8 at 2, 6.
+    fn grid_pyramid() -> (Vec<[f32; 3]>, Pyramid) {
+        let pts: Vec<[f32; 3]> =
+            (0..512).map(|i| [(i % 8) as f32 + 0.5, ((i / 8) % 8) as f32 + 0.5, (i / 64) as f32 + 0.5]).collect();
+        let cfg = PyramidConfig {
+            num_stages: 3,
+            init_voxel_size: 1.0,
+            init_radius: 1.1,
+            init_sigma: 1.0,
+            neighbor_limits: vec![8, 8, 9],
+        };
+        let p = build_pyramid(&pts, &cfg).unwrap();
+        (pts, p)
+    }
+
+    #[test]
+    fn grid_counts_sizes_and_shapes() {
+        let (_, p) = grid_pyramid();
+        let n: Vec<usize> = p.levels.iter().map(|l| l.points.len()).collect();
+        assert_eq!(n, vec![512, 64, 8]);
+        assert_eq!(p.levels[1].voxel_size, 2.0);
+        assert_eq!((p.levels[2].radius, p.levels[2].sigma), (4.4, 4.0));
+        assert!(p.levels[1].points.iter().all(|q| q.iter().all(|c| [1.0, 3.0, 5.0, 7.0].contains(c))));
+        assert!(p.levels[2].points.iter().all(|q| q.iter().all(|c| [2.0, 6.0].contains(c))));
+        assert_eq!((p.subsampling.len(), p.upsampling.len()), (2, 2));
+        let s = &p.subsampling[0];
+        assert_eq!((s.num_queries, s.k, s.num_support), (64, 8, 512));
+        let u = &p.upsampling[1];
+        assert_eq!((u.num_queries, u.k, u.num_support), (64, 9, 8));
+    }
+
+    #[test]
+    fn neighbour_rows_are_sorted_and_padded_with_shadow() {
+        let (_, p) = grid_pyramid();
+        for l in &p.levels {
+            let t = &l.neighbors;
+            assert_eq!(t.num_support, l.points.len());
+            for i in 0..t.num_queries {
+                let row = t.row(i);
+                // The point itself first, then its <= 6 face neighbours at one spacing.
+                assert_eq!(row[0] as usize, i);
+                let real: Vec<u32> = row.iter().copied().filter(|&j| j != t.shadow()).collect();
+                assert!((4..=7).contains(&real.len()), "{row:?}");
+                assert!(row[real.len()..].iter().all(|&j| j == t.shadow()));
+                let d: Vec<f32> = real.iter().map(|&j| dist2(&l.points[i], &l.points[j as usize])).collect();
+                assert!(d.windows(2).all(|w| w[0] <= w[1]));
+                // Equal distances come in increasing index order.
+                assert!(real[1..].windows(2).all(|w| w[0] < w[1]));
+            }
+        }
+        // An interior point of stage 0: 7 neighbours + 1 shadow.
+        let i = 1 + 8 + 64;
+        assert_eq!(p.levels[0].neighbors.row(i), &[73, 9, 65, 72, 74, 81, 137, 512]);
+    }
+
+    #[test]
+    fn subsampling_and_upsampling_link_the_right_points() {
+        let (_, p) = grid_pyramid();
+        // Every coarse point of stage 1 has its 8 fine children at sqrt(0.75) < 1.1,
+        // the next fine points are at sqrt(2.75): exactly 8, no padding.
+        let s = &p.subsampling[0];
+        for q in 0..s.num_queries {
+            let c = p.levels[1].points[q];
+            for &j in s.row(q) {
+                assert!(dist2(&c, &p.levels[0].points[j as usize]) < 0.76);
+            }
+        }
+        // Upsampling: the first neighbour is the nearest coarse point (brute force).
+        for (i, fine) in p.levels.iter().enumerate().take(2) {
+            let coarse = &p.levels[i + 1].points;
+            let u = &p.upsampling[i];
+            for (q, f) in fine.points.iter().enumerate() {
+                let best = (0..coarse.len())
+                    .min_by(|&a, &b| dist2(f, &coarse[a]).total_cmp(&dist2(f, &coarse[b])).then(a.cmp(&b)))
+                    .unwrap();
+                assert_eq!(u.row(q)[0] as usize, best);
+            }
+        }
+    }
+
+    #[test]
+    fn configs_are_checked() {
+        let pts = [[0.0f32; 3]];
+        let mut cfg = PyramidConfig::threedmatch();
+        cfg.neighbor_limits.pop();
+        assert!(matches!(build_pyramid(&pts, &cfg), Err(GeometryError::InvalidConfig { .. })));
+        assert_eq!(build_pyramid(&[], &PyramidConfig::threedmatch()), Err(GeometryError::EmptyCloud));
+        let k = PyramidConfig::kitti();
+        assert_eq!((k.num_stages, k.neighbor_limits.len()), (5, 5));
+        assert!(k.validate().is_ok());
+        // A single point: every table has one real entry or only shadows.
+        let p = build_pyramid(&pts, &PyramidConfig::threedmatch()).unwrap();
+        assert_eq!(p.levels[3].neighbors.row(0), &[0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]);
+    }
 }
