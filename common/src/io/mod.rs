@@ -1,1 +1,49 @@
 //! Scan readers and writers, transform files and benchmark layouts.
+//!
+//! Every reader loads the whole file into memory and parses slices of it, so a
+//! header count is checked against the bytes actually there before anything is
+//! allocated. All errors are [`ScanError`]s naming the file and a position.
+//!
+//! | format | read | write |
+//! |---|---|---|
+//! | PLY ascii / binary LE / binary BE | [`read_ply`] | [`write_ply`], [`write_ply_rgb`] |
+//! | NPY `(N, 3)` f4 / f8 | [`read_npy_cloud`] | [`write_npy_cloud`] |
+//!
+//! [`read_cloud`] picks the reader by extension.
+
+mod bytes;
+mod error;
+pub mod npy;
+pub mod ply;
+pub mod ply_header;
+pub mod ply_write;
+
+#[cfg(test)]
+mod tests;
+
+pub use bytes::{HEADER_LIMIT, MAX_POINTS};
+pub use error::{Pos, Result, ScanError};
+pub use npy::{read_npy, read_npy_cloud, write_npy_cloud, write_npy_f64, NpyArray};
+pub use ply::read_ply;
+pub use ply_write::{write_ply, write_ply_rgb};
+
+use crate::PointCloud;
+use std::path::Path;
+
+/// Reads a point cloud, choosing the format by extension: `.ply`, `.npy`.
+pub fn read_cloud(path: impl AsRef<Path>) -> Result<PointCloud> {
+    let path = path.as_ref();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    match ext.as_str() {
+        "ply" => read_ply(path),
+        "npy" => read_npy_cloud(path),
+        _ => Err(ScanError::UnknownExtension {
+            path: path.to_path_buf(),
+            ext,
+        }),
+    }
+}

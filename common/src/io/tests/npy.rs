@@ -1,0 +1,128 @@
+use super::{data_dir, put, tmp};
+use crate::io::*;
+use crate::PointCloud;
+
+fn header(descr: &str, fortran: &str, shape: &str) -> Vec<u8> {
+    let dict = format!("{{'descr': '{descr}', 'fortran_order': {fortran}, 'shape': {shape}, }}\n");
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+    out.extend_from_slice(dict.as_bytes());
+    out
+}
+
+fn f64_body(vals: &[f64]) -> Vec<u8> {
+    vals.iter().flat_map(|v| v.to_le_bytes()).collect()
+}
+
+#[test]
+fn reads_real_3dmatch_fragments() {
+    let dir = data_dir().join("real/3dmatch-redkitchen-0-6");
+    let tgt = read_cloud(dir.join("target_cloud_bin_0.npy")).unwrap();
+    let src = read_cloud(dir.join("source_cloud_bin_6.npy")).unwrap();
+    assert_eq!(tgt.len(), 18977);
+    assert_eq!(src.len(), 15953);
+    // numpy: a[0] = [0.04799998 0.21599996 0.80000001]
+    let p = tgt.points[0];
+    assert!((p[0] - 0.048).abs() < 1e-6 && (p[1] - 0.216).abs() < 1e-6 && (p[2] - 0.8).abs() < 1e-6);
+    let (lo, hi) = tgt.bounds().unwrap();
+    assert!((lo[0] + 1.35).abs() < 1e-5 && (hi[2] - 3.482).abs() < 1e-5);
+}
+
+#[test]
+fn f32_round_trip_and_big_endian() {
+    let d = tmp();
+    let cloud = PointCloud::new(vec![[1.0, -2.5, 3.25], [0.0, 1e-3, 7.0]]);
+    let p = d.path().join("c.npy");
+    write_npy_cloud(&p, &cloud).unwrap();
+    let bytes = std::fs::read(&p).unwrap();
+    assert_eq!((bytes[8] as usize + 10) % 64, 0, "header padded to 64");
+    assert_eq!(read_cloud(&p).unwrap(), cloud);
+    let mut be = header(">f8", "False", "(1, 3)");
+    for v in [1.5f64, 2.0, -3.0] {
+        be.extend_from_slice(&v.to_be_bytes());
+    }
+    let p = put(&d, "be.npy", &be);
+    assert_eq!(read_cloud(&p).unwrap().points, vec![[1.5, 2.0, -3.0]]);
+}
+
+#[test]
+fn truncated_body_names_offset() {
+    let d = tmp();
+    let mut b = header("<f8", "False", "(2, 3)");
+    let start = b.len() as u64;
+    b.extend(f64_body(&[1.0; 5])); // one value short
+    let p = put(&d, "t.npy", &b);
+    match read_cloud(&p).unwrap_err() {
+        ScanError::Truncated { path, offset, needed, available } => {
+            assert_eq!(path, p);
+            assert_eq!((offset, needed, available), (start, 48, 40));
+        }
+        e => panic!("{e}"),
+    }
+}
+
+#[test]
+fn absurd_shape_is_refused_before_allocating() {
+    let d = tmp();
+    let mut b = header("<f8", "False", "(1000000000000000000, 3)");
+    b.extend(f64_body(&[1.0; 3]));
+    let p = put(&d, "a.npy", &b);
+    assert!(matches!(read_cloud(&p).unwrap_err(),
+        ScanError::AbsurdCount { count: 3_000_000_000_000_000_000, at: Pos::Byte(10), .. }));
+    // Large but not absurd: checked against the file length.
+    let mut b = header("<f4", "False", "(100000000, 3)");
+    b.extend(f64_body(&[1.0; 3]));
+    let p = put(&d, "big.npy", &b);
+    assert!(matches!(read_cloud(&p).unwrap_err(),
+        ScanError::Truncated { needed: 1_200_000_000, available: 24, .. }));
+}
+
+#[test]
+fn rejects_other_dtypes_shapes_and_orders() {
+    let d = tmp();
+    let cases = [
+        ("<i4", "False", "(1, 3)", "dtype"),
+        ("<f8", "True", "(1, 3)", "fortran"),
+        ("<f8", "False", "(3, 1)", "shape"),
+        ("<f8", "False", "(3,)", "shape"),
+    ];
+    for (i, (descr, fo, shape, word)) in cases.iter().enumerate() {
+        let mut b = header(descr, fo, shape);
+        b.extend(f64_body(&[1.0; 3]));
+        let p = put(&d, &format!("{i}.npy"), &b);
+        match read_cloud(&p).unwrap_err() {
+            ScanError::Unsupported { what, .. } => assert!(what.contains(word), "{what}"),
+            e => panic!("{e}"),
+        }
+    }
+}
+
+#[test]
+fn nan_zero_points_and_garbage() {
+    let d = tmp();
+    let mut b = header("<f8", "False", "(2, 3)");
+    b.extend(f64_body(&[0.0, 1.0, 2.0, 3.0, f64::NAN, 5.0]));
+    let p = put(&d, "nan.npy", &b);
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NonFinite { index: 1, .. }));
+    let p = put(&d, "zero.npy", &header("<f8", "False", "(0, 3)"));
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NoPoints { .. }));
+    let p = put(&d, "junk.npy", b"hello world, not numpy");
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Byte(0), .. }));
+    let p = put(&d, "short.npy", b"\x93NU");
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Truncated { offset: 0, .. }));
+    let mut b = b"\x93NUMPY\x01\x00".to_vec();
+    b.extend_from_slice(&60000u16.to_le_bytes());
+    let p = put(&d, "hdr.npy", &b);
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Truncated { offset: 10, needed: 60000, .. }));
+}
+
+#[test]
+fn f64_array_round_trip() {
+    let d = tmp();
+    let p = d.path().join("m.npy");
+    let vals: Vec<f64> = (0..16).map(|i| i as f64 * 0.1).collect();
+    write_npy_f64(&p, &[4, 4], &vals).unwrap();
+    let a = read_npy(&p).unwrap();
+    assert_eq!(a, NpyArray { shape: vec![4, 4], data: vals });
+    assert!(matches!(write_npy_f64(&p, &[3], &[1.0]).unwrap_err(), ScanError::BadInput { .. }));
+}
