@@ -1,1 +1,0 @@
-//! Tensor messages over iceoryx2 shared memory (the pipeline engineer fills this in).
