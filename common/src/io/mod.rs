@@ -8,15 +8,19 @@
 //! |---|---|---|
 //! | PLY ascii / binary LE / binary BE | [`read_ply`] | [`write_ply`], [`write_ply_rgb`] |
 //! | NPY `(N, 3)` f4 / f8 | [`read_npy_cloud`] | [`write_npy_cloud`] |
+//! | PCD ascii / binary | [`read_pcd`] | — |
+//! | KITTI velodyne `.bin` | [`read_velodyne`] | [`write_velodyne`] |
 //!
 //! [`read_cloud`] picks the reader by extension.
 
 mod bytes;
 mod error;
 pub mod npy;
+pub mod pcd;
 pub mod ply;
 pub mod ply_header;
 pub mod ply_write;
+pub mod velodyne;
 
 #[cfg(test)]
 mod tests;
@@ -24,13 +28,16 @@ mod tests;
 pub use bytes::{HEADER_LIMIT, MAX_POINTS};
 pub use error::{Pos, Result, ScanError};
 pub use npy::{read_npy, read_npy_cloud, write_npy_cloud, write_npy_f64, NpyArray};
+pub use pcd::read_pcd;
 pub use ply::read_ply;
 pub use ply_write::{write_ply, write_ply_rgb};
+pub use velodyne::{read_velodyne, write_velodyne};
 
 use crate::PointCloud;
 use std::path::Path;
 
-/// Reads a point cloud, choosing the format by extension: `.ply`, `.npy`.
+/// Reads a point cloud, choosing the format by extension: `.ply`, `.pcd`, `.bin`
+/// (KITTI velodyne), `.npy` (case-insensitive).
 pub fn read_cloud(path: impl AsRef<Path>) -> Result<PointCloud> {
     let path = path.as_ref();
     let ext = path
@@ -41,6 +48,8 @@ pub fn read_cloud(path: impl AsRef<Path>) -> Result<PointCloud> {
     match ext.as_str() {
         "ply" => read_ply(path),
         "npy" => read_npy_cloud(path),
+        "pcd" => read_pcd(path),
+        "bin" => read_velodyne(path),
         _ => Err(ScanError::UnknownExtension {
             path: path.to_path_buf(),
             ext,

@@ -1,6 +1,7 @@
 //! Tests of the readers on `shared/data` and on broken files made here.
 
 mod npy;
+mod pcd;
 mod ply;
 
 use std::path::{Path, PathBuf};
