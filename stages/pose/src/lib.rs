@@ -1,1 +1,23 @@
-//! d3former pose stage.
+//! d3former pose stage: weighted SVD (Kabsch), LGR and RANSAC (DESIGN.md §10).
+//!
+//! All estimators take [`d3former_common::Correspondences`] and return a
+//! [`RegistrationResult`] holding `T_target_source`; failures are typed [`PoseError`]s,
+//! never NaN transforms. Parallel with rayon and deterministic on any thread count.
+
+pub mod error;
+pub mod estimator;
+mod input;
+pub mod lgr;
+pub mod ransac;
+mod residual;
+pub mod result;
+pub mod svd;
+#[cfg(test)]
+mod testutil;
+
+pub use error::PoseError;
+pub use estimator::{Estimator, EstimatorConfig, SvdConfig};
+pub use lgr::{Lgr, LgrConfig};
+pub use ransac::{Ransac, RansacConfig};
+pub use result::RegistrationResult;
+pub use svd::{to_transform, weighted_svd};

@@ -1,10 +1,9 @@
 //! The result every estimator returns.
 
 use d3former_common::Transform;
-use serde::{Deserialize, Serialize};
 
 /// The outcome of a registration (modelled on small_gicp's `RegistrationResult`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct RegistrationResult {
     /// Maps source points into the target frame.
     pub t_target_source: Transform,
@@ -20,4 +19,12 @@ pub struct RegistrationResult {
     pub num_hypotheses_scored: usize,
     /// Refinement steps applied after the best hypothesis was chosen.
     pub refine_iters: usize,
+}
+
+impl RegistrationResult {
+    /// `t_target_source` as four rows of four numbers (for JSON output).
+    pub fn t_target_source_rows(&self) -> [[f64; 4]; 4] {
+        let m = &self.t_target_source;
+        std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+    }
 }
