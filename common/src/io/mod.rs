@@ -10,6 +10,7 @@
 //! | NPY `(N, 3)` f4 / f8 | [`read_npy_cloud`] | [`write_npy_cloud`] |
 //! | PCD ascii / binary | [`read_pcd`] | — |
 //! | KITTI velodyne `.bin` | [`read_velodyne`] | [`write_velodyne`] |
+//! | transform 4x4 text / `.npy` | [`read_transform`] | [`write_transform`] |
 //!
 //! [`read_cloud`] picks the reader by extension.
 
@@ -20,6 +21,8 @@ pub mod pcd;
 pub mod ply;
 pub mod ply_header;
 pub mod ply_write;
+pub mod text;
+pub mod transform;
 pub mod velodyne;
 
 #[cfg(test)]
@@ -31,6 +34,8 @@ pub use npy::{read_npy, read_npy_cloud, write_npy_cloud, write_npy_f64, NpyArray
 pub use pcd::read_pcd;
 pub use ply::read_ply;
 pub use ply_write::{write_ply, write_ply_rgb};
+pub use text::check_rigid;
+pub use transform::{read_transform, write_transform};
 pub use velodyne::{read_velodyne, write_velodyne};
 
 use crate::PointCloud;

@@ -2,6 +2,7 @@
 
 mod npy;
 mod pcd;
+mod transform;
 mod ply;
 
 use std::path::{Path, PathBuf};
