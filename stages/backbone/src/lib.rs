@@ -1,1 +1,42 @@
-//! d3former backbone stage.
+//! d3former backbone stage: GeoTransformer's KPConv-FPN in candle (DESIGN.md §4-5).
+//!
+//! One cloud's pyramid in ([`PyramidTensors`]), superpoint and dense features out
+//! ([`BackboneOutput`]). Key paths mirror GeoTransformer's PyTorch `state_dict` when the
+//! model is built with `vb.pp("backbone")` (`backbone.encoder1_1.KPConv.weights`, ...).
+//!
+//! ```no_run
+//! # use d3former_backbone::*;
+//! # fn demo(pyramid: &d3former_common::geometry::pyramid::Pyramid) -> Result<()> {
+//! let cfg = BackboneConfig::indoor_small();
+//! let varmap = candle_nn::VarMap::new();
+//! let vb = seeded_var_builder(&varmap, 42, Default::default(), candle_core::DType::F32, &candle_core::Device::Cpu);
+//! let model = KpConvFpn::new(vb.pp("backbone"), &cfg)?;
+//! let input = PyramidTensors::new(pyramid, &candle_core::Device::Cpu)?;
+//! let out = model.forward_inference(&input)?;
+//! # Ok(()) }
+//! ```
+
+pub mod backbone;
+pub mod blocks;
+pub mod config;
+pub mod error;
+pub mod group_norm;
+pub mod init;
+pub mod kernel_points;
+pub mod kpconv;
+pub mod kpconv_fused;
+pub mod ops;
+pub mod output;
+pub mod pyramid_tensors;
+pub mod residual;
+pub mod weights_io;
+
+pub use backbone::KpConvFpn;
+pub use config::BackboneConfig;
+pub use error::{BackboneError, Result};
+pub use init::{is_buffer, parameter_count, seeded_var_builder};
+pub use kpconv::KpConvPath;
+pub use output::BackboneOutput;
+pub use pyramid_tensors::PyramidTensors;
+#[cfg(test)]
+mod backbone_tests;

@@ -1,0 +1,95 @@
+//! Unary (Linear + GroupNorm [+ LeakyReLU]), last unary (Linear) and KPConv blocks.
+
+use candle_core::{Result, Tensor};
+use candle_nn::{linear, Linear, Module, VarBuilder};
+
+use crate::group_norm::GroupNorm;
+use crate::kpconv::{KpConv, KpConvPath};
+use crate::ops::leaky_relu;
+use crate::pyramid_tensors::{LevelTensors, NeighborIndex};
+
+/// Weights: `<prefix>.mlp.{weight [out, in], bias [out]}`, `<prefix>.norm.norm.{weight, bias}`.
+#[derive(Clone, Debug)]
+pub struct UnaryBlock {
+    mlp: Linear,
+    norm: GroupNorm,
+    relu: bool,
+}
+
+impl UnaryBlock {
+    pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize, groups: usize, relu: bool) -> Result<Self> {
+        Ok(Self {
+            mlp: linear(in_dim, out_dim, vb.pp("mlp"))?,
+            norm: GroupNorm::new(vb.pp("norm"), groups, out_dim)?,
+            relu,
+        })
+    }
+
+    /// # Shapes
+    /// `[n, in]` -> `[n, out]`.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let x = self.norm.forward(&self.mlp.forward(x)?)?;
+        if self.relu {
+            leaky_relu(&x)
+        } else {
+            Ok(x)
+        }
+    }
+}
+
+/// Weights: `<prefix>.mlp.{weight [out, in], bias [out]}` (no norm, no activation).
+#[derive(Clone, Debug)]
+pub struct LastUnaryBlock {
+    mlp: Linear,
+}
+
+impl LastUnaryBlock {
+    pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize) -> Result<Self> {
+        Ok(Self { mlp: linear(in_dim, out_dim, vb.pp("mlp"))? })
+    }
+
+    /// # Shapes
+    /// `[n, in]` -> `[n, out]`.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.mlp.forward(x)
+    }
+}
+
+/// KPConv -> GroupNorm -> LeakyReLU. Weights: `<prefix>.KPConv.*`, `<prefix>.norm.norm.*`.
+#[derive(Clone, Debug)]
+pub struct ConvBlock {
+    pub(crate) kpconv: KpConv,
+    norm: GroupNorm,
+}
+
+/// Geometry of one KPConv layer: kernel size, radius and sigma in metres, GN groups.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvGeometry {
+    pub kernel_size: usize,
+    pub radius_m: f64,
+    pub sigma_m: f64,
+    pub groups: usize,
+}
+
+impl ConvBlock {
+    pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize, g: ConvGeometry) -> Result<Self> {
+        Ok(Self {
+            kpconv: KpConv::new(vb.pp("KPConv"), in_dim, out_dim, g.kernel_size, g.radius_m, g.sigma_m, true)?,
+            norm: GroupNorm::new(vb.pp("norm"), g.groups, out_dim)?,
+        })
+    }
+
+    /// # Shapes
+    /// `s_feats: [n, in]` -> `[m, out]` (`m` queries of `neighbors`).
+    pub fn forward(
+        &self,
+        s_feats: &Tensor,
+        query: &LevelTensors,
+        support: &LevelTensors,
+        neighbors: &NeighborIndex,
+        path: KpConvPath,
+    ) -> Result<Tensor> {
+        let x = self.kpconv.forward(s_feats, query, support, neighbors, path)?;
+        leaky_relu(&self.norm.forward(&x)?)
+    }
+}

@@ -1,0 +1,191 @@
+//! Backbone configuration and named presets.
+
+use d3former_common::geometry::pyramid::PyramidConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{BackboneError, Result};
+
+/// KPConv-FPN hyper-parameters (DESIGN.md §4-5). Defaults are GeoTransformer's 3DMatch
+/// backbone.
+///
+/// Level `l` (0-based, finest first) has radius `init_radius * 2^l` and its encoder
+/// output width is `init_dim * 2^(l+1)`; the superpoints are the coarsest level (width
+/// `init_dim * 2^num_stages`), the dense features live on `dense_level`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BackboneConfig {
+    /// Input feature width (a constant 1 per point). Default 1.
+    pub input_dim: usize,
+    /// Width of the first KPConv. Default 64.
+    pub init_dim: usize,
+    /// Width of the dense output features. Default 256.
+    pub output_dim: usize,
+    /// Kernel points per KPConv (only the built-in 15-point disposition). Default 15.
+    pub kernel_size: usize,
+    /// GroupNorm groups. Default 32.
+    pub group_norm: usize,
+    /// Pyramid level carrying the dense output (GeoTransformer: 1). Default 1.
+    pub dense_level: usize,
+    /// Stages, voxel size, radius, sigma, neighbour limits. Default `PyramidConfig::threedmatch()`.
+    pub pyramid: PyramidConfig,
+}
+
+impl Default for BackboneConfig {
+    fn default() -> Self {
+        Self::threedmatch()
+    }
+}
+
+impl BackboneConfig {
+    /// GeoTransformer's 3DMatch backbone: 4 stages, 0.025 m, 64 -> 1024, dense 256-d at
+    /// 0.05 m. About 6.0 M parameters.
+    pub fn threedmatch() -> Self {
+        Self {
+            input_dim: 1,
+            init_dim: 64,
+            output_dim: 256,
+            kernel_size: 15,
+            group_norm: 32,
+            dense_level: 1,
+            pyramid: PyramidConfig::threedmatch(),
+        }
+    }
+
+    /// GeoTransformer's KITTI backbone: 5 stages, 0.3 m, radius 4.25 v, sigma 2 v,
+    /// 64 -> 2048, dense 256-d at 0.6 m; neighbour limits from `PyramidConfig::kitti()`.
+    pub fn kitti() -> Self {
+        Self { pyramid: PyramidConfig::kitti(), ..Self::threedmatch() }
+    }
+
+    /// The project's indoor CPU preset: 3 stages at 0.05 / 0.1 / 0.2 m, widths 32 -> 256
+    /// superpoint features, 128-d dense features on the finest level (0.05 m).
+    pub fn indoor_small() -> Self {
+        Self {
+            input_dim: 1,
+            init_dim: 32,
+            output_dim: 128,
+            kernel_size: 15,
+            group_norm: 16,
+            dense_level: 0,
+            pyramid: PyramidConfig {
+                num_stages: 3,
+                init_voxel_size: 0.05,
+                init_radius: 0.05 * 2.5,
+                init_sigma: 0.05 * 2.0,
+                neighbor_limits: vec![24, 24, 24],
+            },
+        }
+    }
+
+    /// The project's outdoor CPU preset: 4 stages at 0.6 / 1.2 / 2.4 / 4.8 m, widths
+    /// 32 -> 512 superpoint features, 128-d dense features at 0.6 m.
+    pub fn outdoor_small() -> Self {
+        Self {
+            input_dim: 1,
+            init_dim: 32,
+            output_dim: 128,
+            kernel_size: 15,
+            group_norm: 16,
+            dense_level: 0,
+            pyramid: PyramidConfig {
+                num_stages: 4,
+                init_voxel_size: 0.6,
+                init_radius: 0.6 * 4.25,
+                init_sigma: 0.6 * 2.0,
+                neighbor_limits: vec![24, 24, 24, 24],
+            },
+        }
+    }
+
+    /// A preset by name: `3dmatch`, `kitti`, `indoor-small`, `outdoor-small`.
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "3dmatch" => Some(Self::threedmatch()),
+            "kitti" => Some(Self::kitti()),
+            "indoor-small" => Some(Self::indoor_small()),
+            "outdoor-small" => Some(Self::outdoor_small()),
+            _ => None,
+        }
+    }
+
+    pub fn num_stages(&self) -> usize {
+        self.pyramid.num_stages
+    }
+
+    /// Encoder output width of level `l`: `init_dim * 2^(l+1)`.
+    pub fn level_dim(&self, level: usize) -> usize {
+        self.init_dim << (level + 1)
+    }
+
+    /// Width of the superpoint (coarsest-level) features.
+    pub fn superpoint_dim(&self) -> usize {
+        self.level_dim(self.num_stages() - 1)
+    }
+
+    /// KPConv radius of level `l` in metres.
+    pub fn radius_m(&self, level: usize) -> f64 {
+        self.pyramid.init_radius as f64 * (1u64 << level) as f64
+    }
+
+    /// Kernel influence sigma of level `l` in metres.
+    pub fn sigma_m(&self, level: usize) -> f64 {
+        self.pyramid.init_sigma as f64 * (1u64 << level) as f64
+    }
+
+    /// Checks that the numbers can build a model.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(BackboneError::Config(m));
+        let s = self.num_stages();
+        if !(2..=8).contains(&s) {
+            return bad(format!("num_stages {s} outside 2..=8"));
+        }
+        if self.dense_level + 1 >= s {
+            return bad(format!("dense_level {} must be below the superpoint level {}", self.dense_level, s - 1));
+        }
+        if self.pyramid.neighbor_limits.len() != s {
+            return bad(format!("{} neighbour limits for {s} stages", self.pyramid.neighbor_limits.len()));
+        }
+        if self.input_dim == 0 || self.output_dim == 0 || self.init_dim < 2 || self.group_norm == 0 {
+            return bad("zero width or group count".into());
+        }
+        // The narrowest normalised width is the first residual block's mid width init_dim / 2.
+        if (self.init_dim / 2) % self.group_norm != 0 || self.init_dim % 2 != 0 {
+            return bad(format!("init_dim / 2 = {} not divisible by group_norm {}", self.init_dim / 2, self.group_norm));
+        }
+        if self.kernel_size != 15 {
+            return bad(format!("kernel_size {} (only 15 is built in)", self.kernel_size));
+        }
+        if !(self.pyramid.init_radius > 0.0 && self.pyramid.init_sigma > 0.0) {
+            return bad("radius and sigma must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate_and_widths_follow_geotransformer() {
+        for name in ["3dmatch", "kitti", "indoor-small", "outdoor-small"] {
+            BackboneConfig::preset(name).unwrap().validate().unwrap();
+        }
+        assert_eq!(BackboneConfig::threedmatch().superpoint_dim(), 1024);
+        assert_eq!(BackboneConfig::kitti().superpoint_dim(), 2048);
+        assert_eq!(BackboneConfig::indoor_small().superpoint_dim(), 256);
+        assert!((BackboneConfig::kitti().radius_m(1) - 2.55).abs() < 1e-6);
+    }
+
+    #[test]
+    fn toml_round_trip_and_defaults() {
+        let cfg: BackboneConfig = toml::from_str("init_dim = 32\ngroup_norm = 16").unwrap();
+        assert_eq!(cfg.init_dim, 32);
+        assert_eq!(cfg.pyramid, PyramidConfig::threedmatch());
+        let text = toml::to_string(&BackboneConfig::kitti()).unwrap();
+        assert_eq!(toml::from_str::<BackboneConfig>(&text).unwrap(), BackboneConfig::kitti());
+        let mut bad = BackboneConfig::threedmatch();
+        bad.group_norm = 7;
+        assert!(bad.validate().is_err());
+    }
+}

@@ -1,0 +1,72 @@
+//! GroupNorm over `[n, c]` point features (GeoTransformer's `GroupNorm` wrapper).
+//!
+//! PyTorch normalises `[1, c, n]`; here the same statistics are taken directly on
+//! `[n, c]`: group `g` covers channels `g*c/G .. (g+1)*c/G` of all `n` points, biased
+//! variance, `eps = 1e-5`, then a per-channel affine map.
+
+use candle_core::{Result, Tensor};
+use candle_nn::{Init, VarBuilder};
+
+/// Weights: `<prefix>.norm.weight [c]` (init 1), `<prefix>.norm.bias [c]` (init 0).
+#[derive(Clone, Debug)]
+pub struct GroupNorm {
+    weight: Tensor,
+    bias: Tensor,
+    num_groups: usize,
+    eps: f64,
+}
+
+impl GroupNorm {
+    pub fn new(vb: VarBuilder, num_groups: usize, num_channels: usize) -> Result<Self> {
+        if num_groups == 0 || num_channels % num_groups != 0 {
+            candle_core::bail!("GroupNorm: {num_channels} channels not divisible into {num_groups} groups");
+        }
+        let vb = vb.pp("norm");
+        let weight = vb.get_with_hints(num_channels, "weight", Init::Const(1.0))?;
+        let bias = vb.get_with_hints(num_channels, "bias", Init::Const(0.0))?;
+        Ok(Self { weight, bias, num_groups, eps: 1e-5 })
+    }
+
+    /// # Shapes
+    /// `x: [n, c]` -> `[n, c]`.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (n, c) = x.dims2()?;
+        let g = self.num_groups;
+        let cg = c / g;
+        let count = (n * cg) as f64;
+        let xg = x.reshape((n, g, cg))?; // [n, g, c/g]
+        let mean = (xg.sum_keepdim(2)?.sum_keepdim(0)? / count)?; // [1, g, 1]
+        let centred = xg.broadcast_sub(&mean)?;
+        let var = (centred.sqr()?.sum_keepdim(2)?.sum_keepdim(0)? / count)?; // [1, g, 1]
+        let normed = centred.broadcast_div(&(var + self.eps)?.sqrt()?)?;
+        normed.reshape((n, c))?.broadcast_mul(&self.weight)?.broadcast_add(&self.bias)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    #[test]
+    fn matches_a_hand_computation() {
+        let map = VarMap::new();
+        let vb = VarBuilder::from_varmap(&map, DType::F32, &Device::Cpu);
+        let gn = GroupNorm::new(vb.pp("n"), 2, 4).unwrap();
+        // Group 0 = channels 0,1 over 2 points: values 1,2,3,4 -> mean 2.5, var 1.25.
+        // Group 1 = channels 2,3: values 0,0,0,8 -> mean 2, var 12.
+        let x = Tensor::new(&[[1f32, 2., 0., 0.], [3., 4., 0., 8.]], &Device::Cpu).unwrap();
+        let y = gn.forward(&x).unwrap().to_vec2::<f32>().unwrap();
+        let s0 = (1.25f32 + 1e-5).sqrt();
+        let s1 = (12f32 + 1e-5).sqrt();
+        let want = [[-1.5 / s0, -0.5 / s0, -2. / s1, -2. / s1], [0.5 / s0, 1.5 / s0, -2. / s1, 6. / s1]];
+        for (r, w) in y.iter().zip(want.iter()) {
+            for (a, b) in r.iter().zip(w.iter()) {
+                assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+            }
+        }
+        assert!(map.data().lock().unwrap().contains_key("n.norm.weight"));
+        assert!(GroupNorm::new(vb.pp("m"), 3, 4).is_err());
+    }
+}
