@@ -1,1 +1,30 @@
-//! d3former fedl stage.
+//! FEDL: saliency-guided segmentation and the geometric transformer with
+//! saliency-guided intra attention (DESIGN.md §6-§8).
+//!
+//! ```text
+//! backbone superpoints + feats ──► salient_masks ──► Fedl::forward ──► L2-normalised feats
+//! ```
+
+mod attention;
+pub mod config;
+mod embedding;
+mod error;
+mod geo_scores;
+mod geometry;
+mod hermite;
+mod layers;
+mod sal;
+mod segmentation;
+mod transformer;
+
+pub use attention::{Ffn, Norm, QkvProj};
+pub use config::{AngleReduction, BlockKind, EmbeddingMode, FedlConfig};
+pub use embedding::{sinusoidal, GeoEmbedding, GeoTables};
+pub use error::FedlError;
+pub use geo_scores::fused_position_scores;
+pub use geometry::{geo_indices, GeoIndices};
+pub use hermite::HermiteTable;
+pub use layers::{CrossLayer, GeoSelfLayer, Position};
+pub use sal::SalLayer;
+pub use segmentation::{salient_masks, Segmentation};
+pub use transformer::{l2_normalize, Fedl, FedlInput};

@@ -1,0 +1,223 @@
+//! D3Feat's saliency score on a feature map (DESIGN.md §6), shared by FEDL
+//! (superpoint features) and RKDL (dense features).
+//!
+//! For the features `F` of one or more clouds (each `[n, c]` row-major) and each
+//! point's radius neighbourhood `N(i)` (a [`NeighborTable`] row; padding entries,
+//! the shadow index, are skipped; `i` itself counts as a neighbour):
+//!
+//! 1. `F <- (F - min F) / (max (F - min F) + 1e-6)`, min and max taken over all
+//!    clouds together, so scores are comparable across the pair;
+//! 2. `alpha_ik = softplus(F_ik - mean_{j in N(i)} F_jk)`;
+//! 3. `beta_ik = F_ik / (max_t F_it + 1e-6)`;
+//! 4. `s_i = max_k alpha_ik * beta_ik`.
+
+use rayon::prelude::*;
+use thiserror::Error;
+
+use crate::geometry::NeighborTable;
+
+/// Errors from inconsistent saliency inputs.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum SaliencyError {
+    #[error("cloud {cloud}: feature buffer of {len} values is not a multiple of {channels} channels")]
+    BadFeatureLength { cloud: usize, len: usize, channels: usize },
+    #[error("cloud {cloud}: {rows} feature rows but the neighbour table has {queries} queries over {support} points")]
+    TableMismatch { cloud: usize, rows: usize, queries: usize, support: usize },
+    #[error("cloud {cloud}: non-finite feature at row {row}")]
+    NonFinite { cloud: usize, row: usize },
+    #[error("channel count must be positive")]
+    ZeroChannels,
+}
+
+/// The features and neighbourhoods of one cloud.
+#[derive(Clone, Copy, Debug)]
+pub struct SaliencyInput<'a> {
+    /// `[n, channels]` row-major features.
+    pub feats: &'a [f32],
+    /// `[n, k]` neighbours of each point among the same `n` points.
+    pub neighbors: &'a NeighborTable,
+}
+
+#[inline]
+fn softplus(x: f32) -> f32 {
+    // Stable: log(1 + e^x) = max(x, 0) + log1p(e^-|x|).
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+/// Joint saliency of several clouds' features (normalised over all of them).
+///
+/// # Shapes
+/// each `inputs[b].feats`: `[n_b, channels]`; returns one `[n_b]` score vector per
+/// input, each score in `[0, ln 2 + 1]`-ish range (`alpha <= softplus(1)`, `beta <= 1`).
+pub fn joint_saliency(inputs: &[SaliencyInput<'_>], channels: usize) -> Result<Vec<Vec<f32>>, SaliencyError> {
+    if channels == 0 {
+        return Err(SaliencyError::ZeroChannels);
+    }
+    let mut lo = f32::INFINITY;
+    let mut hi = f32::NEG_INFINITY;
+    for (cloud, inp) in inputs.iter().enumerate() {
+        if inp.feats.len() % channels != 0 {
+            return Err(SaliencyError::BadFeatureLength { cloud, len: inp.feats.len(), channels });
+        }
+        let rows = inp.feats.len() / channels;
+        let t = inp.neighbors;
+        if t.num_queries != rows || t.num_support != rows {
+            return Err(SaliencyError::TableMismatch { cloud, rows, queries: t.num_queries, support: t.num_support });
+        }
+        if let Some(pos) = inp.feats.iter().position(|v| !v.is_finite()) {
+            return Err(SaliencyError::NonFinite { cloud, row: pos / channels });
+        }
+        for &v in inp.feats {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+    }
+    let scale = 1.0 / (hi - lo + 1e-6);
+    Ok(inputs.iter().map(|inp| cloud_saliency(inp, channels, lo, scale)).collect())
+}
+
+/// Saliency of one cloud given the joint normalisation `(F - lo) * scale`.
+fn cloud_saliency(inp: &SaliencyInput<'_>, c: usize, lo: f32, scale: f32) -> Vec<f32> {
+    let rows = inp.feats.len() / c;
+    let norm = |row: usize, k: usize| (inp.feats[row * c + k] - lo) * scale;
+    (0..rows)
+        .into_par_iter()
+        .map(|i| {
+            let nbrs: Vec<usize> = inp
+                .neighbors
+                .row(i)
+                .iter()
+                .map(|&j| j as usize)
+                .filter(|&j| j < rows)
+                .collect();
+            let mut row_max = 0.0f32;
+            for k in 0..c {
+                row_max = row_max.max(norm(i, k));
+            }
+            let mut best = 0.0f32;
+            for k in 0..c {
+                let f = norm(i, k);
+                let mean = if nbrs.is_empty() {
+                    f
+                } else {
+                    nbrs.iter().map(|&j| norm(j, k)).sum::<f32>() / nbrs.len() as f32
+                };
+                let alpha = softplus(f - mean);
+                let beta = f / (row_max + 1e-6);
+                best = best.max(alpha * beta);
+            }
+            best
+        })
+        .collect()
+}
+
+/// Indices of the top `fraction` of `scores` (at least one when non-empty),
+/// as a mask. Ties are broken by the lower index, so the result is deterministic.
+///
+/// # Shapes
+/// `scores`: `[n]` -> `[n]` mask, `round(fraction * n)` entries true (clamped to `1..=n`).
+pub fn top_fraction_mask(scores: &[f32], fraction: f32) -> Vec<bool> {
+    let n = scores.len();
+    let mut mask = vec![false; n];
+    if n == 0 {
+        return mask;
+    }
+    let keep = ((fraction.clamp(0.0, 1.0) * n as f32).round() as usize).clamp(1, n);
+    for i in top_k_indices(scores, keep) {
+        mask[i] = true;
+    }
+    mask
+}
+
+/// The indices of the `k` largest scores, largest first, ties by lower index
+/// (NaN sorts last).
+pub fn top_k_indices(scores: &[f32], k: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..scores.len()).collect();
+    order.sort_by(|&a, &b| desc(scores[a], scores[b]).then(a.cmp(&b)));
+    order.truncate(k);
+    order
+}
+
+/// Descending comparison with NaN last.
+fn desc(a: f32, b: f32) -> std::cmp::Ordering {
+    match (a.is_nan(), b.is_nan()) {
+        (true, true) => std::cmp::Ordering::Equal,
+        (true, false) => std::cmp::Ordering::Greater,
+        (false, true) => std::cmp::Ordering::Less,
+        _ => b.partial_cmp(&a).unwrap_or(std::cmp::Ordering::Equal),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(rows: &[&[u32]], k: usize, n: usize) -> NeighborTable {
+        let mut indices = Vec::new();
+        for r in rows {
+            indices.extend_from_slice(r);
+            indices.extend(std::iter::repeat(n as u32).take(k - r.len()));
+        }
+        NeighborTable { indices, num_queries: rows.len(), k, num_support: n }
+    }
+
+    #[test]
+    fn hand_made_feature_map() {
+        // Two points, two channels, each the other's neighbour; values already in [0, 1].
+        let feats = [1.0f32, 0.0, 0.0, 0.5];
+        let t = table(&[&[0, 1], &[1, 0]], 3, 2);
+        let s = joint_saliency(&[SaliencyInput { feats: &feats, neighbors: &t }], 2).unwrap();
+        let scale = 1.0 / (1.0 + 1e-6);
+        // Point 0: channel 0: f = 1, mean 0.5, alpha = softplus(0.5), beta = 1.
+        let s0 = softplus(0.5 * scale) * (scale / (scale + 1e-6));
+        // Point 1: channel 1: f = .5, mean .25, alpha = softplus(.25), beta = 1;
+        // channel 0: f = 0 -> 0.
+        let s1 = softplus(0.25 * scale) * (0.5 * scale / (0.5 * scale + 1e-6));
+        assert!((s[0][0] - s0).abs() < 1e-6, "{} vs {}", s[0][0], s0);
+        assert!((s[0][1] - s1).abs() < 1e-6, "{} vs {}", s[0][1], s1);
+        assert!((softplus(0.5) - 0.974_077_3).abs() < 1e-6);
+    }
+
+    #[test]
+    fn normalisation_is_joint_and_shift_invariant() {
+        let a = [3.0f32, 1.0, 2.0, 5.0];
+        let b = [-1.0f32, 4.0];
+        let ta = table(&[&[0, 1], &[1, 0]], 2, 2);
+        let tb = table(&[&[0]], 2, 1);
+        let s = joint_saliency(
+            &[SaliencyInput { feats: &a, neighbors: &ta }, SaliencyInput { feats: &b, neighbors: &tb }],
+            2,
+        )
+        .unwrap();
+        let shift = |v: &[f32]| v.iter().map(|x| x * 2.0 + 10.0).collect::<Vec<_>>();
+        let (a2, b2) = (shift(&a), shift(&b));
+        let s2 = joint_saliency(
+            &[SaliencyInput { feats: &a2, neighbors: &ta }, SaliencyInput { feats: &b2, neighbors: &tb }],
+            2,
+        )
+        .unwrap();
+        for (x, y) in s.iter().flatten().zip(s2.iter().flatten()) {
+            assert!((x - y).abs() < 1e-5);
+        }
+        // A lone point (only itself as neighbour) has alpha = softplus(0) = ln 2,
+        // beta = 1 on its largest channel: b's row = (-1, 4) -> normalised (0, 5/6).
+        assert!((s[1][0] - std::f32::consts::LN_2).abs() < 1e-4);
+    }
+
+    #[test]
+    fn rejects_inconsistent_inputs() {
+        let t = table(&[&[0]], 1, 1);
+        let e = joint_saliency(&[SaliencyInput { feats: &[1.0, 2.0, 3.0], neighbors: &t }], 2);
+        assert!(matches!(e, Err(SaliencyError::BadFeatureLength { .. })));
+        let e = joint_saliency(&[SaliencyInput { feats: &[1.0, 2.0, 3.0, 4.0], neighbors: &t }], 2);
+        assert!(matches!(e, Err(SaliencyError::TableMismatch { .. })));
+    }
+
+    #[test]
+    fn top_fraction_counts_and_ties() {
+        let s = [0.1, 0.9, 0.5, 0.5, 0.2];
+        assert_eq!(top_fraction_mask(&s, 0.4), vec![false, true, true, false, false]);
+        assert_eq!(top_fraction_mask(&s, 0.0).iter().filter(|m| **m).count(), 1);
+        assert_eq!(top_k_indices(&[1.0, f32::NAN, 2.0], 3), vec![2, 0, 1]);
+    }
+}

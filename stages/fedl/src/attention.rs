@@ -1,0 +1,178 @@
+//! Building blocks shared by the FEDL layers: LayerNorm, multi-head projections
+//! and the feed-forward output block (GeoTransformer's `AttentionOutput`).
+//!
+//! `diff = true` selects differentiable compositions of candle ops; `false` the
+//! fused inference kernels (candle's fused LayerNorm / last-dim softmax have no
+//! backward pass).
+
+use candle_core::{Module, Result, Tensor, D};
+use candle_nn::{linear, Linear, VarBuilder};
+
+/// PyTorch-style LayerNorm (`weight`, `bias`).
+#[derive(Clone, Debug)]
+pub struct Norm {
+    weight: Tensor,
+    bias: Tensor,
+    eps: f64,
+}
+
+impl Norm {
+    pub fn new(vb: VarBuilder, d: usize, eps: f64) -> Result<Self> {
+        let weight = vb.get_with_hints(d, "weight", candle_nn::Init::Const(1.0))?;
+        let bias = vb.get_with_hints(d, "bias", candle_nn::Init::Const(0.0))?;
+        Ok(Self { weight, bias, eps })
+    }
+
+    /// # Shapes
+    /// `x`: `[.., d]` -> `[.., d]`.
+    pub fn forward(&self, x: &Tensor, diff: bool) -> Result<Tensor> {
+        if !diff {
+            return candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps as f32);
+        }
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let xc = x.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        xc.broadcast_div(&(var + self.eps)?.sqrt()?)?.broadcast_mul(&self.weight)?.broadcast_add(&self.bias)
+    }
+}
+
+/// Softmax over the last dimension.
+pub fn softmax(x: &Tensor, diff: bool) -> Result<Tensor> {
+    if diff {
+        candle_nn::ops::softmax(x, D::Minus1)
+    } else {
+        candle_nn::ops::softmax_last_dim(&x.contiguous()?)
+    }
+}
+
+/// `[n, H * c]` -> `[H, n, c]`.
+pub fn split_heads(x: &Tensor, heads: usize) -> Result<Tensor> {
+    let (n, d) = x.dims2()?;
+    x.reshape((n, heads, d / heads))?.transpose(0, 1)?.contiguous()
+}
+
+/// `[H, n, c]` -> `[n, H * c]`.
+pub fn merge_heads(x: &Tensor) -> Result<Tensor> {
+    let (h, n, c) = x.dims3()?;
+    x.transpose(0, 1)?.contiguous()?.reshape((n, h * c))
+}
+
+/// The query / key / value projections (`proj_q`, `proj_k`, `proj_v`).
+#[derive(Clone, Debug)]
+pub struct QkvProj {
+    pub proj_q: Linear,
+    pub proj_k: Linear,
+    pub proj_v: Linear,
+    pub heads: usize,
+}
+
+impl QkvProj {
+    pub fn new(vb: VarBuilder, d: usize, heads: usize) -> Result<Self> {
+        Ok(Self {
+            proj_q: linear(d, d, vb.pp("proj_q"))?,
+            proj_k: linear(d, d, vb.pp("proj_k"))?,
+            proj_v: linear(d, d, vb.pp("proj_v"))?,
+            heads,
+        })
+    }
+
+    /// Queries, keys, values split into heads, and the content scores
+    /// `q k^T` (not yet scaled).
+    ///
+    /// # Shapes
+    /// `x`: `[n, d]`, `mem`: `[m, d]` -> `q [H, n, c]`, `v [H, m, c]`, `e [H, n, m]`.
+    pub fn project(&self, x: &Tensor, mem: &Tensor) -> Result<(Tensor, Tensor, Tensor)> {
+        let q = split_heads(&self.proj_q.forward(x)?, self.heads)?; // [H, n, c]
+        let k = split_heads(&self.proj_k.forward(mem)?, self.heads)?; // [H, m, c]
+        let v = split_heads(&self.proj_v.forward(mem)?, self.heads)?; // [H, m, c]
+        let e = q.matmul(&k.transpose(1, 2)?)?; // [H, n, m]
+        Ok((q, v, e))
+    }
+
+    /// Full attention `softmax(q k^T / sqrt(c)) v`, heads merged.
+    ///
+    /// # Shapes
+    /// `x`: `[n, d]`, `mem`: `[m, d]` -> `[n, d]`.
+    pub fn attend(&self, x: &Tensor, mem: &Tensor, diff: bool) -> Result<Tensor> {
+        let (_, v, e) = self.project(x, mem)?;
+        let c = x.dim(1)? / self.heads;
+        let a = softmax(&(e / (c as f64).sqrt())?, diff)?; // [H, n, m]
+        merge_heads(&a.matmul(&v)?)
+    }
+}
+
+/// Feed-forward block: `LN(x + squeeze(ReLU(expand(x))))`, `expand: d -> 2d`.
+#[derive(Clone, Debug)]
+pub struct Ffn {
+    expand: Linear,
+    squeeze: Linear,
+    norm: Option<Norm>,
+}
+
+impl Ffn {
+    /// GeoTransformer's `AttentionOutput` (`expand`, `squeeze`, `norm`).
+    pub fn new(vb: VarBuilder, d: usize, eps: f64) -> Result<Self> {
+        let mut f = Self::mlp(vb.clone(), d)?;
+        f.norm = Some(Norm::new(vb.pp("norm"), d, eps)?);
+        Ok(f)
+    }
+
+    /// The bare MLP `squeeze(ReLU(expand(x)))` (no residual, no norm).
+    pub fn mlp(vb: VarBuilder, d: usize) -> Result<Self> {
+        Ok(Self { expand: linear(d, 2 * d, vb.pp("expand"))?, squeeze: linear(2 * d, d, vb.pp("squeeze"))?, norm: None })
+    }
+
+    /// # Shapes
+    /// `x`: `[n, d]` -> `[n, d]`.
+    pub fn forward(&self, x: &Tensor, diff: bool) -> Result<Tensor> {
+        let h = self.squeeze.forward(&self.expand.forward(x)?.relu()?)?;
+        match &self.norm {
+            Some(norm) => norm.forward(&(x + h)?, diff),
+            None => Ok(h),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+
+    #[test]
+    fn norm_paths_agree_and_normalise() {
+        let dev = Device::Cpu;
+        let vm = candle_nn::VarMap::new();
+        let n = Norm::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), 4, 1e-5).unwrap();
+        let x = Tensor::new(&[[1.0f32, 2.0, 3.0, 4.0], [0.0, 0.0, 0.0, 8.0]], &dev).unwrap();
+        let a = n.forward(&x, false).unwrap().to_vec2::<f32>().unwrap();
+        let b = n.forward(&x, true).unwrap().to_vec2::<f32>().unwrap();
+        // Row 0: mean 2.5, var 1.25 -> (x - 2.5) / sqrt(1.25).
+        assert!((a[0][0] + 1.5 / 1.25f32.sqrt()).abs() < 1e-4);
+        for (ra, rb) in a.iter().zip(&b) {
+            for (x, y) in ra.iter().zip(rb) {
+                assert!((x - y).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn attention_with_known_inputs() {
+        // One head, identity projections, zero biases: queries that match one key
+        // strongly attend to that key's value.
+        let dev = Device::Cpu;
+        let vm = candle_nn::VarMap::new();
+        let p = QkvProj::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), 2, 1).unwrap();
+        for (name, var) in vm.data().lock().unwrap().iter() {
+            let t = if name.ends_with("weight") { Tensor::eye(2, DType::F32, &dev) } else { Tensor::zeros(2, DType::F32, &dev) };
+            var.set(&t.unwrap()).unwrap();
+        }
+        let x = Tensor::new(&[[10.0f32, 0.0]], &dev).unwrap();
+        let mem = Tensor::new(&[[1.0f32, 0.0], [0.0, 1.0]], &dev).unwrap();
+        let out = p.attend(&x, &mem, false).unwrap().to_vec2::<f32>().unwrap();
+        // scores (10, 0) / sqrt(2): weights softmax -> w0 = 1 / (1 + e^{-10/sqrt 2}).
+        let w0 = 1.0 / (1.0 + (-10.0f32 / 2f32.sqrt()).exp());
+        assert!((out[0][0] - w0).abs() < 1e-5 && (out[0][1] - (1.0 - w0)).abs() < 1e-5);
+        let d = p.attend(&x, &mem, true).unwrap().to_vec2::<f32>().unwrap();
+        assert!((d[0][0] - out[0][0]).abs() < 1e-6);
+    }
+}

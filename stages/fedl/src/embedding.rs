@@ -1,0 +1,146 @@
+//! Sinusoidal embedding and GeoTransformer's geometric structure embedding
+//! (`transformer.embedding.{proj_d,proj_a}`), DESIGN.md §8.
+
+use candle_core::{DType, Device, Module, Tensor, D};
+use candle_nn::{linear, Linear, VarBuilder};
+
+use crate::config::AngleReduction;
+use crate::geometry::GeoIndices;
+use crate::hermite::HermiteTable;
+
+/// `omega_t = exp(-2t ln(10000) / d)`, `t = 0 .. d/2`.
+pub fn omegas(d: usize) -> Vec<f32> {
+    (0..d / 2).map(|t| (-((2 * t) as f64) * 10000f64.ln() / d as f64).exp() as f32).collect()
+}
+
+/// Interleaved sinusoidal embedding `[sin(w_0 x), cos(w_0 x), sin(w_1 x), ...]`.
+///
+/// # Shapes
+/// `x`: any shape `[..]` -> `[.., d]`.
+pub fn sinusoidal(x: &Tensor, d: usize) -> candle_core::Result<Tensor> {
+    let w = Tensor::new(omegas(d).as_slice(), x.device())?.to_dtype(x.dtype())?; // [d/2]
+    let mut shape = x.dims().to_vec();
+    let arg = x.unsqueeze(D::Minus1)?.broadcast_mul(&w)?; // [.., d/2]
+    let emb = Tensor::stack(&[arg.sin()?, arg.cos()?], D::Minus1)?; // [.., d/2, 2]
+    shape.push(d);
+    emb.reshape(shape)
+}
+
+/// The derivative of [`sinusoidal`] with respect to `x`.
+fn sinusoidal_deriv(x: &Tensor, d: usize) -> candle_core::Result<Tensor> {
+    let w = Tensor::new(omegas(d).as_slice(), x.device())?; // [d/2]
+    let mut shape = x.dims().to_vec();
+    let arg = x.unsqueeze(D::Minus1)?.broadcast_mul(&w)?;
+    let ds = arg.cos()?.broadcast_mul(&w)?;
+    let dc = arg.sin()?.broadcast_mul(&w)?.neg()?;
+    shape.push(d);
+    Tensor::stack(&[ds, dc], D::Minus1)?.reshape(shape)
+}
+
+/// `r_ij = W_D emb(rho_ij) + reduce_m W_A emb(theta_ij^m)`.
+#[derive(Clone, Debug)]
+pub struct GeoEmbedding {
+    proj_d: Linear,
+    proj_a: Linear,
+    d: usize,
+    reduction: AngleReduction,
+}
+
+/// The two scalar-to-vector maps of one cloud, tabulated for inference.
+#[derive(Clone, Debug)]
+pub struct GeoTables {
+    pub dist: HermiteTable,
+    pub angle: HermiteTable,
+    pub reduction: AngleReduction,
+}
+
+impl GeoEmbedding {
+    pub fn new(vb: VarBuilder, d: usize, reduction: AngleReduction) -> candle_core::Result<Self> {
+        Ok(Self { proj_d: linear(d, d, vb.pp("proj_d"))?, proj_a: linear(d, d, vb.pp("proj_a"))?, d, reduction })
+    }
+
+    /// The direct (differentiable) formula.
+    ///
+    /// # Shapes
+    /// returns `[n, n, d]`.
+    pub fn forward_direct(&self, g: &GeoIndices, dev: &Device) -> candle_core::Result<Tensor> {
+        let (n, k) = (g.n, g.k);
+        let rho = Tensor::from_slice(&g.rho, (n, n), dev)?;
+        let theta = Tensor::from_slice(&g.theta, (n, n, k), dev)?;
+        let d_emb = self.proj_d.forward(&sinusoidal(&rho, self.d)?)?; // [n, n, d]
+        let a_emb = self.proj_a.forward(&sinusoidal(&theta, self.d)?)?; // [n, n, k, d]
+        let a_red = match self.reduction {
+            AngleReduction::Max => a_emb.max(2)?,
+            AngleReduction::Mean => a_emb.mean(2)?,
+        }; // [n, n, d]
+        d_emb + a_red
+    }
+
+    /// Hermite tables of `W_D emb(x) + b_D` on `[0, rho_max]` and of
+    /// `W_A emb(x) + b_A` on `[0, 180 / sigma_a]`, sampled every `step`.
+    pub fn tables(&self, rho_max: f32, angle_max: f32, step: f32) -> candle_core::Result<GeoTables> {
+        Ok(GeoTables {
+            dist: self.table(&self.proj_d, rho_max, step)?,
+            angle: self.table(&self.proj_a, angle_max, step)?,
+            reduction: self.reduction,
+        })
+    }
+
+    fn table(&self, proj: &Linear, x_max: f32, step: f32) -> candle_core::Result<HermiteTable> {
+        let rows = (x_max.max(0.0) / step).ceil() as usize + 2;
+        let xs: Vec<f32> = (0..rows).map(|g| g as f32 * step).collect();
+        let dev = proj.weight().device();
+        let x = Tensor::from_slice(&xs, rows, dev)?;
+        let value = proj.forward(&sinusoidal(&x, self.d)?)?; // [rows, d]
+        let wt = proj.weight().t()?; // [d, d]
+        let deriv = (sinusoidal_deriv(&x, self.d)?.matmul(&wt)? * step as f64)?; // [rows, d]
+        let flat = |t: Tensor| t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>();
+        Ok(HermiteTable::new(step, self.d, flat(value)?, flat(deriv)?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::geo_indices;
+    use candle_nn::VarMap;
+
+    #[test]
+    fn sinusoid_is_interleaved() {
+        let x = Tensor::new(&[2.0f32], &Device::Cpu).unwrap();
+        let e = sinusoidal(&x, 4).unwrap().to_vec2::<f32>().unwrap();
+        let w1 = (-2.0f64 * 10000f64.ln() / 4.0).exp() as f32; // 0.01
+        let want = [2f32.sin(), 2f32.cos(), (2.0 * w1).sin(), (2.0 * w1).cos()];
+        for (a, b) in e[0].iter().zip(want) {
+            assert!((a - b).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn tables_equal_direct_formula() {
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+        let d = 32;
+        let emb = GeoEmbedding::new(vb, d, AngleReduction::Max).unwrap();
+        // Scale weights up (x8) so the check is not flattered by tiny weights.
+        for v in vm.all_vars() {
+            v.set(&(v.as_tensor() * 8.0).unwrap()).unwrap();
+        }
+        let pts: Vec<[f32; 3]> = (0..9).map(|i| {
+            let t = i as f32;
+            [(t * 0.7).sin() * 1.3, (t * 1.1).cos() * 0.9, t * 0.21]
+        }).collect();
+        let g = geo_indices(&pts, 0.2, 15.0, 3);
+        let direct = emb.forward_direct(&g, &Device::Cpu).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let tabs = emb.tables(g.rho_max(), 12.0, 0.05).unwrap();
+        let mut r = vec![0.0; d];
+        let mut worst = 0.0f32;
+        for p in 0..g.n * g.n {
+            tabs.embed_into(g.rho[p], &g.theta[p * 3..p * 3 + 3], &mut r);
+            for c in 0..d {
+                worst = worst.max((r[c] - direct[p * d + c]).abs());
+            }
+        }
+        assert!(worst < 1e-4, "max |tabulated - direct| = {worst}");
+    }
+}

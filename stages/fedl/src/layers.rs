@@ -1,0 +1,137 @@
+//! GeoTransformer's two layer kinds: geometric self-attention
+//! (`RPETransformerLayer`) and vanilla cross attention (`TransformerLayer`).
+//! Key paths: `attention.attention.{proj_q,proj_k,proj_v[,proj_p]}`,
+//! `attention.linear`, `attention.norm`, `output.{expand,squeeze,norm}`.
+
+use candle_core::{Module, Result, Tensor};
+use candle_nn::{linear, Linear, VarBuilder};
+
+use crate::attention::{merge_heads, softmax, Ffn, Norm, QkvProj};
+use crate::embedding::GeoTables;
+use crate::geo_scores::fused_position_scores;
+use crate::geometry::GeoIndices;
+
+/// The geometric structure embedding of one cloud, in the form a mode needs.
+#[derive(Clone, Copy, Debug)]
+pub enum Position<'a> {
+    /// `r` `[n, n, d]` from the direct formula (training).
+    Direct(&'a Tensor),
+    /// Indices + tables, fused into the scores (inference).
+    Tabulated(&'a GeoIndices, &'a GeoTables),
+}
+
+/// Geometric self-attention + FFN.
+#[derive(Clone, Debug)]
+pub struct GeoSelfLayer {
+    qkv: QkvProj,
+    proj_p: Linear,
+    linear: Linear,
+    norm: Norm,
+    output: Ffn,
+}
+
+impl GeoSelfLayer {
+    pub fn new(vb: VarBuilder, d: usize, heads: usize, eps: f64) -> Result<Self> {
+        let att = vb.pp("attention");
+        Ok(Self {
+            qkv: QkvProj::new(att.pp("attention"), d, heads)?,
+            proj_p: linear(d, d, att.pp("attention").pp("proj_p"))?,
+            linear: linear(d, d, att.pp("linear"))?,
+            norm: Norm::new(att.pp("norm"), d, eps)?,
+            output: Ffn::new(vb.pp("output"), d, eps)?,
+        })
+    }
+
+    /// `e_ij = (q_i . k_j + q_i . (W_P r_ij + b_P)) / sqrt(d / H)`, softmax over j.
+    ///
+    /// # Shapes
+    /// `x`: `[n, d]` -> `[n, d]`.
+    pub fn forward(&self, x: &Tensor, pos: Position<'_>, diff: bool) -> Result<Tensor> {
+        let (n, d) = x.dims2()?;
+        let heads = self.qkv.heads;
+        let c = d / heads;
+        let (q, v, e) = self.qkv.project(x, x)?; // q [H, n, c], e [H, n, n]
+        let p_scores = match pos {
+            Position::Direct(r) => {
+                let p = self.proj_p.forward(r)?; // [n, n, d]
+                let p = p.reshape((n, n, heads, c))?.permute((2, 0, 3, 1))?.contiguous()?; // [H, n, c, n]
+                q.unsqueeze(2)?.matmul(&p)?.squeeze(2)? // [H, n, n]
+            }
+            Position::Tabulated(g, tables) => {
+                // qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].
+                let w = self.proj_p.weight().reshape((heads, c, d))?;
+                let qt = q.matmul(&w)?;
+                let qt_flat = qt.flatten_all()?.to_vec1::<f32>()?;
+                let s = fused_position_scores(&qt_flat, heads, g, tables);
+                let s = Tensor::from_vec(s, (heads, n, n), x.device())?;
+                let b = self.proj_p.bias().map(|b| b.reshape((heads, c, 1))).transpose()?;
+                match b {
+                    Some(b) => s.broadcast_add(&q.matmul(&b)?)?, // + q^h . b_P^h, [H, n, 1]
+                    None => s,
+                }
+            }
+        };
+        let a = softmax(&((e + p_scores)? / (c as f64).sqrt())?, diff)?; // [H, n, n]
+        let h = self.linear.forward(&merge_heads(&a.matmul(&v)?)?)?; // [n, d]
+        let x = self.norm.forward(&(h + x)?, diff)?;
+        self.output.forward(&x, diff)
+    }
+}
+
+/// Vanilla multi-head attention of `x` over `mem` + FFN.
+#[derive(Clone, Debug)]
+pub struct CrossLayer {
+    qkv: QkvProj,
+    linear: Linear,
+    norm: Norm,
+    output: Ffn,
+}
+
+impl CrossLayer {
+    pub fn new(vb: VarBuilder, d: usize, heads: usize, eps: f64) -> Result<Self> {
+        let att = vb.pp("attention");
+        Ok(Self {
+            qkv: QkvProj::new(att.pp("attention"), d, heads)?,
+            linear: linear(d, d, att.pp("linear"))?,
+            norm: Norm::new(att.pp("norm"), d, eps)?,
+            output: Ffn::new(vb.pp("output"), d, eps)?,
+        })
+    }
+
+    /// # Shapes
+    /// `x`: `[n, d]`, `mem`: `[m, d]` -> `[n, d]`.
+    pub fn forward(&self, x: &Tensor, mem: &Tensor, diff: bool) -> Result<Tensor> {
+        let h = self.linear.forward(&self.qkv.attend(x, mem, diff)?)?;
+        let x = self.norm.forward(&(h + x)?, diff)?;
+        self.output.forward(&x, diff)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::AngleReduction;
+    use crate::embedding::GeoEmbedding;
+    use crate::geometry::geo_indices;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    #[test]
+    fn tabulated_self_attention_equals_direct() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+        let (d, heads) = (16, 4);
+        let emb = GeoEmbedding::new(vb.pp("embedding"), d, AngleReduction::Max).unwrap();
+        let layer = GeoSelfLayer::new(vb.pp("layer"), d, heads, 1e-5).unwrap();
+        let pts: Vec<[f32; 3]> = (0..7).map(|i| [i as f32 * 0.1, (i * i) as f32 * 0.03, 0.05]).collect();
+        let g = geo_indices(&pts, 0.2, 15.0, 3);
+        let x = Tensor::randn(0f32, 1.0, (7, d), &dev).unwrap();
+        let r = emb.forward_direct(&g, &dev).unwrap();
+        let tabs = emb.tables(g.rho_max(), 12.0, 0.05).unwrap();
+        let a = layer.forward(&x, Position::Direct(&r), true).unwrap();
+        let b = layer.forward(&x, Position::Tabulated(&g, &tabs), false).unwrap();
+        let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(diff < 1e-4, "max diff {diff}");
+    }
+}
