@@ -1,0 +1,15 @@
+//! Indoor RGB-D fragments (the 3DMatch / 3DLoMatch analogue).
+
+pub mod dataset;
+pub mod fragment;
+pub mod furniture;
+pub mod layout;
+pub mod pair;
+pub mod scene;
+pub mod trajectory;
+
+pub use dataset::{generate_indoor, IndoorConfig, IndoorSummary};
+pub use fragment::{render_fragment, Fragment, FragmentConfig};
+pub use pair::{generate_pair, SynthPair};
+pub use scene::{build_scene, IndoorScene, IndoorSceneConfig};
+pub use trajectory::{plan, Trajectory, TrajectoryConfig};
