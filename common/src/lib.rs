@@ -11,6 +11,7 @@ pub mod geometry;
 pub mod io;
 pub mod metrics;
 pub mod msg;
+pub mod saliency;
 
 pub use cloud::{PointCloud, Transform};
 pub use correspondence::Correspondences;
