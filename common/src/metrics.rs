@@ -1,1 +1,0 @@
-//! Benchmark metrics (DESIGN.md §12).
