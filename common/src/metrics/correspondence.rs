@@ -34,7 +34,10 @@ pub fn feature_match_recall(inlier_ratios: &[f64], min_inlier_ratio: f64) -> f64
     if inlier_ratios.is_empty() {
         return 0.0;
     }
-    let ok = inlier_ratios.iter().filter(|&&ir| ir >= min_inlier_ratio).count();
+    let ok = inlier_ratios
+        .iter()
+        .filter(|&&ir| ir >= min_inlier_ratio)
+        .count();
     ok as f64 / inlier_ratios.len() as f64
 }
 

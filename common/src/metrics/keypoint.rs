@@ -71,8 +71,18 @@ mod tests {
     fn kr_counts_keypoints_with_a_close_partner() {
         let mut t_gt = Transform::identity();
         t_gt[(2, 3)] = 1.0; // src z + 1 = tgt
-        let src = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [3.0, 0.0, 0.0]];
-        let tgt = [[0.05, 0.0, 1.0], [1.0, 0.15, 1.0], [2.0, 0.0, 1.09], [9.0, 9.0, 9.0]];
+        let src = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [3.0, 0.0, 0.0],
+        ];
+        let tgt = [
+            [0.05, 0.0, 1.0],
+            [1.0, 0.15, 1.0],
+            [2.0, 0.0, 1.09],
+            [9.0, 9.0, 9.0],
+        ];
         // Keypoints 0 (0.05) and 2 (0.09) are within 0.1 m; 1 (0.15) and 3 are not.
         assert!((keypoint_repeatability(&src, &tgt, &t_gt, 0.1) - 0.5).abs() < 1e-12);
         assert!((keypoint_repeatability(&src, &tgt, &t_gt, 0.2) - 0.75).abs() < 1e-12);
@@ -88,7 +98,11 @@ mod tests {
         let far = [[5.0, 0.0, 0.0]];
         assert!((patch_overlap(&a, &b, &id, 0.05) - 0.5).abs() < 1e-12);
         assert_eq!(patch_overlap(&a, &far, &id, 0.05), 0.0);
-        let overlaps = [patch_overlap(&a, &b, &id, 0.05), patch_overlap(&a, &far, &id, 0.05), 1.0];
+        let overlaps = [
+            patch_overlap(&a, &b, &id, 0.05),
+            patch_overlap(&a, &far, &id, 0.05),
+            1.0,
+        ];
         assert!((patch_inlier_ratio(&overlaps) - 2.0 / 3.0).abs() < 1e-12);
         assert_eq!(patch_inlier_ratio(&[]), 0.0);
     }

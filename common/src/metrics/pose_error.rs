@@ -39,7 +39,11 @@ mod tests {
 
     #[test]
     fn rre_of_ten_degrees_is_ten() {
-        let gt = pose(Vector3::new(1.0, 2.0, -0.5), 30.0, Vector3::new(1.0, 2.0, 3.0));
+        let gt = pose(
+            Vector3::new(1.0, 2.0, -0.5),
+            30.0,
+            Vector3::new(1.0, 2.0, 3.0),
+        );
         let delta = pose(Vector3::new(0.3, -1.0, 0.2), 10.0, Vector3::zeros());
         let est = gt * delta;
         assert!((rre_deg(&est, &gt) - 10.0).abs() < 1e-9);

@@ -45,7 +45,12 @@ pub fn registration_recall(outcomes: &[PairOutcome]) -> RecallSummary {
         let idx = match per_scene.iter().position(|s| s.scene == o.scene) {
             Some(i) => i,
             None => {
-                per_scene.push(SceneRecall { scene: o.scene.clone(), pairs: 0, registered: 0, recall: 0.0 });
+                per_scene.push(SceneRecall {
+                    scene: o.scene.clone(),
+                    pairs: 0,
+                    registered: 0,
+                    recall: 0.0,
+                });
                 per_scene.len() - 1
             }
         };
@@ -62,8 +67,18 @@ pub fn registration_recall(outcomes: &[PairOutcome]) -> RecallSummary {
     } else {
         per_scene.iter().map(|s| s.recall).sum::<f64>() / per_scene.len() as f64
     };
-    let rr_pairs = if pairs == 0 { 0.0 } else { registered as f64 / pairs as f64 };
-    RecallSummary { rr, rr_pairs, pairs, registered, per_scene }
+    let rr_pairs = if pairs == 0 {
+        0.0
+    } else {
+        registered as f64 / pairs as f64
+    };
+    RecallSummary {
+        rr,
+        rr_pairs,
+        pairs,
+        registered,
+        per_scene,
+    }
 }
 
 #[cfg(test)]
@@ -71,7 +86,12 @@ mod tests {
     use super::*;
 
     fn o(scene: &str, target: usize, source: usize, registered: bool) -> PairOutcome {
-        PairOutcome { scene: scene.into(), target, source, registered }
+        PairOutcome {
+            scene: scene.into(),
+            target,
+            source,
+            registered,
+        }
     }
 
     #[test]
@@ -82,7 +102,7 @@ mod tests {
             o("a", 1, 5, false),
             o("a", 0, 1, false), // j = i + 1: not counted
             o("b", 3, 9, true),
-            o("b", 2, 3, true), // not counted
+            o("b", 2, 3, true),  // not counted
             o("b", 4, 4, false), // not counted
         ];
         let r = registration_recall(&outcomes);

@@ -45,9 +45,20 @@ pub fn rmse2(t_est: &Transform, t_gt: &Transform, info: &Matrix6<f64>) -> f64 {
         return f64::INFINITY;
     }
     let q = relative_quaternion_wxyz(&r);
-    let e = Vector6::new(delta[(0, 3)], delta[(1, 3)], delta[(2, 3)], q[1], q[2], q[3]);
+    let e = Vector6::new(
+        delta[(0, 3)],
+        delta[(1, 3)],
+        delta[(2, 3)],
+        q[1],
+        q[2],
+        q[3],
+    );
     let p = (e.transpose() * info * e)[(0, 0)] / info[(0, 0)];
-    if p.is_finite() { p } else { f64::INFINITY }
+    if p.is_finite() {
+        p
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// `rmse2(t_est, t_gt, info) < 0.2^2`.

@@ -10,7 +10,11 @@ fn pose(axis: Vector3<f64>, angle_deg: f64, t: Vector3<f64>) -> Transform {
 
 #[test]
 fn pure_translation_error_of_10_cm_gives_001() {
-    let gt = pose(Vector3::new(0.2, 1.0, 0.3), 40.0, Vector3::new(1.0, -2.0, 0.5));
+    let gt = pose(
+        Vector3::new(0.2, 1.0, 0.3),
+        40.0,
+        Vector3::new(1.0, -2.0, 0.5),
+    );
     // Error in the source frame: est = gt * [I | (0.1, 0, 0)].
     let est = gt * pose(Vector3::z(), 0.0, Vector3::new(0.1, 0.0, 0.0));
     let info = Matrix6::identity() * 7.0;
@@ -40,10 +44,19 @@ fn information_matrix_entries_by_hand() {
 
 #[test]
 fn rotation_about_z_gives_quarter_mean_squared_displacement() {
-    let pts: Vec<[f32; 3]> = vec![[1.0, 0.0, 0.0], [0.0, 2.0, 1.0], [-1.0, -1.0, 3.0], [0.5, 0.5, -2.0]];
+    let pts: Vec<[f32; 3]> = vec![
+        [1.0, 0.0, 0.0],
+        [0.0, 2.0, 1.0],
+        [-1.0, -1.0, 3.0],
+        [0.5, 0.5, -2.0],
+    ];
     let info = information_matrix(&pts);
     let theta = 5.0f64;
-    let gt = pose(Vector3::new(1.0, 1.0, 0.0), 25.0, Vector3::new(0.3, 0.2, 0.1));
+    let gt = pose(
+        Vector3::new(1.0, 1.0, 0.0),
+        25.0,
+        Vector3::new(0.3, 0.2, 0.1),
+    );
     let est = gt * pose(Vector3::z(), theta, Vector3::zeros());
     // Mean squared displacement of the points under the rotation error: r^2 = x^2 + y^2 =
     // 1, 4, 2, 0.5 -> mean 1.875; |R p - p|^2 = 4 sin^2(theta/2) r^2.
@@ -54,7 +67,9 @@ fn rotation_about_z_gives_quarter_mean_squared_displacement() {
         .map(|p| {
             let q = crate::cloud::transform_point(&est, p);
             let g = crate::cloud::transform_point(&gt, p);
-            (0..3).map(|a| (q[a] as f64 - g[a] as f64).powi(2)).sum::<f64>()
+            (0..3)
+                .map(|a| (q[a] as f64 - g[a] as f64).powi(2))
+                .sum::<f64>()
         })
         .sum::<f64>()
         / 4.0;

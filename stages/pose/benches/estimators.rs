@@ -20,7 +20,11 @@ fn pose() -> Transform {
 }
 
 fn point(rng: &mut ChaCha8Rng, h: f32) -> [f32; 3] {
-    [rng.random_range(-h..h), rng.random_range(-h..h), rng.random_range(-h..h)]
+    [
+        rng.random_range(-h..h),
+        rng.random_range(-h..h),
+        rng.random_range(-h..h),
+    ]
 }
 
 /// `patches` x `per_patch` correspondences; a share `inliers` (of points or of patches
@@ -34,9 +38,21 @@ fn synthetic(patches: u32, per_patch: usize, inliers: f64, by_patch: bool) -> Co
         let patch_inlier = rng.random_bool(inliers);
         for _ in 0..per_patch {
             let q = point(&mut rng, if by_patch { 0.1 } else { 1.5 });
-            let s = if by_patch { [centre[0] + q[0], centre[1] + q[1], centre[2] + q[2]] } else { q };
-            let inlier = if by_patch { patch_inlier } else { rng.random_bool(inliers) };
-            let mut tgt = if inlier { transform_point(&t, &s) } else { point(&mut rng, 1.5) };
+            let s = if by_patch {
+                [centre[0] + q[0], centre[1] + q[1], centre[2] + q[2]]
+            } else {
+                q
+            };
+            let inlier = if by_patch {
+                patch_inlier
+            } else {
+                rng.random_bool(inliers)
+            };
+            let mut tgt = if inlier {
+                transform_point(&t, &s)
+            } else {
+                point(&mut rng, 1.5)
+            };
             for x in &mut tgt {
                 *x += rng.random_range(-0.01..0.01);
             }
@@ -70,7 +86,28 @@ fn bench(c: &mut Criterion) {
     );
     let mut group = c.benchmark_group("ransac");
     group.sample_size(10);
-    group.bench_function("ransac_50k_5000_70pct_outliers", |b| b.iter(|| ransac.forward(black_box(&noisy))));
+    group.bench_function("ransac_50k_5000_70pct_outliers", |b| {
+        b.iter(|| ransac.forward(black_box(&noisy)))
+    });
+    // Worst case for the scorer: no edge check, so every sample that fits itself is
+    // scored over all 5000 correspondences.
+    let unchecked = Ransac::new(RansacConfig {
+        edge_length_ratio: 0.0,
+        ..RansacConfig::indoor()
+    })
+    .expect("config");
+    let start = Instant::now();
+    let res = unchecked.forward(&noisy).expect("ransac");
+    let secs = start.elapsed().as_secs_f64();
+    eprintln!(
+        "ransac_50k_5000_no_edge_check: one run {:.1} ms = {:.0} iterations/s, {} hypotheses scored",
+        secs * 1e3,
+        50_000.0 / secs,
+        res.num_hypotheses_scored
+    );
+    group.bench_function("ransac_50k_5000_no_edge_check", |b| {
+        b.iter(|| unchecked.forward(black_box(&noisy)))
+    });
     group.finish();
 }
 

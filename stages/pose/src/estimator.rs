@@ -23,7 +23,9 @@ pub struct SvdConfig {
 
 impl Default for SvdConfig {
     fn default() -> Self {
-        Self { inlier_threshold_m: 0.1 }
+        Self {
+            inlier_threshold_m: 0.1,
+        }
     }
 }
 
@@ -45,7 +47,9 @@ impl EstimatorConfig {
     /// KITTI presets.
     pub fn outdoor() -> Self {
         Self {
-            svd: SvdConfig { inlier_threshold_m: 0.6 },
+            svd: SvdConfig {
+                inlier_threshold_m: 0.6,
+            },
             lgr: LgrConfig::outdoor(),
             ransac: RansacConfig::outdoor(),
         }
@@ -93,7 +97,10 @@ impl Estimator {
     }
 }
 
-fn svd_estimate(corr: &Correspondences, config: &SvdConfig) -> Result<RegistrationResult, PoseError> {
+fn svd_estimate(
+    corr: &Correspondences,
+    config: &SvdConfig,
+) -> Result<RegistrationResult, PoseError> {
     crate::input::validate(corr, "svd", 3)?;
     let (r, t) = weighted_kabsch(&corr.src, &corr.tgt, Some(&corr.weights))?;
     let res2 = Soa::new(&corr.src, &corr.tgt).residuals2(&r, &t);
@@ -139,7 +146,10 @@ mod tests {
             assert_eq!(e.name().parse::<Estimator>().unwrap(), e);
         }
         assert_eq!("RANSAC".parse::<Estimator>().unwrap(), Estimator::Ransac);
-        assert!(matches!("icp".parse::<Estimator>(), Err(PoseError::UnknownEstimator(_))));
+        assert!(matches!(
+            "icp".parse::<Estimator>(),
+            Err(PoseError::UnknownEstimator(_))
+        ));
     }
 
     #[test]

@@ -38,12 +38,19 @@ impl Default for LgrConfig {
 impl LgrConfig {
     /// 3DMatch / 3DLoMatch: 0.1 m acceptance radius.
     pub fn indoor() -> Self {
-        Self { acceptance_radius_m: 0.1, refine_iters: 5, min_patch_correspondences: 3 }
+        Self {
+            acceptance_radius_m: 0.1,
+            refine_iters: 5,
+            min_patch_correspondences: 3,
+        }
     }
 
     /// KITTI: 0.6 m acceptance radius.
     pub fn outdoor() -> Self {
-        Self { acceptance_radius_m: 0.6, ..Self::indoor() }
+        Self {
+            acceptance_radius_m: 0.6,
+            ..Self::indoor()
+        }
     }
 }
 
@@ -102,13 +109,13 @@ impl Lgr {
             .collect();
         let num_scored = hypotheses.iter().flatten().count();
         // Most inliers; ties keep the first (lowest patch id).
-        let best = hypotheses
-            .into_iter()
-            .flatten()
-            .fold(None, |acc: Option<(usize, Matrix3<f64>, Vector3<f64>)>, h| match acc {
+        let best = hypotheses.into_iter().flatten().fold(
+            None,
+            |acc: Option<(usize, Matrix3<f64>, Vector3<f64>)>, h| match acc {
                 Some(a) if a.0 >= h.0 => Some(a),
                 _ => Some(h),
-            });
+            },
+        );
         let (mut r, mut t) = match best {
             Some((_, r, t)) => (r, t),
             None => weighted_kabsch(&corr.src, &corr.tgt, Some(&corr.weights))?,
@@ -118,7 +125,13 @@ impl Lgr {
         for _ in 0..c.refine_iters {
             let res2 = soa.residuals2(&r, &t);
             let w: Vec<f32> = (0..n)
-                .map(|i| if res2[i] < radius2_64 { corr.weights[i] } else { 0.0 })
+                .map(|i| {
+                    if res2[i] < radius2_64 {
+                        corr.weights[i]
+                    } else {
+                        0.0
+                    }
+                })
                 .collect();
             match weighted_kabsch(&corr.src, &corr.tgt, Some(&w)) {
                 Ok((r2, t2)) => (r, t) = (r2, t2),
@@ -126,7 +139,8 @@ impl Lgr {
             }
             refine_iters += 1;
         }
-        let (num_inliers, inlier_rmse_m) = inlier_stats(&soa.residuals2(&r, &t), c.acceptance_radius_m);
+        let (num_inliers, inlier_rmse_m) =
+            inlier_stats(&soa.residuals2(&r, &t), c.acceptance_radius_m);
         Ok(RegistrationResult {
             t_target_source: to_transform(&r, &t),
             num_inliers,
@@ -151,7 +165,11 @@ fn group_by_patch(patch: &[u32], min_len: usize) -> Vec<Vec<usize>> {
             _ => groups.push((patch[i], vec![i])),
         }
     }
-    groups.into_iter().map(|(_, idx)| idx).filter(|idx| idx.len() >= min_len).collect()
+    groups
+        .into_iter()
+        .map(|(_, idx)| idx)
+        .filter(|idx| idx.len() >= min_len)
+        .collect()
 }
 
 #[cfg(test)]

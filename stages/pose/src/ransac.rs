@@ -73,7 +73,11 @@ impl RansacConfig {
 
     /// KITTI: 50k iterations, 4 samples, 0.3 m.
     pub fn outdoor() -> Self {
-        Self { sample_size: 4, inlier_threshold_m: 0.3, ..Self::indoor() }
+        Self {
+            sample_size: 4,
+            inlier_threshold_m: 0.3,
+            ..Self::indoor()
+        }
     }
 }
 
@@ -90,7 +94,9 @@ struct Candidate {
 fn better(a: Option<Candidate>, b: Option<Candidate>) -> Option<Candidate> {
     match (a, b) {
         (Some(x), Some(y)) => {
-            if (x.inliers, std::cmp::Reverse(x.iteration)) >= (y.inliers, std::cmp::Reverse(y.iteration)) {
+            if (x.inliers, std::cmp::Reverse(x.iteration))
+                >= (y.inliers, std::cmp::Reverse(y.iteration))
+            {
                 Some(x)
             } else {
                 Some(y)
@@ -111,13 +117,22 @@ impl Ransac {
     pub fn new(config: RansacConfig) -> Result<Self, PoseError> {
         let c = &config;
         if !(3..=MAX_SAMPLE).contains(&c.sample_size) {
-            return Err(PoseError::InvalidConfig(format!("ransac sample_size {} not in 3..=8", c.sample_size)));
+            return Err(PoseError::InvalidConfig(format!(
+                "ransac sample_size {} not in 3..=8",
+                c.sample_size
+            )));
         }
         if !(c.inlier_threshold_m > 0.0 && c.inlier_threshold_m.is_finite()) {
-            return Err(PoseError::InvalidConfig(format!("ransac inlier_threshold_m {}", c.inlier_threshold_m)));
+            return Err(PoseError::InvalidConfig(format!(
+                "ransac inlier_threshold_m {}",
+                c.inlier_threshold_m
+            )));
         }
         if !(0.0..=1.0).contains(&c.edge_length_ratio) {
-            return Err(PoseError::InvalidConfig(format!("ransac edge_length_ratio {}", c.edge_length_ratio)));
+            return Err(PoseError::InvalidConfig(format!(
+                "ransac edge_length_ratio {}",
+                c.edge_length_ratio
+            )));
         }
         Ok(Self { config })
     }
@@ -145,7 +160,9 @@ impl Ransac {
             .into_par_iter()
             .map(|chunk| self.run_chunk(corr, &soa, chunk, thr2, &best_known))
             .reduce(|| (None, 0), |(a, na), (b, nb)| (better(a, b), na + nb));
-        let best = best.ok_or(PoseError::NoValidHypothesis { iterations: c.iterations })?;
+        let best = best.ok_or(PoseError::NoValidHypothesis {
+            iterations: c.iterations,
+        })?;
 
         // Least-squares refit on the inliers, repeated while the inlier count grows.
         let (mut r, mut t) = (best.r, best.t);
@@ -157,7 +174,9 @@ impl Ransac {
             let idx: Vec<usize> = (0..n).filter(|&i| res2[i] < thr2_64).collect();
             let src: Vec<[f32; 3]> = idx.iter().map(|&i| corr.src[i]).collect();
             let tgt: Vec<[f32; 3]> = idx.iter().map(|&i| corr.tgt[i]).collect();
-            let Ok((r2, t2)) = weighted_kabsch(&src, &tgt, None) else { break };
+            let Ok((r2, t2)) = weighted_kabsch(&src, &tgt, None) else {
+                break;
+            };
             let res2_new = soa.residuals2(&r2, &t2);
             let count_new = inlier_stats(&res2_new, c.inlier_threshold_m).0;
             // The first refit is always taken; later ones only while the count grows.
@@ -214,7 +233,9 @@ impl Ransac {
             if !edges_consistent(&src[..k], &tgt[..k], c.edge_length_ratio as f32) {
                 continue;
             }
-            let Ok((r, t)) = weighted_kabsch(&src[..k], &tgt[..k], None) else { continue };
+            let Ok((r, t)) = weighted_kabsch(&src[..k], &tgt[..k], None) else {
+                continue;
+            };
             let m = Motion32::new(&r, &t);
             let sample_fits = (0..k).all(|a| m.residual2(&src[a], &tgt[a]) < thr2);
             if !sample_fits {
@@ -222,9 +243,16 @@ impl Ransac {
             }
             scored += 1;
             let at_least = best_known.load(Ordering::Relaxed);
-            let Some(inliers) = soa.count_bounded(&m, thr2, at_least) else { continue };
+            let Some(inliers) = soa.count_bounded(&m, thr2, at_least) else {
+                continue;
+            };
             best_known.fetch_max(inliers, Ordering::Relaxed);
-            let cand = Some(Candidate { inliers, iteration, r, t });
+            let cand = Some(Candidate {
+                inliers,
+                iteration,
+                r,
+                t,
+            });
             best = better(best, cand);
         }
         (best, scored)

@@ -17,7 +17,10 @@ impl Motion32 {
                 m[3 * i + j] = r[(i, j)] as f32;
             }
         }
-        Self { r: m, t: [t.x as f32, t.y as f32, t.z as f32] }
+        Self {
+            r: m,
+            t: [t.x as f32, t.y as f32, t.z as f32],
+        }
     }
 
     /// `|R s + t - q|^2`.
@@ -95,8 +98,16 @@ impl Soa {
     pub fn residuals2(&self, r: &Matrix3<f64>, t: &Vector3<f64>) -> Vec<f64> {
         (0..self.len())
             .map(|i| {
-                let s = Vector3::new(self.s[0][i] as f64, self.s[1][i] as f64, self.s[2][i] as f64);
-                let q = Vector3::new(self.t[0][i] as f64, self.t[1][i] as f64, self.t[2][i] as f64);
+                let s = Vector3::new(
+                    self.s[0][i] as f64,
+                    self.s[1][i] as f64,
+                    self.s[2][i] as f64,
+                );
+                let q = Vector3::new(
+                    self.t[0][i] as f64,
+                    self.t[1][i] as f64,
+                    self.t[2][i] as f64,
+                );
                 (r * s + t - q).norm_squared()
             })
             .collect()
@@ -120,9 +131,19 @@ mod tests {
 
     #[test]
     fn counts_match_f64_residuals() {
-        let src = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]];
+        let src = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 2.0, 0.0],
+            [0.0, 0.0, 3.0],
+        ];
         // Identity rotation, translation (0.1, 0, 0): residuals 0.1, 0.1, 0.1, then 1.0 off.
-        let tgt = [[0.1, 0.0, 0.0], [1.1, 0.0, 0.0], [0.1, 2.0, 0.0], [0.1, 1.0, 3.0]];
+        let tgt = [
+            [0.1, 0.0, 0.0],
+            [1.1, 0.0, 0.0],
+            [0.1, 2.0, 0.0],
+            [0.1, 1.0, 3.0],
+        ];
         let soa = Soa::new(&src, &tgt);
         let m = Motion32::new(&Matrix3::identity(), &Vector3::zeros());
         assert_eq!(soa.count_range(&m, 0.2 * 0.2, 0, 4), 3);

@@ -104,22 +104,30 @@ fn rotation_from_h(h: &Matrix3<f64>, spread: f64) -> Result<Matrix3<f64>, PoseEr
     }
 }
 
-fn validate(
-    src: &[[f32; 3]],
-    tgt: &[[f32; 3]],
-    weights: Option<&[f32]>,
-) -> Result<(), PoseError> {
+fn validate(src: &[[f32; 3]], tgt: &[[f32; 3]], weights: Option<&[f32]>) -> Result<(), PoseError> {
     let n = src.len();
     if tgt.len() != n {
-        return Err(PoseError::LengthMismatch { what: "src/tgt", len_a: n, len_b: tgt.len() });
+        return Err(PoseError::LengthMismatch {
+            what: "src/tgt",
+            len_a: n,
+            len_b: tgt.len(),
+        });
     }
     if let Some(w) = weights {
         if w.len() != n {
-            return Err(PoseError::LengthMismatch { what: "src/weights", len_a: n, len_b: w.len() });
+            return Err(PoseError::LengthMismatch {
+                what: "src/weights",
+                len_a: n,
+                len_b: w.len(),
+            });
         }
     }
     if n < 3 {
-        return Err(PoseError::TooFewPoints { estimator: "svd", needed: 3, got: n });
+        return Err(PoseError::TooFewPoints {
+            estimator: "svd",
+            needed: 3,
+            got: n,
+        });
     }
     if let Some(index) = src.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
         return Err(PoseError::NonFinitePoint { what: "src", index });
@@ -129,7 +137,10 @@ fn validate(
     }
     if let Some(w) = weights {
         if let Some(index) = w.iter().position(|x| !x.is_finite() || *x < 0.0) {
-            return Err(PoseError::InvalidWeight { index, value: w[index] });
+            return Err(PoseError::InvalidWeight {
+                index,
+                value: w[index],
+            });
         }
         if w.iter().all(|&x| x == 0.0) {
             return Err(PoseError::ZeroWeights { count: n });
@@ -147,97 +158,5 @@ pub fn to_transform(r: &Matrix3<f64>, t: &Vector3<f64>) -> Transform {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::testutil::{random_pose, random_points, rotation_error_deg};
-    use d3former_common::cloud::transform_point;
-
-    #[test]
-    fn recovers_exact_pose_from_clean_points() {
-        for seed in 0..5 {
-            let t_gt = random_pose(seed, 2.0);
-            let src = random_points(seed + 100, 50, 1.0);
-            let tgt: Vec<_> = src.iter().map(|p| transform_point(&t_gt, p)).collect();
-            let est = weighted_svd(&src, &tgt, None).unwrap();
-            // f32 storage of the targets limits the agreement to ~1e-7 per coordinate.
-            assert!((est - t_gt).abs().max() < 1e-6, "seed {seed}: {est} vs {t_gt}");
-        }
-    }
-
-    #[test]
-    fn weights_select_the_consistent_subset() {
-        let t_gt = random_pose(7, 1.0);
-        let src = random_points(8, 40, 1.0);
-        let mut tgt: Vec<_> = src.iter().map(|p| transform_point(&t_gt, p)).collect();
-        let mut w = vec![1.0f32; 40];
-        for i in 30..40 {
-            tgt[i] = [5.0, -3.0, i as f32];
-            w[i] = 0.0;
-        }
-        let est = weighted_svd(&src, &tgt, Some(&w)).unwrap();
-        assert!((est - t_gt).abs().max() < 1e-6);
-        let unweighted = weighted_svd(&src, &tgt, None).unwrap();
-        assert!(rotation_error_deg(&unweighted, &t_gt) > 1.0);
-    }
-
-    #[test]
-    fn reflection_is_never_returned() {
-        // Planar points: H has rank 2, det(V U^T) may be -1 without the correction.
-        let src = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]];
-        let tgt = [[0.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 1.0, 0.0]];
-        let est = weighted_svd(&src, &tgt, None).unwrap();
-        let det = est.fixed_view::<3, 3>(0, 0).determinant();
-        assert!((det - 1.0).abs() < 1e-9);
-    }
-
-    #[test]
-    fn degenerate_inputs_are_errors() {
-        let p = [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [2.0, 0.0, 1.0]];
-        assert!(matches!(
-            weighted_svd(&p[..2], &p[..2], None),
-            Err(PoseError::TooFewPoints { got: 2, .. })
-        ));
-        assert!(matches!(
-            weighted_svd(&p, &p[..2], None),
-            Err(PoseError::LengthMismatch { .. })
-        ));
-        let collinear = [[0.0, 0.0, 0.0], [0.1, 0.2, 0.3], [0.3, 0.6, 0.9], [1.0, 2.0, 3.0]];
-        assert!(matches!(
-            weighted_svd(&collinear, &collinear, None),
-            Err(PoseError::Degenerate { .. })
-        ));
-        let coincident = [[1.0, 2.0, 3.0]; 5];
-        assert!(matches!(
-            weighted_svd(&coincident, &coincident, None),
-            Err(PoseError::Degenerate { .. })
-        ));
-        assert!(matches!(
-            weighted_svd(&p, &p, Some(&[0.0, 0.0, 0.0])),
-            Err(PoseError::ZeroWeights { .. })
-        ));
-        assert!(matches!(
-            weighted_svd(&p, &p, Some(&[1.0, -1.0, 1.0])),
-            Err(PoseError::InvalidWeight { index: 1, .. })
-        ));
-        assert!(matches!(
-            weighted_svd(&p, &p, Some(&[1.0, f32::NAN, 1.0])),
-            Err(PoseError::InvalidWeight { index: 1, .. })
-        ));
-        let mut nan = p;
-        nan[2][1] = f32::NAN;
-        assert!(matches!(
-            weighted_svd(&nan, &p, None),
-            Err(PoseError::NonFinitePoint { what: "src", index: 2 })
-        ));
-        assert!(matches!(
-            weighted_svd(&p, &nan, None),
-            Err(PoseError::NonFinitePoint { what: "tgt", index: 2 })
-        ));
-        // Two non-zero weights leave only a segment: degenerate.
-        let q = [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [2.0, 0.0, 1.0], [0.0, 3.0, 1.0]];
-        assert!(matches!(
-            weighted_svd(&q, &q, Some(&[1.0, 1.0, 0.0, 0.0])),
-            Err(PoseError::Degenerate { .. })
-        ));
-    }
-}
+#[path = "svd_tests.rs"]
+mod tests;

@@ -29,7 +29,13 @@ pub fn random_points(seed: u64, n: usize, half_extent_m: f32) -> Vec<[f32; 3]> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let h = half_extent_m;
     (0..n)
-        .map(|_| [rng.random_range(-h..h), rng.random_range(-h..h), rng.random_range(-h..h)])
+        .map(|_| {
+            [
+                rng.random_range(-h..h),
+                rng.random_range(-h..h),
+                rng.random_range(-h..h),
+            ]
+        })
         .collect()
 }
 
