@@ -1,0 +1,173 @@
+//! The RKDL stage: saliency, superpoint matching, patch Sinkhorn, filtering
+//! (DESIGN.md §9). Key path: `optimal_transport.alpha` (init 1.0).
+
+use candle_core::{DType, Tensor};
+use candle_nn::VarBuilder;
+use d3former_common::geometry::NeighborTable;
+use d3former_common::Correspondences;
+use rayon::prelude::*;
+
+use crate::config::{RkdlConfig, SamplingPlan};
+use crate::fine_matching::{mutual_topk, refilter, PatchCorr};
+use crate::patches::{point_to_node_partition, Patches};
+use crate::saliency::{dense_saliency, patch_saliency};
+use crate::sinkhorn::{log_optimal_transport, OtProblem};
+use crate::superpoint_matching::{match_superpoints, SuperpointMatch};
+use crate::RkdlError;
+
+/// One cloud's input to [`Rkdl::forward`].
+#[derive(Clone, Copy, Debug)]
+pub struct RkdlCloud<'a> {
+    /// `[n_s, 3]` superpoints and `[n_s, c]` FEDL output features (unit rows).
+    pub superpoints: &'a [[f32; 3]],
+    pub superpoint_feats: &'a Tensor,
+    /// `[n_d, 3]` dense points, `[n_d, c_d]` backbone dense features and their
+    /// same-level radius neighbours `[n_d, k]`.
+    pub dense_points: &'a [[f32; 3]],
+    pub dense_feats: &'a Tensor,
+    pub dense_neighbors: &'a NeighborTable,
+}
+
+/// What RKDL produces besides the correspondences (for LGR, PIR and profiling).
+#[derive(Clone, Debug, Default)]
+pub struct RkdlOutput {
+    /// `patch[i]` indexes `superpoint_matches`.
+    pub correspondences: Correspondences,
+    pub superpoint_matches: Vec<SuperpointMatch>,
+    /// Dense saliency `[n_d]` of each cloud.
+    pub src_dense_saliency: Vec<f32>,
+    pub tgt_dense_saliency: Vec<f32>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Rkdl {
+    cfg: RkdlConfig,
+    alpha: Tensor,
+}
+
+fn rows_f32(t: &Tensor) -> Result<Vec<f32>, RkdlError> {
+    Ok(t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?)
+}
+
+impl Rkdl {
+    /// `vb` is the model root (the slack lives at `optimal_transport.alpha`).
+    pub fn new(vb: VarBuilder, cfg: &RkdlConfig) -> Result<Self, RkdlError> {
+        cfg.validate()?;
+        let alpha = vb.pp("optimal_transport").get_with_hints((), "alpha", candle_nn::Init::Const(1.0))?;
+        Ok(Self { cfg: cfg.clone(), alpha })
+    }
+
+    pub fn config(&self) -> &RkdlConfig {
+        &self.cfg
+    }
+
+    /// The learnable slack score (a `[]` tensor).
+    pub fn alpha(&self) -> &Tensor {
+        &self.alpha
+    }
+
+    /// Matches two clouds with the Table 1 plan for `samples`.
+    ///
+    /// # Shapes
+    /// see [`RkdlCloud`]; returns at most `samples` correspondences.
+    pub fn forward(&self, src: RkdlCloud<'_>, tgt: RkdlCloud<'_>, samples: usize) -> Result<RkdlOutput, RkdlError> {
+        let plan = SamplingPlan::for_samples(samples)?;
+        let cfg = &self.cfg;
+        for (cloud, c) in [("source", &src), ("target", &tgt)] {
+            check_cloud(cloud, c)?;
+        }
+        let c_s = src.superpoint_feats.dim(1)?;
+        if tgt.superpoint_feats.dim(1)? != c_s || tgt.dense_feats.dim(1)? != src.dense_feats.dim(1)? {
+            return Err(RkdlError::Input { cloud: "target", reason: "feature widths differ from the source's".into() });
+        }
+        let c_d = src.dense_feats.dim(1)?;
+        let k = cfg.num_points_in_patch;
+        let (p_src, p_tgt) = (
+            point_to_node_partition(src.superpoints, src.dense_points, k)?,
+            point_to_node_partition(tgt.superpoints, tgt.dense_points, k)?,
+        );
+        let (ds_src, ds_tgt) = dense_saliency(src.dense_feats, src.dense_neighbors, tgt.dense_feats, tgt.dense_neighbors)?;
+        let sal = cfg.saliency_filter;
+        let (sp_src, sp_tgt) = (patch_saliency(&p_src, &ds_src), patch_saliency(&p_tgt, &ds_tgt));
+        let matches = match_superpoints(
+            &rows_f32(src.superpoint_feats)?,
+            &p_src.node_mask,
+            &rows_f32(tgt.superpoint_feats)?,
+            &p_tgt.node_mask,
+            c_s,
+            cfg.dual_normalization,
+            plan.superpoint_feat,
+            sal.then_some((plan.superpoint_saliency, sp_src.as_slice(), sp_tgt.as_slice())),
+        );
+        let (f_src, f_tgt) = (rows_f32(src.dense_feats)?, rows_f32(tgt.dense_feats)?);
+        let alpha = self.alpha.to_dtype(DType::F32)?.to_scalar::<f32>()?;
+        let per_match: Vec<Vec<PatchCorr>> = matches
+            .par_iter()
+            .map(|m| self.match_patch(m, &p_src, &p_tgt, &f_src, &f_tgt, c_d, alpha, plan.dense_k))
+            .collect();
+        // Flatten in match order, rows (target) then columns (source).
+        let mut all = Correspondences::default();
+        let mut point_sal = Vec::new();
+        for (mi, (m, corrs)) in matches.iter().zip(&per_match).enumerate() {
+            let (t_idx, _) = p_tgt.row(m.tgt as usize);
+            let (s_idx, _) = p_src.row(m.src as usize);
+            for c in corrs {
+                let (ti, si) = (t_idx[c.row as usize] as usize, s_idx[c.col as usize] as usize);
+                all.push(src.dense_points[si], tgt.dense_points[ti], c.confidence, mi as u32);
+                point_sal.push(ds_src[si] + ds_tgt[ti]);
+            }
+        }
+        let kept = if sal {
+            refilter(&all.weights, Some((&point_sal, plan.dense_saliency)), plan.dense_feat)
+        } else {
+            refilter(&all.weights, None, Some(plan.samples))
+        };
+        let mut out = Correspondences::default();
+        for i in kept {
+            out.push(all.src[i], all.tgt[i], all.weights[i], all.patch[i]);
+        }
+        Ok(RkdlOutput { correspondences: out, superpoint_matches: matches, src_dense_saliency: ds_src, tgt_dense_saliency: ds_tgt })
+    }
+
+    /// Sinkhorn + mutual top-k of one superpoint match (rows = target patch).
+    #[allow(clippy::too_many_arguments)]
+    fn match_patch(&self, m: &SuperpointMatch, p_src: &Patches, p_tgt: &Patches, f_src: &[f32], f_tgt: &[f32], c: usize, alpha: f32, dense_k: usize) -> Vec<PatchCorr> {
+        let (t_idx, t_mask) = p_tgt.row(m.tgt as usize);
+        let (s_idx, s_mask) = p_src.row(m.src as usize);
+        let (r, cols) = (t_idx.len(), s_idx.len());
+        let scale = 1.0 / (c as f32).sqrt();
+        let mut scores = vec![0.0f32; r * cols];
+        for i in 0..r {
+            if !t_mask[i] {
+                continue;
+            }
+            let a = &f_tgt[t_idx[i] as usize * c..(t_idx[i] as usize + 1) * c];
+            for j in 0..cols {
+                if s_mask[j] {
+                    let b = &f_src[s_idx[j] as usize * c..(s_idx[j] as usize + 1) * c];
+                    scores[i * cols + j] = a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>() * scale;
+                }
+            }
+        }
+        let p = OtProblem { scores: &scores, rows: r, cols, row_mask: t_mask, col_mask: s_mask };
+        let log = log_optimal_transport(&p, alpha, self.cfg.num_sinkhorn_iterations);
+        let conf: Vec<f32> = (0..r * cols).map(|e| log[(e / cols) * (cols + 1) + e % cols].exp()).collect();
+        mutual_topk(&conf, r, cols, t_mask, s_mask, dense_k, self.cfg.confidence_threshold, self.cfg.mutual)
+    }
+}
+
+fn check_cloud(cloud: &'static str, c: &RkdlCloud<'_>) -> Result<(), RkdlError> {
+    let bad = |reason: String| Err(RkdlError::Input { cloud, reason });
+    let (ns, _) = c.superpoint_feats.dims2()?;
+    let (nd, _) = c.dense_feats.dims2()?;
+    if ns != c.superpoints.len() {
+        return bad(format!("{} superpoints but {} feature rows", c.superpoints.len(), ns));
+    }
+    if nd != c.dense_points.len() {
+        return bad(format!("{} dense points but {} feature rows", c.dense_points.len(), nd));
+    }
+    if c.dense_neighbors.num_queries != nd || c.dense_neighbors.num_support != nd {
+        return bad(format!("dense neighbour table {}x{} for {} points", c.dense_neighbors.num_queries, c.dense_neighbors.k, nd));
+    }
+    Ok(())
+}
