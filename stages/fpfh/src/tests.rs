@@ -1,0 +1,103 @@
+//! Behaviour tests of describe + match on synthetic surfaces.
+
+use d3former_common::{PointCloud, Transform};
+use nalgebra::{Rotation3, Vector3};
+
+use crate::{Fpfh, FpfhConfig, FPFH_BINS_PER_FEATURE};
+
+/// An irregular height field z = 1 + f(x, y) on [0, 1]^2, spacing 1 cm, jittered
+/// (deterministically) so no two distances tie.
+fn surface() -> PointCloud {
+    let mut pts = Vec::new();
+    for i in 0..60 {
+        for j in 0..60 {
+            let h = ((i * 7919 + j * 104729) % 1000) as f32 / 1000.0;
+            let x = i as f32 * 0.01 + 0.002 * h;
+            let y = j as f32 * 0.01 + 0.002 * (1.0 - h);
+            let z = 1.0 + 0.05 * (9.0 * x).sin() * (6.0 * y).cos() + 0.03 * (17.0 * x * y).sin() + 0.04 * (x - 0.4).powi(2);
+            pts.push([x, y, z]);
+        }
+    }
+    PointCloud::new(pts)
+}
+
+/// Voxel 1 mm keeps every point of [`surface`] as is; radii 4 cm (normals) and 8 cm.
+fn config() -> FpfhConfig {
+    FpfhConfig { normal_radius_factor: 40.0, feature_radius_factor: 80.0, ..FpfhConfig::indoor(0.001) }
+}
+
+fn rotation() -> Transform {
+    Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(Vector3::new(0.3, -1.0, 0.5)), 0.9).to_homogeneous()
+}
+
+#[test]
+fn blocks_sum_to_200_and_normals_are_unit() {
+    let d = Fpfh::new(config()).unwrap().describe(&surface()).unwrap();
+    assert_eq!(d.points.len(), 3600);
+    for (h, n) in d.descriptors.iter().zip(&d.normals) {
+        for b in 0..3 {
+            let s: f32 = h[b * FPFH_BINS_PER_FEATURE..(b + 1) * FPFH_BINS_PER_FEATURE].iter().sum();
+            assert!((s - 200.0).abs() < 1e-2, "{s}");
+        }
+        assert!(h.iter().all(|&x| x >= 0.0));
+        assert!(((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() - 1.0).abs() < 1e-5);
+        // The surface is above the origin: normals towards it point down.
+        assert!(n[2] < 0.0);
+    }
+}
+
+#[test]
+fn descriptors_are_invariant_to_a_rotation() {
+    let fpfh = Fpfh::new(config()).unwrap();
+    let cloud = surface();
+    let t = rotation();
+    let a = fpfh.describe(&cloud).unwrap();
+    let b = fpfh.describe(&cloud.transformed(&t)).unwrap();
+    assert_eq!(a.points.len(), b.points.len());
+    let tree = d3former_common::geometry::KdTree3::new(&b.points).unwrap();
+    let mut l1: Vec<f32> = Vec::new();
+    for (p, h) in a.points.iter().zip(&a.descriptors) {
+        let q = d3former_common::cloud::transform_point(&t, p);
+        let (d2, j) = tree.nearest(&q).unwrap();
+        assert!(d2 < 1e-10);
+        l1.push(h.iter().zip(&b.descriptors[j as usize]).map(|(x, y)| (x - y).abs()).sum());
+    }
+    l1.sort_by(f32::total_cmp);
+    // Total mass 600; bin-boundary rounding may move a few pair votes.
+    let (median, p99) = (l1[l1.len() / 2], l1[l1.len() * 99 / 100]);
+    assert!(median < 1e-3 && p99 < 1.0, "median {median} p99 {p99}");
+}
+
+#[test]
+fn mutual_matching_finds_the_true_partners_of_a_rotated_copy() {
+    let fpfh = Fpfh::new(config()).unwrap();
+    let cloud = surface();
+    let t = rotation();
+    let a = fpfh.describe(&cloud).unwrap();
+    let b = fpfh.describe(&cloud.transformed(&t)).unwrap();
+    let c = fpfh.match_descriptors(&a, &b);
+    assert!(c.is_consistent() && c.len() > 1000, "{}", c.len());
+    let good = c
+        .src
+        .iter()
+        .zip(&c.tgt)
+        .filter(|(s, q)| {
+            let p = d3former_common::cloud::transform_point(&t, s);
+            (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < 1e-8
+        })
+        .count();
+    assert!(good as f32 > 0.9 * c.len() as f32, "{good} / {}", c.len());
+    // Deterministic: the same again.
+    assert_eq!(fpfh.match_descriptors(&a, &b), c);
+}
+
+#[test]
+fn bad_configs_and_clouds_are_errors() {
+    assert!(Fpfh::new(FpfhConfig::indoor(0.0)).is_err());
+    assert!(Fpfh::new(FpfhConfig { max_nn_normal: 2, ..FpfhConfig::indoor(0.05) }).is_err());
+    let fpfh = Fpfh::new(FpfhConfig::indoor(0.05)).unwrap();
+    assert!(fpfh.describe(&PointCloud::new(vec![[f32::NAN, 0.0, 0.0]])).is_err());
+    let empty = fpfh.describe(&PointCloud::default()).unwrap();
+    assert!(empty.points.is_empty());
+    assert!(fpfh.match_descriptors(&empty, &empty).is_empty());
+}
