@@ -33,6 +33,7 @@ pub(crate) fn check_points(points: &[[f32; 3]]) -> Result<(), GeometryError> {
 }
 
 /// Squared Euclidean distance.
+#[cfg(test)]
 #[inline]
 pub(crate) fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
     let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
