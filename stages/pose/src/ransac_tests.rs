@@ -1,5 +1,7 @@
 use super::*;
-use crate::testutil::{random_pose, rotation_error_deg, synthetic, translation_error_m};
+use crate::testutil::{
+    random_pose, rotation_error_deg, synthetic, synthetic_scaled, translation_error_m,
+};
 
 #[test]
 fn ransac_50k_recovers_pose_with_70_percent_outliers() {
@@ -102,4 +104,23 @@ fn errors_instead_of_nan() {
         ..RansacConfig::indoor()
     })
     .is_err());
+}
+
+#[test]
+fn outdoor_preset_recovers_lidar_scale_pose_with_80_percent_outliers() {
+    let t_gt = random_pose(9, 5.0);
+    // +-30 m scene, 5 cm noise per axis, 0.3 m threshold, 4-point samples.
+    let corr = synthetic_scaled(13, &t_gt, 3000, 0.2, 0.05, 30.0);
+    let res = Ransac::new(RansacConfig::outdoor())
+        .unwrap()
+        .forward(&corr)
+        .unwrap();
+    let rre = rotation_error_deg(&res.t_target_source, &t_gt);
+    let rte = translation_error_m(&res.t_target_source, &t_gt);
+    assert!(rre < 0.5 && rte < 0.3, "rre {rre} rte {rte}");
+    assert!(
+        (520..=680).contains(&res.num_inliers),
+        "{}",
+        res.num_inliers
+    );
 }

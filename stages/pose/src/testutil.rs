@@ -48,8 +48,20 @@ pub fn synthetic(
     inlier_ratio: f64,
     noise_m: f32,
 ) -> Correspondences {
+    synthetic_scaled(seed, t_gt, n, inlier_ratio, noise_m, 1.5)
+}
+
+/// [`synthetic`] in a cube of half extent `half_extent_m`.
+pub fn synthetic_scaled(
+    seed: u64,
+    t_gt: &Transform,
+    n: usize,
+    inlier_ratio: f64,
+    noise_m: f32,
+    half_extent_m: f32,
+) -> Correspondences {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let src = random_points(seed ^ 0x5eed, n, 1.5);
+    let src = random_points(seed ^ 0x5eed, n, half_extent_m);
     let mut c = Correspondences::default();
     for (i, p) in src.iter().enumerate() {
         let inlier = rng.random_bool(inlier_ratio);
@@ -61,7 +73,7 @@ pub fn synthetic(
                 q[2] + rng.random_range(-noise_m..=noise_m),
             ]
         } else {
-            let q = random_points(rng.random(), 1, 1.5)[0];
+            let q = random_points(rng.random(), 1, half_extent_m)[0];
             transform_point(t_gt, &q)
         };
         c.push(*p, q, rng.random_range(0.2..1.0), i as u32);
