@@ -138,8 +138,8 @@ impl Scalar {
 pub struct Tokens<'a> {
     data: &'a [u8],
     pos: usize,
+    cur: usize,
     line: usize,
-    last: usize,
 }
 
 impl<'a> Tokens<'a> {
@@ -148,14 +148,14 @@ impl<'a> Tokens<'a> {
         Self {
             data,
             pos: 0,
+            cur: first_line,
             line: first_line,
-            last: first_line,
         }
     }
 
     /// Line of the most recent token (the first line before any token).
     pub fn line(&self) -> usize {
-        self.last
+        self.line
     }
 
     /// Bytes not yet consumed.
@@ -167,7 +167,7 @@ impl<'a> Tokens<'a> {
     pub fn next_token(&mut self) -> Option<(usize, &'a [u8])> {
         while self.pos < self.data.len() && self.data[self.pos].is_ascii_whitespace() {
             if self.data[self.pos] == b'\n' {
-                self.line += 1;
+                self.cur += 1;
             }
             self.pos += 1;
         }
@@ -178,8 +178,8 @@ impl<'a> Tokens<'a> {
         while self.pos < self.data.len() && !self.data[self.pos].is_ascii_whitespace() {
             self.pos += 1;
         }
-        self.last = self.line;
-        Some((self.line, &self.data[start..self.pos]))
+        self.line = self.cur;
+        Some((self.cur, &self.data[start..self.pos]))
     }
 }
 

@@ -11,17 +11,22 @@
 //! | PCD ascii / binary | [`read_pcd`] | — |
 //! | KITTI velodyne `.bin` | [`read_velodyne`] | [`write_velodyne`] |
 //! | transform 4x4 text / `.npy` | [`read_transform`] | [`write_transform`] |
+//! | 3DMatch `gt.log` / `gt.info` / `gt_overlap.log` | [`read_gt_log`] ... | [`write_gt_log`] ... |
 //!
-//! [`read_cloud`] picks the reader by extension.
+//! Benchmark layouts: [`ThreeDMatchBenchmark`] (3DMatch / 3DLoMatch) and
+//! [`KittiBenchmark`]. [`read_cloud`] picks the reader by extension.
 
 mod bytes;
 mod error;
+pub mod gt_files;
+pub mod kitti;
 pub mod npy;
 pub mod pcd;
 pub mod ply;
 pub mod ply_header;
 pub mod ply_write;
 pub mod text;
+pub mod threedmatch;
 pub mod transform;
 pub mod velodyne;
 
@@ -30,11 +35,17 @@ mod tests;
 
 pub use bytes::{HEADER_LIMIT, MAX_POINTS};
 pub use error::{Pos, Result, ScanError};
+pub use gt_files::{
+    read_gt_info, read_gt_log, read_gt_overlap, write_gt_info, write_gt_log, write_gt_overlap, GtInfo,
+    GtOverlap, GtPair,
+};
+pub use kitti::{KittiBenchmark, KittiPair, KittiPairId};
 pub use npy::{read_npy, read_npy_cloud, write_npy_cloud, write_npy_f64, NpyArray};
 pub use pcd::read_pcd;
 pub use ply::read_ply;
 pub use ply_write::{write_ply, write_ply_rgb};
 pub use text::check_rigid;
+pub use threedmatch::{Scene, ThreeDMatchBenchmark};
 pub use transform::{read_transform, write_transform};
 pub use velodyne::{read_velodyne, write_velodyne};
 

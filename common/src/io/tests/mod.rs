@@ -1,6 +1,9 @@
 //! Tests of the readers on `shared/data` and on broken files made here.
 
 mod npy;
+mod gt;
+mod kitti;
+mod layout;
 mod pcd;
 mod transform;
 mod ply;

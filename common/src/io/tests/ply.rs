@@ -25,7 +25,7 @@ fn reads_kpconv_kernel_binary_double() {
         assert!((0.65..0.67).contains(&r), "radius {r}");
     }
     // numpy: v[1] = [-0.49820612 0.41826797 0.11736718]
-    assert!((c.points[1][0] + 0.49820612).abs() < 1e-6);
+    assert!((c.points[1][0] + 0.498_206_1).abs() < 1e-6);
 }
 
 #[test]
