@@ -6,3 +6,4 @@ pub mod exit;
 pub mod learned;
 pub mod pipeline;
 pub mod registration;
+pub mod train;

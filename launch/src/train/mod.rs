@@ -1,0 +1,12 @@
+//! Training machinery for the learned model (DESIGN.md §11, issue 5).
+//!
+//! - losses: [`loss_circle`] (overlap-aware circle loss on superpoints) and
+//!   [`loss_fine`] (Sinkhorn log-assignment NLL), with GT [`targets`];
+//! - [`optim`]: Adam / AdamW with serialisable state, LR schedule, gradient clipping.
+
+pub mod loss_circle;
+pub mod loss_fine;
+pub mod targets;
+
+#[cfg(test)]
+pub(crate) mod gradcheck;
