@@ -18,8 +18,10 @@
 
 pub mod backbone;
 pub mod blocks;
+pub mod checkpoint;
 pub mod config;
 pub mod error;
+pub mod flops;
 pub mod group_norm;
 pub mod init;
 pub mod kernel_points;
@@ -29,6 +31,7 @@ pub mod ops;
 pub mod output;
 pub mod pyramid_tensors;
 pub mod residual;
+pub mod torch_zip;
 pub mod weights_io;
 
 pub use backbone::KpConvFpn;
