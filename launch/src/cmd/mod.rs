@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod demo;
 pub mod eval;
+mod eval_pairs;
 pub mod launch;
 pub mod register;
 pub mod stage;

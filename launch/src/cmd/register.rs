@@ -1,8 +1,162 @@
-//! `d3former register`.
+//! `d3former register SOURCE TARGET`: estimate `T_target_source` for one pair.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use d3former_common::io::{read_cloud, read_transform, write_ply_rgb};
+use d3former_common::metrics::{rre_deg, rte_m};
+use d3former_common::{PointCloud, Transform};
+use d3former_pose::Estimator;
+use serde_json::json;
+
+use crate::registration::{register, Method, RegisterOptions, Registration, Scene};
 
 #[derive(clap::Args, Debug)]
-pub struct RegisterArgs {}
+pub struct RegisterArgs {
+    /// The cloud to move (.ply, .pcd, .bin (KITTI velodyne), .npy).
+    pub source: PathBuf,
+    /// The cloud it is registered onto.
+    pub target: PathBuf,
+    /// Correspondence front end.
+    #[arg(long, default_value = "fpfh", value_parser = ["learned", "fpfh"])]
+    pub method: String,
+    /// Pose estimator.
+    #[arg(long, default_value = "ransac", value_parser = ["lgr", "svd", "ransac"])]
+    pub estimator: String,
+    /// Number of final correspondences (Table 1 of the paper: 250, 500, 1000, 2500, 5000).
+    #[arg(long, default_value_t = 5000)]
+    pub samples: usize,
+    /// Voxel size in metres (FPFH path); default: 0.05 indoors, 0.3 outdoors.
+    #[arg(long)]
+    pub voxel_size: Option<f32>,
+    /// indoor | outdoor thresholds; default: detected from the clouds' extent.
+    #[arg(long, value_parser = ["indoor", "outdoor"])]
+    pub scene: Option<String>,
+    /// RANSAC iterations.
+    #[arg(long, default_value_t = 50_000)]
+    pub ransac_iters: usize,
+    /// Seed of every random choice (RANSAC sampling).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Ground-truth T_target_source (4x4 text or .npy): adds rre_deg / rte_m to the output.
+    /// Never read by the registration itself.
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// Print one JSON object instead of the matrix.
+    #[arg(long)]
+    pub json: bool,
+    /// Write target (grey) and aligned source (orange) into one binary PLY.
+    #[arg(long)]
+    pub out_aligned: Option<PathBuf>,
+}
 
-pub fn run(_args: RegisterArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`d3former register` is not implemented yet")
+impl RegisterArgs {
+    pub fn options(&self) -> anyhow::Result<RegisterOptions> {
+        let scene = match self.scene.as_deref() {
+            Some("outdoor") => Some(Scene::Outdoor),
+            Some(_) => Some(Scene::Indoor),
+            None => None,
+        };
+        if let Some(v) = self.voxel_size {
+            anyhow::ensure!(v.is_finite() && v > 0.0, "--voxel-size must be a positive number, got {v}");
+        }
+        anyhow::ensure!(self.ransac_iters > 0, "--ransac-iters must be at least 1");
+        Ok(RegisterOptions {
+            method: self.method.parse::<Method>()?,
+            estimator: self.estimator.parse::<Estimator>()?,
+            scene,
+            voxel_size_m: self.voxel_size,
+            ransac_iters: self.ransac_iters,
+            seed: self.seed,
+        })
+    }
+}
+
+pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
+    let opts = args.options()?;
+    let start = Instant::now();
+    let source = read_cloud(&args.source)?;
+    let target = read_cloud(&args.target)?;
+    let load_ms = start.elapsed().as_secs_f64() * 1e3;
+    // Read GT before registering so that a bad --gt file fails fast (exit 2), but the
+    // registration never sees it.
+    let t_gt = args.gt.as_ref().map(|p| read_transform(p)).transpose()?;
+
+    let reg = register(&source, &target, &opts)
+        .with_context(|| format!("{} -> {}", args.source.display(), args.target.display()))?;
+    let total_ms = start.elapsed().as_secs_f64() * 1e3;
+
+    if let Some(path) = &args.out_aligned {
+        write_aligned(path, &source, &target, &reg.result.t_target_source)?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&json_report(&opts, &reg, load_ms, total_ms, t_gt.as_ref()))?);
+    } else {
+        print_matrix(&reg.result.t_target_source);
+        if let Some(t_gt) = &t_gt {
+            eprintln!(
+                "rre_deg {:.4}  rte_m {:.4}",
+                rre_deg(&reg.result.t_target_source, t_gt),
+                rte_m(&reg.result.t_target_source, t_gt)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The `--json` object (its fields are documented in the README).
+pub fn json_report(
+    opts: &RegisterOptions,
+    reg: &Registration,
+    load_ms: f64,
+    total_ms: f64,
+    t_gt: Option<&Transform>,
+) -> serde_json::Value {
+    let t = &reg.result.t_target_source;
+    let mut timings = serde_json::Map::new();
+    timings.insert("load".into(), json!(load_ms));
+    for (stage, ms) in &reg.timings.0 {
+        timings.insert(stage.clone(), json!(ms));
+    }
+    timings.insert("total".into(), json!(total_ms));
+    let mut out = json!({
+        "T_target_source": matrix_rows(t),
+        "method": opts.method.name(),
+        "estimator": opts.estimator.name(),
+        "scene": reg.scene,
+        "num_correspondences": reg.correspondences.len(),
+        "inliers": reg.result.num_inliers,
+        "timings_ms": timings,
+    });
+    if let Some(t_gt) = t_gt {
+        out["rre_deg"] = json!(rre_deg(t, t_gt));
+        out["rte_m"] = json!(rte_m(t, t_gt));
+    }
+    out
+}
+
+pub fn matrix_rows(t: &Transform) -> Vec<[f64; 4]> {
+    (0..4).map(|r| [t[(r, 0)], t[(r, 1)], t[(r, 2)], t[(r, 3)]]).collect()
+}
+
+fn print_matrix(t: &Transform) {
+    for row in matrix_rows(t) {
+        println!("{:.9} {:.9} {:.9} {:.9}", row[0], row[1], row[2], row[3]);
+    }
+}
+
+fn write_aligned(
+    path: &std::path::Path,
+    source: &PointCloud,
+    target: &PointCloud,
+    t: &Transform,
+) -> anyhow::Result<()> {
+    let aligned = source.transformed(t);
+    let mut points = target.points.clone();
+    points.extend_from_slice(&aligned.points);
+    let mut colors = vec![[160u8, 160, 160]; target.len()];
+    colors.extend(std::iter::repeat_n([255u8, 140, 0], aligned.len()));
+    write_ply_rgb(path, &PointCloud::new(points), &colors)?;
+    Ok(())
 }

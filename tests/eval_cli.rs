@@ -1,0 +1,67 @@
+//! `d3former eval` end to end on a 3DMatch-layout folder assembled from the real scans.
+
+mod support;
+
+use std::path::Path;
+
+use support::{json, real, run, stderr};
+
+/// Copies the `i j n` block (header + `rows` lines) of a gt file.
+fn block(path: &Path, header: &str, rows: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let at = lines
+        .iter()
+        .position(|l| l.split_whitespace().take(2).collect::<Vec<_>>() == header.split(' ').collect::<Vec<_>>())
+        .unwrap_or_else(|| panic!("no block {header} in {}", path.display()));
+    lines[at..=at + rows].join("\n") + "\n"
+}
+
+/// The official layout: fragments in `<scene>/`, gt files in `<scene>-evaluation/`.
+fn assemble(root: &Path) {
+    let scene = root.join("7-scenes-redkitchen");
+    let eval = root.join("7-scenes-redkitchen-evaluation");
+    std::fs::create_dir_all(&scene).unwrap();
+    std::fs::create_dir_all(&eval).unwrap();
+    let pair = real("3dmatch-redkitchen-0-6");
+    std::os::unix::fs::symlink(pair.join("target_cloud_bin_0.npy"), scene.join("cloud_bin_0.npy")).unwrap();
+    std::os::unix::fs::symlink(pair.join("source_cloud_bin_6.npy"), scene.join("cloud_bin_6.npy")).unwrap();
+    let bench = real("3dmatch-benchmark-redkitchen");
+    std::fs::write(eval.join("gt.log"), block(&bench.join("gt.log"), "0 6", 4)).unwrap();
+    std::fs::write(eval.join("gt.info"), block(&bench.join("gt.info"), "0 6", 6)).unwrap();
+}
+
+#[test]
+fn fpfh_eval_on_the_real_pair_reports_rr_and_per_pair_records() {
+    let dir = tempfile::tempdir().unwrap();
+    assemble(dir.path());
+    let root = dir.path().to_str().unwrap();
+    let out = run(&["eval", "--benchmark", "3dmatch", "--root", root, "--method", "fpfh", "--json", "-"]);
+    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    let v = json(&out);
+    assert_eq!(v["benchmark"], "3dmatch");
+    assert_eq!(v["pairs"], 1, "{v}");
+    assert_eq!(v["registered"], 1, "{v}");
+    assert_eq!(v["rr"], 1.0);
+    assert_eq!(v["fmr"], 1.0);
+    let rec = &v["per_pair"][0];
+    assert_eq!(rec["scene"], "7-scenes-redkitchen");
+    assert_eq!((rec["target"].as_str(), rec["source"].as_str()), (Some("0"), Some("6")));
+    assert!(rec["rmse2"].as_f64().unwrap() < 0.04, "{rec}");
+    assert!(rec["ir"].as_f64().unwrap() > 0.05, "{rec}");
+    // The table goes to stderr, one row per scene plus the mean.
+    assert!(stderr(&out).contains("7-scenes-redkitchen"), "{}", stderr(&out));
+}
+
+#[test]
+fn eval_on_a_broken_layout_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    assemble(dir.path());
+    let gt = dir.path().join("7-scenes-redkitchen-evaluation").join("gt.log");
+    let text = std::fs::read_to_string(&gt).unwrap();
+    let cut: String = text.lines().take(3).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&gt, cut).unwrap();
+    let out = run(&["eval", "--benchmark", "3dmatch", "--root", dir.path().to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "stderr: {}", stderr(&out));
+    assert!(stderr(&out).contains("gt.log"), "{}", stderr(&out));
+}

@@ -1,0 +1,51 @@
+//! Helpers shared by the end-to-end tests: where the built binary and the real data are.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// `target/<profile>/d3former`, next to this test executable's `deps/` folder.
+///
+/// The root package's tests cannot ask cargo for another package's binary, so the
+/// README's test command builds it first (`cargo build --release --workspace --bins`).
+pub fn d3former_bin() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let profile_dir = exe.parent().and_then(Path::parent).expect("target/<profile>");
+    let bin = profile_dir.join("d3former");
+    assert!(
+        bin.exists(),
+        "{} is missing: run `cargo build --release --workspace --bins` before the tests",
+        bin.display()
+    );
+    bin
+}
+
+/// `../shared/data` beside the workspace.
+pub fn shared_data() -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let data = root.join("..").join("shared").join("data");
+    assert!(data.is_dir(), "{} is missing: the tests read real scans from there", data.display());
+    data
+}
+
+pub fn real(rel: &str) -> PathBuf {
+    shared_data().join("real").join(rel)
+}
+
+/// Runs the binary with `args`, returning its output (never panics on a non-zero exit).
+pub fn run(args: &[&str]) -> Output {
+    Command::new(d3former_bin()).args(args).output().expect("spawn d3former")
+}
+
+pub fn stdout(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+pub fn json(out: &Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("stdout is not JSON ({e}):\n{}\nstderr:\n{}", stdout(out), stderr(out)))
+}
