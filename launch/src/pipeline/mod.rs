@@ -1,1 +1,5 @@
-//! The multi-process pipeline: launcher, supervisor, stage processes (the pipeline engineer fills this in).
+//! The multi-process pipeline: stage processes over iceoryx2 tensor messages, the launcher
+//! and its supervisor, profiling and benchmarks.
+
+pub mod ipc_bench;
+pub mod stats;
