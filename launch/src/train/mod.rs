@@ -6,6 +6,7 @@
 
 pub mod loss_circle;
 pub mod loss_fine;
+pub mod optim;
 pub mod targets;
 
 #[cfg(test)]
