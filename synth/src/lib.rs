@@ -12,6 +12,7 @@
 
 pub mod error;
 pub mod indoor;
+pub mod outdoor;
 pub mod overlap;
 pub mod raycast;
 pub mod seed;
@@ -21,3 +22,4 @@ pub mod write;
 
 pub use error::{Result, SynthError};
 pub use indoor::{generate_indoor, generate_pair, IndoorConfig, SynthPair};
+pub use outdoor::{generate_outdoor, generate_sweep_pair, OutdoorConfig, SweepPair};

@@ -1,5 +1,5 @@
-//! A bounding-volume hierarchy over primitives (median split on the longest
-//! centroid axis, leaves of at most `LEAF_SIZE` primitives).
+//! A bounding-volume hierarchy over primitives (binned surface-area heuristic,
+//! leaves of a few primitives).
 
 use super::{Aabb, Material, Primitive, Ray};
 use nalgebra::Vector3;
@@ -66,14 +66,19 @@ impl Bvh {
         let inv = [1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z];
         let mut best_t = t_max;
         let mut best: Option<Hit> = None;
-        let mut stack = [0u32; 64];
+        if self.nodes[0].aabb.hit(&origin, &inv, best_t).is_none() {
+            return None;
+        }
+        // (node, entry distance): a node is skipped once a nearer hit is known.
+        let mut stack = [(0u32, 0.0f32); 64];
         let mut sp = 1usize;
         while sp > 0 {
             sp -= 1;
-            let node = &self.nodes[stack[sp] as usize];
-            if node.aabb.hit(&origin, &inv, best_t).is_none() {
+            let (ni, t_entry) = stack[sp];
+            if t_entry > best_t {
                 continue;
             }
+            let node = &self.nodes[ni as usize];
             if node.count > 0 {
                 let first = node.first as usize;
                 for p in &self.prims[first..first + node.count as usize] {
@@ -90,17 +95,17 @@ impl Bvh {
             // Push the farther child first so the nearer one is visited next.
             match (tl, tr) {
                 (Some(a), Some(b)) if sp + 2 <= stack.len() => {
-                    let (near, far) = if a <= b { (l, r) } else { (r, l) };
+                    let (near, far) = if a <= b { ((l, a), (r, b)) } else { ((r, b), (l, a)) };
                     stack[sp] = far;
                     stack[sp + 1] = near;
                     sp += 2;
                 }
-                (Some(_), _) if sp < stack.len() => {
-                    stack[sp] = l;
+                (Some(a), _) if sp < stack.len() => {
+                    stack[sp] = (l, a);
                     sp += 1;
                 }
-                (_, Some(_)) if sp < stack.len() => {
-                    stack[sp] = r;
+                (_, Some(b)) if sp < stack.len() => {
+                    stack[sp] = (r, b);
                     sp += 1;
                 }
                 _ => {}
@@ -108,6 +113,62 @@ impl Bvh {
         }
         best
     }
+}
+
+fn surface(b: &Aabb) -> f32 {
+    let d = [b.max[0] - b.min[0], b.max[1] - b.min[1], b.max[2] - b.min[2]];
+    if d[0] < 0.0 {
+        return 0.0;
+    }
+    d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
+}
+
+const BINS: usize = 12;
+
+/// Binned surface-area-heuristic split: `(axis, bin)` of the cheapest split
+/// (left = bins `..=bin`), or `None` when no split beats a leaf.
+fn sah_split(boxes: &[Aabb], order: &[u32], cb: &Aabb, bounds: &Aabb) -> Option<(usize, usize)> {
+    let mut best: Option<(f32, usize, usize)> = None;
+    for axis in 0..3 {
+        let (lo, ext) = (cb.min[axis], cb.max[axis] - cb.min[axis]);
+        if ext <= 0.0 {
+            continue;
+        }
+        let mut bin_box = [Aabb::EMPTY; BINS];
+        let mut bin_n = [0usize; BINS];
+        for &i in order {
+            let b = &boxes[i as usize];
+            let k = (((b.centre(axis) - lo) / ext * BINS as f32) as usize).min(BINS - 1);
+            bin_box[k] = bin_box[k].union(b);
+            bin_n[k] += 1;
+        }
+        let mut right_area = [0.0f32; BINS];
+        let mut acc = Aabb::EMPTY;
+        let mut acc_n = 0;
+        let mut right_n = [0usize; BINS];
+        for k in (1..BINS).rev() {
+            acc = acc.union(&bin_box[k]);
+            acc_n += bin_n[k];
+            right_area[k] = surface(&acc);
+            right_n[k] = acc_n;
+        }
+        let mut left = Aabb::EMPTY;
+        let mut left_n = 0;
+        for k in 0..BINS - 1 {
+            left = left.union(&bin_box[k]);
+            left_n += bin_n[k];
+            if left_n == 0 || right_n[k + 1] == 0 {
+                continue;
+            }
+            let cost = surface(&left) * left_n as f32 + right_area[k + 1] * right_n[k + 1] as f32;
+            if best.is_none_or(|(c, _, _)| cost < c) {
+                best = Some((cost, axis, k));
+            }
+        }
+    }
+    let (cost, axis, bin) = best?;
+    let leaf_cost = surface(bounds) * order.len() as f32;
+    (order.len() > 2 * LEAF_SIZE || cost < leaf_cost).then_some((axis, bin))
 }
 
 fn build_node(boxes: &[Aabb], order: &mut [u32], offset: usize, nodes: &mut Vec<Node>) -> u32 {
@@ -123,21 +184,17 @@ fn build_node(boxes: &[Aabb], order: &mut [u32], offset: usize, nodes: &mut Vec<
     if order.len() <= LEAF_SIZE {
         return index;
     }
-    let extent = |a: usize| cb.max[a] - cb.min[a];
-    let axis = (0..3).fold(0, |best, a| if extent(a) > extent(best) { a } else { best });
-    if extent(axis) <= 0.0 {
-        return index; // all centroids coincide: keep one (large) leaf
-    }
-    order.sort_unstable_by(|&a, &b| {
-        boxes[a as usize]
-            .centre(axis)
-            .total_cmp(&boxes[b as usize].centre(axis))
-            .then(a.cmp(&b))
-    });
-    let mid = order.len() / 2;
-    let (lo, hi) = order.split_at_mut(mid);
-    let left = build_node(boxes, lo, offset, nodes);
-    let right = build_node(boxes, hi, offset + mid, nodes);
+    let Some((axis, bin)) = sah_split(boxes, order, &cb, &bounds) else {
+        return index; // a leaf is cheaper, or all centroids coincide
+    };
+    let (lo, ext) = (cb.min[axis], cb.max[axis] - cb.min[axis]);
+    let bin_of = |i: u32| (((boxes[i as usize].centre(axis) - lo) / ext * BINS as f32) as usize).min(BINS - 1);
+    // Stable partition by (side, index): the same input gives the same tree.
+    order.sort_unstable_by_key(|&i| (bin_of(i) > bin, i));
+    let mid = order.iter().position(|&i| bin_of(i) > bin).unwrap_or(order.len() / 2);
+    let (lo_part, hi_part) = order.split_at_mut(mid);
+    let left = build_node(boxes, lo_part, offset, nodes);
+    let right = build_node(boxes, hi_part, offset + mid, nodes);
     nodes[index as usize] = Node { aabb: bounds, first: left, count: 0, right };
     index
 }

@@ -39,9 +39,9 @@ pub struct DepthCameraConfig {
     pub grazing_start_deg: f32,
     /// ... to where all are dropped (85 deg).
     pub grazing_end_deg: f32,
-    /// Depth from which returns start to drop (3.0 m) ...
+    /// Depth from which returns start to drop (2.2 m) ...
     pub far_dropout_start_m: f32,
-    /// ... reaching this drop probability at `max_depth_m` (0.5).
+    /// ... reaching this drop probability at `max_depth_m` (0.97).
     pub far_dropout_max: f32,
     /// Drop probability everywhere (0.01).
     pub base_dropout: f32,
@@ -64,8 +64,8 @@ impl Default for DepthCameraConfig {
             lateral_noise_px: 0.3,
             grazing_start_deg: 65.0,
             grazing_end_deg: 85.0,
-            far_dropout_start_m: 3.0,
-            far_dropout_max: 0.5,
+            far_dropout_start_m: 2.2,
+            far_dropout_max: 0.97,
             base_dropout: 0.01,
         }
     }
