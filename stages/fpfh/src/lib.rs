@@ -12,6 +12,7 @@ mod describe;
 mod error;
 mod histogram;
 mod matching;
+mod nearest;
 mod pair;
 
 pub use config::FpfhConfig;
