@@ -4,6 +4,7 @@
 //!   [`loss_fine`] (Sinkhorn log-assignment NLL), with GT [`targets`];
 //! - [`optim`]: Adam / AdamW with serialisable state, LR schedule, gradient clipping.
 
+pub mod data;
 pub mod loss_circle;
 pub mod loss_fine;
 pub mod optim;
@@ -11,3 +12,5 @@ pub mod targets;
 
 #[cfg(test)]
 pub(crate) mod gradcheck;
+#[cfg(test)]
+pub(crate) mod testdata;

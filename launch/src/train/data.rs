@@ -1,0 +1,272 @@
+//! The training set: pairs of a synthetic (or real) benchmark folder, a seeded
+//! pair order per epoch and the augmentations, all a function of
+//! `(seed, epoch, index)` so that a resumed run sees exactly the same samples.
+//!
+//! Layouts:
+//! - indoor (3DMatch-like): `DIR/splits/<split>.txt` names the scenes; the pairs are
+//!   those of `DIR/3dmatch/<scene>/gt.log` and `DIR/3dlomatch/<scene>/gt.log`
+//!   (overlap >= 0.1, as GeoTransformer's training metadata);
+//! - outdoor (KITTI-like): `DIR/pairs_<split>.txt` with poses (`KittiBenchmark`).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use d3former_common::io::{read_cloud, KittiBenchmark, ThreeDMatchBenchmark};
+use d3former_common::Transform;
+use nalgebra::{Matrix4, UnitQuaternion, Vector3, Vector4};
+use rand::seq::index::sample;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Folder layout of a dataset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Layout {
+    ThreeDMatch,
+    Kitti,
+}
+
+/// Augmentation and loading numbers. Defaults: GeoTransformer's 3DMatch values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DataConfig {
+    pub layout: Layout,
+    /// Random subset of at most this many points per cloud (0 = all). Default 30000.
+    pub point_limit: usize,
+    /// Per-coordinate noise: U(-noise/2, noise/2) as GeoTransformer's code does (its
+    /// comment says "gaussian"), or N(0, noise^2) with `gaussian_noise`. Default 0.005.
+    pub noise_m: f64,
+    pub gaussian_noise: bool,
+    /// A uniform random rotation of one cloud (chosen by a coin). Default true.
+    pub rotate: bool,
+    /// Both clouds scaled by U(min, max) (KITTI 0.8 / 1.2). Default 1 / 1.
+    pub scale_min: f64,
+    pub scale_max: f64,
+    /// Each cloud shifted by U(-shift, shift)^3 (KITTI 2.0). Default 0.
+    pub shift_m: f64,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        Self::threedmatch()
+    }
+}
+
+impl DataConfig {
+    pub fn threedmatch() -> Self {
+        Self {
+            layout: Layout::ThreeDMatch,
+            point_limit: 30000,
+            noise_m: 0.005,
+            gaussian_noise: false,
+            rotate: true,
+            scale_min: 1.0,
+            scale_max: 1.0,
+            shift_m: 0.0,
+        }
+    }
+
+    pub fn kitti() -> Self {
+        Self { layout: Layout::Kitti, noise_m: 0.01, scale_min: 0.8, scale_max: 1.2, shift_m: 2.0, ..Self::threedmatch() }
+    }
+}
+
+/// One pair on disk.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairRef {
+    /// `scene/target-source` (or `seq/target-source`).
+    pub name: String,
+    pub target_path: PathBuf,
+    pub source_path: PathBuf,
+    pub t_target_source: Transform,
+}
+
+/// A loaded (and possibly augmented) pair.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    pub name: String,
+    pub target: Vec<[f32; 3]>,
+    pub source: Vec<[f32; 3]>,
+    pub t_target_source: Transform,
+}
+
+/// The pairs of one split.
+#[derive(Clone, Debug)]
+pub struct PairSet {
+    pub pairs: Vec<PairRef>,
+}
+
+fn read_split(root: &Path, split: &str) -> Result<Vec<String>> {
+    let path = root.join("splits").join(format!("{split}.txt"));
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading the split list {}", path.display()))?;
+    Ok(text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect())
+}
+
+impl PairSet {
+    /// The pairs of `split` (`train`, `val`, `test`) under `root`.
+    pub fn open(root: &Path, layout: Layout, split: &str) -> Result<Self> {
+        let pairs = match layout {
+            Layout::ThreeDMatch => {
+                let scenes = read_split(root, split)?;
+                let mut pairs = Vec::new();
+                for bench in ["3dmatch", "3dlomatch"] {
+                    let dir = root.join(bench);
+                    if !dir.is_dir() {
+                        continue;
+                    }
+                    let b = ThreeDMatchBenchmark::open(&dir).with_context(|| format!("opening {}", dir.display()))?;
+                    for s in b.scenes.iter().filter(|s| scenes.contains(&s.name)) {
+                        for p in &s.pairs {
+                            pairs.push(PairRef {
+                                name: format!("{}/{}-{}", s.name, p.target, p.source),
+                                target_path: s.fragment_path(p.target)?,
+                                source_path: s.fragment_path(p.source)?,
+                                t_target_source: p.t_target_source,
+                            });
+                        }
+                    }
+                }
+                // One order whatever the folder listing: by name.
+                pairs.sort_by(|a, b| a.name.cmp(&b.name));
+                pairs.dedup_by(|a, b| a.name == b.name);
+                pairs
+            }
+            Layout::Kitti => {
+                let b = KittiBenchmark::open(root, split).with_context(|| format!("opening the KITTI layout {}", root.display()))?;
+                b.pairs
+                    .iter()
+                    .map(|p| PairRef {
+                        name: format!("{:02}/{}-{}", p.seq, p.target, p.source),
+                        target_path: b.velodyne_path(p.seq, p.target),
+                        source_path: b.velodyne_path(p.seq, p.source),
+                        t_target_source: p.t_target_source,
+                    })
+                    .collect()
+            }
+        };
+        if pairs.is_empty() {
+            bail!("no {split} pairs under {}", root.display());
+        }
+        Ok(Self { pairs })
+    }
+
+    pub fn len(&self) -> usize {
+        self.pairs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.pairs.is_empty()
+    }
+}
+
+/// SplitMix64 of a word sequence: the seed of one RNG stream.
+pub fn mix_seed(words: &[u64]) -> u64 {
+    let mut z = 0x9E37_79B9_7F4A_7C15u64;
+    for &w in words {
+        z = z.wrapping_add(w).wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+    }
+    z
+}
+
+const STREAM_ORDER: u64 = 1;
+const STREAM_AUGMENT: u64 = 2;
+
+/// The pair order of `epoch`: a seeded permutation of `0..n`.
+pub fn epoch_order(seed: u64, epoch: u64, n: usize) -> Vec<usize> {
+    let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(&[seed, STREAM_ORDER, epoch]));
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        order.swap(i, rng.random_range(0..=i));
+    }
+    order
+}
+
+/// A uniformly distributed rotation (normalised Gaussian quaternion).
+fn random_rotation(rng: &mut ChaCha8Rng) -> Matrix4<f64> {
+    let q = Vector4::new(gauss(rng), gauss(rng), gauss(rng), gauss(rng));
+    let q = nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]);
+    UnitQuaternion::from_quaternion(q).to_homogeneous()
+}
+
+/// Box-Muller standard normal.
+fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+fn apply(t: &Matrix4<f64>, pts: &mut [[f32; 3]]) {
+    for p in pts.iter_mut() {
+        let v = t * Vector4::new(p[0] as f64, p[1] as f64, p[2] as f64, 1.0);
+        *p = [v[0] as f32, v[1] as f32, v[2] as f32];
+    }
+}
+
+fn subsample(pts: Vec<[f32; 3]>, limit: usize, rng: &mut ChaCha8Rng) -> Vec<[f32; 3]> {
+    if limit == 0 || pts.len() <= limit {
+        return pts;
+    }
+    let mut idx = sample(rng, pts.len(), limit).into_vec();
+    idx.sort_unstable();
+    idx.into_iter().map(|i| pts[i]).collect()
+}
+
+/// Applies `A_t` to the target and `A_s` to the source (similarities), keeping the
+/// GT consistent: `T' = A_t T A_s^-1`; then adds the noise.
+pub fn augment(sample_in: Sample, cfg: &DataConfig, rng: &mut ChaCha8Rng) -> Sample {
+    let Sample { name, mut target, mut source, t_target_source } = sample_in;
+    let mut a_t = Matrix4::<f64>::identity();
+    let mut a_s = Matrix4::<f64>::identity();
+    if cfg.rotate {
+        let r = random_rotation(rng);
+        if rng.random::<f64>() > 0.5 {
+            a_t = r;
+        } else {
+            a_s = r;
+        }
+    }
+    if cfg.scale_max > cfg.scale_min || cfg.scale_min != 1.0 {
+        let s = cfg.scale_min + (cfg.scale_max - cfg.scale_min) * rng.random::<f64>();
+        let sc = Matrix4::new_scaling(s);
+        a_t = sc * a_t;
+        a_s = sc * a_s;
+    }
+    if cfg.shift_m > 0.0 {
+        let mut shift = || Vector3::from_fn(|_, _| rng.random_range(-cfg.shift_m..=cfg.shift_m));
+        a_t = Matrix4::new_translation(&shift()) * a_t;
+        a_s = Matrix4::new_translation(&shift()) * a_s;
+    }
+    apply(&a_t, &mut target);
+    apply(&a_s, &mut source);
+    // A_s is a similarity: invert it in general form.
+    let a_s_inv = a_s.try_inverse().unwrap_or_else(Matrix4::identity);
+    let t = a_t * t_target_source * a_s_inv;
+    if cfg.noise_m > 0.0 {
+        for p in target.iter_mut().chain(source.iter_mut()) {
+            for c in p.iter_mut() {
+                let n = if cfg.gaussian_noise { gauss(rng) * cfg.noise_m } else { (rng.random::<f64>() - 0.5) * cfg.noise_m };
+                *c += n as f32;
+            }
+        }
+    }
+    Sample { name, target, source, t_target_source: t }
+}
+
+/// Loads pair `pair` as sample `index` of `epoch`: subsampled, and augmented when
+/// `train` is set; every random draw comes from `(seed, epoch, index)`.
+pub fn load_sample(pair: &PairRef, cfg: &DataConfig, seed: u64, epoch: u64, index: u64, train: bool) -> Result<Sample> {
+    let read = |p: &Path| read_cloud(p).with_context(|| format!("reading {}", p.display())).map(|c| c.points);
+    let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(&[seed, STREAM_AUGMENT, epoch, index]));
+    let target = subsample(read(&pair.target_path)?, cfg.point_limit, &mut rng);
+    let source = subsample(read(&pair.source_path)?, cfg.point_limit, &mut rng);
+    let s = Sample { name: pair.name.clone(), target, source, t_target_source: pair.t_target_source };
+    Ok(if train { augment(s, cfg, &mut rng) } else { s })
+}
+
+#[cfg(test)]
+#[path = "data_tests.rs"]
+mod tests;
