@@ -41,7 +41,7 @@ fn rigid_inverse(t: &Transform) -> Transform {
 pub fn rmse2(t_est: &Transform, t_gt: &Transform, info: &Matrix6<f64>) -> f64 {
     let delta = rigid_inverse(t_gt) * t_est;
     let r: Matrix3<f64> = delta.fixed_view::<3, 3>(0, 0).into_owned();
-    if !(info[(0, 0)] > 0.0) || !delta.iter().all(|x| x.is_finite()) {
+    if !info[(0, 0)].is_finite() || info[(0, 0)] <= 0.0 || !delta.iter().all(|x| x.is_finite()) {
         return f64::INFINITY;
     }
     let q = relative_quaternion_wxyz(&r);

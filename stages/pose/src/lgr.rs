@@ -17,6 +17,9 @@ use crate::residual::{inlier_stats, Motion32, Soa};
 use crate::result::RegistrationResult;
 use crate::svd::{to_transform, weighted_kabsch};
 
+/// `(inliers, R, t)` of one patch's hypothesis.
+type Hypothesis = (usize, Matrix3<f64>, Vector3<f64>);
+
 /// LGR settings. Defaults are the indoor (3DMatch) preset.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -96,7 +99,7 @@ impl Lgr {
         let patches = group_by_patch(&corr.patch, c.min_patch_correspondences);
         let num_patches = patches.len();
         // One hypothesis per usable patch, in ascending patch order: (inliers, R, t).
-        let hypotheses: Vec<Option<(usize, Matrix3<f64>, Vector3<f64>)>> = patches
+        let hypotheses: Vec<Option<Hypothesis>> = patches
             .par_iter()
             .map(|idx| {
                 let src: Vec<[f32; 3]> = idx.iter().map(|&i| corr.src[i]).collect();

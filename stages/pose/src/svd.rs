@@ -43,7 +43,7 @@ pub(crate) fn weighted_kabsch(
         Some(w) => w.iter().map(|&x| x as f64).sum(),
         None => n as f64,
     };
-    if !(w_sum > 0.0) || !w_sum.is_finite() {
+    if !w_sum.is_finite() || w_sum <= 0.0 {
         return Err(PoseError::ZeroWeights { count: n });
     }
     let weight = |i: usize| -> f64 { weights.map_or(1.0, |w| w[i] as f64) / w_sum };
@@ -85,7 +85,8 @@ fn rotation_from_h(h: &Matrix3<f64>, spread: f64) -> Result<Matrix3<f64>, PoseEr
         svd.singular_values[2],
     ];
     if !s.iter().all(|x| x.is_finite())
-        || !(spread > 0.0)
+        || !spread.is_finite()
+        || spread <= 0.0
         || s[0] <= COINCIDENT_RATIO * spread
         || s[1] <= COLLINEAR_RATIO * s[0]
     {
