@@ -56,8 +56,9 @@ fn output_is_deterministic_and_independent_of_gt() {
     assert!(plain_a.status.success(), "stderr: {}", stderr(&plain_a));
     assert_eq!(stdout(&plain_a), stdout(&plain_b), "two runs differ");
     assert_eq!(stdout(&plain_a), stdout(&with_gt), "--gt changed the estimate");
-    let lines: Vec<&str> = stdout(&plain_a).lines().collect::<Vec<_>>();
-    assert_eq!(lines.len(), 4, "expected 4 matrix lines:\n{}", stdout(&plain_a));
+    let text = stdout(&plain_a);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 4, "expected 4 matrix lines:\n{text}");
     assert!(lines.iter().all(|l| l.split_whitespace().count() == 4));
 }
 
