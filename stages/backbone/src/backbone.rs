@@ -99,8 +99,9 @@ impl KpConvFpn {
         self.forward_with(pyr, KpConvPath::Generic)
     }
 
-    /// Inference forward: KPConv runs the fused rayon kernel; gradients do not reach
-    /// the inputs of any KPConv. Equals `forward` to float rounding.
+    /// Forward with the fused KPConv kernel (`KpConvPath::Fused`): equals `forward` to
+    /// float rounding, gradients included, and is several times faster; use it for
+    /// inference (and for training once the gradient test convinces you).
     pub fn forward_inference(&self, pyr: &PyramidTensors) -> Result<BackboneOutput> {
         self.forward_with(pyr, KpConvPath::Fused)
     }
@@ -125,12 +126,12 @@ impl KpConvFpn {
         }
         let top = &pyr.levels[s - 1];
         Ok(BackboneOutput {
-            superpoints: top.points.clone(),
+            superpoints: top.points.to_vec(),
             superpoint_feats: feats[s - 1].clone(),
-            dense_points: pyr.levels[dl].points.clone(),
+            dense_points: pyr.levels[dl].points.to_vec(),
             dense_feats: latent,
-            level_points: pyr.levels.iter().map(|l| l.points.clone()).collect(),
-            superpoint_neighbors: top.neighbors.table.clone(),
+            level_points: pyr.levels.iter().map(|l| l.points.to_vec()).collect(),
+            superpoint_neighbors: (*top.neighbors.table).clone(),
             superpoint_level: s - 1,
             dense_level: dl,
         })

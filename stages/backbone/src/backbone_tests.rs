@@ -127,3 +127,23 @@ fn pyramid_of_the_wrong_depth_is_an_error() {
     let pyr = inputs(&BackboneConfig::outdoor_small(), &room(500, 4).iter().map(|p| [p[0] * 20.0, p[1] * 20.0, p[2] * 20.0]).collect::<Vec<_>>());
     assert!(matches!(m.forward(&pyr), Err(BackboneError::Pyramid(_))));
 }
+
+#[test]
+fn fused_gradients_equal_the_generic_gradients() {
+    let cfg = BackboneConfig::indoor_small();
+    let (map, m) = model(&cfg, 8);
+    let pyr = inputs(&cfg, &room(1200, 6));
+    let grads = |path: KpConvPath| {
+        let out = m.forward_with(&pyr, path).unwrap();
+        let loss = (out.dense_feats.sqr().unwrap().mean_all().unwrap() + out.superpoint_feats.sin().unwrap().mean_all().unwrap()).unwrap();
+        loss.backward().unwrap()
+    };
+    let (g, f) = (grads(KpConvPath::Generic), grads(KpConvPath::Fused));
+    for (name, var) in map.data().lock().unwrap().iter() {
+        let (a, b) = (g.get(var.as_tensor()).unwrap(), f.get(var.as_tensor()).unwrap());
+        // Biases right before a GroupNorm get ~0 gradients: compare with an absolute floor.
+        let scale = a.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        let diff = max_abs_diff(a, b);
+        assert!(diff <= 1e-3 * scale + 1e-6, "{name}: max diff {diff} at scale {scale}");
+    }
+}

@@ -16,7 +16,8 @@ use crate::pyramid_tensors::{LevelTensors, NeighborIndex};
 pub enum KpConvPath {
     /// Differentiable candle ops (index_select, broadcast, batched matmul).
     Generic,
-    /// Plain-Rust rayon kernel; no gradient flows through it (inference only).
+    /// Plain-Rust rayon kernel (a candle `CustomOp1` with its own backward); same
+    /// values and gradients as `Generic` to float rounding, several times faster.
     Fused,
 }
 
@@ -96,11 +97,13 @@ impl KpConv {
             KpConvPath::Generic => self.correlate_generic(s_feats, query, support, neighbors)?,
             KpConvPath::Fused => kpconv_fused::correlate(
                 s_feats,
-                &query.points,
-                &support.points,
-                &neighbors.table,
-                &self.kernel_points_v,
-                self.sigma as f32,
+                kpconv_fused::Correlate {
+                    query: query.points.clone(),
+                    support: support.points.clone(),
+                    table: neighbors.table.clone(),
+                    kernel_points: self.kernel_points_v.clone(),
+                    sigma: self.sigma as f32,
+                },
             )?,
         };
         let w = self.weights.reshape((kk * c, self.out_dim))?; // [K*in, out]
@@ -171,7 +174,7 @@ mod tests {
             points_t: padded.narrow(0, 0, n).unwrap(),
             padded_points: padded,
             neighbors: NeighborIndex::new(&table, &dev).unwrap(),
-            points,
+            points: std::sync::Arc::new(points),
         }
     }
 

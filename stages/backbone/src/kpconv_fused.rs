@@ -1,13 +1,16 @@
-//! The fused inference kernel of KPConv: neighbour gather + kernel-point correlation in
-//! one pass over each query's neighbours, parallel over queries with rayon.
+//! The fused KPConv kernel: neighbour gather + kernel-point correlation in one pass over
+//! each query's neighbours, as a candle `CustomOp1` with its own backward, parallel
+//! with rayon.
 //!
-//! The generic candle path materialises `[m, h, c]` gathered features and the
-//! `[m, h, K]` influences; this kernel reads each neighbour's feature row once and
-//! accumulates `w_jm * f_j` straight into the `[m, K*c]` output row. Each row is
-//! computed by one task in a fixed order, so the result does not depend on the thread
-//! count. No gradient flows through it.
+//! The generic candle path materialises `[m, h, c]` gathered features and `[m, h, K]`
+//! influences; this kernel reads each neighbour's feature row once and accumulates
+//! `w_jk * f_j` straight into the `[m, K*c]` output row. The backward walks the
+//! transposed table (support point -> queries, in query order) so every gradient row is
+//! owned by one task: results do not depend on the thread count. No `scatter_add`.
 
-use candle_core::{DType, Result, Storage, Tensor};
+use std::sync::Arc;
+
+use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Storage, Tensor};
 use d3former_common::geometry::pyramid::NeighborTable;
 use rayon::prelude::*;
 
@@ -18,71 +21,162 @@ pub fn with_f32_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
     let Storage::Cpu(cpu) = &*storage else {
         candle_core::bail!("the fused KPConv kernel runs on the CPU only");
     };
-    let data = cpu.as_slice::<f32>()?;
-    let Some((start, end)) = layout.contiguous_offsets() else {
-        candle_core::bail!("non-contiguous tensor in the fused KPConv kernel");
-    };
-    Ok(f(&data[start..end]))
+    slice_of(cpu, layout).map(f)
 }
 
-/// Kernel-weighted neighbour sums and neighbour counts.
-///
-/// # Shapes
-/// `s_feats: [n, c]`, `query: [m]`, `support: [n]`, `table: [m, k]` ->
-/// (`[m, K*c]` with column `k*c + i` = `sum_j w_jk f_ji`, `[m]` counts of neighbours
-/// with a positive feature sum, at least 1).
-pub fn correlate(
-    s_feats: &Tensor,
-    query: &[[f32; 3]],
-    support: &[[f32; 3]],
-    table: &NeighborTable,
-    kernel_points: &[[f32; 3]],
-    sigma: f32,
-) -> Result<(Tensor, Tensor)> {
-    let (n, c) = s_feats.dims2()?;
-    let m = table.num_queries;
-    if n != support.len() || table.num_support != n || query.len() != m {
-        candle_core::bail!("fused KPConv: {n} feature rows, {} support points, table {m} x {} over {}",
-            support.len(), table.k, table.num_support);
+fn slice_of<'a>(cpu: &'a CpuStorage, layout: &Layout) -> Result<&'a [f32]> {
+    let data = cpu.as_slice::<f32>()?;
+    match layout.contiguous_offsets() {
+        Some((start, end)) => Ok(&data[start..end]),
+        None => candle_core::bail!("non-contiguous tensor in the fused KPConv kernel"),
     }
-    let kk = kernel_points.len();
-    let row_len = kk * c;
-    let mut out = vec![0f32; m * row_len];
-    let mut counts = vec![1f32; m];
-    let inv_sigma = 1.0 / sigma;
-    with_f32_slice(s_feats, |feats| {
-        out.par_chunks_mut(row_len.max(1))
-            .zip(counts.par_iter_mut())
-            .enumerate()
-            .with_min_len(16)
-            .for_each(|(qi, (row, count))| {
-                let q = query[qi];
-                let mut num = 0u32;
-                for &j in table.row(qi) {
-                    let j = j as usize;
-                    if j >= n {
-                        continue; // shadow: zero features, zero influence
-                    }
-                    let f = &feats[j * c..(j + 1) * c];
-                    if f.iter().sum::<f32>() > 0.0 {
-                        num += 1;
-                    }
-                    let p = support[j];
-                    let rel = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-                    for (k, kp) in kernel_points.iter().enumerate() {
-                        let d = [rel[0] - kp[0], rel[1] - kp[1], rel[2] - kp[2]];
-                        let w = 1.0 - (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() * inv_sigma;
-                        if w > 0.0 {
-                            let acc = &mut row[k * c..(k + 1) * c];
-                            for (a, x) in acc.iter_mut().zip(f) {
-                                *a += w * x;
-                            }
+}
+
+/// The geometry of one KPConv call (owned: the op lives in the autograd graph).
+#[derive(Clone, Debug)]
+pub struct Correlate {
+    pub query: Arc<Vec<[f32; 3]>>,
+    pub support: Arc<Vec<[f32; 3]>>,
+    pub table: Arc<NeighborTable>,
+    pub kernel_points: Vec<[f32; 3]>,
+    pub sigma: f32,
+}
+
+impl Correlate {
+    /// Influences of support point `j` on the kernel points of query `q`.
+    #[inline]
+    fn influences(&self, q: usize, j: usize, w: &mut [f32]) {
+        let (p, qp) = (self.support[j], self.query[q]);
+        let rel = [p[0] - qp[0], p[1] - qp[1], p[2] - qp[2]];
+        let inv_sigma = 1.0 / self.sigma;
+        for (wk, kp) in w.iter_mut().zip(&self.kernel_points) {
+            let d = [rel[0] - kp[0], rel[1] - kp[1], rel[2] - kp[2]];
+            *wk = 1.0 - (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() * inv_sigma;
+        }
+    }
+
+    fn check(&self, n: usize) -> Result<()> {
+        let t = &self.table;
+        if n != self.support.len() || t.num_support != n || self.query.len() != t.num_queries {
+            candle_core::bail!(
+                "fused KPConv: {n} feature rows, {} support points, table {} x {} over {}",
+                self.support.len(), t.num_queries, t.k, t.num_support
+            );
+        }
+        Ok(())
+    }
+
+    /// # Shapes
+    /// `feats: [n, c]` -> `[m, K*c]`, column `k*c + i` = `sum_j w_jk f_ji`.
+    fn forward_rows(&self, feats: &[f32], c: usize) -> Vec<f32> {
+        let (n, kk) = (self.support.len(), self.kernel_points.len());
+        let row_len = kk * c;
+        let mut out = vec![0f32; self.table.num_queries * row_len];
+        out.par_chunks_mut(row_len.max(1)).enumerate().with_min_len(16).for_each(|(q, row)| {
+            let mut w = vec![0f32; kk];
+            for &j in self.table.row(q) {
+                let j = j as usize;
+                if j >= n {
+                    continue; // shadow: zero features, zero influence
+                }
+                self.influences(q, j, &mut w);
+                let f = &feats[j * c..(j + 1) * c];
+                for (k, &wk) in w.iter().enumerate() {
+                    if wk > 0.0 {
+                        for (a, x) in row[k * c..(k + 1) * c].iter_mut().zip(f) {
+                            *a += wk * x;
                         }
                     }
                 }
-                *count = num.max(1) as f32;
-            });
-    })?;
-    let device = s_feats.device();
-    Ok((Tensor::from_vec(out, (m, row_len), device)?, Tensor::from_vec(counts, m, device)?))
+            }
+        });
+        out
+    }
+
+    /// # Shapes
+    /// `grad: [m, K*c]` -> `[n, c]`.
+    fn backward_rows(&self, grad: &[f32], c: usize) -> Vec<f32> {
+        let (n, kk) = (self.support.len(), self.kernel_points.len());
+        // Transposed table: for every support point, its queries in ascending order.
+        let mut start = vec![0usize; n + 1];
+        for &j in &self.table.indices {
+            if (j as usize) < n {
+                start[j as usize + 1] += 1;
+            }
+        }
+        for j in 0..n {
+            start[j + 1] += start[j];
+        }
+        let mut fill = start.clone();
+        let mut queries = vec![0u32; start[n]];
+        for q in 0..self.table.num_queries {
+            for &j in self.table.row(q) {
+                if (j as usize) < n {
+                    queries[fill[j as usize]] = q as u32;
+                    fill[j as usize] += 1;
+                }
+            }
+        }
+        let mut out = vec![0f32; n * c];
+        out.par_chunks_mut(c.max(1)).enumerate().with_min_len(16).for_each(|(j, row)| {
+            let mut w = vec![0f32; kk];
+            for &q in &queries[start[j]..start[j + 1]] {
+                let q = q as usize;
+                self.influences(q, j, &mut w);
+                let g = &grad[q * kk * c..(q + 1) * kk * c];
+                for (k, &wk) in w.iter().enumerate() {
+                    if wk > 0.0 {
+                        for (a, x) in row.iter_mut().zip(&g[k * c..(k + 1) * c]) {
+                            *a += wk * x;
+                        }
+                    }
+                }
+            }
+        });
+        out
+    }
+}
+
+impl CustomOp1 for Correlate {
+    fn name(&self) -> &'static str {
+        "kpconv-correlate"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (n, c) = layout.shape().dims2()?;
+        self.check(n)?;
+        let out = self.forward_rows(slice_of(storage, layout)?, c);
+        Ok((CpuStorage::F32(out), Shape::from((self.table.num_queries, self.kernel_points.len() * c))))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let (n, c) = arg.dims2()?;
+        let g = with_f32_slice(grad_res, |g| self.backward_rows(g, c))?;
+        Ok(Some(Tensor::from_vec(g, (n, c), arg.device())?))
+    }
+}
+
+/// Neighbour counts as GeoTransformer normalises: neighbours with a positive feature
+/// sum, at least 1 (the shadow has zero features and never counts).
+///
+/// # Shapes
+/// `s_feats: [n, c]`, `table: [m, k]` -> `[m]`.
+pub fn neighbor_counts(s_feats: &Tensor, table: &NeighborTable) -> Result<Tensor> {
+    let (n, c) = s_feats.dims2()?;
+    let positive: Vec<bool> = with_f32_slice(s_feats, |f| f.chunks(c.max(1)).map(|r| r.iter().sum::<f32>() > 0.0).collect())?;
+    let counts: Vec<f32> = (0..table.num_queries)
+        .map(|q| table.row(q).iter().filter(|&&j| (j as usize) < n && positive[j as usize]).count().max(1) as f32)
+        .collect();
+    Tensor::from_vec(counts, table.num_queries, s_feats.device())
+}
+
+/// Kernel-weighted neighbour sums (differentiable w.r.t. `s_feats` through the op's
+/// backward) and neighbour counts.
+///
+/// # Shapes
+/// `s_feats: [n, c]` -> (`[m, K*c]`, `[m]`).
+pub fn correlate(s_feats: &Tensor, op: Correlate) -> Result<(Tensor, Tensor)> {
+    let s_feats = s_feats.to_dtype(DType::F32)?.contiguous()?;
+    let count = neighbor_counts(&s_feats, &op.table)?;
+    Ok((s_feats.apply_op1(op)?, count))
 }

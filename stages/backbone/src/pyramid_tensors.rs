@@ -1,6 +1,8 @@
 //! A cloud's pyramid (`d3former_common::geometry::pyramid::Pyramid`) as the tensors the
 //! backbone consumes, validated once.
 
+use std::sync::Arc;
+
 use candle_core::{DType, Device, Tensor};
 use d3former_common::geometry::pyramid::{NeighborTable, Pyramid, PyramidLevel};
 
@@ -12,7 +14,7 @@ pub const SHADOW_COORD: f32 = 1e6;
 /// A neighbour table plus its tensor forms.
 #[derive(Clone, Debug)]
 pub struct NeighborIndex {
-    pub table: NeighborTable,
+    pub table: Arc<NeighborTable>,
     /// `[m * k]` u32 support indices (shadow = `num_support`).
     pub flat: Tensor,
     /// `[m]` u32 first (nearest) neighbour of every query.
@@ -37,7 +39,7 @@ impl NeighborIndex {
         }
         let first: Vec<u32> = (0..m).map(|q| table.indices[q * table.k]).collect();
         Ok(Self {
-            table: table.clone(),
+            table: Arc::new(table.clone()),
             flat: Tensor::from_slice(&table.indices, m * table.k, device)?,
             first: Tensor::from_vec(first, m, device)?,
         })
@@ -55,7 +57,7 @@ impl NeighborIndex {
 /// One level: points as a slice and as tensors.
 #[derive(Clone, Debug)]
 pub struct LevelTensors {
-    pub points: Vec<[f32; 3]>,
+    pub points: Arc<Vec<[f32; 3]>>,
     /// `[n, 3]`.
     pub points_t: Tensor,
     /// `[n + 1, 3]`: the points plus the shadow point at `SHADOW_COORD`.
@@ -92,7 +94,7 @@ fn level_tensors(level: &PyramidLevel, device: &Device) -> Result<LevelTensors> 
     flat.extend([SHADOW_COORD; 3]);
     let padded_points = Tensor::from_vec(flat, (n + 1, 3), device)?.to_dtype(DType::F32)?;
     Ok(LevelTensors {
-        points: level.points.clone(),
+        points: Arc::new(level.points.clone()),
         points_t: padded_points.narrow(0, 0, n)?,
         padded_points,
         neighbors: NeighborIndex::new(nb, device)?,
