@@ -70,6 +70,9 @@ pub enum ScanError {
         needed: u64,
         available: u64,
     },
+    /// Compressed data that does not decode.
+    #[error("{}: byte {offset}: corrupt data: {msg}", path.display())]
+    CorruptData { path: PathBuf, offset: u64, msg: String },
     /// Text data that ends before the header's row count is reached.
     #[error("{}: line {line}: data ends after {found} of {expected} rows", path.display())]
     TooFewRows {
@@ -143,6 +146,7 @@ impl ScanError {
             | ScanError::Unsupported { path, .. }
             | ScanError::AbsurdCount { path, .. }
             | ScanError::Truncated { path, .. }
+            | ScanError::CorruptData { path, .. }
             | ScanError::TooFewRows { path, .. }
             | ScanError::BadNumber { path, .. }
             | ScanError::NonFinite { path, .. }

@@ -8,7 +8,7 @@
 //! |---|---|---|
 //! | PLY ascii / binary LE / binary BE | [`read_ply`] | [`write_ply`], [`write_ply_rgb`] |
 //! | NPY `(N, 3)` f4 / f8 | [`read_npy_cloud`] | [`write_npy_cloud`] |
-//! | PCD ascii / binary | [`read_pcd`] | — |
+//! | PCD ascii / binary / binary_compressed | [`read_pcd`] | — |
 //! | KITTI velodyne `.bin` | [`read_velodyne`] | [`write_velodyne`] |
 //! | transform 4x4 text / `.npy` | [`read_transform`] | [`write_transform`] |
 //! | 3DMatch `gt.log` / `gt.info` / `gt_overlap.log` | [`read_gt_log`] ... | [`write_gt_log`] ... |
@@ -22,6 +22,7 @@ pub mod gt_files;
 pub mod kitti;
 pub mod npy;
 pub mod pcd;
+pub mod pcd_lzf;
 pub mod ply;
 pub mod ply_header;
 pub mod ply_write;

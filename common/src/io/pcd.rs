@@ -1,6 +1,6 @@
-//! PCD reader (PCL's format, v0.5-0.7): `DATA ascii` and `DATA binary`, any
-//! FIELDS / SIZE / TYPE / COUNT layout holding `x y z`. `binary_compressed`
-//! is refused with [`ScanError::Unsupported`].
+//! PCD reader (PCL's format, v0.5-0.7): `DATA ascii`, `binary` and
+//! `binary_compressed` (LZF, see [`super::pcd_lzf`]), any FIELDS / SIZE /
+//! TYPE / COUNT layout holding `x y z`.
 //!
 //! A compact parser of our own rather than `pcd-rs`: that crate reports no
 //! byte offsets or lines, and its readers trust the header's POINTS. Here the
@@ -11,18 +11,13 @@ use super::error::{Pos, Result, ScanError};
 use crate::PointCloud;
 use std::path::Path;
 
-/// One field of a PCD row.
-#[derive(Clone, Debug, PartialEq)]
-struct Field {
-    name: String,
-    scalar: Scalar,
-    count: usize,
-}
+use super::pcd_lzf::{read_compressed, FieldLayout as Field};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Data {
     Ascii,
     Binary,
+    Compressed,
 }
 
 /// Reads the x y z of a PCD file.
@@ -78,15 +73,7 @@ pub fn parse_pcd(path: &Path, data: &[u8]) -> Result<PointCloud> {
                 kind = Some(match rest.as_slice() {
                     ["ascii"] => Data::Ascii,
                     ["binary"] => Data::Binary,
-                    ["binary_compressed"] => {
-                        return Err(ScanError::Unsupported {
-                            path: path.to_path_buf(),
-                            at: Pos::Line(h.line),
-                            what: "DATA binary_compressed (LZF) PCD; re-save it as binary or \
-                                   ascii, e.g. `pcl_convert_pcd_ascii_binary in.pcd out.pcd 1`"
-                                .into(),
-                        })
-                    }
+                    ["binary_compressed"] => Data::Compressed,
                     _ => return Err(bad(h.line, format!("unknown DATA {:?}", rest.join(" ")))),
                 });
                 return Ok(true);
@@ -132,6 +119,7 @@ pub fn parse_pcd(path: &Path, data: &[u8]) -> Result<PointCloud> {
     let xyz = [x, y, z];
     let pts = match kind {
         Data::Binary => binary(path, data, start, &fields, n, xyz)?,
+        Data::Compressed => read_compressed(path, data, start, &fields, n, xyz)?,
         Data::Ascii => ascii(path, &data[start..], lines + 1, &fields, n, xyz)?,
     };
     finish(path, pts)

@@ -5,6 +5,7 @@ mod gt;
 mod kitti;
 mod layout;
 mod pcd;
+mod pcd_lzf;
 mod transform;
 mod ply;
 

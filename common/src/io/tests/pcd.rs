@@ -83,14 +83,6 @@ fn truncated_lying_and_absurd() {
 #[test]
 fn refused_headers() {
     let d = tmp();
-    let p = put(&d, "c.pcd", &pcd(&HDR.replace("DATA binary", "DATA binary_compressed"), &[0.0; 4]));
-    match read_cloud(&p).unwrap_err() {
-        ScanError::Unsupported { at, what, .. } => {
-            assert_eq!(at, Pos::Line(11));
-            assert!(what.contains("binary_compressed"));
-        }
-        e => panic!("{e}"),
-    }
     let p = put(&d, "ty.pcd", &pcd(&HDR.replace("TYPE F F F F", "TYPE F F F Q"), &[0.0; 12]));
     match read_cloud(&p).unwrap_err() {
         ScanError::UnknownType { at, ty, .. } => assert_eq!((at, ty.as_str()), (Pos::Line(5), "Q with SIZE 4")),
