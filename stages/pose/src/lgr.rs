@@ -112,13 +112,13 @@ impl Lgr {
             .collect();
         let num_scored = hypotheses.iter().flatten().count();
         // Most inliers; ties keep the first (lowest patch id).
-        let best = hypotheses.into_iter().flatten().fold(
-            None,
-            |acc: Option<(usize, Matrix3<f64>, Vector3<f64>)>, h| match acc {
+        let best = hypotheses
+            .into_iter()
+            .flatten()
+            .fold(None, |acc: Option<Hypothesis>, h| match acc {
                 Some(a) if a.0 >= h.0 => Some(a),
                 _ => Some(h),
-            },
-        );
+            });
         let (mut r, mut t) = match best {
             Some((_, r, t)) => (r, t),
             None => weighted_kabsch(&corr.src, &corr.tgt, Some(&corr.weights))?,
