@@ -51,7 +51,7 @@ pub fn read_compressed(
             row += (f.scalar.size() * f.count) as u64;
         }
     }
-    let expected = n.checked_mul(row).unwrap_or(u64::MAX);
+    let expected = n.saturating_mul(row);
     if uncompressed != expected {
         return Err(corrupt(start + 4, format!("uncompressed size {uncompressed}, POINTS x row size is {expected}")));
     }

@@ -6,6 +6,7 @@ mod kitti;
 mod layout;
 mod pcd;
 mod pcd_lzf;
+mod robust;
 mod transform;
 mod ply;
 

@@ -1,0 +1,109 @@
+//! Every prefix and many single-byte corruptions of valid files: each must give
+//! `Ok` or a typed error, never a panic.
+
+use super::{data_dir, put, tmp};
+use crate::io::npy::parse_npy;
+use crate::io::pcd::parse_pcd;
+use crate::io::ply::parse_ply;
+use crate::io::velodyne::parse_velodyne;
+use crate::io::*;
+use crate::PointCloud;
+use std::path::Path;
+
+type Parser = fn(&Path, &[u8]) -> Result<PointCloud>;
+
+fn samples() -> Vec<(&'static str, Parser, Vec<u8>)> {
+    let d = tmp();
+    let cloud = PointCloud::new(vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+    write_ply(&d.path().join("a.ply"), &cloud).unwrap();
+    write_npy_cloud(&d.path().join("a.npy"), &cloud).unwrap();
+    write_velodyne(&d.path().join("a.bin"), &cloud, None).unwrap();
+    let rd = |n: &str| std::fs::read(d.path().join(n)).unwrap();
+    let ascii_ply = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n\
+        property list uchar int f\nproperty float z\nend_header\n1 2 2 7 7 3\n4 5 0 6\n".to_vec();
+    let pcd_bin = {
+        let mut b = b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary\n".to_vec();
+        b.extend(cloud.as_flat().iter().flat_map(|v| v.to_le_bytes()));
+        b
+    };
+    let pcd_ascii = b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nPOINTS 2\nDATA ascii\n1 2 3\n4 5 6\n".to_vec();
+    let pcd_lzf = {
+        let mut b = b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nDATA binary_compressed\n".to_vec();
+        let raw: Vec<u8> = [1f32, 4.0, 2.0, 5.0, 3.0, 6.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        b.extend_from_slice(&25u32.to_le_bytes());
+        b.extend_from_slice(&24u32.to_le_bytes());
+        b.push(23);
+        b.extend_from_slice(&raw);
+        b
+    };
+    vec![
+        ("kpconv.ply", parse_ply as Parser, std::fs::read(data_dir().join("kpconv/k_015_center_3D.ply")).unwrap()),
+        ("a.ply", parse_ply, rd("a.ply")),
+        ("ascii.ply", parse_ply, ascii_ply),
+        ("a.npy", parse_npy_cloud, rd("a.npy")),
+        ("a.bin", parse_velodyne, rd("a.bin")),
+        ("bin.pcd", parse_pcd, pcd_bin),
+        ("ascii.pcd", parse_pcd, pcd_ascii),
+        ("lzf.pcd", parse_pcd, pcd_lzf),
+    ]
+}
+
+fn parse_npy_cloud(path: &Path, data: &[u8]) -> Result<PointCloud> {
+    let a = parse_npy(path, data)?;
+    Ok(PointCloud::new(a.data.chunks_exact(3).map(|c| [c[0] as f32, c[1] as f32, c[2] as f32]).collect()))
+}
+
+fn no_panic(name: &str, what: &str, parse: Parser, bytes: &[u8]) {
+    let r = std::panic::catch_unwind(|| parse(Path::new(name), bytes).map(|c| c.len()));
+    assert!(r.is_ok(), "{name}: {what} panicked");
+}
+
+#[test]
+fn valid_samples_parse() {
+    for (name, parse, bytes) in samples() {
+        let c = parse(Path::new(name), &bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(c.len() >= 2, "{name}");
+    }
+}
+
+#[test]
+fn every_prefix_is_an_error_not_a_panic() {
+    for (name, parse, bytes) in samples() {
+        for len in 0..bytes.len() {
+            no_panic(name, &format!("prefix {len}"), parse, &bytes[..len]);
+            let must_fail = match name {
+                "a.bin" => len % 16 != 0, // whole records are a valid shorter scan
+                "a.npy" | "a.ply" | "kpconv.ply" | "bin.pcd" | "lzf.pcd" => true,
+                _ => false, // ASCII: a prefix can be a valid file with shorter numbers
+            };
+            if must_fail {
+                assert!(parse(Path::new(name), &bytes[..len]).is_err(), "{name}: prefix {len} accepted");
+            }
+        }
+    }
+}
+
+#[test]
+fn byte_corruptions_never_panic() {
+    for (name, parse, bytes) in samples() {
+        for i in 0..bytes.len() {
+            for v in [0u8, b'0', b'9', b' ', b'\n', b'-', b'x', 0x7f, 0xff] {
+                let mut b = bytes.clone();
+                b[i] = v;
+                no_panic(name, &format!("byte {i} = {v}"), parse, &b);
+            }
+        }
+    }
+}
+
+#[test]
+fn gt_log_prefixes_never_panic() {
+    let d = tmp();
+    let text = std::fs::read(data_dir().join("real/3dmatch-benchmark-redkitchen/gt.log")).unwrap();
+    let block = &text[..text.iter().enumerate().filter(|(_, &c)| c == b'\n').nth(9).unwrap().0 + 1];
+    for len in 0..block.len() {
+        let p = put(&d, "gt.log", &block[..len]);
+        let r = std::panic::catch_unwind(|| read_gt_log(&p).map(|v| v.len()));
+        assert!(r.is_ok(), "gt.log prefix {len} panicked");
+    }
+}
