@@ -3,6 +3,13 @@
 //! All estimators take [`d3former_common::Correspondences`] and return a
 //! [`RegistrationResult`] holding `T_target_source`; failures are typed [`PoseError`]s,
 //! never NaN transforms. Parallel with rayon and deterministic on any thread count.
+//!
+//! ```text
+//! weighted_svd(&src, &tgt, Some(&weights))?                       -> Transform
+//! Ransac::new(RansacConfig::indoor())?.forward(&correspondences)? -> RegistrationResult
+//! Lgr::new(LgrConfig::outdoor())?.forward(&correspondences)?      -> RegistrationResult
+//! "lgr".parse::<Estimator>()?.estimate(&correspondences, &EstimatorConfig::indoor())?
+//! ```
 
 pub mod error;
 pub mod estimator;
