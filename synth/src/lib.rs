@@ -14,6 +14,7 @@ pub mod error;
 pub mod indoor;
 pub mod outdoor;
 pub mod overlap;
+pub mod preview;
 pub mod raycast;
 pub mod seed;
 pub mod sensor;

@@ -16,10 +16,9 @@ use super::trajectory::{plan, TrajectoryConfig};
 use crate::error::{Result, SynthError};
 use crate::overlap::{info_matrix, overlapping_points, OVERLAP_RADIUS_M};
 use crate::split::{assign, Split, SplitConfig};
-use crate::write::threedmatch::{write_gt_info, write_gt_log, write_gt_overlap, GtPair};
-use crate::write::{create_dir, write_text};
+use crate::write::{create_dir, scan, write_text};
 use d3former_common::geometry::KdTree3;
-use d3former_common::io::write_ply;
+use d3former_common::io::{write_gt_info, write_gt_log, write_gt_overlap, write_ply, GtPair};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -128,7 +127,7 @@ fn generate_scene(out: &Path, cfg: &IndoorConfig, s: usize, progress: &(dyn Fn(u
         .map(|f| {
             let frag = render_fragment(&scene, &traj, cfg.seed, s as u64, f as u64, &cfg.fragment)?;
             let path = frag_dir.join(format!("cloud_bin_{f}.ply"));
-            write_ply(&path, &frag.cloud).map_err(|e| SynthError::Scan { path: path.clone(), source: e })?;
+            write_ply(&path, &frag.cloud).map_err(scan(&path))?;
             progress(1);
             Ok(frag)
         })
@@ -141,26 +140,28 @@ fn generate_scene(out: &Path, cfg: &IndoorConfig, s: usize, progress: &(dyn Fn(u
             let t = (frags[i].pose.inverse() * frags[j].pose).to_homogeneous();
             let ov = overlapping_points(&trees[i], &frags[j].cloud.points, &t, OVERLAP_RADIUS_M);
             let overlap = if frags[j].cloud.is_empty() { 0.0 } else { ov.len() as f64 / frags[j].cloud.len() as f64 };
-            GtPair { target: i, source: j, num_fragments: k, t_target_source: t, info: info_matrix(&ov), overlap }
+            GtPair { target: i, source: j, num_fragments: k, t_target_source: t, info: Some(info_matrix(&ov)), overlap: Some(overlap) }
         })
         .collect();
-    let overlaps: Vec<(usize, usize, f64)> = pairs.iter().map(|p| (p.target, p.source, p.overlap)).collect();
-    let hi: Vec<GtPair> = pairs.iter().filter(|p| p.overlap > cfg.match_min_overlap).cloned().collect();
+    let ov = |p: &GtPair| p.overlap.unwrap_or(0.0);
+    let hi: Vec<GtPair> = pairs.iter().filter(|p| ov(p) > cfg.match_min_overlap).cloned().collect();
     let lo: Vec<GtPair> =
-        pairs.iter().filter(|p| p.overlap >= cfg.lomatch_min_overlap && p.overlap <= cfg.match_min_overlap).cloned().collect();
+        pairs.iter().filter(|p| ov(p) >= cfg.lomatch_min_overlap && ov(p) <= cfg.match_min_overlap).cloned().collect();
     for (bench, list) in [("3dmatch", &hi), ("3dlomatch", &lo)] {
         let dir = out.join(bench).join(&name);
         create_dir(&dir)?;
-        write_gt_log(&dir.join("gt.log"), list)?;
-        write_gt_info(&dir.join("gt.info"), list)?;
-        write_gt_overlap(&dir.join("gt_overlap.log"), &overlaps)?;
+        let (log, info, overlap) = (dir.join("gt.log"), dir.join("gt.info"), dir.join("gt_overlap.log"));
+        write_gt_log(&log, list).map_err(scan(&log))?;
+        write_gt_info(&info, list).map_err(scan(&info))?;
+        // Every pair of the scene, as the official gt_overlap.log.
+        write_gt_overlap(&overlap, &pairs).map_err(scan(&overlap))?;
         for f in 0..k {
             link_fragment(&frag_dir, &dir, &name, f, cfg.copy_fragments)?;
         }
     }
     Ok(SceneResult {
         points: frags.iter().map(|f| f.cloud.len()).collect(),
-        overlaps: overlaps.iter().map(|o| o.2).collect(),
+        overlaps: pairs.iter().map(ov).collect(),
         n_match: hi.len(),
         n_lomatch: lo.len(),
     })

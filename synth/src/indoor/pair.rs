@@ -19,6 +19,8 @@ pub struct SynthPair {
     pub t_target_source: Transform,
     /// Fraction of source points within 3.75 cm of a target point under the GT.
     pub overlap: f64,
+    /// Target frame -> world (z up), for pictures.
+    pub world_from_target: Transform,
 }
 
 /// The quick pair's fragment settings: 10 frames, every second pixel.
@@ -43,7 +45,7 @@ pub fn generate_pair(seed: u64) -> Result<SynthPair> {
     let t_target_source = (target.pose.inverse() * source.pose).to_homogeneous();
     let tree = KdTree3::new(&target.cloud.points)?;
     let overlap = overlap_ratio(&tree, &source.cloud.points, &t_target_source, OVERLAP_RADIUS_M);
-    Ok(SynthPair { source: source.cloud, target: target.cloud, t_target_source, overlap })
+    Ok(SynthPair { source: source.cloud, target: target.cloud, t_target_source, overlap, world_from_target: target.pose.to_homogeneous() })
 }
 
 #[cfg(test)]

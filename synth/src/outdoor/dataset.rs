@@ -15,9 +15,10 @@ use super::vehicle::sweep;
 use crate::error::{Result, SynthError};
 use crate::sensor::{Lidar, LidarConfig};
 use crate::split::{assign, Split, SplitConfig};
-use crate::write::kitti::{write_pairs, write_poses, write_velodyne_bin};
-use crate::write::{create_dir, write_text};
-use d3former_common::Transform;
+use crate::write::{create_dir, scan, write_text};
+use d3former_common::io::kitti::{write_pairs, write_poses};
+use d3former_common::io::{write_velodyne, KittiPairId};
+use d3former_common::{PointCloud, Transform};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -33,8 +34,10 @@ pub struct OutdoorConfig {
     pub frame_spacing_m: f32,
     /// A pair target every this many frames (5) ...
     pub pair_stride: usize,
-    /// ... with the farthest later frame at most this far away (10 m).
+    /// ... with the farthest later frame at most this far away (10 m) ...
     pub max_pair_distance_m: f64,
+    /// ... if that one is at least this far (5 m; near pairs are trivial).
+    pub min_pair_distance_m: f64,
     pub lidar: LidarConfig,
     pub street: StreetConfig,
     pub split: SplitConfig,
@@ -49,6 +52,7 @@ impl Default for OutdoorConfig {
             frame_spacing_m: 1.0,
             pair_stride: 5,
             max_pair_distance_m: 10.0,
+            min_pair_distance_m: 5.0,
             lidar: LidarConfig::default(),
             street: StreetConfig::default(),
             split: SplitConfig::default(),
@@ -86,44 +90,49 @@ pub fn generate_outdoor(out: &Path, cfg: &OutdoorConfig, progress: &(dyn Fn(u64)
         .par_iter()
         .map(|&(q, f)| {
             let (pose, pts) = sweep(&streets[q], &lidar, cfg.seed, q as u64, f as u64, f as f32 * cfg.frame_spacing_m);
-            write_velodyne_bin(&out.join(format!("sequences/{q:02}/velodyne/{f:06}.bin")), &pts)?;
+            let path = out.join(format!("sequences/{q:02}/velodyne/{f:06}.bin"));
+            let cloud = PointCloud::new(pts.iter().map(|p| p.xyz).collect());
+            let intensity: Vec<f32> = pts.iter().map(|p| p.intensity).collect();
+            write_velodyne(&path, &cloud, Some(&intensity)).map_err(scan(&path))?;
             progress(1);
             Ok((pose.to_homogeneous(), pts.len()))
         })
         .collect::<Result<_>>()?;
     let splits = assign(cfg.seed, cfg.sequences, &cfg.split);
     let mut sum = OutdoorSummary { sequences: cfg.sequences, sweeps: jobs.len(), ..Default::default() };
-    let mut lists: [Vec<(usize, usize, usize)>; 3] = Default::default();
+    let mut lists: [Vec<KittiPairId>; 3] = Default::default();
     for q in 0..cfg.sequences {
         let rows = &done[q * cfg.frames_per_sequence..(q + 1) * cfg.frames_per_sequence];
         let first_inv = rows[0].0.try_inverse().unwrap_or_else(Transform::identity);
         let poses: Vec<Transform> = rows.iter().map(|(t, _)| first_inv * t).collect();
-        write_poses(&out.join(format!("poses/{q:02}.txt")), &poses)?;
+        let path = out.join(format!("poses/{q:02}.txt"));
+        write_poses(&path, &poses).map_err(scan(&path))?;
         sum.points_per_sweep.extend(rows.iter().map(|r| r.1));
         let list = match splits[q] {
             Split::Train => &mut lists[0],
             Split::Val => &mut lists[1],
             Split::Test => &mut lists[2],
         };
-        for (t, j, d) in select_pairs(&poses, cfg.pair_stride, cfg.max_pair_distance_m) {
-            list.push((q, t, j));
+        for (t, j, d) in select_pairs(&poses, cfg.pair_stride, cfg.min_pair_distance_m, cfg.max_pair_distance_m) {
+            list.push(KittiPairId { seq: q, target: t, source: j });
             sum.pairs.push((q, t, j, d));
         }
     }
     for (list, name) in lists.iter().zip(["pairs_train.txt", "pairs_val.txt", "pairs_test.txt"]) {
-        write_pairs(&out.join(name), list)?;
+        let path = out.join(name);
+        write_pairs(&path, list).map_err(scan(&path))?;
     }
     Ok(sum)
 }
 
 /// For every `stride`-th frame, the farthest later frame within `max_m`
-/// (sensor positions): `(target, source, distance)`.
-pub fn select_pairs(poses: &[Transform], stride: usize, max_m: f64) -> Vec<(usize, usize, f64)> {
+/// (sensor positions), kept if at least `min_m` away: `(target, source, distance)`.
+pub fn select_pairs(poses: &[Transform], stride: usize, min_m: f64, max_m: f64) -> Vec<(usize, usize, f64)> {
     let pos = |i: usize| poses[i].fixed_view::<3, 1>(0, 3).into_owned();
     let mut out = Vec::new();
     for t in (0..poses.len()).step_by(stride.max(1)) {
         let best = (t + 1..poses.len()).take_while(|&j| (pos(j) - pos(t)).norm() <= max_m).last();
-        if let Some(j) = best {
+        if let Some(j) = best.filter(|&j| (pos(j) - pos(t)).norm() >= min_m) {
             out.push((t, j, (pos(j) - pos(t)).norm()));
         }
     }
@@ -143,10 +152,11 @@ mod tests {
                 t
             })
             .collect();
-        let pairs = select_pairs(&poses, 5, 10.0);
-        assert_eq!(pairs[0], (0, 9, 9.9f64.max(9.0 * 1.1)));
-        assert!(pairs.iter().all(|p| p.2 <= 10.0 && p.1 > p.0));
-        // The last targets have no partner within reach beyond the sequence end.
-        assert_eq!(pairs.last().map(|p| p.1), Some(29));
+        let pairs = select_pairs(&poses, 5, 5.0, 10.0);
+        assert_eq!((pairs[0].0, pairs[0].1), (0, 9));
+        assert!((pairs[0].2 - 9.9).abs() < 1e-9);
+        assert!(pairs.iter().all(|p| p.2 <= 10.0 && p.2 >= 5.0 && p.1 > p.0));
+        // Targets 0, 5, 10, 15, 20 have a partner >= 5 m on; 25 only 4.4 m.
+        assert_eq!(pairs.iter().map(|p| p.0).collect::<Vec<_>>(), [0, 5, 10, 15, 20]);
     }
 }

@@ -35,6 +35,8 @@ pub struct SweepPair {
     pub target: PointCloud,
     /// Maps source points into the target frame.
     pub t_target_source: Transform,
+    /// Target sensor frame -> world (z up), for pictures.
+    pub world_from_target: Transform,
 }
 
 /// A quick pair for demos: sweeps `distance_m` apart on street 0 of `seed`,
@@ -47,7 +49,12 @@ pub fn generate_sweep_pair(seed: u64, distance_m: f32) -> SweepPair {
         || sweep(&street, &lidar, seed, 0, 1, distance_m),
     );
     let cloud = |v: Vec<LidarPoint>| PointCloud::new(v.into_iter().map(|p| p.xyz).collect());
-    SweepPair { source: cloud(source), target: cloud(target), t_target_source: (pt.inverse() * ps).to_homogeneous() }
+    SweepPair {
+        source: cloud(source),
+        target: cloud(target),
+        t_target_source: (pt.inverse() * ps).to_homogeneous(),
+        world_from_target: pt.to_homogeneous(),
+    }
 }
 
 #[cfg(test)]
