@@ -89,8 +89,8 @@ pub enum ScanError {
         expected: &'static str,
         token: String,
     },
-    /// A point with a NaN or infinite coordinate.
-    #[error("{}: point {index}: non-finite coordinate {value}", path.display())]
+    /// A point with a NaN or infinite coordinate (or one beyond `f32` range).
+    #[error("{}: point {index}: coordinate {value} is not a finite f32", path.display())]
     NonFinite {
         path: PathBuf,
         index: usize,

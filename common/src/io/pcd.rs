@@ -1,6 +1,8 @@
 //! PCD reader (PCL's format, v0.5-0.7): `DATA ascii`, `binary` and
 //! `binary_compressed` (LZF, see [`super::pcd_lzf`]), any FIELDS / SIZE /
-//! TYPE / COUNT layout holding `x y z`.
+//! TYPE / COUNT layout holding `x y z` (the first value of each; VIEWPOINT
+//! is ignored: points are returned as stored). NaN points (PCL's invalid
+//! points in organized clouds) are an error like everywhere else.
 //!
 //! A compact parser of our own rather than `pcd-rs`: that crate reports no
 //! byte offsets or lines, and its readers trust the header's POINTS. Here the

@@ -5,7 +5,8 @@
 //! `gt.info` and `gt_overlap.log` (both optional) lie either beside the
 //! fragments or in a sibling `<scene>-evaluation/` folder (the official
 //! layout). A root may hold both `<scene>/` and `<scene>-evaluation/`. A root
-//! that itself holds `gt.log` is read as a single scene.
+//! that itself holds `gt.log` is read as a single scene; gt files kept under
+//! a root of their own are read by [`ThreeDMatchBenchmark::open_split`].
 //!
 //! Opening reads the gt files only; fragments are looked up on demand by
 //! [`Scene::fragment_path`] (or all at once by
@@ -137,6 +138,34 @@ impl ThreeDMatchBenchmark {
             return Err(layout("no scene folders (with cloud_bin_<i> fragments and gt.log)".into()));
         }
         Ok(Self { root: root.to_path_buf(), scenes })
+    }
+
+    /// Gt files and fragments under separate roots (e.g. Predator's
+    /// `benchmarks/3DLoMatch/<scene>/gt.log` with fragments in
+    /// `<fragments_root>/<scene>/`): every folder of `gt_root` that holds a
+    /// `gt.log` is a scene.
+    pub fn open_split(fragments_root: impl AsRef<Path>, gt_root: impl AsRef<Path>) -> Result<Self> {
+        let (frag_root, gt_root) = (fragments_root.as_ref(), gt_root.as_ref());
+        let entries = std::fs::read_dir(gt_root).map_err(|e| ScanError::io(gt_root, e))?;
+        let mut names = Vec::new();
+        for e in entries {
+            let e = e.map_err(|e| ScanError::io(gt_root, e))?;
+            if e.path().join("gt.log").is_file() {
+                names.push(e.file_name().to_string_lossy().into_owned());
+            }
+        }
+        names.sort();
+        if names.is_empty() {
+            return Err(ScanError::BadLayout {
+                path: gt_root.to_path_buf(),
+                msg: "no scene folder with a gt.log".into(),
+            });
+        }
+        let scenes = names
+            .iter()
+            .map(|n| Scene::open(n, &frag_root.join(n), &gt_root.join(n)))
+            .collect::<Result<_>>()?;
+        Ok(Self { root: frag_root.to_path_buf(), scenes })
     }
 
     /// All pairs of all scenes.

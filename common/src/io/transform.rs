@@ -9,7 +9,7 @@ use std::path::Path;
 
 /// Reads a rigid transform: `.npy` (4x4 or 3x4, float32/64) or text (4 lines
 /// of 4 numbers, or 3 lines with the `[0 0 0 1]` row implied). The result is
-/// checked by [`check_rigid`](super::text::check_rigid).
+/// checked by [`check_rigid`].
 pub fn read_transform(path: impl AsRef<Path>) -> Result<Transform> {
     let path = path.as_ref();
     let is_npy = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy"));

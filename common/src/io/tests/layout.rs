@@ -87,3 +87,19 @@ fn bad_layouts() {
     assert!(matches!(ThreeDMatchBenchmark::open(d.path()).unwrap_err(), ScanError::BadLayout { .. }));
     assert!(matches!(ThreeDMatchBenchmark::open(d.path().join("missing")).unwrap_err(), ScanError::Io { .. }));
 }
+
+#[test]
+fn split_roots() {
+    let frags = tmp();
+    let gts = tmp();
+    fs::create_dir_all(frags.path().join("k")).unwrap();
+    fs::create_dir_all(gts.path().join("k")).unwrap();
+    fs::create_dir_all(gts.path().join("empty")).unwrap();
+    copy(&real("3dmatch-benchmark-redkitchen/gt.log"), &gts.path().join("k/gt.log"));
+    let b = ThreeDMatchBenchmark::open_split(frags.path(), gts.path()).unwrap();
+    assert_eq!(b.scenes.len(), 1);
+    assert_eq!(b.scenes[0].fragment_dir, frags.path().join("k"));
+    assert_eq!(b.num_pairs(), 506);
+    assert!(b.scenes[0].pairs.iter().all(|p| p.info.is_none()));
+    assert!(matches!(ThreeDMatchBenchmark::open_split(gts.path(), frags.path()).unwrap_err(), ScanError::BadLayout { .. }));
+}
