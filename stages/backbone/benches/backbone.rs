@@ -1,6 +1,7 @@
 //! KPConv-FPN forward on a real 3DMatch fragment (redkitchen cloud_bin_0, 18,977
 //! points) and the LiDAR pair: generic candle path vs fused kernel, a training step
-//! (forward + backward of both clouds), and candle's 1024^3 matmul as the peak.
+//! (forward + backward of both clouds, toy loss), and candle's 1024^3 matmul as the
+//! peak. The training-step throughput counts 3x the forward FLOPs.
 //! Throughput is reported in FLOPs ("elem/s" = FLOP/s, see `flops.rs`).
 //!
 //! `cargo bench -p d3former-backbone --bench backbone`
@@ -11,7 +12,7 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use d3former_backbone::flops::backbone_flops;
-use d3former_backbone::{seeded_var_builder, BackboneConfig, KpConvFpn, PyramidTensors};
+use d3former_backbone::{seeded_var_builder, BackboneConfig, KpConvFpn, KpConvPath, PyramidTensors};
 use d3former_common::geometry::calibrate_neighbor_limits;
 use d3former_common::geometry::pyramid::build_pyramid;
 
@@ -82,20 +83,43 @@ fn forward(c: &mut Criterion) {
             let pyr2 = pyramid(&cfg, pts2);
             let (_, tm) = trainable(&cfg);
             g.throughput(Throughput::Elements(3 * (flops + backbone_flops(&cfg, &pyr2))));
-            g.bench_function("train_step_pair", |b| {
-                b.iter(|| {
-                    let loss = |p: &PyramidTensors| -> candle_core::Result<Tensor> {
-                        let o = tm.forward(p).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-                        o.dense_feats.sqr()?.mean_all()? + o.superpoint_feats.sqr()?.mean_all()?
-                    };
-                    let l = (loss(&pyr).expect("a") + loss(&pyr2).expect("b")).expect("sum");
-                    l.backward().expect("backward")
-                })
-            });
+            for (label, path) in [("train_step_pair_generic", KpConvPath::Generic), ("train_step_pair_fused", KpConvPath::Fused)] {
+                g.bench_function(label, |b| {
+                    b.iter(|| {
+                        let loss = |p: &PyramidTensors| -> candle_core::Result<Tensor> {
+                            let o = tm.forward_with(p, path).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+                            o.dense_feats.sqr()?.mean_all()? + o.superpoint_feats.sqr()?.mean_all()?
+                        };
+                        let l = (loss(&pyr).expect("a") + loss(&pyr2).expect("b")).expect("sum");
+                        l.backward().expect("backward")
+                    })
+                });
+            }
         }
         g.finish();
     }
 }
 
-criterion_group!(benches, matmul_peak, forward);
+
+fn ops(c: &mut Criterion) {
+    use candle_nn::Module;
+    let dev = Device::Cpu;
+    let map = VarMap::new();
+    let vb = seeded_var_builder(&map, 0, Default::default(), DType::F32, &dev);
+    let x = Tensor::randn(0f32, 1., (5105, 64), &dev).expect("x");
+    let gn = d3former_backbone::group_norm::GroupNorm::new(vb.pp("gn"), 16, 64).expect("gn");
+    let lin = candle_nn::linear(64, 128, vb.pp("lin")).expect("lin");
+    let idx = Tensor::from_vec((0..5105u32 * 24).map(|i| (i * 7919) % 5105).collect::<Vec<u32>>(), 5105 * 24, &dev).expect("idx");
+    let mut g = c.benchmark_group("ops_5105x64");
+    g.sample_size(30);
+    g.bench_function("group_norm", |b| b.iter(|| gn.forward(&x).expect("gn")));
+    g.bench_function("leaky_relu", |b| b.iter(|| d3former_backbone::ops::leaky_relu(&x).expect("lr")));
+    g.bench_function("linear_64_128", |b| b.iter(|| lin.forward(&x).expect("lin")));
+    g.bench_function("index_select_x24", |b| b.iter(|| x.index_select(&idx, 0).expect("is")));
+    g.bench_function("add", |b| b.iter(|| (&x + &x).expect("add")));
+    g.bench_function("sum_dim0", |b| b.iter(|| x.sum_keepdim(0).expect("s")));
+    g.finish();
+}
+
+criterion_group!(benches, matmul_peak, ops, forward);
 criterion_main!(benches);

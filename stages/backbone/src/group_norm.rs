@@ -29,17 +29,24 @@ impl GroupNorm {
 
     /// # Shapes
     /// `x: [n, c]` -> `[n, c]`.
+    ///
+    /// Column sums run as `ones[1, n] x [n, c]` matmuls (candle's reductions over a
+    /// non-last dimension are slow); the variance is taken two-pass, on centred values.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (n, c) = x.dims2()?;
         let g = self.num_groups;
         let cg = c / g;
         let count = (n * cg) as f64;
-        let xg = x.reshape((n, g, cg))?; // [n, g, c/g]
-        let mean = (xg.sum_keepdim(2)?.sum_keepdim(0)? / count)?; // [1, g, 1]
-        let centred = xg.broadcast_sub(&mean)?;
-        let var = (centred.sqr()?.sum_keepdim(2)?.sum_keepdim(0)? / count)?; // [1, g, 1]
-        let normed = centred.broadcast_div(&(var + self.eps)?.sqrt()?)?;
-        normed.reshape((n, c))?.broadcast_mul(&self.weight)?.broadcast_add(&self.bias)
+        let ones = Tensor::ones((1, n), x.dtype(), x.device())?;
+        let group_mean = |v: &Tensor| -> Result<Tensor> {
+            // [1, c] column sums -> [g, 1] group means -> [1, c] per channel.
+            let s = ones.matmul(v)?.reshape((g, cg))?.sum_keepdim(1)?;
+            (s / count)?.broadcast_as((g, cg))?.reshape((1, c))
+        };
+        let centred = x.broadcast_sub(&group_mean(x)?)?; // [n, c]
+        let var = group_mean(&centred.sqr()?)?; // [1, c]
+        let scale = self.weight.unsqueeze(0)?.broadcast_div(&(var + self.eps)?.sqrt()?)?; // [1, c]
+        centred.broadcast_mul(&scale)?.broadcast_add(&self.bias)
     }
 }
 

@@ -8,8 +8,9 @@ use crate::pyramid_tensors::NeighborIndex;
 /// LeakyReLU slope used throughout the backbone.
 pub const LEAKY_SLOPE: f64 = 0.1;
 
+/// `max(x, 0.1 x)` (= LeakyReLU for a slope below 1), two tensor ops.
 pub fn leaky_relu(x: &Tensor) -> Result<Tensor> {
-    candle_nn::ops::leaky_relu(x, LEAKY_SLOPE)
+    x.maximum(&(x * LEAKY_SLOPE)?)
 }
 
 /// Appends a zero row (the shadow point's features).
