@@ -6,9 +6,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum EmbeddingMode {
-    /// Inference: exact-to-1e-4 cubic Hermite tables of `W_D emb(rho)` and
-    /// `W_A emb(theta)`, fused with the attention scores; never builds `[N, N, k, d]`,
-    /// not differentiable.
+    /// Inference: interpolation tables of `W_D emb(rho)` and `W_A emb(theta)`
+    /// (error bounded by `table_tolerance`), fused with the attention scores;
+    /// never builds `[N, N, k, d]`; not differentiable.
     #[default]
     Tabulated,
     /// Training: the direct formula with candle ops (differentiable, `O(N^2 k d^2)`).
@@ -65,8 +65,9 @@ pub struct FedlConfig {
     /// transformer (the paper's models [A] / [C]).
     pub fedl_attention: bool,
     pub embedding_mode: EmbeddingMode,
-    /// Sample step of the Hermite tables in embedding-index units (0.05).
-    pub table_step: f32,
+    /// Largest interpolation error of the inference tables per embedding
+    /// component (2.5e-5; the step follows from the weights, at most 0.05).
+    pub table_tolerance: f32,
     /// LayerNorm epsilon (PyTorch's 1e-5).
     pub layer_norm_eps: f64,
 }
@@ -98,7 +99,7 @@ impl FedlConfig {
             salient_fraction: 0.35,
             fedl_attention: true,
             embedding_mode: EmbeddingMode::Tabulated,
-            table_step: 0.05,
+            table_tolerance: 2.5e-5,
             layer_norm_eps: 1e-5,
         }
     }
@@ -120,8 +121,8 @@ impl FedlConfig {
         if self.input_dim == 0 || self.output_dim == 0 || self.angle_k == 0 {
             return bad("input_dim, output_dim and angle_k must be positive".into());
         }
-        if !(self.sigma_d > 0.0 && self.sigma_a_deg > 0.0 && self.table_step > 0.0) {
-            return bad("sigma_d, sigma_a_deg and table_step must be positive".into());
+        if !(self.sigma_d > 0.0 && self.sigma_a_deg > 0.0 && self.table_tolerance > 0.0) {
+            return bad("sigma_d, sigma_a_deg and table_tolerance must be positive".into());
         }
         if !(0.0..=1.0).contains(&self.salient_fraction) {
             return bad(format!("salient_fraction {} not in [0, 1]", self.salient_fraction));

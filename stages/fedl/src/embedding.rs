@@ -6,7 +6,7 @@ use candle_nn::{linear, Linear, VarBuilder};
 
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
-use crate::hermite::HermiteTable;
+use crate::lerp_table::{second_derivative_bound, step_for_tolerance, LerpTable};
 
 /// `omega_t = exp(-2t ln(10000) / d)`, `t = 0 .. d/2`.
 pub fn omegas(d: usize) -> Vec<f32> {
@@ -26,17 +26,6 @@ pub fn sinusoidal(x: &Tensor, d: usize) -> candle_core::Result<Tensor> {
     emb.reshape(shape)
 }
 
-/// The derivative of [`sinusoidal`] with respect to `x`.
-fn sinusoidal_deriv(x: &Tensor, d: usize) -> candle_core::Result<Tensor> {
-    let w = Tensor::new(omegas(d).as_slice(), x.device())?; // [d/2]
-    let mut shape = x.dims().to_vec();
-    let arg = x.unsqueeze(D::Minus1)?.broadcast_mul(&w)?;
-    let ds = arg.cos()?.broadcast_mul(&w)?;
-    let dc = arg.sin()?.broadcast_mul(&w)?.neg()?;
-    shape.push(d);
-    Tensor::stack(&[ds, dc], D::Minus1)?.reshape(shape)
-}
-
 /// `r_ij = W_D emb(rho_ij) + reduce_m W_A emb(theta_ij^m)`.
 #[derive(Clone, Debug)]
 pub struct GeoEmbedding {
@@ -49,8 +38,8 @@ pub struct GeoEmbedding {
 /// The two scalar-to-vector maps of one cloud, tabulated for inference.
 #[derive(Clone, Debug)]
 pub struct GeoTables {
-    pub dist: HermiteTable,
-    pub angle: HermiteTable,
+    pub dist: LerpTable,
+    pub angle: LerpTable,
     pub reduction: AngleReduction,
 }
 
@@ -76,26 +65,26 @@ impl GeoEmbedding {
         d_emb + a_red
     }
 
-    /// Hermite tables of `W_D emb(x) + b_D` on `[0, rho_max]` and of
-    /// `W_A emb(x) + b_A` on `[0, 180 / sigma_a]`, sampled every `step`.
-    pub fn tables(&self, rho_max: f32, angle_max: f32, step: f32) -> candle_core::Result<GeoTables> {
+    /// Interpolation tables of `W_D emb(x) + b_D` on `[0, rho_max]` and of
+    /// `W_A emb(x) + b_A` on `[0, angle_max]`, each with a step chosen so the
+    /// interpolation error is at most `tol` per component (at most `max_step`).
+    pub fn tables(&self, rho_max: f32, angle_max: f32, tol: f32, max_step: f32) -> candle_core::Result<GeoTables> {
         Ok(GeoTables {
-            dist: self.table(&self.proj_d, rho_max, step)?,
-            angle: self.table(&self.proj_a, angle_max, step)?,
+            dist: self.table(&self.proj_d, rho_max, tol, max_step)?,
+            angle: self.table(&self.proj_a, angle_max, tol, max_step)?,
             reduction: self.reduction,
         })
     }
 
-    fn table(&self, proj: &Linear, x_max: f32, step: f32) -> candle_core::Result<HermiteTable> {
+    fn table(&self, proj: &Linear, x_max: f32, tol: f32, max_step: f32) -> candle_core::Result<LerpTable> {
+        let w = proj.weight().to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+        let step = step_for_tolerance(second_derivative_bound(&w, self.d), tol, max_step);
         let rows = (x_max.max(0.0) / step).ceil() as usize + 2;
         let xs: Vec<f32> = (0..rows).map(|g| g as f32 * step).collect();
-        let dev = proj.weight().device();
-        let x = Tensor::from_slice(&xs, rows, dev)?;
+        let x = Tensor::from_slice(&xs, rows, proj.weight().device())?;
         let value = proj.forward(&sinusoidal(&x, self.d)?)?; // [rows, d]
-        let wt = proj.weight().t()?; // [d, d]
-        let deriv = (sinusoidal_deriv(&x, self.d)?.matmul(&wt)? * step as f64)?; // [rows, d]
-        let flat = |t: Tensor| t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>();
-        Ok(HermiteTable::new(step, self.d, flat(value)?, flat(deriv)?))
+        let value = value.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+        Ok(LerpTable::from_samples(step, self.d, &value))
     }
 }
 
@@ -132,7 +121,7 @@ mod tests {
         }).collect();
         let g = geo_indices(&pts, 0.2, 15.0, 3);
         let direct = emb.forward_direct(&g, &Device::Cpu).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let tabs = emb.tables(g.rho_max(), 12.0, 0.05).unwrap();
+        let tabs = emb.tables(g.rho_max(), 12.0, 2.5e-5, 0.05).unwrap();
         let mut r = vec![0.0; d];
         let mut worst = 0.0f32;
         for p in 0..g.n * g.n {

@@ -2,41 +2,55 @@
 //!
 //! `score_p[h, i, j] = q_i^h . (W_P r_ij + b_P)^h` is rewritten as
 //! `qt_i^h . r_ij + q_i^h . b_P^h` with `qt_i^h = (W_P^h)^T q_i^h` (`[d]`), and
-//! `r_ij` is evaluated from the Hermite tables row by row into a `[d]` scratch
-//! buffer: `O(N^2 (k + 1 + H) d)` work and `O(N d)` memory per thread instead of
+//! `r_ij = W_D emb(rho_ij) + b_D + reduce_m (W_A emb(theta_ij^m) + b_A)` is
+//! interpolated from the tables chunk by chunk in registers and consumed at once:
+//! `O(N^2 (k + 1 + H) d)` work and `O(H N)` extra memory per row instead of
 //! GeoTransformer's `O(N^2 k d^2)` work and `[N, N, k, d]` memory.
+//!
+//! The kernel is compiled twice (baseline and AVX2, picked at run time); both use
+//! the same operations in the same order (8 lanes, no fused multiply-add), so
+//! they give bit-identical results.
 
 use rayon::prelude::*;
 
+use crate::config::AngleReduction;
 use crate::embedding::GeoTables;
 use crate::geometry::GeoIndices;
+
+const LANES: usize = 8;
+
+impl GeoTables {
+    /// `out = r_ij` for one pair (reference path for tests).
+    ///
+    /// # Shapes
+    /// `thetas`: `[k]`; `out`: `[d]`.
+    pub fn embed_into(&self, rho: f32, thetas: &[f32], out: &mut [f32]) {
+        let d = self.dist.dim();
+        self.dist.eval_into(rho, out);
+        let mut acc = vec![if self.reduction == AngleReduction::Max { f32::NEG_INFINITY } else { 0.0 }; d];
+        let mut f = vec![0.0; d];
+        for &t in thetas {
+            self.angle.eval_into(t, &mut f);
+            for c in 0..d {
+                acc[c] = if self.reduction == AngleReduction::Max { acc[c].max(f[c]) } else { acc[c] + f[c] };
+            }
+        }
+        let scale = if self.reduction == AngleReduction::Max { 1.0 } else { 1.0 / thetas.len().max(1) as f32 };
+        for c in 0..d {
+            out[c] += acc[c] * scale;
+        }
+    }
+}
 
 /// Position scores without the bias term.
 ///
 /// # Shapes
 /// `qt`: `[H, n, d]` row-major -> `[H, n, n]` row-major.
 pub fn fused_position_scores(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables) -> Vec<f32> {
-    let (n, k) = (g.n, g.k);
+    let n = g.n;
     let d = tables.dist.dim();
     debug_assert_eq!(qt.len(), heads * n * d);
-    // One row i at a time: [H, n] scores for that row.
-    let rows: Vec<Vec<f32>> = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let mut r = vec![0.0f32; d];
-            let mut acc = vec![0.0f32; d];
-            let mut out = vec![0.0f32; heads * n];
-            for j in 0..n {
-                let p = i * n + j;
-                tables.embed_with(g.rho[p], &g.theta[p * k..(p + 1) * k], &mut r, &mut acc);
-                for h in 0..heads {
-                    let q = &qt[(h * n + i) * d..(h * n + i + 1) * d];
-                    out[h * n + j] = dot(q, &r);
-                }
-            }
-            out
-        })
-        .collect();
+    let rows: Vec<Vec<f32>> = (0..n).into_par_iter().map(|i| row_scores(qt, heads, g, tables, i)).collect();
     let mut scores = vec![0.0f32; heads * n * n];
     for (i, row) in rows.iter().enumerate() {
         for h in 0..heads {
@@ -46,32 +60,96 @@ pub fn fused_position_scores(qt: &[f32], heads: usize, g: &GeoIndices, tables: &
     scores
 }
 
-/// Dot product in 8 independent lanes (vectorises; fixed summation order).
-#[inline]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 8];
-    let chunks = a.len() / 8;
-    for c in 0..chunks {
-        for l in 0..8 {
-            lanes[l] += a[c * 8 + l] * b[c * 8 + l];
+fn row_scores(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables, i: usize) -> Vec<f32> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { row_scores_avx2(qt, heads, g, tables, i) };
         }
     }
-    let mut s: f32 = lanes.iter().sum();
-    for t in chunks * 8..a.len() {
-        s += a[t] * b[t];
+    row_scores_impl(qt, heads, g, tables, i)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn row_scores_avx2(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables, i: usize) -> Vec<f32> {
+    row_scores_impl(qt, heads, g, tables, i)
+}
+
+/// `[H, n]` scores of row `i`.
+#[inline(always)]
+fn row_scores_impl(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables, i: usize) -> Vec<f32> {
+    let (n, k) = (g.n, g.k);
+    let d = tables.dist.dim();
+    let is_max = tables.reduction == AngleReduction::Max;
+    let scale = if is_max { 1.0 } else { 1.0 / k.max(1) as f32 };
+    let q: Vec<&[f32]> = (0..heads).map(|h| &qt[(h * n + i) * d..(h * n + i + 1) * d]).collect();
+    let mut out = vec![0.0f32; heads * n];
+    let mut angles: Vec<(&[f32], f32)> = Vec::with_capacity(k);
+    let mut acc = vec![[0.0f32; LANES]; heads];
+    for j in 0..n {
+        let p = i * n + j;
+        let (dist, td) = tables.dist.lookup(g.rho[p]);
+        angles.clear();
+        angles.extend(g.theta[p * k..(p + 1) * k].iter().map(|&t| tables.angle.lookup(t)));
+        for a in acc.iter_mut() {
+            *a = [0.0; LANES];
+        }
+        let mut c0 = 0;
+        while c0 < d {
+            let width = LANES.min(d - c0);
+            let mut r = [0.0f32; LANES];
+            let mut a = [if is_max { f32::NEG_INFINITY } else { 0.0 }; LANES];
+            for (blk, t) in &angles {
+                for l in 0..width {
+                    let f = blk[c0 + l] + t * blk[d + c0 + l];
+                    a[l] = if is_max { a[l].max(f) } else { a[l] + f };
+                }
+            }
+            for l in 0..width {
+                r[l] = dist[c0 + l] + td * dist[d + c0 + l] + a[l] * scale;
+            }
+            for (h, qh) in q.iter().enumerate() {
+                for l in 0..width {
+                    acc[h][l] += qh[c0 + l] * r[l];
+                }
+            }
+            c0 += LANES;
+        }
+        for h in 0..heads {
+            out[h * n + j] = acc[h].iter().sum();
+        }
     }
-    s
+    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::lerp_table::LerpTable;
 
     #[test]
-    fn dot_matches_naive() {
-        let a: Vec<f32> = (0..19).map(|x| x as f32 * 0.5).collect();
-        let b: Vec<f32> = (0..19).map(|x| 1.0 - x as f32 * 0.1).collect();
-        let naive: f32 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
-        assert!((dot(&a, &b) - naive).abs() < 1e-4);
+    fn kernel_matches_reference_embedding() {
+        // d = 12 (not a multiple of 8) exercises the tail; 2 heads, k = 2.
+        let d = 12;
+        let vals = |s: f32| (0..4 * d).map(|e| ((e as f32) * s).sin()).collect::<Vec<f32>>();
+        for reduction in [AngleReduction::Max, AngleReduction::Mean] {
+            let tables = GeoTables { dist: LerpTable::from_samples(0.5, d, &vals(0.3)), angle: LerpTable::from_samples(0.5, d, &vals(0.7)), reduction };
+            let g = GeoIndices { n: 2, k: 2, rho: vec![0.0, 0.7, 0.7, 0.0], theta: vec![0.1, 1.2, 0.4, 0.9, 1.4, 0.2, 0.0, 0.0] };
+            let qt: Vec<f32> = (0..2 * 2 * d).map(|e| (e as f32 * 0.11).cos()).collect();
+            let s = fused_position_scores(&qt, 2, &g, &tables);
+            let mut r = vec![0.0; d];
+            for h in 0..2 {
+                for i in 0..2 {
+                    for j in 0..2 {
+                        let p = i * 2 + j;
+                        tables.embed_into(g.rho[p], &g.theta[p * 2..p * 2 + 2], &mut r);
+                        let want: f32 = qt[(h * 2 + i) * d..(h * 2 + i + 1) * d].iter().zip(&r).map(|(a, b)| a * b).sum();
+                        assert!((s[(h * 2 + i) * 2 + j] - want).abs() < 1e-5);
+                    }
+                }
+            }
+        }
     }
 }

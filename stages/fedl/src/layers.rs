@@ -128,7 +128,7 @@ mod tests {
         let g = geo_indices(&pts, 0.2, 15.0, 3);
         let x = Tensor::randn(0f32, 1.0, (7, d), &dev).unwrap();
         let r = emb.forward_direct(&g, &dev).unwrap();
-        let tabs = emb.tables(g.rho_max(), 12.0, 0.05).unwrap();
+        let tabs = emb.tables(g.rho_max(), 12.0, 2.5e-5, 0.05).unwrap();
         let a = layer.forward(&x, Position::Direct(&r), true).unwrap();
         let b = layer.forward(&x, Position::Tabulated(&g, &tabs), false).unwrap();
         let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();

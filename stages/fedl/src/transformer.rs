@@ -125,9 +125,13 @@ impl Fedl {
             Ok(if diff { Some(self.embedding.forward_direct(g, &dev)?) } else { None })
         };
         let (r_s, r_t) = (direct(&g_s)?, direct(&g_t)?);
-        let tables = |g: &GeoIndices| self.embedding.tables(g.rho_max(), angle_max, cfg.table_step);
-        let (tab_s, tab_t) = if diff { (None, None) } else { (Some(tables(&g_s)?), Some(tables(&g_t)?)) };
-        let (pos_s, pos_t) = (position(&r_s, &g_s, &tab_s)?, position(&r_t, &g_t, &tab_t)?);
+        // One pair of tables serves both clouds (distance range = the larger one).
+        let tabs = if diff {
+            None
+        } else {
+            Some(self.embedding.tables(g_s.rho_max().max(g_t.rho_max()), angle_max, cfg.table_tolerance, 0.05)?)
+        };
+        let (pos_s, pos_t) = (position(&r_s, &g_s, &tabs)?, position(&r_t, &g_t, &tabs)?);
         let mut f_s = self.in_proj.forward(src.feats)?; // [n_s, d]
         let mut f_t = self.in_proj.forward(tgt.feats)?; // [n_t, d]
         for block in &self.blocks {

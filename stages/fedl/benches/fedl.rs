@@ -1,0 +1,50 @@
+//! FEDL forward on realistic sizes: 300 superpoints per cloud, random weights,
+//! for the 3dmatch (d = 256) and small (d = 128) widths, tabulated embedding.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use criterion::{criterion_group, criterion_main, Criterion};
+use d3former_fedl::{geo_indices, Fedl, FedlConfig, FedlInput, GeoEmbedding};
+
+fn cloud(n: usize, seed: f32) -> Vec<[f32; 3]> {
+    (0..n).map(|i| {
+        let t = i as f32 + seed;
+        [(t * 0.37).sin() * 2.0, (t * 0.91).cos() * 1.5, (t * 0.13).sin()]
+    }).collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let dev = Device::Cpu;
+    let n = 300;
+    for (name, cfg) in [("3dmatch", FedlConfig::threedmatch()), ("small", FedlConfig { input_dim: 256, hidden_dim: 128, output_dim: 128, ..FedlConfig::threedmatch() })] {
+        let vm = VarMap::new();
+        let fedl = Fedl::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), &cfg).unwrap();
+        let (ps, pt) = (cloud(n, 0.0), cloud(n, 0.5));
+        let fs = Tensor::randn(0f32, 1.0, (n, cfg.input_dim), &dev).unwrap();
+        let ft = Tensor::randn(0f32, 1.0, (n, cfg.input_dim), &dev).unwrap();
+        let sal: Vec<bool> = (0..n).map(|i| i % 3 == 0).collect();
+        c.bench_function(&format!("fedl_forward_{name}_n300"), |b| {
+            b.iter(|| {
+                fedl.forward(
+                    FedlInput { points: &ps, feats: &fs, salient: &sal },
+                    FedlInput { points: &pt, feats: &ft, salient: &sal },
+                )
+                .unwrap()
+            })
+        });
+        let emb = GeoEmbedding::new(VarBuilder::from_varmap(&vm, DType::F32, &dev).pp("e"), cfg.hidden_dim, cfg.reduction_a).unwrap();
+        c.bench_function(&format!("geo_indices_and_tables_{name}_n300"), |b| {
+            b.iter(|| {
+                let g = geo_indices(&ps, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
+                emb.tables(g.rho_max(), 12.0, cfg.table_tolerance, 0.05).unwrap()
+            })
+        });
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(10).measurement_time(std::time::Duration::from_secs(5));
+    targets = bench
+}
+criterion_main!(benches);
