@@ -45,37 +45,37 @@ pub(crate) fn atan2_fast(y: f32, x: f32) -> f32 {
 /// with the Darboux frame `u` = the normal making the smaller angle with the line
 /// `d` (the roles swap, and `d` flips, when n2 does), `v = d x u / |d x u|`, `w = u x v`.
 /// Coincident points or `d` parallel to `u` give `[0, 0, 0]`, as Open3D.
+///
+/// Scale factors are folded where they cancel: `v` is left unnormalised inside
+/// `atan2` (both arguments scaled by `|d x u|`), and `d` unnormalised inside `v`.
 #[inline]
 pub(crate) fn pair_features(p1: &[f32; 3], n1: &[f32; 3], p2: &[f32; 3], n2: &[f32; 3]) -> [f32; 3] {
-    let mut d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
+    let d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
     let len = dot(&d, &d).sqrt();
     if len == 0.0 {
         return [0.0; 3];
     }
-    let a1 = dot(n1, &d) / len;
-    let a2 = dot(n2, &d) / len;
-    // acos(|a1|) > acos(|a2|)  <=>  |a1| < |a2|.
-    let (u, other, phi) = if a1.abs() < a2.abs() {
-        d = [-d[0], -d[1], -d[2]];
-        (n2, n1, -a2)
-    } else {
-        (n1, n2, a1)
-    };
-    let v = cross(&d, u);
+    let inv_len = 1.0 / len;
+    let a1 = dot(n1, &d) * inv_len;
+    let a2 = dot(n2, &d) * inv_len;
+    // acos(|a1|) > acos(|a2|)  <=>  |a1| < |a2|; the swap also flips d, and
+    // (-d) x n2 = n2 x d.
+    let (u, other, phi, v) = if a1.abs() < a2.abs() { (n2, n1, -a2, cross(n2, &d)) } else { (n1, n2, a1, cross(&d, n1)) };
     let vn = dot(&v, &v).sqrt();
     if vn == 0.0 {
         return [0.0; 3];
     }
-    let v = [v[0] / vn, v[1] / vn, v[2] / vn];
     let w = cross(u, &v);
-    [atan2_fast(dot(&w, other), dot(u, other)), dot(&v, other), phi]
+    [atan2_fast(dot(&w, other), dot(u, other) * vn), dot(&v, other) / vn, phi]
 }
 
 /// Histogram bins (each in 0..11) of the three features, Open3D's binning:
 /// `floor(11 (theta + pi) / 2 pi)`, `floor(11 (x + 1) / 2)`, clamped.
 #[inline]
 pub(crate) fn feature_bins(f: &[f32; 3]) -> [usize; 3] {
-    let bin = |x: f32| (x.floor().max(0.0) as usize).min(10);
+    // Truncation equals floor for x >= 0 and the clamp covers x < 0 (and NaN -> 0);
+    // `f32::floor` is a libm call on baseline x86-64.
+    let bin = |x: f32| (x.max(0.0) as usize).min(10);
     [bin(11.0 * (f[0] + PI) / (2.0 * PI)), bin(11.0 * (f[1] + 1.0) * 0.5), bin(11.0 * (f[2] + 1.0) * 0.5)]
 }
 
