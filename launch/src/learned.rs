@@ -1,1 +1,163 @@
-//! The learned (D3Former) registration path, stage by stage (the model engineer fills this in).
+//! The learned (D3Former) registration path, stage by stage: the same stage
+//! functions the multi-process pipeline calls, plus an in-process convenience.
+//!
+//! ```text
+//! PointCloud ─► backbone_stage ─► BackboneOutput ─┐ (per cloud)
+//!                                                 ├─► fedl_stage ─► FedlOutput ─► rkdl_stage ─► Correspondences
+//! PointCloud ─► backbone_stage ─► BackboneOutput ─┘
+//! ```
+//!
+//! Preprocessing: each cloud is voxelised at the preset's `init_voxel_size`; when
+//! more than `point_limit` voxels remain, a seeded random subset of `point_limit`
+//! of them is kept (ChaCha8 with `subsample_seed`, partial Fisher-Yates, original
+//! order preserved), then the pyramid is built. Inference never reads GT.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use candle_core::{Device, Tensor};
+use d3former_backbone::{BackboneOutput, PyramidTensors};
+use d3former_common::geometry::pyramid::build_pyramid;
+use d3former_common::geometry::{radius_neighbors, voxel_downsample, NeighborTable, Pyramid};
+use d3former_common::{Correspondences, PointCloud};
+use d3former_fedl::{salient_masks, FedlInput, Segmentation};
+use d3former_rkdl::{RkdlCloud, RkdlOutput};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::model::Model;
+
+/// FEDL's output for one pair.
+#[derive(Clone, Debug)]
+pub struct FedlOutput {
+    /// `[n_s, c]` / `[n_t, c]` L2-normalised superpoint features.
+    pub src_feats: Tensor,
+    pub tgt_feats: Tensor,
+    /// The saliency segmentation that guided the intra attention.
+    pub segmentation: Segmentation,
+}
+
+/// `(stage name, milliseconds)`.
+pub type StageTimes = Vec<(String, f64)>;
+
+/// Voxelises at the preset size and enforces `point_limit` (seeded, documented above).
+///
+/// # Shapes
+/// `[n, 3]` -> `[min(n_voxels, point_limit), 3]`.
+pub fn preprocess(model: &Model, cloud: &PointCloud) -> Result<Vec<[f32; 3]>> {
+    let voxel = model.cfg.pyramid().init_voxel_size;
+    let mut pts = voxel_downsample(&cloud.points, voxel).context("voxelising the input")?.points;
+    if let Some(limit) = model.cfg.point_limit {
+        if pts.len() > limit {
+            let mut rng = ChaCha8Rng::seed_from_u64(model.cfg.subsample_seed);
+            let mut idx: Vec<usize> = (0..pts.len()).collect();
+            for i in 0..limit {
+                let j = rng.random_range(i..idx.len());
+                idx.swap(i, j);
+            }
+            idx.truncate(limit);
+            idx.sort_unstable();
+            pts = idx.into_iter().map(|i| pts[i]).collect();
+        }
+    }
+    Ok(pts)
+}
+
+/// Preprocessing + pyramid of one cloud.
+pub fn cloud_pyramid(model: &Model, cloud: &PointCloud) -> Result<Pyramid> {
+    let pts = preprocess(model, cloud)?;
+    build_pyramid(&pts, model.cfg.pyramid()).context("building the pyramid")
+}
+
+/// The backbone on a built pyramid.
+pub fn backbone_on_pyramid(model: &Model, pyramid: &Pyramid) -> Result<BackboneOutput> {
+    let input = PyramidTensors::new(pyramid, &Device::Cpu)?;
+    Ok(model.backbone.forward_inference(&input)?)
+}
+
+/// One cloud through preprocessing, the pyramid and the backbone.
+pub fn backbone_stage(model: &Model, cloud: &PointCloud) -> Result<BackboneOutput> {
+    backbone_on_pyramid(model, &cloud_pyramid(model, cloud)?)
+}
+
+/// Saliency segmentation + the FEDL transformer for one pair.
+///
+/// # Shapes
+/// superpoint feats `[n_s, c_s]`, `[n_t, c_s]` -> `[n_s, c]`, `[n_t, c]`.
+pub fn fedl_stage(model: &Model, src: &BackboneOutput, tgt: &BackboneOutput) -> Result<FedlOutput> {
+    let seg = salient_masks(
+        &src.superpoint_feats,
+        &src.superpoint_neighbors,
+        &tgt.superpoint_feats,
+        &tgt.superpoint_neighbors,
+        model.cfg.fedl.salient_fraction,
+    )?;
+    let (src_feats, tgt_feats) = model.fedl.forward(
+        FedlInput { points: &src.superpoints, feats: &src.superpoint_feats, salient: &seg.src_salient },
+        FedlInput { points: &tgt.superpoints, feats: &tgt.superpoint_feats, salient: &seg.tgt_salient },
+    )?;
+    Ok(FedlOutput { src_feats, tgt_feats, segmentation: seg })
+}
+
+/// The dense level's radius neighbours, recomputed from the dense points exactly
+/// as the pyramid builds them (same radius, limit and kd-tree search).
+pub fn dense_neighbors(model: &Model, out: &BackboneOutput) -> Result<NeighborTable> {
+    let b = &model.cfg.backbone;
+    let radius = b.radius_m(out.dense_level) as f32;
+    let limit = b.pyramid.neighbor_limits[out.dense_level];
+    Ok(radius_neighbors(&out.dense_points, &out.dense_points, radius, limit)?)
+}
+
+/// RKDL for one pair with the Table 1 plan of `samples`.
+pub fn rkdl_stage(model: &Model, fedl: &FedlOutput, src: &BackboneOutput, tgt: &BackboneOutput, samples: usize) -> Result<RkdlOutput> {
+    let (ns, nt) = (dense_neighbors(model, src)?, dense_neighbors(model, tgt)?);
+    rkdl_with_neighbors(model, fedl, (src, &ns), (tgt, &nt), samples)
+}
+
+fn rkdl_with_neighbors(
+    model: &Model,
+    fedl: &FedlOutput,
+    src: (&BackboneOutput, &NeighborTable),
+    tgt: (&BackboneOutput, &NeighborTable),
+    samples: usize,
+) -> Result<RkdlOutput> {
+    fn cloud<'a>(b: &'a BackboneOutput, f: &'a Tensor, nb: &'a NeighborTable) -> RkdlCloud<'a> {
+        RkdlCloud {
+            superpoints: &b.superpoints,
+            superpoint_feats: f,
+            dense_points: &b.dense_points,
+            dense_feats: &b.dense_feats,
+            dense_neighbors: nb,
+        }
+    }
+    Ok(model.rkdl.forward(cloud(src.0, &fedl.src_feats, src.1), cloud(tgt.0, &fedl.tgt_feats, tgt.1), samples)?)
+}
+
+/// The whole learned path in-process, with per-stage wall times.
+pub fn learned_correspondences(model: &Model, src: &PointCloud, tgt: &PointCloud, samples: usize) -> Result<(Correspondences, StageTimes)> {
+    let (out, times) = learned_matching(model, src, tgt, samples)?;
+    Ok((out.correspondences, times))
+}
+
+/// [`learned_correspondences`] returning RKDL's full output.
+pub fn learned_matching(model: &Model, src: &PointCloud, tgt: &PointCloud, samples: usize) -> Result<(RkdlOutput, StageTimes)> {
+    let mut times = StageTimes::new();
+    let mut lap = |name: &str, t: Instant| times.push((name.to_string(), t.elapsed().as_secs_f64() * 1e3));
+    let t = Instant::now();
+    let (ps, pt) = (cloud_pyramid(model, src).context("source")?, cloud_pyramid(model, tgt).context("target")?);
+    lap("pyramid", t);
+    let t = Instant::now();
+    let (bs, bt) = (backbone_on_pyramid(model, &ps)?, backbone_on_pyramid(model, &pt)?);
+    lap("backbone", t);
+    let t = Instant::now();
+    let fedl = fedl_stage(model, &bs, &bt)?;
+    lap("fedl", t);
+    let t = Instant::now();
+    let dl = bs.dense_level;
+    let out = rkdl_with_neighbors(model, &fedl, (&bs, &ps.levels[dl].neighbors), (&bt, &pt.levels[dl].neighbors), samples)?;
+    lap("rkdl", t);
+    Ok((out, times))
+}
+
+#[cfg(test)]
+mod tests;

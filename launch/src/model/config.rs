@@ -1,0 +1,129 @@
+//! `ModelConfig`: one preset = backbone (with its pyramid) + FEDL + RKDL +
+//! preprocessing limits. The four presets live in `configs/*.toml` and are
+//! embedded in the binary.
+
+use std::path::Path;
+
+use d3former_backbone::BackboneConfig;
+use d3former_common::geometry::PyramidConfig;
+use d3former_fedl::FedlConfig;
+use d3former_rkdl::RkdlConfig;
+use serde::{Deserialize, Serialize};
+
+use super::ModelError;
+
+/// The embedded presets: `(name, TOML text)`.
+pub const PRESETS: [(&str, &str); 4] = [
+    ("3dmatch", include_str!("../../../configs/3dmatch.toml")),
+    ("kitti", include_str!("../../../configs/kitti.toml")),
+    ("indoor-small", include_str!("../../../configs/indoor-small.toml")),
+    ("outdoor-small", include_str!("../../../configs/outdoor-small.toml")),
+];
+
+/// A whole learned model's configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    pub name: String,
+    /// At most this many voxelised input points per cloud (seeded subsample
+    /// above it); `None` = no limit.
+    #[serde(default)]
+    pub point_limit: Option<usize>,
+    /// Seed of the point-limit subsample.
+    #[serde(default)]
+    pub subsample_seed: u64,
+    /// The KPConv-FPN and its pyramid (`backbone.pyramid`).
+    pub backbone: BackboneConfig,
+    pub fedl: FedlConfig,
+    pub rkdl: RkdlConfig,
+}
+
+impl ModelConfig {
+    /// A named preset (`3dmatch`, `kitti`, `indoor-small`, `outdoor-small`).
+    pub fn preset(name: &str) -> Result<Self, ModelError> {
+        let (_, text) = PRESETS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .ok_or_else(|| ModelError::UnknownPreset { name: name.to_string() })?;
+        Self::from_toml(text, &format!("preset {name}"))
+    }
+
+    /// A preset name or a path to a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Self, ModelError> {
+        if PRESETS.iter().any(|(n, _)| *n == name_or_path) {
+            return Self::preset(name_or_path);
+        }
+        let path = Path::new(name_or_path);
+        if !path.exists() {
+            return Err(ModelError::UnknownPreset { name: name_or_path.to_string() });
+        }
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ModelError::ConfigParse { origin: path.display().to_string(), msg: e.to_string() })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates; `origin` names the source in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ModelError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| ModelError::ConfigParse { origin: origin.to_string(), msg: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// The preprocessing pyramid.
+    pub fn pyramid(&self) -> &PyramidConfig {
+        &self.backbone.pyramid
+    }
+
+    /// Cross-checks the parts: widths must chain backbone -> FEDL -> RKDL.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |reason: String| Err(ModelError::Config { name: self.name.clone(), reason });
+        self.backbone.validate()?;
+        self.fedl.validate()?;
+        self.rkdl.validate()?;
+        if self.fedl.input_dim != self.backbone.superpoint_dim() {
+            return bad(format!("fedl.input_dim {} != backbone superpoint width {}", self.fedl.input_dim, self.backbone.superpoint_dim()));
+        }
+        if self.point_limit == Some(0) {
+            return bad("point_limit must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_parse_and_match_the_stage_presets() {
+        for (name, _) in PRESETS {
+            let c = ModelConfig::preset(name).unwrap();
+            assert_eq!(c.name, name);
+            let back = ModelConfig::from_toml(&c.to_toml(), "round trip").unwrap();
+            assert_eq!(back, c);
+        }
+        let m = ModelConfig::preset("3dmatch").unwrap();
+        assert_eq!(m.backbone, BackboneConfig::threedmatch());
+        assert_eq!(m.fedl, FedlConfig::threedmatch());
+        assert_eq!(m.rkdl, RkdlConfig::threedmatch());
+        let k = ModelConfig::preset("kitti").unwrap();
+        assert_eq!(k.backbone, BackboneConfig::kitti());
+        assert_eq!(k.fedl, FedlConfig::kitti());
+        assert_eq!(k.rkdl, RkdlConfig::kitti());
+        let s = ModelConfig::preset("indoor-small").unwrap();
+        assert_eq!(s.backbone, BackboneConfig::indoor_small());
+        assert!(matches!(ModelConfig::preset("nope"), Err(ModelError::UnknownPreset { .. })));
+    }
+
+    #[test]
+    fn width_mismatch_is_reported() {
+        let text = PRESETS[0].1.replace("input_dim = 1024", "input_dim = 512");
+        assert!(matches!(ModelConfig::from_toml(&text, "t"), Err(ModelError::Config { .. })));
+        let text = PRESETS[0].1.replace("samples = 5000", "samples = 77");
+        assert!(ModelConfig::from_toml(&text, "t").is_err());
+    }
+}
