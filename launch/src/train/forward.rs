@@ -1,0 +1,186 @@
+//! The training forward of the real model on one pair and its losses
+//! (GeoTransformer's training branch): backbone (generic, differentiable KPConv) on
+//! both clouds, FEDL with the direct (differentiable) geometric embedding, the
+//! circle loss on its superpoint features, then Sinkhorn on at most 128 GT
+//! superpoint pairs and the fine NLL.
+
+use anyhow::{Context, Result};
+use candle_core::{DType, Device, Tensor};
+use d3former_backbone::{KpConvFpn, PyramidTensors};
+use d3former_common::geometry::{build_pyramid, voxel_downsample, Pyramid};
+use d3former_common::Transform;
+use d3former_fedl::{salient_masks, EmbeddingMode, FedlInput};
+use d3former_rkdl::{log_optimal_transport_t, point_to_node_partition, Patches};
+use rand::seq::index::sample;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::loss_circle::{circle_loss, CircleLossConfig};
+use super::loss_fine::{fine_loss, FineLabels, PatchPoints};
+use super::targets::{node_overlaps, patch_points, sample_fine_targets};
+use crate::model::{Model, ModelConfig};
+
+/// Loss numbers (DESIGN.md §11). Defaults: 3DMatch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LossConfig {
+    pub circle: CircleLossConfig,
+    /// GT matching radius for patch overlaps and fine labels: 0.05 m (KITTI 0.6 m).
+    pub matching_radius_m: f32,
+    /// GT superpoint pairs for the fine stage: at most 128 with overlap > 0.1.
+    pub fine_max_pairs: usize,
+    pub fine_min_overlap: f32,
+    pub weight_coarse: f64,
+    pub weight_fine: f64,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        Self::threedmatch()
+    }
+}
+
+impl LossConfig {
+    pub fn threedmatch() -> Self {
+        Self {
+            circle: CircleLossConfig::threedmatch(),
+            matching_radius_m: 0.05,
+            fine_max_pairs: 128,
+            fine_min_overlap: 0.1,
+            weight_coarse: 1.0,
+            weight_fine: 1.0,
+        }
+    }
+
+    pub fn kitti() -> Self {
+        Self { circle: CircleLossConfig::kitti(), matching_radius_m: 0.6, ..Self::threedmatch() }
+    }
+}
+
+/// Where the saliency segmentation of FEDL's intra attention comes from.
+#[derive(Clone, Copy)]
+pub enum Segmenter<'a> {
+    /// FEDL attention off (models [A]/[C]): no segmentation.
+    Off,
+    /// A frozen (pretrained baseline) backbone, as D3Former's recipe.
+    Frozen(&'a KpConvFpn),
+}
+
+/// One cloud ready for the backbone.
+pub struct PreparedCloud {
+    pub pyramid: Pyramid,
+    pub tensors: PyramidTensors,
+}
+
+/// Voxelises at the preset's size, applies its point limit (seeded subsample) and
+/// builds the pyramid.
+pub fn prepare_cloud(points: &[[f32; 3]], cfg: &ModelConfig, seed: u64) -> Result<PreparedCloud> {
+    let p = cfg.pyramid();
+    let mut pts = voxel_downsample(points, p.init_voxel_size).context("voxelising a training cloud")?.points;
+    if let Some(limit) = cfg.point_limit {
+        if pts.len() > limit {
+            let mut idx = sample(&mut ChaCha8Rng::seed_from_u64(seed), pts.len(), limit).into_vec();
+            idx.sort_unstable();
+            pts = idx.into_iter().map(|i| pts[i]).collect();
+        }
+    }
+    let pyramid = build_pyramid(&pts, p).context("building the pyramid of a training cloud")?;
+    let tensors = PyramidTensors::new(&pyramid, &Device::Cpu)?;
+    Ok(PreparedCloud { pyramid, tensors })
+}
+
+/// Losses of one step; `total` carries the graph.
+pub struct StepLosses {
+    pub total: Tensor,
+    pub coarse: Option<f64>,
+    pub fine: Option<f64>,
+    /// GT superpoint pairs with overlap > 0, and those used by the fine stage.
+    pub gt_pairs: usize,
+    pub fine_pairs: usize,
+}
+
+fn scalar(t: &Option<Tensor>) -> Result<Option<f64>> {
+    Ok(match t {
+        Some(t) => Some(t.to_dtype(DType::F64)?.to_scalar::<f64>()?),
+        None => None,
+    })
+}
+
+/// Gathers the patch rows of `nodes` from a padded `[n + 1, c]` feature matrix.
+fn patch_feats(padded: &Tensor, patches: &Patches, nodes: &[u32]) -> Result<Tensor> {
+    let k = patches.k;
+    let idx: Vec<u32> = nodes.iter().flat_map(|&j| patches.row(j as usize).0.iter().copied()).collect();
+    let idx = Tensor::from_vec(idx, nodes.len() * k, padded.device())?;
+    Ok(padded.index_select(&idx, 0)?.reshape((nodes.len(), k, padded.dim(1)?))?) // [p, k, c]
+}
+
+/// The training forward of `model` on one pair; `None` when the pair gives no
+/// loss (no GT superpoint overlap).
+pub fn train_losses(
+    model: &Model,
+    seg: Segmenter<'_>,
+    target: &PreparedCloud,
+    source: &PreparedCloud,
+    t_target_source: &Transform,
+    cfg: &LossConfig,
+    seed: u64,
+) -> Result<Option<StepLosses>> {
+    let bt = model.backbone.forward(&target.tensors)?;
+    let bs = model.backbone.forward(&source.tensors)?;
+    let (sal_t, sal_s) = match seg {
+        Segmenter::Off => (vec![false; bt.superpoints.len()], vec![false; bs.superpoints.len()]),
+        Segmenter::Frozen(bb) => {
+            let ft = bb.forward_inference(&target.tensors)?;
+            let fs = bb.forward_inference(&source.tensors)?;
+            let s = salient_masks(
+                &fs.superpoint_feats,
+                &fs.superpoint_neighbors,
+                &ft.superpoint_feats,
+                &ft.superpoint_neighbors,
+                model.cfg.fedl.salient_fraction,
+            )?;
+            (s.tgt_salient, s.src_salient)
+        }
+    };
+    let (f_s, f_t) = model.fedl.forward_mode(
+        FedlInput { points: &bs.superpoints, feats: &bs.superpoint_feats, salient: &sal_s },
+        FedlInput { points: &bt.superpoints, feats: &bt.superpoint_feats, salient: &sal_t },
+        EmbeddingMode::Direct,
+    )?;
+    let k = model.cfg.rkdl.num_points_in_patch;
+    let pt = point_to_node_partition(&bt.superpoints, &bt.dense_points, k)?;
+    let ps = point_to_node_partition(&bs.superpoints, &bs.dense_points, k)?;
+    let r = cfg.matching_radius_m;
+    let overlaps = node_overlaps(&bt.superpoints, &bt.dense_points, &pt, &bs.superpoints, &bs.dense_points, &ps, t_target_source, r);
+    let coarse = circle_loss(&f_t, &f_s, &overlaps, &cfg.circle)?;
+    let pairs = sample_fine_targets(&overlaps, cfg.fine_min_overlap, cfg.fine_max_pairs, seed);
+    let mut fine = None;
+    if !pairs.is_empty() {
+        let (ti, si): (Vec<u32>, Vec<u32>) = pairs.iter().map(|p| (p.0, p.1)).unzip();
+        let pad = |f: &Tensor| -> Result<Tensor> { Ok(Tensor::cat(&[f, &f.zeros_like()?.narrow(0, 0, 1)?], 0)?) };
+        let c = bt.dense_feats.dim(1)?;
+        let ft = patch_feats(&pad(&bt.dense_feats)?, &pt, &ti)?; // [p, k, c]
+        let fs = patch_feats(&pad(&bs.dense_feats)?, &ps, &si)?; // [p, k, c]
+        let scores = (ft.matmul(&fs.transpose(1, 2)?.contiguous()?)? / (c as f64).sqrt())?; // [p, k, k]
+        let masks = |p: &Patches, nodes: &[u32]| -> Vec<bool> { nodes.iter().flat_map(|&j| p.row(j as usize).1.iter().copied()).collect() };
+        let (mt, ms) = (masks(&pt, &ti), masks(&ps, &si));
+        let as_u8 = |m: &[bool]| Tensor::from_vec(m.iter().map(|&b| b as u8).collect::<Vec<u8>>(), (pairs.len(), k), &Device::Cpu);
+        let log_assign = log_optimal_transport_t(&scores, &as_u8(&mt)?, &as_u8(&ms)?, model.rkdl.alpha(), model.cfg.rkdl.num_sinkhorn_iterations)?;
+        let pts = |p: &Patches, dense: &[[f32; 3]], nodes: &[u32]| -> Vec<[f32; 3]> {
+            let all = patch_points(p, dense);
+            nodes.iter().flat_map(|&j| all[j as usize * k..(j as usize + 1) * k].to_vec()).collect()
+        };
+        let (xt, xs) = (pts(&pt, &bt.dense_points, &ti), pts(&ps, &bs.dense_points, &si));
+        let labels = FineLabels::new(PatchPoints { points: &xt, masks: &mt }, PatchPoints { points: &xs, masks: &ms }, k, t_target_source, r as f64);
+        fine = fine_loss(&log_assign, &labels)?;
+    }
+    let (c_val, f_val) = (scalar(&coarse)?, scalar(&fine)?);
+    let total = match (coarse, fine) {
+        (Some(c), Some(f)) => ((c * cfg.weight_coarse)? + (f * cfg.weight_fine)?)?,
+        (Some(c), None) => (c * cfg.weight_coarse)?,
+        (None, Some(f)) => (f * cfg.weight_fine)?,
+        (None, None) => return Ok(None),
+    };
+    Ok(Some(StepLosses { total, coarse: c_val, fine: f_val, gt_pairs: overlaps.len(), fine_pairs: pairs.len() }))
+}
