@@ -4,6 +4,7 @@
 pub mod cmd;
 pub mod exit;
 pub mod learned;
+pub mod model;
 pub mod pipeline;
 pub mod registration;
 pub mod train;

@@ -1,8 +1,70 @@
-//! `d3former demo`.
+//! `d3former demo`: a generated indoor pair through the full multi-process pipeline; prints
+//! the pose error against the generator's ground truth and the per-stage table.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use d3former_common::io::write_npy_cloud;
+use d3former_common::metrics::{rre_deg, rte_m};
+
+use crate::pipeline::config::PipelineConfig;
+use crate::pipeline::launcher::{launch, LaunchRequest};
+use crate::pipeline::results::parse_transform;
+use crate::pipeline::spec::Mode;
 
 #[derive(clap::Args, Debug)]
-pub struct DemoArgs {}
+pub struct DemoArgs {
+    /// Seed of the generated scene.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Where the pair, results.jsonl and trace.json go (default: a fresh temp folder).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// RANSAC iterations.
+    #[arg(long, default_value_t = 50_000)]
+    pub ransac_iters: usize,
+}
 
-pub fn run(_args: DemoArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`d3former demo` is not implemented yet")
+pub fn run(args: DemoArgs) -> anyhow::Result<()> {
+    let out = args.out.unwrap_or_else(|| std::env::temp_dir().join(format!("d3former-demo-{}", std::process::id())));
+    let pair_dir = out.join("pair");
+    std::fs::create_dir_all(&pair_dir).with_context(|| format!("create {}", pair_dir.display()))?;
+    let t0 = std::time::Instant::now();
+    let pair = d3former_synth::generate_pair(args.seed).context("generate the synthetic pair")?;
+    println!(
+        "generated indoor pair (seed {}): target {} points, source {} points, overlap {:.0}% ({:.2} s)",
+        args.seed,
+        pair.target.len(),
+        pair.source.len(),
+        pair.overlap * 100.0,
+        t0.elapsed().as_secs_f64()
+    );
+    write_npy_cloud(&pair_dir.join("target.npy"), &pair.target)?;
+    write_npy_cloud(&pair_dir.join("source.npy"), &pair.source)?;
+    let config = PipelineConfig { ransac_iters: args.ransac_iters, ..PipelineConfig::default() };
+    let req = LaunchRequest {
+        config,
+        input: pair_dir,
+        output: out.clone(),
+        mode: Mode::Lossless,
+        trace: Some(out.join("trace.json")),
+        kitti_split: "test".into(),
+    };
+    println!("running the pipeline: source -> describe -> match -> pose -> sink, one process each");
+    let report = launch(&req)?;
+    let text = std::fs::read_to_string(&report.results_path)?;
+    let line: serde_json::Value = serde_json::from_str(text.lines().next().context("no result line")?)?;
+    if let Some(err) = line.get("error") {
+        anyhow::bail!("the pair failed: {err}");
+    }
+    let t = parse_transform(&line["T_target_source"]).context("result without T_target_source")?;
+    println!("T_target_source:\n{t:.6}");
+    println!(
+        "pose error: RRE {:.3} deg, RTE {:.4} m ({} inliers)",
+        rre_deg(&t, &pair.t_target_source),
+        rte_m(&t, &pair.t_target_source),
+        line["inliers"]
+    );
+    println!("results: {}\ntrace (Perfetto): {}", report.results_path.display(), out.join("trace.json").display());
+    Ok(())
 }

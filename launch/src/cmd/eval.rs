@@ -94,7 +94,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         let registrar = Registrar::new(&opts, scene_kind)?;
         let records = evaluate(&registrar, &pairs, kitti)?;
         let summary = summarize(&args, samples, &records, kitti);
-        print_table(&summary, &records);
+        print_table(&summary, &records, kitti);
         reports.push(summary);
     }
     if let Some(dest) = &args.json {
@@ -216,7 +216,13 @@ fn summarize(args: &EvalArgs, samples: usize, records: &[PairRecord], kitti: boo
     })
 }
 
-fn print_table(summary: &serde_json::Value, records: &[PairRecord]) {
+/// Whether a pair counts for RR: all KITTI pairs; 3DMatch pairs with `j > i + 1`.
+fn counts_for_rr(r: &PairRecord, kitti: bool) -> bool {
+    kitti
+        || matches!((r.target.parse::<usize>(), r.source.parse::<usize>()), (Ok(i), Ok(j)) if j > i + 1)
+}
+
+fn print_table(summary: &serde_json::Value, records: &[PairRecord], kitti: bool) {
     let mut scenes: Vec<&str> = Vec::new();
     for r in records {
         if !scenes.contains(&r.scene.as_str()) {
@@ -229,6 +235,8 @@ fn print_table(summary: &serde_json::Value, records: &[PairRecord]) {
         let rs: Vec<&PairRecord> = records.iter().filter(|r| r.scene == scene).collect();
         let irs: Vec<f64> = rs.iter().map(|r| r.ir).collect();
         let reg: Vec<&&PairRecord> = rs.iter().filter(|r| r.registered).collect();
+        let rr_pairs: Vec<&&PairRecord> = rs.iter().filter(|r| counts_for_rr(r, kitti)).collect();
+        let rr = rr_pairs.iter().filter(|r| r.registered).count() as f64 / rr_pairs.len().max(1) as f64;
         let avg = |f: &dyn Fn(&PairRecord) -> Option<f64>| {
             let v: Vec<f64> = reg.iter().filter_map(|r| f(r)).collect();
             if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
@@ -242,7 +250,7 @@ fn print_table(summary: &serde_json::Value, records: &[PairRecord]) {
             rs.len(),
             feature_match_recall(&irs, 0.05),
             irs.iter().sum::<f64>() / irs.len().max(1) as f64,
-            reg.len() as f64 / rs.len().max(1) as f64,
+            rr,
             avg(&|r| r.rre_deg),
             avg(&|r| r.rte_m),
             t[t.len() / 2],
@@ -251,7 +259,7 @@ fn print_table(summary: &serde_json::Value, records: &[PairRecord]) {
     let f = |k: &str| summary[k].as_f64().unwrap_or(f64::NAN);
     let _ = writeln!(
         err,
-        "{:<28} {:>6} {:>7.3} {:>7.3} {:>7.3} {:>8.3} {:>8.3} {:>9.1}   (RR: {} of pairs j > i+1, scene-averaged)",
+        "{:<28} {:>6} {:>7.3} {:>7.3} {:>7.3} {:>8.3} {:>8.3} {:>9.1}   (RR over {} pairs{})",
         "mean",
         records.len(),
         f("fmr"),
@@ -261,5 +269,6 @@ fn print_table(summary: &serde_json::Value, records: &[PairRecord]) {
         f("rte_m"),
         f("median_time_ms"),
         summary["pairs"],
+        if kitti { "" } else { " with j > i+1, scene-averaged" },
     );
 }

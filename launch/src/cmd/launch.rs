@@ -1,8 +1,66 @@
-//! `d3former launch`.
+//! `d3former launch`: the multi-process pipeline over iceoryx2.
+
+use std::path::PathBuf;
+
+use crate::pipeline::config::PipelineConfig;
+use crate::pipeline::launcher::{launch, LaunchRequest};
+use crate::pipeline::spec::Mode;
+use crate::pipeline::supervisor::Outcome;
 
 #[derive(clap::Args, Debug)]
-pub struct LaunchArgs {}
+pub struct LaunchArgs {
+    /// Pipeline TOML (see `pipeline::config`); the built-in pipeline when left out.
+    pub pipeline: Option<PathBuf>,
+    /// A 3DMatch root or scene, a KITTI root, a pair folder, a folder of scans, or an .mcap file.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// A folder (gets results.jsonl) or an .mcap file (results in the same stem .jsonl).
+    #[arg(long)]
+    pub output: PathBuf,
+    #[arg(long, value_enum, default_value_t = Mode::Lossless)]
+    pub mode: Mode,
+    /// Chrome trace JSON (open in Perfetto).
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+    /// Overrides the TOML's method (fpfh | learned).
+    #[arg(long)]
+    pub method: Option<String>,
+    /// Overrides the TOML's estimator (svd | lgr | ransac).
+    #[arg(long)]
+    pub estimator: Option<String>,
+    #[arg(long)]
+    pub ransac_iters: Option<usize>,
+    /// KITTI split (`pairs_<split>.txt`).
+    #[arg(long, default_value = "test")]
+    pub split: String,
+}
 
-pub fn run(_args: LaunchArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`d3former launch` is not implemented yet")
+pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
+    let mut config = match &args.pipeline {
+        Some(path) => PipelineConfig::read(path)?,
+        None => PipelineConfig::default(),
+    };
+    if let Some(m) = args.method {
+        config.method = m;
+    }
+    if let Some(e) = args.estimator {
+        config.estimator = e;
+    }
+    if let Some(n) = args.ransac_iters {
+        config.ransac_iters = n;
+    }
+    let req = LaunchRequest {
+        config,
+        input: args.input,
+        output: args.output,
+        mode: args.mode,
+        trace: args.trace,
+        kitti_split: args.split,
+    };
+    let report = launch(&req)?;
+    eprintln!("[launch] results in {}", report.results_path.display());
+    match report.outcome {
+        Outcome::Finished => Ok(()),
+        Outcome::Interrupted => anyhow::bail!("interrupted: every stage stopped, shared memory removed"),
+    }
 }

@@ -1,8 +1,47 @@
-//! `d3former stage`.
+//! `d3former stage <name>`: one pipeline stage as a process (started by `launch`).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use d3former_common::msg::StageId;
+
+use crate::pipeline::stage_ctx::StageCtx;
+use crate::pipeline::{describe, join, pose_stage, sink, source};
 
 #[derive(clap::Args, Debug)]
-pub struct StageArgs {}
+pub struct StageArgs {
+    /// source | describe | match | pose | sink (learned path: backbone | fedl | rkdl).
+    pub name: String,
+    /// Pipeline id (must match the run spec's).
+    #[arg(long)]
+    pub pipeline: String,
+    /// The run spec the launcher wrote.
+    #[arg(long)]
+    pub run: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    pub replica: usize,
+    #[arg(long, default_value_t = 1)]
+    pub replicas: usize,
+    /// Model preset (model stages).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Model weights (model stages).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+}
 
-pub fn run(_args: StageArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`d3former stage` is not implemented yet")
+pub fn run(args: StageArgs) -> anyhow::Result<()> {
+    let stage = StageId::from_name(&args.name).with_context(|| format!("unknown stage {:?}", args.name))?;
+    let ctx = StageCtx::new(&args.run, stage, args.replica, args.replicas)?;
+    if ctx.spec.pipeline_id != args.pipeline {
+        anyhow::bail!("--pipeline {} but the run spec is for {}", args.pipeline, ctx.spec.pipeline_id);
+    }
+    match stage {
+        StageId::Source => source::run(ctx),
+        StageId::Describe => describe::run(ctx),
+        StageId::Match => join::run(ctx),
+        StageId::Pose => pose_stage::run(ctx),
+        StageId::Sink => sink::run(ctx),
+        other => anyhow::bail!("stage {} is not wired into the pipeline yet", other.name()),
+    }
 }

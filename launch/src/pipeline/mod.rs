@@ -1,5 +1,24 @@
 //! The multi-process pipeline: stage processes over iceoryx2 tensor messages, the launcher
-//! and its supervisor, profiling and benchmarks.
+//! and its supervisor, profiling and benchmarks. See [`dag`] for the graph.
 
+pub mod cleanup;
+pub mod cloud_loader;
+pub mod codec;
+pub mod config;
+pub mod dag;
+pub mod describe;
+pub mod inputs;
 pub mod ipc_bench;
+pub mod join;
+pub mod launcher;
+pub mod mcap_io;
+pub mod pose_stage;
+pub mod profile;
+pub mod results;
+pub mod sink;
+pub mod source;
+pub mod spec;
+pub mod stage_ctx;
 pub mod stats;
+pub mod supervisor;
+pub mod trace;

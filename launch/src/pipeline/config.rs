@@ -1,0 +1,133 @@
+//! The pipeline TOML. Everything has a default, so an empty file (or none) is the built-in
+//! pipeline:
+//!
+//! ```toml
+//! method = "fpfh"          # or "learned"
+//! estimator = "ransac"     # svd | lgr | ransac
+//! ransac_iters = 50000
+//! seed = 0
+//! scene = "auto"           # auto (from the first pair) | indoor | outdoor
+//! # voxel_size_m = 0.05
+//! window = 4               # pairs in flight (lossless)
+//! watchdog_ms = 60000      # re-send unfinished pairs after this long without a result
+//! live_idle_ms = 3000
+//! [qos]
+//! buffer = 8
+//! initial_max_bytes = 65536
+//! [stages.describe]        # any stage: source, describe, match, pose, sink, backbone, fedl, rkdl
+//! replicas = 1             # per-cloud stages only
+//! command = ["/path/to/other-binary", "stage", "describe"]   # replaces the process
+//! preset = "3dmatch"       # model stages: passed as --preset
+//! model = "weights.safetensors"   # model stages: passed as --model
+//! restart = "on-failure"   # never | on-failure | always
+//! max_restarts = 3
+//! backoff_ms = 200
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::Context;
+use d3former_common::msg::Qos;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Restart {
+    Never,
+    OnFailure,
+    Always,
+}
+
+/// Per-stage settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StageConfig {
+    pub replicas: usize,
+    /// Program and leading arguments; the supervisor appends `--pipeline ID --run SPEC
+    /// --replica R --replicas N`. Empty: `d3former stage <name>`.
+    pub command: Vec<String>,
+    pub preset: Option<String>,
+    pub model: Option<String>,
+    pub restart: Restart,
+    pub max_restarts: u32,
+    pub backoff_ms: u64,
+}
+
+impl Default for StageConfig {
+    fn default() -> Self {
+        StageConfig {
+            replicas: 1,
+            command: Vec::new(),
+            preset: None,
+            model: None,
+            restart: Restart::OnFailure,
+            max_restarts: 3,
+            backoff_ms: 200,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineConfig {
+    pub method: String,
+    pub estimator: String,
+    pub ransac_iters: usize,
+    pub seed: u64,
+    pub scene: String,
+    pub voxel_size_m: Option<f32>,
+    pub window: usize,
+    pub watchdog_ms: u64,
+    pub live_idle_ms: u64,
+    pub qos: Qos,
+    pub stages: BTreeMap<String, StageConfig>,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        PipelineConfig {
+            method: "fpfh".into(),
+            estimator: "ransac".into(),
+            ransac_iters: 50_000,
+            seed: 0,
+            scene: "auto".into(),
+            voxel_size_m: None,
+            window: 4,
+            watchdog_ms: 60_000,
+            live_idle_ms: 3_000,
+            qos: Qos { buffer: 8, ..Qos::default() },
+            stages: BTreeMap::new(),
+        }
+    }
+}
+
+impl PipelineConfig {
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?;
+        toml::from_str(&text).with_context(|| format!("parse pipeline config {}", path.display()))
+    }
+
+    pub fn stage(&self, name: &str) -> StageConfig {
+        self.stages.get(name).cloned().unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_overrides_stage_command_replicas_and_qos() {
+        let cfg: PipelineConfig = toml::from_str(
+            "method = \"fpfh\"\n[qos]\nbuffer = 3\n[stages.describe]\nreplicas = 2\n\
+             command = [\"/bin/x\", \"stage\", \"describe\"]\nrestart = \"always\"\n",
+        )
+        .unwrap();
+        assert_eq!(cfg.qos.buffer, 3);
+        assert_eq!(cfg.stage("describe").replicas, 2);
+        assert_eq!(cfg.stage("describe").restart, Restart::Always);
+        assert_eq!(cfg.stage("pose"), StageConfig::default());
+        assert!(toml::from_str::<PipelineConfig>("windw = 3").is_err(), "typos are errors");
+    }
+}

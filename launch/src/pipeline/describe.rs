@@ -1,0 +1,44 @@
+//! The per-cloud stage: `Registrar::describe` once per cloud (FPFH: voxel grid, normals,
+//! descriptors). Replica `r` of `n` takes the clouds with `cloud_id % n == r`.
+
+use d3former_common::msg::{MsgKind, ROLE_PAIR};
+
+use super::codec::{decode_cloud, send_error, send_features, Envelope};
+use super::dag::{CLOUDS, FEATURES};
+use super::stage_ctx::StageCtx;
+use crate::registration::Registrar;
+
+pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
+    let (opts, scene) = ctx.spec.options.register_options()?;
+    let registrar = Registrar::new(&opts, scene)?;
+    let clouds = ctx.subscriber(CLOUDS)?;
+    let features = ctx.publisher(FEATURES)?;
+    ctx.ready()?;
+    while ctx.wait(&[&clouds])? {
+        while let Some(msg) = clouds.receive()? {
+            let header = *msg.header();
+            if header.cloud_id % ctx.replicas as u64 != ctx.replica as u64 {
+                continue;
+            }
+            let time = ctx.time(ROLE_PAIR);
+            let view = match msg.view() {
+                Ok(view) => view,
+                Err(e) => {
+                    ctx.log(format!("bad input: {e}"));
+                    send_error(&features, &header, ctx.stage, Some(time), &e.to_string())?;
+                    continue;
+                }
+            };
+            if view.kind == MsgKind::Error {
+                send_error(&features, &header, ctx.stage, Some(time), &view.error_text())?;
+                continue;
+            }
+            let env = Envelope { base: &header, kind: MsgKind::Data, sender: ctx.stage, time: Some(time) };
+            match decode_cloud(&view).map_err(anyhow::Error::from).and_then(|c| registrar.describe(&c)) {
+                Ok(f) => send_features(&features, env, &f)?,
+                Err(e) => send_error(&features, &header, ctx.stage, Some(time), &format!("{e:#}"))?,
+            }
+        }
+    }
+    Ok(())
+}

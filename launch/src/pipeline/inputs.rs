@@ -1,0 +1,151 @@
+//! Turning `--input SRC` into a [`Plan`]: a 3DMatch root or scene, a KITTI root, a pair
+//! folder (`target*` + `source*` files), a folder of scans (consecutive pairs: stream mode,
+//! each cloud shared by two pairs), or an MCAP file (consecutive pairs of its clouds).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use d3former_common::io::{KittiBenchmark, ThreeDMatchBenchmark};
+
+use super::mcap_io::read_mcap_clouds;
+use super::spec::{CloudRef, CloudSource, PairRef, Plan};
+
+const SCAN_EXTS: [&str; 4] = ["ply", "pcd", "npy", "bin"];
+
+/// The plan for `input`; `kitti_split` picks `pairs_<split>.txt` of a KITTI root.
+pub fn plan_for(input: &Path, kitti_split: &str) -> anyhow::Result<Plan> {
+    if input.is_file() {
+        if input.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
+            return mcap_plan(input);
+        }
+        bail!("{}: expected a folder (3DMatch, KITTI, pair or scans) or an .mcap file", input.display());
+    }
+    if !input.is_dir() {
+        bail!("{}: no such file or folder", input.display());
+    }
+    if input.join("sequences").is_dir() {
+        return kitti_plan(input, kitti_split);
+    }
+    if input.join("gt.log").is_file() || has_scene_subfolder(input) {
+        return threedmatch_plan(input);
+    }
+    let scans = scan_files(input)?;
+    let find = |prefix: &str| scans.iter().find(|p| file_name(p).starts_with(prefix)).cloned();
+    if let (Some(target), Some(source)) = (find("target"), find("source")) {
+        let scene = file_name(input);
+        let clouds = vec![cloud(&target), cloud(&source)];
+        return Ok(Plan { clouds, pairs: vec![PairRef { scene, target: 0, source: 1 }] });
+    }
+    if scans.len() < 2 {
+        bail!("{}: need at least two scans ({}) for a pair, found {}", input.display(), SCAN_EXTS.join(", "), scans.len());
+    }
+    let scene = file_name(input);
+    let clouds: Vec<CloudRef> = scans.iter().map(|p| cloud(p)).collect();
+    let pairs = (1..clouds.len()).map(|i| PairRef { scene: scene.clone(), target: i - 1, source: i }).collect();
+    Ok(Plan { clouds, pairs })
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+fn cloud(path: &Path) -> CloudRef {
+    let name = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    CloudRef { name, source: CloudSource::File(path.to_path_buf()) }
+}
+
+fn scan_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("list {}", dir.display()))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.is_file()
+                && p.extension()
+                    .and_then(|e| e.to_str())
+                    .is_some_and(|e| SCAN_EXTS.iter().any(|x| e.eq_ignore_ascii_case(x)))
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+fn has_scene_subfolder(dir: &Path) -> bool {
+    std::fs::read_dir(dir).map(|d| d.flatten().any(|e| e.path().join("gt.log").is_file())).unwrap_or(false)
+}
+
+/// Adds a cloud once per key; returns its index.
+fn intern(clouds: &mut Vec<CloudRef>, index: &mut BTreeMap<PathBuf, usize>, path: PathBuf, name: String) -> usize {
+    *index.entry(path.clone()).or_insert_with(|| {
+        clouds.push(CloudRef { name, source: CloudSource::File(path) });
+        clouds.len() - 1
+    })
+}
+
+fn threedmatch_plan(root: &Path) -> anyhow::Result<Plan> {
+    let bench = ThreeDMatchBenchmark::open(root).with_context(|| format!("open 3DMatch layout {}", root.display()))?;
+    let (mut clouds, mut index, mut pairs) = (Vec::new(), BTreeMap::new(), Vec::new());
+    for scene in &bench.scenes {
+        for p in &scene.pairs {
+            let t = scene.fragment_path(p.target)?;
+            let s = scene.fragment_path(p.source)?;
+            let target = intern(&mut clouds, &mut index, t, format!("cloud_bin_{}", p.target));
+            let source = intern(&mut clouds, &mut index, s, format!("cloud_bin_{}", p.source));
+            pairs.push(PairRef { scene: scene.name.clone(), target, source });
+        }
+    }
+    Ok(Plan { clouds, pairs })
+}
+
+fn kitti_plan(root: &Path, split: &str) -> anyhow::Result<Plan> {
+    let bench = KittiBenchmark::open(root, split).with_context(|| format!("open KITTI layout {} (split {split})", root.display()))?;
+    let (mut clouds, mut index, mut pairs) = (Vec::new(), BTreeMap::new(), Vec::new());
+    for p in &bench.pairs {
+        let target = intern(&mut clouds, &mut index, bench.velodyne_path(p.seq, p.target), format!("{:02}/{:06}", p.seq, p.target));
+        let source = intern(&mut clouds, &mut index, bench.velodyne_path(p.seq, p.source), format!("{:02}/{:06}", p.seq, p.source));
+        pairs.push(PairRef { scene: format!("{:02}", p.seq), target, source });
+    }
+    Ok(Plan { clouds, pairs })
+}
+
+fn mcap_plan(path: &Path) -> anyhow::Result<Plan> {
+    let found = read_mcap_clouds(path)?;
+    if found.len() < 2 {
+        bail!("{}: need at least two point-cloud messages, found {}", path.display(), found.len());
+    }
+    let clouds: Vec<CloudRef> = found
+        .iter()
+        .enumerate()
+        .map(|(index, (name, _))| CloudRef { name: name.clone(), source: CloudSource::Mcap { path: path.to_path_buf(), index } })
+        .collect();
+    let scene = file_name(path);
+    let pairs = (1..clouds.len()).map(|i| PairRef { scene: scene.clone(), target: i - 1, source: i }).collect();
+    Ok(Plan { clouds, pairs })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scans_folder_gives_consecutive_pairs_and_a_pair_folder_one_pair() {
+        let dir = std::env::temp_dir().join(format!("d3former-inputs-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for n in ["b.ply", "a.ply", "c.npy", "notes.txt"] {
+            std::fs::write(dir.join(n), b"").unwrap();
+        }
+        let plan = plan_for(&dir, "test").unwrap();
+        let names: Vec<&str> = plan.clouds.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names, ["a", "b", "c"]);
+        assert_eq!(plan.pairs.iter().map(|p| (p.target, p.source)).collect::<Vec<_>>(), [(0, 1), (1, 2)]);
+        assert_eq!(plan.uses(1, |_| true), 2);
+        std::fs::remove_dir_all(&dir).unwrap();
+        let real = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/real/3dmatch-redkitchen-0-6");
+        if real.is_dir() {
+            let plan = plan_for(&real, "test").unwrap();
+            assert_eq!(plan.pairs.len(), 1);
+            assert_eq!(plan.clouds[plan.pairs[0].target].name, "target_cloud_bin_0");
+        }
+    }
+}

@@ -1,0 +1,134 @@
+//! One pipeline run from start to end: plan the input, write the run spec, supervise the
+//! stage processes, remove every shared-memory file afterwards.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::Context;
+use d3former_common::msg::remove_pipeline_files;
+use d3former_pose::Estimator;
+
+use super::cleanup::clean_stale_pipelines;
+use super::cloud_loader::CloudLoader;
+use super::config::PipelineConfig;
+use super::dag::stages_for;
+use super::inputs::plan_for;
+use super::spec::{Mode, PairOptions, RunSpec};
+use super::supervisor::{Outcome, Supervisor};
+use crate::registration::{Method, RegisterOptions, Scene};
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct LaunchRequest {
+    pub config: PipelineConfig,
+    pub input: PathBuf,
+    /// A folder (gets results.jsonl) or an `.mcap` file (results go to the same stem `.jsonl`).
+    pub output: PathBuf,
+    pub mode: Mode,
+    pub trace: Option<PathBuf>,
+    pub kitti_split: String,
+}
+
+/// How it went.
+#[derive(Debug)]
+pub struct LaunchReport {
+    pub outcome: Outcome,
+    pub pipeline_id: String,
+    pub results_path: PathBuf,
+    /// The sink's profile (JSON), when it finished.
+    pub summary: Option<serde_json::Value>,
+    pub restarts: u32,
+    pub options: PairOptions,
+}
+
+static RUNS: AtomicUsize = AtomicUsize::new(0);
+
+/// The options a run registers with (scene fixed, detected from the first pair unless set).
+pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::Result<PairOptions> {
+    let method: Method = cfg.method.parse()?;
+    let estimator: Estimator = cfg.estimator.parse().map_err(|e| anyhow::anyhow!("estimator: {e}"))?;
+    let opts = RegisterOptions {
+        method,
+        estimator,
+        scene: None,
+        voxel_size_m: cfg.voxel_size_m,
+        ransac_iters: cfg.ransac_iters,
+        seed: cfg.seed,
+    };
+    let scene = match cfg.scene.as_str() {
+        "indoor" => Scene::Indoor,
+        "outdoor" => Scene::Outdoor,
+        "auto" => {
+            let first = plan.pairs.first().context("the input has no pairs")?;
+            let mut loader = CloudLoader::new(plan);
+            let target = loader.load(first.target)?;
+            let source = loader.load(first.source)?;
+            opts.scene_for(&source, &target)
+        }
+        other => anyhow::bail!("scene {other:?}: expected auto, indoor or outdoor"),
+    };
+    Ok(PairOptions::from_register(&opts, scene))
+}
+
+fn output_paths(output: &Path) -> anyhow::Result<(PathBuf, Option<PathBuf>)> {
+    if output.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
+        if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
+        }
+        Ok((output.with_extension("jsonl"), Some(output.to_path_buf())))
+    } else {
+        std::fs::create_dir_all(output).with_context(|| format!("create {}", output.display()))?;
+        Ok((output.join("results.jsonl"), None))
+    }
+}
+
+pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
+    let stale = clean_stale_pipelines();
+    if !stale.is_empty() {
+        eprintln!("[launch] removed stale iceoryx2 files of {} dead pipeline(s)", stale.len());
+    }
+    let stages = stages_for(&req.config.method)?;
+    let plan = plan_for(&req.input, &req.kitti_split)?;
+    let options = pair_options(&req.config, &plan)?;
+    let pipeline_id = format!("p{}x{}", std::process::id(), RUNS.fetch_add(1, Ordering::Relaxed));
+    let (results_path, mcap_path) = output_paths(&req.output)?;
+    let _ = std::fs::remove_file(&results_path);
+    let run_dir = std::env::temp_dir().join(format!("d3former-run-{pipeline_id}"));
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("create {}", run_dir.display()))?;
+    let spec = RunSpec {
+        pipeline_id: pipeline_id.clone(),
+        run_dir: run_dir.clone(),
+        plan,
+        options: options.clone(),
+        mode: req.mode,
+        window: req.config.window.max(1),
+        qos: req.config.qos,
+        results_path: results_path.clone(),
+        mcap_path,
+        trace_path: req.trace.clone(),
+        summary_path: run_dir.join("summary.json"),
+        config_json: serde_json::to_string(&req.config)?,
+        live_idle_ms: req.config.live_idle_ms,
+    };
+    let spec_path = run_dir.join("run.json");
+    spec.write(&spec_path)?;
+    eprintln!(
+        "[launch] pipeline {pipeline_id}: {} pairs, {} clouds, method {}, scene {}, {} stages",
+        spec.plan.pairs.len(),
+        spec.plan.clouds.len(),
+        options.method,
+        options.scene,
+        stages.len()
+    );
+    let result = (|| {
+        let mut sup = Supervisor::new(spec.clone(), &spec_path, &req.config, stages)?;
+        sup.start()?;
+        let outcome = sup.run()?;
+        Ok::<_, anyhow::Error>((outcome, sup.restarts))
+    })();
+    let summary = std::fs::read_to_string(&spec.summary_path).ok().and_then(|s| serde_json::from_str(&s).ok());
+    let _ = std::fs::remove_dir_all(&run_dir);
+    remove_pipeline_files(&pipeline_id);
+    let (outcome, restarts) = result?;
+    Ok(LaunchReport { outcome, pipeline_id, results_path, summary, restarts, options })
+}

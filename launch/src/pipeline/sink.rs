@@ -1,0 +1,104 @@
+//! The sink stage: joins results by pair id, writes one line per pair to results.jsonl
+//! (first result wins, so re-sent pairs never give a second line), tells the source which
+//! pairs are done, and at the end prints the profile and writes the trace, the summary and
+//! the MCAP.
+
+use std::collections::HashSet;
+use std::io::Write;
+use std::time::Instant;
+
+use anyhow::Context;
+use d3former_common::msg::{now_ns, MsgHeader, MsgKind, StageId, StageTime};
+use d3former_common::Transform;
+
+use super::codec::{decode_result, send_empty, Envelope};
+use super::dag::{DONE, RESULTS};
+use super::mcap_io::write_results_mcap;
+use super::profile::{format_profile, pair_timings, profile};
+use super::results::{error_line, finished_pairs, ok_line, PairTimings};
+use super::spec::Mode;
+use super::stage_ctx::{ids, StageCtx};
+use super::trace::write_trace;
+
+pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
+    let spec = ctx.spec.clone();
+    let plan = &spec.plan;
+    let results = ctx.subscriber(RESULTS)?;
+    let done_pub = ctx.publisher(DONE)?;
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&spec.results_path)
+        .with_context(|| format!("open {}", spec.results_path.display()))?;
+    let mut done: HashSet<u64> = finished_pairs(&spec.results_path).into_iter().collect();
+    ctx.ready()?;
+    let mut finished: Vec<(Vec<StageTime>, u64, PairTimings)> = Vec::new();
+    let mut transforms: Vec<(u64, Transform)> = Vec::new();
+    let mut last_result = Instant::now();
+    let n = plan.pairs.len() as u64;
+    let all_done = |done: &HashSet<u64>| (0..n).all(|p| done.contains(&p));
+    while !all_done(&done) {
+        if !ctx.wait(&[&results])? {
+            ctx.log("stopped before every pair finished");
+            break;
+        }
+        while let Some(msg) = results.receive()? {
+            let sink_in = now_ns();
+            let header: MsgHeader = *msg.header();
+            let pair = header.pair_id;
+            let planned = pair < n;
+            if planned && done.contains(&pair) {
+                continue;
+            }
+            let line = match msg.view() {
+                Err(e) => error_line(plan, pair, &e.to_string()),
+                Ok(view) if view.kind == MsgKind::Error => error_line(plan, pair, &view.error_text()),
+                Ok(view) => match decode_result(&view) {
+                    Err(e) => error_line(plan, pair, &e.to_string()),
+                    Ok(r) => {
+                        let t = pair_timings(header.times(), sink_in);
+                        let line = ok_line(plan, pair, &r, &t);
+                        if planned {
+                            finished.push((header.times().to_vec(), sink_in, t));
+                            transforms.push((pair, r.t_target_source));
+                        }
+                        line
+                    }
+                },
+            };
+            writeln!(file, "{line}").context("write results.jsonl")?;
+            file.flush()?;
+            last_result = Instant::now();
+            if !planned {
+                ctx.log(format!("{}: not in the plan, recorded as an error line", ids(&header)));
+                continue;
+            }
+            done.insert(pair);
+            let base = MsgHeader { pair_id: pair, ..Default::default() };
+            send_empty(&done_pub, Envelope { base: &base, kind: MsgKind::Done, sender: StageId::Sink, time: None })?;
+        }
+        if spec.mode == Mode::Live && last_result.elapsed().as_millis() as u64 > spec.live_idle_ms {
+            break;
+        }
+    }
+    if spec.mode == Mode::Live {
+        for p in (0..n).filter(|p| !done.contains(p)) {
+            writeln!(file, "{}", error_line(plan, p, "dropped (live mode: latest wins)"))?;
+        }
+    }
+    file.flush()?;
+    let prof = profile(&finished);
+    print!("{}", format_profile(&prof));
+    std::io::stdout().flush()?;
+    std::fs::write(&spec.summary_path, serde_json::to_string_pretty(&prof)?)
+        .with_context(|| format!("write {}", spec.summary_path.display()))?;
+    if let Some(path) = &spec.trace_path {
+        let trails: Vec<(u64, Vec<StageTime>)> =
+            finished.iter().zip(&transforms).map(|((trail, _, _), (pair, _))| (*pair, trail.clone())).collect();
+        write_trace(path, &trails)?;
+    }
+    if let Some(path) = &spec.mcap_path {
+        write_results_mcap(path, &spec, &transforms)?;
+    }
+    Ok(())
+}

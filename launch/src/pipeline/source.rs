@@ -1,0 +1,114 @@
+//! The source stage: reads the plan's clouds and publishes, per pair, an announcement on
+//! `pairs` and each cloud the first time a pair needs it on `clouds` (with how many pending
+//! pairs will use it). Lossless mode keeps at most `window` pairs in flight and learns from
+//! the sink's `done` which finished; on `Resend` (supervisor, after a restart) it sends every
+//! unfinished in-flight pair again. A restarted source skips pairs already in results.jsonl.
+
+use std::collections::{BTreeSet, HashSet};
+
+use d3former_common::msg::{MsgHeader, MsgKind, StageId, ROLE_PAIR};
+use d3former_common::PointCloud;
+
+use super::cloud_loader::CloudLoader;
+use super::codec::{send_cloud, send_empty, send_error, Envelope};
+use super::dag::{CLOUDS, CONTROL, DONE, PAIRS};
+use super::results::finished_pairs;
+use super::spec::Mode;
+use super::stage_ctx::StageCtx;
+
+pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
+    let plan = ctx.spec.plan.clone();
+    let clouds = ctx.publisher(CLOUDS)?;
+    let pairs = ctx.publisher(PAIRS)?;
+    let done_sub = ctx.subscriber(DONE)?;
+    let control = ctx.subscriber(CONTROL)?;
+    ctx.ready()?;
+    let mut loader = CloudLoader::new(&plan);
+    let mut done = vec![false; plan.pairs.len()];
+    for p in finished_pairs(&ctx.spec.results_path) {
+        if let Some(d) = done.get_mut(p as usize) {
+            *d = true;
+        }
+    }
+    let live = ctx.spec.mode == Mode::Live;
+    let window = ctx.spec.window.max(1);
+    let mut cloud_sent = vec![false; plan.clouds.len()];
+    let mut in_flight: BTreeSet<usize> = BTreeSet::new();
+    let mut next = 0usize;
+    let mut frame = 0u64;
+    let mut send_pair = |p: usize, resend: &mut Option<HashSet<usize>>, done: &[bool], cloud_sent: &mut [bool]| -> anyhow::Result<()> {
+        let pair = &plan.pairs[p];
+        frame += 1;
+        let base = MsgHeader {
+            frame_id: frame,
+            pair_id: p as u64,
+            target_cloud_id: pair.target as u64,
+            source_cloud_id: pair.source as u64,
+            ..Default::default()
+        };
+        let time = ctx.time(ROLE_PAIR);
+        send_empty(&pairs, Envelope { base: &base, kind: MsgKind::Data, sender: StageId::Source, time: Some(time) })?;
+        for c in [pair.target, pair.source] {
+            let again = resend.as_mut().is_some_and(|set| set.insert(c));
+            if cloud_sent[c] && !again {
+                continue;
+            }
+            cloud_sent[c] = true;
+            frame += 1;
+            let uses = plan.uses(c, |i| !done[i]);
+            let base = MsgHeader { frame_id: frame, cloud_id: c as u64, uses, ..Default::default() };
+            let time = ctx.time(ROLE_PAIR);
+            match loader.load(c) {
+                Ok(cloud) => send_cloud_msg(&clouds, &base, time, &cloud)?,
+                Err(e) => send_error(&clouds, &base, StageId::Source, Some(time), &format!("{e:#}"))?,
+            }
+        }
+        Ok(())
+    };
+    loop {
+        while next < plan.pairs.len() && (live || in_flight.len() < window) {
+            if !done[next] {
+                send_pair(next, &mut None, &done, &mut cloud_sent)?;
+                in_flight.insert(next);
+            }
+            next += 1;
+        }
+        if !live && done.iter().all(|d| *d) {
+            return Ok(());
+        }
+        if !ctx.wait(&[&done_sub, &control])? {
+            return Ok(());
+        }
+        while let Some(msg) = done_sub.receive()? {
+            let h = msg.header();
+            if h.kind == MsgKind::Done as u32 {
+                if let Some(d) = done.get_mut(h.pair_id as usize) {
+                    *d = true;
+                }
+                in_flight.remove(&(h.pair_id as usize));
+            }
+        }
+        let mut resend = false;
+        while let Some(msg) = control.receive()? {
+            resend |= msg.header().kind == MsgKind::Resend as u32;
+        }
+        if resend {
+            let todo: Vec<usize> = in_flight.iter().copied().filter(|p| !done[*p]).collect();
+            ctx.log(format!("resending {} unfinished pairs", todo.len()));
+            let mut round = Some(HashSet::new());
+            for p in todo {
+                send_pair(p, &mut round, &done, &mut cloud_sent)?;
+            }
+        }
+    }
+}
+
+fn send_cloud_msg(
+    publisher: &d3former_common::msg::TensorPublisher,
+    base: &MsgHeader,
+    time: d3former_common::msg::StageTime,
+    cloud: &PointCloud,
+) -> anyhow::Result<()> {
+    let env = Envelope { base, kind: MsgKind::Data, sender: StageId::Source, time: Some(time) };
+    Ok(send_cloud(publisher, env, cloud)?)
+}

@@ -1,0 +1,157 @@
+//! What every process of one pipeline run reads: the plan (clouds and pairs), the
+//! registration options, the QoS and where outputs go. The launcher writes it as JSON into
+//! the run directory; each stage process gets its path.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use d3former_common::msg::Qos;
+use d3former_pose::Estimator;
+use serde::{Deserialize, Serialize};
+
+use crate::registration::{Method, RegisterOptions, Scene};
+
+/// Where one cloud comes from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CloudSource {
+    /// A scan file any reader of `d3former_common::io::read_cloud` understands.
+    File(PathBuf),
+    /// Message `index` (0-based, in log order) of the point-cloud messages of an MCAP file.
+    Mcap { path: PathBuf, index: usize },
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CloudRef {
+    /// Fragment or frame id written to `results.jsonl`.
+    pub name: String,
+    pub source: CloudSource,
+}
+
+/// One pair to register: indices into [`Plan::clouds`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PairRef {
+    pub scene: String,
+    pub target: usize,
+    pub source: usize,
+}
+
+/// Every cloud and pair of a run, in order.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    pub clouds: Vec<CloudRef>,
+    pub pairs: Vec<PairRef>,
+}
+
+impl Plan {
+    /// How many pairs use cloud `cloud` among the pairs `pending` says are not finished.
+    pub fn uses(&self, cloud: usize, pending: impl Fn(usize) -> bool) -> u32 {
+        self.pairs
+            .iter()
+            .enumerate()
+            .filter(|(i, p)| pending(*i) && (p.target == cloud || p.source == cloud))
+            .count() as u32
+    }
+}
+
+/// The registration options of a run, in a form every stage process can read.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PairOptions {
+    pub method: String,
+    pub estimator: Estimator,
+    /// Fixed for the whole run (detected from the first pair unless given).
+    pub scene: String,
+    pub voxel_size_m: Option<f32>,
+    pub ransac_iters: usize,
+    pub seed: u64,
+}
+
+impl PairOptions {
+    pub fn from_register(opts: &RegisterOptions, scene: Scene) -> Self {
+        PairOptions {
+            method: opts.method.name().to_string(),
+            estimator: opts.estimator,
+            scene: scene_name(scene).to_string(),
+            voxel_size_m: opts.voxel_size_m,
+            ransac_iters: opts.ransac_iters,
+            seed: opts.seed,
+        }
+    }
+
+    /// The in-process options with the scene fixed: what `register` runs with.
+    pub fn register_options(&self) -> anyhow::Result<(RegisterOptions, Scene)> {
+        let method: Method = self.method.parse()?;
+        let scene = match self.scene.as_str() {
+            "indoor" => Scene::Indoor,
+            "outdoor" => Scene::Outdoor,
+            other => anyhow::bail!("unknown scene {other:?} (expected indoor or outdoor)"),
+        };
+        let opts = RegisterOptions {
+            method,
+            estimator: self.estimator,
+            scene: Some(scene),
+            voxel_size_m: self.voxel_size_m,
+            ransac_iters: self.ransac_iters,
+            seed: self.seed,
+        };
+        Ok((opts, scene))
+    }
+}
+
+pub fn scene_name(scene: Scene) -> &'static str {
+    match scene {
+        Scene::Indoor => "indoor",
+        Scene::Outdoor => "outdoor",
+    }
+}
+
+/// `lossless`: backpressure, every pair gets a result. `live`: latest wins.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    Lossless,
+    Live,
+}
+
+/// Everything a stage process needs.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunSpec {
+    pub pipeline_id: String,
+    pub run_dir: PathBuf,
+    pub plan: Plan,
+    pub options: PairOptions,
+    pub mode: Mode,
+    /// Pairs the source keeps in flight (lossless).
+    pub window: usize,
+    pub qos: Qos,
+    pub results_path: PathBuf,
+    pub mcap_path: Option<PathBuf>,
+    pub trace_path: Option<PathBuf>,
+    /// Where the sink writes its machine-readable profile.
+    pub summary_path: PathBuf,
+    /// The pipeline config as the launcher resolved it (MCAP metadata).
+    pub config_json: String,
+    /// Live mode: the sink stops after this long without a result.
+    pub live_idle_ms: u64,
+}
+
+impl RunSpec {
+    pub fn qos(&self) -> Qos {
+        Qos { lossless: self.mode == Mode::Lossless, ..self.qos }
+    }
+
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        let text = serde_json::to_string_pretty(self)?;
+        std::fs::write(path, text).with_context(|| format!("write {}", path.display()))
+    }
+
+    pub fn read(path: &Path) -> anyhow::Result<RunSpec> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))
+    }
+
+    /// The file a stage process creates once its ports exist.
+    pub fn ready_path(&self, stage: &str, replica: usize) -> PathBuf {
+        self.run_dir.join(format!("ready.{stage}.{replica}"))
+    }
+}
