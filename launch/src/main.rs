@@ -33,6 +33,9 @@ enum Command {
     Bench(cmd::bench::BenchArgs),
     /// Make a synthetic scan pair, run the full multi-process pipeline, print pose error and timings.
     Demo(cmd::demo::DemoArgs),
+    /// Test tools for a running pipeline (inject a malformed message).
+    #[command(hide = true)]
+    Debug(cmd::debug::DebugArgs),
 }
 
 fn main() {
@@ -47,6 +50,7 @@ fn main() {
         Command::Stage(args) => cmd::stage::run(args),
         Command::Bench(args) => cmd::bench::run(args),
         Command::Demo(args) => cmd::demo::run(args),
+        Command::Debug(args) => cmd::debug::run(args),
     };
     if let Err(err) = result {
         report(&err);

@@ -14,7 +14,7 @@ use super::config::PipelineConfig;
 use super::dag::stages_for;
 use super::inputs::plan_for;
 use super::spec::{Mode, PairOptions, RunSpec};
-use super::supervisor::{Outcome, Supervisor};
+use super::supervisor::{pids_path, Outcome, Supervisor};
 use crate::registration::{Method, RegisterOptions, Scene};
 
 /// What to run.
@@ -93,6 +93,7 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     let pipeline_id = format!("p{}x{}", std::process::id(), RUNS.fetch_add(1, Ordering::Relaxed));
     let (results_path, mcap_path) = output_paths(&req.output)?;
     let _ = std::fs::remove_file(&results_path);
+    let _ = std::fs::remove_file(pids_path(&results_path));
     let run_dir = std::env::temp_dir().join(format!("d3former-run-{pipeline_id}"));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("create {}", run_dir.display()))?;
     let spec = RunSpec {
@@ -128,6 +129,7 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     })();
     let summary = std::fs::read_to_string(&spec.summary_path).ok().and_then(|s| serde_json::from_str(&s).ok());
     let _ = std::fs::remove_dir_all(&run_dir);
+    let _ = std::fs::remove_file(pids_path(&results_path));
     remove_pipeline_files(&pipeline_id);
     let (outcome, restarts) = result?;
     Ok(LaunchReport { outcome, pipeline_id, results_path, summary, restarts, options })

@@ -48,6 +48,10 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
             let pair = header.pair_id;
             let planned = pair < n;
             if planned && done.contains(&pair) {
+                // A re-sent pair that already has its line (or one a restarted sink found in
+                // the file): tell the source again, its first `done` may have been lost.
+                let base = MsgHeader { pair_id: pair, ..Default::default() };
+                send_empty(&done_pub, Envelope { base: &base, kind: MsgKind::Done, sender: StageId::Sink, time: None })?;
                 continue;
             }
             let line = match msg.view() {

@@ -2,7 +2,9 @@
 //! `pairs` and each cloud the first time a pair needs it on `clouds` (with how many pending
 //! pairs will use it). Lossless mode keeps at most `window` pairs in flight and learns from
 //! the sink's `done` which finished; on `Resend` (supervisor, after a restart) it sends every
-//! unfinished in-flight pair again. A restarted source skips pairs already in results.jsonl.
+//! unfinished in-flight pair again, and every later pair sends its clouds again too (the
+//! restarted stage may have held them). A restarted source skips pairs already in
+//! results.jsonl.
 
 use std::collections::{BTreeSet, HashSet};
 
@@ -95,6 +97,9 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
         if resend {
             let todo: Vec<usize> = in_flight.iter().copied().filter(|p| !done[*p]).collect();
             ctx.log(format!("resending {} unfinished pairs", todo.len()));
+            // A restarted stage lost every cloud it held (the join stage caches clouds for
+            // later pairs): pairs sent from now on send their clouds again.
+            cloud_sent.fill(false);
             let mut round = Some(HashSet::new());
             for p in todo {
                 send_pair(p, &mut round, &done, &mut cloud_sent)?;

@@ -7,6 +7,10 @@
 //! lossless publisher, DESIGN §15) and then the source is told to re-send every unfinished
 //! pair. A watchdog re-sends too when no result came for `watchdog_ms`. Stop: SIGTERM, then
 //! SIGKILL after a grace period, then dead-node cleanup.
+//!
+//! While it runs, the supervisor keeps `<results stem>.pids.json` beside `results.jsonl`
+//! up to date ([`pids_path`]): the pipeline id, the run spec and the pid of every stage
+//! process, rewritten on every (re)start, so tools and tests can find the processes.
 
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -56,6 +60,31 @@ pub struct Supervisor {
     watchdog: Duration,
     /// Restarts done so far (all stages).
     pub restarts: u32,
+    pids_path: PathBuf,
+}
+
+/// Where a run with results at `results_path` lists its processes.
+pub fn pids_path(results_path: &Path) -> PathBuf {
+    let stem = results_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "results".into());
+    results_path.with_file_name(format!("{stem}.pids.json"))
+}
+
+/// One entry of the pids file.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct StagePid {
+    pub stage: String,
+    pub replica: usize,
+    pub pid: u32,
+    pub restarts: u32,
+}
+
+/// The pids file: who runs pipeline `pipeline`.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct PidsFile {
+    pub pipeline: String,
+    pub launcher_pid: u32,
+    pub run_spec: PathBuf,
+    pub stages: Vec<StagePid>,
 }
 
 impl Supervisor {
@@ -73,7 +102,6 @@ impl Supervisor {
             }
         }
         Ok(Supervisor {
-            spec,
             spec_path: spec_path.to_path_buf(),
             exe: std::env::current_exe().context("locate the d3former binary")?,
             node,
@@ -81,6 +109,8 @@ impl Supervisor {
             procs,
             watchdog: Duration::from_millis(cfg.watchdog_ms.max(1000)),
             restarts: 0,
+            pids_path: pids_path(&spec.results_path),
+            spec,
         })
     }
 
@@ -126,7 +156,28 @@ impl Supervisor {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        Ok(())
+        self.write_pids()
+    }
+
+    /// Rewrites the pids file (write + rename, so a reader never sees half a file).
+    fn write_pids(&self) -> anyhow::Result<()> {
+        let stages = self
+            .procs
+            .iter()
+            .filter_map(|p| {
+                let pid = p.child.as_ref()?.id();
+                Some(StagePid { stage: p.stage.name().to_string(), replica: p.replica, pid, restarts: p.restarts })
+            })
+            .collect();
+        let file = PidsFile {
+            pipeline: self.spec.pipeline_id.clone(),
+            launcher_pid: std::process::id(),
+            run_spec: self.spec_path.clone(),
+            stages,
+        };
+        let tmp = self.pids_path.with_extension("json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(&file)?).with_context(|| format!("write {}", tmp.display()))?;
+        std::fs::rename(&tmp, &self.pids_path).with_context(|| format!("write {}", self.pids_path.display()))
     }
 
     /// Starts every stage (source last).
