@@ -114,7 +114,7 @@ pub fn rkdl_stage(model: &Model, fedl: &FedlOutput, src: &BackboneOutput, tgt: &
     rkdl_with_neighbors(model, fedl, (src, &ns), (tgt, &nt), samples)
 }
 
-fn rkdl_with_neighbors(
+pub fn rkdl_with_neighbors(
     model: &Model,
     fedl: &FedlOutput,
     src: (&BackboneOutput, &NeighborTable),

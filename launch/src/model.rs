@@ -106,5 +106,28 @@ impl Model {
     }
 }
 
+/// The weights shipped inside the binary (`models/<preset>/model.safetensors`,
+/// trained by `d3former train`), by preset name.
+pub fn embedded(preset: &str) -> anyhow::Result<Model> {
+    let bytes: Option<&[u8]> = match preset {
+        _ => None,
+    };
+    match bytes {
+        Some(b) => Model::from_safetensors_bytes(&ModelConfig::preset(preset)?, b),
+        None => anyhow::bail!("this build embeds no model for preset {preset}"),
+    }
+}
+
+impl Model {
+    /// Weights from safetensors bytes (see [`Model::load`]).
+    pub fn from_safetensors_bytes(cfg: &ModelConfig, bytes: &[u8]) -> anyhow::Result<Self> {
+        let name = Path::new("<embedded>").join(&cfg.name).join("model.safetensors");
+        let tensors = weights::read_checked_bytes(cfg, &name, bytes)?;
+        let varmap = VarMap::new();
+        let vb = seeded_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
+        Ok(Self { varmap, ..Self::new(vb, cfg)? })
+    }
+}
+
 #[cfg(test)]
 mod tests;

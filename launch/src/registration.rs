@@ -6,9 +6,15 @@
 //! Stages of the classical path (`--method fpfh`): `describe` (voxel grid, normals,
 //! FPFH; once per cloud) -> `match` (mutual nearest neighbours in feature space) ->
 //! `pose` (the chosen estimator).
+//!
+//! The learned path (`--method learned`): `backbone` (voxel grid, pyramid,
+//! KPConv-FPN; once per cloud) -> `match` (FEDL transformer + RKDL matching) ->
+//! `pose`. Inference never reads the ground truth.
 
 use std::fmt;
+use std::path::PathBuf;
 use std::str::FromStr;
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context;
@@ -18,6 +24,8 @@ use d3former_pose::{Estimator, EstimatorConfig, RegistrationResult};
 use serde::Serialize;
 
 use crate::exit::RegistrationFailed;
+use crate::learned::{backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_with_neighbors};
+use crate::model::{Model, ModelConfig};
 
 /// Which correspondence front end runs before the pose estimator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -108,6 +116,13 @@ pub struct RegisterOptions {
     /// RANSAC iterations (DESIGN §10: 50,000).
     pub ransac_iters: usize,
     pub seed: u64,
+    /// Learned path: weights (`None`: the model embedded in the binary).
+    pub model: Option<PathBuf>,
+    /// Learned path: preset name or config TOML (`None`: `config.toml` beside
+    /// `model`, else `indoor-small` / `outdoor-small` by scene).
+    pub preset: Option<String>,
+    /// Learned path: Table 1 sampling plan (250 .. 5000).
+    pub samples: usize,
 }
 
 impl Default for RegisterOptions {
@@ -119,6 +134,9 @@ impl Default for RegisterOptions {
             voxel_size_m: None,
             ransac_iters: 50_000,
             seed: 0,
+            model: None,
+            preset: None,
+            samples: 5000,
         }
     }
 }
@@ -174,6 +192,37 @@ pub struct Registration {
 #[derive(Clone, Debug)]
 pub enum CloudFeatures {
     Fpfh(Described),
+    /// Backbone output + the dense level's radius neighbours (RKDL's saliency).
+    Learned(Box<LearnedCloud>),
+}
+
+#[derive(Clone, Debug)]
+pub struct LearnedCloud {
+    pub backbone: d3former_backbone::BackboneOutput,
+    pub dense_neighbors: d3former_common::geometry::NeighborTable,
+}
+
+/// The preset a learned registration uses when none is named.
+pub fn default_preset(scene: Scene) -> &'static str {
+    match scene {
+        Scene::Indoor => "indoor-small",
+        Scene::Outdoor => "outdoor-small",
+    }
+}
+
+/// Loads the learned model of `opts` for `scene` (see [`RegisterOptions::model`]).
+pub fn load_model(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Model> {
+    let beside = opts.model.as_ref().and_then(|m| m.parent()).map(|d| d.join("config.toml")).filter(|p| p.is_file());
+    let cfg = match (&opts.preset, beside) {
+        (Some(p), _) => ModelConfig::load(p)?,
+        (None, Some(c)) => ModelConfig::load(&c.to_string_lossy())?,
+        (None, None) => ModelConfig::load(default_preset(scene))?,
+    };
+    match &opts.model {
+        Some(path) => Model::load(&cfg, path).with_context(|| format!("loading the model {}", path.display())),
+        None => crate::model::embedded(&cfg.name)
+            .with_context(|| format!("no model embedded for preset {}: pass --model FILE.safetensors", cfg.name)),
+    }
 }
 
 /// A configured registration front end + estimator, for many pairs of one scene kind.
@@ -183,33 +232,57 @@ pub struct Registrar {
     fpfh: Fpfh,
     fpfh_mutual: bool,
     estimator_config: EstimatorConfig,
+    model: Option<Arc<Model>>,
 }
 
 impl Registrar {
     pub fn new(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Self> {
-        if opts.method == Method::Learned {
-            anyhow::bail!(
-                "--method learned: the learned model has not landed in this build yet; use --method fpfh"
-            );
-        }
+        let model = match opts.method {
+            Method::Learned => Some(Arc::new(load_model(opts, scene)?)),
+            Method::Fpfh => None,
+        };
         let fpfh_config = opts.fpfh_config(scene);
         let fpfh_mutual = fpfh_config.mutual;
         let fpfh = Fpfh::new(fpfh_config).context("bad FPFH configuration")?;
-        Ok(Self { opts: opts.clone(), scene, fpfh, fpfh_mutual, estimator_config: opts.estimator_config(scene) })
+        Ok(Self { opts: opts.clone(), scene, fpfh, fpfh_mutual, estimator_config: opts.estimator_config(scene), model })
     }
 
-    /// Per-cloud stage (FPFH: voxel grid, normals, descriptors).
+    /// The learned model, when the method is `learned`.
+    pub fn model(&self) -> Option<&Model> {
+        self.model.as_deref()
+    }
+
+    /// Per-cloud stage (FPFH: voxel grid, normals, descriptors; learned: voxel
+    /// grid, pyramid, backbone).
     pub fn describe(&self, cloud: &PointCloud) -> anyhow::Result<CloudFeatures> {
-        let described = self.fpfh.describe(cloud).context("FPFH description failed")?;
-        Ok(CloudFeatures::Fpfh(described))
+        match &self.model {
+            None => Ok(CloudFeatures::Fpfh(self.fpfh.describe(cloud).context("FPFH description failed")?)),
+            Some(model) => {
+                let pyramid = cloud_pyramid(model, cloud)?;
+                let backbone = backbone_on_pyramid(model, &pyramid).context("backbone failed")?;
+                let dense_neighbors = pyramid.levels[backbone.dense_level].neighbors.clone();
+                Ok(CloudFeatures::Learned(Box::new(LearnedCloud { backbone, dense_neighbors })))
+            }
+        }
     }
 
-    /// Per-pair matching stage.
-    pub fn correspond(&self, source: &CloudFeatures, target: &CloudFeatures) -> Correspondences {
-        match (source, target) {
-            (CloudFeatures::Fpfh(s), CloudFeatures::Fpfh(t)) => {
-                d3former_fpfh::match_descriptors(s, t, self.fpfh_mutual)
+    /// Per-pair matching stage (learned: FEDL + RKDL).
+    pub fn correspond(&self, source: &CloudFeatures, target: &CloudFeatures) -> anyhow::Result<Correspondences> {
+        match (source, target, &self.model) {
+            (CloudFeatures::Fpfh(s), CloudFeatures::Fpfh(t), _) => Ok(d3former_fpfh::match_descriptors(s, t, self.fpfh_mutual)),
+            (CloudFeatures::Learned(s), CloudFeatures::Learned(t), Some(model)) => {
+                let fedl = fedl_stage(model, &s.backbone, &t.backbone).context("FEDL failed")?;
+                let out = rkdl_with_neighbors(
+                    model,
+                    &fedl,
+                    (&s.backbone, &s.dense_neighbors),
+                    (&t.backbone, &t.dense_neighbors),
+                    self.opts.samples,
+                )
+                .context("RKDL matching failed")?;
+                Ok(out.correspondences)
             }
+            _ => anyhow::bail!("the two clouds were described by different methods"),
         }
     }
 
@@ -237,9 +310,10 @@ pub fn register(
     let scene = opts.scene_for(source, target);
     let registrar = Registrar::new(opts, scene)?;
     let mut timings = Timings::default();
-    let src = timings.time("describe_source", || registrar.describe(source))?;
-    let tgt = timings.time("describe_target", || registrar.describe(target))?;
-    let correspondences = timings.time("match", || registrar.correspond(&src, &tgt));
+    let per_cloud = if registrar.model().is_some() { "backbone" } else { "describe" };
+    let src = timings.time(&format!("{per_cloud}_source"), || registrar.describe(source))?;
+    let tgt = timings.time(&format!("{per_cloud}_target"), || registrar.describe(target))?;
+    let correspondences = timings.time("match", || registrar.correspond(&src, &tgt))?;
     let result = timings.time("pose", || registrar.estimate(&correspondences))?;
     Ok(Registration { result, correspondences, scene, timings })
 }

@@ -49,6 +49,12 @@ pub struct EvalArgs {
     /// Evaluate at most this many pairs (in file order).
     #[arg(long)]
     pub max_pairs: Option<usize>,
+    /// Learned method: weights (.safetensors); default: the model embedded in the binary.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Learned method: preset name or config TOML (default: config.toml beside --model).
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Write the JSON summary to this file, or `-` for stdout.
     #[arg(long)]
     pub json: Option<String>,
@@ -89,8 +95,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             voxel_size_m: args.voxel_size,
             ransac_iters: args.ransac_iters,
             seed: args.seed,
+            model: args.model.clone(),
+            preset: args.preset.clone(),
+            samples,
         };
-        let _ = samples; // the learned method selects Table 1's row by it
         let registrar = Registrar::new(&opts, scene_kind)?;
         let records = evaluate(&registrar, &pairs, kitti)?;
         let summary = summarize(&args, samples, &records, kitti);
@@ -128,7 +136,7 @@ fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool) -> anyhow::R
                 cache.insert(path.clone(), registrar.describe(&cloud).with_context(|| path.display().to_string())?);
             }
         }
-        let corr = registrar.correspond(&cache[&pair.source_path], &cache[&pair.target_path]);
+        let corr = registrar.correspond(&cache[&pair.source_path], &cache[&pair.target_path])?;
         let estimate = registrar.estimate(&corr);
         let time_ms = start.elapsed().as_secs_f64() * 1e3;
         let ir = if corr.is_empty() { 0.0 } else { inlier_ratio(&corr, &pair.t_target_source, ir_threshold_m) };

@@ -46,6 +46,13 @@ pub struct RegisterArgs {
     /// Print one JSON object instead of the matrix.
     #[arg(long)]
     pub json: bool,
+    /// Learned method: weights (.safetensors); default: the model embedded in the binary.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Learned method: preset name or config TOML (default: config.toml beside --model,
+    /// else indoor-small / outdoor-small by scene).
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Write target (grey) and aligned source (orange) into one binary PLY.
     #[arg(long)]
     pub out_aligned: Option<PathBuf>,
@@ -69,6 +76,9 @@ impl RegisterArgs {
             voxel_size_m: self.voxel_size,
             ransac_iters: self.ransac_iters,
             seed: self.seed,
+            model: self.model.clone(),
+            preset: self.preset.clone(),
+            samples: self.samples,
         })
     }
 }

@@ -33,6 +33,17 @@ pub enum WeightsCommand {
     },
     /// Map a GeoTransformer checkpoint onto a preset and write safetensors.
     Import(ImportArgs),
+    /// Write seeded random weights of a preset (for smoke tests and timing).
+    Init {
+        /// Preset name (indoor-small, outdoor-small, 3dmatch, kitti) or config TOML.
+        #[arg(long)]
+        preset: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output `.safetensors` file.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -54,6 +65,19 @@ pub fn run(args: WeightsArgs) -> anyhow::Result<()> {
     match args.command {
         WeightsCommand::Info { file } => {
             print!("{}", info(&file)?);
+            Ok(())
+        }
+        WeightsCommand::Init { preset, seed, out } => {
+            let cfg = crate::model::ModelConfig::load(&preset)?;
+            let model = crate::model::Model::random(&cfg, seed)?;
+            model.save(&out)?;
+            println!(
+                "{}: {} parameters ({} in FEDL's saliency layers), seed {seed} -> {}",
+                cfg.name,
+                model.parameter_count(),
+                model.fedl_extra_parameter_count(),
+                out.display()
+            );
             Ok(())
         }
         WeightsCommand::Import(a) => {

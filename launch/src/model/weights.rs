@@ -64,6 +64,17 @@ impl SimpleBackend for ArcBackend {
 pub fn read_checked(cfg: &ModelConfig, path: &Path) -> Result<HashMap<String, Tensor>, ModelError> {
     let tensors = candle_core::safetensors::load(path, &Device::Cpu)
         .map_err(|e| ModelError::WeightsFile { path: path.to_path_buf(), msg: e.to_string() })?;
+    check_tensors(cfg, path, tensors)
+}
+
+/// [`read_checked`] on safetensors bytes; `path` names them in errors.
+pub fn read_checked_bytes(cfg: &ModelConfig, path: &Path, bytes: &[u8]) -> Result<HashMap<String, Tensor>, ModelError> {
+    let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
+        .map_err(|e| ModelError::WeightsFile { path: path.to_path_buf(), msg: e.to_string() })?;
+    check_tensors(cfg, path, tensors)
+}
+
+fn check_tensors(cfg: &ModelConfig, path: &Path, tensors: HashMap<String, Tensor>) -> Result<HashMap<String, Tensor>, ModelError> {
     let expected = expected_shapes(cfg)?;
     for (name, shape) in &expected {
         match tensors.get(name) {

@@ -6,7 +6,7 @@
 
 use anyhow::{Context, Result};
 use candle_core::{DType, Device, Tensor};
-use d3former_backbone::{KpConvFpn, PyramidTensors};
+use d3former_backbone::{KpConvFpn, KpConvPath, PyramidTensors};
 use d3former_common::geometry::{build_pyramid, voxel_downsample, Pyramid};
 use d3former_common::Transform;
 use d3former_fedl::{salient_masks, EmbeddingMode, FedlInput};
@@ -98,6 +98,10 @@ pub struct StepLosses {
     /// GT superpoint pairs with overlap > 0, and those used by the fine stage.
     pub gt_pairs: usize,
     pub fine_pairs: usize,
+    /// Superpoints of target and source.
+    pub superpoints: [usize; 2],
+    /// Wall time of the forward parts: `backbone`, `fedl`, `coarse`, `fine` (ms).
+    pub forward_ms: Vec<(&'static str, f64)>,
 }
 
 fn scalar(t: &Option<Tensor>) -> Result<Option<f64>> {
@@ -126,8 +130,17 @@ pub fn train_losses(
     cfg: &LossConfig,
     seed: u64,
 ) -> Result<Option<StepLosses>> {
-    let bt = model.backbone.forward(&target.tensors)?;
-    let bs = model.backbone.forward(&source.tensors)?;
+    let mut forward_ms = Vec::with_capacity(4);
+    let mut clock = std::time::Instant::now();
+    let mut lap = |name: &'static str| {
+        forward_ms.push((name, clock.elapsed().as_secs_f64() * 1e3));
+        clock = std::time::Instant::now();
+    };
+    // The fused KPConv kernel is differentiable (its own backward) and much faster
+    // than the generic gather path.
+    let bt = model.backbone.forward_with(&target.tensors, KpConvPath::Fused)?;
+    let bs = model.backbone.forward_with(&source.tensors, KpConvPath::Fused)?;
+    lap("backbone");
     let (sal_t, sal_s) = match seg {
         Segmenter::Off => (vec![false; bt.superpoints.len()], vec![false; bs.superpoints.len()]),
         Segmenter::Frozen(bb) => {
@@ -146,8 +159,9 @@ pub fn train_losses(
     let (f_s, f_t) = model.fedl.forward_mode(
         FedlInput { points: &bs.superpoints, feats: &bs.superpoint_feats, salient: &sal_s },
         FedlInput { points: &bt.superpoints, feats: &bt.superpoint_feats, salient: &sal_t },
-        EmbeddingMode::Direct,
+        EmbeddingMode::Lookup,
     )?;
+    lap("fedl");
     let k = model.cfg.rkdl.num_points_in_patch;
     let pt = point_to_node_partition(&bt.superpoints, &bt.dense_points, k)?;
     let ps = point_to_node_partition(&bs.superpoints, &bs.dense_points, k)?;
@@ -155,6 +169,7 @@ pub fn train_losses(
     let overlaps = node_overlaps(&bt.superpoints, &bt.dense_points, &pt, &bs.superpoints, &bs.dense_points, &ps, t_target_source, r);
     let coarse = circle_loss(&f_t, &f_s, &overlaps, &cfg.circle)?;
     let pairs = sample_fine_targets(&overlaps, cfg.fine_min_overlap, cfg.fine_max_pairs, seed);
+    lap("coarse");
     let mut fine = None;
     if !pairs.is_empty() {
         let (ti, si): (Vec<u32>, Vec<u32>) = pairs.iter().map(|p| (p.0, p.1)).unzip();
@@ -175,6 +190,7 @@ pub fn train_losses(
         let labels = FineLabels::new(PatchPoints { points: &xt, masks: &mt }, PatchPoints { points: &xs, masks: &ms }, k, t_target_source, r as f64);
         fine = fine_loss(&log_assign, &labels)?;
     }
+    lap("fine");
     let (c_val, f_val) = (scalar(&coarse)?, scalar(&fine)?);
     let total = match (coarse, fine) {
         (Some(c), Some(f)) => ((c * cfg.weight_coarse)? + (f * cfg.weight_fine)?)?,
@@ -182,5 +198,9 @@ pub fn train_losses(
         (None, Some(f)) => (f * cfg.weight_fine)?,
         (None, None) => return Ok(None),
     };
-    Ok(Some(StepLosses { total, coarse: c_val, fine: f_val, gt_pairs: overlaps.len(), fine_pairs: pairs.len() }))
+    Ok(Some(StepLosses { total, coarse: c_val, fine: f_val, gt_pairs: overlaps.len(),
+        fine_pairs: pairs.len(),
+        superpoints: [bt.superpoints.len(), bs.superpoints.len()],
+        forward_ms,
+    }))
 }

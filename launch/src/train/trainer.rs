@@ -214,7 +214,9 @@ impl Trainer {
             None => rec["skipped"] = json!("no GT superpoint overlap"),
             Some(l) => {
                 let loss = l.total.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+                let t_bwd = std::time::Instant::now();
                 let mut grads = l.total.backward()?;
+                let backward_ms = t_bwd.elapsed().as_secs_f64() * 1e3;
                 let vars = self.adam.vars().into_iter().cloned().collect::<Vec<_>>();
                 let refs: Vec<&Var> = vars.iter().collect();
                 let norm = clip_grad_norm(&mut grads, &refs, self.cfg.optim.grad_clip_norm)?;
@@ -224,6 +226,10 @@ impl Trainer {
                 rec["grad_norm"] = json!(norm);
                 rec["gt_pairs"] = json!(l.gt_pairs);
                 rec["fine_pairs"] = json!(l.fine_pairs);
+                rec["superpoints"] = json!(l.superpoints);
+                let mut ms: serde_json::Map<String, serde_json::Value> = l.forward_ms.iter().map(|(k, v)| (k.to_string(), json!(v.round()))).collect();
+                ms.insert("backward".into(), json!(backward_ms.round()));
+                rec["ms"] = serde_json::Value::Object(ms);
                 if loss.is_finite() && norm.is_finite() {
                     self.adam.step(&grads, lr)?;
                 } else {

@@ -11,8 +11,12 @@ pub enum EmbeddingMode {
     /// never builds `[N, N, k, d]`; not differentiable.
     #[default]
     Tabulated,
-    /// Training: the direct formula with candle ops (differentiable, `O(N^2 k d^2)`).
+    /// Reference: the direct formula with candle ops (differentiable, `O(N^2 k d^2)`
+    /// work and `[N, N, k, d]` memory).
     Direct,
+    /// Training: differentiable sample tables + an interpolating custom op
+    /// (`[N, N, d]` memory, `O(N^2 k d)` work), within `table_tolerance` of `Direct`.
+    Lookup,
 }
 
 /// How the `k` angle embeddings of a pair are reduced.

@@ -1,11 +1,14 @@
 //! Sinusoidal embedding and GeoTransformer's geometric structure embedding
 //! (`transformer.embedding.{proj_d,proj_a}`), DESIGN.md §8.
 
+use std::sync::Arc;
+
 use candle_core::{DType, Device, Module, Tensor, D};
 use candle_nn::{linear, Linear, VarBuilder};
 
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
+use crate::lookup_op::GeoLookup;
 use crate::lerp_table::{second_derivative_bound, step_for_tolerance, LerpTable};
 
 /// `omega_t = exp(-2t ln(10000) / d)`, `t = 0 .. d/2`.
@@ -63,6 +66,27 @@ impl GeoEmbedding {
             AngleReduction::Mean => a_emb.mean(2)?,
         }; // [n, n, d]
         d_emb + a_red
+    }
+
+    /// The differentiable interpolated embedding used for training (see
+    /// [`crate::lookup_op`]): sample tables as candle tensors + one custom op.
+    /// Steps as [`Self::tables`] (tolerance `tol`), but at least `1/256`.
+    ///
+    /// # Shapes
+    /// returns `[n, n, d]`.
+    pub fn forward_lookup(&self, g: &GeoIndices, angle_max: f32, tol: f32, max_step: f32) -> candle_core::Result<Tensor> {
+        let sample = |proj: &Linear, x_max: f32| -> candle_core::Result<(Tensor, f32)> {
+            let w = proj.weight().to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+            let step = step_for_tolerance(second_derivative_bound(&w, self.d), tol, max_step).max(1.0 / 256.0);
+            let rows = (x_max.max(0.0) / step).ceil() as usize + 2;
+            let xs: Vec<f32> = (0..rows).map(|r| r as f32 * step).collect();
+            let x = Tensor::from_slice(&xs, rows, proj.weight().device())?;
+            Ok((proj.forward(&sinusoidal(&x, self.d)?)?, step)) // [rows, d]
+        };
+        let (td, step_d) = sample(&self.proj_d, g.rho_max())?;
+        let (ta, step_a) = sample(&self.proj_a, angle_max)?;
+        let op = GeoLookup { geo: Arc::new(g.clone()), step_d, step_a, reduction: self.reduction };
+        td.apply_op2(&ta, op)
     }
 
     /// Interpolation tables of `W_D emb(x) + b_D` on `[0, rho_max]` and of
@@ -131,5 +155,43 @@ mod tests {
             }
         }
         assert!(worst < 1e-4, "max |tabulated - direct| = {worst}");
+    }
+
+    /// The training lookup equals the direct formula to 1e-4, and so do the
+    /// gradients of a loss through it with respect to `W_D`, `W_A`, `b_D`, `b_A`.
+    #[test]
+    fn lookup_equals_direct_formula_with_gradients() {
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+        let d = 16;
+        let emb = GeoEmbedding::new(vb, d, AngleReduction::Max).unwrap();
+        for v in vm.all_vars() {
+            v.set(&(v.as_tensor() * 4.0).unwrap()).unwrap();
+        }
+        let pts: Vec<[f32; 3]> = (0..7).map(|i| {
+            let t = i as f32;
+            [(t * 0.9).sin(), (t * 1.3).cos() * 0.8, t * 0.17]
+        }).collect();
+        let g = geo_indices(&pts, 0.2, 15.0, 3);
+        // Pairs (i, i) have all k angles 0, a tie that candle's max backward
+        // credits to every tied input: weight them 0 so both paths agree.
+        let n = g.n;
+        let wv: Vec<f32> = (0..n * n * d).map(|e| if (e / d) / n == (e / d) % n { 0.0 } else { (e as f32 * 1e-3 - 0.2).sin() }).collect();
+        let wts = Tensor::from_vec(wv, (n, n, d), &Device::Cpu).unwrap();
+        let run = |lookup: bool| {
+            let r = if lookup { emb.forward_lookup(&g, 12.0, 1e-6, 0.05).unwrap() } else { emb.forward_direct(&g, &Device::Cpu).unwrap() };
+            let loss = (&r * &wts).unwrap().sum_all().unwrap();
+            let grads = loss.backward().unwrap();
+            let gs: Vec<Vec<f32>> = vm.all_vars().iter().map(|v| grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect();
+            (r.flatten_all().unwrap().to_vec1::<f32>().unwrap(), gs)
+        };
+        let ((ra, ga), (rb, gb)) = (run(true), run(false));
+        let worst = ra.iter().zip(&rb).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-4, "max |lookup - direct| = {worst}");
+        for (a, b) in ga.iter().zip(&gb) {
+            let scale = b.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+            let diff = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+            assert!(diff <= 1e-3 * scale + 1e-4, "gradient diff {diff} at scale {scale}");
+        }
     }
 }

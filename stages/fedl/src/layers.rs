@@ -53,9 +53,16 @@ impl GeoSelfLayer {
         let (q, v, e) = self.qkv.project(x, x)?; // q [H, n, c], e [H, n, n]
         let p_scores = match pos {
             Position::Direct(r) => {
-                let p = self.proj_p.forward(r)?; // [n, n, d]
-                let p = p.reshape((n, n, heads, c))?.permute((2, 0, 3, 1))?.contiguous()?; // [H, n, c, n]
-                q.unsqueeze(2)?.matmul(&p)?.squeeze(2)? // [H, n, n]
+                // q^h . (W_P r_ij + b_P)^h = ((W_P^h)^T q^h) . r_ij + q^h . b_P^h:
+                // never builds W_P r ([n, n, d]) per layer.
+                let w = self.proj_p.weight().reshape((heads, c, d))?;
+                let qt = q.matmul(&w)?.permute((1, 2, 0))?.contiguous()?; // [n, d, H]
+                let s = r.matmul(&qt)?.permute((2, 0, 1))?; // [n, n, H] -> [H, n, n]
+                let b = self.proj_p.bias().map(|b| b.reshape((heads, c, 1))).transpose()?;
+                match b {
+                    Some(b) => s.broadcast_add(&q.matmul(&b)?)?,
+                    None => s,
+                }
             }
             Position::Tabulated(g, tables) => {
                 // qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].

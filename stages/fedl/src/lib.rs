@@ -13,6 +13,7 @@ mod geo_scores;
 mod geometry;
 mod lerp_table;
 mod layers;
+pub mod lookup_op;
 mod sal;
 mod segmentation;
 mod transformer;

@@ -116,13 +116,17 @@ impl Fedl {
             }
         }
         let cfg = &self.cfg;
-        let diff = mode == EmbeddingMode::Direct;
+        let diff = mode != EmbeddingMode::Tabulated;
         let dev = src.feats.device().clone();
         let g_s = geo_indices(src.points, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
         let g_t = geo_indices(tgt.points, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
         let angle_max = 180.0 / cfg.sigma_a_deg;
         let direct = |g| -> Result<Option<Tensor>, FedlError> {
-            Ok(if diff { Some(self.embedding.forward_direct(g, &dev)?) } else { None })
+            Ok(match mode {
+                EmbeddingMode::Direct => Some(self.embedding.forward_direct(g, &dev)?),
+                EmbeddingMode::Lookup => Some(self.embedding.forward_lookup(g, angle_max, cfg.table_tolerance, 0.05)?),
+                EmbeddingMode::Tabulated => None,
+            })
         };
         let (r_s, r_t) = (direct(&g_s)?, direct(&g_t)?);
         // One pair of tables serves both clouds (distance range = the larger one).

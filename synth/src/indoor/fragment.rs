@@ -18,7 +18,8 @@ use std::collections::HashMap;
 pub struct FragmentConfig {
     /// Depth frames fused per fragment (25).
     pub frames: u32,
-    /// Camera path covered by one fragment (1.0 m).
+    /// Camera path covered by one fragment (0.6 m: with the 3.5 m range and 20 deg yaw sweep it gives
+    /// fragments of about 17k points at 2.5 cm, like the real 3DMatch ones).
     pub length_m: f32,
     /// Voxel size of the fused cloud (0.025 m, as 3DMatch).
     pub voxel_m: f32,
@@ -34,7 +35,7 @@ impl Default for FragmentConfig {
     fn default() -> Self {
         Self {
             frames: 25,
-            length_m: 1.0,
+            length_m: 0.6,
             voxel_m: 0.025,
             thin_ratio: 0.25,
             camera: DepthCameraConfig { pixel_stride: 2, ..Default::default() },

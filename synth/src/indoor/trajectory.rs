@@ -17,7 +17,7 @@ pub struct TrajectoryConfig {
     /// Lowest / highest camera height (1.2 / 1.7 m).
     pub height_min_m: f32,
     pub height_max_m: f32,
-    /// Amplitude of the yaw sweep about the heading (30 deg).
+    /// Amplitude of the yaw sweep about the heading (20 deg).
     pub yaw_sweep_deg: f32,
     /// Mean pitch (-18 deg: looking slightly down) and its sweep (10 deg).
     pub pitch_mean_deg: f32,
@@ -34,7 +34,7 @@ impl Default for TrajectoryConfig {
         Self {
             height_min_m: 1.2,
             height_max_m: 1.7,
-            yaw_sweep_deg: 30.0,
+            yaw_sweep_deg: 20.0,
             pitch_mean_deg: -18.0,
             pitch_sweep_deg: 10.0,
             roll_deg: 4.0,

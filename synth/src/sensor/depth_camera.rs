@@ -21,7 +21,7 @@ pub struct DepthCameraConfig {
     pub vfov_deg: f32,
     /// Nearest valid depth (0.3 m).
     pub min_depth_m: f32,
-    /// Farthest valid depth (4.0 m).
+    /// Farthest valid depth (3.5 m).
     pub max_depth_m: f32,
     /// Cast every `pixel_stride`-th pixel in each direction (1 = all).
     pub pixel_stride: u32,
@@ -39,7 +39,7 @@ pub struct DepthCameraConfig {
     pub grazing_start_deg: f32,
     /// ... to where all are dropped (85 deg).
     pub grazing_end_deg: f32,
-    /// Depth from which returns start to drop (2.2 m) ...
+    /// Depth from which returns start to drop (1.8 m) ...
     pub far_dropout_start_m: f32,
     /// ... reaching this drop probability at `max_depth_m` (0.97).
     pub far_dropout_max: f32,
@@ -55,7 +55,7 @@ impl Default for DepthCameraConfig {
             hfov_deg: 58.0,
             vfov_deg: 45.0,
             min_depth_m: 0.3,
-            max_depth_m: 4.0,
+            max_depth_m: 3.5,
             pixel_stride: 1,
             axial_noise_a_m: 0.0012,
             axial_noise_b_per_m: 0.0019,
@@ -64,7 +64,7 @@ impl Default for DepthCameraConfig {
             lateral_noise_px: 0.3,
             grazing_start_deg: 65.0,
             grazing_end_deg: 85.0,
-            far_dropout_start_m: 2.2,
+            far_dropout_start_m: 1.8,
             far_dropout_max: 0.97,
             base_dropout: 0.01,
         }
