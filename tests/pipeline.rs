@@ -232,6 +232,26 @@ fn pipeline_equals_register_bit_for_bit_on_a_synthetic_set() {
     assert_equals_register(&by_pair, |v, role| {
         root.join(v["scene"].as_str().unwrap()).join(format!("{}.ply", v[role].as_str().unwrap()))
     });
+
+    // Replicated describe and match stages (single-threaded processes) give the same lines.
+    let toml = dir.path().join("replicas.toml");
+    std::fs::write(&toml, "[stages.describe]\nreplicas = 2\nthreads = 1\n[stages.match]\nreplicas = 2\nthreads = 1\n").unwrap();
+    let launch = Launch::start(&root, &dir.path().join("replicas"), &[toml.to_str().unwrap()]);
+    let pids = launch.pids();
+    let count = |stage: &str| pids["stages"].as_array().unwrap().iter().filter(|s| s["stage"] == stage).count();
+    assert_eq!((count("describe"), count("match")), (2, 2), "{pids}");
+    let results = launch.results();
+    let (status, log) = launch.wait();
+    assert!(status.success(), "launch with replicas failed:\n{log}");
+    let replicated = planned_by_pair(&lines(&results));
+    assert_eq!(replicated.len(), by_pair.len());
+    for (pair, line) in &by_pair {
+        let (a, b) = (parse(line), parse(&replicated[pair]));
+        match a.get("error") {
+            Some(err) => assert_eq!(b.get("error"), Some(err), "pair {pair}"),
+            None => assert_eq!(t_text(&replicated[pair]), t_text(line), "pair {pair}: replicas changed the result"),
+        }
+    }
 }
 
 /// Pairs in the gt.log files of a 3DMatch-layout root (3 lines of header + 4 of matrix each).

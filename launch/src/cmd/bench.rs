@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use clap::Subcommand;
 
-use crate::pipeline::ipc_bench;
+use crate::pipeline::config::PipelineConfig;
+use crate::pipeline::{ipc_bench, pipeline_bench};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -19,6 +20,38 @@ pub enum BenchWhat {
         /// Round trips per size (a tenth of it for 16 MB, at least 20).
         #[arg(long, default_value_t = 1000)]
         iters: usize,
+    },
+    /// The same stream of pairs (consecutive scans) through the pipeline and in-process.
+    Pipeline {
+        /// Pairs in the stream.
+        #[arg(long, default_value_t = 50)]
+        pairs: usize,
+        /// Pipeline TOML (replicas, window, ...); the built-in pipeline when left out.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// A folder of scans to use (sorted by name); default: a generated indoor scene,
+        /// cached in the temp dir.
+        #[arg(long)]
+        scans: Option<PathBuf>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// RANSAC iterations (overrides the TOML).
+        #[arg(long)]
+        ransac_iters: Option<usize>,
+        /// Replicas of the describe stage (overrides the TOML).
+        #[arg(long)]
+        describe_replicas: Option<usize>,
+        /// Also time `register` per pair (every cloud described for both of its pairs).
+        #[arg(long)]
+        per_pair: bool,
+        /// Repeat sequential + pipeline this many times, alternating which goes first (ratio
+        /// per round and its median: on a machine shared with other work each round compares
+        /// runs made close in time).
+        #[arg(long, default_value_t = 1)]
+        rounds: usize,
+        /// Where results, trace and the generated scans go (default: temp dir).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// The echo end of `bench ipc` (started by it).
     #[command(hide = true)]
@@ -36,6 +69,45 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             let exe = std::env::current_exe()?;
             let rows = ipc_bench::run_bench(&exe, iters.max(1))?;
             print!("{}", ipc_bench::format_table(&rows));
+            Ok(())
+        }
+        BenchWhat::Pipeline { pairs, config, scans, seed, ransac_iters, describe_replicas, per_pair, rounds, out } => {
+            anyhow::ensure!(pairs >= 1, "--pairs must be at least 1");
+            let mut config = match &config {
+                Some(path) => PipelineConfig::read(path)?,
+                None => PipelineConfig::default(),
+            };
+            if let Some(n) = ransac_iters {
+                config.ransac_iters = n;
+            }
+            if let Some(n) = describe_replicas {
+                config.stages.entry("describe".into()).or_default().replicas = n.max(1);
+            }
+            let out = out.unwrap_or_else(|| std::env::temp_dir().join(format!("d3former-bench-pipeline-{}", std::process::id())));
+            let scans = match scans {
+                Some(dir) => dir,
+                None => {
+                    let cache = std::env::temp_dir().join(format!("d3former-bench-scans-s{seed}-n{}", pairs + 1));
+                    pipeline_bench::synthetic_scans(&cache, pairs + 1, seed)?
+                }
+            };
+            let mut req = pipeline_bench::BenchRequest { scans, config, out, per_pair_baseline: per_pair, pipeline_first: false };
+            let mut ratios = Vec::new();
+            for round in 1..=rounds.max(1) {
+                // Even rounds run the pipeline first (ABAB.. order against drifting load).
+                req.pipeline_first = round % 2 == 0;
+                let report = pipeline_bench::run(&req, pairs)?;
+                println!("== round {round} of {}", rounds.max(1));
+                print!("{}", pipeline_bench::format_report(&report));
+                ratios.push(report.sequential.wall_s / report.pipeline_wall_s.max(1e-9));
+            }
+            if ratios.len() > 1 {
+                let shown: Vec<String> = ratios.iter().map(|r| format!("{r:.2}")).collect();
+                ratios.sort_by(f64::total_cmp);
+                let k = ratios.len();
+                let median = if k % 2 == 1 { ratios[k / 2] } else { (ratios[k / 2 - 1] + ratios[k / 2]) / 2.0 };
+                println!("ratio pipeline / sequential per round: {}; median {median:.2}", shown.join(", "));
+            }
             Ok(())
         }
         BenchWhat::IpcEcho { pipeline, socket } => ipc_bench::run_echo(&pipeline, &socket),

@@ -15,10 +15,11 @@
 //! buffer = 8
 //! initial_max_bytes = 65536
 //! [stages.describe]        # any stage: source, describe, match, pose, sink, backbone, fedl, rkdl
-//! replicas = 1             # per-cloud stages only
+//! replicas = 1             # describe, backbone (by cloud id) and match (by pair id) only
 //! command = ["/path/to/other-binary", "stage", "describe"]   # replaces the process
 //! preset = "3dmatch"       # model stages: passed as --preset
 //! model = "weights.safetensors"   # model stages: passed as --model
+//! threads = 1              # worker threads of the process (RAYON_NUM_THREADS); default: all cores
 //! restart = "on-failure"   # never | on-failure | always
 //! max_restarts = 3
 //! backoff_ms = 200
@@ -49,6 +50,8 @@ pub struct StageConfig {
     pub command: Vec<String>,
     pub preset: Option<String>,
     pub model: Option<String>,
+    /// Worker threads of the stage process (its rayon pool); `None`: one per core.
+    pub threads: Option<usize>,
     pub restart: Restart,
     pub max_restarts: u32,
     pub backoff_ms: u64,
@@ -61,6 +64,7 @@ impl Default for StageConfig {
             command: Vec::new(),
             preset: None,
             model: None,
+            threads: None,
             restart: Restart::OnFailure,
             max_restarts: 3,
             backoff_ms: 200,

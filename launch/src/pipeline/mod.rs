@@ -12,6 +12,7 @@ pub mod ipc_bench;
 pub mod join;
 pub mod launcher;
 pub mod mcap_io;
+pub mod pipeline_bench;
 pub mod pose_stage;
 pub mod profile;
 pub mod results;

@@ -63,6 +63,17 @@ pub struct Supervisor {
     pids_path: PathBuf,
 }
 
+/// The binary stages start from: this very build, even when the file was rebuilt or removed
+/// since the launcher started (`/proc/self/exe` names the running image's inode), so one run
+/// never mixes two builds.
+fn own_binary() -> anyhow::Result<PathBuf> {
+    let proc_exe = Path::new("/proc/self/exe");
+    if proc_exe.exists() {
+        return Ok(proc_exe.to_path_buf());
+    }
+    std::env::current_exe().context("locate the d3former binary")
+}
+
 /// Where a run with results at `results_path` lists its processes.
 pub fn pids_path(results_path: &Path) -> PathBuf {
     let stem = results_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "results".into());
@@ -95,15 +106,15 @@ impl Supervisor {
         let mut procs = Vec::new();
         for &stage in stages {
             let sc = cfg.stage(stage.name());
-            let per_cloud = matches!(stage, StageId::Describe | StageId::Backbone);
-            let replicas = if per_cloud { sc.replicas.max(1) } else { 1 };
+            let replicable = matches!(stage, StageId::Describe | StageId::Backbone | StageId::Match);
+            let replicas = if replicable { sc.replicas.max(1) } else { 1 };
             for replica in 0..replicas {
                 procs.push(Proc { stage, replica, replicas, cfg: sc.clone(), child: None, restarts: 0, finished: false });
             }
         }
         Ok(Supervisor {
             spec_path: spec_path.to_path_buf(),
-            exe: std::env::current_exe().context("locate the d3former binary")?,
+            exe: own_binary()?,
             node,
             control,
             procs,
@@ -120,7 +131,7 @@ impl Supervisor {
         let _ = std::fs::remove_file(&ready);
         let mut cmd = if p.cfg.command.is_empty() {
             let mut c = Command::new(&self.exe);
-            c.args(["stage", p.stage.name()]);
+            c.arg0("d3former").args(["stage", p.stage.name()]);
             c
         } else {
             let mut c = Command::new(&p.cfg.command[0]);
@@ -134,6 +145,9 @@ impl Supervisor {
         }
         if let Some(model) = &p.cfg.model {
             cmd.args(["--model", model]);
+        }
+        if let Some(threads) = p.cfg.threads {
+            cmd.env("RAYON_NUM_THREADS", threads.max(1).to_string());
         }
         cmd.stdin(Stdio::null());
         // SAFETY: prctl is async-signal-safe; the child dies with the launcher.
