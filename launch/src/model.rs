@@ -110,6 +110,10 @@ impl Model {
 /// trained by `d3former train`), by preset name.
 pub fn embedded(preset: &str) -> anyhow::Result<Model> {
     let bytes: Option<&[u8]> = match preset {
+        #[cfg(embed_indoor_small)]
+        "indoor-small" => Some(include_bytes!("../../models/indoor-small/model.safetensors")),
+        #[cfg(embed_outdoor_small)]
+        "outdoor-small" => Some(include_bytes!("../../models/outdoor-small/model.safetensors")),
         _ => None,
     };
     match bytes {

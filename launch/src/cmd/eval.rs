@@ -49,6 +49,10 @@ pub struct EvalArgs {
     /// Evaluate at most this many pairs (in file order).
     #[arg(long)]
     pub max_pairs: Option<usize>,
+    /// 3DMatch layouts: evaluate only the scenes listed in this file, one per line
+    /// (e.g. a synthetic dataset's `splits/test.txt`).
+    #[arg(long)]
+    pub scenes: Option<PathBuf>,
     /// Learned method: weights (.safetensors); default: the model embedded in the binary.
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -80,7 +84,12 @@ pub struct PairRecord {
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let kitti = args.benchmark == "kitti";
     let scene_kind = if kitti { Scene::Outdoor } else { Scene::Indoor };
-    let pairs = load_pairs(&args.benchmark, &args.root, &args.split)?;
+    let mut pairs = load_pairs(&args.benchmark, &args.root, &args.split)?;
+    if let Some(list) = &args.scenes {
+        let text = std::fs::read_to_string(list).with_context(|| format!("reading the scene list {}", list.display()))?;
+        let keep: std::collections::HashSet<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+        pairs.retain(|p| keep.contains(p.scene.as_str()));
+    }
     let pairs: Vec<EvalPair> = pairs.into_iter().take(args.max_pairs.unwrap_or(usize::MAX)).collect();
     anyhow::ensure!(!pairs.is_empty(), "{}: no pairs to evaluate", args.root.display());
     let method: Method = args.method.parse()?;

@@ -87,6 +87,10 @@ pub fn send_features(publisher: &TensorPublisher, env: Envelope<'_>, features: &
                 }
             })
         }
+        CloudFeatures::Learned(_) => Err(MsgError::Layout {
+            channel: "features".into(),
+            reason: "learned backbone outputs travel on the backbone stage's channels, not the FPFH features channel".into(),
+        }),
     }
 }
 

@@ -54,6 +54,7 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
         voxel_size_m: cfg.voxel_size_m,
         ransac_iters: cfg.ransac_iters,
         seed: cfg.seed,
+        ..RegisterOptions::default()
     };
     let scene = match cfg.scene.as_str() {
         "indoor" => Scene::Indoor,

@@ -93,6 +93,7 @@ impl PairOptions {
             voxel_size_m: self.voxel_size_m,
             ransac_iters: self.ransac_iters,
             seed: self.seed,
+            ..RegisterOptions::default()
         };
         Ok((opts, scene))
     }
