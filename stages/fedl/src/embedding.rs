@@ -29,6 +29,14 @@ pub fn sinusoidal(x: &Tensor, d: usize) -> candle_core::Result<Tensor> {
     emb.reshape(shape)
 }
 
+/// Differentiable sample tables (`[rows, d]`) of one cloud + the lookup geometry.
+#[derive(Clone, Debug)]
+pub struct LookupTables {
+    pub dist: Tensor,
+    pub angle: Tensor,
+    pub op: GeoLookup,
+}
+
 /// `r_ij = W_D emb(rho_ij) + reduce_m W_A emb(theta_ij^m)`.
 #[derive(Clone, Debug)]
 pub struct GeoEmbedding {
@@ -75,6 +83,13 @@ impl GeoEmbedding {
     /// # Shapes
     /// returns `[n, n, d]`.
     pub fn forward_lookup(&self, g: &GeoIndices, angle_max: f32, tol: f32, max_step: f32) -> candle_core::Result<Tensor> {
+        let t = self.lookup_tables(g, angle_max, tol, max_step)?;
+        t.dist.apply_op2(&t.angle, t.op)
+    }
+
+    /// The differentiable sample tables of [`Self::forward_lookup`], for
+    /// [`crate::lookup_op::GeoScores`].
+    pub fn lookup_tables(&self, g: &GeoIndices, angle_max: f32, tol: f32, max_step: f32) -> candle_core::Result<LookupTables> {
         let sample = |proj: &Linear, x_max: f32| -> candle_core::Result<(Tensor, f32)> {
             let w = proj.weight().to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
             let step = step_for_tolerance(second_derivative_bound(&w, self.d), tol, max_step).max(1.0 / 256.0);
@@ -86,7 +101,7 @@ impl GeoEmbedding {
         let (td, step_d) = sample(&self.proj_d, g.rho_max())?;
         let (ta, step_a) = sample(&self.proj_a, angle_max)?;
         let op = GeoLookup { geo: Arc::new(g.clone()), step_d, step_a, reduction: self.reduction };
-        td.apply_op2(&ta, op)
+        Ok(LookupTables { dist: td, angle: ta, op })
     }
 
     /// Interpolation tables of `W_D emb(x) + b_D` on `[0, rho_max]` and of

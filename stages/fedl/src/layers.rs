@@ -7,7 +7,8 @@ use candle_core::{Module, Result, Tensor};
 use candle_nn::{linear, Linear, VarBuilder};
 
 use crate::attention::{merge_heads, softmax, Ffn, Norm, QkvProj};
-use crate::embedding::GeoTables;
+use crate::embedding::{GeoTables, LookupTables};
+use crate::lookup_op::GeoScores;
 use crate::geo_scores::fused_position_scores;
 use crate::geometry::GeoIndices;
 
@@ -18,6 +19,8 @@ pub enum Position<'a> {
     Direct(&'a Tensor),
     /// Indices + tables, fused into the scores (inference).
     Tabulated(&'a GeoIndices, &'a GeoTables),
+    /// Differentiable sample tables, fused into the scores by a custom op (training).
+    Lookup(&'a LookupTables),
 }
 
 /// Geometric self-attention + FFN.
@@ -58,6 +61,16 @@ impl GeoSelfLayer {
                 let w = self.proj_p.weight().reshape((heads, c, d))?;
                 let qt = q.matmul(&w)?.permute((1, 2, 0))?.contiguous()?; // [n, d, H]
                 let s = r.matmul(&qt)?.permute((2, 0, 1))?; // [n, n, H] -> [H, n, n]
+                let b = self.proj_p.bias().map(|b| b.reshape((heads, c, 1))).transpose()?;
+                match b {
+                    Some(b) => s.broadcast_add(&q.matmul(&b)?)?,
+                    None => s,
+                }
+            }
+            Position::Lookup(lt) => {
+                let w = self.proj_p.weight().reshape((heads, c, d))?;
+                let qt = q.matmul(&w)?.contiguous()?; // [H, n, d]
+                let s = qt.apply_op3(&lt.dist, &lt.angle, GeoScores(lt.op.clone()))?; // [H, n, n]
                 let b = self.proj_p.bias().map(|b| b.reshape((heads, c, 1))).transpose()?;
                 match b {
                     Some(b) => s.broadcast_add(&q.matmul(&b)?)?,

@@ -20,7 +20,7 @@ mod transformer;
 
 pub use attention::{Ffn, Norm, QkvProj};
 pub use config::{AngleReduction, BlockKind, EmbeddingMode, FedlConfig};
-pub use embedding::{sinusoidal, GeoEmbedding, GeoTables};
+pub use embedding::{sinusoidal, GeoEmbedding, GeoTables, LookupTables};
 pub use error::FedlError;
 pub use geo_scores::fused_position_scores;
 pub use geometry::{geo_indices, GeoIndices};

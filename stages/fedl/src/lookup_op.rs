@@ -55,13 +55,26 @@ impl GeoLookup {
     /// of the max per channel.
     #[inline(always)]
     fn eval(&self, td: &[f32], ta: &[f32], d: usize, p: usize, out: &mut [f32], winners: Option<&mut [u8]>) {
+        let mut acc = vec![0.0f32; d];
+        let mut win = vec![0u8; d];
+        self.eval_with(td, ta, d, p, out, &mut acc, &mut win);
+        if let Some(w) = winners {
+            w.copy_from_slice(&win);
+        }
+    }
+
+    /// [`Self::eval`] with caller-owned scratch (`acc`, `win`: `[d]`; `win` gets
+    /// the max's winners).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn eval_with(&self, td: &[f32], ta: &[f32], d: usize, p: usize, out: &mut [f32], acc: &mut [f32], win: &mut [u8]) {
         let (rows_d, rows_a) = (td.len() / d, ta.len() / d);
         let (g, t) = cell(self.geo.rho[p], 1.0 / self.step_d, rows_d);
         let (a, b) = (&td[g * d..(g + 1) * d], &td[(g + 1) * d..(g + 2) * d]);
         let k = self.geo.k;
         let is_max = self.reduction == AngleReduction::Max;
-        let mut acc = vec![if is_max { f32::NEG_INFINITY } else { 0.0 }; d];
-        let mut win = vec![0u8; d];
+        acc.fill(if is_max { f32::NEG_INFINITY } else { 0.0 });
+        win.fill(0);
         for m in 0..k {
             let (ga, tm) = cell(self.geo.theta[p * k + m], 1.0 / self.step_a, rows_a);
             let (x, y) = (&ta[ga * d..(ga + 1) * d], &ta[(ga + 1) * d..(ga + 2) * d]);
@@ -81,9 +94,142 @@ impl GeoLookup {
         for c in 0..d {
             out[c] = a[c] + t * (b[c] - a[c]) + acc[c] * scale;
         }
-        if let Some(w) = winners {
-            w.copy_from_slice(&win);
+    }
+
+    /// Adds `g` (`dL/dr_p`, `[d]`) into the table gradients at `r_p`'s cells
+    /// (`win` from [`Self::eval_with`] at the same `p`).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn scatter(&self, d: usize, p: usize, g: &[f32], win: &[u8], gd: &mut [f32], ga: &mut [f32]) {
+        let (rows_d, rows_a) = (gd.len() / d, ga.len() / d);
+        let k = self.geo.k;
+        let is_max = self.reduction == AngleReduction::Max;
+        let scale = if is_max { 1.0 } else { 1.0 / k.max(1) as f32 };
+        let (cg, t) = cell(self.geo.rho[p], 1.0 / self.step_d, rows_d);
+        for c in 0..d {
+            gd[cg * d + c] += (1.0 - t) * g[c];
+            gd[(cg + 1) * d + c] += t * g[c];
         }
+        for m in 0..k {
+            let (cg, t) = cell(self.geo.theta[p * k + m], 1.0 / self.step_a, rows_a);
+            for c in 0..d {
+                if is_max && win[c] as usize != m {
+                    continue;
+                }
+                let v = g[c] * scale;
+                ga[cg * d + c] += (1.0 - t) * v;
+                ga[(cg + 1) * d + c] += t * v;
+            }
+        }
+    }
+}
+
+/// Position scores of geometric self-attention straight from the sample tables:
+/// `s[h, i, j] = qt[h, i] . r_ij` with `r_ij` interpolated on the fly (never stored).
+/// Inputs `qt` `[H, n, d]` (`(W_P^h)^T q^h`), `table_d`, `table_a`; output `[H, n, n]`.
+/// Memory `O(H N^2)`; work `O(N^2 (k + 1 + H) d)` forward, about twice that backward.
+#[derive(Clone, Debug)]
+pub struct GeoScores(pub GeoLookup);
+
+fn slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
+    contiguous(s, l, what)
+}
+
+impl candle_core::CustomOp3 for GeoScores {
+    fn name(&self) -> &'static str {
+        "geo-scores"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (heads, n, d) = l1.shape().dims3()?;
+        let ((rows_d, d2), (rows_a, d3)) = (l2.shape().dims2()?, l3.shape().dims2()?);
+        let lk = &self.0;
+        if n != lk.geo.n || d != d2 || d != d3 || rows_d < 2 || rows_a < 2 || lk.geo.k > 255 {
+            candle_core::bail!("geo-scores: qt {:?}, tables [{rows_d}, {d2}] / [{rows_a}, {d3}], {} points", l1.shape().dims(), lk.geo.n);
+        }
+        let (qt, td, ta) = (slice(s1, l1, "qt")?, slice(s2, l2, "distance")?, slice(s3, l3, "angle")?);
+        let rows: Vec<Vec<f32>> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let (mut r, mut acc, mut win) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d]);
+                let mut out = vec![0.0f32; heads * n];
+                for j in 0..n {
+                    lk.eval_with(td, ta, d, i * n + j, &mut r, &mut acc, &mut win);
+                    for h in 0..heads {
+                        let q = &qt[(h * n + i) * d..(h * n + i + 1) * d];
+                        out[h * n + j] = q.iter().zip(&r).map(|(a, b)| a * b).sum();
+                    }
+                }
+                out
+            })
+            .collect();
+        let mut s = vec![0.0f32; heads * n * n];
+        for (i, row) in rows.iter().enumerate() {
+            for h in 0..heads {
+                s[(h * n + i) * n..(h * n + i + 1) * n].copy_from_slice(&row[h * n..(h + 1) * n]);
+            }
+        }
+        Ok((CpuStorage::F32(s), Shape::from((heads, n, n))))
+    }
+
+    fn bwd(&self, qt: &Tensor, table_d: &Tensor, table_a: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (heads, n, d) = qt.dims3()?;
+        let (rows_d, rows_a) = (table_d.dim(0)?, table_a.dim(0)?);
+        let lk = &self.0;
+        let q = qt.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        let td = table_d.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        let ta = table_a.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        let g = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?; // [H, n, n]
+        let per_chunk = n.div_ceil(CHUNKS).max(1);
+        // Per chunk of rows: dqt rows [rows, H, d] and table gradients.
+        let parts: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = (0..CHUNKS)
+            .into_par_iter()
+            .map(|ch| {
+                let (lo, hi) = ((ch * per_chunk).min(n), ((ch + 1) * per_chunk).min(n));
+                let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
+                let mut dq = vec![0.0f32; (hi - lo) * heads * d];
+                let (mut r, mut acc, mut win, mut gr) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d], vec![0.0f32; d]);
+                for i in lo..hi {
+                    for j in 0..n {
+                        let p = i * n + j;
+                        lk.eval_with(&td, &ta, d, p, &mut r, &mut acc, &mut win);
+                        gr.fill(0.0);
+                        for h in 0..heads {
+                            let gh = g[(h * n + i) * n + j];
+                            if gh == 0.0 {
+                                continue;
+                            }
+                            let dqh = &mut dq[((i - lo) * heads + h) * d..((i - lo) * heads + h + 1) * d];
+                            let qh = &q[(h * n + i) * d..(h * n + i + 1) * d];
+                            for c in 0..d {
+                                dqh[c] += gh * r[c];
+                                gr[c] += gh * qh[c];
+                            }
+                        }
+                        lk.scatter(d, p, &gr, &win, &mut gd, &mut ga);
+                    }
+                }
+                (dq, gd, ga)
+            })
+            .collect();
+        let mut dqt = vec![0.0f32; heads * n * d];
+        let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
+        for (ch, (dq, pd, pa)) in parts.iter().enumerate() {
+            let lo = (ch * per_chunk).min(n);
+            for (ii, rows) in dq.chunks(heads * d).enumerate() {
+                for h in 0..heads {
+                    dqt[(h * n + lo + ii) * d..(h * n + lo + ii + 1) * d].copy_from_slice(&rows[h * d..(h + 1) * d]);
+                }
+            }
+            gd.iter_mut().zip(pd).for_each(|(a, b)| *a += b);
+            ga.iter_mut().zip(pa).for_each(|(a, b)| *a += b);
+        }
+        let dev = qt.device();
+        Ok((
+            Some(Tensor::from_vec(dqt, (heads, n, d), dev)?),
+            Some(Tensor::from_vec(gd, (rows_d, d), dev)?),
+            Some(Tensor::from_vec(ga, (rows_a, d), dev)?),
+        ))
     }
 }
 
@@ -221,6 +367,43 @@ mod tests {
                     m[e] -= h;
                     let fd = if which == 0 { (loss(&p, &ta0) - loss(&m, &ta0)) / (2.0 * h) } else { (loss(&td0, &p) - loss(&td0, &m)) / (2.0 * h) };
                     assert!((fd - g[e]).abs() < 2e-3, "{reduction:?} table {which} entry {e}: fd {fd} vs {}", g[e]);
+                }
+            }
+        }
+    }
+
+    /// The fused scores op against the lookup op + a batched matmul: values and
+    /// gradients with respect to `qt` and both tables.
+    #[test]
+    fn scores_op_equals_lookup_then_matmul() {
+        let dev = Device::Cpu;
+        let (heads, d) = (2, 3);
+        let geo = Arc::new(geo());
+        let n = geo.n;
+        for reduction in [AngleReduction::Max, AngleReduction::Mean] {
+            let op = GeoLookup { geo: geo.clone(), step_d: 0.5, step_a: 0.5, reduction };
+            let vals = |len: usize, s: f32| (0..len).map(|e| (e as f32 * s).sin()).collect::<Vec<f32>>();
+            let q = Var::from_slice(&vals(heads * n * d, 0.7), (heads, n, d), &dev).unwrap();
+            let td = Var::from_slice(&vals(4 * d, 0.37), (4, d), &dev).unwrap();
+            let ta = Var::from_slice(&vals(5 * d, 0.61), (5, d), &dev).unwrap();
+            let w = Tensor::from_slice(&vals(heads * n * n, 1.3), (heads, n, n), &dev).unwrap();
+            let run = |fused: bool| {
+                let s = if fused {
+                    q.as_tensor().apply_op3(td.as_tensor(), ta.as_tensor(), GeoScores(op.clone())).unwrap()
+                } else {
+                    let r = td.as_tensor().apply_op2(ta.as_tensor(), op.clone()).unwrap(); // [n, n, d]
+                    let qt = q.as_tensor().permute((1, 2, 0)).unwrap().contiguous().unwrap(); // [n, d, H]
+                    r.matmul(&qt).unwrap().permute((2, 0, 1)).unwrap().contiguous().unwrap()
+                };
+                let loss = (&s * &w).unwrap().sum_all().unwrap();
+                let g = loss.backward().unwrap();
+                let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                (flat(&s), flat(g.get(q.as_tensor()).unwrap()), flat(g.get(td.as_tensor()).unwrap()), flat(g.get(ta.as_tensor()).unwrap()))
+            };
+            let (a, b) = (run(true), run(false));
+            for (x, y) in [(&a.0, &b.0), (&a.1, &b.1), (&a.2, &b.2), (&a.3, &b.3)] {
+                for (u, v) in x.iter().zip(y) {
+                    assert!((u - v).abs() < 1e-5, "{reduction:?}: {u} vs {v}");
                 }
             }
         }

@@ -11,7 +11,7 @@ use candle_core::{Device, Module, Tensor};
 use candle_nn::{linear, Linear, VarBuilder};
 
 use crate::config::{BlockKind, EmbeddingMode, FedlConfig};
-use crate::embedding::{GeoEmbedding, GeoTables};
+use crate::embedding::{GeoEmbedding, GeoTables, LookupTables};
 use crate::geometry::{geo_indices, GeoIndices};
 use crate::layers::{CrossLayer, GeoSelfLayer, Position};
 use crate::sal::SalLayer;
@@ -124,18 +124,24 @@ impl Fedl {
         let direct = |g| -> Result<Option<Tensor>, FedlError> {
             Ok(match mode {
                 EmbeddingMode::Direct => Some(self.embedding.forward_direct(g, &dev)?),
-                EmbeddingMode::Lookup => Some(self.embedding.forward_lookup(g, angle_max, cfg.table_tolerance, 0.05)?),
-                EmbeddingMode::Tabulated => None,
+                _ => None,
             })
         };
         let (r_s, r_t) = (direct(&g_s)?, direct(&g_t)?);
+        let lookup = |g| -> Result<Option<LookupTables>, FedlError> {
+            Ok(match mode {
+                EmbeddingMode::Lookup => Some(self.embedding.lookup_tables(g, angle_max, cfg.table_tolerance, 0.05)?),
+                _ => None,
+            })
+        };
+        let (l_s, l_t) = (lookup(&g_s)?, lookup(&g_t)?);
         // One pair of tables serves both clouds (distance range = the larger one).
         let tabs = if diff {
             None
         } else {
             Some(self.embedding.tables(g_s.rho_max().max(g_t.rho_max()), angle_max, cfg.table_tolerance, 0.05)?)
         };
-        let (pos_s, pos_t) = (position(&r_s, &g_s, &tabs)?, position(&r_t, &g_t, &tabs)?);
+        let (pos_s, pos_t) = (position(&r_s, &l_s, &g_s, &tabs)?, position(&r_t, &l_t, &g_t, &tabs)?);
         let mut f_s = self.in_proj.forward(src.feats)?; // [n_s, d]
         let mut f_t = self.in_proj.forward(tgt.feats)?; // [n_t, d]
         for block in &self.blocks {
@@ -164,11 +170,12 @@ impl Fedl {
 }
 
 /// The embedding in the form the mode built.
-fn position<'a>(r: &'a Option<Tensor>, g: &'a GeoIndices, tab: &'a Option<GeoTables>) -> Result<Position<'a>, FedlError> {
-    match (r, tab) {
-        (Some(r), _) => Ok(Position::Direct(r)),
-        (None, Some(t)) => Ok(Position::Tabulated(g, t)),
-        (None, None) => Err(FedlError::Config { reason: "no geometric embedding was built".into() }),
+fn position<'a>(r: &'a Option<Tensor>, l: &'a Option<LookupTables>, g: &'a GeoIndices, tab: &'a Option<GeoTables>) -> Result<Position<'a>, FedlError> {
+    match (r, l, tab) {
+        (Some(r), _, _) => Ok(Position::Direct(r)),
+        (None, Some(l), _) => Ok(Position::Lookup(l)),
+        (None, None, Some(t)) => Ok(Position::Tabulated(g, t)),
+        (None, None, None) => Err(FedlError::Config { reason: "no geometric embedding was built".into() }),
     }
 }
 
@@ -179,4 +186,41 @@ fn position<'a>(r: &'a Option<Tensor>, g: &'a GeoIndices, tab: &'a Option<GeoTab
 pub fn l2_normalize(x: &Tensor) -> candle_core::Result<Tensor> {
     let norm = x.sqr()?.sum_keepdim(1)?.sqrt()?.clamp(1e-12f32, f32::MAX)?;
     x.broadcast_div(&norm)
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::{VarBuilder, VarMap};
+
+    /// `cargo test --release -p d3former-fedl timing -- --ignored --nocapture`:
+    /// forward / backward wall time of the training path at a given size.
+    #[test]
+    #[ignore]
+    fn training_step_timing() {
+        let n: usize = std::env::var("FEDL_N").ok().and_then(|s| s.parse().ok()).unwrap_or(600);
+        let mut cfg = FedlConfig::threedmatch();
+        cfg.input_dim = 256;
+        cfg.hidden_dim = 128;
+        cfg.output_dim = 128;
+        let vm = VarMap::new();
+        let fedl = Fedl::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), &cfg).unwrap();
+        let pts: Vec<[f32; 3]> = (0..n).map(|i| {
+            let t = i as f32;
+            [(t * 0.37).sin() * 2.0, (t * 0.11).cos() * 2.0, (t * 0.07).sin()]
+        }).collect();
+        let feats = Tensor::randn(0f32, 1.0, (n, 256), &Device::Cpu).unwrap();
+        let sal = vec![false; n];
+        for mode in [EmbeddingMode::Lookup] {
+            let t = std::time::Instant::now();
+            let inp = FedlInput { points: &pts, feats: &feats, salient: &sal };
+            let (a, b) = fedl.forward_mode(inp, FedlInput { points: &pts, feats: &feats, salient: &sal }, mode).unwrap();
+            let loss = (a.sum_all().unwrap() + b.sqr().unwrap().sum_all().unwrap()).unwrap();
+            let fwd = t.elapsed().as_secs_f64();
+            let t = std::time::Instant::now();
+            let _g = loss.backward().unwrap();
+            eprintln!("n {n} {mode:?}: forward {:.0} ms, backward {:.0} ms", fwd * 1e3, t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
 }
