@@ -3,7 +3,8 @@
 //!
 //! - its `T_target_source` equals `d3former register` in-process bit for bit (real pair and a
 //!   generated 3DMatch-layout set; compared as the printed JSON numbers, which are the
-//!   shortest round-trip form of each f64);
+//!   shortest round-trip form of each f64), for the learned path (backbone, fedl, rkdl
+//!   processes, random weights) too;
 //! - SIGKILL of stages mid-stream: restarted, still exactly one line per pair, same numbers;
 //! - a malformed message on a stage's input becomes an error record, the run goes on;
 //! - Ctrl-C (SIGINT) leaves no process and no iceoryx2 file behind.
@@ -250,6 +251,59 @@ fn pipeline_equals_register_bit_for_bit_on_a_synthetic_set() {
         match a.get("error") {
             Some(err) => assert_eq!(b.get("error"), Some(err), "pair {pair}"),
             None => assert_eq!(t_text(&replicated[pair]), t_text(line), "pair {pair}: replicas changed the result"),
+        }
+    }
+}
+
+/// The learned path as processes (source -> backbone -> fedl -> rkdl -> pose -> sink, the
+/// backbone feeding both fedl and rkdl) equals `register --method learned` bit for bit on the
+/// real pair, with random indoor-small weights; once from the command line, once from a
+/// pipeline TOML naming the method, model and preset.
+#[test]
+fn learned_pipeline_equals_register_bit_for_bit_on_the_real_pair() {
+    let dir = tempfile::tempdir().unwrap();
+    let weights = dir.path().join("rand.safetensors");
+    let w = weights.to_str().unwrap();
+    let init = run(&["weights", "init", "--preset", "indoor-small", "--seed", "1", "--out", w]);
+    assert!(init.status.success(), "weights init failed: {}", stderr(&init));
+    let (source, target) = (real(PAIR).join("source_cloud_bin_6.npy"), real(PAIR).join("target_cloud_bin_0.npy"));
+    let reg = run(&[
+        "register",
+        source.to_str().unwrap(),
+        target.to_str().unwrap(),
+        "--method",
+        "learned",
+        "--model",
+        w,
+        "--estimator",
+        "lgr",
+        "--json",
+    ]);
+    assert!(reg.status.success(), "register --method learned failed: {}", stderr(&reg));
+    let reg_text = stdout(&reg);
+    let reg_v = parse(reg_text.trim());
+
+    let toml = dir.path().join("learned.toml");
+    std::fs::write(&toml, format!("method = \"learned\"\nmodel = {w:?}\npreset = \"indoor-small\"\nestimator = \"lgr\"\n")).unwrap();
+    let cli = ["--method", "learned", "--model", w, "--estimator", "lgr"];
+    for (name, extra) in [("cli", &cli[..]), ("toml", &[toml.to_str().unwrap()][..])] {
+        let launch = Launch::start(&real(PAIR), &dir.path().join(name), extra);
+        let pids = launch.pids();
+        let mut stages: Vec<&str> = pids["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
+        stages.sort_unstable();
+        assert_eq!(stages, ["backbone", "fedl", "pose", "rkdl", "sink", "source"], "{name}: {pids}");
+        let results = launch.results();
+        let (status, log) = launch.wait();
+        assert!(status.success(), "{name}: launch failed:\n{log}");
+        let by_pair = planned_by_pair(&lines(&results));
+        assert_eq!(by_pair.len(), 1, "{name}: one pair, one line");
+        let v = parse(&by_pair[&0]);
+        assert!(v.get("error").is_none(), "{name}: the learned pipeline failed: {v}");
+        assert_eq!(t_text(&by_pair[&0]), t_text(&reg_text), "{name}: pipeline and register --method learned differ");
+        assert_eq!(v["inliers"], reg_v["inliers"], "{name}: inliers differ");
+        assert_eq!(v["correspondences"], reg_v["num_correspondences"], "{name}: correspondence counts differ");
+        for stage in ["backbone_source", "backbone_target", "fedl", "rkdl", "pose"] {
+            assert!(v["timings_ms"][stage].as_f64().is_some(), "{name}: no {stage} timing in {v}");
         }
     }
 }

@@ -121,6 +121,18 @@ pub fn rkdl_with_neighbors(
     tgt: (&BackboneOutput, &NeighborTable),
     samples: usize,
 ) -> Result<RkdlOutput> {
+    rkdl_on_feats(model, (&fedl.src_feats, &fedl.tgt_feats), src, tgt, samples)
+}
+
+/// [`rkdl_with_neighbors`] on FEDL's two feature tensors alone (what the pipeline's `fedl`
+/// process publishes; the segmentation is not needed here).
+pub fn rkdl_on_feats(
+    model: &Model,
+    (src_feats, tgt_feats): (&Tensor, &Tensor),
+    src: (&BackboneOutput, &NeighborTable),
+    tgt: (&BackboneOutput, &NeighborTable),
+    samples: usize,
+) -> Result<RkdlOutput> {
     fn cloud<'a>(b: &'a BackboneOutput, f: &'a Tensor, nb: &'a NeighborTable) -> RkdlCloud<'a> {
         RkdlCloud {
             superpoints: &b.superpoints,
@@ -130,7 +142,7 @@ pub fn rkdl_with_neighbors(
             dense_neighbors: nb,
         }
     }
-    Ok(model.rkdl.forward(cloud(src.0, &fedl.src_feats, src.1), cloud(tgt.0, &fedl.tgt_feats, tgt.1), samples)?)
+    Ok(model.rkdl.forward(cloud(src.0, src_feats, src.1), cloud(tgt.0, tgt_feats, tgt.1), samples)?)
 }
 
 /// The whole learned path in-process, with per-stage wall times.

@@ -9,7 +9,8 @@
 //!
 //! The learned path (`--method learned`): `backbone` (voxel grid, pyramid,
 //! KPConv-FPN; once per cloud) -> `match` (FEDL transformer + RKDL matching) ->
-//! `pose`. Inference never reads the ground truth.
+//! `pose`; the pipeline runs `match` as two processes, [`Registrar::fedl`] and
+//! [`Registrar::rkdl`]. Inference never reads the ground truth.
 
 use std::fmt;
 use std::path::PathBuf;
@@ -24,7 +25,7 @@ use d3former_pose::{Estimator, EstimatorConfig, RegistrationResult};
 use serde::Serialize;
 
 use crate::exit::RegistrationFailed;
-use crate::learned::{backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_with_neighbors};
+use crate::learned::{backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_on_feats, FedlOutput};
 use crate::model::{Model, ModelConfig};
 
 /// Which correspondence front end runs before the pose estimator.
@@ -270,20 +271,42 @@ impl Registrar {
     pub fn correspond(&self, source: &CloudFeatures, target: &CloudFeatures) -> anyhow::Result<Correspondences> {
         match (source, target, &self.model) {
             (CloudFeatures::Fpfh(s), CloudFeatures::Fpfh(t), _) => Ok(d3former_fpfh::match_descriptors(s, t, self.fpfh_mutual)),
-            (CloudFeatures::Learned(s), CloudFeatures::Learned(t), Some(model)) => {
-                let fedl = fedl_stage(model, &s.backbone, &t.backbone).context("FEDL failed")?;
-                let out = rkdl_with_neighbors(
-                    model,
-                    &fedl,
-                    (&s.backbone, &s.dense_neighbors),
-                    (&t.backbone, &t.dense_neighbors),
-                    self.opts.samples,
-                )
-                .context("RKDL matching failed")?;
-                Ok(out.correspondences)
+            (CloudFeatures::Learned(s), CloudFeatures::Learned(t), Some(_)) => {
+                let fedl = self.fedl(s, t)?;
+                self.rkdl(&fedl.src_feats, &fedl.tgt_feats, s, t)
             }
             _ => anyhow::bail!("the two clouds were described by different methods"),
         }
+    }
+
+    fn learned_model(&self) -> anyhow::Result<&Model> {
+        self.model.as_deref().context("the FEDL / RKDL stages need --method learned")
+    }
+
+    /// Learned path, per pair: saliency segmentation + the FEDL transformer on both clouds'
+    /// superpoint outputs (the first half of [`Registrar::correspond`]).
+    pub fn fedl(&self, source: &LearnedCloud, target: &LearnedCloud) -> anyhow::Result<FedlOutput> {
+        fedl_stage(self.learned_model()?, &source.backbone, &target.backbone).context("FEDL failed")
+    }
+
+    /// Learned path, per pair: RKDL on FEDL's superpoint features `[n_s, c]` / `[n_t, c]` and
+    /// both clouds' dense backbone outputs (the second half of [`Registrar::correspond`]).
+    pub fn rkdl(
+        &self,
+        src_feats: &candle_core::Tensor,
+        tgt_feats: &candle_core::Tensor,
+        source: &LearnedCloud,
+        target: &LearnedCloud,
+    ) -> anyhow::Result<Correspondences> {
+        let out = rkdl_on_feats(
+            self.learned_model()?,
+            (src_feats, tgt_feats),
+            (&source.backbone, &source.dense_neighbors),
+            (&target.backbone, &target.dense_neighbors),
+            self.opts.samples,
+        )
+        .context("RKDL matching failed")?;
+        Ok(out.correspondences)
     }
 
     /// Pose stage: the chosen estimator; every failure is a [`RegistrationFailed`] (exit 1).

@@ -23,6 +23,15 @@ pub struct DemoArgs {
     /// RANSAC iterations.
     #[arg(long, default_value_t = 50_000)]
     pub ransac_iters: usize,
+    /// fpfh (default) | learned (backbone -> fedl -> rkdl processes).
+    #[arg(long, default_value = "fpfh", value_parser = ["fpfh", "learned"])]
+    pub method: String,
+    /// Learned path: weights (default: the embedded model).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Learned path: preset name or config TOML.
+    #[arg(long)]
+    pub preset: Option<String>,
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<()> {
@@ -41,7 +50,14 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     );
     write_npy_cloud(&pair_dir.join("target.npy"), &pair.target)?;
     write_npy_cloud(&pair_dir.join("source.npy"), &pair.source)?;
-    let config = PipelineConfig { ransac_iters: args.ransac_iters, ..PipelineConfig::default() };
+    let config = PipelineConfig {
+        method: args.method.clone(),
+        ransac_iters: args.ransac_iters,
+        model: args.model.as_ref().map(|m| m.to_string_lossy().into_owned()),
+        preset: args.preset.clone(),
+        ..PipelineConfig::default()
+    };
+    let chain = if args.method == "learned" { "backbone -> fedl -> rkdl" } else { "describe -> match" };
     let req = LaunchRequest {
         config,
         input: pair_dir,
@@ -50,7 +66,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         trace: Some(out.join("trace.json")),
         kitti_split: "test".into(),
     };
-    println!("running the pipeline: source -> describe -> match -> pose -> sink, one process each");
+    println!("running the pipeline: source -> {chain} -> pose -> sink, one process each");
     let report = launch(&req)?;
     let text = std::fs::read_to_string(&report.results_path)?;
     let line: serde_json::Value = serde_json::from_str(text.lines().next().context("no result line")?)?;

@@ -30,6 +30,16 @@ pub struct LaunchArgs {
     pub estimator: Option<String>,
     #[arg(long)]
     pub ransac_iters: Option<usize>,
+    /// Learned path: weights for every model stage (overrides the TOML's `model`; default:
+    /// the embedded model).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Learned path: preset name or config TOML (overrides the TOML's `preset`).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Learned path: RKDL's sampling plan (overrides the TOML's `samples`).
+    #[arg(long)]
+    pub samples: Option<usize>,
     /// KITTI split (`pairs_<split>.txt`).
     #[arg(long, default_value = "test")]
     pub split: String,
@@ -48,6 +58,15 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     }
     if let Some(n) = args.ransac_iters {
         config.ransac_iters = n;
+    }
+    if let Some(m) = args.model {
+        config.model = Some(m.to_string_lossy().into_owned());
+    }
+    if let Some(p) = args.preset {
+        config.preset = Some(p);
+    }
+    if let Some(n) = args.samples {
+        config.samples = n;
     }
     let req = LaunchRequest {
         config,

@@ -6,7 +6,7 @@ use anyhow::Context;
 use d3former_common::msg::StageId;
 
 use crate::pipeline::stage_ctx::StageCtx;
-use crate::pipeline::{describe, join, pose_stage, sink, source};
+use crate::pipeline::{describe, join, learned_stages, pose_stage, sink, source};
 
 #[derive(clap::Args, Debug)]
 pub struct StageArgs {
@@ -32,9 +32,16 @@ pub struct StageArgs {
 
 pub fn run(args: StageArgs) -> anyhow::Result<()> {
     let stage = StageId::from_name(&args.name).with_context(|| format!("unknown stage {:?}", args.name))?;
-    let ctx = StageCtx::new(&args.run, stage, args.replica, args.replicas)?;
+    let mut ctx = StageCtx::new(&args.run, stage, args.replica, args.replicas)?;
     if ctx.spec.pipeline_id != args.pipeline {
         anyhow::bail!("--pipeline {} but the run spec is for {}", args.pipeline, ctx.spec.pipeline_id);
+    }
+    // A stage's own model / preset (TOML `[stages.<name>]`) overrides the run's.
+    if let Some(model) = args.model {
+        ctx.spec.options.model = Some(std::path::absolute(&model).with_context(|| format!("resolve {}", model.display()))?);
+    }
+    if let Some(preset) = args.preset {
+        ctx.spec.options.preset = Some(preset);
     }
     match stage {
         StageId::Source => source::run(ctx),
@@ -42,6 +49,9 @@ pub fn run(args: StageArgs) -> anyhow::Result<()> {
         StageId::Match => join::run(ctx),
         StageId::Pose => pose_stage::run(ctx),
         StageId::Sink => sink::run(ctx),
+        StageId::Backbone => describe::run_backbone(ctx),
+        StageId::Fedl => learned_stages::run_fedl(ctx),
+        StageId::Rkdl => learned_stages::run_rkdl(ctx),
         other => anyhow::bail!("stage {} is not wired into the pipeline yet", other.name()),
     }
 }

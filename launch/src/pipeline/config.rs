@@ -3,6 +3,9 @@
 //!
 //! ```toml
 //! method = "fpfh"          # or "learned"
+//! # model = "weights.safetensors"   # learned: every model stage's weights (default: embedded)
+//! # preset = "indoor-small"         # learned: preset name or config TOML
+//! samples = 5000           # learned: RKDL's sampling plan
 //! estimator = "ransac"     # svd | lgr | ransac
 //! ransac_iters = 50000
 //! seed = 0
@@ -81,6 +84,12 @@ pub struct PipelineConfig {
     pub seed: u64,
     pub scene: String,
     pub voxel_size_m: Option<f32>,
+    /// Learned path: weights for every model stage (a stage's own `model` overrides it).
+    pub model: Option<String>,
+    /// Learned path: preset name or config TOML (a stage's own `preset` overrides it).
+    pub preset: Option<String>,
+    /// Learned path: RKDL's sampling plan.
+    pub samples: usize,
     pub window: usize,
     pub watchdog_ms: u64,
     pub live_idle_ms: u64,
@@ -97,6 +106,9 @@ impl Default for PipelineConfig {
             seed: 0,
             scene: "auto".into(),
             voxel_size_m: None,
+            model: None,
+            preset: None,
+            samples: 5000,
             window: 4,
             watchdog_ms: 60_000,
             live_idle_ms: 3_000,

@@ -4,8 +4,13 @@
 //! fpfh:    source --clouds--> describe (per cloud, replicas) --features--+
 //!          source --pairs-------------------------------------------------+--> match (join by id)
 //!          match --corr--> pose --results--> sink --done--> source
-//! learned: source --clouds--> backbone --features--> fedl (join) --fedl--> rkdl (+ features) --corr--> pose ...
+//! learned: source --clouds--> backbone (per cloud, replicas) --backbone--+------------------+
+//!          source --pairs--------------------------------------------------+--> fedl (join)   |
+//!          fedl --fedl (FEDL's superpoint feats, per pair)--> rkdl (join with the dense half) <-+
+//!          rkdl --corr--> pose --results--> sink --done--> source
 //! ```
+//! The `backbone` channel has two subscribers: `fedl` reads the superpoint half, `rkdl` the
+//! dense half (points, features, neighbours) of the same zero-copy samples.
 //! Control: the supervisor publishes `Resend` on `control` (read by the source).
 
 use d3former_common::msg::{Qos, StageId};
@@ -13,6 +18,8 @@ use d3former_common::msg::{Qos, StageId};
 pub const CLOUDS: &str = "clouds";
 pub const PAIRS: &str = "pairs";
 pub const FEATURES: &str = "features";
+pub const BACKBONE: &str = "backbone";
+pub const FEDL: &str = "fedl";
 pub const CORR: &str = "corr";
 pub const RESULTS: &str = "results";
 pub const DONE: &str = "done";
@@ -21,7 +28,7 @@ pub const CONTROL: &str = "control";
 /// Stage processes of the classical path, in start order (consumers before producers).
 pub const FPFH_STAGES: [StageId; 5] = [StageId::Sink, StageId::Pose, StageId::Match, StageId::Describe, StageId::Source];
 
-/// Stage processes of the learned path (not wired yet: the model crates' stage functions land later).
+/// Stage processes of the learned path, in start order.
 pub const LEARNED_STAGES: [StageId; 6] =
     [StageId::Sink, StageId::Pose, StageId::Rkdl, StageId::Fedl, StageId::Backbone, StageId::Source];
 
@@ -29,9 +36,7 @@ pub const LEARNED_STAGES: [StageId; 6] =
 pub fn stages_for(method: &str) -> anyhow::Result<&'static [StageId]> {
     match method {
         "fpfh" => Ok(&FPFH_STAGES),
-        "learned" => anyhow::bail!(
-            "the learned pipeline (backbone -> fedl -> rkdl processes) is not wired yet: use --method fpfh"
-        ),
+        "learned" => Ok(&LEARNED_STAGES),
         other => anyhow::bail!("unknown method {other:?}"),
     }
 }

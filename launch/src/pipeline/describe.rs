@@ -1,18 +1,30 @@
-//! The per-cloud stage: `Registrar::describe` once per cloud (FPFH: voxel grid, normals,
-//! descriptors). Replica `r` of `n` takes the clouds with `cloud_id % n == r`.
+//! The per-cloud stages: `Registrar::describe` once per cloud. `describe` (FPFH: voxel grid,
+//! normals, descriptors) publishes on `features`; `backbone` (learned: voxel grid, pyramid,
+//! KPConv-FPN) publishes the backbone output on `backbone` (see `codec::send_backbone`).
+//! Replica `r` of `n` takes the clouds with `cloud_id % n == r`.
 
 use d3former_common::msg::{MsgKind, ROLE_PAIR};
 
 use super::codec::{decode_cloud, send_error, send_features, Envelope};
-use super::dag::{CLOUDS, FEATURES};
+use super::dag::{BACKBONE, CLOUDS, FEATURES};
 use super::stage_ctx::StageCtx;
 use crate::registration::Registrar;
 
+/// The FPFH `describe` stage.
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
+    run_on(ctx, FEATURES)
+}
+
+/// The learned `backbone` stage.
+pub fn run_backbone(ctx: StageCtx) -> anyhow::Result<()> {
+    run_on(ctx, BACKBONE)
+}
+
+fn run_on(ctx: StageCtx, out: &str) -> anyhow::Result<()> {
     let (opts, scene) = ctx.spec.options.register_options()?;
     let registrar = Registrar::new(&opts, scene)?;
     let clouds = ctx.subscriber(CLOUDS)?;
-    let features = ctx.publisher(FEATURES)?;
+    let features = ctx.publisher(out)?;
     ctx.ready()?;
     while ctx.wait(&[&clouds])? {
         while let Some(msg) = clouds.receive()? {

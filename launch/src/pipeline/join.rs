@@ -1,16 +1,23 @@
-//! The per-pair join stage: waits until a pair's announcement and both clouds' features are
-//! in, then runs `Registrar::correspond`. A cloud's features stay cached until every pair
-//! that uses it (the count the source put in `uses`) has been matched, so in stream mode
-//! each cloud is described once and used for both of its pairs.
+//! Joining per-cloud outputs with per-pair messages by id, and the `match` stage built on it.
 //!
-//! Replicas: replica `r` of `n` matches the pairs with `pair_id % n == r`. Every replica
-//! sees every cloud's features; it keeps a cloud only while one of its own pairs that is not
-//! yet matched (here, or finished before this process started) uses it, so the source's
+//! [`PairJoin`] holds a pair until its message and both clouds' per-cloud outputs are in,
+//! then hands all three to the stage. A cloud's output stays cached until every pair that
+//! uses it (the count the source put in `uses`) has been handled, so in stream mode each
+//! cloud is described once and used for both of its pairs. Three stages use it:
+//!
+//! - `match` (FPFH): `pairs` + `features` -> `Registrar::correspond` -> `corr`;
+//! - `fedl` (learned): `pairs` + `backbone` -> `Registrar::fedl` -> `fedl`;
+//! - `rkdl` (learned): `fedl` (the pair message, carrying FEDL's features) + `backbone`
+//!   (the dense half, straight from the backbone) -> `Registrar::rkdl` -> `corr`.
+//!
+//! Replicas: replica `r` of `n` handles the pairs with `pair_id % n == r`. Every replica
+//! sees every cloud's output; it keeps a cloud only while one of its own pairs that is not
+//! yet handled (here, or finished before this process started) uses it, so the source's
 //! `uses` count (over all pairs) is not needed then.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 
-use d3former_common::msg::{MsgHeader, MsgKind, StageTime, ROLE_SOURCE, ROLE_TARGET};
+use d3former_common::msg::{MsgHeader, MsgKind, StageTime, TensorPublisher, TensorSubscriber, ROLE_SOURCE, ROLE_TARGET};
 
 use super::codec::{decode_features, send_corr, send_error, Envelope};
 use super::dag::{CORR, FEATURES, PAIRS};
@@ -24,6 +31,124 @@ struct Cloud {
     uses_left: u32,
 }
 
+/// The pairs and per-cloud outputs one joining stage holds; `P` is what a pair message
+/// carries besides its ids (nothing for `match` and `fedl`, FEDL's output for `rkdl`).
+pub struct PairJoin<P> {
+    clouds: HashMap<u64, Cloud>,
+    pending: BTreeMap<u64, (MsgHeader, P)>,
+    replica: u64,
+    replicas: u64,
+    /// Replicated: which of my pairs use each cloud.
+    my_pairs_of: HashMap<u64, Vec<u64>>,
+    handled: HashSet<u64>,
+    /// Append both clouds' timing trails to the pair's (not when the pair message already
+    /// carries them, as FEDL's output does).
+    merge_trails: bool,
+}
+
+impl<P> PairJoin<P> {
+    pub fn new(ctx: &StageCtx, merge_trails: bool) -> Self {
+        let (replica, replicas) = (ctx.replica as u64, ctx.replicas as u64);
+        let mut my_pairs_of: HashMap<u64, Vec<u64>> = HashMap::new();
+        if replicas > 1 {
+            for (i, p) in ctx.spec.plan.pairs.iter().enumerate().filter(|(i, _)| *i as u64 % replicas == replica) {
+                for c in [p.target, p.source] {
+                    my_pairs_of.entry(c as u64).or_default().push(i as u64);
+                }
+            }
+        }
+        PairJoin {
+            clouds: HashMap::new(),
+            pending: BTreeMap::new(),
+            replica,
+            replicas,
+            my_pairs_of,
+            handled: finished_pairs(&ctx.spec.results_path).into_iter().collect(),
+            merge_trails,
+        }
+    }
+
+    /// Whether this replica handles `pair`.
+    pub fn mine(&self, pair: u64) -> bool {
+        pair % self.replicas == self.replica
+    }
+
+    /// A pair message (the first one of a pair id wins until the pair is handled).
+    pub fn add_pair(&mut self, header: MsgHeader, payload: P) {
+        self.pending.entry(header.pair_id).or_insert((header, payload));
+    }
+
+    /// Takes every per-cloud message waiting on `sub` (FPFH features or backbone outputs;
+    /// a bad or error message is kept as that cloud's error).
+    pub fn receive_clouds(&mut self, ctx: &StageCtx, sub: &TensorSubscriber) -> anyhow::Result<()> {
+        while let Some(msg) = sub.receive()? {
+            let header = *msg.header();
+            if self.replicas > 1 && !self.my_pairs_of.contains_key(&header.cloud_id) {
+                continue;
+            }
+            let result = match msg.view() {
+                Ok(view) if view.kind == MsgKind::Error => Err(view.error_text()),
+                Ok(view) => decode_features(&view).map_err(|e| e.to_string()),
+                Err(e) => Err(e.to_string()),
+            };
+            if let Err(e) = &result {
+                ctx.log(format!("{}: {e}", ids(&header)));
+            }
+            self.clouds.insert(header.cloud_id, Cloud { features: result, header, uses_left: header.uses.max(1) });
+        }
+        Ok(())
+    }
+
+    /// Runs `f(pair header, payload, source, target, timing)` for every pair whose clouds are
+    /// both in; a failed cloud becomes an error record on `out` instead. `f` sends its own
+    /// output (or error record) for the pair.
+    pub fn run_ready(
+        &mut self,
+        ctx: &StageCtx,
+        out: &TensorPublisher,
+        mut f: impl FnMut(&MsgHeader, P, &CloudFeatures, &CloudFeatures, StageTime) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let ready: Vec<u64> = self
+            .pending
+            .iter()
+            .filter(|(_, (h, _))| self.clouds.contains_key(&h.target_cloud_id) && self.clouds.contains_key(&h.source_cloud_id))
+            .map(|(id, _)| *id)
+            .collect();
+        for pair_id in ready {
+            let Some((pair, payload)) = self.pending.remove(&pair_id) else { continue };
+            let time = ctx.pair_time();
+            let (tgt, src) = (&self.clouds[&pair.target_cloud_id], &self.clouds[&pair.source_cloud_id]);
+            let mut header = pair;
+            if self.merge_trails {
+                merge_trail(&mut header, &tgt.header, ROLE_TARGET);
+                merge_trail(&mut header, &src.header, ROLE_SOURCE);
+            }
+            match (&src.features, &tgt.features) {
+                (Ok(s), Ok(t)) => f(&header, payload, s, t, time)?,
+                (Err(e), _) => send_error(out, &header, ctx.stage, Some(time), &format!("source cloud: {e}"))?,
+                (_, Err(e)) => send_error(out, &header, ctx.stage, Some(time), &format!("target cloud: {e}"))?,
+            }
+            self.handled.insert(pair_id);
+            for cloud in [pair.target_cloud_id, pair.source_cloud_id] {
+                if self.replicas > 1 {
+                    let all_handled =
+                        self.my_pairs_of.get(&cloud).is_none_or(|ps| ps.iter().all(|p| self.handled.contains(p)));
+                    if all_handled {
+                        self.clouds.remove(&cloud);
+                    }
+                } else if let Some(c) = self.clouds.get_mut(&cloud) {
+                    c.uses_left = c.uses_left.saturating_sub(1);
+                    if c.uses_left == 0 {
+                        self.clouds.remove(&cloud);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The `match` stage: `Registrar::correspond` per pair.
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let (opts, scene) = ctx.spec.options.register_options()?;
     let registrar = Registrar::new(&opts, scene)?;
@@ -31,85 +156,32 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let features = ctx.subscriber(FEATURES)?;
     let corr = ctx.publisher(CORR)?;
     ctx.ready()?;
-    let mut clouds: HashMap<u64, Cloud> = HashMap::new();
-    let mut pending: BTreeMap<u64, MsgHeader> = BTreeMap::new();
-    let (replica, replicas) = (ctx.replica as u64, ctx.replicas as u64);
-    let plan = &ctx.spec.plan;
-    let mine = |pair: u64| pair % replicas == replica;
-    // Replicated: which of my pairs use each cloud, and which of them are matched.
-    let mut my_pairs_of: HashMap<u64, Vec<u64>> = HashMap::new();
-    if replicas > 1 {
-        for (i, p) in plan.pairs.iter().enumerate().filter(|(i, _)| mine(*i as u64)) {
-            for c in [p.target, p.source] {
-                my_pairs_of.entry(c as u64).or_default().push(i as u64);
-            }
-        }
-    }
-    let mut matched: HashSet<u64> = finished_pairs(&ctx.spec.results_path).into_iter().collect();
+    let mut join = PairJoin::<()>::new(&ctx, true);
     while ctx.wait(&[&pairs, &features])? {
-        while let Some(msg) = pairs.receive()? {
-            let header = *msg.header();
-            if !mine(header.pair_id) {
-                continue;
+        receive_pairs(&ctx, &pairs, &corr, &mut join)?;
+        join.receive_clouds(&ctx, &features)?;
+        join.run_ready(&ctx, &corr, |header, (), s, t, time| {
+            match registrar.correspond(s, t) {
+                Ok(c) => send_corr(&corr, Envelope { base: header, kind: MsgKind::Data, sender: ctx.stage, time: Some(time) }, &c)?,
+                Err(e) => send_error(&corr, header, ctx.stage, Some(time), &format!("{e:#}"))?,
             }
-            match msg.view() {
-                Ok(_) => {
-                    pending.entry(header.pair_id).or_insert(header);
-                }
-                Err(e) => send_error(&corr, &header, ctx.stage, Some(ctx.pair_time()), &e.to_string())?,
-            }
+            Ok(())
+        })?;
+    }
+    Ok(())
+}
+
+/// Takes the source's pair announcements (no tensors) into `join`; a malformed one becomes an
+/// error record on `out` at once.
+pub fn receive_pairs(ctx: &StageCtx, pairs: &TensorSubscriber, out: &TensorPublisher, join: &mut PairJoin<()>) -> anyhow::Result<()> {
+    while let Some(msg) = pairs.receive()? {
+        let header = *msg.header();
+        if !join.mine(header.pair_id) {
+            continue;
         }
-        while let Some(msg) = features.receive()? {
-            let header = *msg.header();
-            let result = match msg.view() {
-                Ok(view) if view.kind == MsgKind::Error => Err(view.error_text()),
-                Ok(view) => decode_features(&view).map_err(|e| e.to_string()),
-                Err(e) => Err(e.to_string()),
-            };
-            if replicas > 1 && !my_pairs_of.contains_key(&header.cloud_id) {
-                continue;
-            }
-            if let Err(e) = &result {
-                ctx.log(format!("{}: {e}", ids(&header)));
-            }
-            clouds.insert(header.cloud_id, Cloud { features: result, header, uses_left: header.uses.max(1) });
-        }
-        let ready: Vec<u64> = pending
-            .iter()
-            .filter(|(_, h)| clouds.contains_key(&h.target_cloud_id) && clouds.contains_key(&h.source_cloud_id))
-            .map(|(id, _)| *id)
-            .collect();
-        for pair_id in ready {
-            let Some(pair) = pending.remove(&pair_id) else { continue };
-            let time = ctx.pair_time();
-            let (tgt, src) = (&clouds[&pair.target_cloud_id], &clouds[&pair.source_cloud_id]);
-            let mut header = pair;
-            merge_trail(&mut header, &tgt.header, ROLE_TARGET);
-            merge_trail(&mut header, &src.header, ROLE_SOURCE);
-            match (&src.features, &tgt.features) {
-                (Ok(s), Ok(t)) => {
-                    match registrar.correspond(s, t) {
-                        Ok(c) => send_corr(&corr, Envelope { base: &header, kind: MsgKind::Data, sender: ctx.stage, time: Some(time) }, &c)?,
-                        Err(e) => send_error(&corr, &header, ctx.stage, Some(time), &format!("{e:#}"))?,
-                    }
-                }
-                (Err(e), _) => send_error(&corr, &header, ctx.stage, Some(time), &format!("source cloud: {e}"))?,
-                (_, Err(e)) => send_error(&corr, &header, ctx.stage, Some(time), &format!("target cloud: {e}"))?,
-            }
-            matched.insert(pair_id);
-            for cloud in [pair.target_cloud_id, pair.source_cloud_id] {
-                if replicas > 1 {
-                    let all_matched = my_pairs_of.get(&cloud).is_none_or(|ps| ps.iter().all(|p| matched.contains(p)));
-                    if all_matched {
-                        clouds.remove(&cloud);
-                    }
-                } else if let Some(c) = clouds.get_mut(&cloud) {
-                    c.uses_left = c.uses_left.saturating_sub(1);
-                    if c.uses_left == 0 {
-                        clouds.remove(&cloud);
-                    }
-                }
-            }
+        match msg.view() {
+            Ok(_) => join.add_pair(header, ()),
+            Err(e) => send_error(out, &header, ctx.stage, Some(ctx.pair_time()), &e.to_string())?,
         }
     }
     Ok(())

@@ -15,7 +15,7 @@ use super::dag::stages_for;
 use super::inputs::plan_for;
 use super::spec::{Mode, PairOptions, RunSpec};
 use super::supervisor::{pids_path, Outcome, Supervisor};
-use crate::registration::{Method, RegisterOptions, Scene};
+use crate::registration::{load_model, Method, RegisterOptions, Scene};
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -54,7 +54,9 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
         voxel_size_m: cfg.voxel_size_m,
         ransac_iters: cfg.ransac_iters,
         seed: cfg.seed,
-        ..RegisterOptions::default()
+        model: cfg.model.as_ref().map(|m| absolute(Path::new(m))).transpose()?,
+        preset: cfg.preset.clone(),
+        samples: cfg.samples,
     };
     let scene = match cfg.scene.as_str() {
         "indoor" => Scene::Indoor,
@@ -69,6 +71,11 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
         other => anyhow::bail!("scene {other:?}: expected auto, indoor or outdoor"),
     };
     Ok(PairOptions::from_register(&opts, scene))
+}
+
+/// `path` made absolute (stage processes may resolve it from another directory).
+fn absolute(path: &Path) -> anyhow::Result<PathBuf> {
+    std::path::absolute(path).with_context(|| format!("resolve {}", path.display()))
 }
 
 fn output_paths(output: &Path) -> anyhow::Result<(PathBuf, Option<PathBuf>)> {
@@ -91,6 +98,11 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     let stages = stages_for(&req.config.method)?;
     let plan = plan_for(&req.input, &req.kitti_split)?;
     let options = pair_options(&req.config, &plan)?;
+    if options.method == Method::Learned.name() {
+        // Fail here, before any process starts, when the weights cannot be loaded.
+        let (opts, scene) = options.register_options()?;
+        load_model(&opts, scene).context("the learned pipeline's model")?;
+    }
     let pipeline_id = format!("p{}x{}", std::process::id(), RUNS.fetch_add(1, Ordering::Relaxed));
     let (results_path, mcap_path) = output_paths(&req.output)?;
     let _ = std::fs::remove_file(&results_path);

@@ -11,6 +11,7 @@ pub mod inputs;
 pub mod ipc_bench;
 pub mod join;
 pub mod launcher;
+pub mod learned_stages;
 pub mod mcap_io;
 pub mod pipeline_bench;
 pub mod pose_stage;

@@ -5,10 +5,12 @@ use d3former_common::msg::MsgKind;
 use super::codec::{decode_corr, send_error, send_result, Envelope};
 use super::dag::{CORR, RESULTS};
 use super::stage_ctx::StageCtx;
-use crate::registration::Registrar;
+use crate::registration::{Method, RegisterOptions, Registrar};
 
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let (opts, scene) = ctx.spec.options.register_options()?;
+    // The estimator does not depend on the front end: no model to load here.
+    let opts = RegisterOptions { method: Method::Fpfh, ..opts };
     let registrar = Registrar::new(&opts, scene)?;
     let corr = ctx.subscriber(CORR)?;
     let results = ctx.publisher(RESULTS)?;

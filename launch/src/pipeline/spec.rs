@@ -64,6 +64,19 @@ pub struct PairOptions {
     pub voxel_size_m: Option<f32>,
     pub ransac_iters: usize,
     pub seed: u64,
+    /// Learned path: weights (`None`: the embedded model); absolute, so every stage finds it.
+    #[serde(default)]
+    pub model: Option<PathBuf>,
+    /// Learned path: preset name or config TOML.
+    #[serde(default)]
+    pub preset: Option<String>,
+    /// Learned path: RKDL's Table 1 sampling plan.
+    #[serde(default = "default_samples")]
+    pub samples: usize,
+}
+
+fn default_samples() -> usize {
+    RegisterOptions::default().samples
 }
 
 impl PairOptions {
@@ -75,6 +88,9 @@ impl PairOptions {
             voxel_size_m: opts.voxel_size_m,
             ransac_iters: opts.ransac_iters,
             seed: opts.seed,
+            model: opts.model.clone(),
+            preset: opts.preset.clone(),
+            samples: opts.samples,
         }
     }
 
@@ -93,7 +109,9 @@ impl PairOptions {
             voxel_size_m: self.voxel_size_m,
             ransac_iters: self.ransac_iters,
             seed: self.seed,
-            ..RegisterOptions::default()
+            model: self.model.clone(),
+            preset: self.preset.clone(),
+            samples: self.samples,
         };
         Ok((opts, scene))
     }
