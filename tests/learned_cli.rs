@@ -1,0 +1,116 @@
+//! `register --method learned` end to end with seeded random weights of each preset
+//! (written by `d3former weights init`): correspondences and a pose through every
+//! estimator, deterministic, and the same with and without `--gt`.
+
+mod support;
+
+use std::path::Path;
+
+use support::{json, real, run, stderr};
+
+fn init_weights(dir: &Path, preset: &str) -> String {
+    let file = dir.join(format!("{preset}.safetensors"));
+    let out = run(&["weights", "init", "--preset", preset, "--seed", "3", "--out", file.to_str().unwrap()]);
+    assert!(out.status.success(), "weights init {preset}: {}", stderr(&out));
+    file.to_str().unwrap().to_string()
+}
+
+fn register(pair: (&Path, &Path), preset: &str, model: &str, estimator: &str, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "register",
+        pair.0.to_str().unwrap(),
+        pair.1.to_str().unwrap(),
+        "--method",
+        "learned",
+        "--model",
+        model,
+        "--preset",
+        preset,
+        "--estimator",
+        estimator,
+        "--ransac-iters",
+        "5000",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let out = run(&args);
+    // Random weights may give a pose RANSAC cannot confirm: exit 1 is allowed, with a reason.
+    match out.status.code() {
+        Some(0) => json(&out),
+        Some(1) => {
+            assert!(!stderr(&out).trim().is_empty(), "exit 1 without a reason");
+            serde_json::json!({ "failed": stderr(&out) })
+        }
+        other => panic!("{preset}/{estimator}: exit {other:?}: {}", stderr(&out)),
+    }
+}
+
+fn check_preset(preset: &str, src: &Path, tgt: &Path, gt: &Path, estimators: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let model = init_weights(dir.path(), preset);
+    for &e in estimators {
+        let a = register((src, tgt), preset, &model, e, &[]);
+        if a.get("failed").is_none() {
+            assert_eq!(a["method"], "learned");
+            assert!(a["num_correspondences"].as_u64().unwrap() >= 3, "{preset}/{e}: {a}");
+            let t = a["T_target_source"].as_array().unwrap();
+            assert_eq!(t.len(), 4);
+            assert!(t.iter().flat_map(|r| r.as_array().unwrap()).all(|x| x.as_f64().is_some_and(f64::is_finite)), "{a}");
+        }
+        // Deterministic, and the ground truth is only read for the error numbers.
+        let b = register((src, tgt), preset, &model, e, &["--gt", gt.to_str().unwrap()]);
+        if a.get("failed").is_some() {
+            assert!(b.get("failed").is_some(), "{preset}/{e}: failed without --gt but not with it");
+            continue;
+        }
+        assert_eq!(a["T_target_source"], b["T_target_source"], "{preset}/{e}: output changed with --gt");
+        assert_eq!(a["num_correspondences"], b["num_correspondences"]);
+        assert!(b["rre_deg"].as_f64().is_some(), "{b}");
+    }
+}
+
+#[test]
+fn indoor_small_random_weights_every_estimator() {
+    let r = real("3dmatch-redkitchen-0-6");
+    check_preset(
+        "indoor-small",
+        &r.join("source_cloud_bin_6.npy"),
+        &r.join("target_cloud_bin_0.npy"),
+        &r.join("T_target_source.txt"),
+        &["svd", "lgr", "ransac"],
+    );
+}
+
+#[test]
+fn threedmatch_random_weights() {
+    let r = real("3dmatch-redkitchen-0-6");
+    check_preset("3dmatch", &r.join("source_cloud_bin_6.npy"), &r.join("target_cloud_bin_0.npy"), &r.join("T_target_source.txt"), &["lgr"]);
+}
+
+#[test]
+fn outdoor_presets_random_weights_on_the_lidar_pair() {
+    let r = real("lidar-urban-pair");
+    for preset in ["outdoor-small", "kitti"] {
+        check_preset(preset, &r.join("source.pcd"), &r.join("target.pcd"), &r.join("T_target_source.txt"), &["lgr", "ransac"]);
+    }
+}
+
+#[test]
+fn a_model_of_the_wrong_preset_is_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = init_weights(dir.path(), "indoor-small");
+    let r = real("3dmatch-redkitchen-0-6");
+    let out = run(&[
+        "register",
+        r.join("source_cloud_bin_6.npy").to_str().unwrap(),
+        r.join("target_cloud_bin_0.npy").to_str().unwrap(),
+        "--method",
+        "learned",
+        "--model",
+        &model,
+        "--preset",
+        "outdoor-small",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains(&model), "the error names the file: {}", stderr(&out));
+}
