@@ -114,3 +114,23 @@ fn a_model_of_the_wrong_preset_is_bad_input() {
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains(&model), "the error names the file: {}", stderr(&out));
 }
+
+/// The shipped model is embedded: `--method learned` needs no `--model`.
+#[test]
+fn the_embedded_indoor_model_runs_without_model_flag() {
+    let r = real("3dmatch-redkitchen-0-6");
+    let out = run(&[
+        "register",
+        r.join("source_cloud_bin_6.npy").to_str().unwrap(),
+        r.join("target_cloud_bin_0.npy").to_str().unwrap(),
+        "--method",
+        "learned",
+        "--estimator",
+        "lgr",
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let v = json(&out);
+    assert_eq!(v["method"], "learned");
+    assert!(v["num_correspondences"].as_u64().unwrap() >= 3, "{v}");
+}
