@@ -51,20 +51,8 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]
 }
 
 impl GeoLookup {
-    /// Value of row `i`, pair `j` into `out` (`[d]`); with `winners`, the index `m`
-    /// of the max per channel.
-    #[inline(always)]
-    fn eval(&self, td: &[f32], ta: &[f32], d: usize, p: usize, out: &mut [f32], winners: Option<&mut [u8]>) {
-        let mut acc = vec![0.0f32; d];
-        let mut win = vec![0u8; d];
-        self.eval_with(td, ta, d, p, out, &mut acc, &mut win);
-        if let Some(w) = winners {
-            w.copy_from_slice(&win);
-        }
-    }
-
-    /// [`Self::eval`] with caller-owned scratch (`acc`, `win`: `[d]`; `win` gets
-    /// the max's winners).
+    /// Value of pair `p = i n + j` into `out` (`[d]`), with caller-owned scratch
+    /// (`acc`, `win`: `[d]`; `win` gets the index `m` of the max per channel).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn eval_with(&self, td: &[f32], ta: &[f32], d: usize, p: usize, out: &mut [f32], acc: &mut [f32], win: &mut [u8]) {
@@ -251,8 +239,9 @@ impl CustomOp2 for GeoLookup {
         let mut out = vec![0.0f32; n * n * d];
         if d > 0 {
             out.par_chunks_mut(n * d).enumerate().for_each(|(i, row)| {
+                let (mut acc, mut win) = (vec![0.0f32; d], vec![0u8; d]);
                 for (j, o) in row.chunks_mut(d).enumerate() {
-                    self.eval(td, ta, d, i * n + j, o, None);
+                    self.eval_with(td, ta, d, i * n + j, o, &mut acc, &mut win);
                 }
             });
         }
@@ -265,38 +254,21 @@ impl CustomOp2 for GeoLookup {
         let td = table_d.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let ta = table_a.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let grad = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?; // [n, n, d]
-        let (n, k) = (self.geo.n, self.geo.k);
+        let n = self.geo.n;
         let is_max = self.reduction == AngleReduction::Max;
-        let scale = if is_max { 1.0 } else { 1.0 / k.max(1) as f32 };
         let per_chunk = n.div_ceil(CHUNKS).max(1);
         let partial: Vec<(Vec<f32>, Vec<f32>)> = (0..CHUNKS)
             .into_par_iter()
             .map(|ch| {
                 let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
-                let (mut tmp, mut win) = (vec![0.0f32; d], vec![0u8; d]);
+                let (mut tmp, mut acc, mut win) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d]);
                 for i in (ch * per_chunk).min(n)..((ch + 1) * per_chunk).min(n) {
                     for j in 0..n {
                         let p = i * n + j;
-                        let gr = &grad[p * d..(p + 1) * d];
-                        let (g, t) = cell(self.geo.rho[p], 1.0 / self.step_d, rows_d);
-                        for c in 0..d {
-                            gd[g * d + c] += (1.0 - t) * gr[c];
-                            gd[(g + 1) * d + c] += t * gr[c];
-                        }
                         if is_max {
-                            self.eval(&td, &ta, d, p, &mut tmp, Some(&mut win));
+                            self.eval_with(&td, &ta, d, p, &mut tmp, &mut acc, &mut win);
                         }
-                        for m in 0..k {
-                            let (g, t) = cell(self.geo.theta[p * k + m], 1.0 / self.step_a, rows_a);
-                            for c in 0..d {
-                                if is_max && win[c] as usize != m {
-                                    continue;
-                                }
-                                let v = gr[c] * scale;
-                                ga[g * d + c] += (1.0 - t) * v;
-                                ga[(g + 1) * d + c] += t * v;
-                            }
-                        }
+                        self.scatter(d, p, &grad[p * d..(p + 1) * d], &win, &mut gd, &mut ga);
                     }
                 }
                 (gd, ga)

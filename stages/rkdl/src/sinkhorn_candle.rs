@@ -207,16 +207,9 @@ pub fn log_optimal_transport_unrolled(scores: &Tensor, row_mask: &Tensor, col_ma
     let rm = row_mask.to_dtype(DType::F32)?; // [B, R]
     let cm = col_mask.to_dtype(DType::F32)?; // [B, C]
     let one = Tensor::ones((b, 1), DType::F32, dev)?;
-    // Padded validity: slack row / column always valid.
-    let prm = Tensor::cat(&[&rm, &one], 1)?; // [B, R+1]
+    let prm = Tensor::cat(&[&rm, &one], 1)?; // [B, R+1], slack row always valid
     let pcm = Tensor::cat(&[&cm, &one], 1)?; // [B, C+1]
-    let valid = prm.unsqueeze(2)?.broadcast_mul(&pcm.unsqueeze(1)?)?; // [B, R+1, C+1]
-    let a = alpha.reshape((1, 1, 1))?;
-    let col = a.broadcast_as((b, r, 1))?;
-    let row = a.broadcast_as((b, 1, c + 1))?;
-    let z = Tensor::cat(&[&Tensor::cat(&[scores, &col], 2)?, &row], 1)?; // [B, R+1, C+1]
-    let neg = Tensor::full(-INF as f32, z.shape(), dev)?;
-    let z = valid.ne(0f32)?.where_cond(&z, &neg)?;
+    let z = padded_scores(scores, row_mask, col_mask, alpha)?; // [B, R+1, C+1]
     let nr = rm.sum_keepdim(1)?; // [B, 1]
     let nc = cm.sum_keepdim(1)?; // [B, 1]
     let norm = (nr.clone() + &nc)?.log()?.neg()?; // [B, 1]
