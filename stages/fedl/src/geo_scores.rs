@@ -7,9 +7,9 @@
 //! `O(N^2 (k + 1 + H) d)` work and `O(H N)` extra memory per row instead of
 //! GeoTransformer's `O(N^2 k d^2)` work and `[N, N, k, d]` memory.
 //!
-//! The kernel is compiled twice (baseline and AVX2, picked at run time); both use
-//! the same operations in the same order (8 lanes, no fused multiply-add), so
-//! they give bit-identical results.
+//! The kernel is compiled twice (baseline and AVX2, picked at run time by `avx2_dispatch!`);
+//! both use the same operations in the same order (8 lanes, no fused multiply-add),
+//! so they give bit-identical results.
 
 use rayon::prelude::*;
 
@@ -60,24 +60,43 @@ pub fn fused_position_scores(qt: &[f32], heads: usize, g: &GeoIndices, tables: &
     scores
 }
 
-fn row_scores(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables, i: usize) -> Vec<f32> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { row_scores_avx2(qt, heads, g, tables, i) };
-        }
-    }
-    row_scores_impl(qt, heads, g, tables, i)
+crate::avx2_dispatch! {
+    fn row_scores => row_scores_impl(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables, i: usize) -> Vec<f32>
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn row_scores_avx2(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables, i: usize) -> Vec<f32> {
-    row_scores_impl(qt, heads, g, tables, i)
+/// `fn $name(args) -> R` that runs `$imp(args)` compiled for AVX2 when the CPU has
+/// it, else the baseline build. `$imp` must be `#[inline(always)]` so its whole
+/// body is compiled with the feature; the kernels use no fused multiply-add and
+/// fixed 8-lane accumulators, so both builds give bit-identical results.
+#[macro_export]
+#[doc(hidden)]
+macro_rules! avx2_dispatch {
+    ($(#[$m:meta])* fn $name:ident => $imp:ident ( $($a:ident : $t:ty),* $(,)? ) -> $r:ty) => {
+        $(#[$m])*
+        #[allow(clippy::too_many_arguments)]
+        fn $name($($a: $t),*) -> $r {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[allow(clippy::too_many_arguments)]
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2($($a: $t),*) -> $r {
+                    $imp($($a),*)
+                }
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU supports AVX2 (checked just above).
+                    return unsafe { avx2($($a),*) };
+                }
+            }
+            $imp($($a),*)
+        }
+    };
 }
 
 /// `[H, n]` scores of row `i`.
+///
+/// Per pair: the angle reduction over `k` lerps, then `r`, then one dot product
+/// per head, each a straight loop over `d` (zipped slices, 8-lane accumulators)
+/// that the compiler vectorises without bounds checks.
 #[inline(always)]
 fn row_scores_impl(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables, i: usize) -> Vec<f32> {
     let (n, k) = (g.n, g.k);
@@ -86,42 +105,44 @@ fn row_scores_impl(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables,
     let scale = if is_max { 1.0 } else { 1.0 / k.max(1) as f32 };
     let q: Vec<&[f32]> = (0..heads).map(|h| &qt[(h * n + i) * d..(h * n + i + 1) * d]).collect();
     let mut out = vec![0.0f32; heads * n];
-    let mut angles: Vec<(&[f32], f32)> = Vec::with_capacity(k);
-    let mut acc = vec![[0.0f32; LANES]; heads];
+    let (mut reduced, mut r) = (vec![0.0f32; d], vec![0.0f32; d]);
     for j in 0..n {
         let p = i * n + j;
-        let (dist, td) = tables.dist.lookup(g.rho[p]);
-        angles.clear();
-        angles.extend(g.theta[p * k..(p + 1) * k].iter().map(|&t| tables.angle.lookup(t)));
-        for a in acc.iter_mut() {
-            *a = [0.0; LANES];
+        reduced.fill(if is_max { f32::NEG_INFINITY } else { 0.0 });
+        for &theta in &g.theta[p * k..(p + 1) * k] {
+            let (blk, t) = tables.angle.lookup(theta);
+            let (v, dv) = blk.split_at(d);
+            if is_max {
+                reduced.iter_mut().zip(v).zip(dv).for_each(|((a, v), dv)| *a = a.max(v + t * dv));
+            } else {
+                reduced.iter_mut().zip(v).zip(dv).for_each(|((a, v), dv)| *a += v + t * dv);
+            }
         }
-        let mut c0 = 0;
-        while c0 < d {
-            let width = LANES.min(d - c0);
-            let mut r = [0.0f32; LANES];
-            let mut a = [if is_max { f32::NEG_INFINITY } else { 0.0 }; LANES];
-            for (blk, t) in &angles {
-                for l in 0..width {
-                    let f = blk[c0 + l] + t * blk[d + c0 + l];
-                    a[l] = if is_max { a[l].max(f) } else { a[l] + f };
-                }
-            }
-            for l in 0..width {
-                r[l] = dist[c0 + l] + td * dist[d + c0 + l] + a[l] * scale;
-            }
-            for (h, qh) in q.iter().enumerate() {
-                for l in 0..width {
-                    acc[h][l] += qh[c0 + l] * r[l];
-                }
-            }
-            c0 += LANES;
-        }
-        for h in 0..heads {
-            out[h * n + j] = acc[h].iter().sum();
+        let (blk, td) = tables.dist.lookup(g.rho[p]);
+        let (v, dv) = blk.split_at(d);
+        r.iter_mut().zip(v).zip(dv).zip(&reduced).for_each(|(((r, v), dv), a)| *r = v + td * dv + a * scale);
+        for (h, qh) in q.iter().enumerate() {
+            out[h * n + j] = dot8(qh, &r);
         }
     }
     out
+}
+
+/// `a . b` with 8 lane accumulators summed in order at the end.
+#[inline(always)]
+pub(crate) fn dot8(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..LANES {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    for (l, (x, y)) in ra.iter().zip(rb).enumerate() {
+        acc[l] += x * y;
+    }
+    acc.iter().sum()
 }
 
 #[cfg(test)]

@@ -18,6 +18,7 @@ use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 use crate::config::AngleReduction;
+use crate::geo_scores::dot8;
 use crate::geometry::GeoIndices;
 
 /// Row chunks of the backward's partial sums (fixed: thread-count independent).
@@ -53,12 +54,11 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]
 impl GeoLookup {
     /// Value of pair `p = i n + j` into `out` (`[d]`), with caller-owned scratch
     /// (`acc`, `win`: `[d]`; `win` gets the index `m` of the max per channel).
+    /// Branch-free over `d` (selects, not jumps) so it vectorises.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn eval_with(&self, td: &[f32], ta: &[f32], d: usize, p: usize, out: &mut [f32], acc: &mut [f32], win: &mut [u8]) {
         let (rows_d, rows_a) = (td.len() / d, ta.len() / d);
-        let (g, t) = cell(self.geo.rho[p], 1.0 / self.step_d, rows_d);
-        let (a, b) = (&td[g * d..(g + 1) * d], &td[(g + 1) * d..(g + 2) * d]);
         let k = self.geo.k;
         let is_max = self.reduction == AngleReduction::Max;
         acc.fill(if is_max { f32::NEG_INFINITY } else { 0.0 });
@@ -66,21 +66,23 @@ impl GeoLookup {
         for m in 0..k {
             let (ga, tm) = cell(self.geo.theta[p * k + m], 1.0 / self.step_a, rows_a);
             let (x, y) = (&ta[ga * d..(ga + 1) * d], &ta[(ga + 1) * d..(ga + 2) * d]);
-            for c in 0..d {
-                let f = x[c] + tm * (y[c] - x[c]);
-                if is_max {
-                    if f > acc[c] {
-                        acc[c] = f;
-                        win[c] = m as u8;
-                    }
-                } else {
-                    acc[c] += f;
+            if is_max {
+                let m = m as u8;
+                for (((a, w), x), y) in acc.iter_mut().zip(win.iter_mut()).zip(x).zip(y) {
+                    let f = x + tm * (y - x);
+                    let better = f > *a;
+                    *a = if better { f } else { *a };
+                    *w = if better { m } else { *w };
                 }
+            } else {
+                acc.iter_mut().zip(x).zip(y).for_each(|((a, x), y)| *a += x + tm * (y - x));
             }
         }
         let scale = if is_max { 1.0 } else { 1.0 / k.max(1) as f32 };
-        for c in 0..d {
-            out[c] = a[c] + t * (b[c] - a[c]) + acc[c] * scale;
+        let (g, t) = cell(self.geo.rho[p], 1.0 / self.step_d, rows_d);
+        let (a, b) = (&td[g * d..(g + 1) * d], &td[(g + 1) * d..(g + 2) * d]);
+        for (((o, a), b), r) in out.iter_mut().zip(a).zip(b).zip(acc.iter()) {
+            *o = a + t * (b - a) + r * scale;
         }
     }
 
@@ -94,19 +96,27 @@ impl GeoLookup {
         let is_max = self.reduction == AngleReduction::Max;
         let scale = if is_max { 1.0 } else { 1.0 / k.max(1) as f32 };
         let (cg, t) = cell(self.geo.rho[p], 1.0 / self.step_d, rows_d);
-        for c in 0..d {
-            gd[cg * d + c] += (1.0 - t) * g[c];
-            gd[(cg + 1) * d + c] += t * g[c];
+        let (lo, hi) = gd[cg * d..(cg + 2) * d].split_at_mut(d);
+        for ((lo, hi), g) in lo.iter_mut().zip(hi.iter_mut()).zip(g) {
+            *lo += (1.0 - t) * g;
+            *hi += t * g;
         }
         for m in 0..k {
             let (cg, t) = cell(self.geo.theta[p * k + m], 1.0 / self.step_a, rows_a);
-            for c in 0..d {
-                if is_max && win[c] as usize != m {
-                    continue;
+            let (lo, hi) = ga[cg * d..(cg + 2) * d].split_at_mut(d);
+            if is_max {
+                let m = m as u8;
+                for (((lo, hi), g), w) in lo.iter_mut().zip(hi.iter_mut()).zip(g).zip(win) {
+                    let v = if *w == m { *g } else { 0.0 };
+                    *lo += (1.0 - t) * v;
+                    *hi += t * v;
                 }
-                let v = g[c] * scale;
-                ga[cg * d + c] += (1.0 - t) * v;
-                ga[(cg + 1) * d + c] += t * v;
+            } else {
+                for ((lo, hi), g) in lo.iter_mut().zip(hi.iter_mut()).zip(g) {
+                    let v = g * scale;
+                    *lo += (1.0 - t) * v;
+                    *hi += t * v;
+                }
             }
         }
     }
@@ -136,21 +146,7 @@ impl candle_core::CustomOp3 for GeoScores {
             candle_core::bail!("geo-scores: qt {:?}, tables [{rows_d}, {d2}] / [{rows_a}, {d3}], {} points", l1.shape().dims(), lk.geo.n);
         }
         let (qt, td, ta) = (slice(s1, l1, "qt")?, slice(s2, l2, "distance")?, slice(s3, l3, "angle")?);
-        let rows: Vec<Vec<f32>> = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let (mut r, mut acc, mut win) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d]);
-                let mut out = vec![0.0f32; heads * n];
-                for j in 0..n {
-                    lk.eval_with(td, ta, d, i * n + j, &mut r, &mut acc, &mut win);
-                    for h in 0..heads {
-                        let q = &qt[(h * n + i) * d..(h * n + i + 1) * d];
-                        out[h * n + j] = q.iter().zip(&r).map(|(a, b)| a * b).sum();
-                    }
-                }
-                out
-            })
-            .collect();
+        let rows: Vec<Vec<f32>> = (0..n).into_par_iter().map(|i| scores_row(lk, qt, td, ta, heads, d, i)).collect();
         let mut s = vec![0.0f32; heads * n * n];
         for (i, row) in rows.iter().enumerate() {
             for h in 0..heads {
@@ -160,7 +156,14 @@ impl candle_core::CustomOp3 for GeoScores {
         Ok((CpuStorage::F32(s), Shape::from((heads, n, n))))
     }
 
-    fn bwd(&self, qt: &Tensor, table_d: &Tensor, table_a: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        qt: &Tensor,
+        table_d: &Tensor,
+        table_a: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (heads, n, d) = qt.dims3()?;
         let (rows_d, rows_a) = (table_d.dim(0)?, table_a.dim(0)?);
         let lk = &self.0;
@@ -172,33 +175,7 @@ impl candle_core::CustomOp3 for GeoScores {
         // Per chunk of rows: dqt rows [rows, H, d] and table gradients.
         let parts: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = (0..CHUNKS)
             .into_par_iter()
-            .map(|ch| {
-                let (lo, hi) = ((ch * per_chunk).min(n), ((ch + 1) * per_chunk).min(n));
-                let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
-                let mut dq = vec![0.0f32; (hi - lo) * heads * d];
-                let (mut r, mut acc, mut win, mut gr) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d], vec![0.0f32; d]);
-                for i in lo..hi {
-                    for j in 0..n {
-                        let p = i * n + j;
-                        lk.eval_with(&td, &ta, d, p, &mut r, &mut acc, &mut win);
-                        gr.fill(0.0);
-                        for h in 0..heads {
-                            let gh = g[(h * n + i) * n + j];
-                            if gh == 0.0 {
-                                continue;
-                            }
-                            let dqh = &mut dq[((i - lo) * heads + h) * d..((i - lo) * heads + h + 1) * d];
-                            let qh = &q[(h * n + i) * d..(h * n + i + 1) * d];
-                            for c in 0..d {
-                                dqh[c] += gh * r[c];
-                                gr[c] += gh * qh[c];
-                            }
-                        }
-                        lk.scatter(d, p, &gr, &win, &mut gd, &mut ga);
-                    }
-                }
-                (dq, gd, ga)
-            })
+            .map(|ch| scores_grad_rows(lk, &q, &td, &ta, &g, heads, d, (ch * per_chunk).min(n), ((ch + 1) * per_chunk).min(n)))
             .collect();
         let mut dqt = vec![0.0f32; heads * n * d];
         let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
@@ -213,11 +190,7 @@ impl candle_core::CustomOp3 for GeoScores {
             ga.iter_mut().zip(pa).for_each(|(a, b)| *a += b);
         }
         let dev = qt.device();
-        Ok((
-            Some(Tensor::from_vec(dqt, (heads, n, d), dev)?),
-            Some(Tensor::from_vec(gd, (rows_d, d), dev)?),
-            Some(Tensor::from_vec(ga, (rows_a, d), dev)?),
-        ))
+        Ok((Some(Tensor::from_vec(dqt, (heads, n, d), dev)?), Some(Tensor::from_vec(gd, (rows_d, d), dev)?), Some(Tensor::from_vec(ga, (rows_a, d), dev)?)))
     }
 }
 
@@ -238,12 +211,7 @@ impl CustomOp2 for GeoLookup {
         let n = self.geo.n;
         let mut out = vec![0.0f32; n * n * d];
         if d > 0 {
-            out.par_chunks_mut(n * d).enumerate().for_each(|(i, row)| {
-                let (mut acc, mut win) = (vec![0.0f32; d], vec![0u8; d]);
-                for (j, o) in row.chunks_mut(d).enumerate() {
-                    self.eval_with(td, ta, d, i * n + j, o, &mut acc, &mut win);
-                }
-            });
+            out.par_chunks_mut(n * d).enumerate().for_each(|(i, row)| lookup_row(self, td, ta, d, i, row));
         }
         Ok((CpuStorage::F32(out), Shape::from((n, n, d))))
     }
@@ -255,24 +223,10 @@ impl CustomOp2 for GeoLookup {
         let ta = table_a.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let grad = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?; // [n, n, d]
         let n = self.geo.n;
-        let is_max = self.reduction == AngleReduction::Max;
         let per_chunk = n.div_ceil(CHUNKS).max(1);
         let partial: Vec<(Vec<f32>, Vec<f32>)> = (0..CHUNKS)
             .into_par_iter()
-            .map(|ch| {
-                let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
-                let (mut tmp, mut acc, mut win) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d]);
-                for i in (ch * per_chunk).min(n)..((ch + 1) * per_chunk).min(n) {
-                    for j in 0..n {
-                        let p = i * n + j;
-                        if is_max {
-                            self.eval_with(&td, &ta, d, p, &mut tmp, &mut acc, &mut win);
-                        }
-                        self.scatter(d, p, &grad[p * d..(p + 1) * d], &win, &mut gd, &mut ga);
-                    }
-                }
-                (gd, ga)
-            })
+            .map(|ch| lookup_grad_rows(self, &td, &ta, &grad, d, (ch * per_chunk).min(n), ((ch + 1) * per_chunk).min(n)))
             .collect();
         let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
         for (pd, pa) in &partial {
@@ -280,11 +234,102 @@ impl CustomOp2 for GeoLookup {
             ga.iter_mut().zip(pa).for_each(|(a, b)| *a += b);
         }
         let dev = table_d.device();
-        Ok((
-            Some(Tensor::from_vec(gd, (rows_d, d), dev)?.to_dtype(table_d.dtype())?),
-            Some(Tensor::from_vec(ga, (rows_a, d), dev)?.to_dtype(table_a.dtype())?),
-        ))
+        Ok((Some(Tensor::from_vec(gd, (rows_d, d), dev)?.to_dtype(table_d.dtype())?), Some(Tensor::from_vec(ga, (rows_a, d), dev)?.to_dtype(table_a.dtype())?)))
     }
+}
+
+// The per-row kernels, each compiled for AVX2 and for the baseline (see
+// `avx2_dispatch!`): same operations in the same order, bit-identical results.
+
+crate::avx2_dispatch! {
+    /// Row `i` of the scores, `[H, n]` (head-major).
+    fn scores_row => scores_row_impl(lk: &GeoLookup, qt: &[f32], td: &[f32], ta: &[f32], heads: usize, d: usize, i: usize) -> Vec<f32>
+}
+
+#[inline(always)]
+fn scores_row_impl(lk: &GeoLookup, qt: &[f32], td: &[f32], ta: &[f32], heads: usize, d: usize, i: usize) -> Vec<f32> {
+    let n = lk.geo.n;
+    let (mut r, mut acc, mut win) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d]);
+    let mut out = vec![0.0f32; heads * n];
+    for j in 0..n {
+        lk.eval_with(td, ta, d, i * n + j, &mut r, &mut acc, &mut win);
+        for h in 0..heads {
+            out[h * n + j] = dot8(&qt[(h * n + i) * d..(h * n + i + 1) * d], &r);
+        }
+    }
+    out
+}
+
+crate::avx2_dispatch! {
+    /// Gradients from rows `lo..hi`: `dqt` rows `[hi - lo, H, d]` and both tables' partial sums.
+    fn scores_grad_rows => scores_grad_rows_impl(lk: &GeoLookup, q: &[f32], td: &[f32], ta: &[f32], g: &[f32], heads: usize, d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>)
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn scores_grad_rows_impl(lk: &GeoLookup, q: &[f32], td: &[f32], ta: &[f32], g: &[f32], heads: usize, d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let n = lk.geo.n;
+    let (mut gd, mut ga) = (vec![0.0f32; td.len()], vec![0.0f32; ta.len()]);
+    let mut dq = vec![0.0f32; (hi - lo) * heads * d];
+    let (mut r, mut acc, mut win, mut gr) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d], vec![0.0f32; d]);
+    for i in lo..hi {
+        for j in 0..n {
+            let p = i * n + j;
+            lk.eval_with(td, ta, d, p, &mut r, &mut acc, &mut win);
+            gr.fill(0.0);
+            for h in 0..heads {
+                let gh = g[(h * n + i) * n + j];
+                if gh == 0.0 {
+                    continue;
+                }
+                let dqh = &mut dq[((i - lo) * heads + h) * d..((i - lo) * heads + h + 1) * d];
+                let qh = &q[(h * n + i) * d..(h * n + i + 1) * d];
+                for (((dq, gr), r), q) in dqh.iter_mut().zip(gr.iter_mut()).zip(&r).zip(qh) {
+                    *dq += gh * r;
+                    *gr += gh * q;
+                }
+            }
+            lk.scatter(d, p, &gr, &win, &mut gd, &mut ga);
+        }
+    }
+    (dq, gd, ga)
+}
+
+crate::avx2_dispatch! {
+    /// Row `i` of the lookup, `[n, d]`, into `row`.
+    fn lookup_row => lookup_row_impl(lk: &GeoLookup, td: &[f32], ta: &[f32], d: usize, i: usize, row: &mut [f32]) -> ()
+}
+
+#[inline(always)]
+fn lookup_row_impl(lk: &GeoLookup, td: &[f32], ta: &[f32], d: usize, i: usize, row: &mut [f32]) {
+    let n = lk.geo.n;
+    let (mut acc, mut win) = (vec![0.0f32; d], vec![0u8; d]);
+    for (j, o) in row.chunks_mut(d).enumerate() {
+        lk.eval_with(td, ta, d, i * n + j, o, &mut acc, &mut win);
+    }
+}
+
+crate::avx2_dispatch! {
+    /// Both tables' gradient partial sums from rows `lo..hi` of `dL/dr` (`[n, n, d]`).
+    fn lookup_grad_rows => lookup_grad_rows_impl(lk: &GeoLookup, td: &[f32], ta: &[f32], grad: &[f32], d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>)
+}
+
+#[inline(always)]
+fn lookup_grad_rows_impl(lk: &GeoLookup, td: &[f32], ta: &[f32], grad: &[f32], d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>) {
+    let n = lk.geo.n;
+    let is_max = lk.reduction == AngleReduction::Max;
+    let (mut gd, mut ga) = (vec![0.0f32; td.len()], vec![0.0f32; ta.len()]);
+    let (mut tmp, mut acc, mut win) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d]);
+    for i in lo..hi {
+        for j in 0..n {
+            let p = i * n + j;
+            if is_max {
+                lk.eval_with(td, ta, d, p, &mut tmp, &mut acc, &mut win);
+            }
+            lk.scatter(d, p, &grad[p * d..(p + 1) * d], &win, &mut gd, &mut ga);
+        }
+    }
+    (gd, ga)
 }
 
 #[cfg(test)]
