@@ -6,7 +6,21 @@
 //! backward pass).
 
 use candle_core::{Module, Result, Tensor, D};
-use candle_nn::{linear, Linear, VarBuilder};
+use candle_nn::{Linear, VarBuilder};
+
+/// `nn.Linear` with PyTorch's default initialisation: weight and bias uniform in
+/// `±1 / sqrt(in_dim)` (weight std `1 / sqrt(3 in_dim)`). candle_nn's `linear` draws
+/// the weight Kaiming-normal (std `sqrt(2 / in_dim)`, 2.45x larger): measured on
+/// the real 3DMatch pair's superpoints, that makes the random FEDL's attention
+/// nearly one-hot and its output features equidistant (nearest-neighbour
+/// correspondence precision 4 / 707, chance level; 100 / 707 with this init),
+/// and training then sat at a constant circle loss.
+pub fn torch_linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linear> {
+    let bound = 1.0 / (in_dim.max(1) as f64).sqrt();
+    let init = candle_nn::Init::Uniform { lo: -bound, up: bound };
+    let weight = vb.get_with_hints((out_dim, in_dim), "weight", init)?;
+    Ok(Linear::new(weight, Some(vb.get_with_hints(out_dim, "bias", init)?)))
+}
 
 /// PyTorch-style LayerNorm (`weight`, `bias`).
 #[derive(Clone, Debug)]
@@ -69,9 +83,9 @@ pub struct QkvProj {
 impl QkvProj {
     pub fn new(vb: VarBuilder, d: usize, heads: usize) -> Result<Self> {
         Ok(Self {
-            proj_q: linear(d, d, vb.pp("proj_q"))?,
-            proj_k: linear(d, d, vb.pp("proj_k"))?,
-            proj_v: linear(d, d, vb.pp("proj_v"))?,
+            proj_q: torch_linear(d, d, vb.pp("proj_q"))?,
+            proj_k: torch_linear(d, d, vb.pp("proj_k"))?,
+            proj_v: torch_linear(d, d, vb.pp("proj_v"))?,
             heads,
         })
     }
@@ -119,7 +133,7 @@ impl Ffn {
 
     /// The bare MLP `squeeze(ReLU(expand(x)))` (no residual, no norm).
     pub fn mlp(vb: VarBuilder, d: usize) -> Result<Self> {
-        Ok(Self { expand: linear(d, 2 * d, vb.pp("expand"))?, squeeze: linear(2 * d, d, vb.pp("squeeze"))?, norm: None })
+        Ok(Self { expand: torch_linear(d, 2 * d, vb.pp("expand"))?, squeeze: torch_linear(2 * d, d, vb.pp("squeeze"))?, norm: None })
     }
 
     /// # Shapes

@@ -4,7 +4,8 @@
 use std::sync::Arc;
 
 use candle_core::{DType, Device, Module, Tensor, D};
-use candle_nn::{linear, Linear, VarBuilder};
+use crate::attention::torch_linear;
+use candle_nn::{Linear, VarBuilder};
 
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
@@ -56,7 +57,7 @@ pub struct GeoTables {
 
 impl GeoEmbedding {
     pub fn new(vb: VarBuilder, d: usize, reduction: AngleReduction) -> candle_core::Result<Self> {
-        Ok(Self { proj_d: linear(d, d, vb.pp("proj_d"))?, proj_a: linear(d, d, vb.pp("proj_a"))?, d, reduction })
+        Ok(Self { proj_d: torch_linear(d, d, vb.pp("proj_d"))?, proj_a: torch_linear(d, d, vb.pp("proj_a"))?, d, reduction })
     }
 
     /// The direct (differentiable) formula.

@@ -4,9 +4,9 @@
 //! `attention.linear`, `attention.norm`, `output.{expand,squeeze,norm}`.
 
 use candle_core::{Module, Result, Tensor};
-use candle_nn::{linear, Linear, VarBuilder};
+use candle_nn::{Linear, VarBuilder};
 
-use crate::attention::{merge_heads, softmax, Ffn, Norm, QkvProj};
+use crate::attention::{merge_heads, softmax, Ffn, Norm, QkvProj, torch_linear};
 use crate::embedding::{GeoTables, LookupTables};
 use crate::lookup_op::GeoScores;
 use crate::geo_scores::fused_position_scores;
@@ -38,8 +38,8 @@ impl GeoSelfLayer {
         let att = vb.pp("attention");
         Ok(Self {
             qkv: QkvProj::new(att.pp("attention"), d, heads)?,
-            proj_p: linear(d, d, att.pp("attention").pp("proj_p"))?,
-            linear: linear(d, d, att.pp("linear"))?,
+            proj_p: torch_linear(d, d, att.pp("attention").pp("proj_p"))?,
+            linear: torch_linear(d, d, att.pp("linear"))?,
             norm: Norm::new(att.pp("norm"), d, eps)?,
             output: Ffn::new(vb.pp("output"), d, eps)?,
         })
@@ -112,7 +112,7 @@ impl CrossLayer {
         let att = vb.pp("attention");
         Ok(Self {
             qkv: QkvProj::new(att.pp("attention"), d, heads)?,
-            linear: linear(d, d, att.pp("linear"))?,
+            linear: torch_linear(d, d, att.pp("linear"))?,
             norm: Norm::new(att.pp("norm"), d, eps)?,
             output: Ffn::new(vb.pp("output"), d, eps)?,
         })

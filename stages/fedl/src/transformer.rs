@@ -8,7 +8,8 @@
 //! `transformer.saliency_layers.{j}`.
 
 use candle_core::{Device, Module, Tensor};
-use candle_nn::{linear, Linear, VarBuilder};
+use crate::attention::torch_linear;
+use candle_nn::{Linear, VarBuilder};
 
 use crate::config::{BlockKind, EmbeddingMode, FedlConfig};
 use crate::embedding::{GeoEmbedding, GeoTables, LookupTables};
@@ -75,9 +76,9 @@ impl Fedl {
         Ok(Self {
             cfg: cfg.clone(),
             embedding: GeoEmbedding::new(vb.pp("embedding"), d, cfg.reduction_a)?,
-            in_proj: linear(cfg.input_dim, d, vb.pp("in_proj"))?,
+            in_proj: torch_linear(cfg.input_dim, d, vb.pp("in_proj"))?,
             blocks,
-            out_proj: linear(d, cfg.output_dim, vb.pp("out_proj"))?,
+            out_proj: torch_linear(d, cfg.output_dim, vb.pp("out_proj"))?,
         })
     }
 
