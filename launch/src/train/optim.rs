@@ -112,13 +112,16 @@ impl Adam {
             }
             s.step += 1;
             let t = s.step as i32;
-            s.m = ((&s.m * c.beta1)? + (&g * (1.0 - c.beta1))?)?;
-            s.v = ((&s.v * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
+            // Detached: `g + p * wd` is op-tracked through the variable `p`, and an
+            // attached moment would chain every step's tensors to the next (the
+            // ~50 MB per step that ran training out of memory at step ~435).
+            s.m = ((&s.m * c.beta1)? + (&g * (1.0 - c.beta1))?)?.detach();
+            s.v = ((&s.v * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?.detach();
             let bc1 = 1.0 - c.beta1.powi(t);
             let bc2 = 1.0 - c.beta2.powi(t);
             let denom = ((s.v.sqrt()? / bc2.sqrt())? + c.eps)?;
             let update = ((&s.m / &denom)? * (lr / bc1))?;
-            s.var.set(&(p_new - update)?)?;
+            s.var.set(&(p_new - update)?.detach())?;
         }
         Ok(())
     }
@@ -200,6 +203,24 @@ mod tests {
         opt.step(&loss.backward().unwrap(), 0.1).unwrap();
         let got: Vec<f32> = w.as_tensor().to_vec1().unwrap();
         assert!((got[0] - 0.9).abs() < 1e-6 && (got[1] + 1.9).abs() < 1e-6, "{got:?}");
+    }
+
+    #[test]
+    fn moments_hold_no_graph_across_steps() {
+        // With weight decay `g + wd * p` is op-tracked through the variable; the
+        // moments must not be, or every step's tensors stay alive (memory grows
+        // without bound over a training run).
+        let w = var(&[0.5, -1.5]);
+        let cfg = OptimConfig { weight_decay: 1e-2, decoupled_weight_decay: false, ..Default::default() };
+        let mut opt = Adam::new(vec![("w".into(), w.clone())], &cfg).unwrap();
+        for _ in 0..3 {
+            let l = w.as_tensor().sqr().unwrap().sum_all().unwrap();
+            opt.step(&l.backward().unwrap(), 0.01).unwrap();
+        }
+        for s in &opt.slots {
+            assert!(!s.m.track_op() && !s.v.track_op(), "Adam moments keep a backprop graph");
+        }
+        assert!(w.as_tensor().is_variable());
     }
 
     #[test]
