@@ -95,22 +95,20 @@ fn outdoor_presets_random_weights_on_the_lidar_pair() {
     }
 }
 
+/// `register SOURCE TARGET --method learned EXTRA..` on the real 3DMatch pair.
+fn learned_on_real_3dmatch_pair(extra: &[&str]) -> std::process::Output {
+    let r = real("3dmatch-redkitchen-0-6");
+    let (src, tgt) = (r.join("source_cloud_bin_6.npy"), r.join("target_cloud_bin_0.npy"));
+    let mut args = vec!["register", src.to_str().unwrap(), tgt.to_str().unwrap(), "--method", "learned"];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
 #[test]
 fn a_model_of_the_wrong_preset_is_bad_input() {
     let dir = tempfile::tempdir().unwrap();
     let model = init_weights(dir.path(), "indoor-small");
-    let r = real("3dmatch-redkitchen-0-6");
-    let out = run(&[
-        "register",
-        r.join("source_cloud_bin_6.npy").to_str().unwrap(),
-        r.join("target_cloud_bin_0.npy").to_str().unwrap(),
-        "--method",
-        "learned",
-        "--model",
-        &model,
-        "--preset",
-        "outdoor-small",
-    ]);
+    let out = learned_on_real_3dmatch_pair(&["--model", &model, "--preset", "outdoor-small"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains(&model), "the error names the file: {}", stderr(&out));
 }
@@ -118,17 +116,7 @@ fn a_model_of_the_wrong_preset_is_bad_input() {
 /// The shipped model is embedded: `--method learned` needs no `--model`.
 #[test]
 fn the_embedded_indoor_model_runs_without_model_flag() {
-    let r = real("3dmatch-redkitchen-0-6");
-    let out = run(&[
-        "register",
-        r.join("source_cloud_bin_6.npy").to_str().unwrap(),
-        r.join("target_cloud_bin_0.npy").to_str().unwrap(),
-        "--method",
-        "learned",
-        "--estimator",
-        "lgr",
-        "--json",
-    ]);
+    let out = learned_on_real_3dmatch_pair(&["--estimator", "lgr", "--json"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     let v = json(&out);
     assert_eq!(v["method"], "learned");

@@ -11,10 +11,10 @@ use candle_nn::{Linear, VarBuilder};
 /// `nn.Linear` with PyTorch's default initialisation: weight and bias uniform in
 /// `±1 / sqrt(in_dim)` (weight std `1 / sqrt(3 in_dim)`). candle_nn's `linear` draws
 /// the weight Kaiming-normal (std `sqrt(2 / in_dim)`, 2.45x larger): measured on
-/// the real 3DMatch pair's superpoints, that makes the random FEDL's attention
-/// nearly one-hot and its output features equidistant (nearest-neighbour
-/// correspondence precision 4 / 707, chance level; 100 / 707 with this init),
-/// and training then sat at a constant circle loss.
+/// the superpoints of a synthetic training pair, that makes the random FEDL's
+/// attention nearly one-hot and its output features equidistant (nearest-neighbour
+/// correspondence precision 4 / 707, chance level; 98 / 707 with this init), and
+/// training then sat at a constant circle loss.
 pub fn torch_linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linear> {
     let bound = 1.0 / (in_dim.max(1) as f64).sqrt();
     let init = candle_nn::Init::Uniform { lo: -bound, up: bound };

@@ -4,9 +4,9 @@
 use std::sync::Arc;
 
 use candle_core::{DType, Device, Module, Tensor, D};
-use crate::attention::torch_linear;
 use candle_nn::{Linear, VarBuilder};
 
+use crate::attention::torch_linear;
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
 use crate::lookup_op::GeoLookup;

@@ -51,6 +51,11 @@ pub fn fused_position_scores(qt: &[f32], heads: usize, g: &GeoIndices, tables: &
     let d = tables.dist.dim();
     debug_assert_eq!(qt.len(), heads * n * d);
     let rows: Vec<Vec<f32>> = (0..n).into_par_iter().map(|i| row_scores(qt, heads, g, tables, i)).collect();
+    heads_major(&rows, heads, n)
+}
+
+/// Per-row `[H, n]` score blocks -> one `[H, n, n]` row-major buffer.
+pub(crate) fn heads_major(rows: &[Vec<f32>], heads: usize, n: usize) -> Vec<f32> {
     let mut scores = vec![0.0f32; heads * n * n];
     for (i, row) in rows.iter().enumerate() {
         for h in 0..heads {

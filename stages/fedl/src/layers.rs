@@ -6,7 +6,7 @@
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
-use crate::attention::{merge_heads, softmax, Ffn, Norm, QkvProj, torch_linear};
+use crate::attention::{merge_heads, softmax, torch_linear, Ffn, Norm, QkvProj};
 use crate::embedding::{GeoTables, LookupTables};
 use crate::lookup_op::GeoScores;
 use crate::geo_scores::fused_position_scores;

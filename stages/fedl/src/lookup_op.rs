@@ -18,7 +18,7 @@ use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 use crate::config::AngleReduction;
-use crate::geo_scores::dot8;
+use crate::geo_scores::{dot8, heads_major};
 use crate::geometry::GeoIndices;
 
 /// Row chunks of the backward's partial sums (fixed: thread-count independent).
@@ -147,23 +147,10 @@ impl candle_core::CustomOp3 for GeoScores {
         }
         let (qt, td, ta) = (slice(s1, l1, "qt")?, slice(s2, l2, "distance")?, slice(s3, l3, "angle")?);
         let rows: Vec<Vec<f32>> = (0..n).into_par_iter().map(|i| scores_row(lk, qt, td, ta, heads, d, i)).collect();
-        let mut s = vec![0.0f32; heads * n * n];
-        for (i, row) in rows.iter().enumerate() {
-            for h in 0..heads {
-                s[(h * n + i) * n..(h * n + i + 1) * n].copy_from_slice(&row[h * n..(h + 1) * n]);
-            }
-        }
-        Ok((CpuStorage::F32(s), Shape::from((heads, n, n))))
+        Ok((CpuStorage::F32(heads_major(&rows, heads, n)), Shape::from((heads, n, n))))
     }
 
-    fn bwd(
-        &self,
-        qt: &Tensor,
-        table_d: &Tensor,
-        table_a: &Tensor,
-        _res: &Tensor,
-        grad_res: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    fn bwd(&self, qt: &Tensor, table_d: &Tensor, table_a: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (heads, n, d) = qt.dims3()?;
         let (rows_d, rows_a) = (table_d.dim(0)?, table_a.dim(0)?);
         let lk = &self.0;
@@ -190,7 +177,11 @@ impl candle_core::CustomOp3 for GeoScores {
             ga.iter_mut().zip(pa).for_each(|(a, b)| *a += b);
         }
         let dev = qt.device();
-        Ok((Some(Tensor::from_vec(dqt, (heads, n, d), dev)?), Some(Tensor::from_vec(gd, (rows_d, d), dev)?), Some(Tensor::from_vec(ga, (rows_a, d), dev)?)))
+        Ok((
+            Some(Tensor::from_vec(dqt, (heads, n, d), dev)?),
+            Some(Tensor::from_vec(gd, (rows_d, d), dev)?),
+            Some(Tensor::from_vec(ga, (rows_a, d), dev)?),
+        ))
     }
 }
 
@@ -234,7 +225,10 @@ impl CustomOp2 for GeoLookup {
             ga.iter_mut().zip(pa).for_each(|(a, b)| *a += b);
         }
         let dev = table_d.device();
-        Ok((Some(Tensor::from_vec(gd, (rows_d, d), dev)?.to_dtype(table_d.dtype())?), Some(Tensor::from_vec(ga, (rows_a, d), dev)?.to_dtype(table_a.dtype())?)))
+        Ok((
+            Some(Tensor::from_vec(gd, (rows_d, d), dev)?.to_dtype(table_d.dtype())?),
+            Some(Tensor::from_vec(ga, (rows_a, d), dev)?.to_dtype(table_a.dtype())?),
+        ))
     }
 }
 

@@ -8,9 +8,9 @@
 //! `transformer.saliency_layers.{j}`.
 
 use candle_core::{Device, Module, Tensor};
-use crate::attention::torch_linear;
 use candle_nn::{Linear, VarBuilder};
 
+use crate::attention::torch_linear;
 use crate::config::{BlockKind, EmbeddingMode, FedlConfig};
 use crate::embedding::{GeoEmbedding, GeoTables, LookupTables};
 use crate::geometry::{geo_indices, GeoIndices};
