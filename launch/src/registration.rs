@@ -298,15 +298,26 @@ impl Registrar {
         source: &LearnedCloud,
         target: &LearnedCloud,
     ) -> anyhow::Result<Correspondences> {
-        let out = rkdl_on_feats(
+        Ok(self.rkdl_output(src_feats, tgt_feats, source, target)?.correspondences)
+    }
+
+    /// [`Registrar::rkdl`] with everything RKDL produced (superpoint matches, dense
+    /// saliency: for PIR and keypoint repeatability).
+    pub fn rkdl_output(
+        &self,
+        src_feats: &candle_core::Tensor,
+        tgt_feats: &candle_core::Tensor,
+        source: &LearnedCloud,
+        target: &LearnedCloud,
+    ) -> anyhow::Result<d3former_rkdl::RkdlOutput> {
+        rkdl_on_feats(
             self.learned_model()?,
             (src_feats, tgt_feats),
             (&source.backbone, &source.dense_neighbors),
             (&target.backbone, &target.dense_neighbors),
             self.opts.samples,
         )
-        .context("RKDL matching failed")?;
-        Ok(out.correspondences)
+        .context("RKDL matching failed")
     }
 
     /// Pose stage: the chosen estimator; every failure is a [`RegistrationFailed`] (exit 1).

@@ -19,8 +19,13 @@ use d3former_pose::Estimator;
 use serde::Serialize;
 use serde_json::json;
 
+use d3former_common::Correspondences;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::eval_keypoints::{mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS};
 use super::eval_pairs::{load_pairs, EvalPair};
-use crate::registration::{CloudFeatures, Method, RegisterOptions, Registrar, Scene};
+use crate::registration::{CloudFeatures, LearnedCloud, Method, RegisterOptions, Registrar, Scene};
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
@@ -37,9 +42,11 @@ pub struct EvalArgs {
     pub method: String,
     #[arg(long, default_value = "ransac", value_parser = ["lgr", "svd", "ransac"])]
     pub estimator: String,
-    /// Comma-separated sample counts (learned method; Table 1 of the paper).
-    #[arg(long, default_value = "5000", value_delimiter = ',')]
-    pub samples: Vec<usize>,
+    /// Comma-separated sample counts, one run each. Learned: Table 1's sampling plan
+    /// (default 5000). FPFH: a seeded random subset of this many of its correspondences
+    /// (default: all of them).
+    #[arg(long, value_delimiter = ',')]
+    pub samples: Option<Vec<usize>>,
     #[arg(long)]
     pub voxel_size: Option<f32>,
     #[arg(long, default_value_t = 50_000)]
@@ -62,6 +69,10 @@ pub struct EvalArgs {
     /// Write the JSON summary to this file, or `-` for stdout.
     #[arg(long)]
     pub json: Option<String>,
+    /// Learned method: plot the keypoint repeatability curve (dense saliency vs random
+    /// keypoints, mean over the pairs of the first sample count) to this PNG.
+    #[arg(long)]
+    pub kr_plot: Option<PathBuf>,
 }
 
 /// One evaluated pair of the `per_pair` list.
@@ -77,6 +88,9 @@ pub struct PairRecord {
     pub rte_m: Option<f64>,
     pub ir: f64,
     pub time_ms: f64,
+    /// Learned method: PIR and keypoint repeatability of the pair.
+    #[serde(skip_serializing_if = "Option::is_none", flatten)]
+    pub keypoints: Option<KeypointRecord>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
 }
@@ -93,7 +107,12 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let pairs: Vec<EvalPair> = pairs.into_iter().take(args.max_pairs.unwrap_or(usize::MAX)).collect();
     anyhow::ensure!(!pairs.is_empty(), "{}: no pairs to evaluate", args.root.display());
     let method: Method = args.method.parse()?;
-    let samples_list = if method == Method::Fpfh { vec![args.samples[0]] } else { args.samples.clone() };
+    let samples_list: Vec<Option<usize>> = match (&args.samples, method) {
+        (Some(list), _) => list.iter().copied().map(Some).collect(),
+        (None, Method::Learned) => vec![Some(5000)],
+        (None, Method::Fpfh) => vec![None],
+    };
+    anyhow::ensure!(args.kr_plot.is_none() || method == Method::Learned, "--kr-plot needs --method learned");
 
     let mut reports = Vec::new();
     for &samples in &samples_list {
@@ -106,13 +125,21 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             seed: args.seed,
             model: args.model.clone(),
             preset: args.preset.clone(),
-            samples,
+            samples: samples.unwrap_or(5000),
         };
         let registrar = Registrar::new(&opts, scene_kind)?;
-        let records = evaluate(&registrar, &pairs, kitti)?;
+        let fpfh_samples = if method == Method::Fpfh { samples } else { None };
+        let records = evaluate(&registrar, &pairs, kitti, fpfh_samples)?;
         let summary = summarize(&args, samples, &records, kitti);
         print_table(&summary, &records, kitti);
         reports.push(summary);
+    }
+    if let Some(png) = &args.kr_plot {
+        let kr = &reports[0]["kr"];
+        let curve = |k: &str| -> Vec<f64> { kr[k].as_array().map(|v| v.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default() };
+        let title = format!("{} ({} pairs)", args.benchmark, pairs.len());
+        super::plot::repeatability_png(png, &title, &KR_COUNTS, &[("dense saliency", curve("saliency")), ("random", curve("random"))])?;
+        eprintln!("wrote {}", png.display());
     }
     if let Some(dest) = &args.json {
         let value = if reports.len() == 1 { reports.remove(0) } else { json!({ "runs": reports }) };
@@ -126,7 +153,34 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool) -> anyhow::Result<Vec<PairRecord>> {
+/// A seeded random subset of `n` correspondences (order kept); all when there are fewer.
+fn subsample(corr: Correspondences, n: usize, seed: u64) -> Correspondences {
+    if corr.len() <= n {
+        return corr;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut keep = rand::seq::index::sample(&mut rng, corr.len(), n).into_vec();
+    keep.sort_unstable();
+    let mut out = Correspondences::default();
+    for i in keep {
+        out.push(corr.src[i], corr.tgt[i], corr.weights[i], corr.patch[i]);
+    }
+    out
+}
+
+/// The learned path of one pair: correspondences plus PIR and keypoint repeatability.
+fn learned_pair(registrar: &Registrar, s: &LearnedCloud, t: &LearnedCloud, pair: &EvalPair, kitti: bool, seed: u64) -> anyhow::Result<(Correspondences, KeypointRecord)> {
+    let fedl = registrar.fedl(s, t)?;
+    let out = registrar.rkdl_output(&fedl.src_feats, &fedl.tgt_feats, s, t)?;
+    let radii = KeypointRadii::for_kitti(kitti);
+    let patch_points = registrar.model().map_or(64, |m| m.cfg.rkdl.num_points_in_patch);
+    let pir = superpoint_pir(&out, s, t, patch_points, &pair.t_target_source, radii.patch_overlap_m)?;
+    let (kr_saliency, kr_random) = repeatability_curves(&out, s, t, &pair.t_target_source, radii.repeatability_m, seed);
+    let rec = KeypointRecord { pir, superpoint_matches: out.superpoint_matches.len(), kr_saliency, kr_random };
+    Ok((out.correspondences, rec))
+}
+
+fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool, fpfh_samples: Option<usize>) -> anyhow::Result<Vec<PairRecord>> {
     let bar = indicatif::ProgressBar::new(pairs.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} pairs  {elapsed_precise} eta {eta}")
@@ -145,11 +199,27 @@ fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool) -> anyhow::R
                 cache.insert(path.clone(), registrar.describe(&cloud).with_context(|| path.display().to_string())?);
             }
         }
-        let corr = registrar.correspond(&cache[&pair.source_path], &cache[&pair.target_path])?;
+        let seed = registrar.opts.seed ^ (records.len() as u64);
+        let (corr, keypoints) = match (&cache[&pair.source_path], &cache[&pair.target_path]) {
+            (CloudFeatures::Learned(s), CloudFeatures::Learned(t)) => {
+                let (c, k) = learned_pair(registrar, s, t, pair, kitti, seed)?;
+                (c, Some(k))
+            }
+            (s, t) => {
+                let c = registrar.correspond(s, t)?;
+                let c = match fpfh_samples {
+                    Some(n) => subsample(c, n, seed),
+                    None => c,
+                };
+                (c, None)
+            }
+        };
         let estimate = registrar.estimate(&corr);
         let time_ms = start.elapsed().as_secs_f64() * 1e3;
         let ir = if corr.is_empty() { 0.0 } else { inlier_ratio(&corr, &pair.t_target_source, ir_threshold_m) };
-        records.push(record(pair, estimate.map(|r| r.t_target_source), ir, time_ms, kitti));
+        let mut rec = record(pair, estimate.map(|r| r.t_target_source), ir, time_ms, kitti);
+        rec.keypoints = keypoints;
+        records.push(rec);
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -168,6 +238,7 @@ fn record(pair: &EvalPair, est: anyhow::Result<Transform>, ir: f64, time_ms: f64
         rte_m: None,
         ir,
         time_ms,
+        keypoints: None,
         error: None,
     };
     match est {
@@ -187,7 +258,7 @@ fn record(pair: &EvalPair, est: anyhow::Result<Transform>, ir: f64, time_ms: f64
     rec
 }
 
-fn summarize(args: &EvalArgs, samples: usize, records: &[PairRecord], kitti: bool) -> serde_json::Value {
+fn summarize(args: &EvalArgs, samples: Option<usize>, records: &[PairRecord], kitti: bool) -> serde_json::Value {
     let irs: Vec<f64> = records.iter().map(|r| r.ir).collect();
     let mut times: Vec<f64> = records.iter().map(|r| r.time_ms).collect();
     times.sort_by(f64::total_cmp);
@@ -215,6 +286,19 @@ fn summarize(args: &EvalArgs, samples: usize, records: &[PairRecord], kitti: boo
         let v: Vec<f64> = records.iter().filter(|r| r.registered).filter_map(f).collect();
         if v.is_empty() { None } else { Some(v.iter().sum::<f64>() / v.len() as f64) }
     };
+    let kp: Vec<&KeypointRecord> = records.iter().filter_map(|r| r.keypoints.as_ref()).collect();
+    let (pir, kr) = if kp.is_empty() {
+        (serde_json::Value::Null, serde_json::Value::Null)
+    } else {
+        (
+            json!(kp.iter().map(|k| k.pir).sum::<f64>() / kp.len() as f64),
+            json!({
+                "counts": KR_COUNTS,
+                "saliency": mean_curve(&kp.iter().map(|k| &k.kr_saliency).collect::<Vec<_>>()),
+                "random": mean_curve(&kp.iter().map(|k| &k.kr_random).collect::<Vec<_>>()),
+            }),
+        )
+    };
     json!({
         "benchmark": args.benchmark,
         "method": args.method,
@@ -225,6 +309,8 @@ fn summarize(args: &EvalArgs, samples: usize, records: &[PairRecord], kitti: boo
         "rr": rr,
         "rr_pairs": rr_pairs,
         "fmr": feature_match_recall(&irs, 0.05),
+        "pir": pir,
+        "kr": kr,
         "ir": irs.iter().sum::<f64>() / irs.len().max(1) as f64,
         "rre_deg": mean(&|r| r.rre_deg),
         "rte_m": mean(&|r| r.rte_m),
@@ -288,4 +374,14 @@ fn print_table(summary: &serde_json::Value, records: &[PairRecord], kitti: bool)
         summary["pairs"],
         if kitti { "" } else { " with j > i+1, scene-averaged" },
     );
+    if let Some(pir) = summary["pir"].as_f64() {
+        let row = |k: &str| -> String {
+            let v = summary["kr"][k].as_array().cloned().unwrap_or_default();
+            v.iter().map(|x| format!("{:>6.3}", x.as_f64().unwrap_or(f64::NAN))).collect::<Vec<_>>().join(" ")
+        };
+        let counts: Vec<String> = KR_COUNTS.iter().map(|n| format!("{n:>6}")).collect();
+        let _ = writeln!(err, "PIR {pir:.3}   keypoint repeatability at N = {}", counts.join(" "));
+        let _ = writeln!(err, "{:<41} {}", "  dense saliency", row("saliency"));
+        let _ = writeln!(err, "{:<41} {}", "  random keypoints", row("random"));
+    }
 }
