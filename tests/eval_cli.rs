@@ -65,3 +65,58 @@ fn eval_on_a_broken_layout_exits_2() {
     assert_eq!(out.status.code(), Some(2), "stderr: {}", stderr(&out));
     assert!(stderr(&out).contains("gt.log"), "{}", stderr(&out));
 }
+
+#[test]
+fn fpfh_samples_keep_a_seeded_subset_of_the_correspondences() {
+    let dir = tempfile::tempdir().unwrap();
+    assemble(dir.path());
+    let root = dir.path().to_str().unwrap();
+    let all = json(&run(&["eval", "--benchmark", "3dmatch", "--root", root, "--method", "fpfh", "--json", "-"]));
+    let n_all = all["per_pair"][0]["correspondences"].as_u64().unwrap();
+    let out = run(&["eval", "--benchmark", "3dmatch", "--root", root, "--method", "fpfh", "--samples", "100,250", "--json", "-"]);
+    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    let v = json(&out);
+    let runs = v["runs"].as_array().unwrap();
+    assert!(n_all > 250, "{all}");
+    for (run, n) in runs.iter().zip([100u64, 250]) {
+        assert_eq!(run["samples"], n);
+        assert_eq!(run["per_pair"][0]["correspondences"], n, "{run}");
+        // No keypoint metrics without the learned saliency.
+        assert!(run["pir"].is_null() && run["kr"].is_null(), "{run}");
+    }
+}
+
+#[test]
+fn learned_eval_reports_pir_and_the_repeatability_curve() {
+    let dir = tempfile::tempdir().unwrap();
+    assemble(dir.path());
+    let root = dir.path().to_str().unwrap();
+    let png = dir.path().join("kr.png");
+    // Without a font (as on a bare machine) the plot is still written, without text.
+    let out = std::process::Command::new(support::d3former_bin())
+        .args([
+            "eval", "--benchmark", "3dmatch", "--root", root, "--method", "learned", "--samples", "250,1000",
+            "--kr-plot", png.to_str().unwrap(), "--json", "-",
+        ])
+        .env("D3FORMER_FONT", "none")
+        .output()
+        .unwrap();
+    assert!(stderr(&out).contains("drawn without text"), "{}", stderr(&out));
+    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    let v = json(&out);
+    for run in v["runs"].as_array().unwrap() {
+        let pir = run["pir"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&pir), "{run}");
+        assert!(run["per_pair"][0]["superpoint_matches"].as_u64().unwrap() > 0, "{run}");
+        for key in ["saliency", "random"] {
+            let curve: Vec<f64> = run["kr"][key].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            assert_eq!(curve.len(), run["kr"]["counts"].as_array().unwrap().len());
+            assert!(curve.iter().all(|k| (0.0..=1.0).contains(k)), "{key}: {curve:?}");
+        }
+    }
+    // The keypoints do not depend on the sample count (per-cloud saliency).
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs[0]["kr"], runs[1]["kr"]);
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+}

@@ -87,6 +87,8 @@ pub struct PairRecord {
     pub rre_deg: Option<f64>,
     pub rte_m: Option<f64>,
     pub ir: f64,
+    /// Correspondences handed to the estimator.
+    pub correspondences: usize,
     pub time_ms: f64,
     /// Learned method: PIR and keypoint repeatability of the pair.
     #[serde(skip_serializing_if = "Option::is_none", flatten)]
@@ -174,7 +176,7 @@ fn learned_pair(registrar: &Registrar, s: &LearnedCloud, t: &LearnedCloud, pair:
     let out = registrar.rkdl_output(&fedl.src_feats, &fedl.tgt_feats, s, t)?;
     let radii = KeypointRadii::for_kitti(kitti);
     let patch_points = registrar.model().map_or(64, |m| m.cfg.rkdl.num_points_in_patch);
-    let pir = superpoint_pir(&out, s, t, patch_points, &pair.t_target_source, radii.patch_overlap_m)?;
+    let pir = superpoint_pir(&out, &s.backbone, &t.backbone, patch_points, &pair.t_target_source, radii.patch_overlap_m)?;
     let (kr_saliency, kr_random) = repeatability_curves(&out, s, t, &pair.t_target_source, radii.repeatability_m, seed);
     let rec = KeypointRecord { pir, superpoint_matches: out.superpoint_matches.len(), kr_saliency, kr_random };
     Ok((out.correspondences, rec))
@@ -219,6 +221,7 @@ fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool, fpfh_samples
         let ir = if corr.is_empty() { 0.0 } else { inlier_ratio(&corr, &pair.t_target_source, ir_threshold_m) };
         let mut rec = record(pair, estimate.map(|r| r.t_target_source), ir, time_ms, kitti);
         rec.keypoints = keypoints;
+        rec.correspondences = corr.len();
         records.push(rec);
         bar.inc(1);
     }
@@ -237,6 +240,7 @@ fn record(pair: &EvalPair, est: anyhow::Result<Transform>, ir: f64, time_ms: f64
         rre_deg: None,
         rte_m: None,
         ir,
+        correspondences: 0,
         time_ms,
         keypoints: None,
         error: None,

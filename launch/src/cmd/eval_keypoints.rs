@@ -9,6 +9,8 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use d3former_backbone::BackboneOutput;
+
 use crate::registration::LearnedCloud;
 
 /// Keypoint counts of the repeatability curve.
@@ -59,15 +61,14 @@ pub fn random_points(points: &[[f32; 3]], n: usize, seed: u64) -> Vec<[f32; 3]> 
 /// PIR of RKDL's superpoint matches: patches rebuilt with RKDL's own partition.
 pub fn superpoint_pir(
     out: &RkdlOutput,
-    source: &LearnedCloud,
-    target: &LearnedCloud,
+    source: &BackboneOutput,
+    target: &BackboneOutput,
     patch_points: usize,
     t_target_source: &Transform,
     radius_m: f64,
 ) -> anyhow::Result<f64> {
-    let (s, t) = (&source.backbone, &target.backbone);
-    let p_src = point_to_node_partition(&s.superpoints, &s.dense_points, patch_points)?;
-    let p_tgt = point_to_node_partition(&t.superpoints, &t.dense_points, patch_points)?;
+    let p_src = point_to_node_partition(&source.superpoints, &source.dense_points, patch_points)?;
+    let p_tgt = point_to_node_partition(&target.superpoints, &target.dense_points, patch_points)?;
     let patch = |p: &d3former_rkdl::Patches, dense: &[[f32; 3]], node: u32| -> Vec<[f32; 3]> {
         let (idx, mask) = p.row(node as usize);
         idx.iter().zip(mask).filter(|(_, &m)| m).map(|(&i, _)| dense[i as usize]).collect()
@@ -76,7 +77,7 @@ pub fn superpoint_pir(
         .superpoint_matches
         .iter()
         .map(|m| {
-            let (ps, pt) = (patch(&p_src, &s.dense_points, m.src), patch(&p_tgt, &t.dense_points, m.tgt));
+            let (ps, pt) = (patch(&p_src, &source.dense_points, m.src), patch(&p_tgt, &target.dense_points, m.tgt));
             patch_overlap(&ps, &pt, t_target_source, radius_m)
         })
         .collect();

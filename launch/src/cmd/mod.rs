@@ -4,7 +4,7 @@ pub mod bench;
 pub mod debug;
 pub mod demo;
 pub mod eval;
-mod eval_keypoints;
+pub(crate) mod eval_keypoints;
 mod eval_pairs;
 mod plot;
 pub mod launch;

@@ -14,6 +14,7 @@ use serde::Serialize;
 
 use super::data::{load_sample, DataConfig, Layout, PairSet};
 use super::forward::{prepare_cloud, Segmenter};
+use crate::cmd::eval_keypoints::{superpoint_pir, KeypointRadii};
 use crate::model::Model;
 
 /// Validation metrics over the evaluated pairs.
@@ -23,6 +24,9 @@ pub struct ValMetrics {
     pub inlier_ratio: f64,
     pub feature_match_recall: f64,
     pub registration_recall: f64,
+    /// Share of superpoint matches whose patches overlap under GT (DESIGN §12): the first
+    /// metric to show a feature collapse (FMR stays 0 long before and after).
+    pub patch_inlier_ratio: f64,
 }
 
 fn rmse_under(t_gt: &Transform, t_est: &Transform, pts: &[[f32; 3]]) -> f64 {
@@ -44,6 +48,8 @@ pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataCon
     let outdoor = data.layout == Layout::Kitti;
     let (ir_radius, est_cfg) = if outdoor { (1.0, EstimatorConfig::outdoor()) } else { (0.1, EstimatorConfig::indoor()) };
     let mut irs = Vec::new();
+    let mut pirs = Vec::new();
+    let overlap_radius_m = KeypointRadii::for_kitti(outdoor).patch_overlap_m;
     let mut registered = 0usize;
     for (i, pair) in set.pairs.iter().take(max_pairs).enumerate() {
         let s = load_sample(pair, data, seed, 0, i as u64, false)?;
@@ -70,6 +76,7 @@ pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataCon
             model.cfg.rkdl.samples,
         )?;
         irs.push(inlier_ratio(&out.correspondences, &s.t_target_source, ir_radius));
+        pirs.push(superpoint_pir(&out, &bs, &bt, model.cfg.rkdl.num_points_in_patch, &s.t_target_source, overlap_radius_m)?);
         if let Ok(res) = Estimator::Lgr.estimate(&out.correspondences, &est_cfg) {
             let ok = if outdoor {
                 kitti_registered(&res.t_target_source, &s.t_target_source)
@@ -85,5 +92,6 @@ pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataCon
         inlier_ratio: irs.iter().sum::<f64>() / n.max(1) as f64,
         feature_match_recall: feature_match_recall(&irs, FMR_INLIER_RATIO),
         registration_recall: registered as f64 / n.max(1) as f64,
+        patch_inlier_ratio: pirs.iter().sum::<f64>() / n.max(1) as f64,
     })
 }
