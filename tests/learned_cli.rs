@@ -122,3 +122,34 @@ fn the_embedded_indoor_model_runs_without_model_flag() {
     assert_eq!(v["method"], "learned");
     assert!(v["num_correspondences"].as_u64().unwrap() >= 3, "{v}");
 }
+
+/// The shipped outdoor model registers the real LiDAR pair (KITTI criterion: RRE < 5 deg,
+/// RTE < 2 m; measured RRE ~0.2 deg) with both LGR and RANSAC, with no `--model`.
+#[test]
+fn the_embedded_outdoor_model_registers_the_lidar_pair() {
+    let r = real("lidar-urban-pair");
+    let (src, tgt, gt) = (r.join("source.pcd"), r.join("target.pcd"), r.join("T_target_source.txt"));
+    for estimator in ["lgr", "ransac"] {
+        let out = run(&[
+            "register", src.to_str().unwrap(), tgt.to_str().unwrap(), "--method", "learned", "--estimator", estimator,
+            "--gt", gt.to_str().unwrap(), "--json",
+        ]);
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        let v = json(&out);
+        assert_eq!(v["scene"], "outdoor", "{v}");
+        let (rre, rte) = (v["rre_deg"].as_f64().unwrap(), v["rte_m"].as_f64().unwrap());
+        assert!(rre < 5.0 && rte < 2.0, "{estimator}: RRE {rre} deg, RTE {rte} m");
+    }
+}
+
+/// The shipped indoor model registers the real 3DMatch pair with RANSAC (RTE < 0.2 m).
+#[test]
+fn the_embedded_indoor_model_registers_the_3dmatch_pair_with_ransac() {
+    let r = real("3dmatch-redkitchen-0-6");
+    let gt = r.join("T_target_source.txt");
+    let out = learned_on_real_3dmatch_pair(&["--estimator", "ransac", "--gt", gt.to_str().unwrap(), "--json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let v = json(&out);
+    let (rre, rte) = (v["rre_deg"].as_f64().unwrap(), v["rte_m"].as_f64().unwrap());
+    assert!(rre < 5.0 && rte < 0.2, "RRE {rre} deg, RTE {rte} m");
+}
