@@ -11,7 +11,7 @@ use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use d3former_backbone::{is_buffer, seeded_var_builder, KpConvFpn};
+use d3former_backbone::{frozen_var_builder, is_buffer, KpConvFpn};
 use d3former_fedl::Fedl;
 use d3former_rkdl::Rkdl;
 
@@ -55,7 +55,7 @@ impl Model {
     /// kinds: Kaiming for weights, uniform biases, LayerNorm 1 / 0, alpha 1).
     pub fn random(cfg: &ModelConfig, seed: u64) -> Result<Self, ModelError> {
         let varmap = VarMap::new();
-        let vb = seeded_var_builder(&varmap, seed, HashMap::new(), DType::F32, &Device::Cpu);
+        let vb = frozen_var_builder(&varmap, seed, HashMap::new(), DType::F32, &Device::Cpu);
         Ok(Self { varmap, ..Self::new(vb, cfg)? })
     }
 
@@ -63,7 +63,7 @@ impl Model {
     pub fn load(cfg: &ModelConfig, path: &Path) -> Result<Self, ModelError> {
         let tensors = read_checked(cfg, path)?;
         let varmap = VarMap::new();
-        let vb = seeded_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
+        let vb = frozen_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
         Ok(Self { varmap, ..Self::new(vb, cfg)? })
     }
 
@@ -128,7 +128,7 @@ impl Model {
         let name = Path::new("<embedded>").join(&cfg.name).join("model.safetensors");
         let tensors = weights::read_checked_bytes(cfg, &name, bytes)?;
         let varmap = VarMap::new();
-        let vb = seeded_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
+        let vb = frozen_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
         Ok(Self { varmap, ..Self::new(vb, cfg)? })
     }
 }

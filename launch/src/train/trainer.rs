@@ -16,7 +16,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::VarMap;
-use d3former_backbone::{is_buffer, seeded_var_builder, KpConvFpn};
+use d3former_backbone::{frozen_var_builder, is_buffer, seeded_var_builder, KpConvFpn};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -93,7 +93,7 @@ pub fn build_model(cfg: &ModelConfig, tensors: HashMap<String, Tensor>, seed: u6
 }
 
 fn frozen_backbone(cfg: &ModelConfig, tensors: HashMap<String, Tensor>) -> Result<KpConvFpn> {
-    let vb = seeded_var_builder(&VarMap::new(), 0, tensors, DType::F32, &Device::Cpu);
+    let vb = frozen_var_builder(&VarMap::new(), 0, tensors, DType::F32, &Device::Cpu);
     Ok(KpConvFpn::new(vb.pp("backbone"), &cfg.backbone)?)
 }
 

@@ -7,6 +7,12 @@
 //! `initial` (e.g. a loaded safetensors file) take precedence over random init.
 //! Buffers (`*.kernel_points`) are served from `initial` but never become `Var`s, so
 //! an optimiser over `varmap.all_vars()` does not train them.
+//!
+//! [`frozen_var_builder`] is the inference variant: the `VarMap` is filled the same way
+//! (for saving and counting), but the modules get detached views of the variables. An op
+//! on a `Var` records its inputs for backprop, so with trainable weights every
+//! intermediate of a forward pass stays alive until its output is dropped (measured: the
+//! `3dmatch` backbone held ~2 GB this way); detached weights keep no graph.
 
 use std::collections::HashMap;
 
@@ -35,6 +41,18 @@ struct SeededVarMap {
     varmap: VarMap,
     seed: u64,
     initial: HashMap<String, Tensor>,
+    /// Hand out detached views of the variables (inference: no backprop graph).
+    frozen: bool,
+}
+
+impl SeededVarMap {
+    fn serve(&self, t: &Tensor) -> Tensor {
+        if self.frozen {
+            t.detach()
+        } else {
+            t.clone()
+        }
+    }
 }
 
 fn name_seed(seed: u64, name: &str) -> u64 {
@@ -96,7 +114,7 @@ impl SimpleBackend for SeededVarMap {
         let mut data = self.varmap.data().lock().map_err(|_| candle_core::Error::Msg("poisoned VarMap".into()))?;
         if let Some(v) = data.get(name) {
             check_shape(name, v.as_tensor(), &s)?;
-            return Ok(v.as_tensor().clone());
+            return Ok(self.serve(v.as_tensor()));
         }
         let t = match self.initial.get(name) {
             Some(t) => {
@@ -106,7 +124,7 @@ impl SimpleBackend for SeededVarMap {
             None => sample_init(self.seed, name, &s, h, dev)?.to_dtype(dtype)?,
         };
         let var = Var::from_tensor(&t)?;
-        let out = var.as_tensor().clone();
+        let out = self.serve(var.as_tensor());
         if !is_buffer(name) {
             data.insert(name.to_string(), var);
         }
@@ -119,7 +137,7 @@ impl SimpleBackend for SeededVarMap {
         }
         let data = self.varmap.data().lock().map_err(|_| candle_core::Error::Msg("poisoned VarMap".into()))?;
         match data.get(name) {
-            Some(v) => Ok(v.as_tensor().clone()),
+            Some(v) => Ok(self.serve(v.as_tensor())),
             None => candle_core::bail!("cannot find tensor {name}"),
         }
     }
@@ -137,7 +155,20 @@ pub fn seeded_var_builder(
     dtype: DType,
     device: &Device,
 ) -> VarBuilder<'static> {
-    let backend = SeededVarMap { varmap: varmap.clone(), seed, initial };
+    let backend = SeededVarMap { varmap: varmap.clone(), seed, initial, frozen: false };
+    VarBuilder::from_backend(Box::new(backend), dtype, device.clone())
+}
+
+/// [`seeded_var_builder`] for inference: same variables in `varmap`, but the modules
+/// get detached views, so forward passes build no backprop graph.
+pub fn frozen_var_builder(
+    varmap: &VarMap,
+    seed: u64,
+    initial: HashMap<String, Tensor>,
+    dtype: DType,
+    device: &Device,
+) -> VarBuilder<'static> {
+    let backend = SeededVarMap { varmap: varmap.clone(), seed, initial, frozen: true };
     VarBuilder::from_backend(Box::new(backend), dtype, device.clone())
 }
 
@@ -160,6 +191,22 @@ mod tests {
         let vc = seeded_var_builder(&VarMap::new(), 8, HashMap::new(), DType::F32, &dev);
         assert_ne!(x1.to_vec1::<f32>().unwrap(), vc.get_with_hints(5, "x", init).unwrap().to_vec1::<f32>().unwrap());
         assert_eq!(parameter_count(&a), 8);
+    }
+
+    #[test]
+    fn frozen_builder_serves_the_same_values_without_a_graph() {
+        let dev = Device::Cpu;
+        let (a, b) = (VarMap::new(), VarMap::new());
+        let init = Init::Uniform { lo: -1.0, up: 1.0 };
+        let w = seeded_var_builder(&a, 7, HashMap::new(), DType::F32, &dev).get_with_hints(4, "w", init).unwrap();
+        let f = frozen_var_builder(&b, 7, HashMap::new(), DType::F32, &dev).get_with_hints(4, "w", init).unwrap();
+        assert_eq!(w.to_vec1::<f32>().unwrap(), f.to_vec1::<f32>().unwrap());
+        // The VarMap still holds a variable (saving, counting) ...
+        assert_eq!(parameter_count(&b), 4);
+        // ... but ops on the served tensor record nothing: no gradient reaches it.
+        assert!(w.is_variable() && !f.is_variable());
+        let grads = (f.sqr().unwrap().sum_all().unwrap()).backward().unwrap();
+        assert!(grads.get(&f).is_none());
     }
 
     #[test]

@@ -37,7 +37,7 @@ pub mod weights_io;
 pub use backbone::KpConvFpn;
 pub use config::BackboneConfig;
 pub use error::{BackboneError, Result};
-pub use init::{is_buffer, parameter_count, seeded_var_builder};
+pub use init::{frozen_var_builder, is_buffer, parameter_count, seeded_var_builder};
 pub use kpconv::KpConvPath;
 pub use output::BackboneOutput;
 pub use pyramid_tensors::PyramidTensors;
