@@ -190,6 +190,13 @@ fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool, fpfh_samples
     );
     // Per-cloud features, computed once per fragment and reused (the time is charged to
     // the first pair that needs the cloud).
+    // Entries are dropped after their last pair, so memory stays bounded by the clouds
+    // still to be used (KITTI: each sweep is in at most a few pairs).
+    let mut uses: HashMap<&PathBuf, usize> = HashMap::new();
+    for pair in pairs {
+        *uses.entry(&pair.source_path).or_default() += 1;
+        *uses.entry(&pair.target_path).or_default() += 1;
+    }
     let mut cache: HashMap<PathBuf, CloudFeatures> = HashMap::new();
     let mut records = Vec::with_capacity(pairs.len());
     let ir_threshold_m = if kitti { 1.0 } else { 0.1 };
@@ -223,6 +230,14 @@ fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool, fpfh_samples
         rec.keypoints = keypoints;
         rec.correspondences = corr.len();
         records.push(rec);
+        for path in [&pair.source_path, &pair.target_path] {
+            if let Some(n) = uses.get_mut(path) {
+                *n -= 1;
+                if *n == 0 {
+                    cache.remove(path);
+                }
+            }
+        }
         bar.inc(1);
     }
     bar.finish_and_clear();
