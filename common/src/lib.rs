@@ -5,6 +5,7 @@
 //! Conventions (see `DESIGN.md`): transforms are `T_target_source` (maps source
 //! points into the target frame), metres, `f32` storage, `f64` pose math.
 
+pub mod alloc;
 pub mod cloud;
 pub mod correspondence;
 pub mod geometry;

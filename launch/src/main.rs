@@ -38,21 +38,8 @@ enum Command {
     Debug(cmd::debug::DebugArgs),
 }
 
-/// Keeps large tensors on glibc's heap instead of one `mmap` / `munmap` each:
-/// every `munmap` of a freed tensor shoots down the TLB of all cores, which cost
-/// about a fifth of a learned registration's CPU time (perf). Memory is still
-/// returned to the system above the trim threshold.
-fn tune_allocator() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only sets allocator parameters; called before any thread starts.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 512 << 20);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
-    }
-}
-
 fn main() {
-    tune_allocator();
+    d3former_common::alloc::tune_allocator();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Register(args) => cmd::register::run(args),

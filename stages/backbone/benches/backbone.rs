@@ -12,7 +12,7 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use d3former_backbone::flops::backbone_flops;
-use d3former_backbone::{seeded_var_builder, BackboneConfig, KpConvFpn, KpConvPath, PyramidTensors};
+use d3former_backbone::{frozen_var_builder, seeded_var_builder, BackboneConfig, KpConvFpn, KpConvPath, PyramidTensors};
 use d3former_common::geometry::calibrate_neighbor_limits;
 use d3former_common::geometry::pyramid::build_pyramid;
 
@@ -32,8 +32,9 @@ fn cloud(rel: &str) -> Vec<[f32; 3]> {
     d3former_common::io::read_cloud(shared_data().join(rel)).expect("shared test cloud").points
 }
 
+/// Inference weights (detached: no backprop graph), as the binary loads them.
 fn model(cfg: &BackboneConfig) -> KpConvFpn {
-    let vb = seeded_var_builder(&VarMap::new(), 0, Default::default(), DType::F32, &Device::Cpu);
+    let vb = frozen_var_builder(&VarMap::new(), 0, Default::default(), DType::F32, &Device::Cpu);
     KpConvFpn::new(vb.pp("backbone"), cfg).expect("model")
 }
 
@@ -49,6 +50,8 @@ fn pyramid(cfg: &BackboneConfig, pts: &[[f32; 3]]) -> PyramidTensors {
 }
 
 fn matmul_peak(c: &mut Criterion) {
+    // The binary's allocator settings (this group runs first).
+    d3former_common::alloc::tune_allocator();
     let a = Tensor::randn(0f32, 1., (1024, 1024), &Device::Cpu).expect("a");
     let b = Tensor::randn(0f32, 1., (1024, 1024), &Device::Cpu).expect("b");
     let mut g = c.benchmark_group("matmul");
@@ -104,8 +107,7 @@ fn forward(c: &mut Criterion) {
 fn ops(c: &mut Criterion) {
     use candle_nn::Module;
     let dev = Device::Cpu;
-    let map = VarMap::new();
-    let vb = seeded_var_builder(&map, 0, Default::default(), DType::F32, &dev);
+    let vb = frozen_var_builder(&VarMap::new(), 0, Default::default(), DType::F32, &dev);
     let x = Tensor::randn(0f32, 1., (5105, 64), &dev).expect("x");
     let gn = d3former_backbone::group_norm::GroupNorm::new(vb.pp("gn"), 16, 64).expect("gn");
     let lin = candle_nn::linear(64, 128, vb.pp("lin")).expect("lin");
