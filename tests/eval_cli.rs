@@ -120,3 +120,18 @@ fn learned_eval_reports_pir_and_the_repeatability_curve() {
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[1..4], b"PNG");
 }
+
+/// The shipped indoor model registers the real 3DMatch pair by the benchmark's own
+/// criterion (RMSE < 0.2 m under gt.info) with both LGR and RANSAC.
+#[test]
+fn the_embedded_indoor_model_registers_the_real_pair_with_lgr_and_ransac() {
+    let dir = tempfile::tempdir().unwrap();
+    assemble(dir.path());
+    let root = dir.path().to_str().unwrap();
+    for estimator in ["lgr", "ransac"] {
+        let out = run(&["eval", "--benchmark", "3dmatch", "--root", root, "--method", "learned", "--estimator", estimator, "--json", "-"]);
+        assert!(out.status.success(), "stderr: {}", stderr(&out));
+        let v = json(&out);
+        assert_eq!(v["registered"], 1, "{estimator}: {}", v["per_pair"][0]);
+    }
+}
