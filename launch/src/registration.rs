@@ -271,12 +271,16 @@ impl Registrar {
     pub fn correspond(&self, source: &CloudFeatures, target: &CloudFeatures) -> anyhow::Result<Correspondences> {
         match (source, target, &self.model) {
             (CloudFeatures::Fpfh(s), CloudFeatures::Fpfh(t), _) => Ok(d3former_fpfh::match_descriptors(s, t, self.fpfh_mutual)),
-            (CloudFeatures::Learned(s), CloudFeatures::Learned(t), Some(_)) => {
-                let fedl = self.fedl(s, t)?;
-                self.rkdl(&fedl.src_feats, &fedl.tgt_feats, s, t)
-            }
+            (CloudFeatures::Learned(s), CloudFeatures::Learned(t), Some(_)) => Ok(self.match_learned(s, t)?.correspondences),
             _ => anyhow::bail!("the two clouds were described by different methods"),
         }
+    }
+
+    /// Learned path, per pair: FEDL then RKDL, with everything RKDL produced (superpoint
+    /// matches, their patches, dense saliency: what `eval`'s PIR and repeatability read).
+    pub fn match_learned(&self, source: &LearnedCloud, target: &LearnedCloud) -> anyhow::Result<d3former_rkdl::RkdlOutput> {
+        let fedl = self.fedl(source, target)?;
+        self.rkdl(&fedl.src_feats, &fedl.tgt_feats, source, target)
     }
 
     fn learned_model(&self) -> anyhow::Result<&Model> {
@@ -292,18 +296,6 @@ impl Registrar {
     /// Learned path, per pair: RKDL on FEDL's superpoint features `[n_s, c]` / `[n_t, c]` and
     /// both clouds' dense backbone outputs (the second half of [`Registrar::correspond`]).
     pub fn rkdl(
-        &self,
-        src_feats: &candle_core::Tensor,
-        tgt_feats: &candle_core::Tensor,
-        source: &LearnedCloud,
-        target: &LearnedCloud,
-    ) -> anyhow::Result<Correspondences> {
-        Ok(self.rkdl_output(src_feats, tgt_feats, source, target)?.correspondences)
-    }
-
-    /// [`Registrar::rkdl`] with everything RKDL produced (superpoint matches, dense
-    /// saliency: for PIR and keypoint repeatability).
-    pub fn rkdl_output(
         &self,
         src_feats: &candle_core::Tensor,
         tgt_feats: &candle_core::Tensor,

@@ -23,7 +23,7 @@ use d3former_common::Correspondences;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::eval_keypoints::{mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS};
+use crate::keypoint_metrics::{mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS};
 use super::eval_pairs::{load_pairs, EvalPair};
 use crate::registration::{CloudFeatures, LearnedCloud, Method, RegisterOptions, Registrar, Scene};
 
@@ -172,12 +172,11 @@ fn subsample(corr: Correspondences, n: usize, seed: u64) -> Correspondences {
 
 /// The learned path of one pair: correspondences plus PIR and keypoint repeatability.
 fn learned_pair(registrar: &Registrar, s: &LearnedCloud, t: &LearnedCloud, pair: &EvalPair, kitti: bool, seed: u64) -> anyhow::Result<(Correspondences, KeypointRecord)> {
-    let fedl = registrar.fedl(s, t)?;
-    let out = registrar.rkdl_output(&fedl.src_feats, &fedl.tgt_feats, s, t)?;
+    let out = registrar.match_learned(s, t)?;
     let radii = KeypointRadii::for_kitti(kitti);
-    let patch_points = registrar.model().map_or(64, |m| m.cfg.rkdl.num_points_in_patch);
-    let pir = superpoint_pir(&out, &s.backbone, &t.backbone, patch_points, &pair.t_target_source, radii.patch_overlap_m)?;
-    let (kr_saliency, kr_random) = repeatability_curves(&out, s, t, &pair.t_target_source, radii.repeatability_m, seed);
+    let (src_dense, tgt_dense) = (&s.backbone.dense_points, &t.backbone.dense_points);
+    let pir = superpoint_pir(&out, src_dense, tgt_dense, &pair.t_target_source, radii.patch_overlap_m);
+    let (kr_saliency, kr_random) = repeatability_curves(&out, src_dense, tgt_dense, &pair.t_target_source, radii.repeatability_m, seed);
     let rec = KeypointRecord { pir, superpoint_matches: out.superpoint_matches.len(), kr_saliency, kr_random };
     Ok((out.correspondences, rec))
 }

@@ -4,7 +4,6 @@ pub mod bench;
 pub mod debug;
 pub mod demo;
 pub mod eval;
-pub(crate) mod eval_keypoints;
 mod eval_pairs;
 mod plot;
 pub mod launch;

@@ -92,7 +92,7 @@ pub fn run_rkdl(ctx: StageCtx) -> anyhow::Result<()> {
                         t.backbone.superpoints.len()
                     );
                 }
-                registrar.rkdl(&fs, &ft, s, t)
+                Ok(registrar.rkdl(&fs, &ft, s, t)?.correspondences)
             });
             match result {
                 Ok(c) => send_corr(&corr, Envelope { base: header, kind: MsgKind::Data, sender: ctx.stage, time: Some(time) }, &c)?,

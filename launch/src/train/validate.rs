@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use super::data::{load_sample, DataConfig, Layout, PairSet};
 use super::forward::{prepare_cloud, Segmenter};
-use crate::cmd::eval_keypoints::{superpoint_pir, KeypointRadii};
+use crate::keypoint_metrics::{superpoint_pir, KeypointRadii};
 use crate::model::Model;
 
 /// Validation metrics over the evaluated pairs.
@@ -76,7 +76,7 @@ pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataCon
             model.cfg.rkdl.samples,
         )?;
         irs.push(inlier_ratio(&out.correspondences, &s.t_target_source, ir_radius));
-        pirs.push(superpoint_pir(&out, &bs, &bt, model.cfg.rkdl.num_points_in_patch, &s.t_target_source, overlap_radius_m)?);
+        pirs.push(superpoint_pir(&out, &bs.dense_points, &bt.dense_points, &s.t_target_source, overlap_radius_m));
         if let Ok(res) = Estimator::Lgr.estimate(&out.correspondences, &est_cfg) {
             let ok = if outdoor {
                 kitti_registered(&res.t_target_source, &s.t_target_source)

@@ -37,6 +37,10 @@ pub struct RkdlOutput {
     /// Dense saliency `[n_d]` of each cloud.
     pub src_dense_saliency: Vec<f32>,
     pub tgt_dense_saliency: Vec<f32>,
+    /// The patch partitions the matches index (`superpoint_matches[i].src` is a row of
+    /// `src_patches`), for metrics on the patches (PIR).
+    pub src_patches: Patches,
+    pub tgt_patches: Patches,
 }
 
 #[derive(Clone, Debug)]
@@ -126,7 +130,14 @@ impl Rkdl {
         for i in kept {
             out.push(all.src[i], all.tgt[i], all.weights[i], all.patch[i]);
         }
-        Ok(RkdlOutput { correspondences: out, superpoint_matches: matches, src_dense_saliency: ds_src, tgt_dense_saliency: ds_tgt })
+        Ok(RkdlOutput {
+            correspondences: out,
+            superpoint_matches: matches,
+            src_dense_saliency: ds_src,
+            tgt_dense_saliency: ds_tgt,
+            src_patches: p_src,
+            tgt_patches: p_tgt,
+        })
     }
 
     /// Sinkhorn + mutual top-k of one superpoint match (rows = target patch).

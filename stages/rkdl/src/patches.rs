@@ -11,7 +11,7 @@ use crate::RkdlError;
 /// # Shapes
 /// `knn`: `[n_s, K]` dense indices (padding `n_dense`), nearest first;
 /// `knn_mask`: `[n_s, K]`; `node_mask`: `[n_s]` (superpoint has >= 1 point).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Patches {
     pub k: usize,
     pub n_dense: usize,

@@ -1,17 +1,14 @@
-//! What `eval` measures of the learned path besides the pose: the patch inlier ratio of the
-//! superpoint matches (PIR) and the keypoint repeatability curve of the dense saliency (KR,
-//! the paper's Table 4), with seeded random keypoints as the peer (DESIGN §12).
+//! What `eval` and the trainer's validation measure of the learned path besides the pose:
+//! the patch inlier ratio of the superpoint matches (PIR) and the keypoint repeatability
+//! curve of the dense saliency (KR, the paper's Table 4), with seeded random keypoints as
+//! the peer (DESIGN §12).
 
 use d3former_common::metrics::{keypoint_repeatability, patch_inlier_ratio, patch_overlap};
 use d3former_common::Transform;
-use d3former_rkdl::{point_to_node_partition, RkdlOutput};
+use d3former_rkdl::{Patches, RkdlOutput};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-use d3former_backbone::BackboneOutput;
-
-use crate::registration::LearnedCloud;
 
 /// Keypoint counts of the repeatability curve.
 pub const KR_COUNTS: [usize; 8] = [4, 8, 16, 32, 64, 128, 256, 512];
@@ -58,18 +55,12 @@ pub fn random_points(points: &[[f32; 3]], n: usize, seed: u64) -> Vec<[f32; 3]> 
     order.into_iter().take(n).map(|i| points[i]).collect()
 }
 
-/// PIR of RKDL's superpoint matches: patches rebuilt with RKDL's own partition.
-pub fn superpoint_pir(
-    out: &RkdlOutput,
-    source: &BackboneOutput,
-    target: &BackboneOutput,
-    patch_points: usize,
-    t_target_source: &Transform,
-    radius_m: f64,
-) -> anyhow::Result<f64> {
-    let p_src = point_to_node_partition(&source.superpoints, &source.dense_points, patch_points)?;
-    let p_tgt = point_to_node_partition(&target.superpoints, &target.dense_points, patch_points)?;
-    let patch = |p: &d3former_rkdl::Patches, dense: &[[f32; 3]], node: u32| -> Vec<[f32; 3]> {
+/// PIR of RKDL's superpoint matches, on the patches RKDL itself built.
+///
+/// # Shapes
+/// `src_dense`: `[n_d, 3]` / `tgt_dense`: `[m_d, 3]`, the points `out`'s patches index.
+pub fn superpoint_pir(out: &RkdlOutput, src_dense: &[[f32; 3]], tgt_dense: &[[f32; 3]], t_target_source: &Transform, radius_m: f64) -> f64 {
+    let patch = |p: &Patches, dense: &[[f32; 3]], node: u32| -> Vec<[f32; 3]> {
         let (idx, mask) = p.row(node as usize);
         idx.iter().zip(mask).filter(|(_, &m)| m).map(|(&i, _)| dense[i as usize]).collect()
     };
@@ -77,23 +68,23 @@ pub fn superpoint_pir(
         .superpoint_matches
         .iter()
         .map(|m| {
-            let (ps, pt) = (patch(&p_src, &source.dense_points, m.src), patch(&p_tgt, &target.dense_points, m.tgt));
+            let (ps, pt) = (patch(&out.src_patches, src_dense, m.src), patch(&out.tgt_patches, tgt_dense, m.tgt));
             patch_overlap(&ps, &pt, t_target_source, radius_m)
         })
         .collect();
-    Ok(patch_inlier_ratio(&overlaps))
+    patch_inlier_ratio(&overlaps)
 }
 
 /// KR of the top-N salient dense points, and of N random dense points (seeded per pair).
 pub fn repeatability_curves(
     out: &RkdlOutput,
-    source: &LearnedCloud,
-    target: &LearnedCloud,
+    src_dense: &[[f32; 3]],
+    tgt_dense: &[[f32; 3]],
     t_target_source: &Transform,
     radius_m: f64,
     seed: u64,
 ) -> (Vec<f64>, Vec<f64>) {
-    let (s, t) = (&source.backbone.dense_points, &target.backbone.dense_points);
+    let (s, t) = (src_dense, tgt_dense);
     let salient = KR_COUNTS
         .iter()
         .map(|&n| {
