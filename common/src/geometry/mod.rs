@@ -11,6 +11,7 @@ mod error;
 pub mod knn;
 pub mod normals;
 pub mod pyramid;
+pub mod rotation;
 pub mod voxel;
 
 pub use calibrate::{calibrate_neighbor_limits, neighbor_count_limit};
@@ -18,6 +19,7 @@ pub use error::GeometryError;
 pub use knn::{knn_batch, nearest_batch, radius_neighbors, radius_neighbors_with_tree, KdTree3};
 pub use normals::{estimate_normals, estimate_normals_with_tree, normal_of_neighbourhood, NormalConfig, NormalOrientation};
 pub use pyramid::{build_pyramid, NeighborTable, Pyramid, PyramidConfig, PyramidLevel};
+pub use rotation::{centroid, rotation_angle_axis, so3_sweep, transform_points, turn_about, uniform_rotation, SweepRotation};
 pub use voxel::{voxel_downsample, VoxelGrid};
 
 /// Checks that every coordinate is finite and that the count fits `u32` indices

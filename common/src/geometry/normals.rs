@@ -14,6 +14,12 @@ pub enum NormalOrientation {
     TowardsViewpoint([f32; 3]),
     /// Keep the sign the eigen-solver gives (deterministic, but not consistent).
     Unoriented,
+    /// Away from the mean of a larger neighbourhood of the point (the convex side of the
+    /// local surface): a function of the geometry alone, so the same surface gets the same
+    /// sign whatever rigid motion was applied to the cloud first. Needs the larger
+    /// neighbourhood, so it is resolved by the describer (FPFH: its feature radius); here
+    /// it keeps the eigen-solver's sign.
+    LocalConvex,
 }
 
 /// Normal estimation parameters.

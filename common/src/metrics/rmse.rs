@@ -11,7 +11,7 @@
 //! squared displacement: `rmse2 = sin^2(theta / 2) mean |a x p|^2` for angle `theta` about
 //! unit axis `a` (exactly), while a pure translation `t` gives `|t|^2`.
 
-use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector6};
+use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector3, Vector6};
 
 use crate::Transform;
 
@@ -84,6 +84,36 @@ pub fn information_matrix(points: &[[f32; 3]]) -> Matrix6<f64> {
         info += a.transpose() * a;
     }
     info
+}
+
+/// `gt.info` re-expressed for the points `p' = M p` of a frame moved by the rigid motion
+/// `m`: exactly [`information_matrix`] of the moved points, from the moments `Sigma` holds
+/// (count, sum, second moments) without the points themselves.
+///
+/// The RotatedMatch protocol turns a pair's source, which moves the frame the 3DMatch error
+/// is measured in; this keeps the benchmark's RMSE about the same points.
+pub fn transform_information(info: &Matrix6<f64>, m: &Transform) -> Matrix6<f64> {
+    let n = info[(0, 0)];
+    let b = info.fixed_view::<3, 3>(0, 3);
+    // Top-right block = -[s]x with s = sum p.
+    let s = Vector3::new(-b[(2, 1)], -b[(0, 2)], -b[(1, 0)]);
+    let c = info.fixed_view::<3, 3>(3, 3).into_owned();
+    // Bottom-right block = q I - S with q = sum |p|^2, S = sum p p^T.
+    let q = c.trace() / 2.0;
+    let second = Matrix3::identity() * q - c;
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let t: Vector3<f64> = m.fixed_view::<3, 1>(0, 3).into_owned();
+    let rs = r * s;
+    let s2 = rs + t * n;
+    let second2 = r * second * r.transpose() + rs * t.transpose() + t * rs.transpose() + t * t.transpose() * n;
+    let q2 = second2.trace();
+    let mut out = Matrix6::zeros();
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * n));
+    let skew = s2.cross_matrix();
+    out.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew));
+    out.fixed_view_mut::<3, 3>(3, 0).copy_from(&skew);
+    out.fixed_view_mut::<3, 3>(3, 3).copy_from(&(Matrix3::identity() * q2 - second2));
+    out
 }
 
 #[cfg(test)]

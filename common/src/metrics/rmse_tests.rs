@@ -103,3 +103,35 @@ fn bad_info_or_nan_is_never_registered() {
     assert!(!rmse2_registered(&nan, &id, &Matrix6::identity()));
     assert_eq!(rmse2(&id, &id, &Matrix6::identity()), 0.0);
 }
+
+/// A turned frame (RotatedMatch): the transformed information matrix equals the one built
+/// from the moved points, and a translation error expressed in the turned frame scores
+/// the same as in the original one.
+#[test]
+fn information_follows_a_moved_frame() {
+    use crate::geometry::{centroid, transform_points, turn_about, uniform_rotation};
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let pts: Vec<[f32; 3]> = (0..500).map(|_| [rng.random_range(-1.0..3.0), rng.random_range(0.0..2.0), rng.random_range(1.0..4.0)]).collect();
+    let info = information_matrix(&pts);
+    let m = turn_about(&uniform_rotation(&mut rng), &centroid(&pts));
+    let mut moved = pts.clone();
+    transform_points(&m, &mut moved);
+    let direct = information_matrix(&moved);
+    let via = transform_information(&info, &m);
+    for (a, b) in direct.iter().zip(via.iter()) {
+        assert!((a - b).abs() <= 1e-6 * (1.0 + a.abs()), "{direct}\n{via}");
+    }
+    // A translation error is measured the same in both frames, exactly. (A rotation error
+    // is not: the toolbox counts `q_xyz ~ w / 2`, a quarter of the rotational displacement,
+    // against the full translation, so its number depends on where the frame's origin is.
+    // `eval --rotate-source` therefore maps the estimate back to the unturned source frame
+    // and scores it with the original gt.info.)
+    let gt = pose(Vector3::new(0.3, 1.0, 0.2), 40.0, Vector3::new(0.5, -0.2, 1.0));
+    let est = gt * pose(Vector3::z(), 0.0, Vector3::new(0.02, -0.05, 0.01));
+    let m_inv = m.try_inverse().unwrap();
+    let (e0, e1) = (rmse2(&est, &gt, &info), rmse2(&(est * m_inv), &(gt * m_inv), &via));
+    assert!((e0 - e1).abs() < 1e-9 * e0, "{e0} vs {e1}");
+    // Mapping the turned estimate back gives the original number exactly.
+    assert!((rmse2(&(est * m_inv * m), &gt, &info) - e0).abs() < 1e-9 * e0);
+}

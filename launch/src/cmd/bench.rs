@@ -53,6 +53,9 @@ pub enum BenchWhat {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Registration of one pair under a fixed sweep of 24 source rotations covering SO(3)
+    /// (6 axes incl. horizontal ones x 45/90/135/180 deg), both methods.
+    Rotation(super::bench_rotation::RotationArgs),
     /// The echo end of `bench ipc` (started by it).
     #[command(hide = true)]
     IpcEcho {
@@ -110,6 +113,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        BenchWhat::Rotation(r) => super::bench_rotation::run(r),
         BenchWhat::IpcEcho { pipeline, socket } => ipc_bench::run_echo(&pipeline, &socket),
     }
 }

@@ -9,10 +9,11 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
+use d3former_common::geometry::{centroid, transform_points, turn_about, uniform_rotation};
 use d3former_common::io::read_cloud;
 use d3former_common::metrics::{
     feature_match_recall, inlier_ratio, kitti_registered, registration_recall, rmse2, rre_deg, rte_m,
-    PairOutcome, RMSE2_THRESHOLD,
+    transform_information, PairOutcome, RMSE2_THRESHOLD,
 };
 use d3former_common::Transform;
 use d3former_pose::Estimator;
@@ -69,6 +70,16 @@ pub struct EvalArgs {
     /// Write the JSON summary to this file, or `-` for stdout.
     #[arg(long)]
     pub json: Option<String>,
+    /// RotatedMatch protocol: turn each pair's source about its centroid by a uniform
+    /// random rotation seeded by this number and the pair's names (the ground truth and
+    /// the information matrix of the RMSE follow the turned frame).
+    #[arg(long, value_name = "SEED")]
+    pub rotate_source: Option<u64>,
+    /// Print the relative-rotation statistics of the pairs' ground truth (angle median /
+    /// 90th percentile, rotation axis against the camera's vertical image axis) and stop:
+    /// nothing is registered.
+    #[arg(long)]
+    pub rotation_stats: bool,
     /// Learned method: plot the keypoint repeatability curve (dense saliency vs random
     /// keypoints, mean over the pairs of the first sample count) to this PNG.
     #[arg(long)]
@@ -100,6 +111,20 @@ pub struct PairRecord {
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let kitti = args.benchmark == "kitti";
     let scene_kind = if kitti { Scene::Outdoor } else { Scene::Indoor };
+    if args.rotation_stats {
+        let gts = super::rotation_stats::ground_truth_under(&args.root, args.scenes.as_deref())?;
+        let stats = super::rotation_stats::RotationStats::of(&gts);
+        eprintln!("{}", stats.table_row(&args.root.display().to_string()));
+        if let Some(dest) = &args.json {
+            let text = serde_json::to_string_pretty(&stats)?;
+            if dest == "-" {
+                println!("{text}");
+            } else {
+                std::fs::write(dest, text + "\n").with_context(|| format!("writing {dest}"))?;
+            }
+        }
+        return Ok(());
+    }
     let mut pairs = load_pairs(&args.benchmark, &args.root, &args.split)?;
     if let Some(list) = &args.scenes {
         let text = std::fs::read_to_string(list).with_context(|| format!("reading the scene list {}", list.display()))?;
@@ -108,6 +133,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let pairs: Vec<EvalPair> = pairs.into_iter().take(args.max_pairs.unwrap_or(usize::MAX)).collect();
     anyhow::ensure!(!pairs.is_empty(), "{}: no pairs to evaluate", args.root.display());
+
     let method: Method = args.method.parse()?;
     let samples_list: Vec<Option<usize>> = match (&args.samples, method) {
         (Some(list), _) => list.iter().copied().map(Some).collect(),
@@ -131,7 +157,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         };
         let registrar = Registrar::new(&opts, scene_kind)?;
         let fpfh_samples = if method == Method::Fpfh { samples } else { None };
-        let records = evaluate(&registrar, &pairs, kitti, fpfh_samples)?;
+        let records = evaluate(&registrar, &pairs, kitti, fpfh_samples, args.rotate_source)?;
         let summary = summarize(&args, samples, &records, kitti);
         print_table(&summary, &records, kitti);
         reports.push(summary);
@@ -181,7 +207,33 @@ fn learned_pair(registrar: &Registrar, s: &LearnedCloud, t: &LearnedCloud, pair:
     Ok((out.correspondences, rec))
 }
 
-fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool, fpfh_samples: Option<usize>) -> anyhow::Result<Vec<PairRecord>> {
+/// The RotatedMatch turn of `pair`'s source: a uniform rotation about the source's
+/// centroid, drawn from `seed` and the pair's names (so a subset of the pairs, or another
+/// order, gives every pair the same turn).
+fn source_turn(pair: &EvalPair, source: &[[f32; 3]], seed: u64) -> Transform {
+    // FNV-1a: a hash that stays the same across Rust versions and platforms.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in format!("{}/{}/{}", pair.scene, pair.target_id, pair.source_id).bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ h);
+    turn_about(&uniform_rotation(&mut rng), &centroid(source))
+}
+
+/// `pair` with its source turned by `m`: `T' = T M^-1`, `gt.info` moved with the frame
+/// (the points it sums over are the turned ones).
+fn turned_pair(pair: &EvalPair, m: &Transform) -> anyhow::Result<EvalPair> {
+    let m_inv = m.try_inverse().context("the source turn is not invertible")?;
+    Ok(EvalPair { t_target_source: pair.t_target_source * m_inv, info: transform_information(&pair.info, m), ..pair.clone() })
+}
+
+fn evaluate(
+    registrar: &Registrar,
+    pairs: &[EvalPair],
+    kitti: bool,
+    fpfh_samples: Option<usize>,
+    rotate_source: Option<u64>,
+) -> anyhow::Result<Vec<PairRecord>> {
     let bar = indicatif::ProgressBar::new(pairs.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} pairs  {elapsed_precise} eta {eta}")
@@ -202,13 +254,28 @@ fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool, fpfh_samples
     for pair in pairs {
         let start = Instant::now();
         for path in [&pair.source_path, &pair.target_path] {
-            if !cache.contains_key(path) {
+            if !cache.contains_key(path) && !(rotate_source.is_some() && path == &pair.source_path) {
                 let cloud = read_cloud(path)?;
                 cache.insert(path.clone(), registrar.describe(&cloud).with_context(|| path.display().to_string())?);
             }
         }
+        // RotatedMatch: the turned source is described for this pair alone; `pair` below is
+        // the turned pair (its GT maps the turned source), `unturned` the original.
+        let unturned = pair;
+        let (turned, turn, pair) = match rotate_source {
+            Some(rs) => {
+                let mut cloud = read_cloud(&pair.source_path)?;
+                let m = source_turn(pair, &cloud.points, rs);
+                transform_points(&m, &mut cloud.points);
+                let f = registrar.describe(&cloud).with_context(|| pair.source_path.display().to_string())?;
+                (Some(f), Some(m), turned_pair(pair, &m)?)
+            }
+            None => (None, None, pair.clone()),
+        };
+        let pair = &pair;
         let seed = registrar.opts.seed ^ (records.len() as u64);
-        let (corr, keypoints) = match (&cache[&pair.source_path], &cache[&pair.target_path]) {
+        let source_features = turned.as_ref().unwrap_or_else(|| &cache[&pair.source_path]);
+        let (corr, keypoints) = match (source_features, &cache[&pair.target_path]) {
             (CloudFeatures::Learned(s), CloudFeatures::Learned(t)) => {
                 let (c, k) = learned_pair(registrar, s, t, pair, kitti, seed)?;
                 (c, Some(k))
@@ -225,7 +292,15 @@ fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool, fpfh_samples
         let estimate = registrar.estimate(&corr);
         let time_ms = start.elapsed().as_secs_f64() * 1e3;
         let ir = if corr.is_empty() { 0.0 } else { inlier_ratio(&corr, &pair.t_target_source, ir_threshold_m) };
-        let mut rec = record(pair, estimate.map(|r| r.t_target_source), ir, time_ms, kitti);
+        // The pose is scored in the unturned source frame (`T_est M`), by the benchmark's own
+        // formula and gt.info: the 3DMatch error depends on the frame's origin for rotation
+        // errors (see `d3former_common::metrics::rmse`), so this keeps RotatedMatch numbers
+        // comparable with the plain ones.
+        let estimate = estimate.map(|r| match &turn {
+            Some(m) => r.t_target_source * m,
+            None => r.t_target_source,
+        });
+        let mut rec = record(unturned, estimate, ir, time_ms, kitti);
         rec.keypoints = keypoints;
         rec.correspondences = corr.len();
         records.push(rec);
@@ -322,6 +397,7 @@ fn summarize(args: &EvalArgs, samples: Option<usize>, records: &[PairRecord], ki
         "method": args.method,
         "estimator": args.estimator,
         "samples": samples,
+        "rotate_source": args.rotate_source,
         "pairs": counted,
         "registered": registered,
         "rr": rr,
@@ -401,5 +477,49 @@ fn print_table(summary: &serde_json::Value, records: &[PairRecord], kitti: bool)
         let _ = writeln!(err, "PIR {pir:.3}   keypoint repeatability at N = {}", counts.join(" "));
         let _ = writeln!(err, "{:<41} {}", "  dense saliency", row("saliency"));
         let _ = writeln!(err, "{:<41} {}", "  random keypoints", row("random"));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use d3former_common::cloud::transform_point;
+    use nalgebra::Matrix6;
+
+    fn pair() -> EvalPair {
+        let mut t = Transform::new_rotation(nalgebra::Vector3::new(0.1, -0.4, 0.3));
+        t[(0, 3)] = 0.7;
+        t[(2, 3)] = -1.2;
+        EvalPair {
+            scene: "s".into(),
+            target_id: "0".into(),
+            source_id: "6".into(),
+            target_path: "t.npy".into(),
+            source_path: "s.npy".into(),
+            t_target_source: t,
+            info: Matrix6::identity(),
+        }
+    }
+
+    /// Points of the turned source land, under the turned GT, where the unturned GT puts
+    /// the unturned points; the turn depends on the seed and the pair's names only.
+    #[test]
+    fn the_turned_gt_maps_turned_points_where_the_gt_maps_the_originals() {
+        let p = pair();
+        let source = vec![[1.0f32, 2.0, 0.5], [1.5, 2.2, 0.7], [0.8, 1.1, 2.0]];
+        let m = source_turn(&p, &source, 7);
+        assert_eq!(m, source_turn(&p, &source, 7));
+        assert_ne!(m, source_turn(&p, &source, 8));
+        let turned = turned_pair(&p, &m).unwrap();
+        let mut moved = source.clone();
+        transform_points(&m, &mut moved);
+        for (a, b) in source.iter().zip(&moved) {
+            let (x, y) = (transform_point(&p.t_target_source, a), transform_point(&turned.t_target_source, b));
+            for k in 0..3 {
+                assert!((x[k] - y[k]).abs() < 1e-5, "{x:?} vs {y:?}");
+            }
+        }
+        // The turn is about the source's centroid: the centroid stays.
+        assert!((centroid(&moved) - centroid(&source)).norm() < 1e-5);
     }
 }

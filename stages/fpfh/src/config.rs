@@ -9,7 +9,8 @@ use crate::FpfhError;
 ///
 /// Defaults (Open3D's global-registration tutorial): normals from at most 30
 /// neighbours within `2 v`, features from at most 100 neighbours within `5 v`,
-/// mutual nearest neighbours.
+/// mutual nearest neighbours; normal signs from the local geometry (see
+/// [`FpfhConfig::normal_orientation`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct FpfhConfig {
@@ -26,7 +27,11 @@ pub struct FpfhConfig {
     /// Keep only mutual nearest neighbours (default true). When fewer than 3 are
     /// mutual, the one-way source -> target matches are returned instead (as Open3D).
     pub mutual: bool,
-    /// Normal sign convention (default: towards the origin, the sensor of a scan).
+    /// Normal sign convention. Default [`NormalOrientation::LocalConvex`]: independent of
+    /// the clouds' frame. Orienting towards the coordinate origin (the sensor of a scan in
+    /// its own frame) made the descriptors change when a cloud was turned: on the real
+    /// 3DMatch pair 7 of the 24 turns of `bench rotation` failed, none with `LocalConvex`.
+    /// `TowardsViewpoint` stays for clouds whose sensor position is known.
     pub normal_orientation: NormalOrientation,
 }
 
@@ -46,7 +51,7 @@ impl FpfhConfig {
             max_nn_normal: 30,
             max_nn_feature: 100,
             mutual: true,
-            normal_orientation: NormalOrientation::TowardsViewpoint([0.0; 3]),
+            normal_orientation: NormalOrientation::LocalConvex,
         }
     }
 

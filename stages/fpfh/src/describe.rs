@@ -1,11 +1,32 @@
 //! `Fpfh`: voxelise a cloud, estimate normals, compute FPFH descriptors.
 
-use d3former_common::geometry::{normal_of_neighbourhood, voxel_downsample, KdTree3};
+use d3former_common::geometry::{normal_of_neighbourhood, voxel_downsample, KdTree3, NormalOrientation};
 use d3former_common::{Correspondences, PointCloud};
 use rayon::prelude::*;
 
 use crate::histogram::{fpfh, spfh, Neighbourhoods, FPFH_BINS};
 use crate::{match_descriptors, FpfhConfig, FpfhError};
+
+/// `n` or `-n`, whichever points away from the mean of `neighbours` (the feature
+/// neighbourhood of `p`): towards the convex side of the local surface. The sign then
+/// follows the geometry, not the frame; on a plane (mean on the plane) the eigen-solver's
+/// sign stays, as it would with any rule.
+fn convex_side<'a>(n: [f32; 3], p: &[f32; 3], neighbours: impl Iterator<Item = &'a [f32; 3]>) -> [f32; 3] {
+    let (mut mean, mut count) = ([0f64; 3], 0usize);
+    for q in neighbours {
+        for a in 0..3 {
+            mean[a] += q[a] as f64;
+        }
+        count += 1;
+    }
+    let k = count.max(1) as f64;
+    let dot: f64 = (0..3).map(|a| n[a] as f64 * (p[a] as f64 - mean[a] / k)).sum();
+    if dot < 0.0 {
+        [-n[0], -n[1], -n[2]]
+    } else {
+        n
+    }
+}
 
 /// One described cloud.
 ///
@@ -76,11 +97,17 @@ impl Fpfh {
             );
 
         let (rn2, rf2) = (rn * rn, rf * rf);
+        let local = cfg.normal_orientation == NormalOrientation::LocalConvex;
         let normals: Vec<[f32; 3]> = (0..m)
             .into_par_iter()
             .map(|i| {
                 let nbrs = nb.prefix(i, rn2, cfg.max_nn_normal).map(|(j, _)| points[j as usize]);
-                normal_of_neighbourhood(&points[i], nbrs, cfg.normal_orientation)
+                let n = normal_of_neighbourhood(&points[i], nbrs, cfg.normal_orientation);
+                if local {
+                    convex_side(n, &points[i], nb.prefix(i, rf2, cfg.max_nn_feature).map(|(j, _)| &points[j as usize]))
+                } else {
+                    n
+                }
             })
             .collect();
         let s = spfh(&points, &normals, &nb, rf2, cfg.max_nn_feature);

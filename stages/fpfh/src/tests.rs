@@ -3,6 +3,8 @@
 use d3former_common::{PointCloud, Transform};
 use nalgebra::{Rotation3, Vector3};
 
+use d3former_common::geometry::NormalOrientation;
+
 use crate::{Fpfh, FpfhConfig, FPFH_BINS_PER_FEATURE};
 
 /// An irregular height field z = 1 + f(x, y) on [0, 1]^2, spacing 1 cm, jittered
@@ -41,9 +43,50 @@ fn blocks_sum_to_200_and_normals_are_unit() {
         }
         assert!(h.iter().all(|&x| x >= 0.0));
         assert!(((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() - 1.0).abs() < 1e-5);
-        // The surface is above the origin: normals towards it point down.
-        assert!(n[2] < 0.0);
     }
+    // With a known sensor position the normals face it: the surface is above the origin.
+    let towards = FpfhConfig { normal_orientation: NormalOrientation::TowardsViewpoint([0.0; 3]), ..config() };
+    let d = Fpfh::new(towards).unwrap().describe(&surface()).unwrap();
+    assert!(d.normals.iter().all(|n| n[2] < 0.0));
+}
+
+/// The L1 distance between the descriptors of `cloud` and of `cloud` moved by `t`, point
+/// by point: its median, 99th percentile and the share of points above 1 (of 600).
+fn descriptor_change(fpfh: &Fpfh, cloud: &PointCloud, t: &Transform) -> (f32, f32, f32) {
+    let a = fpfh.describe(cloud).unwrap();
+    let b = fpfh.describe(&cloud.transformed(t)).unwrap();
+    assert_eq!(a.points.len(), b.points.len());
+    let tree = d3former_common::geometry::KdTree3::new(&b.points).unwrap();
+    let mut l1: Vec<f32> = a
+        .points
+        .iter()
+        .zip(&a.descriptors)
+        .map(|(p, h)| {
+            let (_, j) = tree.nearest(&d3former_common::cloud::transform_point(t, p)).unwrap();
+            h.iter().zip(&b.descriptors[j as usize]).map(|(x, y)| (x - y).abs()).sum()
+        })
+        .collect();
+    l1.sort_by(f32::total_cmp);
+    let changed = l1.iter().filter(|&&x| x > 1.0).count() as f32 / l1.len() as f32;
+    (l1[l1.len() / 2], l1[l1.len() * 99 / 100], changed)
+}
+
+/// Turning the surface upside down about its own centre and moving it onto the coordinate
+/// origin (which then lies on different sides of different parts of the wavy surface)
+/// leaves the default descriptors as they were; orienting normals towards the origin does
+/// not (so the test can fail: that was the old default).
+#[test]
+fn descriptors_do_not_depend_on_the_frame() {
+    let cloud = surface();
+    let c = d3former_common::geometry::centroid(&cloud.points);
+    let flip = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let onto_origin = nalgebra::Translation3::from(-c).to_homogeneous();
+    let t = onto_origin * d3former_common::geometry::turn_about(&flip, &c);
+    let (median, p99, changed) = descriptor_change(&Fpfh::new(config()).unwrap(), &cloud, &t);
+    assert!(median < 1e-3 && p99 < 1.0 && changed < 0.01, "median {median} p99 {p99} changed {changed}");
+    let origin = FpfhConfig { normal_orientation: NormalOrientation::TowardsViewpoint([0.0; 3]), ..config() };
+    let (median, p99, changed) = descriptor_change(&Fpfh::new(origin).unwrap(), &cloud, &t);
+    assert!(changed > 0.05, "origin-oriented descriptors barely changed: median {median} p99 {p99} changed {changed}");
 }
 
 #[test]

@@ -1,0 +1,162 @@
+//! Rotations for the rotation-robustness protocol: seeded uniform rotations of SO(3),
+//! turning a cloud about its centroid, and the fixed sweep that `bench rotation` runs.
+
+use nalgebra::{Matrix4, Quaternion, Rotation3, Unit, UnitQuaternion, Vector3};
+use rand::Rng;
+
+use crate::Transform;
+
+/// A uniformly distributed rotation (a normalised 4-D Gaussian quaternion).
+///
+/// The draws are four Box-Muller normals from `rng`, so a seeded generator gives the same
+/// rotation on every platform.
+pub fn uniform_rotation<R: Rng + ?Sized>(rng: &mut R) -> UnitQuaternion<f64> {
+    let mut g = || {
+        let u1: f64 = rng.random::<f64>().max(1e-300);
+        let u2: f64 = rng.random();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    };
+    let (w, i, j, k) = (g(), g(), g(), g());
+    UnitQuaternion::from_quaternion(Quaternion::new(w, i, j, k))
+}
+
+/// The centroid of `points` in `f64` (the origin for an empty cloud).
+pub fn centroid(points: &[[f32; 3]]) -> Vector3<f64> {
+    let mut c = Vector3::zeros();
+    for p in points {
+        c += Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    }
+    if points.is_empty() {
+        c
+    } else {
+        c / points.len() as f64
+    }
+}
+
+/// `M = [R | c - R c]`: the rigid motion that turns a cloud by `rotation` about `center`.
+pub fn turn_about(rotation: &UnitQuaternion<f64>, center: &Vector3<f64>) -> Transform {
+    let r = rotation.to_rotation_matrix();
+    let mut m = Matrix4::identity();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
+    m.fixed_view_mut::<3, 1>(0, 3)
+        .copy_from(&(center - r * center));
+    m
+}
+
+/// Applies the rigid (or similarity) transform `m` to every point, in place, in `f64`.
+pub fn transform_points(m: &Transform, points: &mut [[f32; 3]]) {
+    for p in points.iter_mut() {
+        let v = m * nalgebra::Vector4::new(p[0] as f64, p[1] as f64, p[2] as f64, 1.0);
+        *p = [v[0] as f32, v[1] as f32, v[2] as f32];
+    }
+}
+
+/// One rotation of [`so3_sweep`].
+#[derive(Clone, Debug)]
+pub struct SweepRotation {
+    /// E.g. `"z 90"`, `"x 180"`, `"(1,1,1) 135"`.
+    pub label: String,
+    pub axis: [f64; 3],
+    pub angle_deg: f64,
+    pub rotation: UnitQuaternion<f64>,
+}
+
+/// The fixed rotation set of `bench rotation`: 6 axes x 4 angles (45, 90, 135, 180 deg)
+/// = 24 rotations, plus the identity first.
+///
+/// The axes cover the sphere of directions (up to sign, which with angles up to 180 deg
+/// covers SO(3) coarsely): the vertical `z` (yaw), the two horizontal axes `x`, `y`
+/// (tilts), two horizontal diagonals and the space diagonal `(1, 1, 1)`.
+pub fn so3_sweep() -> Vec<SweepRotation> {
+    const AXES: [([f64; 3], &str); 6] = [
+        ([0.0, 0.0, 1.0], "z"),
+        ([1.0, 0.0, 0.0], "x"),
+        ([0.0, 1.0, 0.0], "y"),
+        ([1.0, 1.0, 1.0], "(1,1,1)"),
+        ([1.0, -1.0, 0.0], "(1,-1,0)"),
+        ([0.0, 1.0, -1.0], "(0,1,-1)"),
+    ];
+    let mut out = vec![SweepRotation {
+        label: "identity".into(),
+        axis: [0.0, 0.0, 1.0],
+        angle_deg: 0.0,
+        rotation: UnitQuaternion::identity(),
+    }];
+    for (axis, name) in AXES {
+        let a = Unit::new_normalize(Vector3::from(axis));
+        for angle_deg in [45.0f64, 90.0, 135.0, 180.0] {
+            out.push(SweepRotation {
+                label: format!("{name} {angle_deg:.0}"),
+                axis: [a.x, a.y, a.z],
+                angle_deg,
+                rotation: UnitQuaternion::from_axis_angle(&a, angle_deg.to_radians()),
+            });
+        }
+    }
+    out
+}
+
+/// Angle (degrees) and unit axis of the rotation part of a rigid transform.
+pub fn rotation_angle_axis(t: &Transform) -> (f64, [f64; 3]) {
+    let r = Rotation3::from_matrix_unchecked(t.fixed_view::<3, 3>(0, 0).into_owned());
+    match r.axis_angle() {
+        Some((axis, angle)) => (angle.to_degrees(), [axis.x, axis.y, axis.z]),
+        None => (0.0, [0.0, 0.0, 1.0]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn turning_keeps_the_centroid_and_distances() {
+        let pts = vec![[1.0f32, 2.0, 3.0], [2.0, 2.0, 3.5], [0.5, 4.0, 2.0]];
+        let c = centroid(&pts);
+        let q = uniform_rotation(&mut ChaCha8Rng::seed_from_u64(3));
+        let m = turn_about(&q, &c);
+        let mut turned = pts.clone();
+        transform_points(&m, &mut turned);
+        assert!((centroid(&turned) - c).norm() < 1e-5);
+        let d = |a: &[f32; 3], b: &[f32; 3]| {
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
+        assert!((d(&pts[0], &pts[1]) - d(&turned[0], &turned[1])).abs() < 1e-5);
+    }
+
+    #[test]
+    fn uniform_rotations_are_seeded_and_spread() {
+        let a = uniform_rotation(&mut ChaCha8Rng::seed_from_u64(9));
+        let b = uniform_rotation(&mut ChaCha8Rng::seed_from_u64(9));
+        assert_eq!(a, b);
+        // Haar measure: the mean angle of a uniform rotation is pi/2 + 2/pi = 126.5 deg.
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let n = 4000;
+        let mean = (0..n)
+            .map(|_| uniform_rotation(&mut rng).angle().to_degrees())
+            .sum::<f64>()
+            / n as f64;
+        assert!((mean - 126.5).abs() < 2.0, "mean angle {mean}");
+    }
+
+    #[test]
+    fn the_sweep_has_24_turns_and_horizontal_axes() {
+        let s = so3_sweep();
+        assert_eq!(s.len(), 25);
+        assert!(
+            s.iter()
+                .filter(|r| r.axis[2].abs() < 1e-12 && r.angle_deg >= 90.0)
+                .count()
+                >= 8
+        );
+        for r in &s[1..] {
+            assert!(
+                (r.rotation.angle().to_degrees() - r.angle_deg).abs() < 1e-9,
+                "{}",
+                r.label
+            );
+        }
+    }
+}

@@ -1,0 +1,133 @@
+//! Rotation robustness end to end on the real 3DMatch pair: `bench rotation` (the fixed
+//! SO(3) sweep) and `eval --rotate-source` (the RotatedMatch protocol).
+
+mod support;
+
+use std::path::Path;
+
+use support::{json, real, run, stderr};
+
+fn pair_args() -> (String, String, String) {
+    let p = real("3dmatch-redkitchen-0-6");
+    let s = |f: &str| p.join(f).to_string_lossy().into_owned();
+    (
+        s("source_cloud_bin_6.npy"),
+        s("target_cloud_bin_0.npy"),
+        s("T_target_source.txt"),
+    )
+}
+
+/// The sweep's rows for one method, as JSON.
+fn sweep(method: &str) -> Vec<serde_json::Value> {
+    let (src, tgt, gt) = pair_args();
+    let out = run(&[
+        "bench",
+        "rotation",
+        &src,
+        &tgt,
+        "--gt",
+        &gt,
+        "--methods",
+        method,
+        "--json",
+        "-",
+    ]);
+    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    json(&out).as_array().cloned().unwrap_or_default()
+}
+
+/// FPFH no longer depends on the clouds' frame: every turn of the source (yaw about the
+/// image vertical `y`, tilts about `x`, oblique axes; up to 180 deg) registers by the
+/// benchmark's RMSE rule. Before the normals were oriented locally it failed 7 of 25
+/// (`y 90`, `y 180`, `x 180`, ...).
+#[test]
+fn fpfh_registers_the_real_pair_under_every_rotation_of_the_sweep() {
+    let rows = sweep("fpfh");
+    assert_eq!(rows.len(), 25);
+    for label in ["y 90", "y 180", "x 90", "x 180"] {
+        assert!(
+            rows.iter().any(|r| r["rotation"] == label),
+            "{label} missing from the sweep"
+        );
+    }
+    let failed: Vec<String> = rows
+        .iter()
+        .filter(|r| r["registered"] != true)
+        .map(|r| format!("{} (RRE {})", r["rotation"], r["rre_deg"]))
+        .collect();
+    assert!(failed.is_empty(), "not registered: {failed:?}");
+}
+
+/// `assemble` of tests/eval_cli.rs: the real pair in the official 3DMatch layout.
+fn assemble(root: &Path) {
+    let text =
+        |f: &str| std::fs::read_to_string(real("3dmatch-benchmark-redkitchen").join(f)).unwrap();
+    let block = |t: String, rows: usize| {
+        let lines: Vec<String> = t.lines().map(str::to_string).collect();
+        let at = lines
+            .iter()
+            .position(|l| l.split_whitespace().take(2).collect::<Vec<_>>() == ["0", "6"])
+            .unwrap();
+        lines[at..=at + rows].join("\n") + "\n"
+    };
+    let scene = root.join("7-scenes-redkitchen");
+    let eval = root.join("7-scenes-redkitchen-evaluation");
+    std::fs::create_dir_all(&scene).unwrap();
+    std::fs::create_dir_all(&eval).unwrap();
+    let pair = real("3dmatch-redkitchen-0-6");
+    std::os::unix::fs::symlink(
+        pair.join("target_cloud_bin_0.npy"),
+        scene.join("cloud_bin_0.npy"),
+    )
+    .unwrap();
+    std::os::unix::fs::symlink(
+        pair.join("source_cloud_bin_6.npy"),
+        scene.join("cloud_bin_6.npy"),
+    )
+    .unwrap();
+    std::fs::write(eval.join("gt.log"), block(text("gt.log"), 4)).unwrap();
+    std::fs::write(eval.join("gt.info"), block(text("gt.info"), 6)).unwrap();
+}
+
+/// RotatedMatch: the same seed gives the same bits, another seed another turn; the turned
+/// pair still registers (FPFH is frame-independent) under the turned ground truth.
+#[test]
+fn rotate_source_is_seeded_and_registers_under_the_turned_gt() {
+    let dir = tempfile::tempdir().unwrap();
+    assemble(dir.path());
+    let root = dir.path().to_str().unwrap();
+    let eval = |seed: &str| {
+        let out = run(&[
+            "eval",
+            "--benchmark",
+            "3dmatch",
+            "--root",
+            root,
+            "--method",
+            "fpfh",
+            "--rotate-source",
+            seed,
+            "--json",
+            "-",
+        ]);
+        assert!(out.status.success(), "stderr: {}", stderr(&out));
+        json(&out)
+    };
+    let (a, b, c) = (eval("7"), eval("7"), eval("8"));
+    assert_eq!(a["rotate_source"], 7);
+    let rec = |v: &serde_json::Value, k: &str| v["per_pair"][0][k].clone();
+    for k in ["rmse2", "rre_deg", "rte_m", "ir", "correspondences"] {
+        assert_eq!(
+            rec(&a, k),
+            rec(&b, k),
+            "{k} differs between two runs with the same seed"
+        );
+    }
+    assert_ne!(
+        rec(&a, "ir"),
+        rec(&c, "ir"),
+        "seeds 7 and 8 gave the same turn"
+    );
+    assert_eq!(a["registered"], 1, "{a}");
+    assert!(rec(&a, "rmse2").as_f64().unwrap() < 0.04, "{a}");
+}
