@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use d3former_common::io::{read_cloud, KittiBenchmark, ThreeDMatchBenchmark};
 use d3former_common::Transform;
-use nalgebra::{Matrix4, UnitQuaternion, Vector3, Vector4};
+use nalgebra::{Matrix4, Vector3, Vector4};
 use rand::seq::index::sample;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -40,6 +40,12 @@ pub struct DataConfig {
     pub gaussian_noise: bool,
     /// A uniform random rotation of one cloud (chosen by a coin). Default true.
     pub rotate: bool,
+    /// Rotation curriculum: the random rotation's angle is scaled by `cap / 180` (same
+    /// axis), where the cap grows linearly from `rotation_start_deg` to 180 over the first
+    /// `rotation_ramp_steps` steps of the run (0: full SO(3) from the first step). At the
+    /// end of the ramp the rotations are exactly uniform over SO(3) (Haar).
+    pub rotation_start_deg: f64,
+    pub rotation_ramp_steps: u64,
     /// Both clouds scaled by U(min, max) (KITTI 0.8 / 1.2). Default 1 / 1.
     pub scale_min: f64,
     pub scale_max: f64,
@@ -61,6 +67,8 @@ impl DataConfig {
             noise_m: 0.005,
             gaussian_noise: false,
             rotate: true,
+            rotation_start_deg: 180.0,
+            rotation_ramp_steps: 0,
             scale_min: 1.0,
             scale_max: 1.0,
             shift_m: 0.0,
@@ -185,13 +193,6 @@ pub fn epoch_order(seed: u64, epoch: u64, n: usize) -> Vec<usize> {
     order
 }
 
-/// A uniformly distributed rotation (normalised Gaussian quaternion).
-fn random_rotation(rng: &mut ChaCha8Rng) -> Matrix4<f64> {
-    let q = Vector4::new(gauss(rng), gauss(rng), gauss(rng), gauss(rng));
-    let q = nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]);
-    UnitQuaternion::from_quaternion(q).to_homogeneous()
-}
-
 /// Box-Muller standard normal.
 fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random::<f64>().max(1e-300);
@@ -215,14 +216,38 @@ fn subsample(pts: Vec<[f32; 3]>, limit: usize, rng: &mut ChaCha8Rng) -> Vec<[f32
     idx.into_iter().map(|i| pts[i]).collect()
 }
 
+impl DataConfig {
+    /// The curriculum's angle cap (degrees) at training step `step`.
+    pub fn rotation_cap_deg(&self, step: u64) -> f64 {
+        let start = self.rotation_start_deg.clamp(0.0, 180.0);
+        if self.rotation_ramp_steps == 0 || step >= self.rotation_ramp_steps {
+            return 180.0;
+        }
+        start + (180.0 - start) * step as f64 / self.rotation_ramp_steps as f64
+    }
+}
+
+/// A Haar-uniform rotation with its angle scaled by `cap_deg / 180` (axis kept).
+fn capped_rotation(rng: &mut ChaCha8Rng, cap_deg: f64) -> Matrix4<f64> {
+    let q = d3former_common::geometry::uniform_rotation(rng);
+    if cap_deg >= 180.0 {
+        return q.to_homogeneous();
+    }
+    match q.axis_angle() {
+        Some((axis, angle)) => nalgebra::UnitQuaternion::from_axis_angle(&axis, angle * cap_deg / 180.0).to_homogeneous(),
+        None => Matrix4::identity(),
+    }
+}
+
 /// Applies `A_t` to the target and `A_s` to the source (similarities), keeping the
-/// GT consistent: `T' = A_t T A_s^-1`; then adds the noise.
-pub fn augment(sample_in: Sample, cfg: &DataConfig, rng: &mut ChaCha8Rng) -> Sample {
+/// GT consistent: `T' = A_t T A_s^-1`; then adds the noise. `rotation_cap_deg`: see
+/// [`DataConfig::rotation_cap_deg`].
+pub fn augment(sample_in: Sample, cfg: &DataConfig, rng: &mut ChaCha8Rng, rotation_cap_deg: f64) -> Sample {
     let Sample { name, mut target, mut source, t_target_source } = sample_in;
     let mut a_t = Matrix4::<f64>::identity();
     let mut a_s = Matrix4::<f64>::identity();
     if cfg.rotate {
-        let r = random_rotation(rng);
+        let r = capped_rotation(rng, rotation_cap_deg);
         if rng.random::<f64>() > 0.5 {
             a_t = r;
         } else {
@@ -257,14 +282,15 @@ pub fn augment(sample_in: Sample, cfg: &DataConfig, rng: &mut ChaCha8Rng) -> Sam
 }
 
 /// Loads pair `pair` as sample `index` of `epoch`: subsampled, and augmented when
-/// `train` is set; every random draw comes from `(seed, epoch, index)`.
-pub fn load_sample(pair: &PairRef, cfg: &DataConfig, seed: u64, epoch: u64, index: u64, train: bool) -> Result<Sample> {
+/// `train` is set (with the rotation curriculum at `step`); every random draw comes from
+/// `(seed, epoch, index)`.
+pub fn load_sample(pair: &PairRef, cfg: &DataConfig, seed: u64, (epoch, index, step): (u64, u64, u64), train: bool) -> Result<Sample> {
     let read = |p: &Path| read_cloud(p).with_context(|| format!("reading {}", p.display())).map(|c| c.points);
     let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(&[seed, STREAM_AUGMENT, epoch, index]));
     let target = subsample(read(&pair.target_path)?, cfg.point_limit, &mut rng);
     let source = subsample(read(&pair.source_path)?, cfg.point_limit, &mut rng);
     let s = Sample { name: pair.name.clone(), target, source, t_target_source: pair.t_target_source };
-    Ok(if train { augment(s, cfg, &mut rng) } else { s })
+    Ok(if train { augment(s, cfg, &mut rng, cfg.rotation_cap_deg(step)) } else { s })
 }
 
 #[cfg(test)]

@@ -36,7 +36,7 @@ fn augmentation_keeps_the_ground_truth_consistent() {
         for k in 0..8u64 {
             let mut rng = ChaCha8Rng::seed_from_u64(k);
             let s = Sample { name: "x".into(), target: target.clone(), source: source.clone(), t_target_source: t };
-            let out = augment(s, &cfg, &mut rng);
+            let out = augment(s, &cfg, &mut rng, 180.0);
             assert!(residual(&out, &pairs) < 1e-4, "{}", residual(&out, &pairs));
             assert!(out.target != target || out.source != source, "augmentation changed nothing");
             // The transform stays rigid (KITTI scales both clouds alike).
@@ -47,7 +47,7 @@ fn augmentation_keeps_the_ground_truth_consistent() {
     // Noise moves points by at most noise / 2 per coordinate (uniform, GeoTransformer's code).
     let cfg = DataConfig { rotate: false, ..DataConfig::threedmatch() };
     let s = Sample { name: "x".into(), target: target.clone(), source: source.clone(), t_target_source: t };
-    let out = augment(s, &cfg, &mut ChaCha8Rng::seed_from_u64(1));
+    let out = augment(s, &cfg, &mut ChaCha8Rng::seed_from_u64(1), 180.0);
     let moved = out.target.iter().zip(&target).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs())).fold(0.0f32, f32::max);
     assert!(moved > 0.0 && moved <= 0.0025 + 1e-6, "{moved}");
 }
@@ -63,12 +63,12 @@ fn reads_the_split_and_loads_reproducible_samples() {
     assert_eq!(val.len(), 3);
     assert!(PairSet::open(dir.path(), Layout::ThreeDMatch, "test").is_err());
     let cfg = DataConfig { point_limit: 1000, ..DataConfig::threedmatch() };
-    let a = load_sample(&train.pairs[1], &cfg, 5, 2, 7, true).unwrap();
-    let b = load_sample(&train.pairs[1], &cfg, 5, 2, 7, true).unwrap();
-    let c = load_sample(&train.pairs[1], &cfg, 5, 3, 7, true).unwrap();
+    let a = load_sample(&train.pairs[1], &cfg, 5, (2, 7, 0), true).unwrap();
+    let b = load_sample(&train.pairs[1], &cfg, 5, (2, 7, 0), true).unwrap();
+    let c = load_sample(&train.pairs[1], &cfg, 5, (3, 7, 0), true).unwrap();
     assert_eq!(a.target.len(), 1000);
     assert_eq!((&a.target, &a.source, a.t_target_source), (&b.target, &b.source, b.t_target_source));
     assert_ne!(a.target, c.target);
-    let plain = load_sample(&train.pairs[1], &DataConfig { point_limit: 0, ..cfg }, 5, 2, 7, false).unwrap();
+    let plain = load_sample(&train.pairs[1], &DataConfig { point_limit: 0, ..cfg }, 5, (2, 7, 0), false).unwrap();
     assert_eq!(plain.t_target_source, train.pairs[1].t_target_source);
 }

@@ -65,6 +65,10 @@ pub enum Segmenter<'a> {
     Off,
     /// A frozen (pretrained baseline) backbone, as D3Former's recipe.
     Frozen(&'a KpConvFpn),
+    /// The trained model's own backbone (its values only: the masks carry no gradient),
+    /// as `register` / `eval` segment. Needed once the backbone learns rotations: a frozen
+    /// rotation-naive backbone segments a turned cloud differently from an upright one.
+    Own,
 }
 
 /// One cloud ready for the backbone.
@@ -102,6 +106,34 @@ pub struct StepLosses {
     pub superpoints: [usize; 2],
     /// Wall time of the forward parts: `backbone`, `fedl`, `coarse`, `fine` (ms).
     pub forward_ms: Vec<(&'static str, f64)>,
+    /// How spread FEDL's output features are (the collapse diagnostic).
+    pub spread: FeatureSpread,
+}
+
+/// Distances between FEDL's L2-normalised superpoint features of one pair: the mean over
+/// GT-overlapping pairs (positives), over all pairs, and the standard deviation over all
+/// pairs. A collapse to equidistant features shows as `all_std -> 0` with
+/// `positive_mean ~ all_mean` (all distances near sqrt(2)).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct FeatureSpread {
+    pub positive_mean: f64,
+    pub all_mean: f64,
+    pub all_std: f64,
+}
+
+impl FeatureSpread {
+    /// # Shapes
+    /// `target_feats`: `[m, c]`, `source_feats`: `[n, c]`, unit rows.
+    pub fn measure(target_feats: &Tensor, source_feats: &Tensor, overlaps: &[(u32, u32, f32)]) -> Result<Self> {
+        let d: Vec<Vec<f32>> = super::loss_circle::feature_distances(&target_feats.detach(), &source_feats.detach())?.to_vec2()?;
+        let all: Vec<f64> = d.iter().flatten().map(|&x| x as f64).collect();
+        let n = all.len().max(1) as f64;
+        let all_mean = all.iter().sum::<f64>() / n;
+        let all_std = (all.iter().map(|x| (x - all_mean).powi(2)).sum::<f64>() / n).sqrt();
+        let pos: Vec<f64> = overlaps.iter().filter_map(|&(i, j, _)| d.get(i as usize).and_then(|r| r.get(j as usize)).map(|&x| x as f64)).collect();
+        let positive_mean = if pos.is_empty() { f64::NAN } else { pos.iter().sum::<f64>() / pos.len() as f64 };
+        Ok(Self { positive_mean, all_mean, all_std })
+    }
 }
 
 fn scalar(t: &Option<Tensor>) -> Result<Option<f64>> {
@@ -155,6 +187,10 @@ pub fn train_losses(
             )?;
             (s.tgt_salient, s.src_salient)
         }
+        Segmenter::Own => {
+            let s = salient_masks(&bs.superpoint_feats, &bs.superpoint_neighbors, &bt.superpoint_feats, &bt.superpoint_neighbors, model.cfg.fedl.salient_fraction)?;
+            (s.tgt_salient, s.src_salient)
+        }
     };
     let (f_s, f_t) = model.fedl.forward_mode(
         FedlInput { points: &bs.superpoints, feats: &bs.superpoint_feats, salient: &sal_s },
@@ -168,6 +204,7 @@ pub fn train_losses(
     let r = cfg.matching_radius_m;
     let overlaps = node_overlaps(&bt.superpoints, &bt.dense_points, &pt, &bs.superpoints, &bs.dense_points, &ps, t_target_source, r);
     let coarse = circle_loss(&f_t, &f_s, &overlaps, &cfg.circle)?;
+    let spread = FeatureSpread::measure(&f_t, &f_s, &overlaps)?;
     let pairs = sample_fine_targets(&overlaps, cfg.fine_min_overlap, cfg.fine_max_pairs, seed);
     lap("coarse");
     let mut fine = None;
@@ -202,5 +239,6 @@ pub fn train_losses(
         fine_pairs: pairs.len(),
         superpoints: [bt.superpoints.len(), bs.superpoints.len()],
         forward_ms,
+        spread,
     }))
 }

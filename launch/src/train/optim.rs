@@ -33,6 +33,11 @@ pub struct OptimConfig {
     /// Clip the global gradient norm to this (`<= 0` = off). GeoTransformer does not
     /// clip; the project does, as a guard on small CPU batches. Default 10.
     pub grad_clip_norm: f64,
+    /// Linear LR warm-up over the first this many steps of a run (0 = off, the default).
+    /// Adam's first updates move every weight by about the LR whatever its gradient's
+    /// size, which is what knocked FEDL's features into the equidistant collapse within
+    /// 10 steps of full-SO(3) training (models/indoor-small/MODEL_CARD.md).
+    pub warmup_steps: u64,
 }
 
 impl Default for OptimConfig {
@@ -47,6 +52,7 @@ impl Default for OptimConfig {
             lr_decay: 0.95,
             lr_decay_epochs: 1,
             grad_clip_norm: 10.0,
+            warmup_steps: 0,
         }
     }
 }
@@ -56,6 +62,13 @@ impl OptimConfig {
     pub fn lr_at_epoch(&self, epoch: u64) -> f64 {
         let k = epoch / self.lr_decay_epochs.max(1);
         self.lr * self.lr_decay.powi(k.min(i32::MAX as u64) as i32)
+    }
+
+    /// The LR of (0-based) `step` in `epoch`: [`OptimConfig::lr_at_epoch`] times the
+    /// warm-up factor `min(1, (step + 1) / warmup_steps)`.
+    pub fn lr_at(&self, step: u64, epoch: u64) -> f64 {
+        let warm = if self.warmup_steps == 0 { 1.0 } else { ((step + 1) as f64 / self.warmup_steps as f64).min(1.0) };
+        self.lr_at_epoch(epoch) * warm
     }
 }
 
@@ -267,5 +280,9 @@ mod tests {
         let cfg = OptimConfig::default();
         assert_eq!(cfg.lr_at_epoch(0), 1e-4);
         assert!((cfg.lr_at_epoch(2) - 1e-4 * 0.9025).abs() < 1e-15);
+        assert_eq!(cfg.lr_at(0, 0), 1e-4);
+        let warm = OptimConfig { warmup_steps: 100, ..cfg };
+        assert!((warm.lr_at(0, 0) - 1e-6).abs() < 1e-18 && (warm.lr_at(49, 0) - 5e-5).abs() < 1e-15);
+        assert_eq!(warm.lr_at(100, 0), 1e-4);
     }
 }

@@ -37,6 +37,17 @@ pub enum Phase {
     Full,
 }
 
+/// Which backbone's saliency drives FEDL's segmentation in phase `full`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SegmentWith {
+    /// The frozen phase-1 backbone (`init.safetensors`), D3Former's recipe.
+    #[default]
+    Frozen,
+    /// The model's own backbone, as inference does (see [`Segmenter::Own`]).
+    Own,
+}
+
 /// Everything a run needs besides the model config (saved as `train_config.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -53,6 +64,11 @@ pub struct TrainConfig {
     pub val_pairs: usize,
     /// Checkpoint interval in seconds. Default 300.
     pub checkpoint_every_s: f64,
+    /// Phase `full`: where the segmentation comes from. Default frozen.
+    pub segment_with: SegmentWith,
+    /// Also validate with every val pair's source turned by a seeded uniform rotation
+    /// (RotatedMatch), logged as `val_rotated`. Default false.
+    pub val_rotated: bool,
     pub optim: OptimConfig,
     pub loss: LossConfig,
     pub data: DataConfig,
@@ -68,6 +84,8 @@ impl Default for TrainConfig {
             val_every: 2000,
             val_pairs: 24,
             checkpoint_every_s: 300.0,
+            segment_with: SegmentWith::Frozen,
+            val_rotated: false,
             optim: OptimConfig::default(),
             loss: LossConfig::default(),
             data: DataConfig::default(),
@@ -112,6 +130,31 @@ pub struct Trainer {
     train: PairSet,
     val: Option<PairSet>,
     pub state: TrainState,
+    /// The trained variables grouped by their top-level module (`backbone`, `fedl`, `rkdl`).
+    module_vars: Vec<(String, Vec<Var>)>,
+}
+
+/// Gradient norm of each module's variables (before clipping).
+fn module_grad_norms(grads: &candle_core::backprop::GradStore, modules: &[(String, Vec<Var>)]) -> Result<serde_json::Map<String, serde_json::Value>> {
+    let mut out = serde_json::Map::new();
+    for (name, vars) in modules {
+        let refs: Vec<&Var> = vars.iter().collect();
+        out.insert(name.clone(), json!(super::optim::grad_norm(grads, &refs)?));
+    }
+    Ok(out)
+}
+
+fn group_by_module(vars: &[(String, Var)]) -> Vec<(String, Vec<Var>)> {
+    let mut out: Vec<(String, Vec<Var>)> = Vec::new();
+    for (name, v) in vars {
+        let module = name.split('.').next().unwrap_or(name).to_string();
+        match out.iter_mut().find(|(m, _)| *m == module) {
+            Some((_, list)) => list.push(v.clone()),
+            None => out.push((module, vec![v.clone()])),
+        }
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
 }
 
 fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
@@ -154,17 +197,19 @@ impl Trainer {
     }
 
     fn assemble(run_dir: &Path, data_dir: &Path, cfg: TrainConfig, model: Model, optim: Option<HashMap<String, Tensor>>, state: TrainState) -> Result<Self> {
-        let seg = match cfg.phase {
-            Phase::Full => Some(frozen_backbone(&model.cfg, candle_core::safetensors::load(run_dir.join("init.safetensors"), &Device::Cpu)?)?),
-            Phase::Baseline => None,
+        let seg = match (cfg.phase, cfg.segment_with) {
+            (Phase::Full, SegmentWith::Frozen) => Some(frozen_backbone(&model.cfg, candle_core::safetensors::load(run_dir.join("init.safetensors"), &Device::Cpu)?)?),
+            _ => None,
         };
-        let mut adam = Adam::new(named_vars(&model), &cfg.optim)?;
+        let named = named_vars(&model);
+        let module_vars = group_by_module(&named);
+        let mut adam = Adam::new(named, &cfg.optim)?;
         if let Some(o) = optim {
             adam.load_state(&o)?;
         }
         let train = PairSet::open(data_dir, cfg.data.layout, "train")?;
         let val = PairSet::open(data_dir, cfg.data.layout, "val").ok();
-        let t = Self { run_dir: run_dir.to_path_buf(), cfg, model, seg, adam, train, val, state };
+        let t = Self { run_dir: run_dir.to_path_buf(), cfg, model, seg, adam, train, val, state, module_vars };
         t.trim_log()?;
         Ok(t)
     }
@@ -183,7 +228,11 @@ impl Trainer {
     }
 
     fn segmenter(&self) -> Segmenter<'_> {
-        self.seg.as_ref().map_or(Segmenter::Off, Segmenter::Frozen)
+        match (self.cfg.phase, self.cfg.segment_with, &self.seg) {
+            (Phase::Full, SegmentWith::Own, _) => Segmenter::Own,
+            (_, _, Some(bb)) => Segmenter::Frozen(bb),
+            _ => Segmenter::Off,
+        }
     }
 
     fn log(&self, line: serde_json::Value) -> Result<()> {
@@ -203,11 +252,11 @@ impl Trainer {
         let (step, seed) = (self.state.step, self.cfg.seed);
         let (epoch, index) = (step / n, step % n);
         let pair = &self.train.pairs[epoch_order(seed, epoch, n as usize)[index as usize]];
-        let s = load_sample(pair, &self.cfg.data, seed, epoch, index, true)?;
+        let s = load_sample(pair, &self.cfg.data, seed, (epoch, index, step), true)?;
         let sub = mix_seed(&[seed, 3, step]);
         let pt = prepare_cloud(&s.target, &self.model.cfg, sub)?;
         let ps = prepare_cloud(&s.source, &self.model.cfg, sub ^ 1)?;
-        let lr = self.cfg.optim.lr_at_epoch(epoch);
+        let lr = self.cfg.optim.lr_at(step, epoch);
         let out = train_losses(&self.model, self.segmenter(), &pt, &ps, &s.t_target_source, &self.cfg.loss, sub)?;
         let mut rec = json!({ "step": step + 1, "epoch": epoch, "lr": lr, "pair": s.name });
         match out {
@@ -219,7 +268,11 @@ impl Trainer {
                 let backward_ms = t_bwd.elapsed().as_secs_f64() * 1e3;
                 let vars = self.adam.vars().into_iter().cloned().collect::<Vec<_>>();
                 let refs: Vec<&Var> = vars.iter().collect();
+                let by_module = module_grad_norms(&grads, &self.module_vars)?;
                 let norm = clip_grad_norm(&mut grads, &refs, self.cfg.optim.grad_clip_norm)?;
+                rec["grad_norm_by_module"] = json!(by_module);
+                rec["feat_spread"] = json!(l.spread);
+                rec["rotation_cap_deg"] = json!(if self.cfg.data.rotate { self.cfg.data.rotation_cap_deg(step) } else { 0.0 });
                 rec["loss"] = json!(loss);
                 rec["coarse"] = json!(l.coarse);
                 rec["fine"] = json!(l.fine);
@@ -244,8 +297,12 @@ impl Trainer {
     /// Validation on the val split (if there is one), logged.
     pub fn validate(&self) -> Result<()> {
         let Some(val) = &self.val else { return Ok(()) };
-        let m = validate(&self.model, self.segmenter(), val, &self.cfg.data, self.cfg.val_pairs, self.cfg.seed)?;
-        self.log(json!({ "step": self.state.step, "val": m }))
+        let m = validate(&self.model, self.segmenter(), val, &self.cfg.data, self.cfg.val_pairs, self.cfg.seed, false)?;
+        let mut line = json!({ "step": self.state.step, "val": m });
+        if self.cfg.val_rotated {
+            line["val_rotated"] = json!(validate(&self.model, self.segmenter(), val, &self.cfg.data, self.cfg.val_pairs, self.cfg.seed, true)?);
+        }
+        self.log(line)
     }
 
     /// Runs until `cfg.steps` or a stop request; checkpoints on the way and at the end.

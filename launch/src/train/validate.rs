@@ -43,8 +43,10 @@ fn rmse_under(t_gt: &Transform, t_est: &Transform, pts: &[[f32; 3]]) -> f64 {
 }
 
 /// Runs the inference path on the first `max_pairs` pairs of `set` (no
-/// augmentation) and scores them.
-pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataConfig, max_pairs: usize, seed: u64) -> Result<ValMetrics> {
+/// augmentation; with `rotated`, each source turned about its centroid by a uniform
+/// rotation seeded by `seed` and the pair's index: the RotatedMatch protocol) and scores
+/// them.
+pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataConfig, max_pairs: usize, seed: u64, rotated: bool) -> Result<ValMetrics> {
     let outdoor = data.layout == Layout::Kitti;
     let (ir_radius, est_cfg) = if outdoor { (1.0, EstimatorConfig::outdoor()) } else { (0.1, EstimatorConfig::indoor()) };
     let mut irs = Vec::new();
@@ -52,7 +54,15 @@ pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataCon
     let overlap_radius_m = KeypointRadii::for_kitti(outdoor).patch_overlap_m;
     let mut registered = 0usize;
     for (i, pair) in set.pairs.iter().take(max_pairs).enumerate() {
-        let s = load_sample(pair, data, seed, 0, i as u64, false)?;
+        let mut s = load_sample(pair, data, seed, (0, i as u64, 0), false)?;
+        if rotated {
+            use d3former_common::geometry::{centroid, transform_points, turn_about, uniform_rotation};
+            use rand::SeedableRng;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(super::data::mix_seed(&[seed, 0x0007_07a7, i as u64]));
+            let m = turn_about(&uniform_rotation(&mut rng), &centroid(&s.source));
+            transform_points(&m, &mut s.source);
+            s.t_target_source *= m.try_inverse().unwrap_or_else(Transform::identity);
+        }
         let pt = prepare_cloud(&s.target, &model.cfg, model.cfg.subsample_seed)?;
         let ps = prepare_cloud(&s.source, &model.cfg, model.cfg.subsample_seed)?;
         let bt = model.backbone.forward_inference(&pt.tensors)?;
@@ -62,6 +72,10 @@ pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataCon
             Segmenter::Frozen(bb) => {
                 let (ft, fs) = (bb.forward_inference(&pt.tensors)?, bb.forward_inference(&ps.tensors)?);
                 let m = salient_masks(&fs.superpoint_feats, &fs.superpoint_neighbors, &ft.superpoint_feats, &ft.superpoint_neighbors, model.cfg.fedl.salient_fraction)?;
+                (m.tgt_salient, m.src_salient)
+            }
+            Segmenter::Own => {
+                let m = salient_masks(&bs.superpoint_feats, &bs.superpoint_neighbors, &bt.superpoint_feats, &bt.superpoint_neighbors, model.cfg.fedl.salient_fraction)?;
                 (m.tgt_salient, m.src_salient)
             }
         };

@@ -28,10 +28,11 @@ pub struct FpfhConfig {
     /// mutual, the one-way source -> target matches are returned instead (as Open3D).
     pub mutual: bool,
     /// Normal sign convention. Default [`NormalOrientation::LocalConvex`]: independent of
-    /// the clouds' frame. Orienting towards the coordinate origin (the sensor of a scan in
-    /// its own frame) made the descriptors change when a cloud was turned: on the real
+    /// the clouds' frame. Orienting towards the coordinate origin (the sensor, while a scan
+    /// is in its own frame) made the descriptors change when a cloud was turned: on the real
     /// 3DMatch pair 7 of the 24 turns of `bench rotation` failed, none with `LocalConvex`.
-    /// `TowardsViewpoint` stays for clouds whose sensor position is known.
+    /// Where the sensor position is known, `TowardsViewpoint` uses it and does better on
+    /// upright pairs (synthetic 3DMatch-like test pairs: RR 0.593 vs 0.474, README).
     pub normal_orientation: NormalOrientation,
 }
 
