@@ -19,10 +19,10 @@ pub struct TrajectoryConfig {
     pub height_max_m: f32,
     /// Amplitude of the yaw sweep about the heading (20 deg).
     pub yaw_sweep_deg: f32,
-    /// Mean pitch (-18 deg: looking slightly down) and its sweep (10 deg).
+    /// Mean pitch (-18 deg: looking slightly down) and its sweep (18 deg).
     pub pitch_mean_deg: f32,
     pub pitch_sweep_deg: f32,
-    /// Roll wobble amplitude (4 deg).
+    /// Roll wobble amplitude (8 deg).
     pub roll_deg: f32,
     /// Clearance kept from walls (0.6 m) and from tall furniture (0.35 m).
     pub wall_margin_m: f32,
@@ -36,8 +36,8 @@ impl Default for TrajectoryConfig {
             height_max_m: 1.7,
             yaw_sweep_deg: 20.0,
             pitch_mean_deg: -18.0,
-            pitch_sweep_deg: 10.0,
-            roll_deg: 4.0,
+            pitch_sweep_deg: 18.0,
+            roll_deg: 8.0,
             wall_margin_m: 0.6,
             obstacle_margin_m: 0.35,
         }
