@@ -169,14 +169,25 @@ fn alive(pid: u32) -> bool {
     }
 }
 
-/// `register --json` for one pair: `Ok(T text, inliers)` or `Err(stderr)` when it exits 1.
-fn register(source: &Path, target: &Path) -> Result<(String, u64), String> {
+/// The result fields `register --json` and `results.jsonl` share (README), by name.
+const SHARED_FIELDS: [&str; 8] = [
+    "method",
+    "estimator",
+    "correspondences",
+    "inliers",
+    "correspondence_inlier_rmse_m",
+    "fitness",
+    "inlier_rmse_m",
+    "fitness_threshold_m",
+];
+
+/// `register --json` for one pair: `Ok(T text, its JSON)` or `Err(stderr)` when it exits 1.
+fn register(source: &Path, target: &Path) -> Result<(String, Value), String> {
     let out = run(&["register", source.to_str().unwrap(), target.to_str().unwrap(), "--ransac-iters", ITERS, "--json"]);
     match out.status.code() {
         Some(0) => {
             let text = stdout(&out);
-            let inliers = parse(text.trim())["inliers"].as_u64().expect("inliers");
-            Ok((t_text(&text), inliers))
+            Ok((t_text(&text), parse(text.trim())))
         }
         Some(1) => Err(stderr(&out)),
         other => panic!("register {}: exit {other:?}: {}", source.display(), stderr(&out)),
@@ -189,9 +200,12 @@ fn assert_equals_register(results: &BTreeMap<u64, String>, path_of: impl Fn(&Val
         let v = parse(line);
         let (target, source) = (path_of(&v, "target"), path_of(&v, "source"));
         match (register(&source, &target), v.get("error").and_then(Value::as_str)) {
-            (Ok((t, inliers)), None) => {
+            (Ok((t, reg)), None) => {
                 assert_eq!(t_text(line), t, "pair {pair}: pipeline and register differ");
-                assert_eq!(v["inliers"].as_u64(), Some(inliers), "pair {pair}: inliers differ");
+                for key in SHARED_FIELDS {
+                    assert!(!reg[key].is_null(), "pair {pair}: register has no {key}: {reg}");
+                    assert_eq!(v[key], reg[key], "pair {pair}: {key} differs from register's");
+                }
             }
             (Err(reg_err), Some(err)) => {
                 assert!(reg_err.contains(err), "pair {pair}: pipeline error {err:?}, register said {reg_err}");
@@ -300,8 +314,9 @@ fn learned_pipeline_equals_register_bit_for_bit_on_the_real_pair() {
         let v = parse(&by_pair[&0]);
         assert!(v.get("error").is_none(), "{name}: the learned pipeline failed: {v}");
         assert_eq!(t_text(&by_pair[&0]), t_text(&reg_text), "{name}: pipeline and register --method learned differ");
-        assert_eq!(v["inliers"], reg_v["inliers"], "{name}: inliers differ");
-        assert_eq!(v["correspondences"], reg_v["num_correspondences"], "{name}: correspondence counts differ");
+        for key in SHARED_FIELDS {
+            assert_eq!(v[key], reg_v[key], "{name}: {key} differs from register's");
+        }
         for stage in ["backbone_source", "backbone_target", "fedl", "rkdl", "pose"] {
             assert!(v["timings_ms"][stage].as_f64().is_some(), "{name}: no {stage} timing in {v}");
         }

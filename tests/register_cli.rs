@@ -113,3 +113,41 @@ fn unregistrable_input_exits_1_with_a_reason() {
     assert_eq!(out.status.code(), Some(1), "stdout {} stderr {}", stdout(&out), stderr(&out));
     assert!(stderr(&out).contains("registration failed"), "{}", stderr(&out));
 }
+
+/// `fitness` / `inlier_rmse_m` (Open3D's `evaluate_registration` at `fitness_threshold_m`)
+/// against a brute-force nearest-neighbour search over the whole clouds, in f64, here.
+#[test]
+fn fitness_and_inlier_rmse_match_a_brute_force_evaluation() {
+    let (s, t, _) = pair_paths();
+    let out = run(&["register", &s, &t, "--method", "fpfh", "--ransac-iters", "5000", "--json"]);
+    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    let v = json(&out);
+    let thr = v["fitness_threshold_m"].as_f64().expect("fitness_threshold_m");
+    assert_eq!(thr, 0.05, "indoor threshold: the RANSAC inlier threshold");
+    let rows = v["T_target_source"].as_array().unwrap();
+    let m: Vec<Vec<f64>> = rows.iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()).collect();
+    let src = d3former_common::io::read_npy_cloud(std::path::Path::new(&s)).unwrap();
+    let tgt = d3former_common::io::read_npy_cloud(std::path::Path::new(&t)).unwrap();
+    let (mut count, mut sum2) = (0usize, 0.0f64);
+    for p in &src.points {
+        let q: Vec<f64> = (0..3).map(|i| m[i][0] * p[0] as f64 + m[i][1] * p[1] as f64 + m[i][2] * p[2] as f64 + m[i][3]).collect();
+        let best = tgt
+            .points
+            .iter()
+            .map(|r| (0..3).map(|i| (q[i] - r[i] as f64).powi(2)).sum::<f64>())
+            .fold(f64::INFINITY, f64::min);
+        if best < thr * thr {
+            count += 1;
+            sum2 += best;
+        }
+    }
+    let fitness = count as f64 / src.len() as f64;
+    let rmse = (sum2 / count as f64).sqrt();
+    let (got_f, got_r) = (v["fitness"].as_f64().unwrap(), v["inlier_rmse_m"].as_f64().unwrap());
+    // f32 vs f64 arithmetic may flip a point on the threshold; a few in 32k at most.
+    assert!((got_f - fitness).abs() < 1e-3, "fitness {got_f} vs brute force {fitness}");
+    assert!((got_r - rmse).abs() < 1e-4, "inlier_rmse_m {got_r} vs brute force {rmse}");
+    assert!(fitness > 0.3, "a registered 3DMatch pair overlaps: fitness {fitness}");
+    assert_eq!(v["correspondences"], v["num_correspondences"]);
+    assert!(v["correspondence_inlier_rmse_m"].as_f64().is_some());
+}

@@ -3,6 +3,7 @@
 
 pub mod cmd;
 pub mod exit;
+pub mod fitness;
 pub mod keypoint_metrics;
 pub mod learned;
 pub mod model;

@@ -25,6 +25,7 @@ use d3former_pose::{Estimator, EstimatorConfig, RegistrationResult};
 use serde::Serialize;
 
 use crate::exit::RegistrationFailed;
+use crate::fitness::{evaluate_clouds, Fitness};
 use crate::learned::{backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_on_feats, FedlOutput};
 use crate::model::{Model, ModelConfig};
 
@@ -95,6 +96,13 @@ impl Scene {
             Scene::Indoor => 0.05,
             Scene::Outdoor => 0.3,
         }
+    }
+
+    /// Correspondence distance of [`crate::fitness`] (Open3D's `max_correspondence_distance`):
+    /// the scene's RANSAC inlier threshold (5 cm indoors, 30 cm outdoors), the same whichever
+    /// estimator ran, so `fitness` compares across estimators.
+    pub fn fitness_threshold_m(self) -> f64 {
+        self.estimator_config().ransac.inlier_threshold_m
     }
 
     pub fn estimator_config(self) -> EstimatorConfig {
@@ -184,6 +192,8 @@ impl Timings {
 #[derive(Clone, Debug)]
 pub struct Registration {
     pub result: RegistrationResult,
+    /// Open3D's `fitness` / `inlier_rmse` of the result on the whole clouds.
+    pub fit: Fitness,
     pub correspondences: Correspondences,
     pub scene: Scene,
     pub timings: Timings,
@@ -341,5 +351,8 @@ pub fn register(
     let tgt = timings.time(&format!("{per_cloud}_target"), || registrar.describe(target))?;
     let correspondences = timings.time("match", || registrar.correspond(&src, &tgt))?;
     let result = timings.time("pose", || registrar.estimate(&correspondences))?;
-    Ok(Registration { result, correspondences, scene, timings })
+    let fit = timings.time("fitness", || {
+        evaluate_clouds(source, target, &result.t_target_source, scene.fitness_threshold_m())
+    })?;
+    Ok(Registration { result, fit, correspondences, scene, timings })
 }

@@ -10,6 +10,7 @@ use d3former_common::{PointCloud, Transform};
 use d3former_pose::Estimator;
 use serde_json::json;
 
+use crate::pipeline::results::result_fields;
 use crate::registration::{register, Method, RegisterOptions, Registration, Scene};
 
 #[derive(clap::Args, Debug)]
@@ -130,15 +131,12 @@ pub fn json_report(
         timings.insert(stage.clone(), json!(ms));
     }
     timings.insert("total".into(), json!(total_ms));
-    let mut out = json!({
-        "T_target_source": matrix_rows(t),
-        "method": opts.method.name(),
-        "estimator": opts.estimator.name(),
-        "scene": reg.scene,
-        "num_correspondences": reg.correspondences.len(),
-        "inliers": reg.result.num_inliers,
-        "timings_ms": timings,
-    });
+    let mut out =
+        serde_json::Value::Object(result_fields(opts.method.name(), opts.estimator.name(), &reg.result, Some(&reg.fit)));
+    out["scene"] = json!(reg.scene);
+    // Older name of `correspondences` (the matches the estimator saw), kept for scripts.
+    out["num_correspondences"] = json!(reg.correspondences.len());
+    out["timings_ms"] = json!(timings);
     if let Some(t_gt) = t_gt {
         out["rre_deg"] = json!(rre_deg(t, t_gt));
         out["rte_m"] = json!(rte_m(t, t_gt));

@@ -2,6 +2,7 @@
 //! folder (`target*` + `source*` files), a folder of scans (consecutive pairs: stream mode,
 //! each cloud shared by two pairs), or an MCAP file (consecutive pairs of its clouds).
 
+use std::cmp::Ordering;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -35,7 +36,7 @@ pub fn plan_for(input: &Path, kitti_split: &str) -> anyhow::Result<Plan> {
     if let (Some(target), Some(source)) = (find("target"), find("source")) {
         let scene = file_name(input);
         let clouds = vec![cloud(&target), cloud(&source)];
-        return Ok(Plan { clouds, pairs: vec![PairRef { scene, target: 0, source: 1 }] });
+        return Ok(Plan { clouds, pairs: vec![PairRef { scene, target: 0, source: 1 }], stream: false });
     }
     if scans.len() < 2 {
         bail!("{}: need at least two scans ({}) for a pair, found {}", input.display(), SCAN_EXTS.join(", "), scans.len());
@@ -43,7 +44,7 @@ pub fn plan_for(input: &Path, kitti_split: &str) -> anyhow::Result<Plan> {
     let scene = file_name(input);
     let clouds: Vec<CloudRef> = scans.iter().map(|p| cloud(p)).collect();
     let pairs = (1..clouds.len()).map(|i| PairRef { scene: scene.clone(), target: i - 1, source: i }).collect();
-    Ok(Plan { clouds, pairs })
+    Ok(Plan { clouds, pairs, stream: true })
 }
 
 fn file_name(p: &Path) -> String {
@@ -52,7 +53,7 @@ fn file_name(p: &Path) -> String {
 
 fn cloud(path: &Path) -> CloudRef {
     let name = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    CloudRef { name, source: CloudSource::File(path.to_path_buf()) }
+    CloudRef { name, source: CloudSource::File(path.to_path_buf()), stamp_ns: None }
 }
 
 fn scan_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
@@ -67,8 +68,49 @@ fn scan_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
                     .is_some_and(|e| SCAN_EXTS.iter().any(|x| e.eq_ignore_ascii_case(x)))
         })
         .collect();
-    files.sort();
+    // Natural order (cloud_bin_2 before cloud_bin_10), as a scan stream is numbered.
+    files.sort_by(|a, b| natural_cmp(&file_name(a), &file_name(b)).then_with(|| a.cmp(b)));
     Ok(files)
+}
+
+/// Compares names by runs of digits (as numbers) and other text (as text).
+pub fn natural_cmp(a: &str, b: &str) -> Ordering {
+    let (mut a, mut b) = (a.as_bytes(), b.as_bytes());
+    loop {
+        match (a.first(), b.first()) {
+            (None, None) => return Ordering::Equal,
+            (None, Some(_)) => return Ordering::Less,
+            (Some(_), None) => return Ordering::Greater,
+            (Some(x), Some(y)) if x.is_ascii_digit() && y.is_ascii_digit() => {
+                let (da, ra) = split_digits(a);
+                let (db, rb) = split_digits(b);
+                // Leading zeros do not change the number: shorter (trimmed) is smaller, then
+                // by digits; the same number with more zero padding goes after.
+                let (za, zb) = (trim_zeros(da), trim_zeros(db));
+                let ord = za.len().cmp(&zb.len()).then_with(|| za.cmp(zb)).then_with(|| da.len().cmp(&db.len()));
+                if ord != Ordering::Equal {
+                    return ord;
+                }
+                (a, b) = (ra, rb);
+            }
+            (Some(x), Some(y)) => {
+                if x != y {
+                    return x.cmp(y);
+                }
+                (a, b) = (&a[1..], &b[1..]);
+            }
+        }
+    }
+}
+
+fn split_digits(s: &[u8]) -> (&[u8], &[u8]) {
+    let n = s.iter().take_while(|c| c.is_ascii_digit()).count();
+    s.split_at(n)
+}
+
+fn trim_zeros(s: &[u8]) -> &[u8] {
+    let n = s.iter().take_while(|&&c| c == b'0').count();
+    &s[n..]
 }
 
 fn has_scene_subfolder(dir: &Path) -> bool {
@@ -78,7 +120,7 @@ fn has_scene_subfolder(dir: &Path) -> bool {
 /// Adds a cloud once per key; returns its index.
 fn intern(clouds: &mut Vec<CloudRef>, index: &mut BTreeMap<PathBuf, usize>, path: PathBuf, name: String) -> usize {
     *index.entry(path.clone()).or_insert_with(|| {
-        clouds.push(CloudRef { name, source: CloudSource::File(path) });
+        clouds.push(CloudRef { name, source: CloudSource::File(path), stamp_ns: None });
         clouds.len() - 1
     })
 }
@@ -95,7 +137,7 @@ fn threedmatch_plan(root: &Path) -> anyhow::Result<Plan> {
             pairs.push(PairRef { scene: scene.name.clone(), target, source });
         }
     }
-    Ok(Plan { clouds, pairs })
+    Ok(Plan { clouds, pairs, stream: false })
 }
 
 fn kitti_plan(root: &Path, split: &str) -> anyhow::Result<Plan> {
@@ -106,7 +148,7 @@ fn kitti_plan(root: &Path, split: &str) -> anyhow::Result<Plan> {
         let source = intern(&mut clouds, &mut index, bench.velodyne_path(p.seq, p.source), format!("{:02}/{:06}", p.seq, p.source));
         pairs.push(PairRef { scene: format!("{:02}", p.seq), target, source });
     }
-    Ok(Plan { clouds, pairs })
+    Ok(Plan { clouds, pairs, stream: false })
 }
 
 fn mcap_plan(path: &Path) -> anyhow::Result<Plan> {
@@ -117,11 +159,15 @@ fn mcap_plan(path: &Path) -> anyhow::Result<Plan> {
     let clouds: Vec<CloudRef> = found
         .iter()
         .enumerate()
-        .map(|(index, (name, _))| CloudRef { name: name.clone(), source: CloudSource::Mcap { path: path.to_path_buf(), index } })
+        .map(|(index, (name, _))| CloudRef {
+            name: name.clone(),
+            source: CloudSource::Mcap { path: path.to_path_buf(), index },
+            stamp_ns: None,
+        })
         .collect();
     let scene = file_name(path);
     let pairs = (1..clouds.len()).map(|i| PairRef { scene: scene.clone(), target: i - 1, source: i }).collect();
-    Ok(Plan { clouds, pairs })
+    Ok(Plan { clouds, pairs, stream: true })
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@ pub mod cloud_loader;
 pub mod codec;
 pub mod config;
 pub mod dag;
+pub mod fit_cache;
 pub mod describe;
 pub mod inputs;
 pub mod ipc_bench;

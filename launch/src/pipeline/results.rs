@@ -1,9 +1,11 @@
 //! `results.jsonl`: one JSON object per pair, written by the sink as results arrive.
 //!
-//! `{"pair", "scene", "target", "source", "T_target_source" (4 rows), "inliers",
-//! "inlier_rmse_m", "correspondences", "timings_ms": {stage: compute ms}, "queue_ms":
-//! {stage: wait ms}, "end_to_end_ms"}` or, when the pair failed, `{"pair", "scene",
-//! "target", "source", "error"}`. Messages for ids outside the plan (e.g. a malformed
+//! `{"pair", "scene", "target", "source"}` + the [`result_fields`] that `register --json`
+//! prints too (`T_target_source` (4 rows), `method`, `estimator`, `correspondences`,
+//! `inliers`, `correspondence_inlier_rmse_m`, `fitness`, `inlier_rmse_m`,
+//! `fitness_threshold_m`) + `{"timings_ms": {stage: compute ms}, "queue_ms": {stage: wait
+//! ms}, "end_to_end_ms"}` or, when the pair failed, `{"pair", "scene", "target", "source",
+//! "error"}`. Messages for ids outside the plan (e.g. a malformed
 //! message injected on a stage input) become `{"pair", "unplanned": true, "error"}`.
 
 use std::collections::BTreeMap;
@@ -12,7 +14,9 @@ use std::path::Path;
 
 use d3former_common::Transform;
 use d3former_pose::RegistrationResult;
-use serde_json::{json, Value};
+use serde_json::{json, Map, Value};
+
+use crate::fitness::Fitness;
 
 use super::spec::Plan;
 
@@ -34,22 +38,48 @@ fn names(plan: &Plan, pair: u64) -> Option<(Value, Value, Value)> {
     Some((json!(p.scene), name(p.target), name(p.source)))
 }
 
-/// The line for a finished pair.
-pub fn ok_line(plan: &Plan, pair: u64, r: &RegistrationResult, t: &PairTimings) -> Value {
+/// The fields of a registration result that `register --json` and `results.jsonl` share:
+/// the estimator's view (`correspondences`, `inliers`: matches within its threshold,
+/// `correspondence_inlier_rmse_m`) and Open3D's `RegistrationResult` on the whole clouds
+/// (`fitness`, `inlier_rmse_m`, at `fitness_threshold_m`; null when they could not be
+/// computed).
+pub fn result_fields(method: &str, estimator: &str, r: &RegistrationResult, fit: Option<&Fitness>) -> Map<String, Value> {
+    let mut m = Map::new();
+    m.insert("T_target_source".into(), transform_rows(&r.t_target_source));
+    m.insert("method".into(), json!(method));
+    m.insert("estimator".into(), json!(estimator));
+    m.insert("correspondences".into(), json!(r.num_correspondences));
+    m.insert("inliers".into(), json!(r.num_inliers));
+    m.insert("correspondence_inlier_rmse_m".into(), json!(r.inlier_rmse_m));
+    m.insert("fitness".into(), json!(fit.map(|f| f.fitness)));
+    m.insert("inlier_rmse_m".into(), json!(fit.map(|f| f.inlier_rmse_m)));
+    m.insert("fitness_threshold_m".into(), json!(fit.map(|f| f.threshold_m)));
+    m
+}
+
+/// The line for a finished pair; `fit` is `Err(why)` when the clouds could not be re-read.
+pub fn ok_line(
+    plan: &Plan,
+    pair: u64,
+    (method, estimator): (&str, &str),
+    r: &RegistrationResult,
+    fit: Result<&Fitness, &str>,
+    t: &PairTimings,
+) -> Value {
     let (scene, target, source) = names(plan, pair).unwrap_or((Value::Null, Value::Null, Value::Null));
-    let mut v = json!({
-        "pair": pair,
-        "scene": scene,
-        "target": target,
-        "source": source,
-        "T_target_source": transform_rows(&r.t_target_source),
-        "inliers": r.num_inliers,
-        "inlier_rmse_m": r.inlier_rmse_m,
-        "correspondences": r.num_correspondences,
-        "timings_ms": t.compute_ms,
-        "queue_ms": t.queue_ms,
-        "end_to_end_ms": t.end_to_end_ms,
-    });
+    let mut m = Map::new();
+    m.insert("pair".into(), json!(pair));
+    m.insert("scene".into(), scene);
+    m.insert("target".into(), target);
+    m.insert("source".into(), source);
+    m.extend(result_fields(method, estimator, r, fit.ok()));
+    if let Err(why) = fit {
+        m.insert("fitness_error".into(), json!(why));
+    }
+    m.insert("timings_ms".into(), json!(t.compute_ms));
+    m.insert("queue_ms".into(), json!(t.queue_ms));
+    m.insert("end_to_end_ms".into(), json!(t.end_to_end_ms));
+    let mut v = Value::Object(m);
     if names(plan, pair).is_none() {
         v["unplanned"] = json!(true);
     }
@@ -99,10 +129,11 @@ mod tests {
     fn lines_round_trip_the_transform_exactly_and_skip_unplanned_ids() {
         let plan = Plan {
             clouds: vec![
-                CloudRef { name: "a".into(), source: CloudSource::File("a.ply".into()) },
-                CloudRef { name: "b".into(), source: CloudSource::File("b.ply".into()) },
+                CloudRef { name: "a".into(), source: CloudSource::File("a.ply".into()), stamp_ns: None },
+                CloudRef { name: "b".into(), source: CloudSource::File("b.ply".into()), stamp_ns: None },
             ],
             pairs: vec![PairRef { scene: "s".into(), target: 0, source: 1 }],
+            stream: false,
         };
         let mut t = Transform::identity();
         t[(0, 3)] = 0.1 + 0.2; // not representable in short decimal
@@ -116,10 +147,13 @@ mod tests {
             num_hypotheses_scored: 1,
             refine_iters: 0,
         };
-        let line = ok_line(&plan, 0, &r, &PairTimings::default());
+        let fit = Fitness { fitness: 0.5, inlier_rmse_m: 0.02, threshold_m: 0.05 };
+        let line = ok_line(&plan, 0, ("fpfh", "ransac"), &r, Ok(&fit), &PairTimings::default());
         let back: Value = serde_json::from_str(&line.to_string()).unwrap();
         assert_eq!(parse_transform(&back["T_target_source"]).unwrap(), t);
         assert_eq!(back["target"], "a");
+        assert_eq!((back["fitness"].as_f64(), back["inlier_rmse_m"].as_f64()), (Some(0.5), Some(0.02)));
+        assert_eq!(back["correspondence_inlier_rmse_m"].as_f64(), Some(0.01));
         let path = std::env::temp_dir().join(format!("d3former-results-test-{}.jsonl", std::process::id()));
         let text = format!("{}\n{}\n", line, error_line(&plan, 77, "bad"));
         std::fs::write(&path, text).unwrap();

@@ -13,6 +13,7 @@ use d3former_common::Transform;
 
 use super::codec::{decode_result, send_empty, Envelope};
 use super::dag::{DONE, RESULTS};
+use super::fit_cache::FitCache;
 use super::mcap_io::write_results_mcap;
 use super::profile::{format_profile, pair_timings, profile};
 use super::results::{error_line, finished_pairs, ok_line, PairTimings};
@@ -35,6 +36,9 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let mut finished: Vec<(Vec<StageTime>, u64, PairTimings)> = Vec::new();
     let mut transforms: Vec<(u64, Transform)> = Vec::new();
     let mut last_result = Instant::now();
+    let (_, scene) = spec.options.register_options()?;
+    let mut fits = FitCache::new(plan, scene.fitness_threshold_m());
+    let names = (spec.options.method.as_str(), spec.options.estimator.name());
     let n = plan.pairs.len() as u64;
     let all_done = |done: &HashSet<u64>| (0..n).all(|p| done.contains(&p));
     while !all_done(&done) {
@@ -61,7 +65,12 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
                     Err(e) => error_line(plan, pair, &e.to_string()),
                     Ok(r) => {
                         let t = pair_timings(header.times(), sink_in);
-                        let line = ok_line(plan, pair, &r, &t);
+                        let fit = if planned {
+                            fits.evaluate(pair as usize, &r.t_target_source).map_err(|e| format!("{e:#}"))
+                        } else {
+                            Err("not in the plan".to_string())
+                        };
+                        let line = ok_line(plan, pair, names, &r, fit.as_ref().map_err(String::as_str), &t);
                         if planned {
                             finished.push((header.times().to_vec(), sink_in, t));
                             transforms.push((pair, r.t_target_source));

@@ -26,6 +26,10 @@ pub struct CloudRef {
     /// Fragment or frame id written to `results.jsonl`.
     pub name: String,
     pub source: CloudSource,
+    /// When the scan was taken (ns since the Unix epoch), where the input says so (MCAP
+    /// messages); output MCAP transforms and TUM poses use it.
+    #[serde(default)]
+    pub stamp_ns: Option<u64>,
 }
 
 /// One pair to register: indices into [`Plan::clouds`].
@@ -41,6 +45,10 @@ pub struct PairRef {
 pub struct Plan {
     pub clouds: Vec<CloudRef>,
     pub pairs: Vec<PairRef>,
+    /// A scan stream (a folder of scans, an MCAP file): pair `i` is clouds `i -> i + 1`, and
+    /// the run also writes the accumulated trajectory.
+    #[serde(default)]
+    pub stream: bool,
 }
 
 impl Plan {
