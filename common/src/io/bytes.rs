@@ -95,6 +95,8 @@ pub enum Scalar {
     U32,
     I64,
     U64,
+    /// IEEE half precision (numpy `f2`).
+    F16,
     F32,
     F64,
 }
@@ -104,7 +106,7 @@ impl Scalar {
     pub fn size(self) -> usize {
         match self {
             Scalar::I8 | Scalar::U8 => 1,
-            Scalar::I16 | Scalar::U16 => 2,
+            Scalar::I16 | Scalar::U16 | Scalar::F16 => 2,
             Scalar::I32 | Scalar::U32 | Scalar::F32 => 4,
             Scalar::I64 | Scalar::U64 | Scalar::F64 => 8,
         }
@@ -124,6 +126,7 @@ impl Scalar {
             Scalar::U8 => a[0] as f64,
             Scalar::I16 => i16::from_le_bytes([a[0], a[1]]) as f64,
             Scalar::U16 => u16::from_le_bytes([a[0], a[1]]) as f64,
+            Scalar::F16 => half_to_f64(u16::from_le_bytes([a[0], a[1]])),
             Scalar::I32 => i32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
             Scalar::U32 => u32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
             Scalar::F32 => f32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
@@ -131,6 +134,19 @@ impl Scalar {
             Scalar::U64 => u64::from_le_bytes(a) as f64,
             Scalar::F64 => f64::from_le_bytes(a),
         }
+    }
+}
+
+/// An IEEE 754 binary16 value (sign, 5-bit exponent, 10-bit fraction) as `f64`.
+pub fn half_to_f64(h: u16) -> f64 {
+    let sign = if h & 0x8000 != 0 { -1.0 } else { 1.0 };
+    let exp = ((h >> 10) & 0x1f) as i32;
+    let frac = (h & 0x3ff) as f64;
+    match exp {
+        0 => sign * frac * 2f64.powi(-24),
+        31 if frac == 0.0 => sign * f64::INFINITY,
+        31 => f64::NAN,
+        e => sign * (1.0 + frac / 1024.0) * 2f64.powi(e - 15),
     }
 }
 
@@ -212,6 +228,28 @@ pub fn parse_count(path: &Path, line: usize, tok: &str) -> Result<u64> {
         });
     }
     Ok(count)
+}
+
+/// Like [`finish`], but points with a NaN / infinite coordinate (or one beyond `f32`
+/// range) are dropped instead of failing (organised and sensor clouds mark missing
+/// returns that way); returns the cloud and how many points were dropped. `strict`: [`finish`].
+pub fn finish_lenient(path: &Path, xyz: Vec<[f64; 3]>, strict: bool) -> Result<(PointCloud, usize)> {
+    if strict {
+        return finish(path, xyz).map(|c| (c, 0));
+    }
+    let total = xyz.len();
+    let points: Vec<[f32; 3]> = xyz
+        .iter()
+        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+        .filter(|q| q.iter().all(|v| v.is_finite()))
+        .collect();
+    if points.is_empty() {
+        return Err(ScanError::NoPoints {
+            path: path.to_path_buf(),
+        });
+    }
+    let dropped = total - points.len();
+    Ok((PointCloud::new(points), dropped))
 }
 
 /// Turns decoded `f64` points into a cloud, rejecting empty and non-finite input.

@@ -35,7 +35,7 @@ pub enum ScanError {
         source: std::io::Error,
     },
     /// The file extension names no format this crate reads.
-    #[error("{}: unsupported file extension {ext:?} (expected .ply, .pcd, .bin or .npy)", path.display())]
+    #[error("{}: unsupported file extension {ext:?} (expected .ply, .pcd, .bin, .npy, .xyz, .xyzn, .pts or .txt)", path.display())]
     UnknownExtension { path: PathBuf, ext: String },
     /// No end of header within `limit` bytes.
     #[error("{}: header is longer than {limit} bytes (no end of header found)", path.display())]

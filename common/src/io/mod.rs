@@ -7,7 +7,8 @@
 //! | format | read | write |
 //! |---|---|---|
 //! | PLY ascii / binary LE / binary BE | [`read_ply`] | [`write_ply`], [`write_ply_rgb`] |
-//! | NPY `(N, 3)` f4 / f8 | [`read_npy_cloud`] | [`write_npy_cloud`] |
+//! | NPY `(N, >= 3)` any float / integer dtype | [`read_npy_cloud`] | [`write_npy_cloud`] (`(N, 3)` f4) |
+//! | `.xyz` / `.xyzn` / `.txt` / `.pts` text | [`read_xyz_text`] | — |
 //! | PCD ascii / binary / binary_compressed | [`read_pcd`] | — |
 //! | KITTI velodyne `.bin` | [`read_velodyne`] | [`write_velodyne`] |
 //! | transform 4x4 text / `.npy` | [`read_transform`] | [`write_transform`] |
@@ -30,11 +31,12 @@ pub mod text;
 pub mod threedmatch;
 pub mod transform;
 pub mod velodyne;
+pub mod xyz_text;
 
 #[cfg(test)]
 mod tests;
 
-pub use bytes::{HEADER_LIMIT, MAX_POINTS};
+pub use bytes::{finish_lenient, HEADER_LIMIT, MAX_POINTS};
 pub use error::{Pos, Result, ScanError};
 pub use gt_files::{
     read_gt_info, read_gt_log, read_gt_overlap, write_gt_info, write_gt_log, write_gt_overlap, GtInfo,
@@ -49,27 +51,58 @@ pub use text::check_rigid;
 pub use threedmatch::{Scene, ThreeDMatchBenchmark};
 pub use transform::{read_transform, write_transform};
 pub use velodyne::{read_velodyne, write_velodyne};
+pub use xyz_text::read_xyz_text;
 
 use crate::PointCloud;
 use std::path::Path;
 
-/// Reads a point cloud, choosing the format by extension: `.ply`, `.pcd`, `.bin`
-/// (KITTI velodyne), `.npy` (case-insensitive).
+/// Scan extensions [`read_cloud`] reads (lower case).
+pub const CLOUD_EXTENSIONS: [&str; 8] = ["ply", "pcd", "bin", "npy", "xyz", "xyzn", "pts", "txt"];
+
+/// How [`read_cloud_with`] treats points with a NaN / infinite coordinate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CloudReadOptions {
+    /// Fail with [`ScanError::NonFinite`] (what [`read_cloud`] does) instead of dropping them.
+    pub strict: bool,
+}
+
+/// A cloud as read, with how many non-finite points were dropped from it.
+#[derive(Clone, Debug)]
+pub struct LoadedCloud {
+    pub cloud: PointCloud,
+    pub dropped_non_finite: usize,
+}
+
+/// Reads a point cloud, choosing the format by extension (case-insensitive, see
+/// [`CLOUD_EXTENSIONS`]); any point with a NaN / infinite coordinate is an error.
 pub fn read_cloud(path: impl AsRef<Path>) -> Result<PointCloud> {
+    read_cloud_with(path, CloudReadOptions { strict: true }).map(|l| l.cloud)
+}
+
+/// [`read_cloud`], but NaN / infinite points are dropped and counted unless `opts.strict`
+/// (organised and sensor clouds mark missing returns that way, as PCL and Open3D expect).
+pub fn read_cloud_with(path: impl AsRef<Path>, opts: CloudReadOptions) -> Result<LoadedCloud> {
     let path = path.as_ref();
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase)
         .unwrap_or_default();
-    match ext.as_str() {
-        "ply" => read_ply(path),
-        "npy" => read_npy_cloud(path),
-        "pcd" => read_pcd(path),
-        "bin" => read_velodyne(path),
-        _ => Err(ScanError::UnknownExtension {
+    if !CLOUD_EXTENSIONS.contains(&ext.as_str()) {
+        return Err(ScanError::UnknownExtension {
             path: path.to_path_buf(),
             ext,
-        }),
+        });
     }
+    let data = bytes::read_file(path)?;
+    let xyz = match ext.as_str() {
+        "ply" => ply::ply_points(path, &data)?,
+        "npy" => npy::npy_points(path, &data)?,
+        "pcd" => pcd::pcd_points(path, &data)?,
+        "bin" => velodyne::velodyne_points(path, &data)?,
+        "pts" => xyz_text::xyz_text_points(path, &data, true)?,
+        _ => xyz_text::xyz_text_points(path, &data, false)?,
+    };
+    let (cloud, dropped_non_finite) = bytes::finish_lenient(path, xyz, opts.strict)?;
+    Ok(LoadedCloud { cloud, dropped_non_finite })
 }

@@ -1,8 +1,9 @@
-//! NumPy `.npy` arrays: `(N, 3)` clouds and `(4, 4)` transforms.
+//! NumPy `.npy` arrays: `(N, >= 3)` clouds and `(4, 4)` transforms.
 //!
 //! A compact parser of our own (format versions 1-3): the header dict is tiny
-//! and a crate would not report byte offsets. Accepted dtypes are `f4` / `f8`
-//! in either byte order (`<`, `>`); C order only.
+//! and a crate would not report byte offsets. Accepted dtypes: every float
+//! (`f2`, `f4`, `f8`) and integer (`i1`..`i8`, `u1`..`u8`) in either byte order
+//! (`<`, `>`, `|`, `=`); C order only. A cloud is the first three columns.
 
 use super::bytes::{finish, need, read_file, write_file, Scalar, HEADER_LIMIT, MAX_POINTS};
 use super::error::{Pos, Result, ScanError};
@@ -18,21 +19,27 @@ pub struct NpyArray {
     pub data: Vec<f64>,
 }
 
-/// Reads a `(N, 3)` float32 / float64 array as a cloud.
+/// Reads a `(N, >= 3)` array of any float or integer dtype as a cloud (columns x y z first).
 pub fn read_npy_cloud(path: &Path) -> Result<PointCloud> {
-    let arr = read_npy(path)?;
-    if arr.shape.len() != 2 || arr.shape[1] != 3 {
+    let data = read_file(path)?;
+    finish(path, npy_points(path, &data)?)
+}
+
+/// The first three columns of a `(N, >= 3)` array, before the finite-value checks.
+pub fn npy_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
+    let arr = parse_npy(path, data)?;
+    if arr.shape.len() != 2 || arr.shape[1] < 3 {
         return Err(ScanError::Unsupported {
             path: path.to_path_buf(),
             at: Pos::Byte(10),
-            what: format!("array shape {:?}, expected (N, 3)", arr.shape),
+            what: format!("array shape {:?}, expected (N, >= 3) with x y z first", arr.shape),
         });
     }
-    let xyz = arr.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    finish(path, xyz)
+    let cols = arr.shape[1];
+    Ok(arr.data.chunks_exact(cols).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
-/// Reads any float32 / float64 C-order array.
+/// Reads any float or integer C-order array (values as `f64`).
 pub fn read_npy(path: &Path) -> Result<NpyArray> {
     let data = read_file(path)?;
     parse_npy(path, &data)
@@ -69,19 +76,11 @@ pub fn parse_npy(path: &Path, data: &[u8]) -> Result<NpyArray> {
     let at = start as u64;
     let descr = dict_value(&header, "descr").ok_or_else(|| bad(at, "no 'descr' key".into()))?;
     let descr = descr.trim_matches(|c| c == '\'' || c == '"');
-    let (scalar, big_endian) = match descr {
-        "<f4" => (Scalar::F32, false),
-        "<f8" => (Scalar::F64, false),
-        ">f4" => (Scalar::F32, true),
-        ">f8" => (Scalar::F64, true),
-        other => {
-            return Err(ScanError::Unsupported {
-                path: path.to_path_buf(),
-                at: Pos::Byte(at),
-                what: format!("dtype {other:?} (only float32 / float64 arrays are read)"),
-            })
-        }
-    };
+    let (scalar, big_endian) = dtype(descr).ok_or_else(|| ScanError::Unsupported {
+        path: path.to_path_buf(),
+        at: Pos::Byte(at),
+        what: format!("dtype {descr:?} (float and integer arrays are read)"),
+    })?;
     let fortran = dict_value(&header, "fortran_order")
         .ok_or_else(|| bad(at, "no 'fortran_order' key".into()))?;
     match fortran {
@@ -101,7 +100,8 @@ pub fn parse_npy(path: &Path, data: &[u8]) -> Result<NpyArray> {
     for &d in &shape {
         count = count.saturating_mul(d as u64);
     }
-    if count > 3 * MAX_POINTS {
+    // Bytes are checked below; this only keeps the size arithmetic far from overflow.
+    if count > 64 * MAX_POINTS {
         return Err(ScanError::AbsurdCount {
             path: path.to_path_buf(),
             at: Pos::Byte(at),
@@ -119,6 +119,31 @@ pub fn parse_npy(path: &Path, data: &[u8]) -> Result<NpyArray> {
         shape,
         data: values,
     })
+}
+
+/// A numpy type string (`<f4`, `|u1`, `>i8`, ...) as a scalar and its byte order.
+fn dtype(descr: &str) -> Option<(Scalar, bool)> {
+    let (order, ty) = descr.split_at_checked(1)?;
+    let big_endian = match order {
+        "<" | "|" | "=" => false,
+        ">" => true,
+        _ => return None,
+    };
+    let scalar = match ty {
+        "f2" => Scalar::F16,
+        "f4" => Scalar::F32,
+        "f8" => Scalar::F64,
+        "i1" => Scalar::I8,
+        "u1" => Scalar::U8,
+        "i2" => Scalar::I16,
+        "u2" => Scalar::U16,
+        "i4" => Scalar::I32,
+        "u4" => Scalar::U32,
+        "i8" => Scalar::I64,
+        "u8" => Scalar::U64,
+        _ => return None,
+    };
+    Some((scalar, big_endian))
 }
 
 /// The raw text of `key`'s value in a Python dict literal.

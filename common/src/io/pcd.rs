@@ -30,6 +30,11 @@ pub fn read_pcd(path: &Path) -> Result<PointCloud> {
 
 /// Parses the bytes of a PCD file (see [`read_pcd`]).
 pub fn parse_pcd(path: &Path, data: &[u8]) -> Result<PointCloud> {
+    finish(path, pcd_points(path, data)?)
+}
+
+/// The decoded `x y z` of every point, before the finite-value checks of [`parse_pcd`].
+pub fn pcd_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let bad = |line: usize, msg: String| ScanError::BadHeader {
         path: path.to_path_buf(),
         at: Pos::Line(line),
@@ -124,7 +129,7 @@ pub fn parse_pcd(path: &Path, data: &[u8]) -> Result<PointCloud> {
         Data::Compressed => read_compressed(path, data, start, &fields, n, xyz)?,
         Data::Ascii => ascii(path, &data[start..], lines + 1, &fields, n, xyz)?,
     };
-    finish(path, pts)
+    Ok(pts)
 }
 
 /// PCD TYPE letter + SIZE to a scalar.

@@ -23,6 +23,11 @@ pub fn read_ply(path: &Path) -> Result<PointCloud> {
 
 /// Parses the bytes of a PLY file (see [`read_ply`]).
 pub fn parse_ply(path: &Path, data: &[u8]) -> Result<PointCloud> {
+    finish(path, ply_points(path, data)?)
+}
+
+/// The decoded `x y z` of every point, before the finite-value checks of [`parse_ply`].
+pub fn ply_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let h = parse_header(path, data)?;
     let vi = h
         .elements
@@ -55,7 +60,7 @@ pub fn parse_ply(path: &Path, data: &[u8]) -> Result<PointCloud> {
             out
         }
     };
-    finish(path, points)
+    Ok(points)
 }
 
 /// Indices of the x, y, z properties, which must be scalars.

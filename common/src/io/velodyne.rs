@@ -16,6 +16,11 @@ pub fn read_velodyne(path: &Path) -> Result<PointCloud> {
 
 /// Parses the bytes of a velodyne `.bin` (see [`read_velodyne`]).
 pub fn parse_velodyne(path: &Path, data: &[u8]) -> Result<PointCloud> {
+    finish(path, velodyne_points(path, data)?)
+}
+
+/// The decoded `x y z` of every point, before the finite-value checks of [`parse_velodyne`].
+pub fn velodyne_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let tail = data.len() % RECORD;
     if tail != 0 {
         // The last record is cut: report where it starts and what it lacks.
@@ -26,7 +31,7 @@ pub fn parse_velodyne(path: &Path, data: &[u8]) -> Result<PointCloud> {
         .chunks_exact(RECORD)
         .map(|r| [f(r, 0), f(r, 4), f(r, 8)])
         .collect();
-    finish(path, xyz)
+    Ok(xyz)
 }
 
 /// Writes a velodyne `.bin`; `intensity` (one per point) defaults to 0.

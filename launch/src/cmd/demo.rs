@@ -65,6 +65,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         mode: Mode::Lossless,
         trace: Some(out.join("trace.json")),
         kitti_split: "test".into(),
+        inputs: Default::default(),
     };
     println!("running the pipeline: source -> {chain} -> pose -> sink, one process each");
     let report = launch(&req)?;

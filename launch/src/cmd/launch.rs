@@ -4,19 +4,32 @@ use std::path::PathBuf;
 
 use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::launcher::{launch, LaunchRequest};
-use crate::pipeline::spec::Mode;
+use crate::pipeline::spec::{InputOptions, Mode};
 use crate::pipeline::supervisor::Outcome;
 
 #[derive(clap::Args, Debug)]
 pub struct LaunchArgs {
     /// Pipeline TOML (see `pipeline::config`); the built-in pipeline when left out.
     pub pipeline: Option<PathBuf>,
-    /// A 3DMatch root or scene, a KITTI root, a pair folder, a folder of scans, or an .mcap file.
+    /// A 3DMatch root or scene, a KITTI root, a pair folder, a folder of scans (natural
+    /// order: scan_2 before scan_10), or an .mcap file (foxglove.PointCloud in protobuf or
+    /// JSON, ROS 2 sensor_msgs/msg/PointCloud2 in CDR).
     #[arg(long)]
     pub input: PathBuf,
-    /// A folder (gets results.jsonl) or an .mcap file (results in the same stem .jsonl).
+    /// MCAP input: read only this topic (repeat for several; default: every point-cloud topic).
+    #[arg(long = "topic", value_name = "TOPIC")]
+    pub topics: Vec<String>,
+    /// A folder (gets results.jsonl; a scan stream also poses_kitti.txt and poses_tum.txt) or
+    /// an .mcap file (FrameTransforms + results; results.jsonl as the same stem .jsonl).
     #[arg(long)]
     pub output: PathBuf,
+    /// MCAP output: also write the target and the aligned source of each pair as
+    /// foxglove.PointCloud.
+    #[arg(long)]
+    pub clouds: bool,
+    /// A NaN / infinite point is an error (exit 2) instead of being dropped and counted.
+    #[arg(long)]
+    pub strict: bool,
     #[arg(long, value_enum, default_value_t = Mode::Lossless)]
     pub mode: Mode,
     /// Chrome trace JSON (open in Perfetto).
@@ -75,6 +88,7 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         mode: args.mode,
         trace: args.trace,
         kitti_split: args.split,
+        inputs: InputOptions { topics: args.topics, strict: args.strict, mcap_clouds: args.clouds },
     };
     let report = launch(&req)?;
     eprintln!("[launch] results in {}", report.results_path.display());

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use d3former_common::io::{read_cloud, read_transform, write_ply_rgb};
+use d3former_common::io::{read_cloud_with, read_transform, write_ply_rgb, CloudReadOptions};
 use d3former_common::metrics::{rre_deg, rte_m};
 use d3former_common::{PointCloud, Transform};
 use d3former_pose::Estimator;
@@ -15,7 +15,7 @@ use crate::registration::{register, Method, RegisterOptions, Registration, Scene
 
 #[derive(clap::Args, Debug)]
 pub struct RegisterArgs {
-    /// The cloud to move (.ply, .pcd, .bin (KITTI velodyne), .npy).
+    /// The cloud to move (.ply, .pcd, .bin (KITTI velodyne), .npy, .xyz, .xyzn, .pts, .txt).
     pub source: PathBuf,
     /// The cloud it is registered onto.
     pub target: PathBuf,
@@ -54,6 +54,9 @@ pub struct RegisterArgs {
     /// else indoor-small / outdoor-small by scene).
     #[arg(long)]
     pub preset: Option<String>,
+    /// A NaN / infinite point is an error (exit 2) instead of being dropped and counted.
+    #[arg(long)]
+    pub strict: bool,
     /// Write target (grey) and aligned source (orange) into one binary PLY.
     #[arg(long)]
     pub out_aligned: Option<PathBuf>,
@@ -87,8 +90,8 @@ impl RegisterArgs {
 pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
     let opts = args.options()?;
     let start = Instant::now();
-    let source = read_cloud(&args.source)?;
-    let target = read_cloud(&args.target)?;
+    let source = load(&args.source, args.strict)?;
+    let target = load(&args.target, args.strict)?;
     let load_ms = start.elapsed().as_secs_f64() * 1e3;
     // Read GT before registering so that a bad --gt file fails fast (exit 2), but the
     // registration never sees it.
@@ -114,6 +117,15 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Reads a cloud; NaN / infinite points are dropped with a note on stderr unless `strict`.
+fn load(path: &std::path::Path, strict: bool) -> anyhow::Result<PointCloud> {
+    let l = read_cloud_with(path, CloudReadOptions { strict })?;
+    if l.dropped_non_finite > 0 {
+        eprintln!("{}: dropped {} NaN / infinite points ({} kept)", path.display(), l.dropped_non_finite, l.cloud.len());
+    }
+    Ok(l.cloud)
 }
 
 /// The `--json` object (its fields are documented in the README).

@@ -9,16 +9,32 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use d3former_common::io::{KittiBenchmark, ThreeDMatchBenchmark};
 
-use super::mcap_io::read_mcap_clouds;
-use super::spec::{CloudRef, CloudSource, PairRef, Plan};
+use super::mcap_io::index_mcap;
+use super::spec::{CloudRef, CloudSource, InputOptions, PairRef, Plan};
 
-const SCAN_EXTS: [&str; 4] = ["ply", "pcd", "npy", "bin"];
+/// Scan files of a folder: what `read_cloud` reads, less `.txt` (a folder's `.txt` files
+/// are poses, notes or transforms far more often than clouds; name one as a file instead).
+const SCAN_EXTS: [&str; 7] = ["ply", "pcd", "npy", "bin", "xyz", "xyzn", "pts"];
 
 /// The plan for `input`; `kitti_split` picks `pairs_<split>.txt` of a KITTI root.
 pub fn plan_for(input: &Path, kitti_split: &str) -> anyhow::Result<Plan> {
+    plan_for_with(input, kitti_split, &InputOptions::default())
+}
+
+/// [`plan_for`] with MCAP topics and the NaN policy.
+pub fn plan_for_with(input: &Path, kitti_split: &str, opts: &InputOptions) -> anyhow::Result<Plan> {
+    let mut plan = plan_input(input, kitti_split, &opts.topics)?;
+    plan.strict = opts.strict;
+    Ok(plan)
+}
+
+fn plan_input(input: &Path, kitti_split: &str, topics: &[String]) -> anyhow::Result<Plan> {
+    if !topics.is_empty() && !is_mcap(input) {
+        bail!("{}: --topic is for an .mcap input", input.display());
+    }
     if input.is_file() {
-        if input.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
-            return mcap_plan(input);
+        if is_mcap(input) {
+            return mcap_plan(input, topics);
         }
         bail!("{}: expected a folder (3DMatch, KITTI, pair or scans) or an .mcap file", input.display());
     }
@@ -36,7 +52,7 @@ pub fn plan_for(input: &Path, kitti_split: &str) -> anyhow::Result<Plan> {
     if let (Some(target), Some(source)) = (find("target"), find("source")) {
         let scene = file_name(input);
         let clouds = vec![cloud(&target), cloud(&source)];
-        return Ok(Plan { clouds, pairs: vec![PairRef { scene, target: 0, source: 1 }], stream: false });
+        return Ok(Plan { clouds, pairs: vec![PairRef { scene, target: 0, source: 1 }], stream: false, strict: false });
     }
     if scans.len() < 2 {
         bail!("{}: need at least two scans ({}) for a pair, found {}", input.display(), SCAN_EXTS.join(", "), scans.len());
@@ -44,7 +60,11 @@ pub fn plan_for(input: &Path, kitti_split: &str) -> anyhow::Result<Plan> {
     let scene = file_name(input);
     let clouds: Vec<CloudRef> = scans.iter().map(|p| cloud(p)).collect();
     let pairs = (1..clouds.len()).map(|i| PairRef { scene: scene.clone(), target: i - 1, source: i }).collect();
-    Ok(Plan { clouds, pairs, stream: true })
+    Ok(Plan { clouds, pairs, stream: true, strict: false })
+}
+
+fn is_mcap(p: &Path) -> bool {
+    p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
 }
 
 fn file_name(p: &Path) -> String {
@@ -137,7 +157,7 @@ fn threedmatch_plan(root: &Path) -> anyhow::Result<Plan> {
             pairs.push(PairRef { scene: scene.name.clone(), target, source });
         }
     }
-    Ok(Plan { clouds, pairs, stream: false })
+    Ok(Plan { clouds, pairs, stream: false, strict: false })
 }
 
 fn kitti_plan(root: &Path, split: &str) -> anyhow::Result<Plan> {
@@ -148,26 +168,32 @@ fn kitti_plan(root: &Path, split: &str) -> anyhow::Result<Plan> {
         let source = intern(&mut clouds, &mut index, bench.velodyne_path(p.seq, p.source), format!("{:02}/{:06}", p.seq, p.source));
         pairs.push(PairRef { scene: format!("{:02}", p.seq), target, source });
     }
-    Ok(Plan { clouds, pairs, stream: false })
+    Ok(Plan { clouds, pairs, stream: false, strict: false })
 }
 
-fn mcap_plan(path: &Path) -> anyhow::Result<Plan> {
-    let found = read_mcap_clouds(path)?;
-    if found.len() < 2 {
-        bail!("{}: need at least two point-cloud messages, found {}", path.display(), found.len());
+/// Consecutive pairs of each topic's clouds (a scan stream per topic, in log-time order).
+fn mcap_plan(path: &Path, topics: &[String]) -> anyhow::Result<Plan> {
+    let found = index_mcap(path, topics)?;
+    let mut clouds = Vec::new();
+    let mut pairs = Vec::new();
+    let mut last: BTreeMap<String, usize> = BTreeMap::new();
+    for (index, m) in found.iter().enumerate() {
+        let topic = m.raw.channel.topic.clone();
+        clouds.push(CloudRef {
+            name: m.name(),
+            source: CloudSource::Mcap { path: path.to_path_buf(), index, topics: topics.to_vec() },
+            stamp_ns: Some(m.raw.log_time),
+        });
+        if let Some(prev) = last.insert(topic.clone(), index) {
+            pairs.push(PairRef { scene: topic, target: prev, source: index });
+        }
     }
-    let clouds: Vec<CloudRef> = found
-        .iter()
-        .enumerate()
-        .map(|(index, (name, _))| CloudRef {
-            name: name.clone(),
-            source: CloudSource::Mcap { path: path.to_path_buf(), index },
-            stamp_ns: None,
-        })
-        .collect();
-    let scene = file_name(path);
-    let pairs = (1..clouds.len()).map(|i| PairRef { scene: scene.clone(), target: i - 1, source: i }).collect();
-    Ok(Plan { clouds, pairs, stream: true })
+    if pairs.is_empty() {
+        bail!("{}: need at least two point-cloud messages on one topic, found {} (topics {:?})", path.display(), found.len(), last.keys().collect::<Vec<_>>());
+    }
+    // One topic: a scan stream whose trajectory is written; several: one chain each.
+    let stream = last.len() == 1;
+    Ok(Plan { clouds, pairs, stream, strict: false })
 }
 
 #[cfg(test)]

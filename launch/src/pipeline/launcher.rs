@@ -12,8 +12,10 @@ use super::cleanup::clean_stale_pipelines;
 use super::cloud_loader::CloudLoader;
 use super::config::PipelineConfig;
 use super::dag::stages_for;
-use super::inputs::plan_for;
-use super::spec::{Mode, PairOptions, RunSpec};
+use super::inputs::plan_for_with;
+use super::spec::{InputOptions, Mode, PairOptions, RunSpec};
+
+use super::trajectory::write_trajectory;
 use super::supervisor::{pids_path, Outcome, Supervisor};
 use crate::registration::{load_model, Method, RegisterOptions, Scene};
 
@@ -27,6 +29,8 @@ pub struct LaunchRequest {
     pub mode: Mode,
     pub trace: Option<PathBuf>,
     pub kitti_split: String,
+    /// MCAP topics, the NaN policy, `--clouds`.
+    pub inputs: InputOptions,
 }
 
 /// How it went.
@@ -39,6 +43,8 @@ pub struct LaunchReport {
     pub summary: Option<serde_json::Value>,
     pub restarts: u32,
     pub options: PairOptions,
+    /// The KITTI and TUM pose files of a scan stream, when written.
+    pub trajectory: Option<(PathBuf, PathBuf)>,
 }
 
 static RUNS: AtomicUsize = AtomicUsize::new(0);
@@ -73,6 +79,18 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
     Ok(PairOptions::from_register(&opts, scene))
 }
 
+/// Where a stream's poses go: `OUT/poses_{kitti,tum}.txt`, or beside `x.mcap` as
+/// `x_poses_{kitti,tum}.txt`.
+fn trajectory_paths(output: &Path, mcap: bool) -> (PathBuf, PathBuf) {
+    if mcap {
+        let stem = output.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let dir = output.parent().unwrap_or(Path::new(""));
+        (dir.join(format!("{stem}_poses_kitti.txt")), dir.join(format!("{stem}_poses_tum.txt")))
+    } else {
+        (output.join("poses_kitti.txt"), output.join("poses_tum.txt"))
+    }
+}
+
 /// `path` made absolute (stage processes may resolve it from another directory).
 fn absolute(path: &Path) -> anyhow::Result<PathBuf> {
     std::path::absolute(path).with_context(|| format!("resolve {}", path.display()))
@@ -96,7 +114,7 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
         eprintln!("[launch] removed stale iceoryx2 files of {} dead pipeline(s)", stale.len());
     }
     let stages = stages_for(&req.config.method)?;
-    let plan = plan_for(&req.input, &req.kitti_split)?;
+    let plan = plan_for_with(&req.input, &req.kitti_split, &req.inputs)?;
     let options = pair_options(&req.config, &plan)?;
     if options.method == Method::Learned.name() {
         // Fail here, before any process starts, when the weights cannot be loaded.
@@ -118,7 +136,8 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
         window: req.config.window.max(1),
         qos: req.config.qos,
         results_path: results_path.clone(),
-        mcap_path,
+        mcap_clouds: req.inputs.mcap_clouds,
+        mcap_path: mcap_path.clone(),
         trace_path: req.trace.clone(),
         summary_path: run_dir.join("summary.json"),
         config_json: serde_json::to_string(&req.config)?,
@@ -145,5 +164,19 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     let _ = std::fs::remove_file(pids_path(&results_path));
     remove_pipeline_files(&pipeline_id);
     let (outcome, restarts) = result?;
-    Ok(LaunchReport { outcome, pipeline_id, results_path, summary, restarts, options })
+    let mut trajectory = None;
+    if spec.plan.stream && outcome == Outcome::Finished {
+        let (kitti, tum) = trajectory_paths(&req.output, mcap_path.is_some());
+        let traj = write_trajectory(&spec.plan, &results_path, &kitti, &tum)?;
+        for (pair, source, why) in &traj.failed {
+            eprintln!(
+                "[launch] trajectory: pair {pair} failed ({why}); scan {} keeps the previous pose (marked in {})",
+                spec.plan.clouds[*source].name,
+                tum.display()
+            );
+        }
+        eprintln!("[launch] trajectory ({} poses) in {} and {}", traj.poses.iter().flatten().count(), kitti.display(), tum.display());
+        trajectory = Some((kitti, tum));
+    }
+    Ok(LaunchReport { outcome, pipeline_id, results_path, summary, restarts, options, trajectory })
 }

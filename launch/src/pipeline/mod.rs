@@ -25,3 +25,4 @@ pub mod stage_ctx;
 pub mod stats;
 pub mod supervisor;
 pub mod trace;
+pub mod trajectory;

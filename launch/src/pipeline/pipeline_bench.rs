@@ -224,6 +224,7 @@ pub fn run(req: &BenchRequest, pairs: usize) -> anyhow::Result<BenchReport> {
         mode: Mode::Lossless,
         trace: Some(req.out.join("trace.json")),
         kitti_split: "test".into(),
+        inputs: Default::default(),
     };
     let start = Instant::now();
     let report = launch(&launch_req)?;

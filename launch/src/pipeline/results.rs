@@ -134,6 +134,7 @@ mod tests {
             ],
             pairs: vec![PairRef { scene: "s".into(), target: 0, source: 1 }],
             stream: false,
+            strict: false,
         };
         let mut t = Transform::identity();
         t[(0, 3)] = 0.1 + 0.2; // not representable in short decimal

@@ -3,7 +3,8 @@
 //! pairs are done, and at the end prints the profile and writes the trace, the summary and
 //! the MCAP.
 
-use std::collections::HashSet;
+use std::collections::{BTreeMap, HashSet};
+use std::path::Path;
 use std::io::Write;
 use std::time::Instant;
 
@@ -14,7 +15,7 @@ use d3former_common::Transform;
 use super::codec::{decode_result, send_empty, Envelope};
 use super::dag::{DONE, RESULTS};
 use super::fit_cache::FitCache;
-use super::mcap_io::write_results_mcap;
+use super::mcap_io::{write_results_mcap, McapOutput, McapPair};
 use super::profile::{format_profile, pair_timings, profile};
 use super::results::{error_line, finished_pairs, ok_line, PairTimings};
 use super::spec::Mode;
@@ -35,6 +36,8 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     ctx.ready()?;
     let mut finished: Vec<(Vec<StageTime>, u64, PairTimings)> = Vec::new();
     let mut transforms: Vec<(u64, Transform)> = Vec::new();
+    // Every planned pair's line, for the output MCAP's results channel.
+    let mut lines: BTreeMap<u64, serde_json::Value> = BTreeMap::new();
     let mut last_result = Instant::now();
     let (_, scene) = spec.options.register_options()?;
     let mut fits = FitCache::new(plan, scene.fitness_threshold_m());
@@ -80,6 +83,9 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
                 },
             };
             writeln!(file, "{line}").context("write results.jsonl")?;
+            if planned {
+                lines.insert(pair, line.clone());
+            }
             file.flush()?;
             last_result = Instant::now();
             if !planned {
@@ -96,7 +102,9 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     }
     if spec.mode == Mode::Live {
         for p in (0..n).filter(|p| !done.contains(p)) {
-            writeln!(file, "{}", error_line(plan, p, "dropped (live mode: latest wins)"))?;
+            let line = error_line(plan, p, "dropped (live mode: latest wins)");
+            writeln!(file, "{line}")?;
+            lines.insert(p, line);
         }
     }
     file.flush()?;
@@ -111,7 +119,66 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
         write_trace(path, &trails)?;
     }
     if let Some(path) = &spec.mcap_path {
-        write_results_mcap(path, &spec, &transforms)?;
+        write_mcap(path, &spec, &lines, &transforms)?;
     }
+    Ok(())
+}
+
+/// The model a run used, for the output MCAP's metadata.
+fn model_id(spec: &super::spec::RunSpec) -> String {
+    let o = &spec.options;
+    if o.method != crate::registration::Method::Learned.name() {
+        return format!("{} (no learned model)", o.method);
+    }
+    match (&o.model, &o.preset) {
+        (Some(m), _) => m.display().to_string(),
+        (None, Some(p)) => format!("embedded, preset {p}"),
+        (None, None) => format!("embedded, default preset for {}", o.scene),
+    }
+}
+
+/// Writes the output MCAP; with `--clouds` the pair's clouds are read again.
+fn write_mcap(
+    path: &Path,
+    spec: &super::spec::RunSpec,
+    lines: &BTreeMap<u64, serde_json::Value>,
+    transforms: &[(u64, Transform)],
+) -> anyhow::Result<()> {
+    let plan = &spec.plan;
+    let by_pair: BTreeMap<u64, Transform> = transforms.iter().copied().collect();
+    let mut loader = super::cloud_loader::CloudLoader::new(plan);
+    let mut loaded = Vec::new();
+    for (&pair, _) in lines.iter() {
+        let p = &plan.pairs[pair as usize];
+        let clouds = match (spec.mcap_clouds, by_pair.contains_key(&pair)) {
+            (true, true) => Some((loader.load(p.target)?, loader.load(p.source)?)),
+            _ => None,
+        };
+        loaded.push(clouds);
+    }
+    // Files carry no time: scan i is at i seconds.
+    let stamp = |c: usize| plan.clouds[c].stamp_ns.unwrap_or(c as u64 * 1_000_000_000);
+    let pairs: Vec<McapPair<'_>> = lines
+        .iter()
+        .zip(&loaded)
+        .map(|((&pair, line), clouds)| {
+            let p = &plan.pairs[pair as usize];
+            McapPair {
+                line,
+                transform: by_pair.get(&pair).copied(),
+                target_frame: &plan.clouds[p.target].name,
+                source_frame: &plan.clouds[p.source].name,
+                stamp_ns: stamp(p.source),
+                clouds: clouds.as_ref().map(|(t, s)| (t, s)),
+            }
+        })
+        .collect();
+    let mut metadata = BTreeMap::new();
+    metadata.insert("config".to_string(), spec.config_json.clone());
+    metadata.insert("model".to_string(), model_id(spec));
+    metadata.insert("options".to_string(), serde_json::to_string(&spec.options)?);
+    metadata.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
+    let out = McapOutput { metadata, with_clouds: spec.mcap_clouds, path };
+    write_results_mcap(&out, &pairs)?;
     Ok(())
 }

@@ -60,8 +60,13 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
             let uses = plan.uses(c, |i| !done[i]);
             let base = MsgHeader { frame_id: frame, cloud_id: c as u64, uses, ..Default::default() };
             let time = ctx.time(ROLE_PAIR);
-            match loader.load(c) {
-                Ok(cloud) => send_cloud_msg(&clouds, &base, time, &cloud)?,
+            match loader.load_counted(c) {
+                Ok((cloud, dropped)) => {
+                    if dropped > 0 {
+                        ctx.log(format!("{}: dropped {dropped} NaN / infinite points", plan.clouds[c].name));
+                    }
+                    send_cloud_msg(&clouds, &base, time, &cloud)?
+                }
                 Err(e) => send_error(&clouds, &base, StageId::Source, Some(time), &format!("{e:#}"))?,
             }
         }

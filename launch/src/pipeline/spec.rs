@@ -17,8 +17,14 @@ use crate::registration::{Method, RegisterOptions, Scene};
 pub enum CloudSource {
     /// A scan file any reader of `d3former_common::io::read_cloud` understands.
     File(PathBuf),
-    /// Message `index` (0-based, in log order) of the point-cloud messages of an MCAP file.
-    Mcap { path: PathBuf, index: usize },
+    /// Message `index` (0-based, in log-time order) of the point-cloud messages of `topics`
+    /// (all point-cloud topics when empty) of an MCAP file.
+    Mcap {
+        path: PathBuf,
+        index: usize,
+        #[serde(default)]
+        topics: Vec<String>,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -49,6 +55,20 @@ pub struct Plan {
     /// the run also writes the accumulated trajectory.
     #[serde(default)]
     pub stream: bool,
+    /// Clouds with NaN / infinite points are errors (`--strict`) instead of losing those points.
+    #[serde(default)]
+    pub strict: bool,
+}
+
+/// How `--input` is read (MCAP topics, NaN points) and what the MCAP output holds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct InputOptions {
+    /// MCAP input: the topics to read (`--topic`, repeated); all point-cloud topics when empty.
+    pub topics: Vec<String>,
+    /// `--strict`: a NaN / infinite point is an error, as before (default: dropped, counted).
+    pub strict: bool,
+    /// `--clouds`: the output MCAP also gets the target and aligned source clouds.
+    pub mcap_clouds: bool,
 }
 
 impl Plan {
@@ -153,6 +173,9 @@ pub struct RunSpec {
     pub qos: Qos,
     pub results_path: PathBuf,
     pub mcap_path: Option<PathBuf>,
+    /// The output MCAP also gets the clouds (`--clouds`).
+    #[serde(default)]
+    pub mcap_clouds: bool,
     pub trace_path: Option<PathBuf>,
     /// Where the sink writes its machine-readable profile.
     pub summary_path: PathBuf,
