@@ -224,6 +224,11 @@ fn truncated_and_lying_mcap_files_exit_2_with_file_and_byte() {
     let mut lying = bytes.clone();
     lying[9..17].copy_from_slice(&(u64::MAX / 4).to_le_bytes());
     cases.push(("lying record length".into(), lying));
+    // Compressed chunk bytes flipped: zstd reports the corruption.
+    let mut corrupt = bytes.clone();
+    let at = bytes.windows(4).position(|w| w == b"zstd").expect("a zstd chunk") + 40;
+    corrupt[at..at + 20].iter_mut().for_each(|b| *b ^= 0xff);
+    cases.push(("corrupt chunk".into(), corrupt));
     for (what, data) in cases {
         let path = dir.path().join("damaged.mcap");
         std::fs::write(&path, &data).unwrap();
@@ -328,4 +333,82 @@ fn other_formats_and_nan_points_register_like_the_npy() {
     let strict = run(&["register", nan.to_str().unwrap(), t.to_str().unwrap(), "--strict"]);
     assert_eq!(strict.status.code(), Some(2));
     assert!(stderr(&strict).contains("source_nan.npy: point 7: coordinate NaN"), "{}", stderr(&strict));
+}
+
+fn make_scan(args: &[&str]) {
+    let script = fixture("make_scans.py");
+    let mut all = vec![script.to_str().unwrap()];
+    all.extend_from_slice(args);
+    python(&all);
+}
+
+#[test]
+fn las_and_laz_by_laspy_and_e57_by_libe57format_register_like_the_same_points_in_npy() {
+    if !python_ready() {
+        return;
+    }
+    let (s, t) = (real(&format!("{PAIR}/source_cloud_bin_6.npy")), real(&format!("{PAIR}/target_cloud_bin_0.npy")));
+    let dir = tempfile::tempdir().unwrap();
+    for kind in ["las", "laz"] {
+        let scan = dir.path().join(format!("source.{kind}"));
+        let same = dir.path().join(format!("source_{kind}.npy"));
+        make_scan(&[kind, scan.to_str().unwrap(), s.to_str().unwrap(), same.to_str().unwrap()]);
+        let (a, b) = (register(&scan, &t, &[]), register(&same, &t, &[]));
+        assert_eq!(a["T_target_source"], b["T_target_source"], "{kind} vs the same points in NPY");
+        assert_eq!(a["fitness"], b["fitness"]);
+    }
+    let e57 = dir.path().join("source.e57");
+    make_scan(&["e57", e57.to_str().unwrap(), s.to_str().unwrap()]);
+    let (a, b) = (register(&e57, &t, &[]), register(&s, &t, &[]));
+    assert_eq!(a["T_target_source"], b["T_target_source"], "e57 vs npy (float64 cartesian, exact)");
+}
+
+#[test]
+fn truncated_and_lying_las_laz_and_e57_exit_2_with_file_and_byte() {
+    if !python_ready() {
+        return;
+    }
+    let (s, t) = (real(&format!("{PAIR}/source_cloud_bin_6.npy")), real(&format!("{PAIR}/target_cloud_bin_0.npy")));
+    let dir = tempfile::tempdir().unwrap();
+    let mut files = Vec::new();
+    for kind in ["las", "laz"] {
+        let scan = dir.path().join(format!("good.{kind}"));
+        let same = dir.path().join(format!("same_{kind}.npy"));
+        make_scan(&[kind, scan.to_str().unwrap(), s.to_str().unwrap(), same.to_str().unwrap()]);
+        files.push(scan);
+    }
+    let e57 = dir.path().join("good.e57");
+    make_scan(&["e57", e57.to_str().unwrap(), s.to_str().unwrap()]);
+    files.push(e57);
+    for good in files {
+        let ext = good.extension().unwrap().to_str().unwrap().to_string();
+        let bytes = std::fs::read(&good).unwrap();
+        let n = bytes.len();
+        let mut cases: Vec<(String, Vec<u8>)> =
+            [0, 3, 47, 100, 226, 300, 1000, n / 2, n - 20, n - 1].iter().map(|&k| (format!("cut at {k}"), bytes[..k].to_vec())).collect();
+        let mut lying = bytes.clone();
+        if ext == "e57" {
+            // Physical length (u64 at 16) far beyond the file; then an XML section past the end.
+            lying[16..24].copy_from_slice(&(1u64 << 40).to_le_bytes());
+            let mut xml = bytes.clone();
+            xml[32..40].copy_from_slice(&(1u64 << 40).to_le_bytes());
+            cases.push(("lying XML length".into(), xml));
+        } else {
+            // Point counts (legacy u32 at 107, LAS 1.4 u64 at 247) far beyond the data.
+            lying[107..111].copy_from_slice(&(u32::MAX / 2).to_le_bytes());
+            lying[247..255].copy_from_slice(&(1u64 << 31).to_le_bytes());
+        }
+        cases.push(("lying count".into(), lying));
+        for (what, data) in cases {
+            let path = dir.path().join(format!("damaged.{ext}"));
+            std::fs::write(&path, &data).unwrap();
+            let out = run(&["register", path.to_str().unwrap(), t.to_str().unwrap()]);
+            let err = stderr(&out);
+            assert_eq!(out.status.code(), Some(2), "{ext} {what}: exit {:?}\n{err}", out.status.code());
+            assert!(!err.contains("panicked"), "{ext} {what}: {err}");
+            // The position: a byte offset, or for LAZ (decoded by the laz crate) a point index.
+            let at = err.contains("byte ") || (ext == "laz" && err.contains("point "));
+            assert!(err.contains(&format!("damaged.{ext}")) && at, "{ext} {what}: no file and position in {err}");
+        }
+    }
 }

@@ -13,6 +13,8 @@ pub enum Pos {
     Byte(u64),
     /// 1-based line number of a text file (or of a text header).
     Line(usize),
+    /// 0-based point index, where a library decodes the bytes (LAZ, E57).
+    Point(u64),
 }
 
 impl fmt::Display for Pos {
@@ -20,6 +22,7 @@ impl fmt::Display for Pos {
         match self {
             Pos::Byte(b) => write!(f, "byte {b}"),
             Pos::Line(l) => write!(f, "line {l}"),
+            Pos::Point(p) => write!(f, "point {p}"),
         }
     }
 }
@@ -35,7 +38,7 @@ pub enum ScanError {
         source: std::io::Error,
     },
     /// The file extension names no format this crate reads.
-    #[error("{}: unsupported file extension {ext:?} (expected .ply, .pcd, .bin, .npy, .xyz, .xyzn, .pts or .txt)", path.display())]
+    #[error("{}: unsupported file extension {ext:?} (expected .ply, .pcd, .bin, .npy, .xyz, .xyzn, .pts, .txt, .las, .laz or .e57)", path.display())]
     UnknownExtension { path: PathBuf, ext: String },
     /// No end of header within `limit` bytes.
     #[error("{}: header is longer than {limit} bytes (no end of header found)", path.display())]
@@ -117,6 +120,9 @@ pub enum ScanError {
     /// A benchmark folder that lacks a file or does not follow the layout.
     #[error("{}: bad benchmark layout: {msg}", path.display())]
     BadLayout { path: PathBuf, msg: String },
+    /// Data a format library (las, e57) refused, at the position it was reading.
+    #[error("{}: {at}: {msg}", path.display())]
+    BadData { path: PathBuf, at: Pos, msg: String },
     /// Arguments to a writer that do not fit together.
     #[error("{}: cannot write: {msg}", path.display())]
     BadInput { path: PathBuf, msg: String },
@@ -154,6 +160,7 @@ impl ScanError {
             | ScanError::BlockCutShort { path, .. }
             | ScanError::BadTransform { path, .. }
             | ScanError::BadLayout { path, .. }
+            | ScanError::BadData { path, .. }
             | ScanError::BadInput { path, .. } => path,
         }
     }

@@ -9,6 +9,8 @@
 //! | PLY ascii / binary LE / binary BE | [`read_ply`] | [`write_ply`], [`write_ply_rgb`] |
 //! | NPY `(N, >= 3)` any float / integer dtype | [`read_npy_cloud`] | [`write_npy_cloud`] (`(N, 3)` f4) |
 //! | `.xyz` / `.xyzn` / `.txt` / `.pts` text | [`read_xyz_text`] | — |
+//! | LAS / LAZ | [`read_las`] | — |
+//! | E57 | [`read_e57`] | — |
 //! | PCD ascii / binary / binary_compressed | [`read_pcd`] | — |
 //! | KITTI velodyne `.bin` | [`read_velodyne`] | [`write_velodyne`] |
 //! | transform 4x4 text / `.npy` | [`read_transform`] | [`write_transform`] |
@@ -19,8 +21,10 @@
 
 mod bytes;
 mod error;
+pub mod e57_scan;
 pub mod gt_files;
 pub mod kitti;
+pub mod las;
 pub mod npy;
 pub mod pcd;
 pub mod pcd_lzf;
@@ -42,7 +46,9 @@ pub use gt_files::{
     read_gt_info, read_gt_log, read_gt_overlap, write_gt_info, write_gt_log, write_gt_overlap, GtInfo,
     GtOverlap, GtPair,
 };
+pub use e57_scan::read_e57;
 pub use kitti::{KittiBenchmark, KittiPair, KittiPairId};
+pub use las::read_las;
 pub use npy::{read_npy, read_npy_cloud, write_npy_cloud, write_npy_f64, NpyArray};
 pub use pcd::read_pcd;
 pub use ply::read_ply;
@@ -57,7 +63,7 @@ use crate::PointCloud;
 use std::path::Path;
 
 /// Scan extensions [`read_cloud`] reads (lower case).
-pub const CLOUD_EXTENSIONS: [&str; 8] = ["ply", "pcd", "bin", "npy", "xyz", "xyzn", "pts", "txt"];
+pub const CLOUD_EXTENSIONS: [&str; 11] = ["ply", "pcd", "bin", "npy", "xyz", "xyzn", "pts", "txt", "las", "laz", "e57"];
 
 /// How [`read_cloud_with`] treats points with a NaN / infinite coordinate.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -101,6 +107,8 @@ pub fn read_cloud_with(path: impl AsRef<Path>, opts: CloudReadOptions) -> Result
         "pcd" => pcd::pcd_points(path, &data)?,
         "bin" => velodyne::velodyne_points(path, &data)?,
         "pts" => xyz_text::xyz_text_points(path, &data, true)?,
+        "las" | "laz" => las::las_points(path, &data)?,
+        "e57" => e57_scan::e57_points(path, &data)?,
         _ => xyz_text::xyz_text_points(path, &data, false)?,
     };
     let (cloud, dropped_non_finite) = bytes::finish_lenient(path, xyz, opts.strict)?;

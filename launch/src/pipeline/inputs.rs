@@ -14,7 +14,7 @@ use super::spec::{CloudRef, CloudSource, InputOptions, PairRef, Plan};
 
 /// Scan files of a folder: what `read_cloud` reads, less `.txt` (a folder's `.txt` files
 /// are poses, notes or transforms far more often than clouds; name one as a file instead).
-const SCAN_EXTS: [&str; 7] = ["ply", "pcd", "npy", "bin", "xyz", "xyzn", "pts"];
+const SCAN_EXTS: [&str; 10] = ["ply", "pcd", "npy", "bin", "xyz", "xyzn", "pts", "las", "laz", "e57"];
 
 /// The plan for `input`; `kitti_split` picks `pairs_<split>.txt` of a KITTI root.
 pub fn plan_for(input: &Path, kitti_split: &str) -> anyhow::Result<Plan> {

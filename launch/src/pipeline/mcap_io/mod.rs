@@ -58,7 +58,7 @@ impl CloudMessage {
 /// The point-cloud messages of `topics` (all point-cloud topics when empty), in log-time
 /// order (file order among equal times).
 pub fn index_mcap(path: &Path, topics: &[String]) -> Result<Vec<CloudMessage>, McapIoError> {
-    let data = std::fs::read(path).map_err(|source| McapIoError::Io { path: path.to_path_buf(), source })?;
+    let data = std::fs::read(path).map_err(|cause| McapIoError::Io { path: path.to_path_buf(), cause })?;
     let keep = |c: &records::ChannelInfo| {
         CloudKind::of(c).is_some() && (topics.is_empty() || topics.iter().any(|t| *t == c.topic))
     };

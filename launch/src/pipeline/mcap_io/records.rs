@@ -141,7 +141,7 @@ pub fn read_messages(
             return Err(truncated(at, format!("{what} record body"), len));
         }
         let body = &data[at + 9..at + 9 + len as usize];
-        let bad = |source| McapIoError::BadRecord { path: path.to_path_buf(), offset: at as u64, what, source };
+        let bad = |cause| McapIoError::BadRecord { path: path.to_path_buf(), offset: at as u64, what, cause };
         let record = parse_record(opcode, body).map_err(bad)?;
         match record {
             Record::Footer(_) => {

@@ -94,8 +94,8 @@ fn schema_of<T: Encode>() -> foxglove::Schema {
 /// Writes the output MCAP: chunked, zstd-compressed, with a summary and indexes.
 pub fn write_results_mcap(out: &McapOutput<'_>, pairs: &[McapPair<'_>]) -> Result<(), McapIoError> {
     let path = out.path;
-    let werr = |source| McapIoError::Write { path: path.to_path_buf(), source };
-    let file = std::fs::File::create(path).map_err(|source| McapIoError::Io { path: path.to_path_buf(), source })?;
+    let werr = |cause| McapIoError::Write { path: path.to_path_buf(), cause };
+    let file = std::fs::File::create(path).map_err(|cause| McapIoError::Io { path: path.to_path_buf(), cause })?;
     let opts = WriteOptions::new().compression(Some(Compression::Zstd)).library("d3former");
     let mut w: Writer<BufWriter<std::fs::File>> = Writer::with_options(BufWriter::new(file), opts).map_err(werr)?;
     let tf_schema = schema_of::<FrameTransform>();
