@@ -19,7 +19,7 @@ use support::{real, run, stderr, stdout};
 
 const PAIR: &str = "3dmatch-redkitchen-0-6";
 const ITERS: &str = "5000";
-const PY_MODULES: &str = "mcap, mcap_ros2, mcap_protobuf, foxglove_schemas_protobuf, laspy, numpy";
+const PY_MODULES: &str = "mcap, mcap_ros2, mcap_protobuf, foxglove_schemas_protobuf, laspy, lazrs, pye57, numpy";
 
 /// Whether the Python side is there; under CI it must be.
 fn python_ready() -> bool {

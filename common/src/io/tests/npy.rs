@@ -81,7 +81,8 @@ fn absurd_shape_is_refused_before_allocating() {
 fn rejects_other_dtypes_shapes_and_orders() {
     let d = tmp();
     let cases = [
-        ("<i4", "False", "(1, 3)", "dtype"),
+        ("<c8", "False", "(1, 3)", "dtype"),
+        ("|b1", "False", "(1, 3)", "dtype"),
         ("<f8", "True", "(1, 3)", "fortran"),
         ("<f8", "False", "(3, 1)", "shape"),
         ("<f8", "False", "(3,)", "shape"),
@@ -125,4 +126,88 @@ fn f64_array_round_trip() {
     let a = read_npy(&p).unwrap();
     assert_eq!(a, NpyArray { shape: vec![4, 4], data: vals });
     assert!(matches!(write_npy_f64(&p, &[3], &[1.0]).unwrap_err(), ScanError::BadInput { .. }));
+}
+
+#[test]
+fn reads_n_by_k_arrays_of_every_float_and_integer_dtype_first_three_columns() {
+    let d = tmp();
+    // Two points of four columns: (1, -2, 3, 9) and (4, 5, -6, 9).
+    let rows = [1.0f64, -2.0, 3.0, 9.0, 4.0, 5.0, -6.0, 9.0];
+    let unsigned = rows.map(f64::abs);
+    type Enc = fn(f64) -> Vec<u8>;
+    let cases: [(&str, Enc, bool); 11] = [
+        ("<f8", |v| v.to_le_bytes().to_vec(), true),
+        (">f8", |v| v.to_be_bytes().to_vec(), true),
+        ("<f4", |v| (v as f32).to_le_bytes().to_vec(), true),
+        (">f4", |v| (v as f32).to_be_bytes().to_vec(), true),
+        // binary16: 1.0 = 0x3c00; the others through their exact bit patterns.
+        ("<f2", |v| half_bits(v).to_le_bytes().to_vec(), true),
+        ("|i1", |v| vec![v as i8 as u8], true),
+        ("<i2", |v| (v as i16).to_le_bytes().to_vec(), true),
+        (">i4", |v| (v as i32).to_be_bytes().to_vec(), true),
+        ("<i8", |v| (v as i64).to_le_bytes().to_vec(), true),
+        ("|u1", |v| vec![v as u8], false),
+        ("<u2", |v| (v as u16).to_le_bytes().to_vec(), false),
+    ];
+    for (descr, enc, signed) in cases {
+        let mut b = header(descr, "False", "(2, 4)");
+        let vals = if signed { rows } else { unsigned };
+        for v in vals {
+            b.extend(enc(v));
+        }
+        let p = put(&d, "k.npy", &b);
+        let c = read_cloud(&p).unwrap_or_else(|e| panic!("{descr}: {e}"));
+        let want: Vec<[f32; 3]> = vals.chunks(4).map(|r| [r[0] as f32, r[1] as f32, r[2] as f32]).collect();
+        assert_eq!(c.points, want, "{descr}");
+    }
+}
+
+/// The binary16 bits of a small integer (exact in half precision).
+fn half_bits(v: f64) -> u16 {
+    if v == 0.0 {
+        return 0;
+    }
+    let sign = if v < 0.0 { 0x8000 } else { 0 };
+    let a = v.abs();
+    let e = a.log2().floor() as i32;
+    let frac = ((a / 2f64.powi(e) - 1.0) * 1024.0).round() as u16;
+    sign | (((e + 15) as u16) << 10) | frac
+}
+
+#[test]
+fn nan_rows_are_dropped_and_counted_unless_strict() {
+    let d = tmp();
+    let mut b = header("<f8", "False", "(3, 3)");
+    b.extend(f64_body(&[1.0, 2.0, 3.0, f64::NAN, 0.0, 0.0, 4.0, 5.0, f64::INFINITY]));
+    let p = put(&d, "nan.npy", &b);
+    let l = read_cloud_with(&p, CloudReadOptions::default()).unwrap();
+    assert_eq!((l.cloud.points.clone(), l.dropped_non_finite), (vec![[1.0, 2.0, 3.0]], 2));
+    assert!(matches!(read_cloud_with(&p, CloudReadOptions { strict: true }).unwrap_err(), ScanError::NonFinite { index: 1, .. }));
+    let mut b = header("<f8", "False", "(1, 3)");
+    b.extend(f64_body(&[f64::NAN, 0.0, 0.0]));
+    let p = put(&d, "allnan.npy", &b);
+    assert!(matches!(read_cloud_with(&p, CloudReadOptions::default()).unwrap_err(), ScanError::NoPoints { .. }));
+}
+
+#[test]
+fn text_clouds_read_like_open3d_and_name_the_bad_line() {
+    let d = tmp();
+    let p = put(&d, "a.xyz", b"# comment\n1 2 3\n\n4,5,6,0.5\n");
+    assert_eq!(read_cloud(&p).unwrap().points, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+    let p = put(&d, "a.xyzn", b"1 2 3 0 0 1\n");
+    assert_eq!(read_cloud(&p).unwrap().len(), 1);
+    let p = put(&d, "a.txt", b"1 2 3\n");
+    assert_eq!(read_cloud(&p).unwrap().len(), 1);
+    let p = put(&d, "a.pts", b"2\n1 2 3 10 255 0 0\n4 5 6 11 0 255 0\n");
+    assert_eq!(read_cloud(&p).unwrap().points, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+    let p = put(&d, "short.pts", b"3\n1 2 3\n4 5 6\n");
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::TooFewRows { expected: 3, found: 2, .. }));
+    let p = put(&d, "long.pts", b"1\n1 2 3\n4 5 6\n");
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Line(1), .. }));
+    let p = put(&d, "bad.xyz", b"1 2 3\n4 five 6\n");
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadNumber { line: 2, .. }));
+    let p = put(&d, "two.xyz", b"1 2\n");
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadNumber { line: 1, .. }));
+    let p = put(&d, "empty.xyz", b"# nothing\n");
+    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NoPoints { .. }));
 }

@@ -126,7 +126,7 @@ fn broken_headers() {
     assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Unsupported { at: Pos::Line(4), .. }));
     let p = put(&d, "magic.ply", b"plx\nformat ascii 1.0\nend_header\n");
     assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Line(1), .. }));
-    let p = put(&d, "x.xyz", b"1 2 3\n");
+    let p = put(&d, "x.obj", b"v 1 2 3\n");
     assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::UnknownExtension { .. }));
     let p = d.path().join("missing.ply");
     assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Io { .. }));

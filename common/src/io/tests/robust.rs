@@ -36,7 +36,21 @@ fn samples() -> Vec<(&'static str, Parser, Vec<u8>)> {
         b.extend_from_slice(&raw);
         b
     };
+    let las = {
+        // A LAS 1.2 file of the two points, written by the las crate's writer.
+        let mut header = ::las::Builder::from((1, 2));
+        header.transforms = ::las::Vector { x: ::las::Transform { scale: 0.001, offset: 0.0 }, y: ::las::Transform { scale: 0.001, offset: 0.0 }, z: ::las::Transform { scale: 0.001, offset: 0.0 } };
+        let mut w = ::las::Writer::new(std::io::Cursor::new(Vec::new()), header.into_header().unwrap()).unwrap();
+        for p in &cloud.points {
+            w.write_point(::las::Point { x: p[0] as f64, y: p[1] as f64, z: p[2] as f64, ..Default::default() }).unwrap();
+        }
+        w.close().unwrap();
+        w.into_inner().unwrap().into_inner()
+    };
     vec![
+        ("a.las", parse_las as Parser, las),
+        ("a.xyz", parse_xyz, b"1 2 3\n4 5 6\n".to_vec()),
+        ("a.pts", parse_pts, b"2\n1 2 3 7\n4 5 6 8\n".to_vec()),
         ("kpconv.ply", parse_ply as Parser, std::fs::read(data_dir().join("kpconv/k_015_center_3D.ply")).unwrap()),
         ("a.ply", parse_ply, rd("a.ply")),
         ("ascii.ply", parse_ply, ascii_ply),
@@ -46,6 +60,18 @@ fn samples() -> Vec<(&'static str, Parser, Vec<u8>)> {
         ("ascii.pcd", parse_pcd, pcd_ascii),
         ("lzf.pcd", parse_pcd, pcd_lzf),
     ]
+}
+
+fn parse_las(path: &Path, data: &[u8]) -> Result<PointCloud> {
+    crate::io::bytes::finish(path, crate::io::las::las_points(path, data)?)
+}
+
+fn parse_xyz(path: &Path, data: &[u8]) -> Result<PointCloud> {
+    crate::io::bytes::finish(path, crate::io::xyz_text::xyz_text_points(path, data, false)?)
+}
+
+fn parse_pts(path: &Path, data: &[u8]) -> Result<PointCloud> {
+    crate::io::bytes::finish(path, crate::io::xyz_text::xyz_text_points(path, data, true)?)
 }
 
 fn parse_npy_cloud(path: &Path, data: &[u8]) -> Result<PointCloud> {
@@ -73,7 +99,7 @@ fn every_prefix_is_an_error_not_a_panic() {
             no_panic(name, &format!("prefix {len}"), parse, &bytes[..len]);
             let must_fail = match name {
                 "a.bin" => len % 16 != 0, // whole records are a valid shorter scan
-                "a.npy" | "a.ply" | "kpconv.ply" | "bin.pcd" | "lzf.pcd" => true,
+                "a.npy" | "a.ply" | "kpconv.ply" | "bin.pcd" | "lzf.pcd" | "a.las" => true,
                 _ => false, // ASCII: a prefix can be a valid file with shorter numbers
             };
             if must_fail {
