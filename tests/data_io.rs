@@ -63,7 +63,15 @@ fn read_mcap(path: &Path) -> Value {
 }
 
 fn launch(input: &Path, output: &Path, extra: &[&str]) -> Output {
-    let mut args = vec!["launch", "--input", input.to_str().unwrap(), "--output", output.to_str().unwrap(), "--ransac-iters", ITERS];
+    let mut args = vec![
+        "launch",
+        "--input",
+        input.to_str().unwrap(),
+        "--output",
+        output.to_str().unwrap(),
+        "--ransac-iters",
+        ITERS,
+    ];
     args.extend_from_slice(extra);
     run(&args)
 }
@@ -75,7 +83,8 @@ fn matrix(v: &Value) -> [[f64; 4]; 4] {
 
 /// `register --json` of one pair.
 fn register(source: &Path, target: &Path, extra: &[&str]) -> Value {
-    let mut args = vec!["register", source.to_str().unwrap(), target.to_str().unwrap(), "--ransac-iters", ITERS, "--json"];
+    let mut args =
+        vec!["register", source.to_str().unwrap(), target.to_str().unwrap(), "--ransac-iters", ITERS, "--json"];
     args.extend_from_slice(extra);
     let out = run(&args);
     assert!(out.status.success(), "register failed: {}", stderr(&out));
@@ -139,12 +148,18 @@ fn mcap_from_python_writers_registers_like_register_and_the_output_reads_back_in
             for key in ["fitness", "inlier_rmse_m", "inliers", "correspondences"] {
                 assert_eq!(line[key], reg[key], "{kind} pair {i}: {key}");
             }
-            assert_eq!((line["target"].as_str(), line["source"].as_str()), (Some(format!("/points/{i}").as_str()), Some(format!("/points/{}", i + 1).as_str())));
+            assert_eq!(
+                (line["target"].as_str(), line["source"].as_str()),
+                (Some(format!("/points/{i}").as_str()), Some(format!("/points/{}", i + 1).as_str()))
+            );
         }
         // The Python reader's view of our output.
         let back = read_mcap(&output);
         assert_eq!(back["compression"], serde_json::json!(["zstd"]), "{kind}: chunks are zstd-compressed");
-        assert_eq!(back["channels"]["/d3former/tf"], serde_json::json!(["protobuf", "foxglove.FrameTransform", "protobuf"]));
+        assert_eq!(
+            back["channels"]["/d3former/tf"],
+            serde_json::json!(["protobuf", "foxglove.FrameTransform", "protobuf"])
+        );
         assert_eq!(back["channels"]["/d3former/results"][0], "json");
         let meta = &back["metadata"]["d3former"];
         assert!(meta["config"].as_str().unwrap().contains("\"ransac_iters\":5000"), "{meta}");
@@ -169,7 +184,10 @@ fn mcap_from_python_writers_registers_like_register_and_the_output_reads_back_in
         assert_eq!(back["results"].as_array().unwrap(), &lines, "{kind}: the results channel is results.jsonl");
         let clouds = &back["clouds"];
         assert_eq!(clouds["/d3former/target"], serde_json::json!([[sizes[0], "/points/0"], [sizes[1], "/points/1"]]));
-        assert_eq!(clouds["/d3former/source_aligned"], serde_json::json!([[sizes[1], "/points/0"], [sizes[0], "/points/1"]]));
+        assert_eq!(
+            clouds["/d3former/source_aligned"],
+            serde_json::json!([[sizes[1], "/points/0"], [sizes[0], "/points/1"]])
+        );
         // One topic: a scan stream, so the trajectory is written beside the MCAP.
         let kitti = std::fs::read_to_string(dir.path().join(kind).join("out_poses_kitti.txt")).unwrap();
         assert_eq!(kitti.lines().count(), 3);
@@ -262,7 +280,8 @@ fn a_scan_folder_is_paired_in_natural_order_and_gets_kitti_and_tum_trajectories(
     let scans = dir.path().join("scans");
     std::fs::create_dir_all(&scans).unwrap();
     // Scan k seen from pose G_k (scan 1 at the identity): its points are G_k^-1 * world.
-    let truth: Vec<Transform> = (0..12).map(|k| motion(3.0 * k as f64, [0.05 * k as f64, 0.02 * k as f64, 0.0])).collect();
+    let truth: Vec<Transform> =
+        (0..12).map(|k| motion(3.0 * k as f64, [0.05 * k as f64, 0.02 * k as f64, 0.0])).collect();
     for (k, g) in truth.iter().enumerate() {
         let local = base.transformed(&g.try_inverse().unwrap());
         write_npy_cloud(&scans.join(format!("cloud_bin_{}.npy", k + 1)), &local).unwrap();
@@ -274,13 +293,21 @@ fn a_scan_folder_is_paired_in_natural_order_and_gets_kitti_and_tum_trajectories(
     let lines = jsonl(&out_dir.join("results.jsonl"));
     let mut pairs: Vec<(u64, String, String)> = lines
         .iter()
-        .map(|l| (l["pair"].as_u64().unwrap(), l["target"].as_str().unwrap().to_string(), l["source"].as_str().unwrap().to_string()))
+        .map(|l| {
+            (
+                l["pair"].as_u64().unwrap(),
+                l["target"].as_str().unwrap().to_string(),
+                l["source"].as_str().unwrap().to_string(),
+            )
+        })
         .collect();
     pairs.sort();
-    let want: Vec<(u64, String, String)> = (1..12).map(|k| (k as u64 - 1, format!("cloud_bin_{k}"), format!("cloud_bin_{}", k + 1))).collect();
+    let want: Vec<(u64, String, String)> =
+        (1..12).map(|k| (k as u64 - 1, format!("cloud_bin_{k}"), format!("cloud_bin_{}", k + 1))).collect();
     assert_eq!(pairs, want, "pairs 1-2, 2-3, ..., 11-12");
     let kitti = std::fs::read_to_string(out_dir.join("poses_kitti.txt")).unwrap();
-    let poses: Vec<Vec<f64>> = kitti.lines().map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect()).collect();
+    let poses: Vec<Vec<f64>> =
+        kitti.lines().map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect()).collect();
     assert_eq!(poses.len(), 12, "12 poses");
     assert!(poses.iter().all(|p| p.len() == 12));
     assert_eq!(poses[0], [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0], "first scan at the identity");
@@ -291,7 +318,10 @@ fn a_scan_folder_is_paired_in_natural_order_and_gets_kitti_and_tum_trajectories(
     let tum = std::fs::read_to_string(out_dir.join("poses_tum.txt")).unwrap();
     let rows: Vec<&str> = tum.lines().filter(|l| !l.starts_with('#')).collect();
     assert_eq!(rows.len(), 12);
-    assert!(rows.iter().enumerate().all(|(k, r)| r.split_whitespace().count() == 8 && r.starts_with(&format!("{k} "))), "{tum}");
+    assert!(
+        rows.iter().enumerate().all(|(k, r)| r.split_whitespace().count() == 8 && r.starts_with(&format!("{k} "))),
+        "{tum}"
+    );
 }
 
 #[test]
@@ -301,7 +331,8 @@ fn other_formats_and_nan_points_register_like_the_npy() {
     let src = read_npy_cloud(&s).unwrap();
     let dir = tempfile::tempdir().unwrap();
     // (N, 4) float64 with an intensity column.
-    let n4: Vec<f64> = src.points.iter().enumerate().flat_map(|(i, p)| [p[0] as f64, p[1] as f64, p[2] as f64, i as f64]).collect();
+    let n4: Vec<f64> =
+        src.points.iter().enumerate().flat_map(|(i, p)| [p[0] as f64, p[1] as f64, p[2] as f64, i as f64]).collect();
     let npy4 = dir.path().join("source4.npy");
     write_npy_f64(&npy4, &[src.len(), 4], &n4).unwrap();
     // Text clouds with the same values.
@@ -384,8 +415,10 @@ fn truncated_and_lying_las_laz_and_e57_exit_2_with_file_and_byte() {
         let ext = good.extension().unwrap().to_str().unwrap().to_string();
         let bytes = std::fs::read(&good).unwrap();
         let n = bytes.len();
-        let mut cases: Vec<(String, Vec<u8>)> =
-            [0, 3, 47, 100, 226, 300, 1000, n / 2, n - 20, n - 1].iter().map(|&k| (format!("cut at {k}"), bytes[..k].to_vec())).collect();
+        let mut cases: Vec<(String, Vec<u8>)> = [0, 3, 47, 100, 226, 300, 1000, n / 2, n - 20, n - 1]
+            .iter()
+            .map(|&k| (format!("cut at {k}"), bytes[..k].to_vec()))
+            .collect();
         let mut lying = bytes.clone();
         if ext == "e57" {
             // Physical length (u64 at 16) far beyond the file; then an XML section past the end.

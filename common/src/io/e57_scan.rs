@@ -35,7 +35,12 @@ pub fn e57_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     }
     let physical = u64_at(data, 16);
     if physical > data.len() as u64 {
-        return Err(ScanError::Truncated { path: path.to_path_buf(), offset: 0, needed: physical, available: data.len() as u64 });
+        return Err(ScanError::Truncated {
+            path: path.to_path_buf(),
+            offset: 0,
+            needed: physical,
+            available: data.len() as u64,
+        });
     }
     let (xml_at, xml_len, page) = (u64_at(data, 24), u64_at(data, 32), u64_at(data, 40));
     if page == 0 || page > physical {
@@ -44,8 +49,13 @@ pub fn e57_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     if xml_at.checked_add(xml_len).is_none_or(|end| end > physical) {
         return Err(bad(24, format!("XML section at {xml_at} of {xml_len} bytes lies past the file's {physical}")));
     }
-    let lib = |at: Pos, what: &str, e: e57::Error| ScanError::BadData { path: path.to_path_buf(), at, msg: format!("E57 {what}: {e}") };
-    let mut reader = e57::E57Reader::new(Cursor::new(data.to_vec())).map_err(|e| lib(Pos::Byte(xml_at), "XML section", e))?;
+    let lib = |at: Pos, what: &str, e: e57::Error| ScanError::BadData {
+        path: path.to_path_buf(),
+        at,
+        msg: format!("E57 {what}: {e}"),
+    };
+    let mut reader =
+        e57::E57Reader::new(Cursor::new(data.to_vec())).map_err(|e| lib(Pos::Byte(xml_at), "XML section", e))?;
     let mut out = Vec::new();
     for pc in reader.pointclouds() {
         if pc.records > MAX_POINTS || out.len() as u64 + pc.records > MAX_POINTS {

@@ -29,7 +29,11 @@ pub fn read_las(path: &Path) -> Result<PointCloud> {
 pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     need(path, data, 0, MIN_HEADER)?;
     if &data[..4] != b"LASF" {
-        return Err(ScanError::BadHeader { path: path.to_path_buf(), at: Pos::Byte(0), msg: "not a LAS file (no LASF signature)".into() });
+        return Err(ScanError::BadHeader {
+            path: path.to_path_buf(),
+            at: Pos::Byte(0),
+            msg: "not a LAS file (no LASF signature)".into(),
+        });
     }
     // Header size: u16 at byte 94; offset to point data: u32 at byte 96 (every version).
     let header_size = u16::from_le_bytes([data[94], data[95]]) as u64;
@@ -39,7 +43,11 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let compressed = data[104] & 0x80 != 0;
     let mut reader = las::Reader::new(Cursor::new(data.to_vec())).map_err(|e| match compressed {
         // The LAZ reader reads its chunk table (at the end) when it opens.
-        true => ScanError::BadData { path: path.to_path_buf(), at: Pos::Byte(start as u64), msg: format!("LAZ data (cut or damaged?): {e}") },
+        true => ScanError::BadData {
+            path: path.to_path_buf(),
+            at: Pos::Byte(start as u64),
+            msg: format!("LAZ data (cut or damaged?): {e}"),
+        },
         false => ScanError::BadHeader { path: path.to_path_buf(), at: Pos::Byte(0), msg: e.to_string() },
     })?;
     let header = reader.header().clone();

@@ -20,11 +20,8 @@ pub fn read_xyz_text(path: &Path, pts: bool) -> Result<PointCloud> {
 /// The `x y z` of every line, before the finite-value checks.
 pub fn xyz_text_points(path: &Path, data: &[u8], pts: bool) -> Result<Vec<[f64; 3]>> {
     let text = String::from_utf8_lossy(data);
-    let mut rows = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim()))
-        .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
+    let mut rows =
+        text.lines().enumerate().map(|(i, l)| (i + 1, l.trim())).filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
     let expected = if pts {
         let Some((line, first)) = rows.next() else {
             return Err(ScanError::NoPoints { path: path.to_path_buf() });
@@ -52,7 +49,12 @@ pub fn xyz_text_points(path: &Path, data: &[u8], pts: bool) -> Result<Vec<[f64; 
     }
     if let Some((count_line, n)) = expected {
         if (out.len() as u64) < n {
-            return Err(ScanError::TooFewRows { path: path.to_path_buf(), line: last_line, expected: n, found: out.len() as u64 });
+            return Err(ScanError::TooFewRows {
+                path: path.to_path_buf(),
+                line: last_line,
+                expected: n,
+                found: out.len() as u64,
+            });
         }
         if out.len() as u64 > n {
             return Err(ScanError::BadHeader {

@@ -74,7 +74,8 @@ fn posed(traj: &Trajectory) -> impl Iterator<Item = (usize, &Transform)> {
 pub fn kitti_text(traj: &Trajectory) -> String {
     let mut out = String::new();
     for (_, t) in posed(traj) {
-        let v: Vec<String> = (0..3).flat_map(|r| (0..4).map(move |c| (r, c))).map(|(r, c)| format!("{:e}", t[(r, c)])).collect();
+        let v: Vec<String> =
+            (0..3).flat_map(|r| (0..4).map(move |c| (r, c))).map(|(r, c)| format!("{:e}", t[(r, c)])).collect();
         out.push_str(&v.join(" "));
         out.push('\n');
     }
@@ -132,7 +133,11 @@ mod tests {
     #[test]
     fn poses_chain_the_pair_transforms_and_a_failed_pair_holds_the_pose() {
         let clouds = (0..4)
-            .map(|i| CloudRef { name: format!("s{i}"), source: CloudSource::File(format!("s{i}.ply").into()), stamp_ns: None })
+            .map(|i| CloudRef {
+                name: format!("s{i}"),
+                source: CloudSource::File(format!("s{i}.ply").into()),
+                stamp_ns: None,
+            })
             .collect();
         let pairs = (1..4).map(|i| PairRef { scene: "x".into(), target: i - 1, source: i }).collect();
         let plan = Plan { clouds, pairs, stream: true, strict: false };

@@ -41,7 +41,8 @@ pub fn decode_cloud(kind: CloudKind, data: &[u8]) -> Result<Decoded, String> {
     match kind {
         CloudKind::FoxgloveProtobuf => {
             let m = FoxCloud::decode(data).map_err(|e| format!("protobuf: {e}"))?;
-            let fields: Vec<(String, u32, i32)> = m.fields.iter().map(|f| (f.name.clone(), f.offset, f.r#type)).collect();
+            let fields: Vec<(String, u32, i32)> =
+                m.fields.iter().map(|f| (f.name.clone(), f.offset, f.r#type)).collect();
             foxglove_points(&fields, m.point_stride, &m.data, m.pose.as_ref())
         }
         CloudKind::FoxgloveJson => foxglove_json(data),
@@ -84,7 +85,7 @@ fn foxglove_points(
     if stride == 0 {
         return Err("point_stride is 0".into());
     }
-    if data.len() % stride != 0 {
+    if !data.len().is_multiple_of(stride) {
         return Err(format!("{} data bytes are not a whole number of {stride}-byte points", data.len()));
     }
     let width = data.len() / stride;
@@ -124,7 +125,9 @@ fn foxglove_json(data: &[u8]) -> Result<Decoded, String> {
         let offset = f.get("offset").and_then(Value::as_u64).unwrap_or(0) as u32;
         let ty = match f.get("type") {
             Some(Value::Number(n)) => n.as_i64().unwrap_or(-1) as i32,
-            Some(Value::String(s)) => NumericType::from_str_name(s).map(|t| t as i32).ok_or(format!("unknown type {s:?}"))?,
+            Some(Value::String(s)) => {
+                NumericType::from_str_name(s).map(|t| t as i32).ok_or(format!("unknown type {s:?}"))?
+            }
             _ => return Err(format!("field {name}: no type")),
         };
         fields.push((name, offset, ty));

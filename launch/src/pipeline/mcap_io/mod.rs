@@ -59,9 +59,8 @@ impl CloudMessage {
 /// order (file order among equal times).
 pub fn index_mcap(path: &Path, topics: &[String]) -> Result<Vec<CloudMessage>, McapIoError> {
     let data = std::fs::read(path).map_err(|cause| McapIoError::Io { path: path.to_path_buf(), cause })?;
-    let keep = |c: &records::ChannelInfo| {
-        CloudKind::of(c).is_some() && (topics.is_empty() || topics.iter().any(|t| *t == c.topic))
-    };
+    let keep =
+        |c: &records::ChannelInfo| CloudKind::of(c).is_some() && (topics.is_empty() || topics.contains(&c.topic));
     let (mut messages, channels) = records::read_messages(path, &data, &keep)?;
     let cloud_topics: Vec<&str> =
         channels.iter().filter(|c| CloudKind::of(c).is_some()).map(|c| c.topic.as_str()).collect();

@@ -65,7 +65,11 @@ pub fn decode(layout: &Layout, data: &[u8]) -> Result<Vec<[f64; 3]>, String> {
     let l = layout;
     for (name, (off, num)) in ["x", "y", "z"].iter().zip(l.xyz) {
         if off + num.size() > l.point_step {
-            return Err(format!("field {name} at offset {off} ({} bytes) lies outside the {}-byte point", num.size(), l.point_step));
+            return Err(format!(
+                "field {name} at offset {off} ({} bytes) lies outside the {}-byte point",
+                num.size(),
+                l.point_step
+            ));
         }
     }
     if l.width > 0 && l.point_step.checked_mul(l.width).is_none_or(|w| w > l.row_step) {
@@ -77,7 +81,12 @@ pub fn decode(layout: &Layout, data: &[u8]) -> Result<Vec<[f64; 3]>, String> {
     };
     let needed = needed.ok_or_else(|| "the declared size overflows".to_string())?;
     if needed > data.len() {
-        return Err(format!("{} x {} points need {needed} data bytes, the message has {}", l.height, l.width, data.len()));
+        return Err(format!(
+            "{} x {} points need {needed} data bytes, the message has {}",
+            l.height,
+            l.width,
+            data.len()
+        ));
     }
     let mut out = Vec::with_capacity(l.width * l.height);
     for r in 0..l.height {

@@ -66,12 +66,16 @@ impl Linker<'_> {
                         (s.name.clone(), s.encoding.clone())
                     }
                 };
-                let info = ChannelInfo { topic: c.topic, message_encoding: c.message_encoding, schema_name, schema_encoding };
+                let info =
+                    ChannelInfo { topic: c.topic, message_encoding: c.message_encoding, schema_name, schema_encoding };
                 self.channels.insert(c.id, Arc::new(info));
             }
             Record::Message { header, data } => {
                 let channel = self.channels.get(&header.channel_id).ok_or_else(|| {
-                    invalid(format!("message (sequence {}) on channel {}, not defined before it", header.sequence, header.channel_id))
+                    invalid(format!(
+                        "message (sequence {}) on channel {}, not defined before it",
+                        header.sequence, header.channel_id
+                    ))
                 })?;
                 if (self.keep)(channel) {
                     self.out.push(RawMessage {

@@ -66,11 +66,8 @@ fn frame_transform(t: &Transform, parent: &str, child: &str, ns: u64) -> FrameTr
 
 /// A float32 x y z cloud in `frame`.
 fn fox_cloud(cloud: &PointCloud, frame: &str, ns: u64) -> FoxCloud {
-    let field = |name: &str, offset: u32| PackedElementField {
-        name: name.into(),
-        offset,
-        r#type: NumericType::Float32 as i32,
-    };
+    let field =
+        |name: &str, offset: u32| PackedElementField { name: name.into(), offset, r#type: NumericType::Float32 as i32 };
     let mut data = Vec::with_capacity(cloud.len() * 12);
     for p in &cloud.points {
         for v in p {
