@@ -218,6 +218,16 @@ fn a_bad_message_is_an_error_line_naming_topic_and_sequence_and_the_run_goes_on(
     let tum = std::fs::read_to_string(out_dir.join("poses_tum.txt")).unwrap();
     assert_eq!(tum.lines().filter(|l| l.starts_with("# pair")).count(), 2, "{tum}");
     assert!(stderr(&out).contains("trajectory: pair 1 failed"), "{}", stderr(&out));
+    // The first message bad: the scene is detected from the first pair that loads.
+    make_mcap("ros2", &input, &[&t, &s, &t], Some(0));
+    let out = launch(&input, &dir.path().join("out0"), &[]);
+    assert!(out.status.success(), "launch failed:\n{}", stderr(&out));
+    let lines = jsonl(&dir.path().join("out0").join("results.jsonl"));
+    let mut errors: Vec<bool> = vec![false; 2];
+    for l in &lines {
+        errors[l["pair"].as_u64().unwrap() as usize] = l.get("error").is_some();
+    }
+    assert_eq!(errors, [true, false], "{lines:?}");
 }
 
 #[test]

@@ -84,8 +84,8 @@ fn bad_input_exits_2_and_names_the_file() {
     let bytes = std::fs::read(&s).unwrap();
     std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
     let missing = dir.path().join("missing.ply");
-    let unknown = dir.path().join("cloud.xyz");
-    std::fs::write(&unknown, "0 0 0\n").unwrap();
+    let unknown = dir.path().join("cloud.obj");
+    std::fs::write(&unknown, "v 0 0 0\n").unwrap();
     for bad in [&truncated, &missing, &unknown] {
         let out = run(&["register", bad.to_str().unwrap(), &s]);
         assert_eq!(out.status.code(), Some(2), "{}: stderr {}", bad.display(), stderr(&out));

@@ -68,11 +68,27 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
         "indoor" => Scene::Indoor,
         "outdoor" => Scene::Outdoor,
         "auto" => {
-            let first = plan.pairs.first().context("the input has no pairs")?;
+            anyhow::ensure!(!plan.pairs.is_empty(), "the input has no pairs");
+            // The first pair whose clouds load (a bad MCAP message only fails its own pairs).
             let mut loader = CloudLoader::new(plan);
-            let target = loader.load(first.target)?;
-            let source = loader.load(first.source)?;
-            opts.scene_for(&source, &target)
+            let mut first_err = None;
+            let mut scene = None;
+            for p in &plan.pairs {
+                match (loader.load(p.target), loader.load(p.source)) {
+                    (Ok(target), Ok(source)) => {
+                        scene = Some(opts.scene_for(&source, &target));
+                        break;
+                    }
+                    (Err(e), _) | (_, Err(e)) => {
+                        first_err.get_or_insert(e);
+                    }
+                }
+            }
+            match (scene, first_err) {
+                (Some(s), _) => s,
+                (None, Some(e)) => return Err(e.context("no pair's clouds could be read to detect the scene")),
+                (None, None) => unreachable!("pairs is not empty"),
+            }
         }
         other => anyhow::bail!("scene {other:?}: expected auto, indoor or outdoor"),
     };
