@@ -239,6 +239,13 @@ fn truncated_and_lying_mcap_files_exit_2_with_file_and_byte() {
     let dir = tempfile::tempdir().unwrap();
     let good = dir.path().join("good.mcap");
     make_mcap("foxglove-protobuf", &good, &[&t, &s], None);
+    // A topic that is not there, or --topic on a folder: usage errors naming what exists.
+    let out = launch(&good, &dir.path().join("out"), &["--topic", "/nope"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("no topic \"/nope\" (point-cloud topics: [\"/points\"])"), "{}", stderr(&out));
+    let out = launch(&real(PAIR), &dir.path().join("out"), &["--topic", "/points"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("--topic is for an .mcap input"), "{}", stderr(&out));
     let bytes = std::fs::read(&good).unwrap();
     let n = bytes.len();
     let mut cases: Vec<(String, Vec<u8>)> = [0, 5, 8, 12, 40, n / 3, n / 2, n - 40, n - 9, n - 1]
