@@ -239,3 +239,101 @@ fn ros2_cdr(b: &[u8]) -> Result<Decoded, String> {
     let layout = Layout { xyz: spec, point_step, width, height, row_step, big_endian: is_bigendian };
     Ok(Decoded { points: decode(&layout, data)? })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A CDR writer for the test: the byte order of the encapsulation header, alignment
+    /// from the start of the payload.
+    struct W {
+        b: Vec<u8>,
+        big: bool,
+    }
+
+    impl W {
+        fn new(big: bool) -> W {
+            W { b: vec![0, if big { 0 } else { 1 }, 0, 0], big }
+        }
+        fn align(&mut self, n: usize) {
+            while (self.b.len() - 4) % n != 0 {
+                self.b.push(0);
+            }
+        }
+        fn u32(&mut self, v: u32) {
+            self.align(4);
+            self.b.extend(if self.big { v.to_be_bytes() } else { v.to_le_bytes() });
+        }
+        fn u8(&mut self, v: u8) {
+            self.b.push(v);
+        }
+        fn string(&mut self, s: &str) {
+            self.u32(s.len() as u32 + 1);
+            self.b.extend(s.as_bytes());
+            self.b.push(0);
+        }
+    }
+
+    /// A PointCloud2 of `pts` as FLOAT32 x y z (little-endian data) in a CDR of either order.
+    fn pointcloud2(big: bool, pts: &[[f32; 3]], data_len: Option<usize>) -> Vec<u8> {
+        let mut w = W::new(big);
+        w.u32(7);
+        w.u32(0);
+        w.string("frame");
+        w.u32(1);
+        w.u32(pts.len() as u32);
+        w.u32(3);
+        for (i, n) in ["x", "y", "z"].iter().enumerate() {
+            w.string(n);
+            w.u32(4 * i as u32);
+            w.u8(7);
+            w.u32(1);
+        }
+        w.u8(0);
+        w.u32(12);
+        w.u32(12 * pts.len() as u32);
+        let data: Vec<u8> = pts.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+        let data = &data[..data_len.unwrap_or(data.len())];
+        w.u32(data.len() as u32);
+        w.b.extend(data);
+        w.u8(1);
+        w.b
+    }
+
+    #[test]
+    fn ros2_pointcloud2_in_big_and_little_endian_cdr() {
+        let pts = [[1.0f32, 2.0, 3.0], [-4.0, 5.5, f32::NAN]];
+        for big in [false, true] {
+            let d = decode_cloud(CloudKind::Ros2Cdr, &pointcloud2(big, &pts, None)).unwrap();
+            assert_eq!(d.points[0], [1.0, 2.0, 3.0], "big endian CDR: {big}");
+            assert_eq!(d.points[1][..2], [-4.0, 5.5]);
+            assert!(d.points[1][2].is_nan());
+        }
+        // Data shorter than width x point_step, and a message cut inside the header.
+        let e = decode_cloud(CloudKind::Ros2Cdr, &pointcloud2(false, &pts, Some(20))).unwrap_err();
+        assert!(e.contains("need 24 data bytes, the message has 20"), "{e}");
+        let full = pointcloud2(true, &pts, None);
+        let e = decode_cloud(CloudKind::Ros2Cdr, &full[..30]).unwrap_err();
+        assert!(e.contains("CDR ends inside"), "{e}");
+    }
+
+    #[test]
+    fn foxglove_json_takes_numeric_or_named_types_and_applies_the_pose() {
+        let data = base64::engine::general_purpose::STANDARD.encode([1.0f32, 2.0, 3.0].map(f32::to_le_bytes).concat());
+        for ty in [serde_json::json!(7), serde_json::json!("FLOAT32")] {
+            let msg = serde_json::json!({
+                "point_stride": 12,
+                "fields": [{"name": "x", "offset": 0, "type": ty}, {"name": "y", "offset": 4, "type": ty}, {"name": "z", "offset": 8, "type": ty}],
+                "pose": {"position": {"x": 10.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 1.0, "w": 0.0}},
+                "data": data,
+            });
+            let d = decode_cloud(CloudKind::FoxgloveJson, msg.to_string().as_bytes()).unwrap();
+            // 180 deg about z, then +10 in x: (1, 2, 3) -> (9, -2, 3).
+            let p = d.points[0];
+            assert!((p[0] - 9.0).abs() < 1e-12 && (p[1] + 2.0).abs() < 1e-12 && (p[2] - 3.0).abs() < 1e-12, "{p:?}");
+        }
+        let bad = serde_json::json!({"point_stride": 12, "fields": [{"name": "x", "offset": 10, "type": 7}, {"name": "y", "offset": 4, "type": 7}, {"name": "z", "offset": 8, "type": 7}], "data": data});
+        let e = decode_cloud(CloudKind::FoxgloveJson, bad.to_string().as_bytes()).unwrap_err();
+        assert!(e.contains("field x at offset 10"), "{e}");
+    }
+}
