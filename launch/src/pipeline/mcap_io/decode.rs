@@ -256,7 +256,7 @@ mod tests {
             W { b: vec![0, if big { 0 } else { 1 }, 0, 0], big }
         }
         fn align(&mut self, n: usize) {
-            while (self.b.len() - 4) % n != 0 {
+            while !(self.b.len() - 4).is_multiple_of(n) {
                 self.b.push(0);
             }
         }
