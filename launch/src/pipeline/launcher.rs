@@ -138,6 +138,11 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
         load_model(&opts, scene).context("the learned pipeline's model")?;
     }
     let pipeline_id = format!("p{}x{}", std::process::id(), RUNS.fetch_add(1, Ordering::Relaxed));
+    anyhow::ensure!(
+        !req.inputs.mcap_clouds || req.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap")),
+        "--clouds is for an .mcap --output ({} is a folder)",
+        req.output.display()
+    );
     let (results_path, mcap_path) = output_paths(&req.output)?;
     let _ = std::fs::remove_file(&results_path);
     let _ = std::fs::remove_file(pids_path(&results_path));
