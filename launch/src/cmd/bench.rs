@@ -1,4 +1,5 @@
-//! `d3former bench`: transport latency (`ipc`) and pipeline vs in-process throughput (`pipeline`).
+//! `d3former bench`: transport latency (`ipc`), pipeline vs in-process throughput
+//! (`pipeline`), and growth with the scan size (`scale`).
 
 use std::path::PathBuf;
 
@@ -53,6 +54,11 @@ pub enum BenchWhat {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Per-stage time, fitted growth exponent and peak RSS of one pair tiled k = 1, 2, 4, 8 times.
+    Scale(super::bench_scale::ScaleArgs),
+    /// One tiled registration of `bench scale` (started by it).
+    #[command(hide = true)]
+    ScaleRun(super::bench_scale::ScaleRunArgs),
     /// The echo end of `bench ipc` (started by it).
     #[command(hide = true)]
     IpcEcho {
@@ -110,6 +116,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        BenchWhat::Scale(a) => super::bench_scale::run(a),
+        BenchWhat::ScaleRun(a) => super::bench_scale::run_one(a),
         BenchWhat::IpcEcho { pipeline, socket } => ipc_bench::run_echo(&pipeline, &socket),
     }
 }
