@@ -21,10 +21,10 @@ const PAD: f32 = 1e15;
 
 /// `(squared distance, index)`; `u32::MAX` = none.
 pub(crate) type Best = (f32, u32);
-const NONE: Best = (f32::INFINITY, u32::MAX);
+pub(crate) const NONE: Best = (f32::INFINITY, u32::MAX);
 
 #[inline(always)]
-fn better(a: Best, b: Best) -> bool {
+pub(crate) fn better(a: Best, b: Best) -> bool {
     a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
 }
 

@@ -101,3 +101,67 @@ fn bad_configs_and_clouds_are_errors() {
     assert!(empty.points.is_empty());
     assert!(fpfh.match_descriptors(&empty, &empty).is_empty());
 }
+
+/// The real 3DMatch pair (`shared/data` above the crate), tiled `k` times along x.
+fn real_pair_tiled(k: usize) -> Option<(PointCloud, PointCloud)> {
+    let mut dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let base = loop {
+        let cand = dir.join("shared/data/real/3dmatch-redkitchen-0-6");
+        if cand.is_dir() {
+            break cand;
+        }
+        if !dir.pop() {
+            return None;
+        }
+    };
+    let tile = |c: PointCloud| {
+        let pts = (0..k).flat_map(|i| c.points.iter().map(move |p| [p[0] + 10.0 * i as f32, p[1], p[2]])).collect();
+        PointCloud::new(pts)
+    };
+    let read = |f: &str| d3former_common::io::read_cloud(base.join(f)).ok();
+    Some((tile(read("source_cloud_bin_6.npy")?), tile(read("target_cloud_bin_0.npy")?)))
+}
+
+fn pairs_of(c: &d3former_common::Correspondences) -> std::collections::HashSet<([u32; 3], [u32; 3])> {
+    let bits = |p: &[f32; 3]| p.map(f32::to_bits);
+    c.src.iter().zip(&c.tgt).map(|(s, t)| (bits(s), bits(t))).collect()
+}
+
+#[test]
+fn the_forest_keeps_the_mutual_matches_of_the_real_pair_and_auto_keeps_brute_force_there() {
+    use crate::{match_descriptors, match_descriptors_with, NnConfig, NnMode};
+    let fpfh = Fpfh::new(FpfhConfig::indoor(0.05)).unwrap();
+    // Measured: 1.000 of the mutual matches at 1x (843) and 2x (1,565).
+    for k in [1, 2] {
+        let (s, t) = real_pair_tiled(k).expect("the real pair in shared/data");
+        let (a, b) = (fpfh.describe(&s).unwrap(), fpfh.describe(&t).unwrap());
+        let exact = match_descriptors_with(&a, &b, true, &NnConfig::with_mode(NnMode::Exact));
+        let approx = match_descriptors_with(&a, &b, true, &NnConfig::with_mode(NnMode::Approx));
+        let (e, f) = (pairs_of(&exact), pairs_of(&approx));
+        let kept = e.intersection(&f).count() as f64 / e.len() as f64;
+        assert!(kept >= 0.99, "{k}x: the forest kept {kept} of {} mutual matches", e.len());
+        assert!(f.len() as f64 <= 1.01 * e.len() as f64, "{k}x: {} forest matches vs {}", f.len(), e.len());
+        if k == 1 {
+            // 4,144 x 5,105 descriptors: under the brute-force limit, the same result bit for bit.
+            assert_eq!(match_descriptors(&a, &b, true), exact);
+        }
+    }
+}
+
+#[test]
+fn forest_matching_is_deterministic_across_thread_counts() {
+    use crate::{match_descriptors_with, NnConfig, NnMode};
+    let fpfh = Fpfh::new(FpfhConfig::indoor(0.05)).unwrap();
+    let (s, t) = real_pair_tiled(2).expect("the real pair in shared/data");
+    let (a, b) = (fpfh.describe(&s).unwrap(), fpfh.describe(&t).unwrap());
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| match_descriptors_with(&a, &b, true, &NnConfig::with_mode(NnMode::Approx)))
+    };
+    let one = run(1);
+    assert!(one.len() > 1000);
+    assert_eq!(one, run(2));
+}
