@@ -131,10 +131,21 @@ pub fn top_fraction_mask(scores: &[f32], fraction: f32) -> Vec<bool> {
 
 /// The indices of the `k` largest scores, largest first, ties by lower index
 /// (NaN sorts last).
+///
+/// `O(n + k log k)`: a selection puts the `k` first (in this total order) in front, then
+/// only those are sorted; the same indices in the same order as sorting all `n`.
 pub fn top_k_indices(scores: &[f32], k: usize) -> Vec<usize> {
+    let cmp = |a: &usize, b: &usize| desc(scores[*a], scores[*b]).then(a.cmp(b));
     let mut order: Vec<usize> = (0..scores.len()).collect();
-    order.sort_by(|&a, &b| desc(scores[a], scores[b]).then(a.cmp(&b)));
-    order.truncate(k);
+    let k = k.min(order.len());
+    if k == 0 {
+        return Vec::new();
+    }
+    if k < order.len() {
+        order.select_nth_unstable_by(k - 1, cmp);
+        order.truncate(k);
+    }
+    order.sort_unstable_by(cmp);
     order
 }
 
@@ -219,5 +230,16 @@ mod tests {
         assert_eq!(top_fraction_mask(&s, 0.4), vec![false, true, true, false, false]);
         assert_eq!(top_fraction_mask(&s, 0.0).iter().filter(|m| **m).count(), 1);
         assert_eq!(top_k_indices(&[1.0, f32::NAN, 2.0], 3), vec![2, 0, 1]);
+    }
+
+    #[test]
+    fn top_k_equals_the_head_of_a_full_sort() {
+        // Many ties (values in 0..20), a few NaN, every k.
+        let s: Vec<f32> = (0..500u32).map(|i| if i % 97 == 5 { f32::NAN } else { ((i * 2654435761u32) >> 27) as f32 }).collect();
+        let mut full: Vec<usize> = (0..s.len()).collect();
+        full.sort_by(|&a, &b| desc(s[a], s[b]).then(a.cmp(&b)));
+        for k in [0, 1, 2, 7, 100, 499, 500, 600] {
+            assert_eq!(top_k_indices(&s, k), full[..k.min(500)].to_vec(), "k = {k}");
+        }
     }
 }

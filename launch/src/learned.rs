@@ -171,5 +171,8 @@ pub fn learned_matching(model: &Model, src: &PointCloud, tgt: &PointCloud, sampl
     Ok((out, times))
 }
 
+mod superpoint_budget;
+pub use superpoint_budget::{apply_superpoint_budget, farthest_point_subset};
+
 #[cfg(test)]
 mod tests;

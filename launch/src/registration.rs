@@ -20,12 +20,12 @@ use std::time::Instant;
 
 use anyhow::Context;
 use d3former_common::{Correspondences, PointCloud};
-use d3former_fpfh::{Described, Fpfh, FpfhConfig};
+use d3former_fpfh::{Described, Fpfh, FpfhConfig, NnConfig, NnMode};
 use d3former_pose::{Estimator, EstimatorConfig, RegistrationResult};
 use serde::Serialize;
 
 use crate::exit::RegistrationFailed;
-use crate::learned::{backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_on_feats, FedlOutput};
+use crate::learned::{apply_superpoint_budget, backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_on_feats, FedlOutput};
 use crate::model::{Model, ModelConfig};
 
 /// Which correspondence front end runs before the pose estimator.
@@ -124,6 +124,10 @@ pub struct RegisterOptions {
     pub preset: Option<String>,
     /// Learned path: Table 1 sampling plan (250 .. 5000).
     pub samples: usize,
+    /// FPFH path: feature-space nearest neighbours (brute force / kd-forest by size).
+    pub fpfh_nn: NnMode,
+    /// Learned path: superpoint budget per cloud; `None`: the preset's `max_superpoints`.
+    pub max_superpoints: Option<usize>,
 }
 
 impl Default for RegisterOptions {
@@ -138,6 +142,8 @@ impl Default for RegisterOptions {
             model: None,
             preset: None,
             samples: 5000,
+            fpfh_nn: NnMode::Auto,
+            max_superpoints: None,
         }
     }
 }
@@ -232,12 +238,14 @@ pub struct Registrar {
     pub scene: Scene,
     fpfh: Fpfh,
     fpfh_mutual: bool,
+    fpfh_nn: NnConfig,
     estimator_config: EstimatorConfig,
     model: Option<Arc<Model>>,
 }
 
 impl Registrar {
     pub fn new(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Self> {
+        anyhow::ensure!(opts.max_superpoints != Some(0), "--max-superpoints must be at least 1");
         let model = match opts.method {
             Method::Learned => Some(Arc::new(load_model(opts, scene)?)),
             Method::Fpfh => None,
@@ -245,7 +253,8 @@ impl Registrar {
         let fpfh_config = opts.fpfh_config(scene);
         let fpfh_mutual = fpfh_config.mutual;
         let fpfh = Fpfh::new(fpfh_config).context("bad FPFH configuration")?;
-        Ok(Self { opts: opts.clone(), scene, fpfh, fpfh_mutual, estimator_config: opts.estimator_config(scene), model })
+        let fpfh_nn = NnConfig::with_mode(opts.fpfh_nn);
+        Ok(Self { opts: opts.clone(), scene, fpfh, fpfh_mutual, fpfh_nn, estimator_config: opts.estimator_config(scene), model })
     }
 
     /// The learned model, when the method is `learned`.
@@ -261,6 +270,8 @@ impl Registrar {
             Some(model) => {
                 let pyramid = cloud_pyramid(model, cloud)?;
                 let backbone = backbone_on_pyramid(model, &pyramid).context("backbone failed")?;
+                let cap = self.opts.max_superpoints.or(model.cfg.max_superpoints);
+                let backbone = apply_superpoint_budget(backbone, cap, model.cfg.subsample_seed).context("superpoint budget")?;
                 let dense_neighbors = pyramid.levels[backbone.dense_level].neighbors.clone();
                 Ok(CloudFeatures::Learned(Box::new(LearnedCloud { backbone, dense_neighbors })))
             }
@@ -270,7 +281,9 @@ impl Registrar {
     /// Per-pair matching stage (learned: FEDL + RKDL).
     pub fn correspond(&self, source: &CloudFeatures, target: &CloudFeatures) -> anyhow::Result<Correspondences> {
         match (source, target, &self.model) {
-            (CloudFeatures::Fpfh(s), CloudFeatures::Fpfh(t), _) => Ok(d3former_fpfh::match_descriptors(s, t, self.fpfh_mutual)),
+            (CloudFeatures::Fpfh(s), CloudFeatures::Fpfh(t), _) => {
+                Ok(d3former_fpfh::match_descriptors_with(s, t, self.fpfh_mutual, &self.fpfh_nn))
+            }
             (CloudFeatures::Learned(s), CloudFeatures::Learned(t), Some(_)) => Ok(self.match_learned(s, t)?.correspondences),
             _ => anyhow::bail!("the two clouds were described by different methods"),
         }

@@ -66,6 +66,12 @@ pub struct EvalArgs {
     /// Learned method: preset name or config TOML (default: config.toml beside --model).
     #[arg(long)]
     pub preset: Option<String>,
+    /// Learned: superpoint budget per cloud (default: the preset's `max_superpoints`).
+    #[arg(long)]
+    pub max_superpoints: Option<usize>,
+    /// FPFH: nearest neighbours: auto, exact (brute force) or approx (kd-forest).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "exact", "approx"])]
+    pub fpfh_nn: String,
     /// Write the JSON summary to this file, or `-` for stdout.
     #[arg(long)]
     pub json: Option<String>,
@@ -128,6 +134,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             model: args.model.clone(),
             preset: args.preset.clone(),
             samples: samples.unwrap_or(5000),
+            fpfh_nn: args.fpfh_nn.parse().map_err(anyhow::Error::msg)?,
+            max_superpoints: args.max_superpoints,
         };
         let registrar = Registrar::new(&opts, scene_kind)?;
         let fpfh_samples = if method == Method::Fpfh { samples } else { None };

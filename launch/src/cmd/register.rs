@@ -53,6 +53,14 @@ pub struct RegisterArgs {
     /// else indoor-small / outdoor-small by scene).
     #[arg(long)]
     pub preset: Option<String>,
+    /// FPFH: feature-space nearest neighbours: auto (brute force up to 32M descriptor pairs,
+    /// the kd-forest above), exact (brute force) or approx (the kd-forest).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "exact", "approx"])]
+    pub fpfh_nn: String,
+    /// Learned: at most this many superpoints per cloud go to FEDL / RKDL (spatially even,
+    /// seeded selection); default: the preset's `max_superpoints`.
+    #[arg(long)]
+    pub max_superpoints: Option<usize>,
     /// Write target (grey) and aligned source (orange) into one binary PLY.
     #[arg(long)]
     pub out_aligned: Option<PathBuf>,
@@ -79,6 +87,8 @@ impl RegisterArgs {
             model: self.model.clone(),
             preset: self.preset.clone(),
             samples: self.samples,
+            fpfh_nn: self.fpfh_nn.parse().map_err(anyhow::Error::msg)?,
+            max_superpoints: self.max_superpoints,
         })
     }
 }

@@ -29,9 +29,13 @@ pub struct ModelConfig {
     /// above it); `None` = no limit.
     #[serde(default)]
     pub point_limit: Option<usize>,
-    /// Seed of the point-limit subsample.
+    /// Seed of the point-limit subsample (and of the superpoint budget's first pick).
     #[serde(default)]
     pub subsample_seed: u64,
+    /// At most this many superpoints per cloud go on to FEDL / RKDL (farthest-point
+    /// sample, see `learned::superpoint_budget`); `None` = no budget.
+    #[serde(default)]
+    pub max_superpoints: Option<usize>,
     /// The KPConv-FPN and its pyramid (`backbone.pyramid`).
     pub backbone: BackboneConfig,
     pub fedl: FedlConfig,
@@ -89,6 +93,9 @@ impl ModelConfig {
         }
         if self.point_limit == Some(0) {
             return bad("point_limit must be positive".into());
+        }
+        if self.max_superpoints == Some(0) {
+            return bad("max_superpoints must be positive".into());
         }
         Ok(())
     }

@@ -6,6 +6,8 @@
 //! # model = "weights.safetensors"   # learned: every model stage's weights (default: embedded)
 //! # preset = "indoor-small"         # learned: preset name or config TOML
 //! samples = 5000           # learned: RKDL's sampling plan
+//! # max_superpoints = 1024  # learned: superpoint budget per cloud (default: the preset's)
+//! fpfh_nn = "auto"         # FPFH nearest neighbours: auto | exact | approx
 //! estimator = "ransac"     # svd | lgr | ransac
 //! ransac_iters = 50000
 //! seed = 0
@@ -90,6 +92,10 @@ pub struct PipelineConfig {
     pub preset: Option<String>,
     /// Learned path: RKDL's sampling plan.
     pub samples: usize,
+    /// Learned path: superpoint budget per cloud (`None`: the preset's).
+    pub max_superpoints: Option<usize>,
+    /// FPFH path: `auto`, `exact` or `approx` nearest neighbours.
+    pub fpfh_nn: String,
     pub window: usize,
     pub watchdog_ms: u64,
     pub live_idle_ms: u64,
@@ -109,6 +115,8 @@ impl Default for PipelineConfig {
             model: None,
             preset: None,
             samples: 5000,
+            max_superpoints: None,
+            fpfh_nn: "auto".into(),
             window: 4,
             watchdog_ms: 60_000,
             live_idle_ms: 3_000,

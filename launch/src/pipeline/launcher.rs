@@ -57,6 +57,8 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
         model: cfg.model.as_ref().map(|m| absolute(Path::new(m))).transpose()?,
         preset: cfg.preset.clone(),
         samples: cfg.samples,
+        max_superpoints: cfg.max_superpoints,
+        fpfh_nn: cfg.fpfh_nn.parse().map_err(|e: String| anyhow::anyhow!("fpfh_nn: {e}"))?,
     };
     let scene = match cfg.scene.as_str() {
         "indoor" => Scene::Indoor,

@@ -73,6 +73,12 @@ pub struct PairOptions {
     /// Learned path: RKDL's Table 1 sampling plan.
     #[serde(default = "default_samples")]
     pub samples: usize,
+    /// FPFH path: nearest-neighbour search mode.
+    #[serde(default)]
+    pub fpfh_nn: d3former_fpfh::NnMode,
+    /// Learned path: superpoint budget per cloud (`None`: the preset's).
+    #[serde(default)]
+    pub max_superpoints: Option<usize>,
 }
 
 fn default_samples() -> usize {
@@ -91,6 +97,8 @@ impl PairOptions {
             model: opts.model.clone(),
             preset: opts.preset.clone(),
             samples: opts.samples,
+            fpfh_nn: opts.fpfh_nn,
+            max_superpoints: opts.max_superpoints,
         }
     }
 
@@ -112,6 +120,8 @@ impl PairOptions {
             model: self.model.clone(),
             preset: self.preset.clone(),
             samples: self.samples,
+            fpfh_nn: self.fpfh_nn,
+            max_superpoints: self.max_superpoints,
         };
         Ok((opts, scene))
     }

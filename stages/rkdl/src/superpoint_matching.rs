@@ -4,6 +4,7 @@
 //! `saliency` of those by `s_i + s_j`.
 
 use d3former_common::saliency::top_k_indices;
+use rayon::prelude::*;
 
 /// One superpoint match (original superpoint indices).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -20,12 +21,14 @@ pub struct SuperpointMatch {
 pub fn matching_scores(src: &[f32], tgt: &[f32], c: usize, dual: bool) -> Vec<f32> {
     let (m, n) = (src.len() / c.max(1), tgt.len() / c.max(1));
     let mut s = vec![0.0f32; m * n];
-    for i in 0..m {
-        for j in 0..n {
-            let dot: f32 = src[i * c..(i + 1) * c].iter().zip(&tgt[j * c..(j + 1) * c]).map(|(a, b)| a * b).sum();
-            s[i * n + j] = (-(2.0 - 2.0 * dot).max(0.0)).exp();
+    // Rows in parallel; each entry is computed exactly as before (same order of sums).
+    s.par_chunks_mut(n.max(1)).enumerate().for_each(|(i, row)| {
+        let a = &src[i * c..(i + 1) * c];
+        for (j, e) in row.iter_mut().enumerate() {
+            let dot: f32 = a.iter().zip(&tgt[j * c..(j + 1) * c]).map(|(a, b)| a * b).sum();
+            *e = (-(2.0 - 2.0 * dot).max(0.0)).exp();
         }
-    }
+    });
     if dual {
         let rows: Vec<f32> = (0..m).map(|i| s[i * n..(i + 1) * n].iter().sum()).collect();
         let cols: Vec<f32> = (0..n).map(|j| (0..m).map(|i| s[i * n + j]).sum()).collect();

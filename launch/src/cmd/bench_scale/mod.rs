@@ -49,6 +49,12 @@ pub struct ScaleOptions {
     /// Learned: preset name or config TOML.
     #[arg(long)]
     pub preset: Option<String>,
+    /// Learned: superpoint budget per cloud (default: the preset's `max_superpoints`).
+    #[arg(long)]
+    pub max_superpoints: Option<usize>,
+    /// FPFH: nearest neighbours, auto | exact | approx.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "exact", "approx"])]
+    pub fpfh_nn: String,
 }
 
 impl ScaleOptions {
@@ -70,6 +76,10 @@ impl ScaleOptions {
         if let Some(p) = &self.preset {
             a.push(format!("--preset={p}"));
         }
+        if let Some(n) = self.max_superpoints {
+            a.push(format!("--max-superpoints={n}"));
+        }
+        a.push(format!("--fpfh-nn={}", self.fpfh_nn));
         a
     }
 
@@ -85,6 +95,8 @@ impl ScaleOptions {
             model: self.model.clone(),
             preset: self.preset.clone(),
             samples: self.samples,
+            max_superpoints: self.max_superpoints,
+            fpfh_nn: self.fpfh_nn.parse().map_err(anyhow::Error::msg)?,
             ..RegisterOptions::default()
         })
     }
