@@ -96,6 +96,9 @@ pub struct PairRecord {
     /// Correspondences handed to the estimator.
     pub correspondences: usize,
     pub time_ms: f64,
+    /// Per cloud (source, target): the superpoints FEDL saw (learned, after the superpoint
+    /// budget) or the described points (FPFH).
+    pub work_size: (usize, usize),
     /// Learned method: PIR and keypoint repeatability of the pair.
     #[serde(skip_serializing_if = "Option::is_none", flatten)]
     pub keypoints: Option<KeypointRecord>,
@@ -236,6 +239,11 @@ fn evaluate(registrar: &Registrar, pairs: &[EvalPair], kitti: bool, fpfh_samples
         let mut rec = record(pair, estimate.map(|r| r.t_target_source), ir, time_ms, kitti);
         rec.keypoints = keypoints;
         rec.correspondences = corr.len();
+        let size = |f: &CloudFeatures| match f {
+            CloudFeatures::Fpfh(d) => d.points.len(),
+            CloudFeatures::Learned(l) => l.backbone.superpoints.len(),
+        };
+        rec.work_size = (size(&cache[&pair.source_path]), size(&cache[&pair.target_path]));
         records.push(rec);
         for path in [&pair.source_path, &pair.target_path] {
             if let Some(n) = uses.get_mut(path) {
@@ -264,6 +272,7 @@ fn record(pair: &EvalPair, est: anyhow::Result<Transform>, ir: f64, time_ms: f64
         ir,
         correspondences: 0,
         time_ms,
+        work_size: (0, 0),
         keypoints: None,
         error: None,
     };

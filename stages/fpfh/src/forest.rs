@@ -221,18 +221,33 @@ fn pack_leaves(tree: &mut Tree, data: &[Desc]) {
     }
 }
 
-/// Squared distances of `q` to the eight lanes of `b`, each summed over k in order.
+/// Dimensions summed before the early exit of [`block_dist2`] is tried.
+const PARTIAL_DIMS: usize = 16;
+
+/// Squared distances of `q` to the eight lanes of `b`, each summed over k in order; `None`
+/// when after [`PARTIAL_DIMS`] dimensions every lane already exceeds `limit` (the sums only
+/// grow, so none of them could win or tie: skipping them changes no answer).
 #[inline(always)]
-fn block_dist2(q: &Desc, b: &Block) -> [f32; LANES] {
+fn block_dist2(q: &Desc, b: &Block, limit: f32) -> Option<[f32; LANES]> {
     let mut acc = [0f32; LANES];
-    for k in 0..FPFH_BINS {
+    for k in 0..PARTIAL_DIMS {
         let x = q[k];
         for l in 0..LANES {
             let d = x - b[k][l];
             acc[l] += d * d;
         }
     }
-    acc
+    if acc.iter().all(|&a| a > limit) {
+        return None;
+    }
+    for k in PARTIAL_DIMS..FPFH_BINS {
+        let x = q[k];
+        for l in 0..LANES {
+            let d = x - b[k][l];
+            acc[l] += d * d;
+        }
+    }
+    Some(acc)
 }
 
 fn rotate(axes: &[[f32; FPFH_BINS]; FPFH_BINS], mean: &Desc, d: &Desc) -> Desc {
@@ -323,7 +338,7 @@ impl<'a> Forest<'a> {
             if n.dim == LEAF {
                 let (b0, b1) = tree.leaf_blocks[n.a as usize];
                 for bi in b0 as usize..b1 as usize {
-                    let d = block_dist2(q, &tree.blocks[bi]);
+                    let Some(d) = block_dist2(q, &tree.blocks[bi], best.0) else { continue };
                     for (l, &i) in tree.lanes[bi].iter().enumerate() {
                         if i != u32::MAX && better((d[l], i), *best) {
                             *best = (d[l], i);
@@ -349,12 +364,24 @@ impl<'a> Forest<'a> {
 /// # Shapes
 /// `s`: `[m_s, 33]`, `t`: `[m_t, 33]` -> (`[m_s]`, `[m_t]`).
 pub(crate) fn nearest_both_ways_forest(s: &[Desc], t: &[Desc], params: ForestParams) -> (Vec<Best>, Vec<Best>) {
-    let one_way = |data: &[Desc], queries: &[Desc]| -> Vec<Best> {
-        let f = Forest::new(data, params);
-        queries.par_chunks(256).flat_map_iter(|qs| f.nearest_many(qs)).collect()
+    if s.is_empty() || t.is_empty() {
+        return (vec![NONE; s.len()], vec![NONE; t.len()]);
+    }
+    let (fs, ft) = rayon::join(|| Forest::new(s, params), || Forest::new(t, params));
+    // Queries go in the leaf order of their own set's first tree, so that consecutive
+    // queries are alike and walk the same part of the other tree (cache); each answer
+    // depends on its query alone, so the order changes no result.
+    let one_way = |f: &Forest, own: &Forest, queries: &[Desc]| -> Vec<Best> {
+        let order = &own.trees[0].perm;
+        let ordered: Vec<Desc> = order.iter().map(|&i| queries[i as usize]).collect();
+        let found: Vec<Best> = ordered.par_chunks(256).flat_map_iter(|qs| f.nearest_many(qs)).collect();
+        let mut out = vec![NONE; queries.len()];
+        for (&i, b) in order.iter().zip(found) {
+            out[i as usize] = b;
+        }
+        out
     };
-    let (a, b) = rayon::join(|| one_way(t, s), || one_way(s, t));
-    (a, b)
+    rayon::join(|| one_way(&ft, &fs, s), || one_way(&fs, &ft, t))
 }
 
 #[cfg(test)]

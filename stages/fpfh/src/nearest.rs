@@ -46,6 +46,7 @@ fn pack(t: &[Desc]) -> Vec<Block> {
 /// best row within this range. Running minima are kept per lane so that the updates
 /// vectorise too (strict `<` while indices grow keeps the lowest index on ties).
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // index loops over fixed-size lanes vectorise as written
 fn scan_body(s: &[Desc], lo: usize, hi: usize, blocks: &[Block], m_t: usize) -> (Vec<Best>, Vec<Best>) {
     let mut row_best = Vec::with_capacity(hi - lo);
     let mut col_d = vec![[f32::INFINITY; LANES]; blocks.len()];
