@@ -100,6 +100,7 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
             model: args.model.clone(),
             preset: args.preset.clone(),
             samples: 5000,
+            ..RegisterOptions::default()
         };
         let registrar = Registrar::new(&opts, scene)?;
         let tgt = registrar

@@ -67,6 +67,12 @@ pub struct EvalArgs {
     /// Learned method: preset name or config TOML (default: config.toml beside --model).
     #[arg(long)]
     pub preset: Option<String>,
+    /// Learned: superpoint budget per cloud (default: the preset's `max_superpoints`).
+    #[arg(long)]
+    pub max_superpoints: Option<usize>,
+    /// FPFH: nearest neighbours: auto, exact (brute force) or approx (kd-forest).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "exact", "approx"])]
+    pub fpfh_nn: String,
     /// Write the JSON summary to this file, or `-` for stdout.
     #[arg(long)]
     pub json: Option<String>,
@@ -101,6 +107,9 @@ pub struct PairRecord {
     /// Correspondences handed to the estimator.
     pub correspondences: usize,
     pub time_ms: f64,
+    /// Per cloud (source, target): the superpoints FEDL saw (learned, after the superpoint
+    /// budget) or the described points (FPFH).
+    pub work_size: (usize, usize),
     /// Learned method: PIR and keypoint repeatability of the pair.
     #[serde(skip_serializing_if = "Option::is_none", flatten)]
     pub keypoints: Option<KeypointRecord>,
@@ -154,6 +163,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             model: args.model.clone(),
             preset: args.preset.clone(),
             samples: samples.unwrap_or(5000),
+            fpfh_nn: args.fpfh_nn.parse().map_err(anyhow::Error::msg)?,
+            max_superpoints: args.max_superpoints,
         };
         let registrar = Registrar::new(&opts, scene_kind)?;
         let fpfh_samples = if method == Method::Fpfh { samples } else { None };
@@ -303,6 +314,11 @@ fn evaluate(
         let mut rec = record(unturned, estimate, ir, time_ms, kitti);
         rec.keypoints = keypoints;
         rec.correspondences = corr.len();
+        let size = |f: &CloudFeatures| match f {
+            CloudFeatures::Fpfh(d) => d.points.len(),
+            CloudFeatures::Learned(l) => l.backbone.superpoints.len(),
+        };
+        rec.work_size = (size(&cache[&pair.source_path]), size(&cache[&pair.target_path]));
         records.push(rec);
         for path in [&pair.source_path, &pair.target_path] {
             if let Some(n) = uses.get_mut(path) {
@@ -331,6 +347,7 @@ fn record(pair: &EvalPair, est: anyhow::Result<Transform>, ir: f64, time_ms: f64
         ir,
         correspondences: 0,
         time_ms,
+        work_size: (0, 0),
         keypoints: None,
         error: None,
     };

@@ -2,6 +2,7 @@
 
 pub mod bench;
 mod bench_rotation;
+mod bench_scale;
 pub mod debug;
 pub mod demo;
 pub mod eval;

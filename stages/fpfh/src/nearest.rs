@@ -21,10 +21,10 @@ const PAD: f32 = 1e15;
 
 /// `(squared distance, index)`; `u32::MAX` = none.
 pub(crate) type Best = (f32, u32);
-const NONE: Best = (f32::INFINITY, u32::MAX);
+pub(crate) const NONE: Best = (f32::INFINITY, u32::MAX);
 
 #[inline(always)]
-fn better(a: Best, b: Best) -> bool {
+pub(crate) fn better(a: Best, b: Best) -> bool {
     a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
 }
 
@@ -46,6 +46,7 @@ fn pack(t: &[Desc]) -> Vec<Block> {
 /// best row within this range. Running minima are kept per lane so that the updates
 /// vectorise too (strict `<` while indices grow keeps the lowest index on ties).
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // index loops over fixed-size lanes vectorise as written
 fn scan_body(s: &[Desc], lo: usize, hi: usize, blocks: &[Block], m_t: usize) -> (Vec<Best>, Vec<Best>) {
     let mut row_best = Vec::with_capacity(hi - lo);
     let mut col_d = vec![[f32::INFINITY; LANES]; blocks.len()];
