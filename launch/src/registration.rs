@@ -22,14 +22,15 @@ use anyhow::Context;
 use d3former_common::{Correspondences, PointCloud};
 use d3former_fpfh::{Described, Fpfh, FpfhConfig};
 use d3former_pose::{Estimator, EstimatorConfig, RegistrationResult};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::exit::RegistrationFailed;
+use crate::hints;
 use crate::learned::{backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_on_feats, FedlOutput};
 use crate::model::{Model, ModelConfig};
 
 /// Which correspondence front end runs before the pose estimator.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// The learned D3Former model (backbone, FEDL, RKDL).
@@ -66,11 +67,28 @@ impl FromStr for Method {
 }
 
 /// Indoor (RGB-D fragments, metres-scale rooms) or outdoor (LiDAR sweeps) defaults.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Scene {
+    /// Rooms seen by an RGB-D camera (3DMatch thresholds, FPFH voxel 5 cm).
     Indoor,
+    /// LiDAR sweeps of streets (KITTI thresholds, FPFH voxel 30 cm).
     Outdoor,
+}
+
+impl Scene {
+    pub fn name(self) -> &'static str {
+        match self {
+            Scene::Indoor => "indoor",
+            Scene::Outdoor => "outdoor",
+        }
+    }
+}
+
+impl fmt::Display for Scene {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 impl Scene {
@@ -312,19 +330,36 @@ impl Registrar {
         .context("RKDL matching failed")
     }
 
-    /// Pose stage: the chosen estimator; every failure is a [`RegistrationFailed`] (exit 1).
+    /// Pose stage: the chosen estimator; every failure is a [`RegistrationFailed`] (exit 1)
+    /// whose message says what to change ([`crate::hints`]).
     pub fn estimate(&self, corr: &Correspondences) -> anyhow::Result<RegistrationResult> {
         let estimator = self.opts.estimator;
         if corr.len() < 3 {
-            return Err(anyhow::Error::new(RegistrationFailed(format!(
-                "only {} correspondences (need at least 3)",
-                corr.len()
-            ))));
+            let voxel = self.opts.fpfh_config(self.scene).voxel_size_m;
+            let msg = hints::too_few_correspondences(corr.len(), self.opts.method, self.scene, voxel);
+            return Err(anyhow::Error::new(RegistrationFailed(msg)));
         }
         estimator
             .estimate(corr, &self.estimator_config)
-            .map_err(|e| anyhow::Error::new(RegistrationFailed(format!("{estimator}: {e}"))))
+            .map_err(|e| anyhow::Error::new(RegistrationFailed(hints::pose_failure(estimator.name(), &e, corr.len()))))
     }
+}
+
+/// A seeded random subset of `n` correspondences (order kept); all when there are fewer.
+/// FPFH's `--samples N`: the same draw as `eval --samples` makes for one pair.
+pub fn subsample(corr: Correspondences, n: usize, seed: u64) -> Correspondences {
+    use rand::SeedableRng;
+    if corr.len() <= n {
+        return corr;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut keep = rand::seq::index::sample(&mut rng, corr.len(), n).into_vec();
+    keep.sort_unstable();
+    let mut out = Correspondences::default();
+    for i in keep {
+        out.push(corr.src[i], corr.tgt[i], corr.weights[i], corr.patch[i]);
+    }
+    out
 }
 
 /// Registers `source` onto `target` in this process.
@@ -335,11 +370,38 @@ pub fn register(
 ) -> anyhow::Result<Registration> {
     let scene = opts.scene_for(source, target);
     let registrar = Registrar::new(opts, scene)?;
-    let mut timings = Timings::default();
-    let per_cloud = if registrar.model().is_some() { "backbone" } else { "describe" };
-    let src = timings.time(&format!("{per_cloud}_source"), || registrar.describe(source))?;
-    let tgt = timings.time(&format!("{per_cloud}_target"), || registrar.describe(target))?;
-    let correspondences = timings.time("match", || registrar.correspond(&src, &tgt))?;
-    let result = timings.time("pose", || registrar.estimate(&correspondences))?;
-    Ok(Registration { result, correspondences, scene, timings })
+    registrar.register(source, target, None)
+}
+
+impl Registrar {
+    /// One pair, every stage in this process. `fpfh_samples`: FPFH only, keep a seeded
+    /// random subset of this many correspondences ([`subsample`] with the run's seed; the
+    /// learned path samples inside RKDL by `opts.samples` instead).
+    pub fn register(
+        &self,
+        source: &PointCloud,
+        target: &PointCloud,
+        fpfh_samples: Option<usize>,
+    ) -> anyhow::Result<Registration> {
+        let scene = self.scene;
+        let mut timings = Timings::default();
+        let per_cloud = if self.model().is_some() { "backbone" } else { "describe" };
+        let src = timings.time(&format!("{per_cloud}_source"), || self.describe(source))?;
+        let tgt = timings.time(&format!("{per_cloud}_target"), || self.describe(target))?;
+        let mut correspondences = timings.time("match", || self.correspond(&src, &tgt))?;
+        if let (Some(n), Method::Fpfh) = (fpfh_samples, self.opts.method) {
+            correspondences = subsample(correspondences, n, self.opts.seed);
+        }
+        let result = timings.time("pose", || self.estimate(&correspondences)).map_err(|e| {
+            // Where the clouds are at hand, a "too few" failure also says how big they are.
+            if correspondences.len() < 3 {
+                if let Some(RegistrationFailed(msg)) = e.downcast_ref::<RegistrationFailed>() {
+                    let msg = format!("{msg}{}", hints::extents_note(source, target));
+                    return anyhow::Error::new(RegistrationFailed(msg));
+                }
+            }
+            e
+        })?;
+        Ok(Registration { result, correspondences, scene, timings })
+    }
 }

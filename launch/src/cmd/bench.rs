@@ -33,6 +33,7 @@ pub enum BenchWhat {
         /// cached in the temp dir.
         #[arg(long)]
         scans: Option<PathBuf>,
+        /// Seed of the generated scene (ignored with --scans).
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// RANSAC iterations (overrides the TOML).
@@ -56,8 +57,10 @@ pub enum BenchWhat {
     /// The echo end of `bench ipc` (started by it).
     #[command(hide = true)]
     IpcEcho {
+        /// Pipeline id of the bench's iceoryx2 services.
         #[arg(long)]
         pipeline: String,
+        /// The bench's Unix socket.
         #[arg(long)]
         socket: PathBuf,
     },

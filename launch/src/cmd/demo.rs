@@ -11,21 +11,26 @@ use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::launcher::{launch, LaunchRequest};
 use crate::pipeline::results::parse_transform;
 use crate::pipeline::spec::Mode;
+use crate::registration::Method;
 
 #[derive(clap::Args, Debug)]
 pub struct DemoArgs {
     /// Seed of the generated scene.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Where the pair, results.jsonl and trace.json go (default: a fresh temp folder).
+    /// Where the pair, results.jsonl and trace.json go, kept afterwards (default: a temp
+    /// folder, removed when the demo ends).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Overwrite the results of an earlier demo in --out.
+    #[arg(long)]
+    pub force: bool,
     /// RANSAC iterations.
     #[arg(long, default_value_t = 50_000)]
     pub ransac_iters: usize,
-    /// fpfh (default) | learned (backbone -> fedl -> rkdl processes).
-    #[arg(long, default_value = "fpfh", value_parser = ["fpfh", "learned"])]
-    pub method: String,
+    /// Correspondence front end (learned: backbone -> fedl -> rkdl processes).
+    #[arg(long, value_enum, default_value_t = Method::Fpfh)]
+    pub method: Method,
     /// Learned path: weights (default: the embedded model).
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -35,7 +40,12 @@ pub struct DemoArgs {
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<()> {
-    let out = args.out.unwrap_or_else(|| std::env::temp_dir().join(format!("d3former-demo-{}", std::process::id())));
+    // Without --out everything goes to a temp folder that is removed on return (also on error).
+    let temp = match &args.out {
+        Some(_) => None,
+        None => Some(tempfile::Builder::new().prefix("d3former-demo-").tempdir().context("create a temp folder")?),
+    };
+    let out = temp.as_ref().map_or_else(|| args.out.clone().unwrap_or_default(), |t| t.path().to_path_buf());
     let pair_dir = out.join("pair");
     std::fs::create_dir_all(&pair_dir).with_context(|| format!("create {}", pair_dir.display()))?;
     let t0 = std::time::Instant::now();
@@ -51,13 +61,13 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     write_npy_cloud(&pair_dir.join("target.npy"), &pair.target)?;
     write_npy_cloud(&pair_dir.join("source.npy"), &pair.source)?;
     let config = PipelineConfig {
-        method: args.method.clone(),
+        method: args.method,
         ransac_iters: args.ransac_iters,
         model: args.model.as_ref().map(|m| m.to_string_lossy().into_owned()),
         preset: args.preset.clone(),
         ..PipelineConfig::default()
     };
-    let chain = if args.method == "learned" { "backbone -> fedl -> rkdl" } else { "describe -> match" };
+    let chain = if args.method == Method::Learned { "backbone -> fedl -> rkdl" } else { "describe -> match" };
     let req = LaunchRequest {
         config,
         input: pair_dir,
@@ -65,6 +75,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         mode: Mode::Lossless,
         trace: Some(out.join("trace.json")),
         kitti_split: "test".into(),
+        force: args.force,
+        progress: !crate::logging::quiet(),
     };
     println!("running the pipeline: source -> {chain} -> pose -> sink, one process each");
     let report = launch(&req)?;
@@ -81,6 +93,12 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         rte_m(&t, &pair.t_target_source),
         line["inliers"]
     );
-    println!("results: {}\ntrace (Perfetto): {}", report.results_path.display(), out.join("trace.json").display());
+    match temp {
+        Some(temp) => {
+            temp.close().context("remove the demo's temp folder")?;
+            println!("(temp folder removed; pass --out DIR to keep the pair, results.jsonl and trace.json)");
+        }
+        None => println!("results: {}\ntrace (Perfetto): {}", report.results_path.display(), out.join("trace.json").display()),
+    }
     Ok(())
 }

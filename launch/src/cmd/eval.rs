@@ -25,32 +25,38 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::keypoint_metrics::{mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS};
 use super::eval_pairs::{load_pairs, EvalPair};
+use crate::choices::{Benchmark, EstimatorArg};
 use crate::registration::{CloudFeatures, LearnedCloud, Method, RegisterOptions, Registrar, Scene};
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
     /// Which benchmark the folder holds.
-    #[arg(long, value_parser = ["3dmatch", "3dlomatch", "kitti"])]
-    pub benchmark: String,
+    #[arg(long, value_enum)]
+    pub benchmark: Benchmark,
     /// The benchmark root (3DMatch: scene folders; KITTI: sequences/, poses/, pairs_<split>.txt).
     #[arg(long)]
     pub root: PathBuf,
     /// KITTI pair list to use (`pairs_<split>.txt`).
     #[arg(long, default_value = "test")]
     pub split: String,
-    #[arg(long, default_value = "fpfh", value_parser = ["learned", "fpfh"])]
-    pub method: String,
-    #[arg(long, default_value = "ransac", value_parser = ["lgr", "svd", "ransac"])]
-    pub estimator: String,
+    /// Correspondence front end.
+    #[arg(long, value_enum, default_value_t = Method::Fpfh)]
+    pub method: Method,
+    /// Pose estimator.
+    #[arg(long, value_enum, default_value_t = EstimatorArg::Ransac)]
+    pub estimator: EstimatorArg,
     /// Comma-separated sample counts, one run each. Learned: Table 1's sampling plan
     /// (default 5000). FPFH: a seeded random subset of this many of its correspondences
     /// (default: all of them).
     #[arg(long, value_delimiter = ',')]
     pub samples: Option<Vec<usize>>,
+    /// Voxel size in metres (FPFH path); default: 0.05 indoors, 0.3 on KITTI.
     #[arg(long)]
     pub voxel_size: Option<f32>,
+    /// RANSAC iterations per pair.
     #[arg(long, default_value_t = 50_000)]
     pub ransac_iters: usize,
+    /// Seed of every random choice (RANSAC, FPFH's --samples subset, random keypoints).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Evaluate at most this many pairs (in file order).
@@ -98,9 +104,9 @@ pub struct PairRecord {
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
-    let kitti = args.benchmark == "kitti";
+    let kitti = args.benchmark == Benchmark::Kitti;
     let scene_kind = if kitti { Scene::Outdoor } else { Scene::Indoor };
-    let mut pairs = load_pairs(&args.benchmark, &args.root, &args.split)?;
+    let mut pairs = load_pairs(args.benchmark.name(), &args.root, &args.split)?;
     if let Some(list) = &args.scenes {
         let text = std::fs::read_to_string(list).with_context(|| format!("reading the scene list {}", list.display()))?;
         let keep: std::collections::HashSet<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
@@ -108,7 +114,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let pairs: Vec<EvalPair> = pairs.into_iter().take(args.max_pairs.unwrap_or(usize::MAX)).collect();
     anyhow::ensure!(!pairs.is_empty(), "{}: no pairs to evaluate", args.root.display());
-    let method: Method = args.method.parse()?;
+    let method = args.method;
     let samples_list: Vec<Option<usize>> = match (&args.samples, method) {
         (Some(list), _) => list.iter().copied().map(Some).collect(),
         (None, Method::Learned) => vec![Some(5000)],
@@ -120,7 +126,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     for &samples in &samples_list {
         let opts = RegisterOptions {
             method,
-            estimator: args.estimator.parse::<Estimator>()?,
+            estimator: args.estimator.into(),
             scene: Some(scene_kind),
             voxel_size_m: args.voxel_size,
             ransac_iters: args.ransac_iters,
@@ -320,7 +326,7 @@ fn summarize(args: &EvalArgs, samples: Option<usize>, records: &[PairRecord], ki
     json!({
         "benchmark": args.benchmark,
         "method": args.method,
-        "estimator": args.estimator,
+        "estimator": Estimator::from(args.estimator),
         "samples": samples,
         "pairs": counted,
         "registered": registered,

@@ -2,14 +2,21 @@
 
 use std::path::PathBuf;
 
-use crate::pipeline::config::PipelineConfig;
+use crate::choices::EstimatorArg;
+use crate::pipeline::config::{PipelineConfig, EXAMPLE_TOML};
 use crate::pipeline::launcher::{launch, LaunchRequest};
 use crate::pipeline::spec::Mode;
 use crate::pipeline::supervisor::Outcome;
+use crate::registration::Method;
+
+const AFTER_HELP: &str = "The pipeline TOML (every key optional; these are the defaults):";
 
 #[derive(clap::Args, Debug)]
+#[command(after_long_help = format!("{AFTER_HELP}\n\n{EXAMPLE_TOML}"))]
 pub struct LaunchArgs {
-    /// Pipeline TOML (see `pipeline::config`); the built-in pipeline when left out.
+    /// Pipeline TOML: method, estimator, window, QoS and per-stage replicas / threads /
+    /// restart policy (`d3former launch --help` lists every key); the built-in pipeline
+    /// when left out.
     pub pipeline: Option<PathBuf>,
     /// A 3DMatch root or scene, a KITTI root, a pair folder, a folder of scans, or an .mcap file.
     #[arg(long)]
@@ -17,17 +24,23 @@ pub struct LaunchArgs {
     /// A folder (gets results.jsonl) or an .mcap file (results in the same stem .jsonl).
     #[arg(long)]
     pub output: PathBuf,
+    /// Overwrite the results of an earlier run in --output.
+    #[arg(long)]
+    pub force: bool,
+    /// lossless: every pair gets a result, producers wait for slow stages; live: a stream
+    /// (e.g. from a sensor) where stages drop the oldest message instead of waiting.
     #[arg(long, value_enum, default_value_t = Mode::Lossless)]
     pub mode: Mode,
     /// Chrome trace JSON (open in Perfetto).
     #[arg(long)]
     pub trace: Option<PathBuf>,
-    /// Overrides the TOML's method (fpfh | learned).
-    #[arg(long)]
-    pub method: Option<String>,
-    /// Overrides the TOML's estimator (svd | lgr | ransac).
-    #[arg(long)]
-    pub estimator: Option<String>,
+    /// Correspondence front end (overrides the TOML's `method`).
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
+    /// Pose estimator (overrides the TOML's `estimator`).
+    #[arg(long, value_enum)]
+    pub estimator: Option<EstimatorArg>,
+    /// RANSAC iterations (overrides the TOML's `ransac_iters`, default 50000).
     #[arg(long)]
     pub ransac_iters: Option<usize>,
     /// Learned path: weights for every model stage (overrides the TOML's `model`; default:
@@ -43,6 +56,9 @@ pub struct LaunchArgs {
     /// KITTI split (`pairs_<split>.txt`).
     #[arg(long, default_value = "test")]
     pub split: String,
+    /// No progress bar (it is only drawn when stderr is a terminal anyway).
+    #[arg(long)]
+    pub no_progress: bool,
 }
 
 pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
@@ -54,9 +70,10 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         config.method = m;
     }
     if let Some(e) = args.estimator {
-        config.estimator = e;
+        config.estimator = e.into();
     }
     if let Some(n) = args.ransac_iters {
+        anyhow::ensure!(n > 0, "--ransac-iters must be at least 1");
         config.ransac_iters = n;
     }
     if let Some(m) = args.model {
@@ -66,6 +83,13 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         config.preset = Some(p);
     }
     if let Some(n) = args.samples {
+        // The pipeline samples inside RKDL; FPFH's subset (`register --samples`) has no stage.
+        anyhow::ensure!(
+            config.method == Method::Learned,
+            "--samples needs --method learned in the pipeline (for FPFH, `register --samples` and `eval --samples` \
+             take a random subset of the correspondences)"
+        );
+        anyhow::ensure!(n > 0, "--samples must be at least 1");
         config.samples = n;
     }
     let req = LaunchRequest {
@@ -75,9 +99,11 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         mode: args.mode,
         trace: args.trace,
         kitti_split: args.split,
+        force: args.force,
+        progress: !args.no_progress && !crate::logging::quiet(),
     };
     let report = launch(&req)?;
-    eprintln!("[launch] results in {}", report.results_path.display());
+    tracing::info!("results in {}", report.results_path.display());
     match report.outcome {
         Outcome::Finished => Ok(()),
         Outcome::Interrupted => anyhow::bail!("interrupted: every stage stopped, shared memory removed"),

@@ -7,10 +7,10 @@ use anyhow::Context;
 use d3former_common::io::{read_cloud, read_transform, write_ply_rgb};
 use d3former_common::metrics::{rre_deg, rte_m};
 use d3former_common::{PointCloud, Transform};
-use d3former_pose::Estimator;
 use serde_json::json;
 
-use crate::registration::{register, Method, RegisterOptions, Registration, Scene};
+use crate::choices::EstimatorArg;
+use crate::registration::{Method, RegisterOptions, Registrar, Registration, Scene};
 
 #[derive(clap::Args, Debug)]
 pub struct RegisterArgs {
@@ -19,20 +19,22 @@ pub struct RegisterArgs {
     /// The cloud it is registered onto.
     pub target: PathBuf,
     /// Correspondence front end.
-    #[arg(long, default_value = "fpfh", value_parser = ["learned", "fpfh"])]
-    pub method: String,
+    #[arg(long, value_enum, default_value_t = Method::Fpfh)]
+    pub method: Method,
     /// Pose estimator.
-    #[arg(long, default_value = "ransac", value_parser = ["lgr", "svd", "ransac"])]
-    pub estimator: String,
-    /// Number of final correspondences (Table 1 of the paper: 250, 500, 1000, 2500, 5000).
-    #[arg(long, default_value_t = 5000)]
-    pub samples: usize,
+    #[arg(long, value_enum, default_value_t = EstimatorArg::Ransac)]
+    pub estimator: EstimatorArg,
+    /// Number of final correspondences. Learned: Table 1's sampling plan (250, 500, 1000,
+    /// 2500, 5000; default 5000). FPFH: a seeded random subset of this many of its
+    /// correspondences (default: all of them), as `eval --samples` does.
+    #[arg(long)]
+    pub samples: Option<usize>,
     /// Voxel size in metres (FPFH path); default: 0.05 indoors, 0.3 outdoors.
     #[arg(long)]
     pub voxel_size: Option<f32>,
-    /// indoor | outdoor thresholds; default: detected from the clouds' extent.
-    #[arg(long, value_parser = ["indoor", "outdoor"])]
-    pub scene: Option<String>,
+    /// Thresholds and defaults for this kind of scan; default: detected from the clouds' extent.
+    #[arg(long, value_enum)]
+    pub scene: Option<Scene>,
     /// RANSAC iterations.
     #[arg(long, default_value_t = 50_000)]
     pub ransac_iters: usize,
@@ -53,38 +55,39 @@ pub struct RegisterArgs {
     /// else indoor-small / outdoor-small by scene).
     #[arg(long)]
     pub preset: Option<String>,
-    /// Write target (grey) and aligned source (orange) into one binary PLY.
+    /// Write target (grey) and aligned source (orange) into one binary PLY (missing
+    /// folders are created).
     #[arg(long)]
     pub out_aligned: Option<PathBuf>,
 }
 
 impl RegisterArgs {
     pub fn options(&self) -> anyhow::Result<RegisterOptions> {
-        let scene = match self.scene.as_deref() {
-            Some("outdoor") => Some(Scene::Outdoor),
-            Some(_) => Some(Scene::Indoor),
-            None => None,
-        };
         if let Some(v) = self.voxel_size {
             anyhow::ensure!(v.is_finite() && v > 0.0, "--voxel-size must be a positive number, got {v}");
         }
         anyhow::ensure!(self.ransac_iters > 0, "--ransac-iters must be at least 1");
+        anyhow::ensure!(self.samples != Some(0), "--samples must be at least 1");
         Ok(RegisterOptions {
-            method: self.method.parse::<Method>()?,
-            estimator: self.estimator.parse::<Estimator>()?,
-            scene,
+            method: self.method,
+            estimator: self.estimator.into(),
+            scene: self.scene,
             voxel_size_m: self.voxel_size,
             ransac_iters: self.ransac_iters,
             seed: self.seed,
             model: self.model.clone(),
             preset: self.preset.clone(),
-            samples: self.samples,
+            samples: self.samples.unwrap_or(RegisterOptions::default().samples),
         })
     }
 }
 
 pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
     let opts = args.options()?;
+    if let Some(dir) = args.out_aligned.as_ref().and_then(|p| p.parent()).filter(|d| !d.as_os_str().is_empty()) {
+        // Before the registration, so that a folder that cannot be made fails fast.
+        std::fs::create_dir_all(dir).with_context(|| format!("creating the folder of --out-aligned {}", dir.display()))?;
+    }
     let start = Instant::now();
     let source = read_cloud(&args.source)?;
     let target = read_cloud(&args.target)?;
@@ -93,16 +96,22 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
     // registration never sees it.
     let t_gt = args.gt.as_ref().map(|p| read_transform(p)).transpose()?;
 
-    let reg = register(&source, &target, &opts)
+    let scene = opts.scene_for(&source, &target);
+    let fpfh_samples = args.samples.filter(|_| opts.method == Method::Fpfh);
+    let reg = Registrar::new(&opts, scene)
+        .and_then(|r| r.register(&source, &target, fpfh_samples))
         .with_context(|| format!("{} -> {}", args.source.display(), args.target.display()))?;
     let total_ms = start.elapsed().as_secs_f64() * 1e3;
 
-    if let Some(path) = &args.out_aligned {
-        write_aligned(path, &source, &target, &reg.result.t_target_source)?;
-    }
     if args.json {
+        // One JSON object on stdout: the result, or (when writing the PLY fails) the error.
+        if let Some(path) = &args.out_aligned {
+            write_aligned(path, &source, &target, &reg.result.t_target_source)?;
+        }
         println!("{}", serde_json::to_string(&json_report(&opts, &reg, load_ms, total_ms, t_gt.as_ref()))?);
-    } else {
+        return Ok(());
+    }
+    {
         print_matrix(&reg.result.t_target_source);
         if let Some(t_gt) = &t_gt {
             eprintln!(
@@ -111,6 +120,10 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
                 rte_m(&reg.result.t_target_source, t_gt)
             );
         }
+    }
+    // After printing the matrix: a failed write still leaves the result on screen.
+    if let Some(path) = &args.out_aligned {
+        write_aligned(path, &source, &target, &reg.result.t_target_source)?;
     }
     Ok(())
 }

@@ -18,8 +18,10 @@ pub struct StageArgs {
     /// The run spec the launcher wrote.
     #[arg(long)]
     pub run: PathBuf,
+    /// Which replica of the stage this process is (0-based).
     #[arg(long, default_value_t = 0)]
     pub replica: usize,
+    /// How many replicas of the stage run (they split the clouds or pairs by id).
     #[arg(long, default_value_t = 1)]
     pub replicas: usize,
     /// Model preset (model stages).
@@ -32,6 +34,19 @@ pub struct StageArgs {
 
 pub fn run(args: StageArgs) -> anyhow::Result<()> {
     let stage = StageId::from_name(&args.name).with_context(|| format!("unknown stage {:?}", args.name))?;
+    // Every log line of this process carries the stage and replica (the span's fields).
+    let span = tracing::info_span!("stage", name = stage.name(), replica = args.replica);
+    let _entered = span.enter();
+    let started = std::time::Instant::now();
+    let result = run_stage(args, stage);
+    match &result {
+        Ok(()) => tracing::debug!(elapsed_ms = started.elapsed().as_millis() as u64, "finished"),
+        Err(e) => tracing::error!("{}", crate::exit::one_line(e)),
+    }
+    result
+}
+
+fn run_stage(args: StageArgs, stage: StageId) -> anyhow::Result<()> {
     let mut ctx = StageCtx::new(&args.run, stage, args.replica, args.replicas)?;
     if ctx.spec.pipeline_id != args.pipeline {
         anyhow::bail!("--pipeline {} but the run spec is for {}", args.pipeline, ctx.spec.pipeline_id);

@@ -31,6 +31,7 @@ pub enum SynthKind {
 
 #[derive(clap::Args, Debug)]
 pub struct SynthArgs {
+    /// Which kind of dataset.
     #[arg(value_enum)]
     pub kind: SynthKind,
     /// Output folder (created). Optional with --preview.
@@ -39,6 +40,7 @@ pub struct SynthArgs {
     /// Scenes (indoor, default 64) or sequences (outdoor, default 6).
     #[arg(long)]
     pub scenes: Option<usize>,
+    /// Seed of everything generated (same seed, same bytes).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Fragments per scene (indoor, default 16) or sweeps per sequence (outdoor, default 150).
@@ -53,10 +55,11 @@ pub struct SynthArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Full configuration as JSON (see --print-config); the flags above override it.
+    /// Full configuration as TOML, like every other config (see --print-config; a `.json`
+    /// file is still read as JSON); the flags above override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Print the effective configuration as JSON and exit.
+    /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
     /// Copy fragments into the benchmark folders instead of symlinking them (indoor).
@@ -70,7 +73,15 @@ pub struct SynthArgs {
 fn load<T: serde::de::DeserializeOwned + Default>(path: &Option<PathBuf>) -> anyhow::Result<T> {
     let Some(p) = path else { return Ok(T::default()) };
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+    if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) {
+        return serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()));
+    }
+    toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+}
+
+fn print_config<T: serde::Serialize>(cfg: &T) -> anyhow::Result<()> {
+    print!("{}", toml::to_string_pretty(cfg).context("writing the configuration as TOML")?);
+    Ok(())
 }
 
 fn bar(total: u64, what: &str) -> indicatif::ProgressBar {
@@ -110,8 +121,7 @@ fn indoor(args: &SynthArgs) -> anyhow::Result<()> {
     cfg.fragment.camera.pixel_stride = args.pixel_stride.unwrap_or(cfg.fragment.camera.pixel_stride);
     cfg.copy_fragments |= args.copy;
     if args.print_config {
-        println!("{}", serde_json::to_string_pretty(&cfg)?);
-        return Ok(());
+        return print_config(&cfg);
     }
     if let Some(png) = &args.preview {
         let pair = generate_pair(args.seed)?;
@@ -147,8 +157,7 @@ fn outdoor(args: &SynthArgs) -> anyhow::Result<()> {
     cfg.sequences = args.scenes.unwrap_or(cfg.sequences);
     cfg.frames_per_sequence = args.fragments_per_scene.unwrap_or(cfg.frames_per_sequence);
     if args.print_config {
-        println!("{}", serde_json::to_string_pretty(&cfg)?);
-        return Ok(());
+        return print_config(&cfg);
     }
     if let Some(png) = &args.preview {
         let pair = generate_sweep_pair(args.seed, 8.0);

@@ -10,6 +10,7 @@
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use anyhow::{bail, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -39,6 +40,7 @@ pub struct TrainArgs {
     /// Total steps of the run (one pair each). Default: the training config's 20000.
     #[arg(long)]
     pub steps: Option<u64>,
+    /// Seed of the initialisation, the pair order and the augmentations.
     #[arg(long, default_value_t = 7351)]
     pub seed: u64,
     /// Continue the run in --out from its last checkpoint (other flags but --steps ignored).
@@ -55,19 +57,13 @@ pub struct TrainArgs {
     pub val_every: Option<u64>,
 }
 
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::SeqCst);
-}
-
-fn install_stop_handler() {
-    let handler = on_signal as extern "C" fn(libc::c_int);
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        libc::signal(libc::SIGINT, handler as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, handler as libc::sighandler_t);
+/// A flag that SIGINT and SIGTERM set (signal-hook's handler only stores to the atomic).
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
     }
+    Ok(stop)
 }
 
 fn train_config(args: &TrainArgs, preset: &ModelConfig) -> Result<TrainConfig> {
@@ -112,13 +108,13 @@ pub fn run(args: TrainArgs) -> Result<()> {
         }
         Trainer::create(&args.out, &args.data, cfg, &preset, args.init.as_deref())?
     };
-    install_stop_handler();
+    let stop = stop_flag()?;
     let bar = ProgressBar::new(trainer.cfg.steps);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps (eta {eta}) {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    eprintln!(
+    tracing::info!(
         "training {} phase {:?} from step {} to {} ({} parameters) -> {}",
         trainer.model.cfg.name,
         trainer.cfg.phase,
@@ -127,9 +123,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
         trainer.model.parameter_count(),
         args.out.display()
     );
-    trainer.run(&STOP, &bar)?;
+    trainer.run(&stop, &bar)?;
     bar.finish();
-    let how = if STOP.load(Ordering::SeqCst) { "stopped (checkpoint written; continue with --resume)" } else { "done" };
-    eprintln!("{how} at step {} after {:.0} s of training", trainer.state.step, trainer.state.elapsed_s);
+    let how = if stop.load(Ordering::SeqCst) { "stopped (checkpoint written; continue with --resume)" } else { "done" };
+    tracing::info!("{how} at step {} after {:.0} s of training", trainer.state.step, trainer.state.elapsed_s);
     Ok(())
 }

@@ -38,6 +38,7 @@ pub enum WeightsCommand {
         /// Preset name (indoor-small, outdoor-small, 3dmatch, kitti) or config TOML.
         #[arg(long)]
         preset: String,
+        /// Seed of the random initialisation.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Output `.safetensors` file.

@@ -1,39 +1,43 @@
 //! The pipeline TOML. Everything has a default, so an empty file (or none) is the built-in
-//! pipeline:
-//!
-//! ```toml
-//! method = "fpfh"          # or "learned"
-//! # model = "weights.safetensors"   # learned: every model stage's weights (default: embedded)
-//! # preset = "indoor-small"         # learned: preset name or config TOML
-//! samples = 5000           # learned: RKDL's sampling plan
-//! estimator = "ransac"     # svd | lgr | ransac
-//! ransac_iters = 50000
-//! seed = 0
-//! scene = "auto"           # auto (from the first pair) | indoor | outdoor
-//! # voxel_size_m = 0.05
-//! window = 4               # pairs in flight (lossless)
-//! watchdog_ms = 60000      # re-send unfinished pairs after this long without a result
-//! live_idle_ms = 3000
-//! [qos]
-//! buffer = 8
-//! initial_max_bytes = 65536
-//! [stages.describe]        # any stage: source, describe, match, pose, sink, backbone, fedl, rkdl
-//! replicas = 1             # describe, backbone (by cloud id) and match (by pair id) only
-//! command = ["/path/to/other-binary", "stage", "describe"]   # replaces the process
-//! preset = "3dmatch"       # model stages: passed as --preset
-//! model = "weights.safetensors"   # model stages: passed as --model
-//! threads = 1              # worker threads of the process (RAYON_NUM_THREADS); default: all cores
-//! restart = "on-failure"   # never | on-failure | always
-//! max_restarts = 3
-//! backoff_ms = 200
-//! ```
+//! pipeline; [`EXAMPLE_TOML`] lists every key (`d3former launch --help` prints it).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::Context;
 use d3former_common::msg::Qos;
+use d3former_pose::Estimator;
 use serde::{Deserialize, Serialize};
+
+use crate::registration::Method;
+
+/// Every key of the pipeline TOML with its default (commented-out keys have none). Shown
+/// by `d3former launch --help`; a unit test parses it, so it cannot go stale.
+pub const EXAMPLE_TOML: &str = r#"method = "fpfh"          # or "learned"
+# model = "weights.safetensors"   # learned: every model stage's weights (default: embedded)
+# preset = "indoor-small"         # learned: preset name or config TOML
+samples = 5000           # learned: RKDL's sampling plan
+estimator = "ransac"     # svd | lgr | ransac
+ransac_iters = 50000
+seed = 0
+scene = "auto"           # auto (from the first pair) | indoor | outdoor
+# voxel_size_m = 0.05
+window = 4               # pairs in flight (lossless)
+watchdog_ms = 60000      # re-send unfinished pairs after this long without a result
+live_idle_ms = 3000
+[qos]
+buffer = 8
+initial_max_bytes = 65536
+[stages.describe]        # any stage: source, describe, match, pose, sink, backbone, fedl, rkdl
+replicas = 1             # describe, backbone (by cloud id) and match (by pair id) only
+# command = ["/path/to/other-binary", "stage", "describe"]   # replaces the process
+# preset = "3dmatch"     # model stages: passed as --preset
+# model = "weights.safetensors"   # model stages: passed as --model
+threads = 1              # worker threads of the process (RAYON_NUM_THREADS); default: all cores
+restart = "on-failure"   # never | on-failure | always
+max_restarts = 3
+backoff_ms = 200
+"#;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -78,8 +82,8 @@ impl Default for StageConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineConfig {
-    pub method: String,
-    pub estimator: String,
+    pub method: Method,
+    pub estimator: Estimator,
     pub ransac_iters: usize,
     pub seed: u64,
     pub scene: String,
@@ -100,8 +104,8 @@ pub struct PipelineConfig {
 impl Default for PipelineConfig {
     fn default() -> Self {
         PipelineConfig {
-            method: "fpfh".into(),
-            estimator: "ransac".into(),
+            method: Method::Fpfh,
+            estimator: Estimator::Ransac,
             ransac_iters: 50_000,
             seed: 0,
             scene: "auto".into(),
@@ -145,5 +149,17 @@ mod tests {
         assert_eq!(cfg.stage("describe").restart, Restart::Always);
         assert_eq!(cfg.stage("pose"), StageConfig::default());
         assert!(toml::from_str::<PipelineConfig>("windw = 3").is_err(), "typos are errors");
+        let bad = toml::from_str::<PipelineConfig>("method = \"icp\"").unwrap_err().to_string();
+        assert!(bad.contains("learned") && bad.contains("fpfh"), "the error lists the methods: {bad}");
+    }
+
+    #[test]
+    fn the_example_parses_and_its_values_are_the_defaults() {
+        let cfg: PipelineConfig = toml::from_str(EXAMPLE_TOML).unwrap();
+        let default = PipelineConfig::default();
+        assert_eq!((cfg.method, cfg.estimator, cfg.ransac_iters, cfg.window), (default.method, default.estimator, default.ransac_iters, default.window));
+        assert_eq!(cfg.qos, default.qos);
+        let describe = cfg.stage("describe");
+        assert_eq!((describe.replicas, describe.threads, describe.restart), (1, Some(1), Restart::OnFailure));
     }
 }

@@ -15,6 +15,8 @@
 
 use d3former_common::msg::{Qos, StageId};
 
+use crate::registration::Method;
+
 pub const CLOUDS: &str = "clouds";
 pub const PAIRS: &str = "pairs";
 pub const FEATURES: &str = "features";
@@ -32,12 +34,11 @@ pub const FPFH_STAGES: [StageId; 5] = [StageId::Sink, StageId::Pose, StageId::Ma
 pub const LEARNED_STAGES: [StageId; 6] =
     [StageId::Sink, StageId::Pose, StageId::Rkdl, StageId::Fedl, StageId::Backbone, StageId::Source];
 
-/// The stage list for a method name.
-pub fn stages_for(method: &str) -> anyhow::Result<&'static [StageId]> {
+/// The stage list of a method.
+pub fn stages_for(method: Method) -> &'static [StageId] {
     match method {
-        "fpfh" => Ok(&FPFH_STAGES),
-        "learned" => Ok(&LEARNED_STAGES),
-        other => anyhow::bail!("unknown method {other:?}"),
+        Method::Fpfh => &FPFH_STAGES,
+        Method::Learned => &LEARNED_STAGES,
     }
 }
 

@@ -6,7 +6,6 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::Context;
 use d3former_common::msg::remove_pipeline_files;
-use d3former_pose::Estimator;
 
 use super::cleanup::clean_stale_pipelines;
 use super::cloud_loader::CloudLoader;
@@ -27,6 +26,10 @@ pub struct LaunchRequest {
     pub mode: Mode,
     pub trace: Option<PathBuf>,
     pub kitti_split: String,
+    /// Overwrite the results of an earlier run in `output` (otherwise that is an error).
+    pub force: bool,
+    /// Show the pairs progress bar (when stderr is a terminal).
+    pub progress: bool,
 }
 
 /// How it went.
@@ -45,11 +48,9 @@ static RUNS: AtomicUsize = AtomicUsize::new(0);
 
 /// The options a run registers with (scene fixed, detected from the first pair unless set).
 pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::Result<PairOptions> {
-    let method: Method = cfg.method.parse()?;
-    let estimator: Estimator = cfg.estimator.parse().map_err(|e| anyhow::anyhow!("estimator: {e}"))?;
     let opts = RegisterOptions {
-        method,
-        estimator,
+        method: cfg.method,
+        estimator: cfg.estimator,
         scene: None,
         voxel_size_m: cfg.voxel_size_m,
         ransac_iters: cfg.ransac_iters,
@@ -78,24 +79,32 @@ fn absolute(path: &Path) -> anyhow::Result<PathBuf> {
     std::path::absolute(path).with_context(|| format!("resolve {}", path.display()))
 }
 
-fn output_paths(output: &Path) -> anyhow::Result<(PathBuf, Option<PathBuf>)> {
-    if output.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
-        if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
+fn output_paths(output: &Path, force: bool) -> anyhow::Result<(PathBuf, Option<PathBuf>)> {
+    let mcap = output.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let (results, mcap_path) =
+        if mcap { (output.with_extension("jsonl"), Some(output.to_path_buf())) } else { (output.join("results.jsonl"), None) };
+    if !force {
+        for earlier in std::iter::once(&results).chain(mcap_path.as_ref()) {
+            anyhow::ensure!(
+                !earlier.exists(),
+                "{} holds the results of an earlier run: pass --force to overwrite them, or choose another --output",
+                earlier.display()
+            );
         }
-        Ok((output.with_extension("jsonl"), Some(output.to_path_buf())))
-    } else {
-        std::fs::create_dir_all(output).with_context(|| format!("create {}", output.display()))?;
-        Ok((output.join("results.jsonl"), None))
     }
+    let dir = if mcap { output.parent().filter(|d| !d.as_os_str().is_empty()) } else { Some(output) };
+    if let Some(dir) = dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
+    }
+    Ok((results, mcap_path))
 }
 
 pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     let stale = clean_stale_pipelines();
     if !stale.is_empty() {
-        eprintln!("[launch] removed stale iceoryx2 files of {} dead pipeline(s)", stale.len());
+        tracing::info!("removed stale iceoryx2 files of {} dead pipeline(s)", stale.len());
     }
-    let stages = stages_for(&req.config.method)?;
+    let stages = stages_for(req.config.method);
     let plan = plan_for(&req.input, &req.kitti_split)?;
     let options = pair_options(&req.config, &plan)?;
     if options.method == Method::Learned.name() {
@@ -104,7 +113,7 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
         load_model(&opts, scene).context("the learned pipeline's model")?;
     }
     let pipeline_id = format!("p{}x{}", std::process::id(), RUNS.fetch_add(1, Ordering::Relaxed));
-    let (results_path, mcap_path) = output_paths(&req.output)?;
+    let (results_path, mcap_path) = output_paths(&req.output, req.force)?;
     let _ = std::fs::remove_file(&results_path);
     let _ = std::fs::remove_file(pids_path(&results_path));
     let run_dir = std::env::temp_dir().join(format!("d3former-run-{pipeline_id}"));
@@ -126,8 +135,8 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     };
     let spec_path = run_dir.join("run.json");
     spec.write(&spec_path)?;
-    eprintln!(
-        "[launch] pipeline {pipeline_id}: {} pairs, {} clouds, method {}, scene {}, {} stages",
+    tracing::info!(
+        "pipeline {pipeline_id}: {} pairs, {} clouds, method {}, scene {}, {} stages",
         spec.plan.pairs.len(),
         spec.plan.clouds.len(),
         options.method,
@@ -136,6 +145,7 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     );
     let result = (|| {
         let mut sup = Supervisor::new(spec.clone(), &spec_path, &req.config, stages)?;
+        sup.show_progress(req.progress);
         sup.start()?;
         let outcome = sup.run()?;
         Ok::<_, anyhow::Error>((outcome, sup.restarts))

@@ -69,7 +69,7 @@ pub fn synthetic_scans(dir: &Path, n: usize, seed: u64) -> anyhow::Result<PathBu
     }
     let raw = dir.join("synth");
     let cfg = IndoorConfig { seed, scenes: 1, fragments_per_scene: n.max(2), ..IndoorConfig::default() };
-    eprintln!("[bench] generating {} fragments of one indoor scene into {} (once)", cfg.fragments_per_scene, raw.display());
+    tracing::info!("generating {} fragments of one indoor scene into {} (once)", cfg.fragments_per_scene, raw.display());
     generate_indoor(&raw, &cfg, &|_| {}).context("generate the synthetic scans")?;
     let fragments = raw.join("fragments").join(d3former_synth::indoor::dataset::scene_name(0));
     std::fs::create_dir_all(&scans).with_context(|| format!("create {}", scans.display()))?;
@@ -195,10 +195,10 @@ pub fn run(req: &BenchRequest, pairs: usize) -> anyhow::Result<BenchReport> {
     let (opts, scene) = options.register_options()?;
     let registrar = Registrar::new(&opts, scene)?;
     let in_process = || -> anyhow::Result<(SeqRun, Option<SeqRun>)> {
-        eprintln!("[bench] {pairs} pairs, in-process sequential (each cloud described once) ...");
+        tracing::info!("{pairs} pairs, in-process sequential (each cloud described once) ...");
         let sequential = run_sequential(&plan, &registrar)?;
         let per_pair = if req.per_pair_baseline {
-            eprintln!("[bench] in-process, register per pair ...");
+            tracing::info!("in-process, register per pair ...");
             Some(run_per_pair(&plan, &registrar)?)
         } else {
             None
@@ -216,7 +216,7 @@ pub fn run(req: &BenchRequest, pairs: usize) -> anyhow::Result<BenchReport> {
         let target = std::fs::canonicalize(path).with_context(|| format!("resolve {}", path.display()))?;
         std::os::unix::fs::symlink(&target, input.join(format!("frame_{i:05}.{ext}")))?;
     }
-    eprintln!("[bench] multi-process pipeline ...");
+    tracing::info!("multi-process pipeline ...");
     let launch_req = LaunchRequest {
         config: req.config.clone(),
         input,
@@ -224,6 +224,9 @@ pub fn run(req: &BenchRequest, pairs: usize) -> anyhow::Result<BenchReport> {
         mode: Mode::Lossless,
         trace: Some(req.out.join("trace.json")),
         kitti_split: "test".into(),
+        // Every round writes into the same folder.
+        force: true,
+        progress: false,
     };
     let start = Instant::now();
     let report = launch(&launch_req)?;

@@ -39,6 +39,7 @@ impl StageCtx {
 
     /// Tells the supervisor this process's ports exist.
     pub fn ready(&self) -> anyhow::Result<()> {
+        tracing::debug!(pipeline = %self.spec.pipeline_id, pid = std::process::id(), "ready");
         let path = self.spec.ready_path(self.stage.name(), self.replica);
         std::fs::write(&path, std::process::id().to_string()).with_context(|| format!("write {}", path.display()))
     }
@@ -57,8 +58,9 @@ impl StageCtx {
         self.time(ROLE_PAIR)
     }
 
+    /// A warning of this stage (a JSON log line; the stage and replica are in its span).
     pub fn log(&self, what: impl std::fmt::Display) {
-        eprintln!("[{} {}] {what}", self.stage.name(), self.replica);
+        tracing::warn!("{what}");
     }
 }
 

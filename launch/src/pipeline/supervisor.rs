@@ -25,6 +25,7 @@ use super::config::{PipelineConfig, Restart, StageConfig};
 use super::dag::{qos_for, CONTROL};
 use super::results::finished_pairs;
 use super::spec::RunSpec;
+use crate::progress::PairsBar;
 
 const READY_TIMEOUT: Duration = Duration::from_secs(60);
 const STOP_GRACE: Duration = Duration::from_secs(3);
@@ -61,6 +62,8 @@ pub struct Supervisor {
     /// Restarts done so far (all stages).
     pub restarts: u32,
     pids_path: PathBuf,
+    /// Pairs done / total on stderr (only drawn on a terminal).
+    bar: Option<PairsBar>,
 }
 
 /// The binary stages start from: this very build, even when the file was rebuilt or removed
@@ -122,7 +125,16 @@ impl Supervisor {
             restarts: 0,
             pids_path: pids_path(&spec.results_path),
             spec,
+            bar: None,
         })
+    }
+
+    /// Turns the progress bar on (it stays off anyway when stderr is not a terminal). Call
+    /// before [`Supervisor::start`]: with the bar on, the stages' stderr comes through this
+    /// process so their log lines do not overwrite the bar.
+    pub fn show_progress(&mut self, on: bool) {
+        let bar = PairsBar::new(self.spec.plan.pairs.len(), !on);
+        self.bar = bar.is_on().then_some(bar);
     }
 
     fn spawn(&mut self, i: usize) -> anyhow::Result<()> {
@@ -150,6 +162,13 @@ impl Supervisor {
             cmd.env("RAYON_NUM_THREADS", threads.max(1).to_string());
         }
         cmd.stdin(Stdio::null());
+        // Stages log at the launcher's level (`RUST_LOG` is passed on when the user set it).
+        if std::env::var_os("RUST_LOG").is_none() {
+            cmd.env("RUST_LOG", crate::logging::directives());
+        }
+        if self.bar.is_some() {
+            cmd.stderr(Stdio::piped());
+        }
         // SAFETY: prctl is async-signal-safe; the child dies with the launcher.
         unsafe {
             cmd.pre_exec(|| {
@@ -157,7 +176,10 @@ impl Supervisor {
                 Ok(())
             });
         }
-        let child = cmd.spawn().with_context(|| format!("start stage {}", p.stage.name()))?;
+        let mut child = cmd.spawn().with_context(|| format!("start stage {}", p.stage.name()))?;
+        if let Some(err) = child.stderr.take() {
+            forward_lines(err);
+        }
         let deadline = Instant::now() + READY_TIMEOUT;
         let stage = p.stage;
         self.procs[i].child = Some(child);
@@ -235,10 +257,13 @@ impl Supervisor {
                 }
             }
             let count = finished_pairs(&self.spec.results_path).len();
+            if let Some(bar) = &self.bar {
+                bar.set_done(count);
+            }
             if count != last_count {
                 (last_count, last_progress) = (count, Instant::now());
             } else if last_progress.elapsed() > self.watchdog {
-                eprintln!("[supervisor] no result for {:?}: re-sending unfinished pairs", self.watchdog);
+                tracing::warn!("no result for {:?}: re-sending unfinished pairs", self.watchdog);
                 self.resend()?;
                 last_progress = Instant::now();
             }
@@ -267,9 +292,9 @@ impl Supervisor {
         let backoff = Duration::from_millis(p.cfg.backoff_ms.saturating_mul(1 << p.restarts.min(10)));
         p.restarts += 1;
         self.restarts += 1;
-        eprintln!("[supervisor] stage {name} exited ({status}); restart {} in {backoff:?}", p.restarts);
+        tracing::warn!("stage {name} exited ({status}); restart {} in {backoff:?}", p.restarts);
         let cleaned = self.node.cleanup_dead_nodes();
-        eprintln!("[supervisor] cleaned {cleaned} dead iceoryx2 node(s)");
+        tracing::info!("cleaned {cleaned} dead iceoryx2 node(s)");
         std::thread::sleep(backoff);
         self.spawn(i)?;
         if self.procs[i].stage != StageId::Source {
@@ -305,6 +330,19 @@ impl Supervisor {
     pub fn pid_of(&self, stage: StageId) -> Option<u32> {
         self.procs.iter().find(|p| p.stage == stage).and_then(|p| p.child.as_ref().map(|c| c.id()))
     }
+}
+
+/// Copies a stage's stderr line by line to ours, around the progress bar (one thread per
+/// stage process; it ends when the process closes its stderr).
+fn forward_lines(err: std::process::ChildStderr) {
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(err).split(b'\n') {
+            let Ok(mut line) = line else { break };
+            line.push(b'\n');
+            let _ = crate::logging::write_stderr(&line);
+        }
+    });
 }
 
 impl Drop for Supervisor {
