@@ -67,7 +67,7 @@ impl FromStr for Method {
 }
 
 /// Indoor (RGB-D fragments, metres-scale rooms) or outdoor (LiDAR sweeps) defaults.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Scene {
     /// Rooms seen by an RGB-D camera (3DMatch thresholds, FPFH voxel 5 cm).
