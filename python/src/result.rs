@@ -8,23 +8,30 @@ use numpy::{IntoPyArray, PyArray2};
 use pyo3::prelude::*;
 
 /// The result of one registration (read-only attributes).
-#[pyclass(module = "d3former", frozen, get_all)]
+#[pyclass(module = "d3former", frozen)]
 #[derive(Clone, Debug)]
 pub struct Registration {
     /// Correspondence front end that ran: "fpfh" or "learned".
+    #[pyo3(get)]
     pub method: String,
     /// Pose estimator that ran: "svd", "lgr" or "ransac".
+    #[pyo3(get)]
     pub estimator: String,
     /// "indoor" or "outdoor" (given, or detected from the clouds' extent).
+    #[pyo3(get)]
     pub scene: String,
     /// Correspondences handed to the estimator.
+    #[pyo3(get)]
     pub num_correspondences: usize,
     /// Correspondences within the estimator's inlier threshold under the estimate.
+    #[pyo3(get)]
     pub inliers: usize,
     /// Root mean square residual of those inliers, metres (0 when there are none).
+    #[pyo3(get)]
     pub inlier_rmse_m: f64,
     /// Wall time per stage in milliseconds (`describe_source` / `backbone_source`, ...,
     /// `match`, `pose`, `total`).
+    #[pyo3(get)]
     pub timings_ms: BTreeMap<String, f64>,
     rows: [[f64; 4]; 4],
 }
