@@ -5,6 +5,7 @@ pub mod choices;
 pub mod cli;
 pub mod cmd;
 pub mod exit;
+pub mod fitness;
 pub mod hints;
 pub mod keypoint_metrics;
 pub mod learned;

@@ -26,8 +26,17 @@ class Registration:
     def inliers(self) -> int:
         """Correspondences within the estimator's inlier threshold under the estimate."""
     @property
+    def fitness(self) -> float:
+        """Open3D's fitness: fraction of source points within fitness_threshold_m of the target."""
+    @property
     def inlier_rmse_m(self) -> float:
-        """Root mean square residual of the inliers, metres (0 when there are none)."""
+        """Open3D's inlier_rmse (metres) over those source points (0 when there are none)."""
+    @property
+    def fitness_threshold_m(self) -> float:
+        """The distance threshold of fitness (0.05 m indoor, 0.3 m outdoor)."""
+    @property
+    def correspondence_inlier_rmse_m(self) -> float:
+        """RMSE (metres) of the estimator's inlier correspondences."""
     @property
     def num_correspondences(self) -> int:
         """Correspondences handed to the estimator."""

@@ -26,11 +26,21 @@ pub struct Registration {
     /// Correspondences within the estimator's inlier threshold under the estimate.
     #[pyo3(get)]
     pub inliers: usize,
-    /// Root mean square residual of those inliers, metres (0 when there are none).
+    /// Open3D's `fitness`: the fraction of source points with a target point strictly within
+    /// `fitness_threshold_m` after alignment (whole clouds, as given).
+    #[pyo3(get)]
+    pub fitness: f64,
+    /// Open3D's `inlier_rmse`: RMSE (metres) of those source points' nearest-target distances.
     #[pyo3(get)]
     pub inlier_rmse_m: f64,
+    /// The distance threshold of `fitness` (0.05 m indoor, 0.3 m outdoor).
+    #[pyo3(get)]
+    pub fitness_threshold_m: f64,
+    /// RMSE (metres) of the estimator's inlier correspondences.
+    #[pyo3(get)]
+    pub correspondence_inlier_rmse_m: f64,
     /// Wall time per stage in milliseconds (`describe_source` / `backbone_source`, ...,
-    /// `match`, `pose`, `total`).
+    /// `match`, `pose`, `fitness`, `total`).
     #[pyo3(get)]
     pub timings_ms: BTreeMap<String, f64>,
     rows: [[f64; 4]; 4],
@@ -53,7 +63,10 @@ impl Registration {
             scene: reg.scene.name().into(),
             num_correspondences: reg.correspondences.len(),
             inliers: reg.result.num_inliers,
-            inlier_rmse_m: reg.result.inlier_rmse_m,
+            fitness: reg.fit.fitness,
+            inlier_rmse_m: reg.fit.inlier_rmse_m,
+            fitness_threshold_m: reg.fit.threshold_m,
+            correspondence_inlier_rmse_m: reg.result.inlier_rmse_m,
             timings_ms,
             rows,
         }
@@ -71,12 +84,13 @@ impl Registration {
 
     fn __repr__(&self) -> String {
         format!(
-            "Registration(method={:?}, estimator={:?}, scene={:?}, inliers={}, num_correspondences={}, inlier_rmse_m={:.4}, total_ms={:.1})",
+            "Registration(method={:?}, estimator={:?}, scene={:?}, inliers={}, num_correspondences={}, fitness={:.4}, inlier_rmse_m={:.4}, total_ms={:.1})",
             self.method,
             self.estimator,
             self.scene,
             self.inliers,
             self.num_correspondences,
+            self.fitness,
             self.inlier_rmse_m,
             self.timings_ms.get("total").copied().unwrap_or(0.0)
         )

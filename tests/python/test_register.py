@@ -16,6 +16,8 @@ def assert_same_as_cli(reg, v):
     assert reg.T_target_source.tolist() == v["T_target_source"]
     assert reg.inliers == v["inliers"]
     assert reg.num_correspondences == v["num_correspondences"]
+    assert (reg.fitness, reg.inlier_rmse_m, reg.fitness_threshold_m) == (v["fitness"], v["inlier_rmse_m"], v["fitness_threshold_m"])
+    assert reg.correspondence_inlier_rmse_m == v["correspondence_inlier_rmse_m"]
     assert (reg.method, reg.estimator, reg.scene) == (v["method"], v["estimator"], v["scene"])
 
 
@@ -23,8 +25,9 @@ def test_fpfh_gives_the_cli_bits(cli, pair_paths, pair):
     v = cli_json(cli, *pair_paths)
     reg = d3former.register(*pair)
     assert_same_as_cli(reg, v)
-    assert reg.inliers >= 3 and 0.0 < reg.inlier_rmse_m < 0.1
-    for stage in ["describe_source", "describe_target", "match", "pose", "total"]:
+    assert reg.inliers >= 3 and 0.0 < reg.correspondence_inlier_rmse_m < 0.1
+    assert 0.2 < reg.fitness <= 1.0 and 0.0 < reg.inlier_rmse_m < reg.fitness_threshold_m == 0.05
+    for stage in ["describe_source", "describe_target", "match", "pose", "fitness", "total"]:
         assert reg.timings_ms[stage] >= 0.0, reg.timings_ms
 
 
