@@ -35,7 +35,7 @@ pub struct StageArgs {
 pub fn run(args: StageArgs) -> anyhow::Result<()> {
     let stage = StageId::from_name(&args.name).with_context(|| format!("unknown stage {:?}", args.name))?;
     // Every log line of this process carries the stage and replica (the span's fields).
-    let span = tracing::info_span!("stage", name = stage.name(), replica = args.replica);
+    let span = tracing::info_span!("stage", stage = stage.name(), replica = args.replica);
     let _entered = span.enter();
     let started = std::time::Instant::now();
     let result = run_stage(args, stage);
