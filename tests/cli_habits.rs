@@ -91,7 +91,11 @@ fn top_level_help_lists_only_user_commands() {
         .lines()
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(commands, ["register", "eval", "synth", "train", "weights", "launch", "bench", "demo", "help"], "{help}");
+    assert_eq!(
+        commands,
+        ["register", "eval", "synth", "train", "weights", "launch", "bench", "demo", "help"],
+        "{help}"
+    );
     for flag in ["--verbose", "--quiet"] {
         assert!(help.contains(flag), "{help}");
     }
@@ -108,7 +112,13 @@ fn options_have_help_text_and_launch_help_lists_the_toml_keys() {
     };
     let launch = help("launch");
     assert!(!launch.contains("pipeline::config"), "{launch}");
-    for key in ["replicas = 1", "window = 4", "restart = \"on-failure\"", "lossless: every pair gets a result", "RANSAC iterations"] {
+    for key in [
+        "replicas = 1",
+        "window = 4",
+        "restart = \"on-failure\"",
+        "lossless: every pair gets a result",
+        "RANSAC iterations",
+    ] {
         assert!(launch.contains(key), "launch --help lacks {key:?}:\n{launch}");
     }
     let eval = help("eval");

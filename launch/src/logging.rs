@@ -64,7 +64,9 @@ pub fn init(verbose: u8, quiet: u8, format: LogFormat) {
     QUIET.store(quiet > 0, Ordering::Relaxed);
     let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(BarAwareStderr);
     let _ = match format {
-        LogFormat::Human => builder.with_ansi(std::io::stderr().is_terminal()).without_time().with_target(false).try_init(),
+        LogFormat::Human => {
+            builder.with_ansi(std::io::stderr().is_terminal()).without_time().with_target(false).try_init()
+        }
         LogFormat::Json => builder.json().flatten_event(true).with_current_span(true).with_span_list(false).try_init(),
     };
 }

@@ -95,7 +95,7 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
     let load_ms = start.elapsed().as_secs_f64() * 1e3;
     // Read GT before registering so that a bad --gt file fails fast (exit 2), but the
     // registration never sees it.
-    let t_gt = args.gt.as_ref().map(|p| read_transform(p)).transpose()?;
+    let t_gt = args.gt.as_ref().map(read_transform).transpose()?;
 
     let scene = opts.scene_for(&source, &target);
     let fpfh_samples = args.samples.filter(|_| opts.method == Method::Fpfh);
