@@ -129,3 +129,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
     tracing::info!("{how} at step {} after {:.0} s of training", trainer.state.step, trainer.state.elapsed_s);
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A real SIGTERM to this process sets the flag (and, through signal-hook, does not kill it).
+    #[test]
+    fn sigterm_sets_the_stop_flag() {
+        let stop = stop_flag().unwrap();
+        assert!(!stop.load(Ordering::SeqCst));
+        signal_hook::low_level::raise(signal_hook::consts::SIGTERM).unwrap();
+        assert!(stop.load(Ordering::SeqCst));
+    }
+}
