@@ -118,7 +118,7 @@ fn inject(run: &Path, channel: &str, defect: Defect, pair: u64, cloud: u64, ling
         Defect::Shape | Defect::NonFinite => {}
     }
     let receivers = publisher.send(msg)?;
-    eprintln!("[inject] {defect:?} message on {channel} of {} ({receivers} subscriber(s))", spec.pipeline_id);
+    tracing::info!("{defect:?} message on {channel} of {} ({receivers} subscriber(s))", spec.pipeline_id);
     let start = std::time::Instant::now();
     while start.elapsed() < linger && run.exists() && !spec.summary_path.exists() && !node.stop_requested() {
         std::thread::sleep(Duration::from_millis(10));

@@ -44,7 +44,7 @@ pub fn repeatability_png(out: &Path, title: &str, counts: &[usize], series: &[(&
     let text = match ensure_font() {
         Ok(()) => true,
         Err(why) => {
-            eprintln!("warning: {}: drawn without text: {why}", out.display());
+            tracing::warn!("{}: drawn without text: {why}", out.display());
             false
         }
     };
