@@ -18,9 +18,9 @@ use d3former_common::metrics::{
     information_matrix, kitti_registered, rmse2, rre_deg, rte_m, RMSE2_THRESHOLD,
 };
 use d3former_common::Transform;
-use d3former_pose::Estimator;
 use serde::Serialize;
 
+use crate::choices::EstimatorArg;
 use crate::registration::{Method, RegisterOptions, Registrar, Scene};
 
 #[derive(clap::Args, Debug)]
@@ -33,14 +33,14 @@ pub struct RotationArgs {
     #[arg(long)]
     pub gt: PathBuf,
     /// Methods to run, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "fpfh,learned")]
-    pub methods: Vec<String>,
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "fpfh,learned")]
+    pub methods: Vec<Method>,
     /// Pose estimator.
-    #[arg(long, default_value = "ransac", value_parser = ["lgr", "svd", "ransac"])]
-    pub estimator: String,
-    /// indoor | outdoor thresholds; default: detected from the clouds' extent.
-    #[arg(long, value_parser = ["indoor", "outdoor"])]
-    pub scene: Option<String>,
+    #[arg(long, value_enum, default_value_t = EstimatorArg::Ransac)]
+    pub estimator: EstimatorArg,
+    /// Thresholds and defaults for this kind of scan; default: detected from the clouds' extent.
+    #[arg(long, value_enum)]
+    pub scene: Option<Scene>,
     /// RANSAC iterations.
     #[arg(long, default_value_t = 50_000)]
     pub ransac_iters: usize,
@@ -79,20 +79,15 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
     let source = read_cloud(&args.source)?;
     let target = read_cloud(&args.target)?;
     let t_gt = read_transform(&args.gt)?;
-    let scene = match args.scene.as_deref() {
-        Some("outdoor") => Scene::Outdoor,
-        Some(_) => Scene::Indoor,
-        None => Scene::detect(&source, &target),
-    };
+    let scene = args.scene.unwrap_or_else(|| Scene::detect(&source, &target));
     let sweep = so3_sweep();
     let center = centroid(&source.points);
     let info = information_matrix(&source.points);
     let mut rows = Vec::new();
-    for name in &args.methods {
-        let method: Method = name.parse()?;
+    for &method in &args.methods {
         let opts = RegisterOptions {
             method,
-            estimator: args.estimator.parse::<Estimator>()?,
+            estimator: args.estimator.into(),
             scene: Some(scene),
             voxel_size_m: None,
             ransac_iters: args.ransac_iters,
@@ -121,7 +116,7 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
                 rotation: rot.label.clone(),
                 axis: rot.axis,
                 angle_deg: rot.angle_deg,
-                method: name.clone(),
+                method: method.name().to_string(),
                 registered: false,
                 rre_deg: None,
                 rte_m: None,
@@ -151,7 +146,7 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
     }
     print_table(
         &rows,
-        &args.methods,
+        &args.methods.iter().map(|m| m.name().to_string()).collect::<Vec<_>>(),
         &sweep.iter().map(|r| r.label.clone()).collect::<Vec<_>>(),
     );
     if let Some(dest) = &args.json {
