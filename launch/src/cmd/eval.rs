@@ -198,21 +198,6 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A seeded random subset of `n` correspondences (order kept); all when there are fewer.
-fn subsample(corr: Correspondences, n: usize, seed: u64) -> Correspondences {
-    if corr.len() <= n {
-        return corr;
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut keep = rand::seq::index::sample(&mut rng, corr.len(), n).into_vec();
-    keep.sort_unstable();
-    let mut out = Correspondences::default();
-    for i in keep {
-        out.push(corr.src[i], corr.tgt[i], corr.weights[i], corr.patch[i]);
-    }
-    out
-}
-
 /// The learned path of one pair: correspondences plus PIR and keypoint repeatability.
 fn learned_pair(registrar: &Registrar, s: &LearnedCloud, t: &LearnedCloud, pair: &EvalPair, kitti: bool, seed: u64) -> anyhow::Result<(Correspondences, KeypointRecord)> {
     let out = registrar.match_learned(s, t)?;
@@ -292,6 +277,12 @@ fn evaluate(
         let pair = &pair;
         let seed = registrar.opts.seed ^ (records.len() as u64);
         let source_features = turned.as_ref().unwrap_or_else(|| &cache[&pair.source_path]);
+        let size = |f: &CloudFeatures| match f {
+            CloudFeatures::Fpfh(d) => d.points.len(),
+            CloudFeatures::Learned(l) => l.backbone.superpoints.len(),
+        };
+        // The turned source's own features when the source was turned.
+        let work_size = (size(source_features), size(&cache[&pair.target_path]));
         let (corr, keypoints) = match (source_features, &cache[&pair.target_path]) {
             (CloudFeatures::Learned(s), CloudFeatures::Learned(t)) => {
                 let (c, k) = learned_pair(registrar, s, t, pair, kitti, seed)?;
@@ -300,7 +291,7 @@ fn evaluate(
             (s, t) => {
                 let c = registrar.correspond(s, t)?;
                 let c = match fpfh_samples {
-                    Some(n) => subsample(c, n, seed),
+                    Some(n) => crate::registration::subsample(c, n, seed),
                     None => c,
                 };
                 (c, None)
@@ -320,11 +311,7 @@ fn evaluate(
         let mut rec = record(unturned, estimate, ir, time_ms, kitti);
         rec.keypoints = keypoints;
         rec.correspondences = corr.len();
-        let size = |f: &CloudFeatures| match f {
-            CloudFeatures::Fpfh(d) => d.points.len(),
-            CloudFeatures::Learned(l) => l.backbone.superpoints.len(),
-        };
-        rec.work_size = (size(&cache[&pair.source_path]), size(&cache[&pair.target_path]));
+        rec.work_size = work_size;
         records.push(rec);
         for path in [&pair.source_path, &pair.target_path] {
             if let Some(n) = uses.get_mut(path) {

@@ -34,10 +34,13 @@ pub struct ScaleOptions {
     /// Distance between neighbouring copies (metres).
     #[arg(long, default_value_t = 10.0)]
     pub spacing: f64,
+    /// Pose estimator.
     #[arg(long, default_value = "ransac", value_parser = ["lgr", "svd", "ransac"])]
     pub estimator: String,
+    /// RANSAC iterations.
     #[arg(long, default_value_t = 50_000)]
     pub ransac_iters: usize,
+    /// Seed of every random choice (RANSAC sampling).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Learned: Table 1 sample count.
@@ -106,6 +109,7 @@ impl ScaleOptions {
 pub struct ScaleArgs {
     /// Source cloud (default: the real 3DMatch pair `shared/data/real/3dmatch-redkitchen-0-6`).
     pub source: Option<PathBuf>,
+    /// Target cloud (default: the same real pair's target).
     pub target: Option<PathBuf>,
     /// Comma-separated methods, each its own table.
     #[arg(long, value_delimiter = ',', default_value = "fpfh")]
