@@ -59,6 +59,9 @@ pub fn options(
         model,
         preset,
         samples: samples.unwrap_or(RegisterOptions::default().samples),
+        // FPFH's nearest-neighbour mode (auto) and the preset's superpoint budget, as the CLI's
+        // defaults.
+        ..RegisterOptions::default()
     };
     let fpfh_samples = samples.filter(|_| method == Method::Fpfh);
     Ok(PyOptions { opts, fpfh_samples })
