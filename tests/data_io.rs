@@ -19,7 +19,8 @@ use support::{real, run, stderr, stdout};
 
 const PAIR: &str = "3dmatch-redkitchen-0-6";
 const ITERS: &str = "5000";
-const PY_MODULES: &str = "mcap, mcap_ros2, mcap_protobuf, foxglove_schemas_protobuf, laspy, lazrs, pye57, numpy";
+const PY_MODULES: &str =
+    "mcap, mcap_ros2, mcap_protobuf, foxglove_schemas_protobuf, laspy, lazrs, pye57, numpy";
 
 /// Whether the Python side is there; under CI it must be.
 fn python_ready() -> bool {
@@ -38,18 +39,32 @@ fn python_ready() -> bool {
 }
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join("fixtures").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join("fixtures")
+        .join(name)
 }
 
 fn python(args: &[&str]) -> Output {
-    let out = Command::new("python3").args(args).output().expect("run python3");
-    assert!(out.status.success(), "python3 {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new("python3")
+        .args(args)
+        .output()
+        .expect("run python3");
+    assert!(
+        out.status.success(),
+        "python3 {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     out
 }
 
 fn make_mcap(kind: &str, out: &Path, clouds: &[&Path], bad: Option<usize>) {
     let script = fixture("make_mcap.py");
-    let mut args = vec![script.to_str().unwrap().to_string(), kind.to_string(), out.to_str().unwrap().to_string()];
+    let mut args = vec![
+        script.to_str().unwrap().to_string(),
+        kind.to_string(),
+        out.to_str().unwrap().to_string(),
+    ];
     args.extend(clouds.iter().map(|p| p.to_str().unwrap().to_string()));
     if let Some(k) = bad {
         args.extend(["--bad".to_string(), k.to_string()]);
@@ -58,7 +73,10 @@ fn make_mcap(kind: &str, out: &Path, clouds: &[&Path], bad: Option<usize>) {
 }
 
 fn read_mcap(path: &Path) -> Value {
-    let out = python(&[fixture("read_mcap.py").to_str().unwrap(), path.to_str().unwrap()]);
+    let out = python(&[
+        fixture("read_mcap.py").to_str().unwrap(),
+        path.to_str().unwrap(),
+    ]);
     serde_json::from_slice(&out.stdout).expect("read_mcap.py prints JSON")
 }
 
@@ -83,8 +101,14 @@ fn matrix(v: &Value) -> [[f64; 4]; 4] {
 
 /// `register --json` of one pair.
 fn register(source: &Path, target: &Path, extra: &[&str]) -> Value {
-    let mut args =
-        vec!["register", source.to_str().unwrap(), target.to_str().unwrap(), "--ransac-iters", ITERS, "--json"];
+    let mut args = vec![
+        "register",
+        source.to_str().unwrap(),
+        target.to_str().unwrap(),
+        "--ransac-iters",
+        ITERS,
+        "--json",
+    ];
     args.extend_from_slice(extra);
     let out = run(&args);
     assert!(out.status.success(), "register failed: {}", stderr(&out));
@@ -103,9 +127,21 @@ fn jsonl(path: &Path) -> Vec<Value> {
 fn quat_matrix(q: &[f64]) -> [[f64; 3]; 3] {
     let (x, y, z, w) = (q[0], q[1], q[2], q[3]);
     [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ]
 }
 
@@ -122,10 +158,16 @@ fn mcap_from_python_writers_registers_like_register_and_the_output_reads_back_in
     if !python_ready() {
         return;
     }
-    let (t, s) = (real(&format!("{PAIR}/target_cloud_bin_0.npy")), real(&format!("{PAIR}/source_cloud_bin_6.npy")));
+    let (t, s) = (
+        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
+        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
+    );
     // Messages t, s, t: pair 0 registers s onto t, pair 1 t onto s.
     let expected = [register(&s, &t, &[]), register(&t, &s, &[])];
-    let sizes = [read_npy_cloud(&t).unwrap().len(), read_npy_cloud(&s).unwrap().len()];
+    let sizes = [
+        read_npy_cloud(&t).unwrap().len(),
+        read_npy_cloud(&s).unwrap().len(),
+    ];
     let dir = tempfile::tempdir().unwrap();
     for kind in ["foxglove-protobuf", "foxglove-json", "ros2"] {
         let input = dir.path().join(format!("{kind}.mcap"));
@@ -144,25 +186,41 @@ fn mcap_from_python_writers_registers_like_register_and_the_output_reads_back_in
         assert_eq!(lines.len(), 2, "{kind}: {lines:?}");
         for (i, (line, reg)) in lines.iter().zip(&expected).enumerate() {
             assert!(line.get("error").is_none(), "{kind} pair {i}: {line}");
-            assert_eq!(line["T_target_source"], reg["T_target_source"], "{kind} pair {i}: differs from register");
+            assert_eq!(
+                line["T_target_source"], reg["T_target_source"],
+                "{kind} pair {i}: differs from register"
+            );
             for key in ["fitness", "inlier_rmse_m", "inliers", "correspondences"] {
                 assert_eq!(line[key], reg[key], "{kind} pair {i}: {key}");
             }
             assert_eq!(
                 (line["target"].as_str(), line["source"].as_str()),
-                (Some(format!("/points/{i}").as_str()), Some(format!("/points/{}", i + 1).as_str()))
+                (
+                    Some(format!("/points/{i}").as_str()),
+                    Some(format!("/points/{}", i + 1).as_str())
+                )
             );
         }
         // The Python reader's view of our output.
         let back = read_mcap(&output);
-        assert_eq!(back["compression"], serde_json::json!(["zstd"]), "{kind}: chunks are zstd-compressed");
+        assert_eq!(
+            back["compression"],
+            serde_json::json!(["zstd"]),
+            "{kind}: chunks are zstd-compressed"
+        );
         assert_eq!(
             back["channels"]["/d3former/tf"],
             serde_json::json!(["protobuf", "foxglove.FrameTransform", "protobuf"])
         );
         assert_eq!(back["channels"]["/d3former/results"][0], "json");
         let meta = &back["metadata"]["d3former"];
-        assert!(meta["config"].as_str().unwrap().contains("\"ransac_iters\":5000"), "{meta}");
+        assert!(
+            meta["config"]
+                .as_str()
+                .unwrap()
+                .contains("\"ransac_iters\":5000"),
+            "{meta}"
+        );
         assert_eq!(meta["model"], "fpfh (no learned model)");
         let tf = back["tf"].as_array().unwrap();
         assert_eq!(tf.len(), 2, "{kind}: one FrameTransform per pair");
@@ -170,26 +228,55 @@ fn mcap_from_python_writers_registers_like_register_and_the_output_reads_back_in
             let t = matrix(&reg["T_target_source"]);
             assert_eq!(m["parent"], format!("/points/{i}"));
             assert_eq!(m["child"], format!("/points/{}", i + 1));
-            assert_eq!(m["t_ns"].as_u64(), Some((i as u64 + 2) * 1_000_000_000), "the source scan's time");
-            let tr: Vec<f64> = m["translation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-            assert_eq!(tr, [t[0][3], t[1][3], t[2][3]], "{kind} pair {i}: translation");
-            let q: Vec<f64> = m["rotation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            assert_eq!(
+                m["t_ns"].as_u64(),
+                Some((i as u64 + 2) * 1_000_000_000),
+                "the source scan's time"
+            );
+            let tr: Vec<f64> = m["translation"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            assert_eq!(
+                tr,
+                [t[0][3], t[1][3], t[2][3]],
+                "{kind} pair {i}: translation"
+            );
+            let q: Vec<f64> = m["rotation"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
             let r = quat_matrix(&q);
             for a in 0..3 {
                 for b in 0..3 {
-                    assert!((r[a][b] - t[a][b]).abs() < 1e-9, "{kind} pair {i}: rotation {r:?} vs {t:?}");
+                    assert!(
+                        (r[a][b] - t[a][b]).abs() < 1e-9,
+                        "{kind} pair {i}: rotation {r:?} vs {t:?}"
+                    );
                 }
             }
         }
-        assert_eq!(back["results"].as_array().unwrap(), &lines, "{kind}: the results channel is results.jsonl");
+        assert_eq!(
+            back["results"].as_array().unwrap(),
+            &lines,
+            "{kind}: the results channel is results.jsonl"
+        );
         let clouds = &back["clouds"];
-        assert_eq!(clouds["/d3former/target"], serde_json::json!([[sizes[0], "/points/0"], [sizes[1], "/points/1"]]));
+        assert_eq!(
+            clouds["/d3former/target"],
+            serde_json::json!([[sizes[0], "/points/0"], [sizes[1], "/points/1"]])
+        );
         assert_eq!(
             clouds["/d3former/source_aligned"],
             serde_json::json!([[sizes[1], "/points/0"], [sizes[0], "/points/1"]])
         );
         // One topic: a scan stream, so the trajectory is written beside the MCAP.
-        let kitti = std::fs::read_to_string(dir.path().join(kind).join("out_poses_kitti.txt")).unwrap();
+        let kitti =
+            std::fs::read_to_string(dir.path().join(kind).join("out_poses_kitti.txt")).unwrap();
         assert_eq!(kitti.lines().count(), 3);
     }
 }
@@ -199,7 +286,10 @@ fn a_bad_message_is_an_error_line_naming_topic_and_sequence_and_the_run_goes_on(
     if !python_ready() {
         return;
     }
-    let (t, s) = (real(&format!("{PAIR}/target_cloud_bin_0.npy")), real(&format!("{PAIR}/source_cloud_bin_6.npy")));
+    let (t, s) = (
+        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
+        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
+    );
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("bad.mcap");
     make_mcap("ros2", &input, &[&t, &s, &t, &s], Some(2));
@@ -210,14 +300,31 @@ fn a_bad_message_is_an_error_line_naming_topic_and_sequence_and_the_run_goes_on(
     assert_eq!(lines.len(), 3);
     assert!(lines[0].get("error").is_none(), "{}", lines[0]);
     for line in &lines[1..] {
-        let e = line["error"].as_str().unwrap_or_else(|| panic!("pair should fail: {line}"));
-        assert!(e.contains("topic /points message sequence 2") && e.contains("CDR ends inside"), "{e}");
+        let e = line["error"]
+            .as_str()
+            .unwrap_or_else(|| panic!("pair should fail: {line}"));
+        assert!(
+            e.contains("topic /points message sequence 2") && e.contains("CDR ends inside"),
+            "{e}"
+        );
     }
     let kitti = std::fs::read_to_string(out_dir.join("poses_kitti.txt")).unwrap();
-    assert_eq!(kitti.lines().count(), 4, "a pose per scan, failed pairs included");
+    assert_eq!(
+        kitti.lines().count(),
+        4,
+        "a pose per scan, failed pairs included"
+    );
     let tum = std::fs::read_to_string(out_dir.join("poses_tum.txt")).unwrap();
-    assert_eq!(tum.lines().filter(|l| l.starts_with("# pair")).count(), 2, "{tum}");
-    assert!(stderr(&out).contains("trajectory: pair 1 failed"), "{}", stderr(&out));
+    assert_eq!(
+        tum.lines().filter(|l| l.starts_with("# pair")).count(),
+        2,
+        "{tum}"
+    );
+    assert!(
+        stderr(&out).contains("trajectory: pair 1 failed"),
+        "{}",
+        stderr(&out)
+    );
     // The first message bad: the scene is detected from the first pair that loads.
     make_mcap("ros2", &input, &[&t, &s, &t], Some(0));
     let out = launch(&input, &dir.path().join("out0"), &[]);
@@ -235,17 +342,32 @@ fn truncated_and_lying_mcap_files_exit_2_with_file_and_byte() {
     if !python_ready() {
         return;
     }
-    let (t, s) = (real(&format!("{PAIR}/target_cloud_bin_0.npy")), real(&format!("{PAIR}/source_cloud_bin_6.npy")));
+    let (t, s) = (
+        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
+        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
+    );
     let dir = tempfile::tempdir().unwrap();
     let good = dir.path().join("good.mcap");
     make_mcap("foxglove-protobuf", &good, &[&t, &s], None);
     // A topic that is not there, or --topic on a folder: usage errors naming what exists.
     let out = launch(&good, &dir.path().join("out"), &["--topic", "/nope"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(stderr(&out).contains("no topic \"/nope\" (point-cloud topics: [\"/points\"])"), "{}", stderr(&out));
-    let out = launch(&real(PAIR), &dir.path().join("out"), &["--topic", "/points"]);
+    assert!(
+        stderr(&out).contains("no topic \"/nope\" (point-cloud topics: [\"/points\"])"),
+        "{}",
+        stderr(&out)
+    );
+    let out = launch(
+        &real(PAIR),
+        &dir.path().join("out"),
+        &["--topic", "/points"],
+    );
     assert_eq!(out.status.code(), Some(2));
-    assert!(stderr(&out).contains("--topic is for an .mcap input"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("--topic is for an .mcap input"),
+        "{}",
+        stderr(&out)
+    );
     let bytes = std::fs::read(&good).unwrap();
     let n = bytes.len();
     let mut cases: Vec<(String, Vec<u8>)> = [0, 5, 8, 12, 40, n / 3, n / 2, n - 40, n - 9, n - 1]
@@ -261,7 +383,11 @@ fn truncated_and_lying_mcap_files_exit_2_with_file_and_byte() {
     cases.push(("lying record length".into(), lying));
     // Compressed chunk bytes flipped: zstd reports the corruption.
     let mut corrupt = bytes.clone();
-    let at = bytes.windows(4).position(|w| w == b"zstd").expect("a zstd chunk") + 40;
+    let at = bytes
+        .windows(4)
+        .position(|w| w == b"zstd")
+        .expect("a zstd chunk")
+        + 40;
     corrupt[at..at + 20].iter_mut().for_each(|b| *b ^= 0xff);
     cases.push(("corrupt chunk".into(), corrupt));
     for (what, data) in cases {
@@ -269,9 +395,17 @@ fn truncated_and_lying_mcap_files_exit_2_with_file_and_byte() {
         std::fs::write(&path, &data).unwrap();
         let out = launch(&path, &dir.path().join("out"), &[]);
         let err = stderr(&out);
-        assert_eq!(out.status.code(), Some(2), "{what}: exit {:?}\n{err}", out.status.code());
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{what}: exit {:?}\n{err}",
+            out.status.code()
+        );
         assert!(!err.contains("panicked"), "{what}: {err}");
-        assert!(err.contains("damaged.mcap") && err.contains("byte "), "{what}: no file and position in {err}");
+        assert!(
+            err.contains("damaged.mcap") && err.contains("byte "),
+            "{what}: no file and position in {err}"
+        );
     }
 }
 
@@ -297,8 +431,9 @@ fn a_scan_folder_is_paired_in_natural_order_and_gets_kitti_and_tum_trajectories(
     let scans = dir.path().join("scans");
     std::fs::create_dir_all(&scans).unwrap();
     // Scan k seen from pose G_k (scan 1 at the identity): its points are G_k^-1 * world.
-    let truth: Vec<Transform> =
-        (0..12).map(|k| motion(3.0 * k as f64, [0.05 * k as f64, 0.02 * k as f64, 0.0])).collect();
+    let truth: Vec<Transform> = (0..12)
+        .map(|k| motion(3.0 * k as f64, [0.05 * k as f64, 0.02 * k as f64, 0.0]))
+        .collect();
     for (k, g) in truth.iter().enumerate() {
         let local = base.transformed(&g.try_inverse().unwrap());
         write_npy_cloud(&scans.join(format!("cloud_bin_{}.npy", k + 1)), &local).unwrap();
@@ -319,48 +454,85 @@ fn a_scan_folder_is_paired_in_natural_order_and_gets_kitti_and_tum_trajectories(
         })
         .collect();
     pairs.sort();
-    let want: Vec<(u64, String, String)> =
-        (1..12).map(|k| (k as u64 - 1, format!("cloud_bin_{k}"), format!("cloud_bin_{}", k + 1))).collect();
+    let want: Vec<(u64, String, String)> = (1..12)
+        .map(|k| {
+            (
+                k as u64 - 1,
+                format!("cloud_bin_{k}"),
+                format!("cloud_bin_{}", k + 1),
+            )
+        })
+        .collect();
     assert_eq!(pairs, want, "pairs 1-2, 2-3, ..., 11-12");
     let kitti = std::fs::read_to_string(out_dir.join("poses_kitti.txt")).unwrap();
-    let poses: Vec<Vec<f64>> =
-        kitti.lines().map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect()).collect();
+    let poses: Vec<Vec<f64>> = kitti
+        .lines()
+        .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
+        .collect();
     assert_eq!(poses.len(), 12, "12 poses");
     assert!(poses.iter().all(|p| p.len() == 12));
-    assert_eq!(poses[0], [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0], "first scan at the identity");
+    assert_eq!(
+        poses[0],
+        [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+        "first scan at the identity"
+    );
     for (k, (p, g)) in poses.iter().zip(&truth).enumerate() {
-        let err = ((p[3] - g[(0, 3)]).powi(2) + (p[7] - g[(1, 3)]).powi(2) + (p[11] - g[(2, 3)]).powi(2)).sqrt();
-        assert!(err < 0.05, "scan {}: accumulated pose {err:.4} m from the truth", k + 1);
+        let err =
+            ((p[3] - g[(0, 3)]).powi(2) + (p[7] - g[(1, 3)]).powi(2) + (p[11] - g[(2, 3)]).powi(2))
+                .sqrt();
+        assert!(
+            err < 0.05,
+            "scan {}: accumulated pose {err:.4} m from the truth",
+            k + 1
+        );
     }
     let tum = std::fs::read_to_string(out_dir.join("poses_tum.txt")).unwrap();
     let rows: Vec<&str> = tum.lines().filter(|l| !l.starts_with('#')).collect();
     assert_eq!(rows.len(), 12);
     assert!(
-        rows.iter().enumerate().all(|(k, r)| r.split_whitespace().count() == 8 && r.starts_with(&format!("{k} "))),
+        rows.iter()
+            .enumerate()
+            .all(|(k, r)| r.split_whitespace().count() == 8 && r.starts_with(&format!("{k} "))),
         "{tum}"
     );
 }
 
 #[test]
 fn other_formats_and_nan_points_register_like_the_npy() {
-    let (s, t) = (real(&format!("{PAIR}/source_cloud_bin_6.npy")), real(&format!("{PAIR}/target_cloud_bin_0.npy")));
+    let (s, t) = (
+        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
+        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
+    );
     let reference = register(&s, &t, &[]);
     let src = read_npy_cloud(&s).unwrap();
     let dir = tempfile::tempdir().unwrap();
     // (N, 4) float64 with an intensity column.
-    let n4: Vec<f64> =
-        src.points.iter().enumerate().flat_map(|(i, p)| [p[0] as f64, p[1] as f64, p[2] as f64, i as f64]).collect();
+    let n4: Vec<f64> = src
+        .points
+        .iter()
+        .enumerate()
+        .flat_map(|(i, p)| [p[0] as f64, p[1] as f64, p[2] as f64, i as f64])
+        .collect();
     let npy4 = dir.path().join("source4.npy");
     write_npy_f64(&npy4, &[src.len(), 4], &n4).unwrap();
     // Text clouds with the same values.
     let xyz = dir.path().join("source.xyz");
-    let text: String = src.points.iter().map(|p| format!("{} {} {} 0.5\n", p[0], p[1], p[2])).collect();
+    let text: String = src
+        .points
+        .iter()
+        .map(|p| format!("{} {} {} 0.5\n", p[0], p[1], p[2]))
+        .collect();
     std::fs::write(&xyz, &text).unwrap();
     let pts = dir.path().join("source.pts");
     std::fs::write(&pts, format!("{}\n{text}", src.len())).unwrap();
     for path in [&npy4, &xyz, &pts] {
         let v = register(path, &t, &[]);
-        assert_eq!(v["T_target_source"], reference["T_target_source"], "{}", path.display());
+        assert_eq!(
+            v["T_target_source"],
+            reference["T_target_source"],
+            "{}",
+            path.display()
+        );
     }
     // NaN rows, as an organised cloud has them: dropped and counted, same result; --strict: exit 2.
     let mut with_nan = Vec::new();
@@ -373,14 +545,34 @@ fn other_formats_and_nan_points_register_like_the_npy() {
     let n_nan = (0..src.len()).filter(|i| i % 50 == 7).count();
     let nan = dir.path().join("source_nan.npy");
     write_npy_f64(&nan, &[with_nan.len() / 3, 3], &with_nan).unwrap();
-    let out = run(&["register", nan.to_str().unwrap(), t.to_str().unwrap(), "--ransac-iters", ITERS, "--json"]);
+    let out = run(&[
+        "register",
+        nan.to_str().unwrap(),
+        t.to_str().unwrap(),
+        "--ransac-iters",
+        ITERS,
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(stderr(&out).contains(&format!("dropped {n_nan} NaN / infinite points")), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains(&format!("dropped {n_nan} NaN / infinite points")),
+        "{}",
+        stderr(&out)
+    );
     let v: Value = serde_json::from_str(stdout(&out).trim()).unwrap();
     assert_eq!(v["T_target_source"], reference["T_target_source"]);
-    let strict = run(&["register", nan.to_str().unwrap(), t.to_str().unwrap(), "--strict"]);
+    let strict = run(&[
+        "register",
+        nan.to_str().unwrap(),
+        t.to_str().unwrap(),
+        "--strict",
+    ]);
     assert_eq!(strict.status.code(), Some(2));
-    assert!(stderr(&strict).contains("source_nan.npy: point 7: coordinate NaN"), "{}", stderr(&strict));
+    assert!(
+        stderr(&strict).contains("source_nan.npy: point 7: coordinate NaN"),
+        "{}",
+        stderr(&strict)
+    );
 }
 
 fn make_scan(args: &[&str]) {
@@ -395,20 +587,34 @@ fn las_and_laz_by_laspy_and_e57_by_libe57format_register_like_the_same_points_in
     if !python_ready() {
         return;
     }
-    let (s, t) = (real(&format!("{PAIR}/source_cloud_bin_6.npy")), real(&format!("{PAIR}/target_cloud_bin_0.npy")));
+    let (s, t) = (
+        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
+        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
+    );
     let dir = tempfile::tempdir().unwrap();
     for kind in ["las", "laz"] {
         let scan = dir.path().join(format!("source.{kind}"));
         let same = dir.path().join(format!("source_{kind}.npy"));
-        make_scan(&[kind, scan.to_str().unwrap(), s.to_str().unwrap(), same.to_str().unwrap()]);
+        make_scan(&[
+            kind,
+            scan.to_str().unwrap(),
+            s.to_str().unwrap(),
+            same.to_str().unwrap(),
+        ]);
         let (a, b) = (register(&scan, &t, &[]), register(&same, &t, &[]));
-        assert_eq!(a["T_target_source"], b["T_target_source"], "{kind} vs the same points in NPY");
+        assert_eq!(
+            a["T_target_source"], b["T_target_source"],
+            "{kind} vs the same points in NPY"
+        );
         assert_eq!(a["fitness"], b["fitness"]);
     }
     let e57 = dir.path().join("source.e57");
     make_scan(&["e57", e57.to_str().unwrap(), s.to_str().unwrap()]);
     let (a, b) = (register(&e57, &t, &[]), register(&s, &t, &[]));
-    assert_eq!(a["T_target_source"], b["T_target_source"], "e57 vs npy (float64 cartesian, exact)");
+    assert_eq!(
+        a["T_target_source"], b["T_target_source"],
+        "e57 vs npy (float64 cartesian, exact)"
+    );
 }
 
 #[test]
@@ -416,13 +622,21 @@ fn truncated_and_lying_las_laz_and_e57_exit_2_with_file_and_byte() {
     if !python_ready() {
         return;
     }
-    let (s, t) = (real(&format!("{PAIR}/source_cloud_bin_6.npy")), real(&format!("{PAIR}/target_cloud_bin_0.npy")));
+    let (s, t) = (
+        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
+        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
+    );
     let dir = tempfile::tempdir().unwrap();
     let mut files = Vec::new();
     for kind in ["las", "laz"] {
         let scan = dir.path().join(format!("good.{kind}"));
         let same = dir.path().join(format!("same_{kind}.npy"));
-        make_scan(&[kind, scan.to_str().unwrap(), s.to_str().unwrap(), same.to_str().unwrap()]);
+        make_scan(&[
+            kind,
+            scan.to_str().unwrap(),
+            s.to_str().unwrap(),
+            same.to_str().unwrap(),
+        ]);
         files.push(scan);
     }
     let e57 = dir.path().join("good.e57");
@@ -432,10 +646,11 @@ fn truncated_and_lying_las_laz_and_e57_exit_2_with_file_and_byte() {
         let ext = good.extension().unwrap().to_str().unwrap().to_string();
         let bytes = std::fs::read(&good).unwrap();
         let n = bytes.len();
-        let mut cases: Vec<(String, Vec<u8>)> = [0, 3, 47, 100, 226, 300, 1000, n / 2, n - 20, n - 1]
-            .iter()
-            .map(|&k| (format!("cut at {k}"), bytes[..k].to_vec()))
-            .collect();
+        let mut cases: Vec<(String, Vec<u8>)> =
+            [0, 3, 47, 100, 226, 300, 1000, n / 2, n - 20, n - 1]
+                .iter()
+                .map(|&k| (format!("cut at {k}"), bytes[..k].to_vec()))
+                .collect();
         let mut lying = bytes.clone();
         if ext == "e57" {
             // Physical length (u64 at 16) far beyond the file; then an XML section past the end.
@@ -454,11 +669,19 @@ fn truncated_and_lying_las_laz_and_e57_exit_2_with_file_and_byte() {
             std::fs::write(&path, &data).unwrap();
             let out = run(&["register", path.to_str().unwrap(), t.to_str().unwrap()]);
             let err = stderr(&out);
-            assert_eq!(out.status.code(), Some(2), "{ext} {what}: exit {:?}\n{err}", out.status.code());
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "{ext} {what}: exit {:?}\n{err}",
+                out.status.code()
+            );
             assert!(!err.contains("panicked"), "{ext} {what}: {err}");
             // The position: a byte offset, or for LAZ (decoded by the laz crate) a point index.
             let at = err.contains("byte ") || (ext == "laz" && err.contains("point "));
-            assert!(err.contains(&format!("damaged.{ext}")) && at, "{ext} {what}: no file and position in {err}");
+            assert!(
+                err.contains(&format!("damaged.{ext}")) && at,
+                "{ext} {what}: no file and position in {err}"
+            );
         }
     }
 }

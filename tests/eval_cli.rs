@@ -12,7 +12,10 @@ fn block(path: &Path, header: &str, rows: usize) -> String {
     let lines: Vec<&str> = text.lines().collect();
     let at = lines
         .iter()
-        .position(|l| l.split_whitespace().take(2).collect::<Vec<_>>() == header.split(' ').collect::<Vec<_>>())
+        .position(|l| {
+            l.split_whitespace().take(2).collect::<Vec<_>>()
+                == header.split(' ').collect::<Vec<_>>()
+        })
         .unwrap_or_else(|| panic!("no block {header} in {}", path.display()));
     lines[at..=at + rows].join("\n") + "\n"
 }
@@ -24,11 +27,23 @@ fn assemble(root: &Path) {
     std::fs::create_dir_all(&scene).unwrap();
     std::fs::create_dir_all(&eval).unwrap();
     let pair = real("3dmatch-redkitchen-0-6");
-    std::os::unix::fs::symlink(pair.join("target_cloud_bin_0.npy"), scene.join("cloud_bin_0.npy")).unwrap();
-    std::os::unix::fs::symlink(pair.join("source_cloud_bin_6.npy"), scene.join("cloud_bin_6.npy")).unwrap();
+    std::os::unix::fs::symlink(
+        pair.join("target_cloud_bin_0.npy"),
+        scene.join("cloud_bin_0.npy"),
+    )
+    .unwrap();
+    std::os::unix::fs::symlink(
+        pair.join("source_cloud_bin_6.npy"),
+        scene.join("cloud_bin_6.npy"),
+    )
+    .unwrap();
     let bench = real("3dmatch-benchmark-redkitchen");
     std::fs::write(eval.join("gt.log"), block(&bench.join("gt.log"), "0 6", 4)).unwrap();
-    std::fs::write(eval.join("gt.info"), block(&bench.join("gt.info"), "0 6", 6)).unwrap();
+    std::fs::write(
+        eval.join("gt.info"),
+        block(&bench.join("gt.info"), "0 6", 6),
+    )
+    .unwrap();
 }
 
 #[test]
@@ -36,7 +51,17 @@ fn fpfh_eval_on_the_real_pair_reports_rr_and_per_pair_records() {
     let dir = tempfile::tempdir().unwrap();
     assemble(dir.path());
     let root = dir.path().to_str().unwrap();
-    let out = run(&["eval", "--benchmark", "3dmatch", "--root", root, "--method", "fpfh", "--json", "-"]);
+    let out = run(&[
+        "eval",
+        "--benchmark",
+        "3dmatch",
+        "--root",
+        root,
+        "--method",
+        "fpfh",
+        "--json",
+        "-",
+    ]);
     assert!(out.status.success(), "stderr: {}", stderr(&out));
     let v = json(&out);
     assert_eq!(v["benchmark"], "3dmatch");
@@ -46,22 +71,38 @@ fn fpfh_eval_on_the_real_pair_reports_rr_and_per_pair_records() {
     assert_eq!(v["fmr"], 1.0);
     let rec = &v["per_pair"][0];
     assert_eq!(rec["scene"], "7-scenes-redkitchen");
-    assert_eq!((rec["target"].as_str(), rec["source"].as_str()), (Some("0"), Some("6")));
+    assert_eq!(
+        (rec["target"].as_str(), rec["source"].as_str()),
+        (Some("0"), Some("6"))
+    );
     assert!(rec["rmse2"].as_f64().unwrap() < 0.04, "{rec}");
     assert!(rec["ir"].as_f64().unwrap() > 0.05, "{rec}");
     // The table goes to stderr, one row per scene plus the mean.
-    assert!(stderr(&out).contains("7-scenes-redkitchen"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("7-scenes-redkitchen"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[test]
 fn eval_on_a_broken_layout_exits_2() {
     let dir = tempfile::tempdir().unwrap();
     assemble(dir.path());
-    let gt = dir.path().join("7-scenes-redkitchen-evaluation").join("gt.log");
+    let gt = dir
+        .path()
+        .join("7-scenes-redkitchen-evaluation")
+        .join("gt.log");
     let text = std::fs::read_to_string(&gt).unwrap();
     let cut: String = text.lines().take(3).map(|l| format!("{l}\n")).collect();
     std::fs::write(&gt, cut).unwrap();
-    let out = run(&["eval", "--benchmark", "3dmatch", "--root", dir.path().to_str().unwrap()]);
+    let out = run(&[
+        "eval",
+        "--benchmark",
+        "3dmatch",
+        "--root",
+        dir.path().to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(2), "stderr: {}", stderr(&out));
     assert!(stderr(&out).contains("gt.log"), "{}", stderr(&out));
 }
@@ -71,9 +112,31 @@ fn fpfh_samples_keep_a_seeded_subset_of_the_correspondences() {
     let dir = tempfile::tempdir().unwrap();
     assemble(dir.path());
     let root = dir.path().to_str().unwrap();
-    let all = json(&run(&["eval", "--benchmark", "3dmatch", "--root", root, "--method", "fpfh", "--json", "-"]));
+    let all = json(&run(&[
+        "eval",
+        "--benchmark",
+        "3dmatch",
+        "--root",
+        root,
+        "--method",
+        "fpfh",
+        "--json",
+        "-",
+    ]));
     let n_all = all["per_pair"][0]["correspondences"].as_u64().unwrap();
-    let out = run(&["eval", "--benchmark", "3dmatch", "--root", root, "--method", "fpfh", "--samples", "100,250", "--json", "-"]);
+    let out = run(&[
+        "eval",
+        "--benchmark",
+        "3dmatch",
+        "--root",
+        root,
+        "--method",
+        "fpfh",
+        "--samples",
+        "100,250",
+        "--json",
+        "-",
+    ]);
     assert!(out.status.success(), "stderr: {}", stderr(&out));
     let v = json(&out);
     let runs = v["runs"].as_array().unwrap();
@@ -95,23 +158,49 @@ fn learned_eval_reports_pir_and_the_repeatability_curve() {
     // Without a font (as on a bare machine) the plot is still written, without text.
     let out = std::process::Command::new(support::d3former_bin())
         .args([
-            "eval", "--benchmark", "3dmatch", "--root", root, "--method", "learned", "--samples", "250,1000",
-            "--kr-plot", png.to_str().unwrap(), "--json", "-",
+            "eval",
+            "--benchmark",
+            "3dmatch",
+            "--root",
+            root,
+            "--method",
+            "learned",
+            "--samples",
+            "250,1000",
+            "--kr-plot",
+            png.to_str().unwrap(),
+            "--json",
+            "-",
         ])
         .env("D3FORMER_FONT", "none")
         .output()
         .unwrap();
-    assert!(stderr(&out).contains("drawn without text"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("drawn without text"),
+        "{}",
+        stderr(&out)
+    );
     assert!(out.status.success(), "stderr: {}", stderr(&out));
     let v = json(&out);
     for run in v["runs"].as_array().unwrap() {
         let pir = run["pir"].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&pir), "{run}");
-        assert!(run["per_pair"][0]["superpoint_matches"].as_u64().unwrap() > 0, "{run}");
+        assert!(
+            run["per_pair"][0]["superpoint_matches"].as_u64().unwrap() > 0,
+            "{run}"
+        );
         for key in ["saliency", "random"] {
-            let curve: Vec<f64> = run["kr"][key].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let curve: Vec<f64> = run["kr"][key]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
             assert_eq!(curve.len(), run["kr"]["counts"].as_array().unwrap().len());
-            assert!(curve.iter().all(|k| (0.0..=1.0).contains(k)), "{key}: {curve:?}");
+            assert!(
+                curve.iter().all(|k| (0.0..=1.0).contains(k)),
+                "{key}: {curve:?}"
+            );
         }
     }
     // The keypoints do not depend on the sample count (per-cloud saliency).
@@ -129,7 +218,19 @@ fn the_embedded_indoor_model_registers_the_real_pair_with_lgr_and_ransac() {
     assemble(dir.path());
     let root = dir.path().to_str().unwrap();
     for estimator in ["lgr", "ransac"] {
-        let out = run(&["eval", "--benchmark", "3dmatch", "--root", root, "--method", "learned", "--estimator", estimator, "--json", "-"]);
+        let out = run(&[
+            "eval",
+            "--benchmark",
+            "3dmatch",
+            "--root",
+            root,
+            "--method",
+            "learned",
+            "--estimator",
+            estimator,
+            "--json",
+            "-",
+        ]);
         assert!(out.status.success(), "stderr: {}", stderr(&out));
         let v = json(&out);
         assert_eq!(v["registered"], 1, "{estimator}: {}", v["per_pair"][0]);

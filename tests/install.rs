@@ -18,14 +18,26 @@ fn the_installed_binary_runs_demo_and_launch_from_elsewhere() {
     let prefix = tempfile::tempdir().unwrap();
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let install = Command::new(cargo)
-        .args(["install", "--path", "launch", "--locked", "--offline", "--quiet", "--root"])
+        .args([
+            "install",
+            "--path",
+            "launch",
+            "--locked",
+            "--offline",
+            "--quiet",
+            "--root",
+        ])
         .arg(prefix.path())
         .arg("--target-dir")
         .arg(root.join("target"))
         .current_dir(root)
         .output()
         .expect("run cargo install");
-    assert!(install.status.success(), "cargo install failed:\n{}", stderr(&install));
+    assert!(
+        install.status.success(),
+        "cargo install failed:\n{}",
+        stderr(&install)
+    );
     let bin = prefix.path().join("bin").join("d3former");
     assert!(bin.is_file(), "{} was not installed", bin.display());
 
@@ -37,8 +49,16 @@ fn the_installed_binary_runs_demo_and_launch_from_elsewhere() {
         .env("PATH", "/usr/bin:/bin")
         .output()
         .unwrap();
-    assert!(demo.status.success(), "installed demo failed:\n{}", stderr(&demo));
-    assert!(stdout(&demo).contains("pose error: RRE"), "{}", stdout(&demo));
+    assert!(
+        demo.status.success(),
+        "installed demo failed:\n{}",
+        stderr(&demo)
+    );
+    assert!(
+        stdout(&demo).contains("pose error: RRE"),
+        "{}",
+        stdout(&demo)
+    );
 
     let out = elsewhere.path().join("out");
     let launch = Command::new(&bin)
@@ -50,8 +70,15 @@ fn the_installed_binary_runs_demo_and_launch_from_elsewhere() {
         .env("PATH", "/usr/bin:/bin")
         .output()
         .unwrap();
-    assert!(launch.status.success(), "installed launch failed:\n{}", stderr(&launch));
+    assert!(
+        launch.status.success(),
+        "installed launch failed:\n{}",
+        stderr(&launch)
+    );
     let results = std::fs::read_to_string(out.join("results.jsonl")).unwrap();
     let line: serde_json::Value = serde_json::from_str(results.lines().next().unwrap()).unwrap();
-    assert!(line.get("error").is_none() && line["T_target_source"].is_array(), "{line}");
+    assert!(
+        line.get("error").is_none() && line["T_target_source"].is_array(),
+        "{line}"
+    );
 }

@@ -6,7 +6,9 @@
 use std::path::PathBuf;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use d3former_common::geometry::{build_pyramid, radius_neighbors_with_tree, voxel_downsample, KdTree3, PyramidConfig};
+use d3former_common::geometry::{
+    build_pyramid, radius_neighbors_with_tree, voxel_downsample, KdTree3, PyramidConfig,
+};
 
 fn shared_data() -> PathBuf {
     let mut dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
@@ -27,7 +29,10 @@ fn read_npy_f64_n3(path: &PathBuf) -> Vec<[f32; 3]> {
     assert_eq!(&b[..6], b"\x93NUMPY", "not an NPY file");
     let header_len = u16::from_le_bytes([b[8], b[9]]) as usize;
     let header = String::from_utf8_lossy(&b[10..10 + header_len]);
-    assert!(header.contains("'<f8'") && header.contains("False"), "expected (N,3) <f8 C order: {header}");
+    assert!(
+        header.contains("'<f8'") && header.contains("False"),
+        "expected (N,3) <f8 C order: {header}"
+    );
     b[10 + header_len..]
         .chunks_exact(24)
         .map(|c| {
@@ -43,13 +48,24 @@ fn bench(c: &mut Criterion) {
     let cfg = PyramidConfig::threedmatch();
     let mut g = c.benchmark_group("pyramid_3dmatch_18977");
     g.sample_size(20);
-    g.bench_function("build_pyramid", |b| b.iter(|| build_pyramid(&points, &cfg).map(|p| p.levels.len())));
-    let stage0 = voxel_downsample(&points, cfg.init_voxel_size).map(|v| v.points).unwrap_or_default();
-    g.bench_function("voxel_downsample_0.025", |b| b.iter(|| voxel_downsample(&points, 0.025).map(|v| v.points.len())));
-    g.bench_function("kdtree_build_stage0", |b| b.iter(|| KdTree3::new(&stage0).map(|t| t.len())));
+    g.bench_function("build_pyramid", |b| {
+        b.iter(|| build_pyramid(&points, &cfg).map(|p| p.levels.len()))
+    });
+    let stage0 = voxel_downsample(&points, cfg.init_voxel_size)
+        .map(|v| v.points)
+        .unwrap_or_default();
+    g.bench_function("voxel_downsample_0.025", |b| {
+        b.iter(|| voxel_downsample(&points, 0.025).map(|v| v.points.len()))
+    });
+    g.bench_function("kdtree_build_stage0", |b| {
+        b.iter(|| KdTree3::new(&stage0).map(|t| t.len()))
+    });
     if let Ok(tree) = KdTree3::new(&stage0) {
         g.bench_function("radius_table_stage0", |b| {
-            b.iter(|| radius_neighbors_with_tree(&tree, &stage0, cfg.init_radius, cfg.neighbor_limits[0]).map(|t| t.k))
+            b.iter(|| {
+                radius_neighbors_with_tree(&tree, &stage0, cfg.init_radius, cfg.neighbor_limits[0])
+                    .map(|t| t.k)
+            })
         });
     }
     g.finish();

@@ -26,14 +26,24 @@ fn bench(c: &mut Criterion) {
     let pcd = data.join("real/lidar-urban-pair/source.pcd");
     let npy = data.join("real/3dmatch-redkitchen-0-6/target_cloud_bin_0.npy");
     let gt = data.join("real/3dmatch-benchmark-redkitchen/gt.log");
-    c.bench_function("read_pcd_binary_69k", |b| b.iter(|| read_cloud(&pcd).expect("pcd")));
-    c.bench_function("read_npy_f64_19k", |b| b.iter(|| read_cloud(&npy).expect("npy")));
-    c.bench_function("read_gt_log_506_pairs", |b| b.iter(|| read_gt_log(&gt).expect("gt.log")));
+    c.bench_function("read_pcd_binary_69k", |b| {
+        b.iter(|| read_cloud(&pcd).expect("pcd"))
+    });
+    c.bench_function("read_npy_f64_19k", |b| {
+        b.iter(|| read_cloud(&npy).expect("npy"))
+    });
+    c.bench_function("read_gt_log_506_pairs", |b| {
+        b.iter(|| read_gt_log(&gt).expect("gt.log"))
+    });
     let cloud = read_cloud(&pcd).expect("pcd");
     let dir = tempfile::tempdir().expect("tempdir");
     let ply = dir.path().join("sweep.ply");
-    c.bench_function("write_ply_69k", |b| b.iter(|| write_ply(&ply, &cloud).expect("write")));
-    c.bench_function("read_ply_binary_69k", |b| b.iter(|| read_cloud(&ply).expect("ply")));
+    c.bench_function("write_ply_69k", |b| {
+        b.iter(|| write_ply(&ply, &cloud).expect("write"))
+    });
+    c.bench_function("read_ply_binary_69k", |b| {
+        b.iter(|| read_cloud(&ply).expect("ply"))
+    });
 }
 
 criterion_group! {

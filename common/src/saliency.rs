@@ -19,10 +19,21 @@ use crate::geometry::NeighborTable;
 /// Errors from inconsistent saliency inputs.
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum SaliencyError {
-    #[error("cloud {cloud}: feature buffer of {len} values is not a multiple of {channels} channels")]
-    BadFeatureLength { cloud: usize, len: usize, channels: usize },
+    #[error(
+        "cloud {cloud}: feature buffer of {len} values is not a multiple of {channels} channels"
+    )]
+    BadFeatureLength {
+        cloud: usize,
+        len: usize,
+        channels: usize,
+    },
     #[error("cloud {cloud}: {rows} feature rows but the neighbour table has {queries} queries over {support} points")]
-    TableMismatch { cloud: usize, rows: usize, queries: usize, support: usize },
+    TableMismatch {
+        cloud: usize,
+        rows: usize,
+        queries: usize,
+        support: usize,
+    },
     #[error("cloud {cloud}: non-finite feature at row {row}")]
     NonFinite { cloud: usize, row: usize },
     #[error("channel count must be positive")]
@@ -49,7 +60,10 @@ fn softplus(x: f32) -> f32 {
 /// # Shapes
 /// each `inputs[b].feats`: `[n_b, channels]`; returns one `[n_b]` score vector per
 /// input, each score in `[0, ln 2 + 1]`-ish range (`alpha <= softplus(1)`, `beta <= 1`).
-pub fn joint_saliency(inputs: &[SaliencyInput<'_>], channels: usize) -> Result<Vec<Vec<f32>>, SaliencyError> {
+pub fn joint_saliency(
+    inputs: &[SaliencyInput<'_>],
+    channels: usize,
+) -> Result<Vec<Vec<f32>>, SaliencyError> {
     if channels == 0 {
         return Err(SaliencyError::ZeroChannels);
     }
@@ -57,15 +71,27 @@ pub fn joint_saliency(inputs: &[SaliencyInput<'_>], channels: usize) -> Result<V
     let mut hi = f32::NEG_INFINITY;
     for (cloud, inp) in inputs.iter().enumerate() {
         if inp.feats.len() % channels != 0 {
-            return Err(SaliencyError::BadFeatureLength { cloud, len: inp.feats.len(), channels });
+            return Err(SaliencyError::BadFeatureLength {
+                cloud,
+                len: inp.feats.len(),
+                channels,
+            });
         }
         let rows = inp.feats.len() / channels;
         let t = inp.neighbors;
         if t.num_queries != rows || t.num_support != rows {
-            return Err(SaliencyError::TableMismatch { cloud, rows, queries: t.num_queries, support: t.num_support });
+            return Err(SaliencyError::TableMismatch {
+                cloud,
+                rows,
+                queries: t.num_queries,
+                support: t.num_support,
+            });
         }
         if let Some(pos) = inp.feats.iter().position(|v| !v.is_finite()) {
-            return Err(SaliencyError::NonFinite { cloud, row: pos / channels });
+            return Err(SaliencyError::NonFinite {
+                cloud,
+                row: pos / channels,
+            });
         }
         for &v in inp.feats {
             lo = lo.min(v);
@@ -73,7 +99,10 @@ pub fn joint_saliency(inputs: &[SaliencyInput<'_>], channels: usize) -> Result<V
         }
     }
     let scale = 1.0 / (hi - lo + 1e-6);
-    Ok(inputs.iter().map(|inp| cloud_saliency(inp, channels, lo, scale)).collect())
+    Ok(inputs
+        .iter()
+        .map(|inp| cloud_saliency(inp, channels, lo, scale))
+        .collect())
 }
 
 /// Saliency of one cloud given the joint normalisation `(F - lo) * scale`.
@@ -169,7 +198,12 @@ mod tests {
             indices.extend_from_slice(r);
             indices.extend(std::iter::repeat(n as u32).take(k - r.len()));
         }
-        NeighborTable { indices, num_queries: rows.len(), k, num_support: n }
+        NeighborTable {
+            indices,
+            num_queries: rows.len(),
+            k,
+            num_support: n,
+        }
     }
 
     #[test]
@@ -177,7 +211,14 @@ mod tests {
         // Two points, two channels, each the other's neighbour; values already in [0, 1].
         let feats = [1.0f32, 0.0, 0.0, 0.5];
         let t = table(&[&[0, 1], &[1, 0]], 3, 2);
-        let s = joint_saliency(&[SaliencyInput { feats: &feats, neighbors: &t }], 2).unwrap();
+        let s = joint_saliency(
+            &[SaliencyInput {
+                feats: &feats,
+                neighbors: &t,
+            }],
+            2,
+        )
+        .unwrap();
         let scale = 1.0 / (1.0 + 1e-6);
         // Point 0: channel 0: f = 1, mean 0.5, alpha = softplus(0.5), beta = 1.
         let s0 = softplus(0.5 * scale) * (scale / (scale + 1e-6));
@@ -196,14 +237,32 @@ mod tests {
         let ta = table(&[&[0, 1], &[1, 0]], 2, 2);
         let tb = table(&[&[0]], 2, 1);
         let s = joint_saliency(
-            &[SaliencyInput { feats: &a, neighbors: &ta }, SaliencyInput { feats: &b, neighbors: &tb }],
+            &[
+                SaliencyInput {
+                    feats: &a,
+                    neighbors: &ta,
+                },
+                SaliencyInput {
+                    feats: &b,
+                    neighbors: &tb,
+                },
+            ],
             2,
         )
         .unwrap();
         let shift = |v: &[f32]| v.iter().map(|x| x * 2.0 + 10.0).collect::<Vec<_>>();
         let (a2, b2) = (shift(&a), shift(&b));
         let s2 = joint_saliency(
-            &[SaliencyInput { feats: &a2, neighbors: &ta }, SaliencyInput { feats: &b2, neighbors: &tb }],
+            &[
+                SaliencyInput {
+                    feats: &a2,
+                    neighbors: &ta,
+                },
+                SaliencyInput {
+                    feats: &b2,
+                    neighbors: &tb,
+                },
+            ],
             2,
         )
         .unwrap();
@@ -218,16 +277,31 @@ mod tests {
     #[test]
     fn rejects_inconsistent_inputs() {
         let t = table(&[&[0]], 1, 1);
-        let e = joint_saliency(&[SaliencyInput { feats: &[1.0, 2.0, 3.0], neighbors: &t }], 2);
+        let e = joint_saliency(
+            &[SaliencyInput {
+                feats: &[1.0, 2.0, 3.0],
+                neighbors: &t,
+            }],
+            2,
+        );
         assert!(matches!(e, Err(SaliencyError::BadFeatureLength { .. })));
-        let e = joint_saliency(&[SaliencyInput { feats: &[1.0, 2.0, 3.0, 4.0], neighbors: &t }], 2);
+        let e = joint_saliency(
+            &[SaliencyInput {
+                feats: &[1.0, 2.0, 3.0, 4.0],
+                neighbors: &t,
+            }],
+            2,
+        );
         assert!(matches!(e, Err(SaliencyError::TableMismatch { .. })));
     }
 
     #[test]
     fn top_fraction_counts_and_ties() {
         let s = [0.1, 0.9, 0.5, 0.5, 0.2];
-        assert_eq!(top_fraction_mask(&s, 0.4), vec![false, true, true, false, false]);
+        assert_eq!(
+            top_fraction_mask(&s, 0.4),
+            vec![false, true, true, false, false]
+        );
         assert_eq!(top_fraction_mask(&s, 0.0).iter().filter(|m| **m).count(), 1);
         assert_eq!(top_k_indices(&[1.0, f32::NAN, 2.0], 3), vec![2, 0, 1]);
     }
@@ -235,7 +309,15 @@ mod tests {
     #[test]
     fn top_k_equals_the_head_of_a_full_sort() {
         // Many ties (values in 0..20), a few NaN, every k.
-        let s: Vec<f32> = (0..500u32).map(|i| if i % 97 == 5 { f32::NAN } else { ((i * 2654435761u32) >> 27) as f32 }).collect();
+        let s: Vec<f32> = (0..500u32)
+            .map(|i| {
+                if i % 97 == 5 {
+                    f32::NAN
+                } else {
+                    ((i * 2654435761u32) >> 27) as f32
+                }
+            })
+            .collect();
         let mut full: Vec<usize> = (0..s.len()).collect();
         full.sort_by(|&a, &b| desc(s[a], s[b]).then(a.cmp(&b)));
         for k in [0, 1, 2, 7, 100, 499, 500, 600] {

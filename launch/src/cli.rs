@@ -102,14 +102,24 @@ mod tests {
         cmd.build();
         let mut missing = Vec::new();
         missing_help(&cmd, "d3former", &mut missing);
-        assert!(missing.is_empty(), "options without help text: {missing:#?}");
+        assert!(
+            missing.is_empty(),
+            "options without help text: {missing:#?}"
+        );
     }
 
     #[test]
     fn internal_commands_are_hidden() {
         let cmd = Cli::command();
-        let visible: Vec<&str> = cmd.get_subcommands().filter(|s| !s.is_hide_set()).map(|s| s.get_name()).collect();
-        assert_eq!(visible, ["register", "eval", "synth", "train", "weights", "launch", "bench", "demo"]);
+        let visible: Vec<&str> = cmd
+            .get_subcommands()
+            .filter(|s| !s.is_hide_set())
+            .map(|s| s.get_name())
+            .collect();
+        assert_eq!(
+            visible,
+            ["register", "eval", "synth", "train", "weights", "launch", "bench", "demo"]
+        );
         Cli::command().debug_assert();
     }
 }

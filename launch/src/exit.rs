@@ -72,7 +72,8 @@ mod tests {
 
     #[test]
     fn registration_failures_exit_1_and_the_rest_exit_2() {
-        let failed = anyhow::Error::new(RegistrationFailed("too few correspondences".into())).context("pair 0-6");
+        let failed = anyhow::Error::new(RegistrationFailed("too few correspondences".into()))
+            .context("pair 0-6");
         assert_eq!(exit_code(&failed), 1);
         let bad = anyhow::anyhow!("truncated file");
         assert_eq!(exit_code(&bad), 2);
@@ -86,8 +87,14 @@ mod tests {
     fn a_cause_that_its_message_already_shows_is_not_repeated() {
         let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
         let err = anyhow::Error::new(Wraps(io)).context("register a.ply -> b.ply");
-        assert_eq!(messages(&err), ["register a.ply -> b.ply", "reading a.ply: no such file"]);
-        assert_eq!(one_line(&err), "register a.ply -> b.ply: reading a.ply: no such file");
+        assert_eq!(
+            messages(&err),
+            ["register a.ply -> b.ply", "reading a.ply: no such file"]
+        );
+        assert_eq!(
+            one_line(&err),
+            "register a.ply -> b.ply: reading a.ply: no such file"
+        );
         let v = error_json(&err);
         assert_eq!(v["exit_code"], 2);
         assert_eq!(v["causes"].as_array().unwrap().len(), 2);

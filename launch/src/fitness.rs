@@ -42,7 +42,11 @@ pub fn evaluate(source: &PointCloud, target: &KdTree3, t: &Transform, threshold_
     let n = source.len().max(1) as f64;
     Fitness {
         fitness: count as f64 / n,
-        inlier_rmse_m: if count == 0 { 0.0 } else { (sum2 / count as f64).sqrt() },
+        inlier_rmse_m: if count == 0 {
+            0.0
+        } else {
+            (sum2 / count as f64).sqrt()
+        },
         threshold_m,
     }
 }
@@ -66,7 +70,12 @@ mod tests {
     fn fitness_counts_source_points_within_the_threshold_after_alignment() {
         // Target: 4 points on a line; source: the same points shifted by 1 m in x, plus one
         // point far away. With the true shift, 4 of 5 source points land exactly.
-        let target = PointCloud::new(vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [3.0, 0.0, 0.0]]);
+        let target = PointCloud::new(vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [3.0, 0.0, 0.0],
+        ]);
         let source = PointCloud::new(vec![
             [-1.0, 0.0, 0.0],
             [0.0, 0.0, 0.0],

@@ -24,9 +24,15 @@ pub struct KeypointRadii {
 impl KeypointRadii {
     pub fn for_kitti(kitti: bool) -> Self {
         if kitti {
-            Self { patch_overlap_m: 0.6, repeatability_m: 0.5 }
+            Self {
+                patch_overlap_m: 0.6,
+                repeatability_m: 0.5,
+            }
         } else {
-            Self { patch_overlap_m: 0.05, repeatability_m: 0.1 }
+            Self {
+                patch_overlap_m: 0.05,
+                repeatability_m: 0.1,
+            }
         }
     }
 }
@@ -59,16 +65,29 @@ pub fn random_points(points: &[[f32; 3]], n: usize, seed: u64) -> Vec<[f32; 3]> 
 ///
 /// # Shapes
 /// `src_dense`: `[n_d, 3]` / `tgt_dense`: `[m_d, 3]`, the points `out`'s patches index.
-pub fn superpoint_pir(out: &RkdlOutput, src_dense: &[[f32; 3]], tgt_dense: &[[f32; 3]], t_target_source: &Transform, radius_m: f64) -> f64 {
+pub fn superpoint_pir(
+    out: &RkdlOutput,
+    src_dense: &[[f32; 3]],
+    tgt_dense: &[[f32; 3]],
+    t_target_source: &Transform,
+    radius_m: f64,
+) -> f64 {
     let patch = |p: &Patches, dense: &[[f32; 3]], node: u32| -> Vec<[f32; 3]> {
         let (idx, mask) = p.row(node as usize);
-        idx.iter().zip(mask).filter(|(_, &m)| m).map(|(&i, _)| dense[i as usize]).collect()
+        idx.iter()
+            .zip(mask)
+            .filter(|(_, &m)| m)
+            .map(|(&i, _)| dense[i as usize])
+            .collect()
     };
     let overlaps: Vec<f64> = out
         .superpoint_matches
         .iter()
         .map(|m| {
-            let (ps, pt) = (patch(&out.src_patches, src_dense, m.src), patch(&out.tgt_patches, tgt_dense, m.tgt));
+            let (ps, pt) = (
+                patch(&out.src_patches, src_dense, m.src),
+                patch(&out.tgt_patches, tgt_dense, m.tgt),
+            );
             patch_overlap(&ps, &pt, t_target_source, radius_m)
         })
         .collect();
@@ -88,14 +107,20 @@ pub fn repeatability_curves(
     let salient = KR_COUNTS
         .iter()
         .map(|&n| {
-            let (ks, kt) = (top_by_score(s, &out.src_dense_saliency, n), top_by_score(t, &out.tgt_dense_saliency, n));
+            let (ks, kt) = (
+                top_by_score(s, &out.src_dense_saliency, n),
+                top_by_score(t, &out.tgt_dense_saliency, n),
+            );
             keypoint_repeatability(&ks, &kt, t_target_source, radius_m)
         })
         .collect();
     let random = KR_COUNTS
         .iter()
         .map(|&n| {
-            let (ks, kt) = (random_points(s, n, seed), random_points(t, n, seed ^ 0x9e37_79b9_7f4a_7c15));
+            let (ks, kt) = (
+                random_points(s, n, seed),
+                random_points(t, n, seed ^ 0x9e37_79b9_7f4a_7c15),
+            );
             keypoint_repeatability(&ks, &kt, t_target_source, radius_m)
         })
         .collect();
@@ -115,7 +140,12 @@ mod tests {
 
     #[test]
     fn top_by_score_takes_the_highest_and_breaks_ties_by_index() {
-        let pts = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [3.0, 0.0, 0.0]];
+        let pts = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [3.0, 0.0, 0.0],
+        ];
         let top = top_by_score(&pts, &[0.1, 0.9, 0.5, 0.9], 3);
         assert_eq!(top, vec![[1.0, 0.0, 0.0], [3.0, 0.0, 0.0], [2.0, 0.0, 0.0]]);
         assert_eq!(top_by_score(&pts, &[0.0; 4], 10).len(), 4);

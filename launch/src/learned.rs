@@ -46,7 +46,9 @@ pub type StageTimes = Vec<(String, f64)>;
 /// `[n, 3]` -> `[min(n_voxels, point_limit), 3]`.
 pub fn preprocess(model: &Model, cloud: &PointCloud) -> Result<Vec<[f32; 3]>> {
     let voxel = model.cfg.pyramid().init_voxel_size;
-    let mut pts = voxel_downsample(&cloud.points, voxel).context("voxelising the input")?.points;
+    let mut pts = voxel_downsample(&cloud.points, voxel)
+        .context("voxelising the input")?
+        .points;
     if let Some(limit) = model.cfg.point_limit {
         if pts.len() > limit {
             let mut rng = ChaCha8Rng::seed_from_u64(model.cfg.subsample_seed);
@@ -93,10 +95,22 @@ pub fn fedl_stage(model: &Model, src: &BackboneOutput, tgt: &BackboneOutput) -> 
         model.cfg.fedl.salient_fraction,
     )?;
     let (src_feats, tgt_feats) = model.fedl.forward(
-        FedlInput { points: &src.superpoints, feats: &src.superpoint_feats, salient: &seg.src_salient },
-        FedlInput { points: &tgt.superpoints, feats: &tgt.superpoint_feats, salient: &seg.tgt_salient },
+        FedlInput {
+            points: &src.superpoints,
+            feats: &src.superpoint_feats,
+            salient: &seg.src_salient,
+        },
+        FedlInput {
+            points: &tgt.superpoints,
+            feats: &tgt.superpoint_feats,
+            salient: &seg.tgt_salient,
+        },
     )?;
-    Ok(FedlOutput { src_feats, tgt_feats, segmentation: seg })
+    Ok(FedlOutput {
+        src_feats,
+        tgt_feats,
+        segmentation: seg,
+    })
 }
 
 /// The dense level's radius neighbours, recomputed from the dense points exactly
@@ -105,11 +119,22 @@ pub fn dense_neighbors(model: &Model, out: &BackboneOutput) -> Result<NeighborTa
     let b = &model.cfg.backbone;
     let radius = b.radius_m(out.dense_level) as f32;
     let limit = b.pyramid.neighbor_limits[out.dense_level];
-    Ok(radius_neighbors(&out.dense_points, &out.dense_points, radius, limit)?)
+    Ok(radius_neighbors(
+        &out.dense_points,
+        &out.dense_points,
+        radius,
+        limit,
+    )?)
 }
 
 /// RKDL for one pair with the Table 1 plan of `samples`.
-pub fn rkdl_stage(model: &Model, fedl: &FedlOutput, src: &BackboneOutput, tgt: &BackboneOutput, samples: usize) -> Result<RkdlOutput> {
+pub fn rkdl_stage(
+    model: &Model,
+    fedl: &FedlOutput,
+    src: &BackboneOutput,
+    tgt: &BackboneOutput,
+    samples: usize,
+) -> Result<RkdlOutput> {
     let (ns, nt) = (dense_neighbors(model, src)?, dense_neighbors(model, tgt)?);
     rkdl_with_neighbors(model, fedl, (src, &ns), (tgt, &nt), samples)
 }
@@ -142,31 +167,58 @@ pub fn rkdl_on_feats(
             dense_neighbors: nb,
         }
     }
-    Ok(model.rkdl.forward(cloud(src.0, src_feats, src.1), cloud(tgt.0, tgt_feats, tgt.1), samples)?)
+    Ok(model.rkdl.forward(
+        cloud(src.0, src_feats, src.1),
+        cloud(tgt.0, tgt_feats, tgt.1),
+        samples,
+    )?)
 }
 
 /// The whole learned path in-process, with per-stage wall times.
-pub fn learned_correspondences(model: &Model, src: &PointCloud, tgt: &PointCloud, samples: usize) -> Result<(Correspondences, StageTimes)> {
+pub fn learned_correspondences(
+    model: &Model,
+    src: &PointCloud,
+    tgt: &PointCloud,
+    samples: usize,
+) -> Result<(Correspondences, StageTimes)> {
     let (out, times) = learned_matching(model, src, tgt, samples)?;
     Ok((out.correspondences, times))
 }
 
 /// [`learned_correspondences`] returning RKDL's full output.
-pub fn learned_matching(model: &Model, src: &PointCloud, tgt: &PointCloud, samples: usize) -> Result<(RkdlOutput, StageTimes)> {
+pub fn learned_matching(
+    model: &Model,
+    src: &PointCloud,
+    tgt: &PointCloud,
+    samples: usize,
+) -> Result<(RkdlOutput, StageTimes)> {
     let mut times = StageTimes::new();
-    let mut lap = |name: &str, t: Instant| times.push((name.to_string(), t.elapsed().as_secs_f64() * 1e3));
+    let mut lap =
+        |name: &str, t: Instant| times.push((name.to_string(), t.elapsed().as_secs_f64() * 1e3));
     let t = Instant::now();
-    let (ps, pt) = (cloud_pyramid(model, src).context("source")?, cloud_pyramid(model, tgt).context("target")?);
+    let (ps, pt) = (
+        cloud_pyramid(model, src).context("source")?,
+        cloud_pyramid(model, tgt).context("target")?,
+    );
     lap("pyramid", t);
     let t = Instant::now();
-    let (bs, bt) = (backbone_on_pyramid(model, &ps)?, backbone_on_pyramid(model, &pt)?);
+    let (bs, bt) = (
+        backbone_on_pyramid(model, &ps)?,
+        backbone_on_pyramid(model, &pt)?,
+    );
     lap("backbone", t);
     let t = Instant::now();
     let fedl = fedl_stage(model, &bs, &bt)?;
     lap("fedl", t);
     let t = Instant::now();
     let dl = bs.dense_level;
-    let out = rkdl_with_neighbors(model, &fedl, (&bs, &ps.levels[dl].neighbors), (&bt, &pt.levels[dl].neighbors), samples)?;
+    let out = rkdl_with_neighbors(
+        model,
+        &fedl,
+        (&bs, &ps.levels[dl].neighbors),
+        (&bt, &pt.levels[dl].neighbors),
+        samples,
+    )?;
     lap("rkdl", t);
     Ok((out, times))
 }

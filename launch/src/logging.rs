@@ -49,12 +49,17 @@ pub fn directives_for(verbose: u8, quiet: u8) -> String {
 /// The filter this process logs with (`RUST_LOG` when set); stage processes started by the
 /// launcher inherit it through their `RUST_LOG`.
 pub fn directives() -> &'static str {
-    DIRECTIVES.get().map(String::as_str).unwrap_or("warn,d3former=info")
+    DIRECTIVES
+        .get()
+        .map(String::as_str)
+        .unwrap_or("warn,d3former=info")
 }
 
 /// Installs the global subscriber (once per process; later calls do nothing).
 pub fn init(verbose: u8, quiet: u8, format: LogFormat) {
-    let from_env = std::env::var("RUST_LOG").ok().filter(|s| !s.trim().is_empty());
+    let from_env = std::env::var("RUST_LOG")
+        .ok()
+        .filter(|s| !s.trim().is_empty());
     let directives = from_env.unwrap_or_else(|| directives_for(verbose, quiet));
     let filter = EnvFilter::try_new(&directives).unwrap_or_else(|e| {
         eprintln!("warning: RUST_LOG={directives:?} is not a valid filter ({e}); using info");
@@ -62,12 +67,21 @@ pub fn init(verbose: u8, quiet: u8, format: LogFormat) {
     });
     let _ = DIRECTIVES.set(directives);
     QUIET.store(quiet > 0, Ordering::Relaxed);
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(BarAwareStderr);
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(BarAwareStderr);
     let _ = match format {
-        LogFormat::Human => {
-            builder.with_ansi(std::io::stderr().is_terminal()).without_time().with_target(false).try_init()
-        }
-        LogFormat::Json => builder.json().flatten_event(true).with_current_span(true).with_span_list(false).try_init(),
+        LogFormat::Human => builder
+            .with_ansi(std::io::stderr().is_terminal())
+            .without_time()
+            .with_target(false)
+            .try_init(),
+        LogFormat::Json => builder
+            .json()
+            .flatten_event(true)
+            .with_current_span(true)
+            .with_span_list(false)
+            .try_init(),
     };
 }
 
@@ -118,7 +132,11 @@ mod tests {
         assert_eq!(directives_for(3, 0), "warn,d3former=trace");
         assert_eq!(directives_for(0, 1), "warn,d3former=warn");
         assert_eq!(directives_for(0, 2), "warn,d3former=error");
-        for d in [directives_for(0, 0), directives_for(2, 0), directives_for(0, 2)] {
+        for d in [
+            directives_for(0, 0),
+            directives_for(2, 0),
+            directives_for(0, 2),
+        ] {
             assert!(EnvFilter::try_new(&d).is_ok(), "{d}");
         }
     }

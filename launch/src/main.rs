@@ -13,7 +13,11 @@ fn main() {
     // Stage processes write JSON log lines (one object per event, tagged with the stage);
     // every other command writes plain lines for a person.
     let stage = matches!(cli.command, Command::Stage(_));
-    let format = if stage { LogFormat::Json } else { LogFormat::Human };
+    let format = if stage {
+        LogFormat::Json
+    } else {
+        LogFormat::Human
+    };
     logging::init(cli.verbose, cli.quiet, format);
     let wants_json = cli.command.wants_json();
     if let Err(err) = cli.command.run() {

@@ -33,7 +33,10 @@ pub struct Model {
 
 impl std::fmt::Debug for Model {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Model").field("cfg", &self.cfg).field("parameters", &self.parameter_count()).finish_non_exhaustive()
+        f.debug_struct("Model")
+            .field("cfg", &self.cfg)
+            .field("parameters", &self.parameter_count())
+            .finish_non_exhaustive()
     }
 }
 
@@ -56,7 +59,10 @@ impl Model {
     pub fn random(cfg: &ModelConfig, seed: u64) -> Result<Self, ModelError> {
         let varmap = VarMap::new();
         let vb = frozen_var_builder(&varmap, seed, HashMap::new(), DType::F32, &Device::Cpu);
-        Ok(Self { varmap, ..Self::new(vb, cfg)? })
+        Ok(Self {
+            varmap,
+            ..Self::new(vb, cfg)?
+        })
     }
 
     /// Weights from a safetensors file, checked tensor by tensor against `cfg`.
@@ -64,7 +70,10 @@ impl Model {
         let tensors = read_checked(cfg, path)?;
         let varmap = VarMap::new();
         let vb = frozen_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
-        Ok(Self { varmap, ..Self::new(vb, cfg)? })
+        Ok(Self {
+            varmap,
+            ..Self::new(vb, cfg)?
+        })
     }
 
     /// Every tensor to save: variables plus buffers (KPConv kernel points).
@@ -74,8 +83,10 @@ impl Model {
 
     /// Writes [`Self::tensors`] as safetensors.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        candle_core::safetensors::save(&self.tensors(), path)
-            .map_err(|e| ModelError::WeightsFile { path: path.to_path_buf(), msg: e.to_string() })
+        candle_core::safetensors::save(&self.tensors(), path).map_err(|e| ModelError::WeightsFile {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })
     }
 
     /// Trainable parameters by top-level part (`backbone`, `transformer`, ...),
@@ -101,7 +112,12 @@ impl Model {
         self.varmap
             .data()
             .lock()
-            .map(|d| d.iter().filter(|(n, _)| n.contains(".saliency_layers.")).map(|(_, v)| v.elem_count()).sum())
+            .map(|d| {
+                d.iter()
+                    .filter(|(n, _)| n.contains(".saliency_layers."))
+                    .map(|(_, v)| v.elem_count())
+                    .sum()
+            })
             .unwrap_or(0)
     }
 }
@@ -111,9 +127,13 @@ impl Model {
 pub fn embedded(preset: &str) -> anyhow::Result<Model> {
     let bytes: Option<&[u8]> = match preset {
         #[cfg(embed_indoor_small)]
-        "indoor-small" => Some(include_bytes!("../../models/indoor-small/model.safetensors")),
+        "indoor-small" => Some(include_bytes!(
+            "../../models/indoor-small/model.safetensors"
+        )),
         #[cfg(embed_outdoor_small)]
-        "outdoor-small" => Some(include_bytes!("../../models/outdoor-small/model.safetensors")),
+        "outdoor-small" => Some(include_bytes!(
+            "../../models/outdoor-small/model.safetensors"
+        )),
         _ => None,
     };
     match bytes {
@@ -125,11 +145,16 @@ pub fn embedded(preset: &str) -> anyhow::Result<Model> {
 impl Model {
     /// Weights from safetensors bytes (see [`Model::load`]).
     pub fn from_safetensors_bytes(cfg: &ModelConfig, bytes: &[u8]) -> anyhow::Result<Self> {
-        let name = Path::new("<embedded>").join(&cfg.name).join("model.safetensors");
+        let name = Path::new("<embedded>")
+            .join(&cfg.name)
+            .join("model.safetensors");
         let tensors = weights::read_checked_bytes(cfg, &name, bytes)?;
         let varmap = VarMap::new();
         let vb = frozen_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
-        Ok(Self { varmap, ..Self::new(vb, cfg)? })
+        Ok(Self {
+            varmap,
+            ..Self::new(vb, cfg)?
+        })
     }
 }
 

@@ -23,8 +23,10 @@ impl PairsBar {
             return PairsBar { bar: None };
         }
         let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
-        let style = ProgressStyle::with_template("{bar:40} {pos}/{len} pairs  {per_sec}  {elapsed_precise} eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar());
+        let style = ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} pairs  {per_sec}  {elapsed_precise} eta {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
         bar.set_style(style);
         logging::set_bar(Some(bar.clone()));
         PairsBar { bar: Some(bar) }

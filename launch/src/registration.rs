@@ -27,7 +27,10 @@ use serde::{Deserialize, Serialize};
 use crate::exit::RegistrationFailed;
 use crate::fitness::{evaluate_clouds, Fitness};
 use crate::hints;
-use crate::learned::{apply_superpoint_budget, backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_on_feats, FedlOutput};
+use crate::learned::{
+    apply_superpoint_budget, backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_on_feats,
+    FedlOutput,
+};
 use crate::model::{Model, ModelConfig};
 
 /// Which correspondence front end runs before the pose estimator.
@@ -188,7 +191,9 @@ impl RegisterOptions {
 
     pub fn fpfh_config(&self, scene: Scene) -> FpfhConfig {
         FpfhConfig {
-            voxel_size_m: self.voxel_size_m.unwrap_or_else(|| scene.fpfh_voxel_size_m()),
+            voxel_size_m: self
+                .voxel_size_m
+                .unwrap_or_else(|| scene.fpfh_voxel_size_m()),
             ..FpfhConfig::default()
         }
     }
@@ -203,7 +208,8 @@ impl Timings {
     pub fn time<T>(&mut self, stage: &str, f: impl FnOnce() -> T) -> T {
         let start = Instant::now();
         let out = f();
-        self.0.push((stage.to_string(), start.elapsed().as_secs_f64() * 1e3));
+        self.0
+            .push((stage.to_string(), start.elapsed().as_secs_f64() * 1e3));
         out
     }
 
@@ -247,16 +253,27 @@ pub fn default_preset(scene: Scene) -> &'static str {
 
 /// Loads the learned model of `opts` for `scene` (see [`RegisterOptions::model`]).
 pub fn load_model(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Model> {
-    let beside = opts.model.as_ref().and_then(|m| m.parent()).map(|d| d.join("config.toml")).filter(|p| p.is_file());
+    let beside = opts
+        .model
+        .as_ref()
+        .and_then(|m| m.parent())
+        .map(|d| d.join("config.toml"))
+        .filter(|p| p.is_file());
     let cfg = match (&opts.preset, beside) {
         (Some(p), _) => ModelConfig::load(p)?,
         (None, Some(c)) => ModelConfig::load(&c.to_string_lossy())?,
         (None, None) => ModelConfig::load(default_preset(scene))?,
     };
     match &opts.model {
-        Some(path) => Model::load(&cfg, path).with_context(|| format!("loading the model {}", path.display())),
-        None => crate::model::embedded(&cfg.name)
-            .with_context(|| format!("no model embedded for preset {}: pass --model FILE.safetensors", cfg.name)),
+        Some(path) => {
+            Model::load(&cfg, path).with_context(|| format!("loading the model {}", path.display()))
+        }
+        None => crate::model::embedded(&cfg.name).with_context(|| {
+            format!(
+                "no model embedded for preset {}: pass --model FILE.safetensors",
+                cfg.name
+            )
+        }),
     }
 }
 
@@ -273,7 +290,10 @@ pub struct Registrar {
 
 impl Registrar {
     pub fn new(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Self> {
-        anyhow::ensure!(opts.max_superpoints != Some(0), "--max-superpoints must be at least 1");
+        anyhow::ensure!(
+            opts.max_superpoints != Some(0),
+            "--max-superpoints must be at least 1"
+        );
         let model = match opts.method {
             Method::Learned => Some(Arc::new(load_model(opts, scene)?)),
             Method::Fpfh => None,
@@ -282,7 +302,15 @@ impl Registrar {
         let fpfh_mutual = fpfh_config.mutual;
         let fpfh = Fpfh::new(fpfh_config).context("bad FPFH configuration")?;
         let fpfh_nn = NnConfig::with_mode(opts.fpfh_nn);
-        Ok(Self { opts: opts.clone(), scene, fpfh, fpfh_mutual, fpfh_nn, estimator_config: opts.estimator_config(scene), model })
+        Ok(Self {
+            opts: opts.clone(),
+            scene,
+            fpfh,
+            fpfh_mutual,
+            fpfh_nn,
+            estimator_config: opts.estimator_config(scene),
+            model,
+        })
     }
 
     /// The learned model, when the method is `learned`.
@@ -294,38 +322,58 @@ impl Registrar {
     /// grid, pyramid, backbone).
     pub fn describe(&self, cloud: &PointCloud) -> anyhow::Result<CloudFeatures> {
         match &self.model {
-            None => Ok(CloudFeatures::Fpfh(self.fpfh.describe(cloud).context("FPFH description failed")?)),
+            None => Ok(CloudFeatures::Fpfh(
+                self.fpfh
+                    .describe(cloud)
+                    .context("FPFH description failed")?,
+            )),
             Some(model) => {
                 let pyramid = cloud_pyramid(model, cloud)?;
                 let backbone = backbone_on_pyramid(model, &pyramid).context("backbone failed")?;
                 let cap = self.opts.max_superpoints.or(model.cfg.max_superpoints);
-                let backbone = apply_superpoint_budget(backbone, cap, model.cfg.subsample_seed).context("superpoint budget")?;
+                let backbone = apply_superpoint_budget(backbone, cap, model.cfg.subsample_seed)
+                    .context("superpoint budget")?;
                 let dense_neighbors = pyramid.levels[backbone.dense_level].neighbors.clone();
-                Ok(CloudFeatures::Learned(Box::new(LearnedCloud { backbone, dense_neighbors })))
+                Ok(CloudFeatures::Learned(Box::new(LearnedCloud {
+                    backbone,
+                    dense_neighbors,
+                })))
             }
         }
     }
 
     /// Per-pair matching stage (learned: FEDL + RKDL).
-    pub fn correspond(&self, source: &CloudFeatures, target: &CloudFeatures) -> anyhow::Result<Correspondences> {
+    pub fn correspond(
+        &self,
+        source: &CloudFeatures,
+        target: &CloudFeatures,
+    ) -> anyhow::Result<Correspondences> {
         match (source, target, &self.model) {
-            (CloudFeatures::Fpfh(s), CloudFeatures::Fpfh(t), _) => {
-                Ok(d3former_fpfh::match_descriptors_with(s, t, self.fpfh_mutual, &self.fpfh_nn))
+            (CloudFeatures::Fpfh(s), CloudFeatures::Fpfh(t), _) => Ok(
+                d3former_fpfh::match_descriptors_with(s, t, self.fpfh_mutual, &self.fpfh_nn),
+            ),
+            (CloudFeatures::Learned(s), CloudFeatures::Learned(t), Some(_)) => {
+                Ok(self.match_learned(s, t)?.correspondences)
             }
-            (CloudFeatures::Learned(s), CloudFeatures::Learned(t), Some(_)) => Ok(self.match_learned(s, t)?.correspondences),
             _ => anyhow::bail!("the two clouds were described by different methods"),
         }
     }
 
     /// Learned path, per pair: FEDL then RKDL, with everything RKDL produced (superpoint
     /// matches, their patches, dense saliency: what `eval`'s PIR and repeatability read).
-    pub fn match_learned(&self, source: &LearnedCloud, target: &LearnedCloud) -> anyhow::Result<d3former_rkdl::RkdlOutput> {
+    pub fn match_learned(
+        &self,
+        source: &LearnedCloud,
+        target: &LearnedCloud,
+    ) -> anyhow::Result<d3former_rkdl::RkdlOutput> {
         let fedl = self.fedl(source, target)?;
         self.rkdl(&fedl.src_feats, &fedl.tgt_feats, source, target)
     }
 
     fn learned_model(&self) -> anyhow::Result<&Model> {
-        self.model.as_deref().context("the FEDL / RKDL stages need --method learned")
+        self.model
+            .as_deref()
+            .context("the FEDL / RKDL stages need --method learned")
     }
 
     /// Learned path, per pair: saliency segmentation + the FEDL transformer on both clouds'
@@ -359,12 +407,19 @@ impl Registrar {
         let estimator = self.opts.estimator;
         if corr.len() < 3 {
             let voxel = self.opts.fpfh_config(self.scene).voxel_size_m;
-            let msg = hints::too_few_correspondences(corr.len(), self.opts.method, self.scene, voxel);
+            let msg =
+                hints::too_few_correspondences(corr.len(), self.opts.method, self.scene, voxel);
             return Err(anyhow::Error::new(RegistrationFailed(msg)));
         }
         estimator
             .estimate(corr, &self.estimator_config)
-            .map_err(|e| anyhow::Error::new(RegistrationFailed(hints::pose_failure(estimator.name(), &e, corr.len()))))
+            .map_err(|e| {
+                anyhow::Error::new(RegistrationFailed(hints::pose_failure(
+                    estimator.name(),
+                    &e,
+                    corr.len(),
+                )))
+            })
     }
 }
 
@@ -408,26 +463,43 @@ impl Registrar {
     ) -> anyhow::Result<Registration> {
         let scene = self.scene;
         let mut timings = Timings::default();
-        let per_cloud = if self.model().is_some() { "backbone" } else { "describe" };
+        let per_cloud = if self.model().is_some() {
+            "backbone"
+        } else {
+            "describe"
+        };
         let src = timings.time(&format!("{per_cloud}_source"), || self.describe(source))?;
         let tgt = timings.time(&format!("{per_cloud}_target"), || self.describe(target))?;
         let mut correspondences = timings.time("match", || self.correspond(&src, &tgt))?;
         if let (Some(n), Method::Fpfh) = (fpfh_samples, self.opts.method) {
             correspondences = subsample(correspondences, n, self.opts.seed);
         }
-        let result = timings.time("pose", || self.estimate(&correspondences)).map_err(|e| {
-            // Where the clouds are at hand, a "too few" failure also says how big they are.
-            if correspondences.len() < 3 {
-                if let Some(RegistrationFailed(msg)) = e.downcast_ref::<RegistrationFailed>() {
-                    let msg = format!("{msg}{}", hints::extents_note(source, target));
-                    return anyhow::Error::new(RegistrationFailed(msg));
+        let result = timings
+            .time("pose", || self.estimate(&correspondences))
+            .map_err(|e| {
+                // Where the clouds are at hand, a "too few" failure also says how big they are.
+                if correspondences.len() < 3 {
+                    if let Some(RegistrationFailed(msg)) = e.downcast_ref::<RegistrationFailed>() {
+                        let msg = format!("{msg}{}", hints::extents_note(source, target));
+                        return anyhow::Error::new(RegistrationFailed(msg));
+                    }
                 }
-            }
-            e
-        })?;
+                e
+            })?;
         let fit = timings.time("fitness", || {
-            evaluate_clouds(source, target, &result.t_target_source, scene.fitness_threshold_m())
+            evaluate_clouds(
+                source,
+                target,
+                &result.t_target_source,
+                scene.fitness_threshold_m(),
+            )
         })?;
-        Ok(Registration { result, fit, correspondences, scene, timings })
+        Ok(Registration {
+            result,
+            fit,
+            correspondences,
+            scene,
+            timings,
+        })
     }
 }

@@ -42,14 +42,26 @@ fn register(
     scene: Option<String>,
     ransac_iters: usize,
 ) -> PyResult<Registration> {
-    let registrar = Registrar::new(method, estimator, voxel_size, samples, model, seed, preset, scene, ransac_iters)?;
+    let registrar = Registrar::new(
+        method,
+        estimator,
+        voxel_size,
+        samples,
+        model,
+        seed,
+        preset,
+        scene,
+        ransac_iters,
+    )?;
     registrar.register(py, source, target)
 }
 
 /// Reads a scan file (.ply, .pcd, .bin KITTI velodyne, .npy) as an `(N, 3)` float32 array.
 #[pyfunction]
 fn read_cloud<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, numpy::PyArray2<f32>>> {
-    let cloud = py.detach(|| d3former_common::io::read_cloud(&path)).map_err(|e| to_py_err(&anyhow::Error::new(e)))?;
+    let cloud = py
+        .detach(|| d3former_common::io::read_cloud(&path))
+        .map_err(|e| to_py_err(&anyhow::Error::new(e)))?;
     Ok(arrays::cloud_to_numpy(py, &cloud))
 }
 
@@ -59,7 +71,10 @@ fn _d3former(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_cloud, m)?)?;
     m.add_class::<Registrar>()?;
     m.add_class::<Registration>()?;
-    m.add("RegistrationError", m.py().get_type::<errors::RegistrationError>())?;
+    m.add(
+        "RegistrationError",
+        m.py().get_type::<errors::RegistrationError>(),
+    )?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

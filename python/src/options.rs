@@ -36,11 +36,17 @@ pub fn options(
         None => None,
         Some("indoor") => Some(Scene::Indoor),
         Some("outdoor") => Some(Scene::Outdoor),
-        Some(other) => return Err(bad(format!("unknown scene {other:?} (expected indoor or outdoor)"))),
+        Some(other) => {
+            return Err(bad(format!(
+                "unknown scene {other:?} (expected indoor or outdoor)"
+            )))
+        }
     };
     if let Some(v) = voxel_size {
         if !(v.is_finite() && v > 0.0) {
-            return Err(bad(format!("voxel_size must be a positive number, got {v}")));
+            return Err(bad(format!(
+                "voxel_size must be a positive number, got {v}"
+            )));
         }
     }
     if ransac_iters == 0 {

@@ -38,8 +38,21 @@ impl Registrar {
         scene: Option<String>,
         ransac_iters: usize,
     ) -> PyResult<Self> {
-        let opts = options(method, estimator, voxel_size, samples, model, seed, preset, scene, ransac_iters)?;
-        Ok(Registrar { opts, by_scene: Mutex::new(HashMap::new()) })
+        let opts = options(
+            method,
+            estimator,
+            voxel_size,
+            samples,
+            model,
+            seed,
+            preset,
+            scene,
+            ransac_iters,
+        )?;
+        Ok(Registrar {
+            opts,
+            by_scene: Mutex::new(HashMap::new()),
+        })
     }
 
     /// The Rust registrar for `scene`, made (model loaded) on first use.
@@ -66,11 +79,17 @@ impl Registrar {
         let reg = py
             .detach(|| {
                 let scene = opts.opts.scene_for(&source, &target);
-                self.for_scene(scene)?.register(&source, &target, opts.fpfh_samples)
+                self.for_scene(scene)?
+                    .register(&source, &target, opts.fpfh_samples)
             })
             .map_err(|e| to_py_err(&e))?;
         let total_ms = start.elapsed().as_secs_f64() * 1e3;
-        Ok(Registration::from_rust(&reg, opts.opts.method.name(), opts.opts.estimator.name(), total_ms))
+        Ok(Registration::from_rust(
+            &reg,
+            opts.opts.method.name(),
+            opts.opts.estimator.name(),
+            total_ms,
+        ))
     }
 }
 
@@ -91,7 +110,17 @@ impl Registrar {
         scene: Option<String>,
         ransac_iters: usize,
     ) -> PyResult<Self> {
-        let r = Self::new(method, estimator, voxel_size, samples, model, seed, preset, scene, ransac_iters)?;
+        let r = Self::new(
+            method,
+            estimator,
+            voxel_size,
+            samples,
+            model,
+            seed,
+            preset,
+            scene,
+            ransac_iters,
+        )?;
         // A model that cannot be loaded fails here, not at the first pair.
         if let Some(scene) = r.opts.opts.scene {
             r.for_scene(scene).map_err(|e| to_py_err(&e))?;
@@ -123,6 +152,10 @@ impl Registrar {
     }
 
     fn __repr__(&self) -> String {
-        format!("Registrar(method={:?}, estimator={:?})", self.method(), self.estimator())
+        format!(
+            "Registrar(method={:?}, estimator={:?})",
+            self.method(),
+            self.estimator()
+        )
     }
 }

@@ -79,7 +79,9 @@ impl Registration {
     #[getter(T_target_source)]
     fn t_target_source<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         let flat: Vec<f64> = self.rows.iter().flatten().copied().collect();
-        Array2::from_shape_vec((4, 4), flat).expect("16 values").into_pyarray(py)
+        Array2::from_shape_vec((4, 4), flat)
+            .expect("16 values")
+            .into_pyarray(py)
     }
 
     fn __repr__(&self) -> String {

@@ -5,9 +5,15 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {source}")]
-    Scan { path: PathBuf, source: d3former_common::io::ScanError },
+    Scan {
+        path: PathBuf,
+        source: d3former_common::io::ScanError,
+    },
     #[error("invalid configuration: {0}")]
     Config(String),
     #[error("geometry: {0}")]
@@ -16,7 +22,10 @@ pub enum SynthError {
 
 impl SynthError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        SynthError::Io { path: path.into(), source }
+        SynthError::Io {
+            path: path.into(),
+            source,
+        }
     }
 }
 

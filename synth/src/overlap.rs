@@ -13,8 +13,8 @@
 //! the official `gt.info` files (whose rotation columns carry `p`, not `2 p`:
 //! checked against the redkitchen files in `shared/data/real`).
 
-use d3former_common::geometry::KdTree3;
 use d3former_common::cloud::transform_point;
+use d3former_common::geometry::KdTree3;
 use d3former_common::Transform;
 use nalgebra::Matrix6;
 
@@ -28,7 +28,12 @@ pub const INFO_MAX_POINTS: usize = 5000;
 ///
 /// # Shapes
 /// `source`: `[n, 3]`; result: `[k, 3]`, k <= n, in source order.
-pub fn overlapping_points(target: &KdTree3, source: &[[f32; 3]], t_target_source: &Transform, radius_m: f32) -> Vec<[f32; 3]> {
+pub fn overlapping_points(
+    target: &KdTree3,
+    source: &[[f32; 3]],
+    t_target_source: &Transform,
+    radius_m: f32,
+) -> Vec<[f32; 3]> {
     let r2 = radius_m * radius_m;
     source
         .iter()
@@ -38,7 +43,12 @@ pub fn overlapping_points(target: &KdTree3, source: &[[f32; 3]], t_target_source
 }
 
 /// Fraction of `source` points within `radius_m` of `target` under the GT (0 for an empty source).
-pub fn overlap_ratio(target: &KdTree3, source: &[[f32; 3]], t_target_source: &Transform, radius_m: f32) -> f64 {
+pub fn overlap_ratio(
+    target: &KdTree3,
+    source: &[[f32; 3]],
+    t_target_source: &Transform,
+    radius_m: f32,
+) -> f64 {
     if source.is_empty() {
         return 0.0;
     }
@@ -73,22 +83,33 @@ mod tests {
     fn overlap_of_shifted_grid() {
         // A 10 x 10 grid, 5 cm pitch; the source is the same grid shifted by
         // half its width: 50 of its 100 points land on target points.
-        let grid: Vec<[f32; 3]> = (0..100).map(|i| [(i % 10) as f32 * 0.05, (i / 10) as f32 * 0.05, 0.0]).collect();
+        let grid: Vec<[f32; 3]> = (0..100)
+            .map(|i| [(i % 10) as f32 * 0.05, (i / 10) as f32 * 0.05, 0.0])
+            .collect();
         let tree = KdTree3::new(&grid).unwrap();
         let mut t = Transform::identity();
         t[(0, 3)] = 0.25;
         assert!((overlap_ratio(&tree, &grid, &t, OVERLAP_RADIUS_M) - 0.5).abs() < 1e-12);
-        assert_eq!(overlap_ratio(&tree, &grid, &Transform::identity(), OVERLAP_RADIUS_M), 1.0);
+        assert_eq!(
+            overlap_ratio(&tree, &grid, &Transform::identity(), OVERLAP_RADIUS_M),
+            1.0
+        );
         t[(0, 3)] = 5.0;
         assert_eq!(overlap_ratio(&tree, &grid, &t, OVERLAP_RADIUS_M), 0.0);
     }
 
     #[test]
     fn info_gives_mean_squared_displacement() {
-        let pts: Vec<[f32; 3]> = (0..50).map(|i| {
-            let f = i as f32;
-            [(f * 0.37).sin(), (f * 0.71).cos() * 2.0, 1.0 + (f * 0.13).sin()]
-        }).collect();
+        let pts: Vec<[f32; 3]> = (0..50)
+            .map(|i| {
+                let f = i as f32;
+                [
+                    (f * 0.37).sin(),
+                    (f * 0.71).cos() * 2.0,
+                    1.0 + (f * 0.13).sin(),
+                ]
+            })
+            .collect();
         let sigma = info_matrix(&pts);
         assert_eq!(sigma[(0, 0)], 50.0);
         assert!((sigma - sigma.transpose()).norm() < 1e-9);
@@ -97,10 +118,14 @@ mod tests {
         let e = Vector6::new(t.x, t.y, t.z, w.x, w.y, w.z);
         let quad = (e.transpose() * sigma * e)[(0, 0)] / sigma[(0, 0)];
         let rot = Rotation3::new(w);
-        let mean: f64 = pts.iter().map(|p| {
-            let p = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            (rot * p + t - p).norm_squared()
-        }).sum::<f64>() / 50.0;
+        let mean: f64 = pts
+            .iter()
+            .map(|p| {
+                let p = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                (rot * p + t - p).norm_squared()
+            })
+            .sum::<f64>()
+            / 50.0;
         assert!((quad - mean).abs() < 1e-2 * mean, "{quad} vs {mean}");
     }
 }

@@ -17,10 +17,15 @@ const PANEL_PX: u32 = 600;
 /// # Shapes
 /// Any number of clouds of any size; the picture is `PANEL_PX * n` x `PANEL_PX`.
 pub fn top_view_png(path: &Path, clouds: &[(&PointCloud, Transform)]) -> Result<()> {
-    let world: Vec<Vec<[f32; 3]>> = clouds.iter().map(|(c, t)| c.points.iter().map(|p| transform_point(t, p)).collect()).collect();
+    let world: Vec<Vec<[f32; 3]>> = clouds
+        .iter()
+        .map(|(c, t)| c.points.iter().map(|p| transform_point(t, p)).collect())
+        .collect();
     let all: Vec<&[f32; 3]> = world.iter().flatten().collect();
     if all.is_empty() {
-        return Err(SynthError::Config("nothing to draw: the clouds are empty".into()));
+        return Err(SynthError::Config(
+            "nothing to draw: the clouds are empty".into(),
+        ));
     }
     let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
     for p in &all {
@@ -31,7 +36,10 @@ pub fn top_view_png(path: &Path, clouds: &[(&PointCloud, Transform)]) -> Result<
     }
     let mut zs: Vec<f32> = all.iter().map(|p| p[2]).collect();
     zs.sort_by(|a, b| a.total_cmp(b));
-    let (z0, z1) = (zs[zs.len() / 50], zs[zs.len() * 49 / 50].max(zs[zs.len() / 50] + 1e-3));
+    let (z0, z1) = (
+        zs[zs.len() / 50],
+        zs[zs.len() * 49 / 50].max(zs[zs.len() / 50] + 1e-3),
+    );
     let span = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-3) * 1.05;
     let centre = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
     let n = clouds.len() as u32;
@@ -47,11 +55,16 @@ pub fn top_view_png(path: &Path, clouds: &[(&PointCloud, Transform)]) -> Result<
             let px = ((p[0] - centre[0]) / span + 0.5) * PANEL_PX as f32;
             let py = (0.5 - (p[1] - centre[1]) / span) * PANEL_PX as f32;
             let c = ViridisRGB::get_color_normalized(p[2], z0, z1);
-            panel.draw_pixel((px as i32, py as i32), &c).map_err(|e| err(e.to_string()))?;
+            panel
+                .draw_pixel((px as i32, py as i32), &c)
+                .map_err(|e| err(e.to_string()))?;
         }
         let (w, h) = panel.dim_in_pixel();
         panel
-            .draw(&Rectangle::new([(0, 0), (w as i32 - 1, h as i32 - 1)], BLACK.stroke_width(1)))
+            .draw(&Rectangle::new(
+                [(0, 0), (w as i32 - 1, h as i32 - 1)],
+                BLACK.stroke_width(1),
+            ))
             .map_err(|e| err(e.to_string()))?;
     }
     root.present().map_err(|e| err(e.to_string()))?;
@@ -66,7 +79,11 @@ mod tests {
     fn writes_a_png_of_two_panels() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("p.png");
-        let a = PointCloud::new((0..100).map(|i| [i as f32 * 0.01, 0.0, i as f32 * 0.02]).collect());
+        let a = PointCloud::new(
+            (0..100)
+                .map(|i| [i as f32 * 0.01, 0.0, i as f32 * 0.02])
+                .collect(),
+        );
         let mut t = Transform::identity();
         t[(1, 3)] = 0.5;
         top_view_png(&path, &[(&a, Transform::identity()), (&a, t)]).unwrap();

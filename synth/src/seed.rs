@@ -87,7 +87,10 @@ mod tests {
         assert_ne!(a, derive(7, Stream::IndoorScene, &[1]));
         assert_ne!(a, derive(7, Stream::IndoorNoise, &[0]));
         assert_ne!(a, derive(8, Stream::IndoorScene, &[0]));
-        assert_ne!(derive(7, Stream::IndoorNoise, &[1, 2]), derive(7, Stream::IndoorNoise, &[2, 1]));
+        assert_ne!(
+            derive(7, Stream::IndoorNoise, &[1, 2]),
+            derive(7, Stream::IndoorNoise, &[2, 1])
+        );
     }
 
     #[test]

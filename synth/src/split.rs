@@ -21,7 +21,10 @@ pub struct SplitConfig {
 
 impl Default for SplitConfig {
     fn default() -> Self {
-        Self { val_fraction: 0.1, test_fraction: 0.15 }
+        Self {
+            val_fraction: 0.1,
+            test_fraction: 0.15,
+        }
     }
 }
 
@@ -29,12 +32,24 @@ impl Default for SplitConfig {
 pub fn assign(seed: u64, n: usize, cfg: &SplitConfig) -> Vec<Split> {
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by_key(|&i| (derive(seed, Stream::Split, &[i as u64]), i));
-    let at_least = |f: f32| if n >= 3 { ((n as f32 * f).round() as usize).max(1) } else { 0 };
+    let at_least = |f: f32| {
+        if n >= 3 {
+            ((n as f32 * f).round() as usize).max(1)
+        } else {
+            0
+        }
+    };
     let n_test = at_least(cfg.test_fraction);
     let n_val = at_least(cfg.val_fraction).min(n.saturating_sub(n_test + 1));
     let mut out = vec![Split::Train; n];
     for (rank, &i) in order.iter().enumerate() {
-        out[i] = if rank < n_test { Split::Test } else if rank < n_test + n_val { Split::Val } else { Split::Train };
+        out[i] = if rank < n_test {
+            Split::Test
+        } else if rank < n_test + n_val {
+            Split::Val
+        } else {
+            Split::Train
+        };
     }
     out
 }
@@ -53,6 +68,9 @@ mod tests {
             assert_eq!(s3.iter().filter(|x| **x == k).count(), 1);
         }
         assert_eq!(assign(1, 1, &SplitConfig::default()), vec![Split::Train]);
-        assert_eq!(assign(9, 20, &SplitConfig::default()), assign(9, 20, &SplitConfig::default()));
+        assert_eq!(
+            assign(9, 20, &SplitConfig::default()),
+            assign(9, 20, &SplitConfig::default())
+        );
     }
 }

@@ -13,14 +13,25 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 fn tiny_indoor() -> IndoorConfig {
-    let mut cfg = IndoorConfig { seed: 7, scenes: 3, fragments_per_scene: 5, ..Default::default() };
+    let mut cfg = IndoorConfig {
+        seed: 7,
+        scenes: 3,
+        fragments_per_scene: 5,
+        ..Default::default()
+    };
     cfg.fragment.frames = 6;
     cfg.fragment.camera.pixel_stride = 3;
     cfg
 }
 
 fn tiny_outdoor() -> OutdoorConfig {
-    let mut cfg = OutdoorConfig { seed: 3, sequences: 3, frames_per_sequence: 14, pair_stride: 4, ..Default::default() };
+    let mut cfg = OutdoorConfig {
+        seed: 3,
+        sequences: 3,
+        frames_per_sequence: 14,
+        pair_stride: 4,
+        ..Default::default()
+    };
     cfg.lidar.azimuth_steps = 400;
     cfg.street.margin_m = 40.0;
     cfg
@@ -36,7 +47,14 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
             let meta = p.symlink_metadata().unwrap();
             let rel = p.strip_prefix(dir).unwrap().to_path_buf();
             if meta.file_type().is_symlink() {
-                out.insert(rel, std::fs::read_link(&p).unwrap().to_string_lossy().as_bytes().to_vec());
+                out.insert(
+                    rel,
+                    std::fs::read_link(&p)
+                        .unwrap()
+                        .to_string_lossy()
+                        .as_bytes()
+                        .to_vec(),
+                );
             } else if meta.is_dir() {
                 stack.push(p);
             } else {
@@ -48,7 +66,11 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 }
 
 fn with_threads<T: Send>(n: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(f)
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build()
+        .unwrap()
+        .install(f)
 }
 
 #[test]
@@ -66,10 +88,23 @@ fn indoor_dataset_reads_back_with_consistent_ground_truth_and_is_thread_independ
     // Splits: every scene exactly once.
     let mut names: Vec<String> = ["train", "val", "test"]
         .iter()
-        .flat_map(|s| std::fs::read_to_string(a.join(format!("splits/{s}.txt"))).unwrap().lines().map(String::from).collect::<Vec<_>>())
+        .flat_map(|s| {
+            std::fs::read_to_string(a.join(format!("splits/{s}.txt")))
+                .unwrap()
+                .lines()
+                .map(String::from)
+                .collect::<Vec<_>>()
+        })
         .collect();
     names.sort();
-    assert_eq!(names, ["synth-indoor-0000", "synth-indoor-0001", "synth-indoor-0002"]);
+    assert_eq!(
+        names,
+        [
+            "synth-indoor-0000",
+            "synth-indoor-0001",
+            "synth-indoor-0002"
+        ]
+    );
 
     let mut checked = 0;
     let mut gt: BTreeMap<(String, usize, usize), Transform> = BTreeMap::new();
@@ -84,10 +119,24 @@ fn indoor_dataset_reads_back_with_consistent_ground_truth_and_is_thread_independ
                 // The overlap recomputed from the written files is the written one.
                 let ov = overlap_ratio(&tree, &src.points, &p.t_target_source, OVERLAP_RADIUS_M);
                 let written = p.overlap.expect("gt_overlap.log entry");
-                assert!((ov - written).abs() < 1e-9, "{} {}-{}: {ov} vs {written}", scene.name, p.target, p.source);
-                assert!(ov > lo && ov <= hi + 1e-12 || (bench == "3dlomatch" && (ov - lo).abs() < 1e-12));
+                assert!(
+                    (ov - written).abs() < 1e-9,
+                    "{} {}-{}: {ov} vs {written}",
+                    scene.name,
+                    p.target,
+                    p.source
+                );
+                assert!(
+                    ov > lo && ov <= hi + 1e-12
+                        || (bench == "3dlomatch" && (ov - lo).abs() < 1e-12)
+                );
                 // The written info matrix is that of the overlapping points.
-                let info = info_matrix(&overlapping_points(&tree, &src.points, &p.t_target_source, OVERLAP_RADIUS_M));
+                let info = info_matrix(&overlapping_points(
+                    &tree,
+                    &src.points,
+                    &p.t_target_source,
+                    OVERLAP_RADIUS_M,
+                ));
                 let written_info = p.info.expect("gt.info block");
                 assert!((info - written_info).norm() <= 1e-9 * info.norm().max(1.0));
                 // The GT is right, not merely self-consistent: the inverse (or no)
@@ -128,7 +177,11 @@ fn outdoor_dataset_reads_back_with_consistent_ground_truth_and_is_thread_indepen
     let cfg = tiny_outdoor();
     let sum = with_threads(1, || generate_outdoor(&a, &cfg, &|_| {}).unwrap());
     with_threads(2, || generate_outdoor(&b, &cfg, &|_| {}).unwrap());
-    assert_eq!(snapshot(&a), snapshot(&b), "output depends on the thread count");
+    assert_eq!(
+        snapshot(&a),
+        snapshot(&b),
+        "output depends on the thread count"
+    );
     assert_eq!(sum.sweeps, 42);
     let mut total = 0;
     for split in ["train", "val", "test"] {
@@ -136,16 +189,30 @@ fn outdoor_dataset_reads_back_with_consistent_ground_truth_and_is_thread_indepen
         for p in &bench.pairs {
             let t = &p.t_target_source;
             let dist = t.fixed_view::<3, 1>(0, 3).norm();
-            assert!(dist <= 10.0 + 1e-9 && dist >= 5.0 - 1e-9, "pair {}-{} {dist} m apart", p.target, p.source);
+            assert!(
+                dist <= 10.0 + 1e-9 && dist >= 5.0 - 1e-9,
+                "pair {}-{} {dist} m apart",
+                p.target,
+                p.source
+            );
             let tgt = read_velodyne(&bench.velodyne_path(p.seq, p.target)).unwrap();
             let src = read_velodyne(&bench.velodyne_path(p.seq, p.source)).unwrap();
             let tree = KdTree3::new(&tgt.points).unwrap();
             let near = |m: &Transform| {
-                src.points.iter().filter(|q| tree.nearest(&transform_point(m, q)).is_some_and(|(d2, _)| d2 < 0.3 * 0.3)).count() as f64
+                src.points
+                    .iter()
+                    .filter(|q| {
+                        tree.nearest(&transform_point(m, q))
+                            .is_some_and(|(d2, _)| d2 < 0.3 * 0.3)
+                    })
+                    .count() as f64
                     / src.len() as f64
             };
             let (good, bad) = (near(t), near(&t.try_inverse().unwrap()));
-            assert!(good > 0.5 && good > bad + 0.1, "GT explains {good} of the points, its inverse {bad}");
+            assert!(
+                good > 0.5 && good > bad + 0.1,
+                "GT explains {good} of the points, its inverse {bad}"
+            );
             total += 1;
         }
     }

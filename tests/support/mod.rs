@@ -10,7 +10,10 @@ use std::process::{Command, Output};
 /// README's test command builds it first (`cargo build --release --workspace --bins`).
 pub fn d3former_bin() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
-    let profile_dir = exe.parent().and_then(Path::parent).expect("target/<profile>");
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>");
     let bin = profile_dir.join("d3former");
     assert!(
         bin.exists(),
@@ -24,7 +27,11 @@ pub fn d3former_bin() -> PathBuf {
 pub fn shared_data() -> PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let data = root.join("..").join("shared").join("data");
-    assert!(data.is_dir(), "{} is missing: the tests read real scans from there", data.display());
+    assert!(
+        data.is_dir(),
+        "{} is missing: the tests read real scans from there",
+        data.display()
+    );
     data
 }
 
@@ -34,7 +41,10 @@ pub fn real(rel: &str) -> PathBuf {
 
 /// Runs the binary with `args`, returning its output (never panics on a non-zero exit).
 pub fn run(args: &[&str]) -> Output {
-    Command::new(d3former_bin()).args(args).output().expect("spawn d3former")
+    Command::new(d3former_bin())
+        .args(args)
+        .output()
+        .expect("spawn d3former")
 }
 
 pub fn stdout(out: &Output) -> String {
@@ -46,6 +56,11 @@ pub fn stderr(out: &Output) -> String {
 }
 
 pub fn json(out: &Output) -> serde_json::Value {
-    serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("stdout is not JSON ({e}):\n{}\nstderr:\n{}", stdout(out), stderr(out)))
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "stdout is not JSON ({e}):\n{}\nstderr:\n{}",
+            stdout(out),
+            stderr(out)
+        )
+    })
 }

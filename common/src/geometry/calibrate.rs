@@ -32,10 +32,15 @@ pub fn calibrate_neighbor_limits(
     cfg: &PyramidConfig,
     keep: f32,
 ) -> Result<Vec<usize>, GeometryError> {
-    let probe = PyramidConfig { neighbor_limits: vec![0; cfg.num_stages], ..cfg.clone() };
+    let probe = PyramidConfig {
+        neighbor_limits: vec![0; cfg.num_stages],
+        ..cfg.clone()
+    };
     probe.validate()?;
     if !(keep > 0.0 && keep <= 1.0) {
-        return Err(GeometryError::InvalidConfig { reason: format!("keep ratio {keep} outside (0, 1]") });
+        return Err(GeometryError::InvalidConfig {
+            reason: format!("keep ratio {keep} outside (0, 1]"),
+        });
     }
     let mut counts: Vec<Vec<usize>> = vec![Vec::new(); cfg.num_stages];
     for cloud in clouds {
@@ -43,11 +48,17 @@ pub fn calibrate_neighbor_limits(
         for (i, pts) in stages.iter().enumerate() {
             let (_, radius, _) = probe.stage_sizes(i);
             let tree = KdTree3::new(pts)?;
-            let c: Vec<usize> = pts.par_iter().map(|p| tree.radius_count(p, radius)).collect();
+            let c: Vec<usize> = pts
+                .par_iter()
+                .map(|p| tree.radius_count(p, radius))
+                .collect();
             counts[i].extend(c);
         }
     }
-    Ok(counts.iter().map(|c| neighbor_count_limit(c, keep)).collect())
+    Ok(counts
+        .iter()
+        .map(|c| neighbor_count_limit(c, keep))
+        .collect())
 }
 
 #[cfg(test)]
@@ -68,7 +79,9 @@ mod tests {
     fn calibration_on_a_grid() {
         // 10 x 10 x 1 grid of spacing 1 voxelised at 1: interior points have 5
         // neighbours within r = 1.2 (itself + 4), edges 4, corners 3.
-        let pts: Vec<[f32; 3]> = (0..100).map(|i| [(i % 10) as f32 + 0.5, (i / 10) as f32 + 0.5, 0.5]).collect();
+        let pts: Vec<[f32; 3]> = (0..100)
+            .map(|i| [(i % 10) as f32 + 0.5, (i / 10) as f32 + 0.5, 0.5])
+            .collect();
         let cfg = PyramidConfig {
             num_stages: 1,
             init_voxel_size: 1.0,
@@ -76,9 +89,15 @@ mod tests {
             init_sigma: 1.0,
             neighbor_limits: vec![],
         };
-        assert_eq!(calibrate_neighbor_limits(&[&pts], &cfg, 0.8).unwrap(), vec![5]);
+        assert_eq!(
+            calibrate_neighbor_limits(&[&pts], &cfg, 0.8).unwrap(),
+            vec![5]
+        );
         // 64 interior + 32 edge + 4 corner: keep 0.3 -> the 30th smallest = 4.
-        assert_eq!(calibrate_neighbor_limits(&[&pts], &cfg, 0.3).unwrap(), vec![4]);
+        assert_eq!(
+            calibrate_neighbor_limits(&[&pts], &cfg, 0.3).unwrap(),
+            vec![4]
+        );
         assert!(calibrate_neighbor_limits(&[&pts], &cfg, 0.0).is_err());
     }
 }

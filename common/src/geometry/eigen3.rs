@@ -32,7 +32,11 @@ pub(crate) fn smallest_eigenvector(a: &Matrix3<f64>) -> (Vector3<f64>, [f64; 3])
         return (fallback(a).0, vals);
     }
     let s = m - Matrix3::identity() * l_min;
-    let (r0, r1, r2) = (s.row(0).transpose(), s.row(1).transpose(), s.row(2).transpose());
+    let (r0, r1, r2) = (
+        s.row(0).transpose(),
+        s.row(1).transpose(),
+        s.row(2).transpose(),
+    );
     let cands = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
     let best = cands
         .iter()
@@ -51,7 +55,11 @@ fn fallback(a: &Matrix3<f64>) -> (Vector3<f64>, [f64; 3]) {
     let mut order = [0usize, 1, 2];
     order.sort_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]));
     let v = e.eigenvectors.column(order[0]).into_owned();
-    let vals = [e.eigenvalues[order[0]], e.eigenvalues[order[1]], e.eigenvalues[order[2]]];
+    let vals = [
+        e.eigenvalues[order[0]],
+        e.eigenvalues[order[1]],
+        e.eigenvalues[order[2]],
+    ];
     let n = v.norm();
     if n > 0.0 {
         (v / n, vals)
@@ -72,7 +80,11 @@ mod tests {
         let (v, vals) = smallest_eigenvector(&a);
         let want = r.column(0).into_owned();
         assert!(v.dot(&want).abs() > 1.0 - 1e-9, "{v} vs {want}");
-        assert!((vals[0] - 0.1).abs() < 1e-9 && (vals[1] - 2.0).abs() < 1e-9 && (vals[2] - 5.0).abs() < 1e-9);
+        assert!(
+            (vals[0] - 0.1).abs() < 1e-9
+                && (vals[1] - 2.0).abs() < 1e-9
+                && (vals[2] - 5.0).abs() < 1e-9
+        );
     }
 
     #[test]

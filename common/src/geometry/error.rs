@@ -17,7 +17,11 @@ pub enum GeometryError {
     #[error("{count} points do not fit u32 indices")]
     TooManyPoints { count: usize },
     #[error("voxel grid of {cells} cells along axis {axis} at voxel size {voxel_size_m} m is too large (max 2^21)")]
-    GridTooLarge { axis: usize, cells: f64, voxel_size_m: f32 },
+    GridTooLarge {
+        axis: usize,
+        cells: f64,
+        voxel_size_m: f32,
+    },
     #[error("the point cloud is empty")]
     EmptyCloud,
     #[error("invalid pyramid config: {reason}")]

@@ -43,7 +43,10 @@ impl KdTree3 {
             // Only fails on empty input, excluded above.
             ImmutableKdTree::new_from_slice(points).ok()
         };
-        Ok(Self { tree, len: points.len() })
+        Ok(Self {
+            tree,
+            len: points.len(),
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -58,7 +61,13 @@ impl KdTree3 {
     /// sorted by `(squared distance, index)` and truncated to `limit`.
     ///
     /// `out` is reused across calls so hot loops do not allocate.
-    pub fn radius_into(&self, query: &[f32; 3], radius_m: f32, limit: usize, out: &mut Vec<(f32, u32)>) {
+    pub fn radius_into(
+        &self,
+        query: &[f32; 3],
+        radius_m: f32,
+        limit: usize,
+        out: &mut Vec<(f32, u32)>,
+    ) {
         out.clear();
         let Some(tree) = &self.tree else { return };
         tree.query(query)
@@ -92,9 +101,15 @@ impl KdTree3 {
     /// The `k` nearest points, sorted by `(squared distance, index)`, into `out`.
     pub fn knn_into(&self, query: &[f32; 3], k: usize, out: &mut Vec<(f32, u32)>) {
         out.clear();
-        let (Some(tree), Some(k)) = (&self.tree, NonZero::new(k)) else { return };
+        let (Some(tree), Some(k)) = (&self.tree, NonZero::new(k)) else {
+            return;
+        };
         out.extend(
-            tree.query(query).nearest_n::<SquaredEuclidean<f32>>(k).execute().iter().map(|it| (it.distance, it.item)),
+            tree.query(query)
+                .nearest_n::<SquaredEuclidean<f32>>(k)
+                .execute()
+                .iter()
+                .map(|it| (it.distance, it.item)),
         );
         out.sort_unstable_by(by_dist_then_index);
     }
@@ -102,7 +117,10 @@ impl KdTree3 {
     /// The nearest point `(squared distance, index)`; `None` when the tree is empty.
     pub fn nearest(&self, query: &[f32; 3]) -> Option<(f32, u32)> {
         let tree = self.tree.as_ref()?;
-        let it = tree.query(query).nearest_one::<SquaredEuclidean<f32>>().execute();
+        let it = tree
+            .query(query)
+            .nearest_one::<SquaredEuclidean<f32>>()
+            .execute();
         Some((it.distance, it.item))
     }
 }
@@ -134,17 +152,25 @@ pub fn radius_neighbors_with_tree(
     let shadow = tree.len() as u32;
     let mut indices = vec![shadow; queries.len() * limit]; // [m * limit]
     if limit > 0 {
-        indices.par_chunks_mut(limit).zip(queries.par_iter()).for_each_init(
-            || Vec::with_capacity(limit * 2),
-            |buf, (row, q)| {
-                tree.radius_into(q, radius_m, limit, buf);
-                for (slot, &(_, j)) in row.iter_mut().zip(buf.iter()) {
-                    *slot = j;
-                }
-            },
-        );
+        indices
+            .par_chunks_mut(limit)
+            .zip(queries.par_iter())
+            .for_each_init(
+                || Vec::with_capacity(limit * 2),
+                |buf, (row, q)| {
+                    tree.radius_into(q, radius_m, limit, buf);
+                    for (slot, &(_, j)) in row.iter_mut().zip(buf.iter()) {
+                        *slot = j;
+                    }
+                },
+            );
     }
-    Ok(NeighborTable { indices, num_queries: queries.len(), k: limit, num_support: tree.len() })
+    Ok(NeighborTable {
+        indices,
+        num_queries: queries.len(),
+        k: limit,
+        num_support: tree.len(),
+    })
 }
 
 /// The `k` nearest support points of every query, `[m][<= k]` `(squared distance, index)`.
@@ -174,7 +200,9 @@ mod tests {
 
     /// A 5 x 5 x 1 grid of spacing 1.
     fn grid() -> Vec<[f32; 3]> {
-        (0..25).map(|i| [(i % 5) as f32, (i / 5) as f32, 0.0]).collect()
+        (0..25)
+            .map(|i| [(i % 5) as f32, (i / 5) as f32, 0.0])
+            .collect()
     }
 
     fn brute(q: &[f32; 3], pts: &[[f32; 3]], r: f32) -> Vec<(f32, u32)> {
@@ -233,7 +261,10 @@ mod tests {
         assert_eq!((t.num_queries, t.k, t.num_support), (2, 4, 25));
         assert_eq!(t.row(0), &[0, 1, 5, 25]);
         assert_eq!(t.row(1), &[25, 25, 25, 25]);
-        assert!(matches!(radius_neighbors(&pts, &pts, 0.0, 4), Err(GeometryError::InvalidRadius { .. })));
+        assert!(matches!(
+            radius_neighbors(&pts, &pts, 0.0, 4),
+            Err(GeometryError::InvalidRadius { .. })
+        ));
         assert!(matches!(
             radius_neighbors(&[[f32::NAN; 3]], &pts, 1.0, 4),
             Err(GeometryError::NonFinitePoint { index: 0, .. })

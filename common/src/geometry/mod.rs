@@ -17,19 +17,30 @@ pub mod voxel;
 pub use calibrate::{calibrate_neighbor_limits, neighbor_count_limit};
 pub use error::GeometryError;
 pub use knn::{knn_batch, nearest_batch, radius_neighbors, radius_neighbors_with_tree, KdTree3};
-pub use normals::{estimate_normals, estimate_normals_with_tree, normal_of_neighbourhood, NormalConfig, NormalOrientation};
+pub use normals::{
+    estimate_normals, estimate_normals_with_tree, normal_of_neighbourhood, NormalConfig,
+    NormalOrientation,
+};
 pub use pyramid::{build_pyramid, NeighborTable, Pyramid, PyramidConfig, PyramidLevel};
-pub use rotation::{centroid, rotation_angle_axis, so3_sweep, transform_points, turn_about, uniform_rotation, SweepRotation};
+pub use rotation::{
+    centroid, rotation_angle_axis, so3_sweep, transform_points, turn_about, uniform_rotation,
+    SweepRotation,
+};
 pub use voxel::{voxel_downsample, VoxelGrid};
 
 /// Checks that every coordinate is finite and that the count fits `u32` indices
 /// (with one index to spare for the shadow point).
 pub(crate) fn check_points(points: &[[f32; 3]]) -> Result<(), GeometryError> {
     if points.len() >= u32::MAX as usize {
-        return Err(GeometryError::TooManyPoints { count: points.len() });
+        return Err(GeometryError::TooManyPoints {
+            count: points.len(),
+        });
     }
     match points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
-        Some(index) => Err(GeometryError::NonFinitePoint { index, point: points[index] }),
+        Some(index) => Err(GeometryError::NonFinitePoint {
+            index,
+            point: points[index],
+        }),
         None => Ok(()),
     }
 }

@@ -36,7 +36,11 @@ pub struct NormalConfig {
 impl NormalConfig {
     /// `radius_m`, 30 neighbours, oriented towards the origin.
     pub fn new(radius_m: f32) -> Self {
-        Self { radius_m, max_nn: 30, orientation: NormalOrientation::TowardsViewpoint([0.0; 3]) }
+        Self {
+            radius_m,
+            max_nn: 30,
+            orientation: NormalOrientation::TowardsViewpoint([0.0; 3]),
+        }
     }
 }
 
@@ -64,7 +68,11 @@ pub fn normal_of_neighbourhood(
         }
         let mut c = Matrix3::<f64>::zeros();
         for p in neighbours {
-            let d = [p[0] as f64 - mean[0], p[1] as f64 - mean[1], p[2] as f64 - mean[2]];
+            let d = [
+                p[0] as f64 - mean[0],
+                p[1] as f64 - mean[1],
+                p[2] as f64 - mean[2],
+            ];
             for r in 0..3 {
                 for s in r..3 {
                     c[(r, s)] += d[r] * d[s];
@@ -80,7 +88,9 @@ pub fn normal_of_neighbourhood(
         normal = [v.x, v.y, v.z];
     }
     if let NormalOrientation::TowardsViewpoint(vp) = orientation {
-        let dot: f64 = (0..3).map(|a| normal[a] * (vp[a] as f64 - point[a] as f64)).sum();
+        let dot: f64 = (0..3)
+            .map(|a| normal[a] * (vp[a] as f64 - point[a] as f64))
+            .sum();
         if dot < 0.0 {
             normal = [-normal[0], -normal[1], -normal[2]];
         }
@@ -95,7 +105,10 @@ pub fn normal_of_neighbourhood(
 ///
 /// # Errors
 /// Non-finite points, a radius `<= 0` or non-finite.
-pub fn estimate_normals(points: &[[f32; 3]], cfg: &NormalConfig) -> Result<Vec<[f32; 3]>, GeometryError> {
+pub fn estimate_normals(
+    points: &[[f32; 3]],
+    cfg: &NormalConfig,
+) -> Result<Vec<[f32; 3]>, GeometryError> {
     check_points(points)?;
     let tree = KdTree3::new(points)?;
     estimate_normals_with_tree(&tree, points, cfg)
@@ -108,7 +121,9 @@ pub fn estimate_normals_with_tree(
     cfg: &NormalConfig,
 ) -> Result<Vec<[f32; 3]>, GeometryError> {
     if !(cfg.radius_m > 0.0 && cfg.radius_m.is_finite()) {
-        return Err(GeometryError::InvalidRadius { radius_m: cfg.radius_m });
+        return Err(GeometryError::InvalidRadius {
+            radius_m: cfg.radius_m,
+        });
     }
     Ok(points
         .par_iter()
@@ -116,7 +131,11 @@ pub fn estimate_normals_with_tree(
             || Vec::with_capacity(cfg.max_nn * 2),
             |buf, p| {
                 tree.radius_into(p, cfg.radius_m, cfg.max_nn, buf);
-                normal_of_neighbourhood(p, buf.iter().map(|&(_, j)| points[j as usize]), cfg.orientation)
+                normal_of_neighbourhood(
+                    p,
+                    buf.iter().map(|&(_, j)| points[j as usize]),
+                    cfg.orientation,
+                )
             },
         )
         .collect())
@@ -139,17 +158,36 @@ mod tests {
         let k = 1.0 / (1.25f32).sqrt();
         for n in &ns {
             // True normal +-(-0.5, 0, 1)/|.|; towards the origin means negative z.
-            assert!((n[0] - 0.5 * k).abs() < 1e-4 && n[1].abs() < 1e-4 && (n[2] + k).abs() < 1e-4, "{n:?}");
+            assert!(
+                (n[0] - 0.5 * k).abs() < 1e-4 && n[1].abs() < 1e-4 && (n[2] + k).abs() < 1e-4,
+                "{n:?}"
+            );
         }
-        let up = NormalConfig { orientation: NormalOrientation::TowardsViewpoint([0.0, 0.0, 10.0]), ..NormalConfig::new(0.12) };
-        assert!(estimate_normals(&pts, &up).unwrap().iter().all(|n| n[2] > 0.0));
+        let up = NormalConfig {
+            orientation: NormalOrientation::TowardsViewpoint([0.0, 0.0, 10.0]),
+            ..NormalConfig::new(0.12)
+        };
+        assert!(estimate_normals(&pts, &up)
+            .unwrap()
+            .iter()
+            .all(|n| n[2] > 0.0));
     }
 
     #[test]
     fn too_few_neighbours_and_bad_radius() {
         let pts = [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]];
-        let ns = estimate_normals(&pts, &NormalConfig { orientation: NormalOrientation::Unoriented, ..NormalConfig::new(1.0) }).unwrap();
+        let ns = estimate_normals(
+            &pts,
+            &NormalConfig {
+                orientation: NormalOrientation::Unoriented,
+                ..NormalConfig::new(1.0)
+            },
+        )
+        .unwrap();
         assert_eq!(ns, vec![[0.0, 0.0, 1.0]; 2]);
-        assert!(matches!(estimate_normals(&pts, &NormalConfig::new(-1.0)), Err(GeometryError::InvalidRadius { .. })));
+        assert!(matches!(
+            estimate_normals(&pts, &NormalConfig::new(-1.0)),
+            Err(GeometryError::InvalidRadius { .. })
+        ));
     }
 }

@@ -115,10 +115,14 @@ impl PyramidConfig {
             ));
         }
         if !(self.init_voxel_size > 0.0 && self.init_voxel_size.is_finite()) {
-            return Err(GeometryError::InvalidVoxelSize { voxel_size_m: self.init_voxel_size });
+            return Err(GeometryError::InvalidVoxelSize {
+                voxel_size_m: self.init_voxel_size,
+            });
         }
         if !(self.init_radius > 0.0 && self.init_radius.is_finite()) {
-            return Err(GeometryError::InvalidRadius { radius_m: self.init_radius });
+            return Err(GeometryError::InvalidRadius {
+                radius_m: self.init_radius,
+            });
         }
         Ok(())
     }
@@ -126,7 +130,11 @@ impl PyramidConfig {
     /// `(voxel, radius, sigma)` of stage `i`: the init values times `2^i`.
     pub fn stage_sizes(&self, i: usize) -> (f32, f32, f32) {
         let s = (1u64 << i) as f32;
-        (self.init_voxel_size * s, self.init_radius * s, self.init_sigma * s)
+        (
+            self.init_voxel_size * s,
+            self.init_radius * s,
+            self.init_sigma * s,
+        )
     }
 }
 
@@ -138,7 +146,10 @@ pub(crate) const KITTI_LIMITS: [usize; 5] = [61, 75, 91, 71, 68];
 
 /// The per-stage points: stage 0 = `points` voxelised at `init_voxel_size`, stage i =
 /// stage i-1 voxelised at `init_voxel_size * 2^i`.
-pub(crate) fn stage_points(points: &[[f32; 3]], cfg: &PyramidConfig) -> Result<Vec<Vec<[f32; 3]>>, GeometryError> {
+pub(crate) fn stage_points(
+    points: &[[f32; 3]],
+    cfg: &PyramidConfig,
+) -> Result<Vec<Vec<[f32; 3]>>, GeometryError> {
     let mut stages: Vec<Vec<[f32; 3]>> = Vec::with_capacity(cfg.num_stages);
     for i in 0..cfg.num_stages {
         let (voxel, _, _) = cfg.stage_sizes(i);
@@ -165,7 +176,10 @@ pub fn build_pyramid(points: &[[f32; 3]], cfg: &PyramidConfig) -> Result<Pyramid
         return Err(GeometryError::EmptyCloud);
     }
     let stages = stage_points(points, cfg)?;
-    let trees = stages.iter().map(|s| KdTree3::new(s)).collect::<Result<Vec<_>, _>>()?;
+    let trees = stages
+        .iter()
+        .map(|s| KdTree3::new(s))
+        .collect::<Result<Vec<_>, _>>()?;
     let n = cfg.num_stages;
     let mut levels = Vec::with_capacity(n);
     let mut subsampling = Vec::with_capacity(n.saturating_sub(1));
@@ -175,7 +189,12 @@ pub fn build_pyramid(points: &[[f32; 3]], cfg: &PyramidConfig) -> Result<Pyramid
         let limit = cfg.neighbor_limits[i];
         let neighbors = radius_neighbors_with_tree(&trees[i], &stages[i], radius, limit)?;
         if i + 1 < n {
-            subsampling.push(radius_neighbors_with_tree(&trees[i], &stages[i + 1], radius, limit)?);
+            subsampling.push(radius_neighbors_with_tree(
+                &trees[i],
+                &stages[i + 1],
+                radius,
+                limit,
+            )?);
             upsampling.push(radius_neighbors_with_tree(
                 &trees[i + 1],
                 &stages[i],
@@ -183,9 +202,19 @@ pub fn build_pyramid(points: &[[f32; 3]], cfg: &PyramidConfig) -> Result<Pyramid
                 cfg.neighbor_limits[i + 1],
             )?);
         }
-        levels.push(PyramidLevel { points: stages[i].clone(), voxel_size, radius, sigma, neighbors });
+        levels.push(PyramidLevel {
+            points: stages[i].clone(),
+            voxel_size,
+            radius,
+            sigma,
+            neighbors,
+        });
     }
-    Ok(Pyramid { levels, subsampling, upsampling })
+    Ok(Pyramid {
+        levels,
+        subsampling,
+        upsampling,
+    })
 }
 
 #[cfg(test)]
@@ -196,8 +225,15 @@ mod tests {
     /// An 8 x 8 x 8 grid of spacing 1 at cell centres 0.5 .. 7.5, voxel 1: stage 0 =
     /// 512 points, stage 1 (voxel 2) = 64 at 1, 3, 5, 7, stage 2 (voxel 4) = 8 at 2, 6.
     fn grid_pyramid() -> (Vec<[f32; 3]>, Pyramid) {
-        let pts: Vec<[f32; 3]> =
-            (0..512).map(|i| [(i % 8) as f32 + 0.5, ((i / 8) % 8) as f32 + 0.5, (i / 64) as f32 + 0.5]).collect();
+        let pts: Vec<[f32; 3]> = (0..512)
+            .map(|i| {
+                [
+                    (i % 8) as f32 + 0.5,
+                    ((i / 8) % 8) as f32 + 0.5,
+                    (i / 64) as f32 + 0.5,
+                ]
+            })
+            .collect();
         let cfg = PyramidConfig {
             num_stages: 3,
             init_voxel_size: 1.0,
@@ -216,8 +252,14 @@ mod tests {
         assert_eq!(n, vec![512, 64, 8]);
         assert_eq!(p.levels[1].voxel_size, 2.0);
         assert_eq!((p.levels[2].radius, p.levels[2].sigma), (4.4, 4.0));
-        assert!(p.levels[1].points.iter().all(|q| q.iter().all(|c| [1.0, 3.0, 5.0, 7.0].contains(c))));
-        assert!(p.levels[2].points.iter().all(|q| q.iter().all(|c| [2.0, 6.0].contains(c))));
+        assert!(p.levels[1]
+            .points
+            .iter()
+            .all(|q| q.iter().all(|c| [1.0, 3.0, 5.0, 7.0].contains(c))));
+        assert!(p.levels[2]
+            .points
+            .iter()
+            .all(|q| q.iter().all(|c| [2.0, 6.0].contains(c))));
         assert_eq!((p.subsampling.len(), p.upsampling.len()), (2, 2));
         let s = &p.subsampling[0];
         assert_eq!((s.num_queries, s.k, s.num_support), (64, 8, 512));
@@ -238,7 +280,10 @@ mod tests {
                 let real: Vec<u32> = row.iter().copied().filter(|&j| j != t.shadow()).collect();
                 assert!((4..=7).contains(&real.len()), "{row:?}");
                 assert!(row[real.len()..].iter().all(|&j| j == t.shadow()));
-                let d: Vec<f32> = real.iter().map(|&j| dist2(&l.points[i], &l.points[j as usize])).collect();
+                let d: Vec<f32> = real
+                    .iter()
+                    .map(|&j| dist2(&l.points[i], &l.points[j as usize]))
+                    .collect();
                 assert!(d.windows(2).all(|w| w[0] <= w[1]));
                 // Equal distances come in increasing index order.
                 assert!(real[1..].windows(2).all(|w| w[0] < w[1]));
@@ -246,7 +291,10 @@ mod tests {
         }
         // An interior point of stage 0: 7 neighbours + 1 shadow.
         let i = 1 + 8 + 64;
-        assert_eq!(p.levels[0].neighbors.row(i), &[73, 9, 65, 72, 74, 81, 137, 512]);
+        assert_eq!(
+            p.levels[0].neighbors.row(i),
+            &[73, 9, 65, 72, 74, 81, 137, 512]
+        );
     }
 
     #[test]
@@ -267,7 +315,11 @@ mod tests {
             let u = &p.upsampling[i];
             for (q, f) in fine.points.iter().enumerate() {
                 let best = (0..coarse.len())
-                    .min_by(|&a, &b| dist2(f, &coarse[a]).total_cmp(&dist2(f, &coarse[b])).then(a.cmp(&b)))
+                    .min_by(|&a, &b| {
+                        dist2(f, &coarse[a])
+                            .total_cmp(&dist2(f, &coarse[b]))
+                            .then(a.cmp(&b))
+                    })
                     .unwrap();
                 assert_eq!(u.row(q)[0] as usize, best);
             }
@@ -279,13 +331,25 @@ mod tests {
         let pts = [[0.0f32; 3]];
         let mut cfg = PyramidConfig::threedmatch();
         cfg.neighbor_limits.pop();
-        assert!(matches!(build_pyramid(&pts, &cfg), Err(GeometryError::InvalidConfig { .. })));
-        assert_eq!(build_pyramid(&[], &PyramidConfig::threedmatch()), Err(GeometryError::EmptyCloud));
+        assert!(matches!(
+            build_pyramid(&pts, &cfg),
+            Err(GeometryError::InvalidConfig { .. })
+        ));
+        assert_eq!(
+            build_pyramid(&[], &PyramidConfig::threedmatch()),
+            Err(GeometryError::EmptyCloud)
+        );
         let k = PyramidConfig::kitti();
         assert_eq!((k.num_stages, k.neighbor_limits.len()), (5, 5));
         assert!(k.validate().is_ok());
         // A single point: every table has one real entry or only shadows.
         let p = build_pyramid(&pts, &PyramidConfig::threedmatch()).unwrap();
-        assert_eq!(p.levels[3].neighbors.row(0), &[0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]);
+        assert_eq!(
+            p.levels[3].neighbors.row(0),
+            &[
+                0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1,
+                1, 1, 1, 1, 1, 1, 1, 1, 1, 1
+            ]
+        );
     }
 }

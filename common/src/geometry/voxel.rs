@@ -33,7 +33,10 @@ pub struct VoxelGrid {
 /// [`GeometryError::InvalidVoxelSize`] for a voxel `<= 0` or non-finite,
 /// [`GeometryError::NonFinitePoint`] for a NaN/inf coordinate,
 /// [`GeometryError::GridTooLarge`] when the cloud spans more than 2^21 voxels on an axis.
-pub fn voxel_downsample(points: &[[f32; 3]], voxel_size_m: f32) -> Result<VoxelGrid, GeometryError> {
+pub fn voxel_downsample(
+    points: &[[f32; 3]],
+    voxel_size_m: f32,
+) -> Result<VoxelGrid, GeometryError> {
     if !(voxel_size_m > 0.0 && voxel_size_m.is_finite()) {
         return Err(GeometryError::InvalidVoxelSize { voxel_size_m });
     }
@@ -57,7 +60,11 @@ pub fn voxel_downsample(points: &[[f32; 3]], voxel_size_m: f32) -> Result<VoxelG
     for a in 0..3 {
         let cells = hi[a] - lo[a] + 1.0;
         if cells >= MAX_CELLS {
-            return Err(GeometryError::GridTooLarge { axis: a, cells, voxel_size_m });
+            return Err(GeometryError::GridTooLarge {
+                axis: a,
+                cells,
+                voxel_size_m,
+            });
         }
     }
     // [n] (packed key, input index); the index makes the sort total and stable.
@@ -96,7 +103,14 @@ pub fn voxel_downsample(points: &[[f32; 3]], voxel_size_m: f32) -> Result<VoxelG
                 }
             }
             let n = run.len() as f64;
-            ([(sum[0] / n) as f32, (sum[1] / n) as f32, (sum[2] / n) as f32], run.len() as u32)
+            (
+                [
+                    (sum[0] / n) as f32,
+                    (sum[1] / n) as f32,
+                    (sum[2] / n) as f32,
+                ],
+                run.len() as u32,
+            )
         })
         .unzip();
 
@@ -106,7 +120,11 @@ pub fn voxel_downsample(points: &[[f32; 3]], voxel_size_m: f32) -> Result<VoxelG
             voxel_of_point[i as usize] = j as u32;
         }
     }
-    Ok(VoxelGrid { points: centres, counts, voxel_of_point })
+    Ok(VoxelGrid {
+        points: centres,
+        counts,
+        voxel_of_point,
+    })
 }
 
 #[cfg(test)]
@@ -116,12 +134,19 @@ mod tests {
     #[test]
     fn barycentres_counts_and_membership() {
         // Two points in cell (0,0,0), one in (1,0,0) and one in (0,0,1) at v = 1.
-        let pts = [[0.2, 0.2, 0.2], [1.5, 0.5, 0.5], [0.4, 0.6, 0.8], [0.5, 0.5, 1.5]];
+        let pts = [
+            [0.2, 0.2, 0.2],
+            [1.5, 0.5, 0.5],
+            [0.4, 0.6, 0.8],
+            [0.5, 0.5, 1.5],
+        ];
         let g = voxel_downsample(&pts, 1.0).unwrap();
         // Order by (iz, iy, ix): (0,0,0), (0,0,1)=x-cell 1, then z-cell 1.
         assert_eq!(g.counts, vec![2, 1, 1]);
         let c0 = g.points[0];
-        assert!((c0[0] - 0.3).abs() < 1e-6 && (c0[1] - 0.4).abs() < 1e-6 && (c0[2] - 0.5).abs() < 1e-6);
+        assert!(
+            (c0[0] - 0.3).abs() < 1e-6 && (c0[1] - 0.4).abs() < 1e-6 && (c0[2] - 0.5).abs() < 1e-6
+        );
         assert_eq!(g.points[1], [1.5, 0.5, 0.5]);
         assert_eq!(g.points[2], [0.5, 0.5, 1.5]);
         assert_eq!(g.voxel_of_point, vec![0, 1, 0, 2]);
@@ -139,8 +164,15 @@ mod tests {
 
     #[test]
     fn output_is_independent_of_input_order() {
-        let pts: Vec<[f32; 3]> =
-            (0..500).map(|i| [(i as f32 * 0.37).sin(), (i as f32 * 0.11).cos(), i as f32 * 0.003]).collect();
+        let pts: Vec<[f32; 3]> = (0..500)
+            .map(|i| {
+                [
+                    (i as f32 * 0.37).sin(),
+                    (i as f32 * 0.11).cos(),
+                    i as f32 * 0.003,
+                ]
+            })
+            .collect();
         let mut rev = pts.clone();
         rev.reverse();
         let a = voxel_downsample(&pts, 0.2).unwrap();
@@ -158,12 +190,21 @@ mod tests {
     fn bad_voxel_and_points_are_typed_errors() {
         let pts = [[0.0, 0.0, 0.0]];
         for v in [0.0, -1.0, f32::NAN, f32::INFINITY] {
-            assert!(matches!(voxel_downsample(&pts, v), Err(GeometryError::InvalidVoxelSize { .. })));
+            assert!(matches!(
+                voxel_downsample(&pts, v),
+                Err(GeometryError::InvalidVoxelSize { .. })
+            ));
         }
         let bad = [[0.0, 0.0, 0.0], [f32::NAN, 0.0, 0.0]];
-        assert!(matches!(voxel_downsample(&bad, 1.0), Err(GeometryError::NonFinitePoint { index: 1, .. })));
+        assert!(matches!(
+            voxel_downsample(&bad, 1.0),
+            Err(GeometryError::NonFinitePoint { index: 1, .. })
+        ));
         let huge = [[0.0, 0.0, 0.0], [1e6, 0.0, 0.0]];
-        assert!(matches!(voxel_downsample(&huge, 1e-3), Err(GeometryError::GridTooLarge { axis: 0, .. })));
+        assert!(matches!(
+            voxel_downsample(&huge, 1e-3),
+            Err(GeometryError::GridTooLarge { axis: 0, .. })
+        ));
         assert_eq!(voxel_downsample(&[], 1.0).unwrap(), VoxelGrid::default());
     }
 }

@@ -233,7 +233,11 @@ pub fn parse_count(path: &Path, line: usize, tok: &str) -> Result<u64> {
 /// Like [`finish`], but points with a NaN / infinite coordinate (or one beyond `f32`
 /// range) are dropped instead of failing (organised and sensor clouds mark missing
 /// returns that way); returns the cloud and how many points were dropped. `strict`: [`finish`].
-pub fn finish_lenient(path: &Path, xyz: Vec<[f64; 3]>, strict: bool) -> Result<(PointCloud, usize)> {
+pub fn finish_lenient(
+    path: &Path,
+    xyz: Vec<[f64; 3]>,
+    strict: bool,
+) -> Result<(PointCloud, usize)> {
     if strict {
         return finish(path, xyz).map(|c| (c, 0));
     }
@@ -263,7 +267,11 @@ pub fn finish(path: &Path, xyz: Vec<[f64; 3]>) -> Result<PointCloud> {
     for (index, p) in xyz.iter().enumerate() {
         let q = [p[0] as f32, p[1] as f32, p[2] as f32];
         if let Some(&bad) = q.iter().find(|v| !v.is_finite()) {
-            let value = p.iter().copied().find(|v| !v.is_finite()).unwrap_or(bad as f64);
+            let value = p
+                .iter()
+                .copied()
+                .find(|v| !v.is_finite())
+                .unwrap_or(bad as f64);
             return Err(ScanError::NonFinite {
                 path: path.to_path_buf(),
                 index,

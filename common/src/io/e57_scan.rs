@@ -29,7 +29,11 @@ pub fn read_e57(path: &Path) -> Result<PointCloud> {
 /// The `x y z` of every point of every scan (invalid ones as NaN), before the finite checks.
 pub fn e57_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     need(path, data, 0, HEADER)?;
-    let bad = |at: u64, msg: String| ScanError::BadHeader { path: path.to_path_buf(), at: Pos::Byte(at), msg };
+    let bad = |at: u64, msg: String| ScanError::BadHeader {
+        path: path.to_path_buf(),
+        at: Pos::Byte(at),
+        msg,
+    };
     if &data[..8] != b"ASTM-E57" {
         return Err(bad(0, "not an E57 file (no ASTM-E57 signature)".into()));
     }
@@ -47,21 +51,30 @@ pub fn e57_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
         return Err(bad(40, format!("page size {page}")));
     }
     if xml_at.checked_add(xml_len).is_none_or(|end| end > physical) {
-        return Err(bad(24, format!("XML section at {xml_at} of {xml_len} bytes lies past the file's {physical}")));
+        return Err(bad(
+            24,
+            format!("XML section at {xml_at} of {xml_len} bytes lies past the file's {physical}"),
+        ));
     }
     let lib = |at: Pos, what: &str, e: e57::Error| ScanError::BadData {
         path: path.to_path_buf(),
         at,
         msg: format!("E57 {what}: {e}"),
     };
-    let mut reader =
-        e57::E57Reader::new(Cursor::new(data.to_vec())).map_err(|e| lib(Pos::Byte(xml_at), "XML section", e))?;
+    let mut reader = e57::E57Reader::new(Cursor::new(data.to_vec()))
+        .map_err(|e| lib(Pos::Byte(xml_at), "XML section", e))?;
     let mut out = Vec::new();
     for pc in reader.pointclouds() {
         if pc.records > MAX_POINTS || out.len() as u64 + pc.records > MAX_POINTS {
-            return Err(ScanError::AbsurdCount { path: path.to_path_buf(), at: Pos::Byte(xml_at), count: pc.records });
+            return Err(ScanError::AbsurdCount {
+                path: path.to_path_buf(),
+                at: Pos::Byte(xml_at),
+                count: pc.records,
+            });
         }
-        let points = reader.pointcloud_simple(&pc).map_err(|e| lib(Pos::Point(out.len() as u64), "point data", e))?;
+        let points = reader
+            .pointcloud_simple(&pc)
+            .map_err(|e| lib(Pos::Point(out.len() as u64), "point data", e))?;
         for p in points {
             let at = out.len() as u64;
             let p = p.map_err(|e| lib(Pos::Point(at), "point data", e))?;

@@ -58,7 +58,11 @@ pub enum ScanError {
     UnknownType { path: PathBuf, at: Pos, ty: String },
     /// A valid file that uses a feature this reader does not support.
     #[error("{}: {at}: unsupported: {what}", path.display())]
-    Unsupported { path: PathBuf, at: Pos, what: String },
+    Unsupported {
+        path: PathBuf,
+        at: Pos,
+        what: String,
+    },
     /// A count in the header that no real file can hold.
     #[error("{}: {at}: absurd count {count} in header", path.display())]
     AbsurdCount { path: PathBuf, at: Pos, count: u64 },
@@ -75,7 +79,11 @@ pub enum ScanError {
     },
     /// Compressed data that does not decode.
     #[error("{}: byte {offset}: corrupt data: {msg}", path.display())]
-    CorruptData { path: PathBuf, offset: u64, msg: String },
+    CorruptData {
+        path: PathBuf,
+        offset: u64,
+        msg: String,
+    },
     /// Text data that ends before the header's row count is reached.
     #[error("{}: line {line}: data ends after {found} of {expected} rows", path.display())]
     TooFewRows {

@@ -9,7 +9,9 @@
 
 use super::bytes::write_file;
 use super::error::{Pos, Result, ScanError};
-use super::text::{check_rigid, fmt_num, indices, numbers, push_rows, text_lines, transform_from_rows};
+use super::text::{
+    check_rigid, fmt_num, indices, numbers, push_rows, text_lines, transform_from_rows,
+};
 use crate::Transform;
 use nalgebra::Matrix6;
 use std::path::Path;
@@ -70,7 +72,10 @@ fn blocks(path: &Path, rows: usize, cols: usize) -> Result<Vec<Block>> {
             return Err(ScanError::BadHeader {
                 path: path.to_path_buf(),
                 at: Pos::Line(*hline),
-                msg: format!("expected a block header `i j n`, found {} values", head.len()),
+                msg: format!(
+                    "expected a block header `i j n`, found {} values",
+                    head.len()
+                ),
             });
         };
         let mut values = Vec::with_capacity(rows * cols);
@@ -148,7 +153,10 @@ pub fn read_gt_overlap(path: impl AsRef<Path>) -> Result<Vec<GtOverlap>> {
     let path = path.as_ref();
     let mut out = Vec::new();
     for (line, text) in text_lines(path)? {
-        let toks: Vec<&str> = text.split(|c: char| c == ',' || c.is_whitespace()).filter(|t| !t.is_empty()).collect();
+        let toks: Vec<&str> = text
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|t| !t.is_empty())
+            .collect();
         let [a, b, c] = toks[..] else {
             return Err(ScanError::BadNumber {
                 path: path.to_path_buf(),
@@ -167,13 +175,20 @@ pub fn read_gt_overlap(path: impl AsRef<Path>) -> Result<Vec<GtOverlap>> {
                 token: c.to_string(),
             });
         }
-        out.push(GtOverlap { target: ij[0], source: ij[1], overlap });
+        out.push(GtOverlap {
+            target: ij[0],
+            source: ij[1],
+            overlap,
+        });
     }
     Ok(out)
 }
 
 fn header(out: &mut String, p: &GtPair) {
-    out.push_str(&format!("{}\t{}\t{}\n", p.target, p.source, p.num_fragments));
+    out.push_str(&format!(
+        "{}\t{}\t{}\n",
+        p.target, p.source, p.num_fragments
+    ));
 }
 
 /// Writes `gt.log` for `pairs`.

@@ -60,13 +60,25 @@ impl KittiBenchmark {
             let pose = |frame: usize| {
                 seq_poses.get(frame).ok_or_else(|| ScanError::BadLayout {
                     path: pose_path(root, id.seq),
-                    msg: format!("no pose for frame {frame} ({} poses), named in {}", seq_poses.len(), list.display()),
+                    msg: format!(
+                        "no pose for frame {frame} ({} poses), named in {}",
+                        seq_poses.len(),
+                        list.display()
+                    ),
                 })
             };
             let t = rigid_inverse(pose(id.target)?) * pose(id.source)?;
-            pairs.push(KittiPair { seq: id.seq, target: id.target, source: id.source, t_target_source: t });
+            pairs.push(KittiPair {
+                seq: id.seq,
+                target: id.target,
+                source: id.source,
+                t_target_source: t,
+            });
         }
-        Ok(Self { root: root.to_path_buf(), pairs })
+        Ok(Self {
+            root: root.to_path_buf(),
+            pairs,
+        })
     }
 
     /// `root/sequences/<seq:02>/velodyne/<frame:06>.bin`.
@@ -77,7 +89,10 @@ impl KittiBenchmark {
 
 /// `root/sequences/<seq:02>/velodyne/<frame:06>.bin`.
 pub fn velodyne_path(root: &Path, seq: usize, frame: usize) -> PathBuf {
-    root.join("sequences").join(format!("{seq:02}")).join("velodyne").join(format!("{frame:06}.bin"))
+    root.join("sequences")
+        .join(format!("{seq:02}"))
+        .join("velodyne")
+        .join(format!("{frame:06}.bin"))
 }
 
 /// `root/poses/<seq:02>.txt`.
@@ -88,8 +103,15 @@ pub fn pose_path(root: &Path, seq: usize) -> PathBuf {
 /// Lidar poses of a sequence: `Tr^-1 * P * Tr` with a calib `Tr`, else `P`.
 pub fn lidar_poses(root: &Path, seq: usize) -> Result<Vec<Transform>> {
     let poses = read_poses(pose_path(root, seq))?;
-    let calib = root.join("sequences").join(format!("{seq:02}")).join("calib.txt");
-    let tr = if calib.is_file() { read_calib_tr(&calib)? } else { None };
+    let calib = root
+        .join("sequences")
+        .join(format!("{seq:02}"))
+        .join("calib.txt");
+    let tr = if calib.is_file() {
+        read_calib_tr(&calib)?
+    } else {
+        None
+    };
     Ok(match tr {
         Some(tr) => {
             let tr_inv = rigid_inverse(&tr);
@@ -133,16 +155,20 @@ pub fn read_poses(path: impl AsRef<Path>) -> Result<Vec<Transform>> {
 /// The `Tr:` (or `Tr_velo_to_cam:`) line of a calib file, if any.
 pub fn read_calib_tr(path: &Path) -> Result<Option<Transform>> {
     for (line, text) in text_lines(path)? {
-        let Some((key, rest)) = text.split_once(':') else { continue };
+        let Some((key, rest)) = text.split_once(':') else {
+            continue;
+        };
         if key.trim() != "Tr" && key.trim() != "Tr_velo_to_cam" {
             continue;
         }
         let v = numbers(path, line, rest)?;
-        let t = transform_from_rows(&v).filter(|_| v.len() == 12).ok_or_else(|| ScanError::BadTransform {
-            path: path.to_path_buf(),
-            at: Pos::Line(line),
-            msg: format!("{key}: {} numbers, expected 12", v.len()),
-        })?;
+        let t = transform_from_rows(&v)
+            .filter(|_| v.len() == 12)
+            .ok_or_else(|| ScanError::BadTransform {
+                path: path.to_path_buf(),
+                at: Pos::Line(line),
+                msg: format!("{key}: {} numbers, expected 12", v.len()),
+            })?;
         check_rigid(path, Pos::Line(line), &t)?;
         return Ok(Some(t));
     }
@@ -162,7 +188,11 @@ pub fn read_pairs(path: impl AsRef<Path>) -> Result<Vec<KittiPairId>> {
                 token: text,
             });
         };
-        out.push(KittiPairId { seq, target, source });
+        out.push(KittiPairId {
+            seq,
+            target,
+            source,
+        });
     }
     Ok(out)
 }
@@ -181,6 +211,9 @@ pub fn write_poses(path: impl AsRef<Path>, poses: &[Transform]) -> Result<()> {
 
 /// Writes a pair list (`seq frame_target frame_source`, sequence as two digits).
 pub fn write_pairs(path: impl AsRef<Path>, pairs: &[KittiPairId]) -> Result<()> {
-    let out: String = pairs.iter().map(|p| format!("{:02} {} {}\n", p.seq, p.target, p.source)).collect();
+    let out: String = pairs
+        .iter()
+        .map(|p| format!("{:02} {} {}\n", p.seq, p.target, p.source))
+        .collect();
     write_file(path.as_ref(), out.as_bytes())
 }

@@ -41,19 +41,28 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let start = u32::from_le_bytes(data[96..100].try_into().expect("4 bytes")) as usize;
     need(path, data, 0, start as u64)?;
     let compressed = data[104] & 0x80 != 0;
-    let mut reader = las::Reader::new(Cursor::new(data.to_vec())).map_err(|e| match compressed {
-        // The LAZ reader reads its chunk table (at the end) when it opens.
-        true => ScanError::BadData {
-            path: path.to_path_buf(),
-            at: Pos::Byte(start as u64),
-            msg: format!("LAZ data (cut or damaged?): {e}"),
-        },
-        false => ScanError::BadHeader { path: path.to_path_buf(), at: Pos::Byte(0), msg: e.to_string() },
-    })?;
+    let mut reader =
+        las::Reader::new(Cursor::new(data.to_vec())).map_err(|e| match compressed {
+            // The LAZ reader reads its chunk table (at the end) when it opens.
+            true => ScanError::BadData {
+                path: path.to_path_buf(),
+                at: Pos::Byte(start as u64),
+                msg: format!("LAZ data (cut or damaged?): {e}"),
+            },
+            false => ScanError::BadHeader {
+                path: path.to_path_buf(),
+                at: Pos::Byte(0),
+                msg: e.to_string(),
+            },
+        })?;
     let header = reader.header().clone();
     let count = header.number_of_points();
     if count > MAX_POINTS {
-        return Err(ScanError::AbsurdCount { path: path.to_path_buf(), at: Pos::Byte(107), count });
+        return Err(ScanError::AbsurdCount {
+            path: path.to_path_buf(),
+            at: Pos::Byte(107),
+            count,
+        });
     }
     let record = header.point_format().len() as u64;
     if !header.point_format().is_compressed {
@@ -62,11 +71,13 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let mut out = Vec::with_capacity(count.min(BATCH) as usize);
     while (out.len() as u64) < count {
         let at = out.len() as u64;
-        let batch = reader.read_points(BATCH.min(count - at)).map_err(|e| ScanError::BadData {
-            path: path.to_path_buf(),
-            at: Pos::Point(at),
-            msg: format!("LAS point data: {e}"),
-        })?;
+        let batch = reader
+            .read_points(BATCH.min(count - at))
+            .map_err(|e| ScanError::BadData {
+                path: path.to_path_buf(),
+                at: Pos::Point(at),
+                msg: format!("LAS point data: {e}"),
+            })?;
         if batch.is_empty() {
             return Err(ScanError::Truncated {
                 path: path.to_path_buf(),
@@ -75,7 +86,13 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
                 available: data.len().saturating_sub(start) as u64,
             });
         }
-        out.extend(batch.x().zip(batch.y()).zip(batch.z()).map(|((x, y), z)| [x, y, z]));
+        out.extend(
+            batch
+                .x()
+                .zip(batch.y())
+                .zip(batch.z())
+                .map(|((x, y), z)| [x, y, z]),
+        );
     }
     Ok(out)
 }

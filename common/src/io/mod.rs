@@ -20,8 +20,8 @@
 //! [`KittiBenchmark`]. [`read_cloud`] picks the reader by extension.
 
 mod bytes;
-mod error;
 pub mod e57_scan;
+mod error;
 pub mod gt_files;
 pub mod kitti;
 pub mod las;
@@ -41,12 +41,12 @@ pub mod xyz_text;
 mod tests;
 
 pub use bytes::{finish_lenient, HEADER_LIMIT, MAX_POINTS};
+pub use e57_scan::read_e57;
 pub use error::{Pos, Result, ScanError};
 pub use gt_files::{
-    read_gt_info, read_gt_log, read_gt_overlap, write_gt_info, write_gt_log, write_gt_overlap, GtInfo,
-    GtOverlap, GtPair,
+    read_gt_info, read_gt_log, read_gt_overlap, write_gt_info, write_gt_log, write_gt_overlap,
+    GtInfo, GtOverlap, GtPair,
 };
-pub use e57_scan::read_e57;
 pub use kitti::{KittiBenchmark, KittiPair, KittiPairId};
 pub use las::read_las;
 pub use npy::{read_npy, read_npy_cloud, write_npy_cloud, write_npy_f64, NpyArray};
@@ -63,7 +63,9 @@ use crate::PointCloud;
 use std::path::Path;
 
 /// Scan extensions [`read_cloud`] reads (lower case).
-pub const CLOUD_EXTENSIONS: [&str; 11] = ["ply", "pcd", "bin", "npy", "xyz", "xyzn", "pts", "txt", "las", "laz", "e57"];
+pub const CLOUD_EXTENSIONS: [&str; 11] = [
+    "ply", "pcd", "bin", "npy", "xyz", "xyzn", "pts", "txt", "las", "laz", "e57",
+];
 
 /// How [`read_cloud_with`] treats points with a NaN / infinite coordinate.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -112,5 +114,8 @@ pub fn read_cloud_with(path: impl AsRef<Path>, opts: CloudReadOptions) -> Result
         _ => xyz_text::xyz_text_points(path, &data, false)?,
     };
     let (cloud, dropped_non_finite) = bytes::finish_lenient(path, xyz, opts.strict)?;
-    Ok(LoadedCloud { cloud, dropped_non_finite })
+    Ok(LoadedCloud {
+        cloud,
+        dropped_non_finite,
+    })
 }

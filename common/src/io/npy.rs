@@ -32,11 +32,18 @@ pub fn npy_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
         return Err(ScanError::Unsupported {
             path: path.to_path_buf(),
             at: Pos::Byte(10),
-            what: format!("array shape {:?}, expected (N, >= 3) with x y z first", arr.shape),
+            what: format!(
+                "array shape {:?}, expected (N, >= 3) with x y z first",
+                arr.shape
+            ),
         });
     }
     let cols = arr.shape[1];
-    Ok(arr.data.chunks_exact(cols).map(|c| [c[0], c[1], c[2]]).collect())
+    Ok(arr
+        .data
+        .chunks_exact(cols)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect())
 }
 
 /// Reads any float or integer C-order array (values as `f64`).
@@ -94,8 +101,10 @@ pub fn parse_npy(path: &Path, data: &[u8]) -> Result<NpyArray> {
         }
         other => return Err(bad(at, format!("fortran_order is {other:?}"))),
     }
-    let shape_text = dict_value(&header, "shape").ok_or_else(|| bad(at, "no 'shape' key".into()))?;
-    let shape = parse_shape(shape_text).ok_or_else(|| bad(at, format!("bad shape {shape_text}")))?;
+    let shape_text =
+        dict_value(&header, "shape").ok_or_else(|| bad(at, "no 'shape' key".into()))?;
+    let shape =
+        parse_shape(shape_text).ok_or_else(|| bad(at, format!("bad shape {shape_text}")))?;
     let mut count: u64 = 1;
     for &d in &shape {
         count = count.saturating_mul(d as u64);
@@ -149,7 +158,9 @@ fn dtype(descr: &str) -> Option<(Scalar, bool)> {
 /// The raw text of `key`'s value in a Python dict literal.
 fn dict_value<'h>(header: &'h str, key: &str) -> Option<&'h str> {
     let quoted = [format!("'{key}'"), format!("\"{key}\"")];
-    let k = quoted.iter().find_map(|q| header.find(q.as_str()).map(|i| i + q.len()))?;
+    let k = quoted
+        .iter()
+        .find_map(|q| header.find(q.as_str()).map(|i| i + q.len()))?;
     let rest = header[k..].trim_start().strip_prefix(':')?.trim_start();
     let end = match rest.chars().next()? {
         '(' => rest.find(')')? + 1,
@@ -202,7 +213,8 @@ fn npy_header(descr: &str, shape: &[usize]) -> Vec<u8> {
         1 => format!("({},)", dims[0]),
         _ => format!("({})", dims.join(", ")),
     };
-    let mut dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_text}, }}");
+    let mut dict =
+        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_text}, }}");
     while (10 + dict.len() + 1) % 64 != 0 {
         dict.push(' ');
     }

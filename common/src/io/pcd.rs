@@ -8,7 +8,9 @@
 //! byte offsets or lines, and its readers trust the header's POINTS. Here the
 //! header is validated and the binary size checked against the file first.
 
-use super::bytes::{finish, need, parse_count, parse_num, read_file, scan_header, Scalar, Tokens, MAX_POINTS};
+use super::bytes::{
+    finish, need, parse_count, parse_num, read_file, scan_header, Scalar, Tokens, MAX_POINTS,
+};
 use super::error::{Pos, Result, ScanError};
 use crate::PointCloud;
 use std::path::Path;
@@ -50,7 +52,9 @@ pub fn pcd_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let start = scan_header(path, data, "DATA line", |h| {
         lines = h.line;
         let mut words = h.text.split_whitespace();
-        let Some(key) = words.next() else { return Ok(false) };
+        let Some(key) = words.next() else {
+            return Ok(false);
+        };
         let rest: Vec<&str> = words.collect();
         let one = || match rest.as_slice() {
             [v] => parse_count(path, h.line, v),
@@ -94,7 +98,10 @@ pub fn pcd_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
         counts = vec![1; names.len()];
     }
     if sizes.len() != names.len() || types.len() != names.len() || counts.len() != names.len() {
-        return Err(bad(lines, "FIELDS, SIZE, TYPE and COUNT differ in length".into()));
+        return Err(bad(
+            lines,
+            "FIELDS, SIZE, TYPE and COUNT differ in length".into(),
+        ));
     }
     let mut fields = Vec::with_capacity(names.len());
     for (((name, size), (line, ty)), count) in names.iter().zip(&sizes).zip(&types).zip(&counts) {
@@ -106,18 +113,29 @@ pub fn pcd_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
         if *count == 0 {
             return Err(bad(*line, format!("field {name:?} has COUNT 0")));
         }
-        fields.push(Field { name: name.clone(), scalar, count: *count });
+        fields.push(Field {
+            name: name.clone(),
+            scalar,
+            count: *count,
+        });
     }
     let n = match (points, width) {
         (Some(p), Some(w)) if p != w.saturating_mul(height) => {
-            return Err(bad(lines, format!("POINTS {p} differs from WIDTH {w} x HEIGHT {height}")))
+            return Err(bad(
+                lines,
+                format!("POINTS {p} differs from WIDTH {w} x HEIGHT {height}"),
+            ))
         }
         (Some(p), _) => p,
         (None, Some(w)) => w.saturating_mul(height),
         (None, None) => return Err(bad(lines, "neither POINTS nor WIDTH".into())),
     };
     if n > MAX_POINTS {
-        return Err(ScanError::AbsurdCount { path: path.to_path_buf(), at: Pos::Line(lines), count: n });
+        return Err(ScanError::AbsurdCount {
+            path: path.to_path_buf(),
+            at: Pos::Line(lines),
+            count: n,
+        });
     }
     let xyz = ["x", "y", "z"].map(|a| fields.iter().position(|f| f.name == a));
     let [Some(x), Some(y), Some(z)] = xyz else {
@@ -149,18 +167,27 @@ fn field_type(ty: &str, size: usize) -> Option<Scalar> {
     })
 }
 
-fn binary(path: &Path, data: &[u8], start: usize, fields: &[Field], n: u64, xyz: [usize; 3]) -> Result<Vec<[f64; 3]>> {
+fn binary(
+    path: &Path,
+    data: &[u8],
+    start: usize,
+    fields: &[Field],
+    n: u64,
+    xyz: [usize; 3],
+) -> Result<Vec<[f64; 3]>> {
     let mut offs = Vec::with_capacity(fields.len());
     let mut stride = 0u64;
     for f in fields {
         offs.push(stride as usize);
         stride += (f.scalar.size() * f.count) as u64;
     }
-    let total = n.checked_mul(stride).ok_or_else(|| ScanError::AbsurdCount {
-        path: path.to_path_buf(),
-        at: Pos::Byte(start as u64),
-        count: n,
-    })?;
+    let total = n
+        .checked_mul(stride)
+        .ok_or_else(|| ScanError::AbsurdCount {
+            path: path.to_path_buf(),
+            at: Pos::Byte(start as u64),
+            count: n,
+        })?;
     need(path, data, start, total)?;
     let (stride, n) = (stride as usize, n as usize);
     let body = &data[start..start + n * stride];
@@ -171,7 +198,14 @@ fn binary(path: &Path, data: &[u8], start: usize, fields: &[Field], n: u64, xyz:
         .collect())
 }
 
-fn ascii(path: &Path, body: &[u8], line: usize, fields: &[Field], n: u64, xyz: [usize; 3]) -> Result<Vec<[f64; 3]>> {
+fn ascii(
+    path: &Path,
+    body: &[u8],
+    line: usize,
+    fields: &[Field],
+    n: u64,
+    xyz: [usize; 3],
+) -> Result<Vec<[f64; 3]>> {
     let mut tok = Tokens::new(body, line);
     let per_row: usize = fields.iter().map(|f| f.count).sum();
     // A row takes at least two bytes a value ("0 "): never reserve more than that allows.

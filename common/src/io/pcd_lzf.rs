@@ -39,7 +39,8 @@ pub fn read_compressed(
         msg,
     };
     need(path, data, start, 8)?;
-    let word = |o: usize| u32::from_le_bytes([data[o], data[o + 1], data[o + 2], data[o + 3]]) as u64;
+    let word =
+        |o: usize| u32::from_le_bytes([data[o], data[o + 1], data[o + 2], data[o + 3]]) as u64;
     let (compressed, uncompressed) = (word(start), word(start + 4));
     need(path, data, start + 8, compressed)?;
     // Byte offset of each field's block, skipping `_` padding fields.
@@ -53,20 +54,38 @@ pub fn read_compressed(
     }
     let expected = n.saturating_mul(row);
     if uncompressed != expected {
-        return Err(corrupt(start + 4, format!("uncompressed size {uncompressed}, POINTS x row size is {expected}")));
+        return Err(corrupt(
+            start + 4,
+            format!("uncompressed size {uncompressed}, POINTS x row size is {expected}"),
+        ));
     }
     if expected > compressed.saturating_mul(MAX_RATIO) {
-        return Err(corrupt(start, format!("{compressed} compressed bytes cannot hold {expected} bytes")));
+        return Err(corrupt(
+            start,
+            format!("{compressed} compressed bytes cannot hold {expected} bytes"),
+        ));
     }
     let input = &data[start + 8..start + 8 + compressed as usize];
-    let out = lzf_decompress(input, expected as usize).map_err(|(at, msg)| corrupt(start + 8 + at, msg))?;
+    let out = lzf_decompress(input, expected as usize)
+        .map_err(|(at, msg)| corrupt(start + 8 + at, msg))?;
     let n = n as usize;
-    let at = xyz.map(|i| (block[i] as usize * n, fields[i].scalar, fields[i].scalar.size() * fields[i].count));
-    Ok((0..n).map(|k| at.map(|(b, s, step)| s.get(&out, b + k * step, false))).collect())
+    let at = xyz.map(|i| {
+        (
+            block[i] as usize * n,
+            fields[i].scalar,
+            fields[i].scalar.size() * fields[i].count,
+        )
+    });
+    Ok((0..n)
+        .map(|k| at.map(|(b, s, step)| s.get(&out, b + k * step, false)))
+        .collect())
 }
 
 /// Decodes LZF `input` into exactly `out_len` bytes; errors carry the input offset.
-pub fn lzf_decompress(input: &[u8], out_len: usize) -> std::result::Result<Vec<u8>, (usize, String)> {
+pub fn lzf_decompress(
+    input: &[u8],
+    out_len: usize,
+) -> std::result::Result<Vec<u8>, (usize, String)> {
     let mut out = Vec::with_capacity(out_len);
     let mut ip = 0;
     while ip < input.len() {
@@ -86,15 +105,24 @@ pub fn lzf_decompress(input: &[u8], out_len: usize) -> std::result::Result<Vec<u
         } else {
             let mut len = ctrl >> 5;
             if len == 7 {
-                len += *input.get(ip).ok_or((op_at, "back reference cut short".to_string()))? as usize;
+                len += *input
+                    .get(ip)
+                    .ok_or((op_at, "back reference cut short".to_string()))?
+                    as usize;
                 ip += 1;
             }
-            let low = *input.get(ip).ok_or((op_at, "back reference cut short".to_string()))? as usize;
+            let low = *input
+                .get(ip)
+                .ok_or((op_at, "back reference cut short".to_string()))?
+                as usize;
             ip += 1;
             let dist = ((ctrl & 0x1f) << 8) + low + 1;
             len += 2;
             if dist > out.len() {
-                return Err((op_at, format!("back reference {dist} bytes before the start")));
+                return Err((
+                    op_at,
+                    format!("back reference {dist} bytes before the start"),
+                ));
             }
             if out.len() + len > out_len {
                 return Err((op_at, "output longer than the header says".into()));
@@ -107,7 +135,10 @@ pub fn lzf_decompress(input: &[u8], out_len: usize) -> std::result::Result<Vec<u
         }
     }
     if out.len() != out_len {
-        return Err((input.len(), format!("decoded {} bytes, header says {out_len}", out.len())));
+        return Err((
+            input.len(),
+            format!("decoded {} bytes, header says {out_len}", out.len()),
+        ));
     }
     Ok(out)
 }

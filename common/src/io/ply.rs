@@ -67,11 +67,15 @@ pub fn ply_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
 fn xyz_props(path: &Path, el: &Element) -> Result<[usize; 3]> {
     let mut idx = [0usize; 3];
     for (a, name) in ["x", "y", "z"].iter().enumerate() {
-        let i = el.props.iter().position(|p| p.name == *name).ok_or_else(|| ScanError::BadHeader {
-            path: path.to_path_buf(),
-            at: Pos::Line(el.line),
-            msg: format!("vertex element has no `{name}` property"),
-        })?;
+        let i = el
+            .props
+            .iter()
+            .position(|p| p.name == *name)
+            .ok_or_else(|| ScanError::BadHeader {
+                path: path.to_path_buf(),
+                at: Pos::Line(el.line),
+                msg: format!("vertex element has no `{name}` property"),
+            })?;
         if let PropKind::List { .. } = el.props[i].kind {
             return Err(ScanError::Unsupported {
                 path: path.to_path_buf(),

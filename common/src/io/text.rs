@@ -70,13 +70,20 @@ pub fn check_rigid(path: &Path, at: Pos, t: &Transform) -> Result<()> {
     if last.iter().any(|v| v.abs() > LAST_ROW_TOL) {
         return fail(format!(
             "last row is [{} {} {} {}], expected [0 0 0 1]",
-            t[(3, 0)], t[(3, 1)], t[(3, 2)], t[(3, 3)]
+            t[(3, 0)],
+            t[(3, 1)],
+            t[(3, 2)],
+            t[(3, 3)]
         ));
     }
     let r = t.fixed_view::<3, 3>(0, 0);
-    let err = (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max();
+    let err = (r.transpose() * r - nalgebra::Matrix3::identity())
+        .abs()
+        .max();
     if err > ORTHONORMAL_TOL {
-        return fail(format!("rotation is not orthonormal (|R^T R - I| = {err:.3e})"));
+        return fail(format!(
+            "rotation is not orthonormal (|R^T R - I| = {err:.3e})"
+        ));
     }
     if r.determinant() < 0.0 {
         return fail("rotation is a reflection (determinant -1)".into());

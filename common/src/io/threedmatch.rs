@@ -96,9 +96,14 @@ impl ThreeDMatchBenchmark {
             msg,
         };
         if root.join("gt.log").is_file() {
-            let name = root.file_name().map_or("scene".into(), |n| n.to_string_lossy().into_owned());
+            let name = root
+                .file_name()
+                .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
             let scenes = vec![Scene::open(&name, root, root)?];
-            return Ok(Self { root: root.to_path_buf(), scenes });
+            return Ok(Self {
+                root: root.to_path_buf(),
+                scenes,
+            });
         }
         let entries = std::fs::read_dir(root).map_err(|e| ScanError::io(root, e))?;
         let mut dirs = Vec::new();
@@ -120,7 +125,9 @@ impl ThreeDMatchBenchmark {
                     scenes.push(Scene::open(base, &dir, &dir)?);
                     continue;
                 }
-                return Err(layout(format!("{name}/ has no fragment folder {base}/ beside it")));
+                return Err(layout(format!(
+                    "{name}/ has no fragment folder {base}/ beside it"
+                )));
             }
             let eval = root.join(format!("{name}-evaluation"));
             let gt_dir = if dir.join("gt.log").is_file() {
@@ -128,16 +135,23 @@ impl ThreeDMatchBenchmark {
             } else if eval.join("gt.log").is_file() {
                 eval
             } else if has_fragments(&dir)? {
-                return Err(layout(format!("{name}/ has fragments but no gt.log (nor {name}-evaluation/gt.log)")));
+                return Err(layout(format!(
+                    "{name}/ has fragments but no gt.log (nor {name}-evaluation/gt.log)"
+                )));
             } else {
                 continue; // not a scene folder
             };
             scenes.push(Scene::open(name, &dir, &gt_dir)?);
         }
         if scenes.is_empty() {
-            return Err(layout("no scene folders (with cloud_bin_<i> fragments and gt.log)".into()));
+            return Err(layout(
+                "no scene folders (with cloud_bin_<i> fragments and gt.log)".into(),
+            ));
         }
-        Ok(Self { root: root.to_path_buf(), scenes })
+        Ok(Self {
+            root: root.to_path_buf(),
+            scenes,
+        })
     }
 
     /// Gt files and fragments under separate roots (e.g. Predator's
@@ -165,7 +179,10 @@ impl ThreeDMatchBenchmark {
             .iter()
             .map(|n| Scene::open(n, &frag_root.join(n), &gt_root.join(n)))
             .collect::<Result<_>>()?;
-        Ok(Self { root: frag_root.to_path_buf(), scenes })
+        Ok(Self {
+            root: frag_root.to_path_buf(),
+            scenes,
+        })
     }
 
     /// All pairs of all scenes.

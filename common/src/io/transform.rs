@@ -12,7 +12,9 @@ use std::path::Path;
 /// checked by [`check_rigid`].
 pub fn read_transform(path: impl AsRef<Path>) -> Result<Transform> {
     let path = path.as_ref();
-    let is_npy = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy"));
+    let is_npy = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
     let (t, at) = if is_npy {
         let arr = read_npy(path)?;
         let at = Pos::Byte(0);

@@ -20,11 +20,16 @@ pub fn read_xyz_text(path: &Path, pts: bool) -> Result<PointCloud> {
 /// The `x y z` of every line, before the finite-value checks.
 pub fn xyz_text_points(path: &Path, data: &[u8], pts: bool) -> Result<Vec<[f64; 3]>> {
     let text = String::from_utf8_lossy(data);
-    let mut rows =
-        text.lines().enumerate().map(|(i, l)| (i + 1, l.trim())).filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
+    let mut rows = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.trim()))
+        .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
     let expected = if pts {
         let Some((line, first)) = rows.next() else {
-            return Err(ScanError::NoPoints { path: path.to_path_buf() });
+            return Err(ScanError::NoPoints {
+                path: path.to_path_buf(),
+            });
         };
         Some((line, parse_count(path, line, first)?))
     } else {
@@ -34,7 +39,9 @@ pub fn xyz_text_points(path: &Path, data: &[u8], pts: bool) -> Result<Vec<[f64; 
     let mut last_line = expected.map_or(0, |(l, _)| l);
     for (line, row) in rows {
         last_line = line;
-        let mut tokens = row.split(|c: char| c.is_whitespace() || c == ',').filter(|t| !t.is_empty());
+        let mut tokens = row
+            .split(|c: char| c.is_whitespace() || c == ',')
+            .filter(|t| !t.is_empty());
         let mut p = [0.0f64; 3];
         for v in &mut p {
             let tok = tokens.next().ok_or_else(|| ScanError::BadNumber {

@@ -17,5 +17,6 @@ pub use keypoint::{keypoint_repeatability, patch_inlier_ratio, patch_overlap};
 pub use pose_error::{kitti_registered, rre_deg, rte_m, KITTI_MAX_RRE_DEG, KITTI_MAX_RTE_M};
 pub use recall::{registration_recall, PairOutcome, RecallSummary, SceneRecall};
 pub use rmse::{
-    information_matrix, relative_quaternion_wxyz, rmse2, rmse2_registered, transform_information, RMSE2_THRESHOLD,
+    information_matrix, relative_quaternion_wxyz, rmse2, rmse2_registered, transform_information,
+    RMSE2_THRESHOLD,
 };

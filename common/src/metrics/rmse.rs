@@ -105,14 +105,19 @@ pub fn transform_information(info: &Matrix6<f64>, m: &Transform) -> Matrix6<f64>
     let t: Vector3<f64> = m.fixed_view::<3, 1>(0, 3).into_owned();
     let rs = r * s;
     let s2 = rs + t * n;
-    let second2 = r * second * r.transpose() + rs * t.transpose() + t * rs.transpose() + t * t.transpose() * n;
+    let second2 = r * second * r.transpose()
+        + rs * t.transpose()
+        + t * rs.transpose()
+        + t * t.transpose() * n;
     let q2 = second2.trace();
     let mut out = Matrix6::zeros();
-    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * n));
+    out.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(Matrix3::identity() * n));
     let skew = s2.cross_matrix();
     out.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew));
     out.fixed_view_mut::<3, 3>(3, 0).copy_from(&skew);
-    out.fixed_view_mut::<3, 3>(3, 3).copy_from(&(Matrix3::identity() * q2 - second2));
+    out.fixed_view_mut::<3, 3>(3, 3)
+        .copy_from(&(Matrix3::identity() * q2 - second2));
     out
 }
 

@@ -112,7 +112,15 @@ fn information_follows_a_moved_frame() {
     use crate::geometry::{centroid, transform_points, turn_about, uniform_rotation};
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let pts: Vec<[f32; 3]> = (0..500).map(|_| [rng.random_range(-1.0..3.0), rng.random_range(0.0..2.0), rng.random_range(1.0..4.0)]).collect();
+    let pts: Vec<[f32; 3]> = (0..500)
+        .map(|_| {
+            [
+                rng.random_range(-1.0..3.0),
+                rng.random_range(0.0..2.0),
+                rng.random_range(1.0..4.0),
+            ]
+        })
+        .collect();
     let info = information_matrix(&pts);
     let m = turn_about(&uniform_rotation(&mut rng), &centroid(&pts));
     let mut moved = pts.clone();
@@ -127,10 +135,17 @@ fn information_follows_a_moved_frame() {
     // against the full translation, so its number depends on where the frame's origin is.
     // `eval --rotate-source` therefore maps the estimate back to the unturned source frame
     // and scores it with the original gt.info.)
-    let gt = pose(Vector3::new(0.3, 1.0, 0.2), 40.0, Vector3::new(0.5, -0.2, 1.0));
+    let gt = pose(
+        Vector3::new(0.3, 1.0, 0.2),
+        40.0,
+        Vector3::new(0.5, -0.2, 1.0),
+    );
     let est = gt * pose(Vector3::z(), 0.0, Vector3::new(0.02, -0.05, 0.01));
     let m_inv = m.try_inverse().unwrap();
-    let (e0, e1) = (rmse2(&est, &gt, &info), rmse2(&(est * m_inv), &(gt * m_inv), &via));
+    let (e0, e1) = (
+        rmse2(&est, &gt, &info),
+        rmse2(&(est * m_inv), &(gt * m_inv), &via),
+    );
     assert!((e0 - e1).abs() < 1e-9 * e0, "{e0} vs {e1}");
     // Mapping the turned estimate back gives the original number exactly.
     assert!((rmse2(&(est * m_inv * m), &gt, &info) - e0).abs() < 1e-9 * e0);

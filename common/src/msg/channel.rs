@@ -40,18 +40,29 @@ pub struct Qos {
 
 impl Default for Qos {
     fn default() -> Self {
-        Qos { buffer: 4, lossless: true, initial_max_bytes: 1 << 16, max_publishers: 4, max_subscribers: 4 }
+        Qos {
+            buffer: 4,
+            lossless: true,
+            initial_max_bytes: 1 << 16,
+            max_publishers: 4,
+            max_subscribers: 4,
+        }
     }
 }
 
 /// The iceoryx2 config of pipeline `pipeline_id` (ASCII letters, digits, `-`, `_`).
 pub fn pipeline_config(pipeline_id: &str) -> Result<Config, MsgError> {
     let mut config = Config::default();
-    let err = |what: &str, e: SemanticStringError| MsgError::ipc(pipeline_id, "config", format!("{what}: {e:?}"));
-    config.global.prefix = FileName::new(format!("d3f_{pipeline_id}_").as_bytes()).map_err(|e| err("prefix", e))?;
+    let err = |what: &str, e: SemanticStringError| {
+        MsgError::ipc(pipeline_id, "config", format!("{what}: {e:?}"))
+    };
+    config.global.prefix =
+        FileName::new(format!("d3f_{pipeline_id}_").as_bytes()).map_err(|e| err("prefix", e))?;
     let root = pipeline_root(pipeline_id);
     let root = format!("{}/", root.display());
-    config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| err("root path", e))?);
+    config
+        .global
+        .set_root_path(&Path::new(root.as_bytes()).map_err(|e| err("root path", e))?);
     Ok(config)
 }
 
@@ -67,7 +78,9 @@ pub fn remove_pipeline_files(pipeline_id: &str) -> usize {
     let mut removed = 0;
     if let Ok(dir) = std::fs::read_dir("/dev/shm") {
         for entry in dir.flatten() {
-            if entry.file_name().to_string_lossy().starts_with(&prefix) && std::fs::remove_file(entry.path()).is_ok() {
+            if entry.file_name().to_string_lossy().starts_with(&prefix)
+                && std::fs::remove_file(entry.path()).is_ok()
+            {
                 removed += 1;
             }
         }
@@ -96,7 +109,10 @@ impl IpcNode {
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<Ipc>()
             .map_err(|e| MsgError::ipc(name, "node create", e))?;
-        Ok(IpcNode { node, pipeline_id: pipeline_id.to_string() })
+        Ok(IpcNode {
+            node,
+            pipeline_id: pipeline_id.to_string(),
+        })
     }
 
     /// True once SIGINT or SIGTERM arrived.
@@ -110,9 +126,15 @@ impl IpcNode {
         state.cleanups as usize
     }
 
-    fn services(&self, channel: &str, qos: &Qos) -> Result<(PortFactoryPs, PortFactoryEv), MsgError> {
-        let name = ServiceName::new(&format!("d3former/{channel}")).map_err(|e| MsgError::ipc(channel, "service name", e))?;
-        let ev_name = ServiceName::new(&format!("d3former/{channel}/ev")).map_err(|e| MsgError::ipc(channel, "service name", e))?;
+    fn services(
+        &self,
+        channel: &str,
+        qos: &Qos,
+    ) -> Result<(PortFactoryPs, PortFactoryEv), MsgError> {
+        let name = ServiceName::new(&format!("d3former/{channel}"))
+            .map_err(|e| MsgError::ipc(channel, "service name", e))?;
+        let ev_name = ServiceName::new(&format!("d3former/{channel}/ev"))
+            .map_err(|e| MsgError::ipc(channel, "service name", e))?;
         let ps = self
             .node
             .service_builder(&name)
@@ -138,7 +160,11 @@ impl IpcNode {
 
     pub fn publisher(&self, channel: &str, qos: &Qos) -> Result<TensorPublisher, MsgError> {
         let (ps, ev) = self.services(channel, qos)?;
-        let backpressure = if qos.lossless { BackpressureStrategy::RetryUntilDelivered } else { BackpressureStrategy::DiscardData };
+        let backpressure = if qos.lossless {
+            BackpressureStrategy::RetryUntilDelivered
+        } else {
+            BackpressureStrategy::DiscardData
+        };
         let publisher = ps
             .publisher_builder()
             .initial_max_slice_len(qos.initial_max_bytes.div_ceil(64).max(1))
@@ -147,8 +173,15 @@ impl IpcNode {
             .max_loaned_samples(2)
             .create()
             .map_err(|e| MsgError::ipc(channel, "publisher create", e))?;
-        let notifier = ev.notifier_builder().create().map_err(|e| MsgError::ipc(channel, "notifier create", e))?;
-        Ok(TensorPublisher { channel: channel.to_string(), publisher, notifier })
+        let notifier = ev
+            .notifier_builder()
+            .create()
+            .map_err(|e| MsgError::ipc(channel, "notifier create", e))?;
+        Ok(TensorPublisher {
+            channel: channel.to_string(),
+            publisher,
+            notifier,
+        })
     }
 
     pub fn subscriber(&self, channel: &str, qos: &Qos) -> Result<TensorSubscriber, MsgError> {
@@ -158,12 +191,20 @@ impl IpcNode {
             .buffer_size(qos.buffer)
             .create()
             .map_err(|e| MsgError::ipc(channel, "subscriber create", e))?;
-        let listener = ev.listener_builder().create().map_err(|e| MsgError::ipc(channel, "listener create", e))?;
-        Ok(TensorSubscriber { channel: channel.to_string(), subscriber, listener })
+        let listener = ev
+            .listener_builder()
+            .create()
+            .map_err(|e| MsgError::ipc(channel, "listener create", e))?;
+        Ok(TensorSubscriber {
+            channel: channel.to_string(),
+            subscriber,
+            listener,
+        })
     }
 }
 
-type PortFactoryPs = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Block64], MsgHeader>;
+type PortFactoryPs =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Block64], MsgHeader>;
 type PortFactoryEv = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
 
 /// The sending end of a channel.
@@ -213,8 +254,13 @@ impl TensorPublisher {
 
     /// Sends the message and wakes the consumers; returns how many subscribers got it.
     pub fn send(&self, msg: OutMsg) -> Result<usize, MsgError> {
-        let n = msg.sample.send().map_err(|e| MsgError::ipc(&self.channel, "send", e))?;
-        self.notifier.notify().map_err(|e| MsgError::ipc(&self.channel, "notify", e))?;
+        let n = msg
+            .sample
+            .send()
+            .map_err(|e| MsgError::ipc(&self.channel, "send", e))?;
+        self.notifier
+            .notify()
+            .map_err(|e| MsgError::ipc(&self.channel, "notify", e))?;
         Ok(n)
     }
 }
@@ -232,7 +278,11 @@ impl Received {
 
     /// Validates the message (see [`MsgView::parse`]).
     pub fn view(&self) -> Result<MsgView<'_>, MsgError> {
-        MsgView::parse(&self.channel, self.sample.user_header(), blocks_as_bytes(self.sample.payload()))
+        MsgView::parse(
+            &self.channel,
+            self.sample.user_header(),
+            blocks_as_bytes(self.sample.payload()),
+        )
     }
 }
 
@@ -245,8 +295,14 @@ pub struct TensorSubscriber {
 
 impl TensorSubscriber {
     pub fn receive(&self) -> Result<Option<Received>, MsgError> {
-        let sample = self.subscriber.receive().map_err(|e| MsgError::ipc(&self.channel, "receive", e))?;
-        Ok(sample.map(|sample| Received { channel: self.channel.clone(), sample }))
+        let sample = self
+            .subscriber
+            .receive()
+            .map_err(|e| MsgError::ipc(&self.channel, "receive", e))?;
+        Ok(sample.map(|sample| Received {
+            channel: self.channel.clone(),
+            sample,
+        }))
     }
 
     /// Consumes pending wake-ups (call before draining the subscriber, or waits spin).

@@ -192,11 +192,17 @@ mod tests {
         assert_eq!(std::mem::size_of::<Block64>(), 64);
         let mut h = MsgHeader::default();
         for i in 0..(MAX_STAGE_TIMES as u64 + 3) {
-            h.push_time(StageTime { t_in_ns: i, ..Default::default() });
+            h.push_time(StageTime {
+                t_in_ns: i,
+                ..Default::default()
+            });
         }
         assert_eq!(h.times().len(), MAX_STAGE_TIMES);
         assert_eq!(h.times()[0].t_in_ns, 3);
-        assert_eq!(h.times()[MAX_STAGE_TIMES - 1].t_in_ns, MAX_STAGE_TIMES as u64 + 2);
+        assert_eq!(
+            h.times()[MAX_STAGE_TIMES - 1].t_in_ns,
+            MAX_STAGE_TIMES as u64 + 2
+        );
         let mut down = MsgHeader::default();
         down.inherit(&h);
         assert_eq!(down.times(), h.times());

@@ -15,7 +15,12 @@ pub struct TensorSpec {
 
 impl TensorSpec {
     pub fn new(name: TensorName, dtype: DType, shape: &[usize]) -> Self {
-        TensorSpec { name, index: 0, dtype, shape: shape.to_vec() }
+        TensorSpec {
+            name,
+            index: 0,
+            dtype,
+            shape: shape.to_vec(),
+        }
     }
 
     pub fn f32(name: TensorName, shape: &[usize]) -> Self {
@@ -51,15 +56,25 @@ pub struct Layout {
 impl Layout {
     /// Lays the tensors out in order, each starting on a 64-byte boundary.
     pub fn new(channel: &str, specs: &[TensorSpec]) -> Result<Layout, MsgError> {
-        let err = |reason: String| MsgError::Layout { channel: channel.to_string(), reason };
+        let err = |reason: String| MsgError::Layout {
+            channel: channel.to_string(),
+            reason,
+        };
         if specs.len() > MAX_TENSORS {
-            return Err(err(format!("{} tensors, at most {MAX_TENSORS}", specs.len())));
+            return Err(err(format!(
+                "{} tensors, at most {MAX_TENSORS}",
+                specs.len()
+            )));
         }
         let mut entries = Vec::with_capacity(specs.len());
         let mut offset = 0usize;
         for spec in specs {
             if spec.shape.is_empty() || spec.shape.len() > 4 {
-                return Err(err(format!("{:?}: {} dims, need 1..=4", spec.name, spec.shape.len())));
+                return Err(err(format!(
+                    "{:?}: {} dims, need 1..=4",
+                    spec.name,
+                    spec.shape.len()
+                )));
             }
             let mut shape = [0u32; 4];
             let mut elems = 1usize;
@@ -83,7 +98,10 @@ impl Layout {
             });
             offset = align_up(offset + byte_len);
         }
-        Ok(Layout { entries, payload_bytes: offset.max(TENSOR_ALIGN) })
+        Ok(Layout {
+            entries,
+            payload_bytes: offset.max(TENSOR_ALIGN),
+        })
     }
 
     /// Number of 64-byte blocks to loan.
@@ -105,8 +123,8 @@ mod tests {
         let layout = Layout::new(
             "t",
             &[
-                TensorSpec::f32(TensorName::Points, &[5, 3]),    // 60 bytes
-                TensorSpec::u32(TensorName::Patch, &[17]),       // 68 bytes
+                TensorSpec::f32(TensorName::Points, &[5, 3]), // 60 bytes
+                TensorSpec::u32(TensorName::Patch, &[17]),    // 68 bytes
                 TensorSpec::f64(TensorName::Transform, &[4, 4]), // 128 bytes
             ],
         )
@@ -121,9 +139,15 @@ mod tests {
     #[test]
     fn too_many_dims_or_tensors_is_an_error() {
         let five = TensorSpec::f32(TensorName::Points, &[1, 1, 1, 1, 1]);
-        assert!(matches!(Layout::new("c", &[five]), Err(MsgError::Layout { .. })));
+        assert!(matches!(
+            Layout::new("c", &[five]),
+            Err(MsgError::Layout { .. })
+        ));
         let many = vec![TensorSpec::u8(TensorName::Bytes, 1); MAX_TENSORS + 1];
-        assert!(matches!(Layout::new("c", &many), Err(MsgError::Layout { .. })));
+        assert!(matches!(
+            Layout::new("c", &many),
+            Err(MsgError::Layout { .. })
+        ));
         let empty = Layout::new("c", &[]).unwrap();
         assert_eq!(empty.blocks(), 1);
     }

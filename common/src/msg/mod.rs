@@ -24,11 +24,14 @@ mod writer;
 #[cfg(test)]
 mod tests;
 
-pub use channel::{pipeline_config, remove_pipeline_files, IpcNode, OutMsg, Qos, Received, TensorPublisher, TensorSubscriber};
+pub use channel::{
+    pipeline_config, remove_pipeline_files, IpcNode, OutMsg, Qos, Received, TensorPublisher,
+    TensorSubscriber,
+};
 pub use error::MsgError;
 pub use header::{
-    now_ns, Block64, MsgHeader, MsgKind, StageTime, TensorEntry, MAX_STAGE_TIMES, MAX_TENSORS, MSG_MAGIC, NO_ID,
-    ROLE_PAIR, ROLE_SOURCE, ROLE_TARGET, TENSOR_ALIGN,
+    now_ns, Block64, MsgHeader, MsgKind, StageTime, TensorEntry, MAX_STAGE_TIMES, MAX_TENSORS,
+    MSG_MAGIC, NO_ID, ROLE_PAIR, ROLE_SOURCE, ROLE_TARGET, TENSOR_ALIGN,
 };
 pub use inbox::{Inbox, Wake};
 pub use layout::{Layout, TensorSpec};

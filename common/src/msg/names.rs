@@ -163,7 +163,10 @@ mod tests {
 
     #[test]
     fn ids_round_trip_and_unknown_ids_are_rejected() {
-        assert_eq!(TensorName::from_id(TensorName::Patch as u16), Some(TensorName::Patch));
+        assert_eq!(
+            TensorName::from_id(TensorName::Patch as u16),
+            Some(TensorName::Patch)
+        );
         assert_eq!(TensorName::from_id(0), None);
         assert_eq!(TensorName::from_id(999), None);
         assert_eq!(DType::from_id(3), Some(DType::U32));

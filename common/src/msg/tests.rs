@@ -26,7 +26,11 @@ fn local_message() -> (MsgHeader, Vec<Block64>) {
         w.u32_mut(1).copy_from_slice(&[0, 1, 2, 3, 4]);
         w.f64_mut(2).fill(0.5);
     }
-    let mut header = MsgHeader { sender_stage: StageId::Pose as u32, pair_id: 7, ..Default::default() };
+    let mut header = MsgHeader {
+        sender_stage: StageId::Pose as u32,
+        pair_id: 7,
+        ..Default::default()
+    };
     write_table(&mut header, &layout);
     (header, blocks)
 }
@@ -42,9 +46,19 @@ fn a_well_formed_message_parses_and_views_in_place() {
     assert_eq!(view.sender, StageId::Pose);
     let pts = view.points(TensorName::Points, 0).unwrap();
     assert_eq!(pts[2], [7.0, 8.0, 9.0]);
-    assert_eq!(pts.as_ptr() as usize, blocks.as_ptr() as usize, "a view, not a copy");
-    assert_eq!(view.u32(TensorName::Patch, 0, &[Some(5)]).unwrap().0, &[0, 1, 2, 3, 4]);
-    assert!(matches!(view.points(TensorName::SrcPoints, 0), Err(MsgError::Missing { .. })));
+    assert_eq!(
+        pts.as_ptr() as usize,
+        blocks.as_ptr() as usize,
+        "a view, not a copy"
+    );
+    assert_eq!(
+        view.u32(TensorName::Patch, 0, &[Some(5)]).unwrap().0,
+        &[0, 1, 2, 3, 4]
+    );
+    assert!(matches!(
+        view.points(TensorName::SrcPoints, 0),
+        Err(MsgError::Missing { .. })
+    ));
     let wrong = view.f32(TensorName::Patch, 0, &[None]).unwrap_err();
     assert!(wrong.to_string().contains("expected F32"), "{wrong}");
 }
@@ -56,19 +70,34 @@ fn every_malformed_table_is_rejected_with_channel_and_tensor() {
         ("magic", Box::new(|h| h.magic = 1)),
         ("unknown kind", Box::new(|h| h.kind = 99)),
         ("unknown sender", Box::new(|h| h.sender_stage = 77)),
-        ("tensors, at most", Box::new(|h| h.n_tensors = MAX_TENSORS as u32 + 1)),
+        (
+            "tensors, at most",
+            Box::new(|h| h.n_tensors = MAX_TENSORS as u32 + 1),
+        ),
         ("unknown tensor name", Box::new(|h| h.tensors[1].name = 999)),
         ("unknown dtype", Box::new(|h| h.tensors[1].dtype = 42)),
         ("dims, need", Box::new(|h| h.tensors[0].ndim = 0)),
         ("table says", Box::new(|h| h.tensors[0].byte_len = 40)),
-        ("not 64-byte aligned", Box::new(|h| h.tensors[1].offset = 72)),
-        ("beyond payload", Box::new(|h| h.tensors[2].offset = 64 * 64)),
-        ("beyond payload", Box::new(|h| h.tensors[2].offset = u64::MAX - 63)),
+        (
+            "not 64-byte aligned",
+            Box::new(|h| h.tensors[1].offset = 72),
+        ),
+        (
+            "beyond payload",
+            Box::new(|h| h.tensors[2].offset = 64 * 64),
+        ),
+        (
+            "beyond payload",
+            Box::new(|h| h.tensors[2].offset = u64::MAX - 63),
+        ),
         ("overlaps", Box::new(|h| h.tensors[1].offset = 0)),
-        ("duplicate", Box::new(|h| {
-            h.tensors[1] = h.tensors[0];
-            h.tensors[1].offset = 64;
-        })),
+        (
+            "duplicate",
+            Box::new(|h| {
+                h.tensors[1] = h.tensors[0];
+                h.tensors[1].offset = 64;
+            }),
+        ),
     ];
     for (want, corrupt) in cases {
         let mut h = good;
@@ -83,7 +112,10 @@ fn non_finite_floats_are_rejected_where_the_name_requires_it() {
     let (header, mut blocks) = local_message();
     blocks_as_bytes_mut(&mut blocks)[4..8].copy_from_slice(&f32::NAN.to_ne_bytes());
     let err = parse_err(&header, &blocks).to_string();
-    assert!(err.contains("Points[0]") && err.contains("non-finite value at element 1"), "{err}");
+    assert!(
+        err.contains("Points[0]") && err.contains("non-finite value at element 1"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -96,20 +128,31 @@ fn round_trip_through_shared_memory_with_a_wake_up() {
         let publ = node.publisher("roundtrip", &qos).unwrap();
         // a message larger than the first segment: the publisher's segment grows
         let n = 50_000;
-        let layout = Layout::new("roundtrip", &[TensorSpec::f32(TensorName::Points, &[n, 3])]).unwrap();
+        let layout =
+            Layout::new("roundtrip", &[TensorSpec::f32(TensorName::Points, &[n, 3])]).unwrap();
         let mut out = publ.loan(layout).unwrap();
         out.header_mut().pair_id = 3;
         out.header_mut().sender_stage = StageId::Source as u32;
-        out.writer().f32_mut(0).iter_mut().enumerate().for_each(|(i, v)| *v = i as f32);
+        out.writer()
+            .f32_mut(0)
+            .iter_mut()
+            .enumerate()
+            .for_each(|(i, v)| *v = i as f32);
         assert_eq!(publ.send(out).unwrap(), 1);
         let inbox = Inbox::new().unwrap();
-        assert_eq!(inbox.wait(&[&sub], Duration::from_secs(5)).unwrap(), Wake::Ready);
+        assert_eq!(
+            inbox.wait(&[&sub], Duration::from_secs(5)).unwrap(),
+            Wake::Ready
+        );
         let msg = sub.receive().unwrap().expect("one sample");
         let view = msg.view().unwrap();
         assert_eq!(view.header.pair_id, 3);
         let pts = view.points(TensorName::Points, 0).unwrap();
         assert_eq!(pts.len(), n);
-        assert_eq!(pts[n - 1], [(3 * n - 3) as f32, (3 * n - 2) as f32, (3 * n - 1) as f32]);
+        assert_eq!(
+            pts[n - 1],
+            [(3 * n - 3) as f32, (3 * n - 2) as f32, (3 * n - 1) as f32]
+        );
         assert!(sub.receive().unwrap().is_none());
     }
     remove_pipeline_files(&id);

@@ -39,12 +39,23 @@ pub struct MsgView<'a> {
 
 impl<'a> MsgView<'a> {
     /// Validates `header` against `payload` (which must start 64-byte aligned).
-    pub fn parse(channel: &'a str, header: &'a MsgHeader, payload: &'a [u8]) -> Result<Self, MsgError> {
-        let bad = |reason: String| MsgError::BadHeader { channel: channel.to_string(), reason };
+    pub fn parse(
+        channel: &'a str,
+        header: &'a MsgHeader,
+        payload: &'a [u8],
+    ) -> Result<Self, MsgError> {
+        let bad = |reason: String| MsgError::BadHeader {
+            channel: channel.to_string(),
+            reason,
+        };
         if header.magic != MSG_MAGIC {
-            return Err(bad(format!("magic {:#x}, expected {MSG_MAGIC:#x}", header.magic)));
+            return Err(bad(format!(
+                "magic {:#x}, expected {MSG_MAGIC:#x}",
+                header.magic
+            )));
         }
-        let kind = MsgKind::from_id(header.kind).ok_or_else(|| bad(format!("unknown kind {}", header.kind)))?;
+        let kind = MsgKind::from_id(header.kind)
+            .ok_or_else(|| bad(format!("unknown kind {}", header.kind)))?;
         let sender = StageId::from_id(header.sender_stage)
             .ok_or_else(|| bad(format!("unknown sender stage {}", header.sender_stage)))?;
         let n = header.n_tensors as usize;
@@ -52,7 +63,10 @@ impl<'a> MsgView<'a> {
             return Err(bad(format!("{n} tensors, at most {MAX_TENSORS}")));
         }
         if header.n_times as usize > MAX_STAGE_TIMES {
-            return Err(bad(format!("{} timing entries, at most {MAX_STAGE_TIMES}", header.n_times)));
+            return Err(bad(format!(
+                "{} timing entries, at most {MAX_STAGE_TIMES}",
+                header.n_times
+            )));
         }
         if (payload.as_ptr() as usize) % TENSOR_ALIGN != 0 {
             return Err(bad("payload is not 64-byte aligned".into()));
@@ -82,27 +96,65 @@ impl<'a> MsgView<'a> {
             }
             let want = elems.saturating_mul(dtype.size() as u64);
             if want != e.byte_len {
-                return Err(fail(label, format!("shape {:?} x {} bytes = {want}, table says {}", &shape[..ndim], dtype.size(), e.byte_len)));
+                return Err(fail(
+                    label,
+                    format!(
+                        "shape {:?} x {} bytes = {want}, table says {}",
+                        &shape[..ndim],
+                        dtype.size(),
+                        e.byte_len
+                    ),
+                ));
             }
             if e.offset % TENSOR_ALIGN as u64 != 0 {
-                return Err(fail(label, format!("offset {} not 64-byte aligned", e.offset)));
+                return Err(fail(
+                    label,
+                    format!("offset {} not 64-byte aligned", e.offset),
+                ));
             }
-            let end = e.offset.checked_add(e.byte_len).filter(|&end| end <= payload.len() as u64);
+            let end = e
+                .offset
+                .checked_add(e.byte_len)
+                .filter(|&end| end <= payload.len() as u64);
             let Some(end) = end else {
-                return Err(fail(label, format!("bytes {}+{} beyond payload of {}", e.offset, e.byte_len, payload.len())));
+                return Err(fail(
+                    label,
+                    format!(
+                        "bytes {}+{} beyond payload of {}",
+                        e.offset,
+                        e.byte_len,
+                        payload.len()
+                    ),
+                ));
             };
             let bytes = &payload[e.offset as usize..end as usize];
             for other in &tensors {
-                let (o0, o1) = (other.bytes.as_ptr() as usize, other.bytes.as_ptr() as usize + other.bytes.len());
-                let (s0, s1) = (bytes.as_ptr() as usize, bytes.as_ptr() as usize + bytes.len());
+                let (o0, o1) = (
+                    other.bytes.as_ptr() as usize,
+                    other.bytes.as_ptr() as usize + other.bytes.len(),
+                );
+                let (s0, s1) = (
+                    bytes.as_ptr() as usize,
+                    bytes.as_ptr() as usize + bytes.len(),
+                );
                 if other.name == name && other.index == e.index {
                     return Err(fail(label, "duplicate name and index".into()));
                 }
                 if s0 < o1 && o0 < s1 {
-                    return Err(fail(label, format!("overlaps {:?}[{}]", other.name, other.index)));
+                    return Err(fail(
+                        label,
+                        format!("overlaps {:?}[{}]", other.name, other.index),
+                    ));
                 }
             }
-            let t = TensorRef { name, index: e.index, dtype, ndim, shape, bytes };
+            let t = TensorRef {
+                name,
+                index: e.index,
+                dtype,
+                ndim,
+                shape,
+                bytes,
+            };
             if dtype.is_float() && name.requires_finite() {
                 if let Some(i) = first_non_finite(&t) {
                     return Err(fail(label, format!("non-finite value at element {i}")));
@@ -110,7 +162,13 @@ impl<'a> MsgView<'a> {
             }
             tensors.push(t);
         }
-        Ok(MsgView { channel, header, kind, sender, tensors })
+        Ok(MsgView {
+            channel,
+            header,
+            kind,
+            sender,
+            tensors,
+        })
     }
 
     pub fn tensors(&self) -> &[TensorRef<'a>] {
@@ -118,37 +176,70 @@ impl<'a> MsgView<'a> {
     }
 
     pub fn get(&self, name: TensorName, index: u16) -> Option<&TensorRef<'a>> {
-        self.tensors.iter().find(|t| t.name == name && t.index == index)
+        self.tensors
+            .iter()
+            .find(|t| t.name == name && t.index == index)
     }
 
     /// The tensor `name[index]` with `dtype` and a shape matching `expect` (`None` = any size).
-    pub fn expect(&self, name: TensorName, index: u16, dtype: DType, expect: &[Option<usize>]) -> Result<&TensorRef<'a>, MsgError> {
+    pub fn expect(
+        &self,
+        name: TensorName,
+        index: u16,
+        dtype: DType,
+        expect: &[Option<usize>],
+    ) -> Result<&TensorRef<'a>, MsgError> {
         let label = format!("{name:?}[{index}]");
-        let t = self.get(name, index).ok_or_else(|| MsgError::Missing { channel: self.channel.to_string(), tensor: label.clone() })?;
-        let shape_ok = t.ndim == expect.len() && expect.iter().zip(t.dims()).all(|(e, d)| e.is_none_or(|e| e == *d));
+        let t = self.get(name, index).ok_or_else(|| MsgError::Missing {
+            channel: self.channel.to_string(),
+            tensor: label.clone(),
+        })?;
+        let shape_ok = t.ndim == expect.len()
+            && expect
+                .iter()
+                .zip(t.dims())
+                .all(|(e, d)| e.is_none_or(|e| e == *d));
         if t.dtype != dtype || !shape_ok {
             let show = |e: &Option<usize>| e.map_or("_".to_string(), |v| v.to_string());
             return Err(MsgError::Unexpected {
                 channel: self.channel.to_string(),
                 tensor: label,
-                expected: format!("{dtype:?} [{}]", expect.iter().map(show).collect::<Vec<_>>().join(", ")),
+                expected: format!(
+                    "{dtype:?} [{}]",
+                    expect.iter().map(show).collect::<Vec<_>>().join(", ")
+                ),
                 got: format!("{:?} {:?}", t.dtype, t.dims()),
             });
         }
         Ok(t)
     }
 
-    pub fn f32(&self, name: TensorName, index: u16, expect: &[Option<usize>]) -> Result<(&'a [f32], [usize; 4]), MsgError> {
+    pub fn f32(
+        &self,
+        name: TensorName,
+        index: u16,
+        expect: &[Option<usize>],
+    ) -> Result<(&'a [f32], [usize; 4]), MsgError> {
         let t = self.expect(name, index, DType::F32, expect)?;
         Ok((bytemuck::cast_slice(t.bytes), t.shape))
     }
 
-    pub fn f64(&self, name: TensorName, index: u16, expect: &[Option<usize>]) -> Result<(&'a [f64], [usize; 4]), MsgError> {
+    pub fn f64(
+        &self,
+        name: TensorName,
+        index: u16,
+        expect: &[Option<usize>],
+    ) -> Result<(&'a [f64], [usize; 4]), MsgError> {
         let t = self.expect(name, index, DType::F64, expect)?;
         Ok((bytemuck::cast_slice(t.bytes), t.shape))
     }
 
-    pub fn u32(&self, name: TensorName, index: u16, expect: &[Option<usize>]) -> Result<(&'a [u32], [usize; 4]), MsgError> {
+    pub fn u32(
+        &self,
+        name: TensorName,
+        index: u16,
+        expect: &[Option<usize>],
+    ) -> Result<(&'a [u32], [usize; 4]), MsgError> {
         let t = self.expect(name, index, DType::U32, expect)?;
         Ok((bytemuck::cast_slice(t.bytes), t.shape))
     }
@@ -165,14 +256,20 @@ impl<'a> MsgView<'a> {
 
     /// The text of an error record (lossy UTF-8), or "" when there is none.
     pub fn error_text(&self) -> String {
-        self.u8(TensorName::ErrorText, 0).map(|b| String::from_utf8_lossy(b).into_owned()).unwrap_or_default()
+        self.u8(TensorName::ErrorText, 0)
+            .map(|b| String::from_utf8_lossy(b).into_owned())
+            .unwrap_or_default()
     }
 }
 
 fn first_non_finite(t: &TensorRef<'_>) -> Option<usize> {
     match t.dtype {
-        DType::F32 => bytemuck::cast_slice::<u8, f32>(t.bytes).iter().position(|v| !v.is_finite()),
-        DType::F64 => bytemuck::cast_slice::<u8, f64>(t.bytes).iter().position(|v| !v.is_finite()),
+        DType::F32 => bytemuck::cast_slice::<u8, f32>(t.bytes)
+            .iter()
+            .position(|v| !v.is_finite()),
+        DType::F64 => bytemuck::cast_slice::<u8, f64>(t.bytes)
+            .iter()
+            .position(|v| !v.is_finite()),
         _ => None,
     }
 }

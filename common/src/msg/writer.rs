@@ -23,12 +23,18 @@ impl<'a> TensorWriter<'a> {
         }
         let end = layout.payload_bytes.min(bytes.len());
         bytes[cursor.min(end)..end].fill(0);
-        TensorWriter { bytes, entries: &layout.entries }
+        TensorWriter {
+            bytes,
+            entries: &layout.entries,
+        }
     }
 
     /// Views without touching the padding (already zeroed by [`TensorWriter::new`]).
     pub fn wrap(blocks: &'a mut [Block64], layout: &'a Layout) -> Self {
-        TensorWriter { bytes: blocks_as_bytes_mut(blocks), entries: &layout.entries }
+        TensorWriter {
+            bytes: blocks_as_bytes_mut(blocks),
+            entries: &layout.entries,
+        }
     }
 
     fn region(&mut self, slot: usize) -> &mut [u8] {
@@ -68,11 +74,18 @@ pub fn write_table(header: &mut MsgHeader, layout: &Layout) {
 /// The blocks as bytes.
 pub fn blocks_as_bytes(blocks: &[Block64]) -> &[u8] {
     // SAFETY: Block64 is `[u8; 64]` with alignment 64 and no padding.
-    unsafe { std::slice::from_raw_parts(blocks.as_ptr().cast::<u8>(), std::mem::size_of_val(blocks)) }
+    unsafe {
+        std::slice::from_raw_parts(blocks.as_ptr().cast::<u8>(), std::mem::size_of_val(blocks))
+    }
 }
 
 /// The blocks as mutable bytes.
 pub fn blocks_as_bytes_mut(blocks: &mut [Block64]) -> &mut [u8] {
     // SAFETY: as above; the borrow of `blocks` is carried over.
-    unsafe { std::slice::from_raw_parts_mut(blocks.as_mut_ptr().cast::<u8>(), std::mem::size_of_val(blocks)) }
+    unsafe {
+        std::slice::from_raw_parts_mut(
+            blocks.as_mut_ptr().cast::<u8>(),
+            std::mem::size_of_val(blocks),
+        )
+    }
 }

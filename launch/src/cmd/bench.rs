@@ -83,7 +83,17 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             print!("{}", ipc_bench::format_table(&rows));
             Ok(())
         }
-        BenchWhat::Pipeline { pairs, config, scans, seed, ransac_iters, describe_replicas, per_pair, rounds, out } => {
+        BenchWhat::Pipeline {
+            pairs,
+            config,
+            scans,
+            seed,
+            ransac_iters,
+            describe_replicas,
+            per_pair,
+            rounds,
+            out,
+        } => {
             anyhow::ensure!(pairs >= 1, "--pairs must be at least 1");
             let mut config = match &config {
                 Some(path) => PipelineConfig::read(path)?,
@@ -95,15 +105,24 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             if let Some(n) = describe_replicas {
                 config.stages.entry("describe".into()).or_default().replicas = n.max(1);
             }
-            let out = out.unwrap_or_else(|| std::env::temp_dir().join(format!("d3former-bench-pipeline-{}", std::process::id())));
+            let out = out.unwrap_or_else(|| {
+                std::env::temp_dir().join(format!("d3former-bench-pipeline-{}", std::process::id()))
+            });
             let scans = match scans {
                 Some(dir) => dir,
                 None => {
-                    let cache = std::env::temp_dir().join(format!("d3former-bench-scans-s{seed}-n{}", pairs + 1));
+                    let cache = std::env::temp_dir()
+                        .join(format!("d3former-bench-scans-s{seed}-n{}", pairs + 1));
                     pipeline_bench::synthetic_scans(&cache, pairs + 1, seed)?
                 }
             };
-            let mut req = pipeline_bench::BenchRequest { scans, config, out, per_pair_baseline: per_pair, pipeline_first: false };
+            let mut req = pipeline_bench::BenchRequest {
+                scans,
+                config,
+                out,
+                per_pair_baseline: per_pair,
+                pipeline_first: false,
+            };
             let mut ratios = Vec::new();
             for round in 1..=rounds.max(1) {
                 // Even rounds run the pipeline first (ABAB.. order against drifting load).
@@ -117,8 +136,15 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 let shown: Vec<String> = ratios.iter().map(|r| format!("{r:.2}")).collect();
                 ratios.sort_by(f64::total_cmp);
                 let k = ratios.len();
-                let median = if k % 2 == 1 { ratios[k / 2] } else { (ratios[k / 2 - 1] + ratios[k / 2]) / 2.0 };
-                println!("ratio pipeline / sequential per round: {}; median {median:.2}", shown.join(", "));
+                let median = if k % 2 == 1 {
+                    ratios[k / 2]
+                } else {
+                    (ratios[k / 2 - 1] + ratios[k / 2]) / 2.0
+                };
+                println!(
+                    "ratio pipeline / sequential per round: {}; median {median:.2}",
+                    shown.join(", ")
+                );
             }
             Ok(())
         }

@@ -33,7 +33,12 @@ pub struct RotationArgs {
     #[arg(long)]
     pub gt: PathBuf,
     /// Methods to run, comma-separated.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "fpfh,learned")]
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "fpfh,learned"
+    )]
     pub methods: Vec<Method>,
     /// Pose estimator.
     #[arg(long, value_enum, default_value_t = EstimatorArg::Ransac)]
@@ -79,7 +84,9 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
     let source = read_cloud(&args.source)?;
     let target = read_cloud(&args.target)?;
     let t_gt = read_transform(&args.gt)?;
-    let scene = args.scene.unwrap_or_else(|| Scene::detect(&source, &target));
+    let scene = args
+        .scene
+        .unwrap_or_else(|| Scene::detect(&source, &target));
     let sweep = so3_sweep();
     let center = centroid(&source.points);
     let info = information_matrix(&source.points);
@@ -146,7 +153,11 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
     }
     print_table(
         &rows,
-        &args.methods.iter().map(|m| m.name().to_string()).collect::<Vec<_>>(),
+        &args
+            .methods
+            .iter()
+            .map(|m| m.name().to_string())
+            .collect::<Vec<_>>(),
         &sweep.iter().map(|r| r.label.clone()).collect::<Vec<_>>(),
     );
     if let Some(dest) = &args.json {

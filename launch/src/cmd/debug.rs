@@ -61,9 +61,21 @@ pub enum DebugWhat {
 
 pub fn run(args: DebugArgs) -> anyhow::Result<()> {
     match args.what {
-        DebugWhat::Inject { run, channel, defect, pair, cloud, linger_ms } => {
-            inject(&run, &channel, defect, pair, cloud, Duration::from_millis(linger_ms))
-        }
+        DebugWhat::Inject {
+            run,
+            channel,
+            defect,
+            pair,
+            cloud,
+            linger_ms,
+        } => inject(
+            &run,
+            &channel,
+            defect,
+            pair,
+            cloud,
+            Duration::from_millis(linger_ms),
+        ),
     }
 }
 
@@ -75,11 +87,20 @@ fn main_tensor(channel: &str) -> anyhow::Result<TensorName> {
         CORR => TensorName::SrcPoints,
         RESULTS => TensorName::Transform,
         PAIRS => TensorName::Points,
-        other => anyhow::bail!("unknown channel {other:?} (clouds, pairs, features, corr, results)"),
+        other => {
+            anyhow::bail!("unknown channel {other:?} (clouds, pairs, features, corr, results)")
+        }
     })
 }
 
-fn inject(run: &Path, channel: &str, defect: Defect, pair: u64, cloud: u64, linger: Duration) -> anyhow::Result<()> {
+fn inject(
+    run: &Path,
+    channel: &str,
+    defect: Defect,
+    pair: u64,
+    cloud: u64,
+    linger: Duration,
+) -> anyhow::Result<()> {
     quiet_iceoryx();
     let spec = RunSpec::read(run)?;
     let name = main_tensor(channel)?;
@@ -87,7 +108,11 @@ fn inject(run: &Path, channel: &str, defect: Defect, pair: u64, cloud: u64, ling
     let publisher = node
         .publisher(channel, &qos_for(channel, spec.qos()))
         .with_context(|| format!("open channel {channel} of pipeline {}", spec.pipeline_id))?;
-    let shape: &[usize] = if defect == Defect::Shape { &[7, 2] } else { &[4, 3] };
+    let shape: &[usize] = if defect == Defect::Shape {
+        &[7, 2]
+    } else {
+        &[4, 3]
+    };
     let layout = Layout::new(channel, &[TensorSpec::f32(name, shape)])?;
     let mut msg = publisher.loan(layout)?;
     {
@@ -118,9 +143,16 @@ fn inject(run: &Path, channel: &str, defect: Defect, pair: u64, cloud: u64, ling
         Defect::Shape | Defect::NonFinite => {}
     }
     let receivers = publisher.send(msg)?;
-    tracing::info!("{defect:?} message on {channel} of {} ({receivers} subscriber(s))", spec.pipeline_id);
+    tracing::info!(
+        "{defect:?} message on {channel} of {} ({receivers} subscriber(s))",
+        spec.pipeline_id
+    );
     let start = std::time::Instant::now();
-    while start.elapsed() < linger && run.exists() && !spec.summary_path.exists() && !node.stop_requested() {
+    while start.elapsed() < linger
+        && run.exists()
+        && !spec.summary_path.exists()
+        && !node.stop_requested()
+    {
         std::thread::sleep(Duration::from_millis(10));
     }
     Ok(())

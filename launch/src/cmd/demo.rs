@@ -43,9 +43,17 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     // Without --out everything goes to a temp folder that is removed on return (also on error).
     let temp = match &args.out {
         Some(_) => None,
-        None => Some(tempfile::Builder::new().prefix("d3former-demo-").tempdir().context("create a temp folder")?),
+        None => Some(
+            tempfile::Builder::new()
+                .prefix("d3former-demo-")
+                .tempdir()
+                .context("create a temp folder")?,
+        ),
     };
-    let out = temp.as_ref().map_or_else(|| args.out.clone().unwrap_or_default(), |t| t.path().to_path_buf());
+    let out = temp.as_ref().map_or_else(
+        || args.out.clone().unwrap_or_default(),
+        |t| t.path().to_path_buf(),
+    );
     let pair_dir = out.join("pair");
     std::fs::create_dir_all(&pair_dir).with_context(|| format!("create {}", pair_dir.display()))?;
     let t0 = std::time::Instant::now();
@@ -63,11 +71,18 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     let config = PipelineConfig {
         method: args.method,
         ransac_iters: args.ransac_iters,
-        model: args.model.as_ref().map(|m| m.to_string_lossy().into_owned()),
+        model: args
+            .model
+            .as_ref()
+            .map(|m| m.to_string_lossy().into_owned()),
         preset: args.preset.clone(),
         ..PipelineConfig::default()
     };
-    let chain = if args.method == Method::Learned { "backbone -> fedl -> rkdl" } else { "describe -> match" };
+    let chain = if args.method == Method::Learned {
+        "backbone -> fedl -> rkdl"
+    } else {
+        "describe -> match"
+    };
     let req = LaunchRequest {
         config,
         input: pair_dir,
@@ -82,7 +97,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     println!("running the pipeline: source -> {chain} -> pose -> sink, one process each");
     let report = launch(&req)?;
     let text = std::fs::read_to_string(&report.results_path)?;
-    let line: serde_json::Value = serde_json::from_str(text.lines().next().context("no result line")?)?;
+    let line: serde_json::Value =
+        serde_json::from_str(text.lines().next().context("no result line")?)?;
     if let Some(err) = line.get("error") {
         anyhow::bail!("the pair failed: {err}");
     }
@@ -99,7 +115,11 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
             temp.close().context("remove the demo's temp folder")?;
             println!("(temp folder removed; pass --out DIR to keep the pair, results.jsonl and trace.json)");
         }
-        None => println!("results: {}\ntrace (Perfetto): {}", report.results_path.display(), out.join("trace.json").display()),
+        None => println!(
+            "results: {}\ntrace (Perfetto): {}",
+            report.results_path.display(),
+            out.join("trace.json").display()
+        ),
     }
     Ok(())
 }

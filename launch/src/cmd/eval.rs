@@ -12,8 +12,8 @@ use anyhow::Context;
 use d3former_common::geometry::{centroid, transform_points, turn_about, uniform_rotation};
 use d3former_common::io::read_cloud;
 use d3former_common::metrics::{
-    feature_match_recall, inlier_ratio, kitti_registered, registration_recall, rmse2, rre_deg, rte_m,
-    transform_information, PairOutcome, RMSE2_THRESHOLD,
+    feature_match_recall, inlier_ratio, kitti_registered, registration_recall, rmse2, rre_deg,
+    rte_m, transform_information, PairOutcome, RMSE2_THRESHOLD,
 };
 use d3former_common::Transform;
 use d3former_pose::Estimator;
@@ -24,9 +24,11 @@ use d3former_common::Correspondences;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::keypoint_metrics::{mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS};
 use super::eval_pairs::{load_pairs, EvalPair};
 use crate::choices::{Benchmark, EstimatorArg};
+use crate::keypoint_metrics::{
+    mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS,
+};
 use crate::registration::{CloudFeatures, LearnedCloud, Method, RegisterOptions, Registrar, Scene};
 
 #[derive(clap::Args, Debug)]
@@ -142,12 +144,24 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let mut pairs = load_pairs(args.benchmark.name(), &args.root, &args.split)?;
     if let Some(list) = &args.scenes {
-        let text = std::fs::read_to_string(list).with_context(|| format!("reading the scene list {}", list.display()))?;
-        let keep: std::collections::HashSet<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+        let text = std::fs::read_to_string(list)
+            .with_context(|| format!("reading the scene list {}", list.display()))?;
+        let keep: std::collections::HashSet<&str> = text
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .collect();
         pairs.retain(|p| keep.contains(p.scene.as_str()));
     }
-    let pairs: Vec<EvalPair> = pairs.into_iter().take(args.max_pairs.unwrap_or(usize::MAX)).collect();
-    anyhow::ensure!(!pairs.is_empty(), "{}: no pairs to evaluate", args.root.display());
+    let pairs: Vec<EvalPair> = pairs
+        .into_iter()
+        .take(args.max_pairs.unwrap_or(usize::MAX))
+        .collect();
+    anyhow::ensure!(
+        !pairs.is_empty(),
+        "{}: no pairs to evaluate",
+        args.root.display()
+    );
 
     let method = args.method;
     let samples_list: Vec<Option<usize>> = match (&args.samples, method) {
@@ -155,7 +169,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         (None, Method::Learned) => vec![Some(5000)],
         (None, Method::Fpfh) => vec![None],
     };
-    anyhow::ensure!(args.kr_plot.is_none() || method == Method::Learned, "--kr-plot needs --method learned");
+    anyhow::ensure!(
+        args.kr_plot.is_none() || method == Method::Learned,
+        "--kr-plot needs --method learned"
+    );
 
     let mut reports = Vec::new();
     for &samples in &samples_list {
@@ -173,7 +190,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             max_superpoints: args.max_superpoints,
         };
         let registrar = Registrar::new(&opts, scene_kind)?;
-        let fpfh_samples = if method == Method::Fpfh { samples } else { None };
+        let fpfh_samples = if method == Method::Fpfh {
+            samples
+        } else {
+            None
+        };
         let records = evaluate(&registrar, &pairs, kitti, fpfh_samples, args.rotate_source)?;
         let summary = summarize(&args, samples, &records, kitti);
         print_table(&summary, &records, kitti);
@@ -181,13 +202,30 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     if let Some(png) = &args.kr_plot {
         let kr = &reports[0]["kr"];
-        let curve = |k: &str| -> Vec<f64> { kr[k].as_array().map(|v| v.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default() };
+        let curve = |k: &str| -> Vec<f64> {
+            kr[k]
+                .as_array()
+                .map(|v| v.iter().filter_map(|x| x.as_f64()).collect())
+                .unwrap_or_default()
+        };
         let title = format!("{} ({} pairs)", args.benchmark, pairs.len());
-        super::plot::repeatability_png(png, &title, &KR_COUNTS, &[("dense saliency", curve("saliency")), ("random", curve("random"))])?;
+        super::plot::repeatability_png(
+            png,
+            &title,
+            &KR_COUNTS,
+            &[
+                ("dense saliency", curve("saliency")),
+                ("random", curve("random")),
+            ],
+        )?;
         tracing::info!("wrote {}", png.display());
     }
     if let Some(dest) = &args.json {
-        let value = if reports.len() == 1 { reports.remove(0) } else { json!({ "runs": reports }) };
+        let value = if reports.len() == 1 {
+            reports.remove(0)
+        } else {
+            json!({ "runs": reports })
+        };
         let text = serde_json::to_string_pretty(&value)?;
         if dest == "-" {
             println!("{text}");
@@ -199,13 +237,38 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
 }
 
 /// The learned path of one pair: correspondences plus PIR and keypoint repeatability.
-fn learned_pair(registrar: &Registrar, s: &LearnedCloud, t: &LearnedCloud, pair: &EvalPair, kitti: bool, seed: u64) -> anyhow::Result<(Correspondences, KeypointRecord)> {
+fn learned_pair(
+    registrar: &Registrar,
+    s: &LearnedCloud,
+    t: &LearnedCloud,
+    pair: &EvalPair,
+    kitti: bool,
+    seed: u64,
+) -> anyhow::Result<(Correspondences, KeypointRecord)> {
     let out = registrar.match_learned(s, t)?;
     let radii = KeypointRadii::for_kitti(kitti);
     let (src_dense, tgt_dense) = (&s.backbone.dense_points, &t.backbone.dense_points);
-    let pir = superpoint_pir(&out, src_dense, tgt_dense, &pair.t_target_source, radii.patch_overlap_m);
-    let (kr_saliency, kr_random) = repeatability_curves(&out, src_dense, tgt_dense, &pair.t_target_source, radii.repeatability_m, seed);
-    let rec = KeypointRecord { pir, superpoint_matches: out.superpoint_matches.len(), kr_saliency, kr_random };
+    let pir = superpoint_pir(
+        &out,
+        src_dense,
+        tgt_dense,
+        &pair.t_target_source,
+        radii.patch_overlap_m,
+    );
+    let (kr_saliency, kr_random) = repeatability_curves(
+        &out,
+        src_dense,
+        tgt_dense,
+        &pair.t_target_source,
+        radii.repeatability_m,
+        seed,
+    );
+    let rec = KeypointRecord {
+        pir,
+        superpoint_matches: out.superpoint_matches.len(),
+        kr_saliency,
+        kr_random,
+    };
     Ok((out.correspondences, rec))
 }
 
@@ -225,8 +288,14 @@ fn source_turn(pair: &EvalPair, source: &[[f32; 3]], seed: u64) -> Transform {
 /// `pair` with its source turned by `m`: `T' = T M^-1`, `gt.info` moved with the frame
 /// (the points it sums over are the turned ones).
 fn turned_pair(pair: &EvalPair, m: &Transform) -> anyhow::Result<EvalPair> {
-    let m_inv = m.try_inverse().context("the source turn is not invertible")?;
-    Ok(EvalPair { t_target_source: pair.t_target_source * m_inv, info: transform_information(&pair.info, m), ..pair.clone() })
+    let m_inv = m
+        .try_inverse()
+        .context("the source turn is not invertible")?;
+    Ok(EvalPair {
+        t_target_source: pair.t_target_source * m_inv,
+        info: transform_information(&pair.info, m),
+        ..pair.clone()
+    })
 }
 
 fn evaluate(
@@ -238,8 +307,10 @@ fn evaluate(
 ) -> anyhow::Result<Vec<PairRecord>> {
     let bar = indicatif::ProgressBar::new(pairs.len() as u64);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} pairs  {elapsed_precise} eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} pairs  {elapsed_precise} eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     // Per-cloud features, computed once per fragment and reused (the time is charged to
     // the first pair that needs the cloud).
@@ -256,9 +327,15 @@ fn evaluate(
     for pair in pairs {
         let start = Instant::now();
         for path in [&pair.source_path, &pair.target_path] {
-            if !cache.contains_key(path) && !(rotate_source.is_some() && path == &pair.source_path) {
+            if !cache.contains_key(path) && !(rotate_source.is_some() && path == &pair.source_path)
+            {
                 let cloud = read_cloud(path)?;
-                cache.insert(path.clone(), registrar.describe(&cloud).with_context(|| path.display().to_string())?);
+                cache.insert(
+                    path.clone(),
+                    registrar
+                        .describe(&cloud)
+                        .with_context(|| path.display().to_string())?,
+                );
             }
         }
         // RotatedMatch: the turned source is described for this pair alone; `pair` below is
@@ -269,7 +346,9 @@ fn evaluate(
                 let mut cloud = read_cloud(&pair.source_path)?;
                 let m = source_turn(pair, &cloud.points, rs);
                 transform_points(&m, &mut cloud.points);
-                let f = registrar.describe(&cloud).with_context(|| pair.source_path.display().to_string())?;
+                let f = registrar
+                    .describe(&cloud)
+                    .with_context(|| pair.source_path.display().to_string())?;
                 (Some(f), Some(m), turned_pair(pair, &m)?)
             }
             None => (None, None, pair.clone()),
@@ -299,7 +378,11 @@ fn evaluate(
         };
         let estimate = registrar.estimate(&corr);
         let time_ms = start.elapsed().as_secs_f64() * 1e3;
-        let ir = if corr.is_empty() { 0.0 } else { inlier_ratio(&corr, &pair.t_target_source, ir_threshold_m) };
+        let ir = if corr.is_empty() {
+            0.0
+        } else {
+            inlier_ratio(&corr, &pair.t_target_source, ir_threshold_m)
+        };
         // The pose is scored in the unturned source frame (`T_est M`), by the benchmark's own
         // formula and gt.info: the 3DMatch error depends on the frame's origin for rotation
         // errors (see `d3former_common::metrics::rmse`), so this keeps RotatedMatch numbers
@@ -327,7 +410,13 @@ fn evaluate(
     Ok(records)
 }
 
-fn record(pair: &EvalPair, est: anyhow::Result<Transform>, ir: f64, time_ms: f64, kitti: bool) -> PairRecord {
+fn record(
+    pair: &EvalPair,
+    est: anyhow::Result<Transform>,
+    ir: f64,
+    time_ms: f64,
+    kitti: bool,
+) -> PairRecord {
     let gt = &pair.t_target_source;
     let mut rec = PairRecord {
         scene: pair.scene.clone(),
@@ -361,7 +450,12 @@ fn record(pair: &EvalPair, est: anyhow::Result<Transform>, ir: f64, time_ms: f64
     rec
 }
 
-fn summarize(args: &EvalArgs, samples: Option<usize>, records: &[PairRecord], kitti: bool) -> serde_json::Value {
+fn summarize(
+    args: &EvalArgs,
+    samples: Option<usize>,
+    records: &[PairRecord],
+    kitti: bool,
+) -> serde_json::Value {
     let irs: Vec<f64> = records.iter().map(|r| r.ir).collect();
     let mut times: Vec<f64> = records.iter().map(|r| r.time_ms).collect();
     times.sort_by(f64::total_cmp);
@@ -386,10 +480,21 @@ fn summarize(args: &EvalArgs, samples: Option<usize>, records: &[PairRecord], ki
         (s.rr, s.rr_pairs, s.pairs, s.registered)
     };
     let mean = |f: &dyn Fn(&PairRecord) -> Option<f64>| {
-        let v: Vec<f64> = records.iter().filter(|r| r.registered).filter_map(f).collect();
-        if v.is_empty() { None } else { Some(v.iter().sum::<f64>() / v.len() as f64) }
+        let v: Vec<f64> = records
+            .iter()
+            .filter(|r| r.registered)
+            .filter_map(f)
+            .collect();
+        if v.is_empty() {
+            None
+        } else {
+            Some(v.iter().sum::<f64>() / v.len() as f64)
+        }
     };
-    let kp: Vec<&KeypointRecord> = records.iter().filter_map(|r| r.keypoints.as_ref()).collect();
+    let kp: Vec<&KeypointRecord> = records
+        .iter()
+        .filter_map(|r| r.keypoints.as_ref())
+        .collect();
     let (pir, kr) = if kp.is_empty() {
         (serde_json::Value::Null, serde_json::Value::Null)
     } else {
@@ -437,16 +542,25 @@ fn print_table(summary: &serde_json::Value, records: &[PairRecord], kitti: bool)
         }
     }
     let mut err = std::io::stderr().lock();
-    let _ = writeln!(err, "{:<28} {:>6} {:>7} {:>7} {:>7} {:>8} {:>8} {:>9}", "scene", "pairs", "FMR", "IR", "RR", "RRE deg", "RTE m", "median ms");
+    let _ = writeln!(
+        err,
+        "{:<28} {:>6} {:>7} {:>7} {:>7} {:>8} {:>8} {:>9}",
+        "scene", "pairs", "FMR", "IR", "RR", "RRE deg", "RTE m", "median ms"
+    );
     for scene in scenes {
         let rs: Vec<&PairRecord> = records.iter().filter(|r| r.scene == scene).collect();
         let irs: Vec<f64> = rs.iter().map(|r| r.ir).collect();
         let reg: Vec<&&PairRecord> = rs.iter().filter(|r| r.registered).collect();
         let rr_pairs: Vec<&&PairRecord> = rs.iter().filter(|r| counts_for_rr(r, kitti)).collect();
-        let rr = rr_pairs.iter().filter(|r| r.registered).count() as f64 / rr_pairs.len().max(1) as f64;
+        let rr =
+            rr_pairs.iter().filter(|r| r.registered).count() as f64 / rr_pairs.len().max(1) as f64;
         let avg = |f: &dyn Fn(&PairRecord) -> Option<f64>| {
             let v: Vec<f64> = reg.iter().filter_map(|r| f(r)).collect();
-            if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
         };
         let mut t: Vec<f64> = rs.iter().map(|r| r.time_ms).collect();
         t.sort_by(f64::total_cmp);
@@ -476,15 +590,26 @@ fn print_table(summary: &serde_json::Value, records: &[PairRecord], kitti: bool)
         f("rte_m"),
         f("median_time_ms"),
         summary["pairs"],
-        if kitti { "" } else { " with j > i+1, scene-averaged" },
+        if kitti {
+            ""
+        } else {
+            " with j > i+1, scene-averaged"
+        },
     );
     if let Some(pir) = summary["pir"].as_f64() {
         let row = |k: &str| -> String {
             let v = summary["kr"][k].as_array().cloned().unwrap_or_default();
-            v.iter().map(|x| format!("{:>6.3}", x.as_f64().unwrap_or(f64::NAN))).collect::<Vec<_>>().join(" ")
+            v.iter()
+                .map(|x| format!("{:>6.3}", x.as_f64().unwrap_or(f64::NAN)))
+                .collect::<Vec<_>>()
+                .join(" ")
         };
         let counts: Vec<String> = KR_COUNTS.iter().map(|n| format!("{n:>6}")).collect();
-        let _ = writeln!(err, "PIR {pir:.3}   keypoint repeatability at N = {}", counts.join(" "));
+        let _ = writeln!(
+            err,
+            "PIR {pir:.3}   keypoint repeatability at N = {}",
+            counts.join(" ")
+        );
         let _ = writeln!(err, "{:<41} {}", "  dense saliency", row("saliency"));
         let _ = writeln!(err, "{:<41} {}", "  random keypoints", row("random"));
     }
@@ -524,7 +649,10 @@ mod tests {
         let mut moved = source.clone();
         transform_points(&m, &mut moved);
         for (a, b) in source.iter().zip(&moved) {
-            let (x, y) = (transform_point(&p.t_target_source, a), transform_point(&turned.t_target_source, b));
+            let (x, y) = (
+                transform_point(&p.t_target_source, a),
+                transform_point(&turned.t_target_source, b),
+            );
             for k in 0..3 {
                 assert!((x[k] - y[k]).abs() < 1e-5, "{x:?} vs {y:?}");
             }

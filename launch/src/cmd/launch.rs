@@ -112,7 +112,11 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         mode: args.mode,
         trace: args.trace,
         kitti_split: args.split,
-        inputs: InputOptions { topics: args.topics, strict: args.strict, mcap_clouds: args.clouds },
+        inputs: InputOptions {
+            topics: args.topics,
+            strict: args.strict,
+            mcap_clouds: args.clouds,
+        },
         force: args.force,
         progress: !args.no_progress && !crate::logging::quiet(),
     };
@@ -120,6 +124,8 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     tracing::info!("results in {}", report.results_path.display());
     match report.outcome {
         Outcome::Finished => Ok(()),
-        Outcome::Interrupted => anyhow::bail!("interrupted: every stage stopped, shared memory removed"),
+        Outcome::Interrupted => {
+            anyhow::bail!("interrupted: every stage stopped, shared memory removed")
+        }
     }
 }

@@ -24,15 +24,26 @@ fn ensure_font() -> Result<(), String> {
         if std::env::var_os("D3FORMER_FONT").is_some_and(|v| v == "none") {
             return Err("D3FORMER_FONT=none".into());
         }
-        let candidates: Vec<PathBuf> =
-            std::env::var_os("D3FORMER_FONT").map(PathBuf::from).into_iter().chain(FONT_CANDIDATES.iter().map(PathBuf::from)).collect();
+        let candidates: Vec<PathBuf> = std::env::var_os("D3FORMER_FONT")
+            .map(PathBuf::from)
+            .into_iter()
+            .chain(FONT_CANDIDATES.iter().map(PathBuf::from))
+            .collect();
         let path = candidates.iter().find(|p| p.is_file()).ok_or_else(|| {
-            format!("no TrueType font found (set D3FORMER_FONT; tried {})", FONT_CANDIDATES.join(", "))
+            format!(
+                "no TrueType font found (set D3FORMER_FONT; tried {})",
+                FONT_CANDIDATES.join(", ")
+            )
         })?;
-        let bytes = std::fs::read(path).map_err(|e| format!("reading the font {}: {e}", path.display()))?;
+        let bytes =
+            std::fs::read(path).map_err(|e| format!("reading the font {}: {e}", path.display()))?;
         // plotters keeps the font for the process: leak the bytes once.
-        register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
-            .map_err(|_| format!("{}: not a usable TrueType font", path.display()))
+        register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            Box::leak(bytes.into_boxed_slice()),
+        )
+        .map_err(|_| format!("{}: not a usable TrueType font", path.display()))
     })
     .clone()
 }
@@ -40,7 +51,12 @@ fn ensure_font() -> Result<(), String> {
 /// Keypoint repeatability (y, 0..1) against the keypoint count (x, log2 axis), one line
 /// per `(label, values)` series (red, blue, green, magenta); `counts` and each series have
 /// the same length. Without a font the plot is drawn without text and a warning says so.
-pub fn repeatability_png(out: &Path, title: &str, counts: &[usize], series: &[(&str, Vec<f64>)]) -> anyhow::Result<()> {
+pub fn repeatability_png(
+    out: &Path,
+    title: &str,
+    counts: &[usize],
+    series: &[(&str, Vec<f64>)],
+) -> anyhow::Result<()> {
     let text = match ensure_font() {
         Ok(()) => true,
         Err(why) => {
@@ -55,10 +71,21 @@ pub fn repeatability_png(out: &Path, title: &str, counts: &[usize], series: &[(&
         let mut builder = ChartBuilder::on(&root);
         builder.margin(16);
         if text {
-            builder.caption(format!("Keypoint repeatability, {title}"), ("sans-serif", 20)).x_label_area_size(40).y_label_area_size(50);
+            builder
+                .caption(
+                    format!("Keypoint repeatability, {title}"),
+                    ("sans-serif", 20),
+                )
+                .x_label_area_size(40)
+                .y_label_area_size(50);
         }
         let mut chart = builder.build_cartesian_2d(0.0..x_max, 0.0..1.0)?;
-        let label_of = |x: &f64| counts.get(x.round() as usize).map(|n| n.to_string()).unwrap_or_default();
+        let label_of = |x: &f64| {
+            counts
+                .get(x.round() as usize)
+                .map(|n| n.to_string())
+                .unwrap_or_default()
+        };
         let mut mesh = chart.configure_mesh();
         if text {
             mesh.x_desc("number of keypoints")
@@ -72,10 +99,16 @@ pub fn repeatability_png(out: &Path, title: &str, counts: &[usize], series: &[(&
         let colors = [RED, BLUE, GREEN, MAGENTA];
         for (i, (label, values)) in series.iter().enumerate() {
             let color = colors[i % colors.len()];
-            let pts: Vec<(f64, f64)> = values.iter().enumerate().map(|(x, &y)| (x as f64, y)).collect();
+            let pts: Vec<(f64, f64)> = values
+                .iter()
+                .enumerate()
+                .map(|(x, &y)| (x as f64, y))
+                .collect();
             let line = chart.draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))?;
             if text {
-                line.label(*label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                line.label(*label).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
             }
             chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, color.filled())))?;
         }
@@ -90,7 +123,9 @@ pub fn repeatability_png(out: &Path, title: &str, counts: &[usize], series: &[(&
         root.present()?;
         Ok(())
     };
-    draw().map_err(|e| anyhow::anyhow!("{e}")).with_context(|| format!("writing the plot {}", out.display()))
+    draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("writing the plot {}", out.display()))
 }
 
 #[cfg(test)]
@@ -99,7 +134,13 @@ mod tests {
     fn writes_a_png() {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("kr.png");
-        super::repeatability_png(&out, "test", &[4, 8, 16], &[("a", vec![0.1, 0.5, 0.9]), ("b", vec![0.0, 0.1, 0.2])]).unwrap();
+        super::repeatability_png(
+            &out,
+            "test",
+            &[4, 8, 16],
+            &[("a", vec![0.1, 0.5, 0.9]), ("b", vec![0.0, 0.1, 0.2])],
+        )
+        .unwrap();
         let bytes = std::fs::read(&out).unwrap();
         assert_eq!(&bytes[1..4], b"PNG");
     }

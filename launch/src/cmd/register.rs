@@ -76,7 +76,10 @@ pub struct RegisterArgs {
 impl RegisterArgs {
     pub fn options(&self) -> anyhow::Result<RegisterOptions> {
         if let Some(v) = self.voxel_size {
-            anyhow::ensure!(v.is_finite() && v > 0.0, "--voxel-size must be a positive number, got {v}");
+            anyhow::ensure!(
+                v.is_finite() && v > 0.0,
+                "--voxel-size must be a positive number, got {v}"
+            );
         }
         anyhow::ensure!(self.ransac_iters > 0, "--ransac-iters must be at least 1");
         anyhow::ensure!(self.samples != Some(0), "--samples must be at least 1");
@@ -98,9 +101,15 @@ impl RegisterArgs {
 
 pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
     let opts = args.options()?;
-    if let Some(dir) = args.out_aligned.as_ref().and_then(|p| p.parent()).filter(|d| !d.as_os_str().is_empty()) {
+    if let Some(dir) = args
+        .out_aligned
+        .as_ref()
+        .and_then(|p| p.parent())
+        .filter(|d| !d.as_os_str().is_empty())
+    {
         // Before the registration, so that a folder that cannot be made fails fast.
-        std::fs::create_dir_all(dir).with_context(|| format!("creating the folder of --out-aligned {}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the folder of --out-aligned {}", dir.display()))?;
     }
     let start = Instant::now();
     let source = load(&args.source, args.strict)?;
@@ -122,7 +131,10 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
         if let Some(path) = &args.out_aligned {
             write_aligned(path, &source, &target, &reg.result.t_target_source)?;
         }
-        println!("{}", serde_json::to_string(&json_report(&opts, &reg, load_ms, total_ms, t_gt.as_ref()))?);
+        println!(
+            "{}",
+            serde_json::to_string(&json_report(&opts, &reg, load_ms, total_ms, t_gt.as_ref()))?
+        );
         return Ok(());
     }
     {
@@ -146,7 +158,12 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
 fn load(path: &std::path::Path, strict: bool) -> anyhow::Result<PointCloud> {
     let l = read_cloud_with(path, CloudReadOptions { strict })?;
     if l.dropped_non_finite > 0 {
-        eprintln!("{}: dropped {} NaN / infinite points ({} kept)", path.display(), l.dropped_non_finite, l.cloud.len());
+        eprintln!(
+            "{}: dropped {} NaN / infinite points ({} kept)",
+            path.display(),
+            l.dropped_non_finite,
+            l.cloud.len()
+        );
     }
     Ok(l.cloud)
 }
@@ -166,8 +183,12 @@ pub fn json_report(
         timings.insert(stage.clone(), json!(ms));
     }
     timings.insert("total".into(), json!(total_ms));
-    let mut out =
-        serde_json::Value::Object(result_fields(opts.method.name(), opts.estimator.name(), &reg.result, Some(&reg.fit)));
+    let mut out = serde_json::Value::Object(result_fields(
+        opts.method.name(),
+        opts.estimator.name(),
+        &reg.result,
+        Some(&reg.fit),
+    ));
     out["scene"] = json!(reg.scene);
     // Older name of `correspondences` (the matches the estimator saw), kept for scripts.
     out["num_correspondences"] = json!(reg.correspondences.len());
@@ -180,7 +201,9 @@ pub fn json_report(
 }
 
 pub fn matrix_rows(t: &Transform) -> Vec<[f64; 4]> {
-    (0..4).map(|r| [t[(r, 0)], t[(r, 1)], t[(r, 2)], t[(r, 3)]]).collect()
+    (0..4)
+        .map(|r| [t[(r, 0)], t[(r, 1)], t[(r, 2)], t[(r, 3)]])
+        .collect()
 }
 
 fn print_matrix(t: &Transform) {

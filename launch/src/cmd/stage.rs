@@ -33,14 +33,18 @@ pub struct StageArgs {
 }
 
 pub fn run(args: StageArgs) -> anyhow::Result<()> {
-    let stage = StageId::from_name(&args.name).with_context(|| format!("unknown stage {:?}", args.name))?;
+    let stage =
+        StageId::from_name(&args.name).with_context(|| format!("unknown stage {:?}", args.name))?;
     // Every log line of this process carries the stage and replica (the span's fields).
     let span = tracing::info_span!("stage", stage = stage.name(), replica = args.replica);
     let _entered = span.enter();
     let started = std::time::Instant::now();
     let result = run_stage(args, stage);
     match &result {
-        Ok(()) => tracing::debug!(elapsed_ms = started.elapsed().as_millis() as u64, "finished"),
+        Ok(()) => tracing::debug!(
+            elapsed_ms = started.elapsed().as_millis() as u64,
+            "finished"
+        ),
         Err(e) => tracing::error!("{}", crate::exit::one_line(e)),
     }
     result
@@ -49,11 +53,17 @@ pub fn run(args: StageArgs) -> anyhow::Result<()> {
 fn run_stage(args: StageArgs, stage: StageId) -> anyhow::Result<()> {
     let mut ctx = StageCtx::new(&args.run, stage, args.replica, args.replicas)?;
     if ctx.spec.pipeline_id != args.pipeline {
-        anyhow::bail!("--pipeline {} but the run spec is for {}", args.pipeline, ctx.spec.pipeline_id);
+        anyhow::bail!(
+            "--pipeline {} but the run spec is for {}",
+            args.pipeline,
+            ctx.spec.pipeline_id
+        );
     }
     // A stage's own model / preset (TOML `[stages.<name>]`) overrides the run's.
     if let Some(model) = args.model {
-        ctx.spec.options.model = Some(std::path::absolute(&model).with_context(|| format!("resolve {}", model.display()))?);
+        ctx.spec.options.model = Some(
+            std::path::absolute(&model).with_context(|| format!("resolve {}", model.display()))?,
+        );
     }
     if let Some(preset) = args.preset {
         ctx.spec.options.preset = Some(preset);

@@ -71,23 +71,33 @@ pub struct SynthArgs {
 }
 
 fn load<T: serde::de::DeserializeOwned + Default>(path: &Option<PathBuf>) -> anyhow::Result<T> {
-    let Some(p) = path else { return Ok(T::default()) };
+    let Some(p) = path else {
+        return Ok(T::default());
+    };
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-    if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) {
+    if p.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+    {
         return serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()));
     }
     toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
 }
 
 fn print_config<T: serde::Serialize>(cfg: &T) -> anyhow::Result<()> {
-    print!("{}", toml::to_string_pretty(cfg).context("writing the configuration as TOML")?);
+    print!(
+        "{}",
+        toml::to_string_pretty(cfg).context("writing the configuration as TOML")?
+    );
     Ok(())
 }
 
 fn bar(total: u64, what: &str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(total);
     let template = format!("{{bar:40}} {{pos}}/{{len}} {what}  {{elapsed_precise}} eta {{eta}}");
-    bar.set_style(indicatif::ProgressStyle::with_template(&template).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&template)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
     bar
 }
 
@@ -96,7 +106,12 @@ fn stats(v: &mut [usize]) -> String {
     if v.is_empty() {
         return "none".into();
     }
-    format!("min {} median {} max {}", v[0], v[v.len() / 2], v[v.len() - 1])
+    format!(
+        "min {} median {} max {}",
+        v[0],
+        v[v.len() / 2],
+        v[v.len() - 1]
+    )
 }
 
 pub fn run(args: SynthArgs) -> anyhow::Result<()> {
@@ -118,7 +133,9 @@ fn indoor(args: &SynthArgs) -> anyhow::Result<()> {
     cfg.scenes = args.scenes.unwrap_or(cfg.scenes);
     cfg.fragments_per_scene = args.fragments_per_scene.unwrap_or(cfg.fragments_per_scene);
     cfg.fragment.frames = args.frames_per_fragment.unwrap_or(cfg.fragment.frames);
-    cfg.fragment.camera.pixel_stride = args.pixel_stride.unwrap_or(cfg.fragment.camera.pixel_stride);
+    cfg.fragment.camera.pixel_stride = args
+        .pixel_stride
+        .unwrap_or(cfg.fragment.camera.pixel_stride);
     cfg.copy_fragments |= args.copy;
     if args.print_config {
         return print_config(&cfg);
@@ -126,23 +143,52 @@ fn indoor(args: &SynthArgs) -> anyhow::Result<()> {
     if let Some(png) = &args.preview {
         let pair = generate_pair(args.seed)?;
         let world_src = pair.world_from_target * pair.t_target_source;
-        top_view_png(png, &[(&pair.target, pair.world_from_target), (&pair.source, world_src)])?;
-        println!("wrote {} (target {} points, source {} points, overlap {:.3})", png.display(), pair.target.len(), pair.source.len(), pair.overlap);
+        top_view_png(
+            png,
+            &[
+                (&pair.target, pair.world_from_target),
+                (&pair.source, world_src),
+            ],
+        )?;
+        println!(
+            "wrote {} (target {} points, source {} points, overlap {:.3})",
+            png.display(),
+            pair.target.len(),
+            pair.source.len(),
+            pair.overlap
+        );
     }
     let Some(out) = &args.out else {
-        anyhow::ensure!(args.preview.is_some(), "--out DIR is required (or --preview FILE.png)");
+        anyhow::ensure!(
+            args.preview.is_some(),
+            "--out DIR is required (or --preview FILE.png)"
+        );
         return Ok(());
     };
     let total = (cfg.scenes * cfg.fragments_per_scene) as u64;
     let pb = bar(total, "fragments");
     let t0 = Instant::now();
-    let sum = generate_indoor(out, &cfg, &|n| pb.inc(n)).with_context(|| format!("writing {}", out.display()))?;
+    let sum = generate_indoor(out, &cfg, &|n| pb.inc(n))
+        .with_context(|| format!("writing {}", out.display()))?;
     pb.finish_and_clear();
     let dt = t0.elapsed().as_secs_f64();
     let pairs = sum.pairs_3dmatch + sum.pairs_3dlomatch;
-    println!("{}: {} scenes, {} fragments in {dt:.1} s ({:.2} fragments/s, {:.2} pairs/s)", out.display(), sum.scenes, sum.fragments, sum.fragments as f64 / dt, pairs as f64 / dt);
-    println!("pairs: 3dmatch (overlap > 0.3) {}, 3dlomatch (0.1-0.3) {}", sum.pairs_3dmatch, sum.pairs_3dlomatch);
-    println!("points per fragment: {}", stats(&mut sum.points_per_fragment.clone()));
+    println!(
+        "{}: {} scenes, {} fragments in {dt:.1} s ({:.2} fragments/s, {:.2} pairs/s)",
+        out.display(),
+        sum.scenes,
+        sum.fragments,
+        sum.fragments as f64 / dt,
+        pairs as f64 / dt
+    );
+    println!(
+        "pairs: 3dmatch (overlap > 0.3) {}, 3dlomatch (0.1-0.3) {}",
+        sum.pairs_3dmatch, sum.pairs_3dlomatch
+    );
+    println!(
+        "points per fragment: {}",
+        stats(&mut sum.points_per_fragment.clone())
+    );
     let mut hist = [0usize; 10];
     for o in &sum.overlaps {
         hist[((o * 10.0) as usize).min(9)] += 1;
@@ -164,25 +210,53 @@ fn outdoor(args: &SynthArgs) -> anyhow::Result<()> {
         let world_src = pair.world_from_target * pair.t_target_source;
         // Crop to 40 m around the target so the street stays readable.
         let crop = |c: &d3former_common::PointCloud| {
-            d3former_common::PointCloud::new(c.points.iter().copied().filter(|p| p[0].hypot(p[1]) < 40.0).collect())
+            d3former_common::PointCloud::new(
+                c.points
+                    .iter()
+                    .copied()
+                    .filter(|p| p[0].hypot(p[1]) < 40.0)
+                    .collect(),
+            )
         };
         let (t, s) = (crop(&pair.target), crop(&pair.source));
         top_view_png(png, &[(&t, pair.world_from_target), (&s, world_src)])?;
-        println!("wrote {} (target {} points, source {} points, 8 m apart)", png.display(), pair.target.len(), pair.source.len());
+        println!(
+            "wrote {} (target {} points, source {} points, 8 m apart)",
+            png.display(),
+            pair.target.len(),
+            pair.source.len()
+        );
     }
     let Some(out) = &args.out else {
-        anyhow::ensure!(args.preview.is_some(), "--out DIR is required (or --preview FILE.png)");
+        anyhow::ensure!(
+            args.preview.is_some(),
+            "--out DIR is required (or --preview FILE.png)"
+        );
         return Ok(());
     };
     let total = (cfg.sequences * cfg.frames_per_sequence) as u64;
     let pb = bar(total, "sweeps");
     let t0 = Instant::now();
-    let sum = generate_outdoor(out, &cfg, &|n| pb.inc(n)).with_context(|| format!("writing {}", out.display()))?;
+    let sum = generate_outdoor(out, &cfg, &|n| pb.inc(n))
+        .with_context(|| format!("writing {}", out.display()))?;
     pb.finish_and_clear();
     let dt = t0.elapsed().as_secs_f64();
-    println!("{}: {} sequences, {} sweeps in {dt:.1} s ({:.2} sweeps/s)", out.display(), sum.sequences, sum.sweeps, sum.sweeps as f64 / dt);
-    println!("points per sweep: {}", stats(&mut sum.points_per_sweep.clone()));
+    println!(
+        "{}: {} sequences, {} sweeps in {dt:.1} s ({:.2} sweeps/s)",
+        out.display(),
+        sum.sequences,
+        sum.sweeps,
+        sum.sweeps as f64 / dt
+    );
+    println!(
+        "points per sweep: {}",
+        stats(&mut sum.points_per_sweep.clone())
+    );
     let mean_d = sum.pairs.iter().map(|p| p.3).sum::<f64>() / sum.pairs.len().max(1) as f64;
-    println!("pairs: {} (mean distance {mean_d:.2} m, at most {} m)", sum.pairs.len(), cfg.max_pair_distance_m);
+    println!(
+        "pairs: {} (mean distance {mean_d:.2} m, at most {} m)",
+        sum.pairs.len(),
+        cfg.max_pair_distance_m
+    );
     Ok(())
 }

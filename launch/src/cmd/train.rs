@@ -111,8 +111,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let stop = stop_flag()?;
     let bar = ProgressBar::new(trainer.cfg.steps);
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps (eta {eta}) {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps (eta {eta}) {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     tracing::info!(
         "training {} phase {:?} from step {} to {} ({} parameters) -> {}",
@@ -125,8 +127,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
     );
     trainer.run(&stop, &bar)?;
     bar.finish();
-    let how = if stop.load(Ordering::SeqCst) { "stopped (checkpoint written; continue with --resume)" } else { "done" };
-    tracing::info!("{how} at step {} after {:.0} s of training", trainer.state.step, trainer.state.elapsed_s);
+    let how = if stop.load(Ordering::SeqCst) {
+        "stopped (checkpoint written; continue with --resume)"
+    } else {
+        "done"
+    };
+    tracing::info!(
+        "{how} at step {} after {:.0} s of training",
+        trainer.state.step,
+        trainer.state.elapsed_s
+    );
     Ok(())
 }
 

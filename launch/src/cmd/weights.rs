@@ -94,8 +94,11 @@ pub fn info(file: &Path) -> anyhow::Result<String> {
     let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
     let st = safetensors::SafeTensors::deserialize(&bytes)
         .with_context(|| format!("{}: not a safetensors file", file.display()))?;
-    let mut rows: Vec<(String, String, Vec<usize>)> =
-        st.tensors().into_iter().map(|(name, view)| (name, format!("{:?}", view.dtype()), view.shape().to_vec())).collect();
+    let mut rows: Vec<(String, String, Vec<usize>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(name, view)| (name, format!("{:?}", view.dtype()), view.shape().to_vec()))
+        .collect();
     rows.sort();
     let (mut params, mut buffers) = (0usize, 0usize);
     let mut out = String::new();
@@ -108,7 +111,11 @@ pub fn info(file: &Path) -> anyhow::Result<String> {
         }
         out.push_str(&format!("{name}\t{dtype}\t{shape:?}\n"));
     }
-    out.push_str(&format!("{} tensors, {params} parameters ({:.2} M), {buffers} buffer values\n", rows.len(), params as f64 / 1e6));
+    out.push_str(&format!(
+        "{} tensors, {params} parameters ({:.2} M), {buffers} buffer values\n",
+        rows.len(),
+        params as f64 / 1e6
+    ));
     Ok(out)
 }
 
@@ -139,13 +146,23 @@ fn carried_unchecked(key: &str) -> bool {
 pub fn import(a: &ImportArgs) -> anyhow::Result<Imported> {
     let model = preset_tensors(&a.preset, a.seed)?;
     let ckpt = read_torch_checkpoint(&a.checkpoint)?;
-    let (unchecked, ckpt): (Vec<(String, Tensor)>, Vec<(String, Tensor)>) =
-        ckpt.into_iter().partition(|(k, _)| carried_unchecked(k.strip_prefix("module.").unwrap_or(k)));
+    let (unchecked, ckpt): (Vec<(String, Tensor)>, Vec<(String, Tensor)>) = ckpt
+        .into_iter()
+        .partition(|(k, _)| carried_unchecked(k.strip_prefix("module.").unwrap_or(k)));
     let (mut merged, mut report) = map_state_dict(ckpt, &model)?;
     if !report.mismatched.is_empty() {
-        let lines: Vec<String> =
-            report.mismatched.iter().map(|(k, c, m)| format!("  {k}: checkpoint {c:?}, model {m:?}")).collect();
-        bail!("{}: {} shape mismatches against preset {}:\n{}", a.checkpoint.display(), lines.len(), a.preset, lines.join("\n"));
+        let lines: Vec<String> = report
+            .mismatched
+            .iter()
+            .map(|(k, c, m)| format!("  {k}: checkpoint {c:?}, model {m:?}"))
+            .collect();
+        bail!(
+            "{}: {} shape mismatches against preset {}:\n{}",
+            a.checkpoint.display(),
+            lines.len(),
+            a.preset,
+            lines.join("\n")
+        );
     }
     let mut names = Vec::new();
     for (k, t) in unchecked {
@@ -157,7 +174,10 @@ pub fn import(a: &ImportArgs) -> anyhow::Result<Imported> {
     report.unexpected.sort();
     let merged = to_f32(merged)?;
     save_safetensors(&a.out, &merged)?;
-    Ok(Imported { report, unchecked: names })
+    Ok(Imported {
+        report,
+        unchecked: names,
+    })
 }
 
 fn print_report(imp: &Imported, out: &Path) {
@@ -183,7 +203,8 @@ mod tests {
 
     /// A fresh scratch directory (no tempfile dependency in this crate).
     fn scratch(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("d3former-weights-{name}-{}", std::process::id()));
+        let d =
+            std::env::temp_dir().join(format!("d3former-weights-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
         d
@@ -200,12 +221,23 @@ mod tests {
         let mut entries: Vec<(String, Tensor)> = trained.clone().into_iter().collect();
         entries.sort_by(|a, b| a.0.cmp(&b.0));
         entries.retain(|(k, _)| k != "backbone.decoder2.mlp.bias");
-        let proj = Tensor::arange(0f32, 8.0, &Device::Cpu).unwrap().reshape((2, 4)).unwrap();
+        let proj = Tensor::arange(0f32, 8.0, &Device::Cpu)
+            .unwrap()
+            .reshape((2, 4))
+            .unwrap();
         entries.push(("transformer.in_proj.weight".into(), proj));
-        entries.push(("stray.counter".into(), Tensor::new(&[3i64], &Device::Cpu).unwrap()));
+        entries.push((
+            "stray.counter".into(),
+            Tensor::new(&[3i64], &Device::Cpu).unwrap(),
+        ));
         write_torch_zip(&ckpt_path, &entries, Some("model")).unwrap();
 
-        let args = ImportArgs { checkpoint: ckpt_path, preset: "3dmatch".into(), out: out.clone(), seed: 0 };
+        let args = ImportArgs {
+            checkpoint: ckpt_path,
+            preset: "3dmatch".into(),
+            out: out.clone(),
+            seed: 0,
+        };
         let imp = import(&args).unwrap();
         assert_eq!(imp.report.missing, vec!["backbone.decoder2.mlp.bias"]);
         assert_eq!(imp.report.unexpected, vec!["stray.counter"]);
@@ -215,7 +247,13 @@ mod tests {
         let written = candle_core::safetensors::load(&out, &Device::Cpu).unwrap();
         let init = preset_tensors("3dmatch", 0).unwrap();
         for (k, t) in &written {
-            let want = if k == "backbone.decoder2.mlp.bias" { &init[k] } else if k.starts_with("transformer.") { continue } else { &trained[k] };
+            let want = if k == "backbone.decoder2.mlp.bias" {
+                &init[k]
+            } else if k.starts_with("transformer.") {
+                continue;
+            } else {
+                &trained[k]
+            };
             let a = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
             let b = want.flatten_all().unwrap().to_vec1::<f32>().unwrap();
             assert_eq!(a, b, "{k}");
@@ -224,7 +262,11 @@ mod tests {
         let text = info(&out).unwrap();
         assert!(text.contains("backbone.encoder1_1.KPConv.weights\tF32\t[15, 1, 64]"));
         // 6,009,600 backbone parameters + the 8 of the carried transformer tensor.
-        assert!(text.contains("6009608 parameters"), "{}", text.lines().last().unwrap());
+        assert!(
+            text.contains("6009608 parameters"),
+            "{}",
+            text.lines().last().unwrap()
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -233,8 +275,18 @@ mod tests {
         let dir = scratch("mismatch");
         let ckpt_path = dir.join("bad.pth.tar");
         let w = Tensor::zeros((15, 1, 32), DType::F32, &Device::Cpu).unwrap();
-        write_torch_zip(&ckpt_path, &[("backbone.encoder1_1.KPConv.weights".into(), w)], Some("model")).unwrap();
-        let args = ImportArgs { checkpoint: ckpt_path, preset: "3dmatch".into(), out: dir.join("o.safetensors"), seed: 0 };
+        write_torch_zip(
+            &ckpt_path,
+            &[("backbone.encoder1_1.KPConv.weights".into(), w)],
+            Some("model"),
+        )
+        .unwrap();
+        let args = ImportArgs {
+            checkpoint: ckpt_path,
+            preset: "3dmatch".into(),
+            out: dir.join("o.safetensors"),
+            seed: 0,
+        };
         let err = import(&args).unwrap_err().to_string();
         assert!(err.contains("encoder1_1.KPConv.weights"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();

@@ -63,16 +63,28 @@ fn restrict(out: BackboneOutput, keep: &[usize]) -> candle_core::Result<Backbone
     let m = keep.len();
     let mut indices = Vec::with_capacity(m * t.k);
     for &old in keep {
-        let row: Vec<u32> =
-            t.row(old).iter().filter(|&&j| (j as usize) < n && new_index[j as usize] != u32::MAX).map(|&j| new_index[j as usize]).collect();
+        let row: Vec<u32> = t
+            .row(old)
+            .iter()
+            .filter(|&&j| (j as usize) < n && new_index[j as usize] != u32::MAX)
+            .map(|&j| new_index[j as usize])
+            .collect();
         indices.extend_from_slice(&row);
         indices.extend(std::iter::repeat_n(m as u32, t.k - row.len()));
     }
-    let idx = Tensor::new(keep.iter().map(|&i| i as u32).collect::<Vec<u32>>(), out.superpoint_feats.device())?;
+    let idx = Tensor::new(
+        keep.iter().map(|&i| i as u32).collect::<Vec<u32>>(),
+        out.superpoint_feats.device(),
+    )?;
     Ok(BackboneOutput {
         superpoints: keep.iter().map(|&i| out.superpoints[i]).collect(),
         superpoint_feats: out.superpoint_feats.index_select(&idx, 0)?,
-        superpoint_neighbors: NeighborTable { indices, num_queries: m, k: t.k, num_support: m },
+        superpoint_neighbors: NeighborTable {
+            indices,
+            num_queries: m,
+            k: t.k,
+            num_support: m,
+        },
         ..out
     })
 }
@@ -81,7 +93,11 @@ fn restrict(out: BackboneOutput, keep: &[usize]) -> candle_core::Result<Backbone
 ///
 /// # Shapes
 /// superpoints `[n_s]` -> `[min(n_s, cap)]`; everything else unchanged.
-pub fn apply_superpoint_budget(out: BackboneOutput, cap: Option<usize>, seed: u64) -> candle_core::Result<BackboneOutput> {
+pub fn apply_superpoint_budget(
+    out: BackboneOutput,
+    cap: Option<usize>,
+    seed: u64,
+) -> candle_core::Result<BackboneOutput> {
     match cap {
         Some(cap) if out.superpoints.len() > cap => {
             let keep = farthest_point_subset(&out.superpoints, cap, seed);
@@ -104,14 +120,25 @@ mod tests {
         let k = farthest_point_subset(&pts, 2, 7);
         assert_eq!(k.len(), 2);
         assert!(k[0] < 50 && k[1] >= 50, "{k:?}");
-        assert_eq!(farthest_point_subset(&pts, 10, 7), farthest_point_subset(&pts, 10, 7));
-        assert_ne!(farthest_point_subset(&pts, 10, 7), farthest_point_subset(&pts, 10, 8));
+        assert_eq!(
+            farthest_point_subset(&pts, 10, 7),
+            farthest_point_subset(&pts, 10, 7)
+        );
+        assert_ne!(
+            farthest_point_subset(&pts, 10, 7),
+            farthest_point_subset(&pts, 10, 8)
+        );
         // A grid: the sample covers it evenly (every 5 x 5 block keeps a point).
-        let grid: Vec<[f32; 3]> = (0..400).map(|i| [(i % 20) as f32, (i / 20) as f32, 0.0]).collect();
+        let grid: Vec<[f32; 3]> = (0..400)
+            .map(|i| [(i % 20) as f32, (i / 20) as f32, 0.0])
+            .collect();
         let k = farthest_point_subset(&grid, 32, 1);
         for bx in 0..4 {
             for by in 0..4 {
-                assert!(k.iter().any(|&i| (i % 20) / 5 == bx && (i / 20) / 5 == by), "block {bx},{by} empty");
+                assert!(
+                    k.iter().any(|&i| (i % 20) / 5 == bx && (i / 20) / 5 == by),
+                    "block {bx},{by} empty"
+                );
             }
         }
         assert_eq!(farthest_point_subset(&grid, 500, 1).len(), 400);
@@ -124,14 +151,22 @@ mod tests {
         for i in 0..n {
             idx.extend([i as u32, ((i + 1) % n) as u32, n as u32]);
         }
-        let feats = Tensor::arange(0f32, (n * 2) as f32, &Device::Cpu).unwrap().reshape((n, 2)).unwrap();
+        let feats = Tensor::arange(0f32, (n * 2) as f32, &Device::Cpu)
+            .unwrap()
+            .reshape((n, 2))
+            .unwrap();
         BackboneOutput {
             superpoints: pts.clone(),
             superpoint_feats: feats.clone(),
             dense_points: pts.clone(),
             dense_feats: feats,
             level_points: vec![pts],
-            superpoint_neighbors: NeighborTable { indices: idx, num_queries: n, k: 3, num_support: n },
+            superpoint_neighbors: NeighborTable {
+                indices: idx,
+                num_queries: n,
+                k: 3,
+                num_support: n,
+            },
             superpoint_level: 0,
             dense_level: 0,
         }
@@ -156,6 +191,11 @@ mod tests {
         // Within the budget (or none): unchanged.
         let same = apply_superpoint_budget(output(10), Some(10), 3).unwrap();
         assert_eq!(same.superpoints, output(10).superpoints);
-        assert_eq!(apply_superpoint_budget(output(10), None, 3).unwrap().superpoint_neighbors, output(10).superpoint_neighbors);
+        assert_eq!(
+            apply_superpoint_budget(output(10), None, 3)
+                .unwrap()
+                .superpoint_neighbors,
+            output(10).superpoint_neighbors
+        );
     }
 }

@@ -15,7 +15,11 @@ fn room(shift: [f32; 3]) -> PointCloud {
             }
         }
     }
-    PointCloud::new(pts.into_iter().map(|p| [p[0] + shift[0], p[1] + shift[1], p[2] + shift[2]]).collect())
+    PointCloud::new(
+        pts.into_iter()
+            .map(|p| [p[0] + shift[0], p[1] + shift[1], p[2] + shift[2]])
+            .collect(),
+    )
 }
 
 #[test]
@@ -27,7 +31,9 @@ fn point_limit_subsample_is_seeded_and_ordered() {
     let a = preprocess(&model, &c).unwrap();
     assert_eq!(a.len(), 500);
     assert_eq!(a, preprocess(&model, &c).unwrap());
-    let all = voxel_downsample(&c.points, cfg.pyramid().init_voxel_size).unwrap().points;
+    let all = voxel_downsample(&c.points, cfg.pyramid().init_voxel_size)
+        .unwrap()
+        .points;
     // A subsequence of the voxelised cloud, in order.
     let mut it = all.iter();
     assert!(a.iter().all(|p| it.any(|q| q == p)));
@@ -42,12 +48,25 @@ fn end_to_end_random_weights_is_deterministic() {
     let (b, _) = learned_matching(&model, &src, &tgt, 250).unwrap();
     assert_eq!(a.correspondences, b.correspondences);
     let c = &a.correspondences;
-    assert!(c.is_consistent() && !c.is_empty() && c.len() <= 250, "{} correspondences", c.len());
-    assert!(c.patch.iter().all(|&p| (p as usize) < a.superpoint_matches.len()));
+    assert!(
+        c.is_consistent() && !c.is_empty() && c.len() <= 250,
+        "{} correspondences",
+        c.len()
+    );
+    assert!(c
+        .patch
+        .iter()
+        .all(|&p| (p as usize) < a.superpoint_matches.len()));
     assert!(c.weights.iter().all(|&w| w > cfg.rkdl.confidence_threshold));
-    assert_eq!(times.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["pyramid", "backbone", "fedl", "rkdl"]);
+    assert_eq!(
+        times.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(),
+        ["pyramid", "backbone", "fedl", "rkdl"]
+    );
     // The stage functions give the same as the convenience path.
-    let (bs, bt) = (backbone_stage(&model, &src).unwrap(), backbone_stage(&model, &tgt).unwrap());
+    let (bs, bt) = (
+        backbone_stage(&model, &src).unwrap(),
+        backbone_stage(&model, &tgt).unwrap(),
+    );
     let f = fedl_stage(&model, &bs, &bt).unwrap();
     let r = rkdl_stage(&model, &f, &bs, &bt, 250).unwrap();
     assert_eq!(r.correspondences, a.correspondences);
@@ -59,5 +78,8 @@ fn recomputed_dense_neighbors_equal_the_pyramid() {
     let model = Model::random(&cfg, 1).unwrap();
     let p = cloud_pyramid(&model, &room([0.0; 3])).unwrap();
     let out = backbone_on_pyramid(&model, &p).unwrap();
-    assert_eq!(dense_neighbors(&model, &out).unwrap(), p.levels[out.dense_level].neighbors);
+    assert_eq!(
+        dense_neighbors(&model, &out).unwrap(),
+        p.levels[out.dense_level].neighbors
+    );
 }

@@ -16,8 +16,14 @@ use super::ModelError;
 pub const PRESETS: [(&str, &str); 4] = [
     ("3dmatch", include_str!("../../../configs/3dmatch.toml")),
     ("kitti", include_str!("../../../configs/kitti.toml")),
-    ("indoor-small", include_str!("../../../configs/indoor-small.toml")),
-    ("outdoor-small", include_str!("../../../configs/outdoor-small.toml")),
+    (
+        "indoor-small",
+        include_str!("../../../configs/indoor-small.toml"),
+    ),
+    (
+        "outdoor-small",
+        include_str!("../../../configs/outdoor-small.toml"),
+    ),
 ];
 
 /// A whole learned model's configuration.
@@ -45,10 +51,13 @@ pub struct ModelConfig {
 impl ModelConfig {
     /// A named preset (`3dmatch`, `kitti`, `indoor-small`, `outdoor-small`).
     pub fn preset(name: &str) -> Result<Self, ModelError> {
-        let (_, text) = PRESETS
-            .iter()
-            .find(|(n, _)| *n == name)
-            .ok_or_else(|| ModelError::UnknownPreset { name: name.to_string() })?;
+        let (_, text) =
+            PRESETS
+                .iter()
+                .find(|(n, _)| *n == name)
+                .ok_or_else(|| ModelError::UnknownPreset {
+                    name: name.to_string(),
+                })?;
         Self::from_toml(text, &format!("preset {name}"))
     }
 
@@ -59,16 +68,23 @@ impl ModelConfig {
         }
         let path = Path::new(name_or_path);
         if !path.exists() {
-            return Err(ModelError::UnknownPreset { name: name_or_path.to_string() });
+            return Err(ModelError::UnknownPreset {
+                name: name_or_path.to_string(),
+            });
         }
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| ModelError::ConfigParse { origin: path.display().to_string(), msg: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| ModelError::ConfigParse {
+            origin: path.display().to_string(),
+            msg: e.to_string(),
+        })?;
         Self::from_toml(&text, &path.display().to_string())
     }
 
     /// Parses and validates; `origin` names the source in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ModelError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| ModelError::ConfigParse { origin: origin.to_string(), msg: e.to_string() })?;
+        let cfg: Self = toml::from_str(text).map_err(|e| ModelError::ConfigParse {
+            origin: origin.to_string(),
+            msg: e.to_string(),
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -84,12 +100,21 @@ impl ModelConfig {
 
     /// Cross-checks the parts: widths must chain backbone -> FEDL -> RKDL.
     pub fn validate(&self) -> Result<(), ModelError> {
-        let bad = |reason: String| Err(ModelError::Config { name: self.name.clone(), reason });
+        let bad = |reason: String| {
+            Err(ModelError::Config {
+                name: self.name.clone(),
+                reason,
+            })
+        };
         self.backbone.validate()?;
         self.fedl.validate()?;
         self.rkdl.validate()?;
         if self.fedl.input_dim != self.backbone.superpoint_dim() {
-            return bad(format!("fedl.input_dim {} != backbone superpoint width {}", self.fedl.input_dim, self.backbone.superpoint_dim()));
+            return bad(format!(
+                "fedl.input_dim {} != backbone superpoint width {}",
+                self.fedl.input_dim,
+                self.backbone.superpoint_dim()
+            ));
         }
         if self.point_limit == Some(0) {
             return bad("point_limit must be positive".into());
@@ -123,13 +148,19 @@ mod tests {
         assert_eq!(k.rkdl, RkdlConfig::kitti());
         let s = ModelConfig::preset("indoor-small").unwrap();
         assert_eq!(s.backbone, BackboneConfig::indoor_small());
-        assert!(matches!(ModelConfig::preset("nope"), Err(ModelError::UnknownPreset { .. })));
+        assert!(matches!(
+            ModelConfig::preset("nope"),
+            Err(ModelError::UnknownPreset { .. })
+        ));
     }
 
     #[test]
     fn width_mismatch_is_reported() {
         let text = PRESETS[0].1.replace("input_dim = 1024", "input_dim = 512");
-        assert!(matches!(ModelConfig::from_toml(&text, "t"), Err(ModelError::Config { .. })));
+        assert!(matches!(
+            ModelConfig::from_toml(&text, "t"),
+            Err(ModelError::Config { .. })
+        ));
         let text = PRESETS[0].1.replace("samples = 5000", "samples = 77");
         assert!(ModelConfig::from_toml(&text, "t").is_err());
     }

@@ -17,9 +17,18 @@ pub enum ModelError {
     #[error("{}: tensor {name:?} is missing", path.display())]
     MissingTensor { path: PathBuf, name: String },
     #[error("{}: tensor {name:?} has shape {found:?}, the model expects {expected:?}", path.display())]
-    ShapeMismatch { path: PathBuf, name: String, expected: Vec<usize>, found: Vec<usize> },
+    ShapeMismatch {
+        path: PathBuf,
+        name: String,
+        expected: Vec<usize>,
+        found: Vec<usize>,
+    },
     #[error("{}: tensor {name:?} is not part of the {preset:?} model", path.display())]
-    UnexpectedTensor { path: PathBuf, name: String, preset: String },
+    UnexpectedTensor {
+        path: PathBuf,
+        name: String,
+        preset: String,
+    },
     #[error(transparent)]
     Backbone(#[from] d3former_backbone::BackboneError),
     #[error(transparent)]

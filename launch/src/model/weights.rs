@@ -18,14 +18,26 @@ struct ShapeRecorder {
 }
 
 impl SimpleBackend for ShapeRecorder {
-    fn get(&self, s: Shape, name: &str, _h: candle_nn::Init, dtype: DType, dev: &Device) -> candle_core::Result<Tensor> {
+    fn get(
+        &self,
+        s: Shape,
+        name: &str,
+        _h: candle_nn::Init,
+        dtype: DType,
+        dev: &Device,
+    ) -> candle_core::Result<Tensor> {
         if let Ok(mut m) = self.seen.lock() {
             m.insert(name.to_string(), s.dims().to_vec());
         }
         Tensor::zeros(s, dtype, dev)
     }
 
-    fn get_unchecked(&self, name: &str, _dtype: DType, _dev: &Device) -> candle_core::Result<Tensor> {
+    fn get_unchecked(
+        &self,
+        name: &str,
+        _dtype: DType,
+        _dev: &Device,
+    ) -> candle_core::Result<Tensor> {
         candle_core::bail!("cannot find tensor {name}")
     }
 
@@ -48,7 +60,14 @@ pub fn expected_shapes(cfg: &ModelConfig) -> Result<BTreeMap<String, Vec<usize>>
 struct ArcBackend(std::sync::Arc<ShapeRecorder>);
 
 impl SimpleBackend for ArcBackend {
-    fn get(&self, s: Shape, name: &str, h: candle_nn::Init, dtype: DType, dev: &Device) -> candle_core::Result<Tensor> {
+    fn get(
+        &self,
+        s: Shape,
+        name: &str,
+        h: candle_nn::Init,
+        dtype: DType,
+        dev: &Device,
+    ) -> candle_core::Result<Tensor> {
         self.0.get(s, name, h, dtype, dev)
     }
     fn get_unchecked(&self, name: &str, dtype: DType, dev: &Device) -> candle_core::Result<Tensor> {
@@ -62,23 +81,44 @@ impl SimpleBackend for ArcBackend {
 /// Reads a safetensors file and checks it against `cfg`: every expected tensor
 /// present with its shape, nothing else except buffers (`*.kernel_points`).
 pub fn read_checked(cfg: &ModelConfig, path: &Path) -> Result<HashMap<String, Tensor>, ModelError> {
-    let tensors = candle_core::safetensors::load(path, &Device::Cpu)
-        .map_err(|e| ModelError::WeightsFile { path: path.to_path_buf(), msg: e.to_string() })?;
+    let tensors = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| {
+        ModelError::WeightsFile {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        }
+    })?;
     check_tensors(cfg, path, tensors)
 }
 
 /// [`read_checked`] on safetensors bytes; `path` names them in errors.
-pub fn read_checked_bytes(cfg: &ModelConfig, path: &Path, bytes: &[u8]) -> Result<HashMap<String, Tensor>, ModelError> {
-    let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
-        .map_err(|e| ModelError::WeightsFile { path: path.to_path_buf(), msg: e.to_string() })?;
+pub fn read_checked_bytes(
+    cfg: &ModelConfig,
+    path: &Path,
+    bytes: &[u8],
+) -> Result<HashMap<String, Tensor>, ModelError> {
+    let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| {
+        ModelError::WeightsFile {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        }
+    })?;
     check_tensors(cfg, path, tensors)
 }
 
-fn check_tensors(cfg: &ModelConfig, path: &Path, tensors: HashMap<String, Tensor>) -> Result<HashMap<String, Tensor>, ModelError> {
+fn check_tensors(
+    cfg: &ModelConfig,
+    path: &Path,
+    tensors: HashMap<String, Tensor>,
+) -> Result<HashMap<String, Tensor>, ModelError> {
     let expected = expected_shapes(cfg)?;
     for (name, shape) in &expected {
         match tensors.get(name) {
-            None => return Err(ModelError::MissingTensor { path: path.to_path_buf(), name: name.clone() }),
+            None => {
+                return Err(ModelError::MissingTensor {
+                    path: path.to_path_buf(),
+                    name: name.clone(),
+                })
+            }
             Some(t) if t.dims() != shape.as_slice() => {
                 return Err(ModelError::ShapeMismatch {
                     path: path.to_path_buf(),
@@ -94,7 +134,11 @@ fn check_tensors(cfg: &ModelConfig, path: &Path, tensors: HashMap<String, Tensor
     names.sort();
     for name in names {
         if !expected.contains_key(name) && !d3former_backbone::is_buffer(name) {
-            return Err(ModelError::UnexpectedTensor { path: path.to_path_buf(), name: name.clone(), preset: cfg.name.clone() });
+            return Err(ModelError::UnexpectedTensor {
+                path: path.to_path_buf(),
+                name: name.clone(),
+                preset: cfg.name.clone(),
+            });
         }
     }
     Ok(tensors)

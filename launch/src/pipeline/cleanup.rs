@@ -24,7 +24,10 @@ fn alive(pid: i32) -> bool {
 pub fn clean_stale_pipelines() -> Vec<String> {
     let mut ids: Vec<String> = Vec::new();
     if let Ok(dir) = std::fs::read_dir(std::env::temp_dir().join("d3former-iox2")) {
-        ids.extend(dir.flatten().map(|e| e.file_name().to_string_lossy().into_owned()));
+        ids.extend(
+            dir.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned()),
+        );
     }
     if let Ok(dir) = std::fs::read_dir("/dev/shm") {
         for e in dir.flatten() {

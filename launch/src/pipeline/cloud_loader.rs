@@ -19,7 +19,11 @@ pub struct CloudLoader {
 
 impl CloudLoader {
     pub fn new(plan: &Plan) -> Self {
-        CloudLoader { sources: plan.clouds.iter().map(|c| c.source.clone()).collect(), strict: plan.strict, mcap: HashMap::new() }
+        CloudLoader {
+            sources: plan.clouds.iter().map(|c| c.source.clone()).collect(),
+            strict: plan.strict,
+            mcap: HashMap::new(),
+        }
     }
 
     pub fn load(&mut self, cloud: usize) -> anyhow::Result<PointCloud> {
@@ -28,21 +32,33 @@ impl CloudLoader {
 
     /// The cloud and how many NaN / infinite points were dropped from it.
     pub fn load_counted(&mut self, cloud: usize) -> anyhow::Result<(PointCloud, usize)> {
-        let source = self.sources.get(cloud).with_context(|| format!("cloud {cloud} is not in the plan"))?;
+        let source = self
+            .sources
+            .get(cloud)
+            .with_context(|| format!("cloud {cloud} is not in the plan"))?;
         match source {
             CloudSource::File(path) => {
-                let l = read_cloud_with(path, CloudReadOptions { strict: self.strict })
-                    .with_context(|| format!("read {}", path.display()))?;
+                let l = read_cloud_with(
+                    path,
+                    CloudReadOptions {
+                        strict: self.strict,
+                    },
+                )
+                .with_context(|| format!("read {}", path.display()))?;
                 Ok((l.cloud, l.dropped_non_finite))
             }
-            CloudSource::Mcap { path, index, topics } => {
+            CloudSource::Mcap {
+                path,
+                index,
+                topics,
+            } => {
                 if !self.mcap.contains_key(path) {
                     let messages = index_mcap(path, topics)?;
                     self.mcap.insert(path.clone(), messages);
                 }
-                let msg = self.mcap[path]
-                    .get(*index)
-                    .with_context(|| format!("{}: no point-cloud message {index}", path.display()))?;
+                let msg = self.mcap[path].get(*index).with_context(|| {
+                    format!("{}: no point-cloud message {index}", path.display())
+                })?;
                 decode_message(path, msg, self.strict)
             }
         }

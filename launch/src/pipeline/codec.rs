@@ -4,13 +4,13 @@
 //! the loaned sample; decoders read the validated views (one copy into the owned `Vec`s
 //! the stage crates take).
 
-use d3former_common::msg::{
-    now_ns, MsgError, MsgHeader, MsgKind, MsgView, StageId, StageTime, TensorName, TensorPublisher, TensorSpec,
-    TensorWriter, Layout,
-};
 use candle_core::{Device, Tensor};
 use d3former_backbone::BackboneOutput;
 use d3former_common::geometry::NeighborTable;
+use d3former_common::msg::{
+    now_ns, Layout, MsgError, MsgHeader, MsgKind, MsgView, StageId, StageTime, TensorName,
+    TensorPublisher, TensorSpec, TensorWriter,
+};
 use d3former_common::{Correspondences, PointCloud, Transform};
 use d3former_fpfh::{Described, FPFH_BINS};
 use d3former_pose::RegistrationResult;
@@ -50,14 +50,30 @@ pub fn send(
 }
 
 /// An error record for the ids of `base`.
-pub fn send_error(publisher: &TensorPublisher, base: &MsgHeader, sender: StageId, time: Option<StageTime>, text: &str) -> Result<(), MsgError> {
+pub fn send_error(
+    publisher: &TensorPublisher,
+    base: &MsgHeader,
+    sender: StageId,
+    time: Option<StageTime>,
+    text: &str,
+) -> Result<(), MsgError> {
     let bytes = text.as_bytes();
-    let env = Envelope { base, kind: MsgKind::Error, sender, time };
-    send(publisher, env, &[TensorSpec::u8(TensorName::ErrorText, bytes.len().max(1))], |w| {
-        let out = w.u8_mut(0);
-        out.fill(b' ');
-        out[..bytes.len()].copy_from_slice(bytes);
-    })
+    let env = Envelope {
+        base,
+        kind: MsgKind::Error,
+        sender,
+        time,
+    };
+    send(
+        publisher,
+        env,
+        &[TensorSpec::u8(TensorName::ErrorText, bytes.len().max(1))],
+        |w| {
+            let out = w.u8_mut(0);
+            out.fill(b' ');
+            out[..bytes.len()].copy_from_slice(bytes);
+        },
+    )
 }
 
 /// A message with no tensors (pair announcements, control).
@@ -65,15 +81,30 @@ pub fn send_empty(publisher: &TensorPublisher, env: Envelope<'_>) -> Result<(), 
     send(publisher, env, &[], |_| {})
 }
 
-pub fn send_cloud(publisher: &TensorPublisher, env: Envelope<'_>, cloud: &PointCloud) -> Result<(), MsgError> {
-    send(publisher, env, &[TensorSpec::f32(TensorName::Points, &[cloud.len(), 3])], |w| w.write(0, &cloud.points))
+pub fn send_cloud(
+    publisher: &TensorPublisher,
+    env: Envelope<'_>,
+    cloud: &PointCloud,
+) -> Result<(), MsgError> {
+    send(
+        publisher,
+        env,
+        &[TensorSpec::f32(TensorName::Points, &[cloud.len(), 3])],
+        |w| w.write(0, &cloud.points),
+    )
 }
 
 pub fn decode_cloud(view: &MsgView<'_>) -> Result<PointCloud, MsgError> {
-    Ok(PointCloud::new(view.points(TensorName::Points, 0)?.to_vec()))
+    Ok(PointCloud::new(
+        view.points(TensorName::Points, 0)?.to_vec(),
+    ))
 }
 
-pub fn send_features(publisher: &TensorPublisher, env: Envelope<'_>, features: &CloudFeatures) -> Result<(), MsgError> {
+pub fn send_features(
+    publisher: &TensorPublisher,
+    env: Envelope<'_>,
+    features: &CloudFeatures,
+) -> Result<(), MsgError> {
     match features {
         CloudFeatures::Fpfh(d) => {
             let m = d.points.len();
@@ -106,7 +137,10 @@ enum F32s<'a> {
 impl F32s<'_> {
     fn of<'t>(t: &'t Tensor, channel: &str, what: &str) -> Result<F32s<'t>, MsgError> {
         let (storage, layout) = t.storage_and_layout();
-        if matches!(&*storage, candle_core::Storage::Cpu(candle_core::CpuStorage::F32(_))) {
+        if matches!(
+            &*storage,
+            candle_core::Storage::Cpu(candle_core::CpuStorage::F32(_))
+        ) {
             if let Some((a, b)) = layout.contiguous_offsets() {
                 return Ok(F32s::Borrowed(storage, a, b));
             }
@@ -116,7 +150,10 @@ impl F32s<'_> {
             .to_dtype(candle_core::DType::F32)
             .and_then(|t| t.flatten_all())
             .and_then(|t| t.to_vec1::<f32>())
-            .map_err(|e| MsgError::Layout { channel: channel.into(), reason: format!("{what}: {e}") })?;
+            .map_err(|e| MsgError::Layout {
+                channel: channel.into(),
+                reason: format!("{what}: {e}"),
+            })?;
         Ok(F32s::Owned(v))
     }
 
@@ -133,16 +170,32 @@ impl F32s<'_> {
 
 /// `[rows, cols]` of a 2-D tensor, as a layout error otherwise.
 fn dims2(t: &Tensor, channel: &str, what: &str) -> Result<(usize, usize), MsgError> {
-    t.dims2().map_err(|e| MsgError::Layout { channel: channel.into(), reason: format!("{what}: {e}") })
+    t.dims2().map_err(|e| MsgError::Layout {
+        channel: channel.into(),
+        reason: format!("{what}: {e}"),
+    })
 }
 
 /// The one copy from the shared-memory payload into candle: `[rows, cols]` f32 on the CPU.
-fn tensor_from(view: &MsgView<'_>, flat: &[f32], rows: usize, cols: usize, what: &str) -> Result<Tensor, MsgError> {
-    Tensor::from_slice(flat, (rows, cols), &Device::Cpu)
-        .map_err(|e| MsgError::Layout { channel: view.channel.to_string(), reason: format!("{what}: {e}") })
+fn tensor_from(
+    view: &MsgView<'_>,
+    flat: &[f32],
+    rows: usize,
+    cols: usize,
+    what: &str,
+) -> Result<Tensor, MsgError> {
+    Tensor::from_slice(flat, (rows, cols), &Device::Cpu).map_err(|e| MsgError::Layout {
+        channel: view.channel.to_string(),
+        reason: format!("{what}: {e}"),
+    })
 }
 
-fn neighbor_spec(name_index: u16, t: &NeighborTable, n: usize, channel: &str) -> Result<TensorSpec, MsgError> {
+fn neighbor_spec(
+    name_index: u16,
+    t: &NeighborTable,
+    n: usize,
+    channel: &str,
+) -> Result<TensorSpec, MsgError> {
     if t.num_queries != n || t.num_support != n || t.indices.len() != t.num_queries * t.k {
         return Err(MsgError::Layout {
             channel: channel.into(),
@@ -166,7 +219,12 @@ fn decode_neighbors(view: &MsgView<'_>, index: u16, n: usize) -> Result<Neighbor
             got: format!("index {bad}"),
         });
     }
-    Ok(NeighborTable { indices: indices.to_vec(), num_queries: n, k: shape[1], num_support: n })
+    Ok(NeighborTable {
+        indices: indices.to_vec(),
+        num_queries: n,
+        k: shape[1],
+        num_support: n,
+    })
 }
 
 /// One cloud's backbone output on the `backbone` channel:
@@ -183,7 +241,11 @@ fn decode_neighbors(view: &MsgView<'_>, index: u16, n: usize) -> Result<Neighbor
 ///
 /// `level_points` (every pyramid level's points) is not sent: no later stage reads it, and a
 /// decoded output has it empty.
-pub fn send_backbone(publisher: &TensorPublisher, env: Envelope<'_>, c: &LearnedCloud) -> Result<(), MsgError> {
+pub fn send_backbone(
+    publisher: &TensorPublisher,
+    env: Envelope<'_>,
+    c: &LearnedCloud,
+) -> Result<(), MsgError> {
     let ch = publisher.channel.as_str();
     let b = &c.backbone;
     let (n_s, c_s) = dims2(&b.superpoint_feats, ch, "superpoint feats")?;
@@ -207,7 +269,10 @@ pub fn send_backbone(publisher: &TensorPublisher, env: Envelope<'_>, c: &Learned
         neighbor_spec(1, &c.dense_neighbors, n_d, ch)?,
         TensorSpec::f64(TensorName::Stats, &[2]),
     ];
-    let (sf, df) = (F32s::of(&b.superpoint_feats, ch, "superpoint feats")?, F32s::of(&b.dense_feats, ch, "dense feats")?);
+    let (sf, df) = (
+        F32s::of(&b.superpoint_feats, ch, "superpoint feats")?,
+        F32s::of(&b.dense_feats, ch, "dense feats")?,
+    );
     send(publisher, env, &specs, |w| {
         w.write(0, &b.superpoints);
         w.write(1, sf.slice());
@@ -215,7 +280,8 @@ pub fn send_backbone(publisher: &TensorPublisher, env: Envelope<'_>, c: &Learned
         w.write(3, &b.dense_points);
         w.write(4, df.slice());
         w.write(5, &c.dense_neighbors.indices);
-        w.f64_mut(6).copy_from_slice(&[b.superpoint_level as f64, b.dense_level as f64]);
+        w.f64_mut(6)
+            .copy_from_slice(&[b.superpoint_level as f64, b.dense_level as f64]);
     })
 }
 
@@ -251,12 +317,20 @@ pub fn decode_backbone(view: &MsgView<'_>) -> Result<LearnedCloud, MsgError> {
         superpoint_level: level(levels[0], "superpoint level")?,
         dense_level: level(levels[1], "dense level")?,
     };
-    Ok(LearnedCloud { backbone, dense_neighbors })
+    Ok(LearnedCloud {
+        backbone,
+        dense_neighbors,
+    })
 }
 
 /// FEDL's output for one pair on the `fedl` channel: `SuperFeatures[0]` `[n_s, c]` (source)
 /// and `SuperFeatures[1]` `[n_t, c]` (target), f32.
-pub fn send_fedl(publisher: &TensorPublisher, env: Envelope<'_>, src: &Tensor, tgt: &Tensor) -> Result<(), MsgError> {
+pub fn send_fedl(
+    publisher: &TensorPublisher,
+    env: Envelope<'_>,
+    src: &Tensor,
+    tgt: &Tensor,
+) -> Result<(), MsgError> {
     let ch = publisher.channel.as_str();
     let (n_s, c) = dims2(src, ch, "source feats")?;
     let (n_t, c_t) = dims2(tgt, ch, "target feats")?;
@@ -264,7 +338,10 @@ pub fn send_fedl(publisher: &TensorPublisher, env: Envelope<'_>, src: &Tensor, t
         TensorSpec::f32(TensorName::SuperFeatures, &[n_s, c]),
         TensorSpec::f32(TensorName::SuperFeatures, &[n_t, c_t]).with_index(1),
     ];
-    let (s, t) = (F32s::of(src, ch, "source feats")?, F32s::of(tgt, ch, "target feats")?);
+    let (s, t) = (
+        F32s::of(src, ch, "source feats")?,
+        F32s::of(tgt, ch, "target feats")?,
+    );
     send(publisher, env, &specs, |w| {
         w.write(0, s.slice());
         w.write(1, t.slice());
@@ -288,7 +365,11 @@ pub fn decode_features(view: &MsgView<'_>) -> Result<CloudFeatures, MsgError> {
     }
     let points = view.points(TensorName::Keypoints, 0)?.to_vec();
     let normals = view.points(TensorName::Features, 0)?.to_vec();
-    let (flat, _) = view.f32(TensorName::Descriptors, 0, &[Some(points.len()), Some(FPFH_BINS)])?;
+    let (flat, _) = view.f32(
+        TensorName::Descriptors,
+        0,
+        &[Some(points.len()), Some(FPFH_BINS)],
+    )?;
     let descriptors: Vec<[f32; FPFH_BINS]> = flat
         .chunks_exact(FPFH_BINS)
         .map(|row| {
@@ -305,10 +386,18 @@ pub fn decode_features(view: &MsgView<'_>) -> Result<CloudFeatures, MsgError> {
             got: format!("[{}, 3]", normals.len()),
         });
     }
-    Ok(CloudFeatures::Fpfh(Described { points, normals, descriptors }))
+    Ok(CloudFeatures::Fpfh(Described {
+        points,
+        normals,
+        descriptors,
+    }))
 }
 
-pub fn send_corr(publisher: &TensorPublisher, env: Envelope<'_>, corr: &Correspondences) -> Result<(), MsgError> {
+pub fn send_corr(
+    publisher: &TensorPublisher,
+    env: Envelope<'_>,
+    corr: &Correspondences,
+) -> Result<(), MsgError> {
     let m = corr.len();
     let specs = [
         TensorSpec::f32(TensorName::SrcPoints, &[m, 3]),
@@ -338,11 +427,23 @@ pub fn decode_corr(view: &MsgView<'_>) -> Result<Correspondences, MsgError> {
     }
     let (weights, _) = view.f32(TensorName::Weights, 0, &[m])?;
     let (patch, _) = view.u32(TensorName::Patch, 0, &[m])?;
-    Ok(Correspondences { src, tgt: tgt.to_vec(), weights: weights.to_vec(), patch: patch.to_vec() })
+    Ok(Correspondences {
+        src,
+        tgt: tgt.to_vec(),
+        weights: weights.to_vec(),
+        patch: patch.to_vec(),
+    })
 }
 
-pub fn send_result(publisher: &TensorPublisher, env: Envelope<'_>, r: &RegistrationResult) -> Result<(), MsgError> {
-    let specs = [TensorSpec::f64(TensorName::Transform, &[4, 4]), TensorSpec::f64(TensorName::Stats, &[6])];
+pub fn send_result(
+    publisher: &TensorPublisher,
+    env: Envelope<'_>,
+    r: &RegistrationResult,
+) -> Result<(), MsgError> {
+    let specs = [
+        TensorSpec::f64(TensorName::Transform, &[4, 4]),
+        TensorSpec::f64(TensorName::Stats, &[6]),
+    ];
     send(publisher, env, &specs, |w| {
         let t = w.f64_mut(0);
         for row in 0..4 {

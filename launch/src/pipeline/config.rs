@@ -124,7 +124,10 @@ impl Default for PipelineConfig {
             window: 4,
             watchdog_ms: 60_000,
             live_idle_ms: 3_000,
-            qos: Qos { buffer: 8, ..Qos::default() },
+            qos: Qos {
+                buffer: 8,
+                ..Qos::default()
+            },
             stages: BTreeMap::new(),
         }
     }
@@ -132,7 +135,8 @@ impl Default for PipelineConfig {
 
 impl PipelineConfig {
     pub fn read(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?;
         toml::from_str(&text).with_context(|| format!("parse pipeline config {}", path.display()))
     }
 
@@ -156,18 +160,37 @@ mod tests {
         assert_eq!(cfg.stage("describe").replicas, 2);
         assert_eq!(cfg.stage("describe").restart, Restart::Always);
         assert_eq!(cfg.stage("pose"), StageConfig::default());
-        assert!(toml::from_str::<PipelineConfig>("windw = 3").is_err(), "typos are errors");
-        let bad = toml::from_str::<PipelineConfig>("method = \"icp\"").unwrap_err().to_string();
-        assert!(bad.contains("learned") && bad.contains("fpfh"), "the error lists the methods: {bad}");
+        assert!(
+            toml::from_str::<PipelineConfig>("windw = 3").is_err(),
+            "typos are errors"
+        );
+        let bad = toml::from_str::<PipelineConfig>("method = \"icp\"")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            bad.contains("learned") && bad.contains("fpfh"),
+            "the error lists the methods: {bad}"
+        );
     }
 
     #[test]
     fn the_example_parses_and_its_values_are_the_defaults() {
         let cfg: PipelineConfig = toml::from_str(EXAMPLE_TOML).unwrap();
         let default = PipelineConfig::default();
-        assert_eq!((cfg.method, cfg.estimator, cfg.ransac_iters, cfg.window), (default.method, default.estimator, default.ransac_iters, default.window));
+        assert_eq!(
+            (cfg.method, cfg.estimator, cfg.ransac_iters, cfg.window),
+            (
+                default.method,
+                default.estimator,
+                default.ransac_iters,
+                default.window
+            )
+        );
         assert_eq!(cfg.qos, default.qos);
         let describe = cfg.stage("describe");
-        assert_eq!((describe.replicas, describe.threads, describe.restart), (1, Some(1), Restart::OnFailure));
+        assert_eq!(
+            (describe.replicas, describe.threads, describe.restart),
+            (1, Some(1), Restart::OnFailure)
+        );
     }
 }

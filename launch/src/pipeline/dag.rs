@@ -28,11 +28,23 @@ pub const DONE: &str = "done";
 pub const CONTROL: &str = "control";
 
 /// Stage processes of the classical path, in start order (consumers before producers).
-pub const FPFH_STAGES: [StageId; 5] = [StageId::Sink, StageId::Pose, StageId::Match, StageId::Describe, StageId::Source];
+pub const FPFH_STAGES: [StageId; 5] = [
+    StageId::Sink,
+    StageId::Pose,
+    StageId::Match,
+    StageId::Describe,
+    StageId::Source,
+];
 
 /// Stage processes of the learned path, in start order.
-pub const LEARNED_STAGES: [StageId; 6] =
-    [StageId::Sink, StageId::Pose, StageId::Rkdl, StageId::Fedl, StageId::Backbone, StageId::Source];
+pub const LEARNED_STAGES: [StageId; 6] = [
+    StageId::Sink,
+    StageId::Pose,
+    StageId::Rkdl,
+    StageId::Fedl,
+    StageId::Backbone,
+    StageId::Source,
+];
 
 /// The stage list of a method.
 pub fn stages_for(method: Method) -> &'static [StageId] {
@@ -46,7 +58,12 @@ pub fn stages_for(method: Method) -> &'static [StageId] {
 /// lossless and deep enough never to block their sender.
 pub fn qos_for(channel: &str, run: Qos) -> Qos {
     match channel {
-        DONE | CONTROL => Qos { buffer: 256, lossless: true, initial_max_bytes: 4096, ..run },
+        DONE | CONTROL => Qos {
+            buffer: 256,
+            lossless: true,
+            initial_max_bytes: 4096,
+            ..run
+        },
         _ => run,
     }
 }

@@ -42,11 +42,25 @@ fn run_on(ctx: StageCtx, out: &str) -> anyhow::Result<()> {
                 }
             };
             if view.kind == MsgKind::Error {
-                send_error(&features, &header, ctx.stage, Some(time), &view.error_text())?;
+                send_error(
+                    &features,
+                    &header,
+                    ctx.stage,
+                    Some(time),
+                    &view.error_text(),
+                )?;
                 continue;
             }
-            let env = Envelope { base: &header, kind: MsgKind::Data, sender: ctx.stage, time: Some(time) };
-            match decode_cloud(&view).map_err(anyhow::Error::from).and_then(|c| registrar.describe(&c)) {
+            let env = Envelope {
+                base: &header,
+                kind: MsgKind::Data,
+                sender: ctx.stage,
+                time: Some(time),
+            };
+            match decode_cloud(&view)
+                .map_err(anyhow::Error::from)
+                .and_then(|c| registrar.describe(&c))
+            {
                 Ok(f) => send_features(&features, env, &f)?,
                 Err(e) => send_error(&features, &header, ctx.stage, Some(time), &format!("{e:#}"))?,
             }

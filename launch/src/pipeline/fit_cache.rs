@@ -30,7 +30,12 @@ pub struct FitCache {
 
 impl FitCache {
     pub fn new(plan: &Plan, threshold_m: f64) -> Self {
-        FitCache { loader: CloudLoader::new(plan), plan: plan.clone(), threshold_m, kept: VecDeque::new() }
+        FitCache {
+            loader: CloudLoader::new(plan),
+            plan: plan.clone(),
+            threshold_m,
+            kept: VecDeque::new(),
+        }
     }
 
     fn slot(&mut self, id: usize) -> anyhow::Result<usize> {
@@ -41,17 +46,26 @@ impl FitCache {
         if self.kept.len() == KEEP {
             self.kept.pop_front();
         }
-        self.kept.push_back(Kept { id, cloud, tree: None });
+        self.kept.push_back(Kept {
+            id,
+            cloud,
+            tree: None,
+        });
         Ok(self.kept.len() - 1)
     }
 
     /// `fitness` / `inlier_rmse_m` of `t` for planned pair `pair`.
     pub fn evaluate(&mut self, pair: usize, t: &Transform) -> anyhow::Result<Fitness> {
-        let p = self.plan.pairs.get(pair).ok_or_else(|| anyhow::anyhow!("pair {pair} is not in the plan"))?;
+        let p = self
+            .plan
+            .pairs
+            .get(pair)
+            .ok_or_else(|| anyhow::anyhow!("pair {pair} is not in the plan"))?;
         let (target_id, source_id) = (p.target, p.source);
         let ti = self.slot(target_id)?;
         if self.kept[ti].tree.is_none() {
-            let tree = KdTree3::new(&self.kept[ti].cloud.points).map_err(|e| anyhow::anyhow!("target kd-tree: {e}"))?;
+            let tree = KdTree3::new(&self.kept[ti].cloud.points)
+                .map_err(|e| anyhow::anyhow!("target kd-tree: {e}"))?;
             self.kept[ti].tree = Some(Arc::new(tree));
         }
         let tree = self.kept[ti].tree.clone().expect("built above");

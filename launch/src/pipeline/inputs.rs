@@ -14,7 +14,9 @@ use super::spec::{CloudRef, CloudSource, InputOptions, PairRef, Plan};
 
 /// Scan files of a folder: what `read_cloud` reads, less `.txt` (a folder's `.txt` files
 /// are poses, notes or transforms far more often than clouds; name one as a file instead).
-const SCAN_EXTS: [&str; 10] = ["ply", "pcd", "npy", "bin", "xyz", "xyzn", "pts", "las", "laz", "e57"];
+const SCAN_EXTS: [&str; 10] = [
+    "ply", "pcd", "npy", "bin", "xyz", "xyzn", "pts", "las", "laz", "e57",
+];
 
 /// The plan for `input`; `kitti_split` picks `pairs_<split>.txt` of a KITTI root.
 pub fn plan_for(input: &Path, kitti_split: &str) -> anyhow::Result<Plan> {
@@ -36,7 +38,10 @@ fn plan_input(input: &Path, kitti_split: &str, topics: &[String]) -> anyhow::Res
         if is_mcap(input) {
             return mcap_plan(input, topics);
         }
-        bail!("{}: expected a folder (3DMatch, KITTI, pair or scans) or an .mcap file", input.display());
+        bail!(
+            "{}: expected a folder (3DMatch, KITTI, pair or scans) or an .mcap file",
+            input.display()
+        );
     }
     if !input.is_dir() {
         bail!("{}: no such file or folder", input.display());
@@ -48,32 +53,73 @@ fn plan_input(input: &Path, kitti_split: &str, topics: &[String]) -> anyhow::Res
         return threedmatch_plan(input);
     }
     let scans = scan_files(input)?;
-    let find = |prefix: &str| scans.iter().find(|p| file_name(p).starts_with(prefix)).cloned();
+    let find = |prefix: &str| {
+        scans
+            .iter()
+            .find(|p| file_name(p).starts_with(prefix))
+            .cloned()
+    };
     if let (Some(target), Some(source)) = (find("target"), find("source")) {
         let scene = file_name(input);
         let clouds = vec![cloud(&target), cloud(&source)];
-        return Ok(Plan { clouds, pairs: vec![PairRef { scene, target: 0, source: 1 }], stream: false, strict: false });
+        return Ok(Plan {
+            clouds,
+            pairs: vec![PairRef {
+                scene,
+                target: 0,
+                source: 1,
+            }],
+            stream: false,
+            strict: false,
+        });
     }
     if scans.len() < 2 {
-        bail!("{}: need at least two scans ({}) for a pair, found {}", input.display(), SCAN_EXTS.join(", "), scans.len());
+        bail!(
+            "{}: need at least two scans ({}) for a pair, found {}",
+            input.display(),
+            SCAN_EXTS.join(", "),
+            scans.len()
+        );
     }
     let scene = file_name(input);
     let clouds: Vec<CloudRef> = scans.iter().map(|p| cloud(p)).collect();
-    let pairs = (1..clouds.len()).map(|i| PairRef { scene: scene.clone(), target: i - 1, source: i }).collect();
-    Ok(Plan { clouds, pairs, stream: true, strict: false })
+    let pairs = (1..clouds.len())
+        .map(|i| PairRef {
+            scene: scene.clone(),
+            target: i - 1,
+            source: i,
+        })
+        .collect();
+    Ok(Plan {
+        clouds,
+        pairs,
+        stream: true,
+        strict: false,
+    })
 }
 
 fn is_mcap(p: &Path) -> bool {
-    p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+    p.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
 }
 
 fn file_name(p: &Path) -> String {
-    p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
 
 fn cloud(path: &Path) -> CloudRef {
-    let name = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    CloudRef { name, source: CloudSource::File(path.to_path_buf()), stamp_ns: None }
+    let name = path
+        .file_stem()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    CloudRef {
+        name,
+        source: CloudSource::File(path.to_path_buf()),
+        stamp_ns: None,
+    }
 }
 
 fn scan_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
@@ -107,7 +153,11 @@ pub fn natural_cmp(a: &str, b: &str) -> Ordering {
                 // Leading zeros do not change the number: shorter (trimmed) is smaller, then
                 // by digits; the same number with more zero padding goes after.
                 let (za, zb) = (trim_zeros(da), trim_zeros(db));
-                let ord = za.len().cmp(&zb.len()).then_with(|| za.cmp(zb)).then_with(|| da.len().cmp(&db.len()));
+                let ord = za
+                    .len()
+                    .cmp(&zb.len())
+                    .then_with(|| za.cmp(zb))
+                    .then_with(|| da.len().cmp(&db.len()));
                 if ord != Ordering::Equal {
                     return ord;
                 }
@@ -134,41 +184,92 @@ fn trim_zeros(s: &[u8]) -> &[u8] {
 }
 
 fn has_scene_subfolder(dir: &Path) -> bool {
-    std::fs::read_dir(dir).map(|d| d.flatten().any(|e| e.path().join("gt.log").is_file())).unwrap_or(false)
+    std::fs::read_dir(dir)
+        .map(|d| d.flatten().any(|e| e.path().join("gt.log").is_file()))
+        .unwrap_or(false)
 }
 
 /// Adds a cloud once per key; returns its index.
-fn intern(clouds: &mut Vec<CloudRef>, index: &mut BTreeMap<PathBuf, usize>, path: PathBuf, name: String) -> usize {
+fn intern(
+    clouds: &mut Vec<CloudRef>,
+    index: &mut BTreeMap<PathBuf, usize>,
+    path: PathBuf,
+    name: String,
+) -> usize {
     *index.entry(path.clone()).or_insert_with(|| {
-        clouds.push(CloudRef { name, source: CloudSource::File(path), stamp_ns: None });
+        clouds.push(CloudRef {
+            name,
+            source: CloudSource::File(path),
+            stamp_ns: None,
+        });
         clouds.len() - 1
     })
 }
 
 fn threedmatch_plan(root: &Path) -> anyhow::Result<Plan> {
-    let bench = ThreeDMatchBenchmark::open(root).with_context(|| format!("open 3DMatch layout {}", root.display()))?;
+    let bench = ThreeDMatchBenchmark::open(root)
+        .with_context(|| format!("open 3DMatch layout {}", root.display()))?;
     let (mut clouds, mut index, mut pairs) = (Vec::new(), BTreeMap::new(), Vec::new());
     for scene in &bench.scenes {
         for p in &scene.pairs {
             let t = scene.fragment_path(p.target)?;
             let s = scene.fragment_path(p.source)?;
-            let target = intern(&mut clouds, &mut index, t, format!("cloud_bin_{}", p.target));
-            let source = intern(&mut clouds, &mut index, s, format!("cloud_bin_{}", p.source));
-            pairs.push(PairRef { scene: scene.name.clone(), target, source });
+            let target = intern(
+                &mut clouds,
+                &mut index,
+                t,
+                format!("cloud_bin_{}", p.target),
+            );
+            let source = intern(
+                &mut clouds,
+                &mut index,
+                s,
+                format!("cloud_bin_{}", p.source),
+            );
+            pairs.push(PairRef {
+                scene: scene.name.clone(),
+                target,
+                source,
+            });
         }
     }
-    Ok(Plan { clouds, pairs, stream: false, strict: false })
+    Ok(Plan {
+        clouds,
+        pairs,
+        stream: false,
+        strict: false,
+    })
 }
 
 fn kitti_plan(root: &Path, split: &str) -> anyhow::Result<Plan> {
-    let bench = KittiBenchmark::open(root, split).with_context(|| format!("open KITTI layout {} (split {split})", root.display()))?;
+    let bench = KittiBenchmark::open(root, split)
+        .with_context(|| format!("open KITTI layout {} (split {split})", root.display()))?;
     let (mut clouds, mut index, mut pairs) = (Vec::new(), BTreeMap::new(), Vec::new());
     for p in &bench.pairs {
-        let target = intern(&mut clouds, &mut index, bench.velodyne_path(p.seq, p.target), format!("{:02}/{:06}", p.seq, p.target));
-        let source = intern(&mut clouds, &mut index, bench.velodyne_path(p.seq, p.source), format!("{:02}/{:06}", p.seq, p.source));
-        pairs.push(PairRef { scene: format!("{:02}", p.seq), target, source });
+        let target = intern(
+            &mut clouds,
+            &mut index,
+            bench.velodyne_path(p.seq, p.target),
+            format!("{:02}/{:06}", p.seq, p.target),
+        );
+        let source = intern(
+            &mut clouds,
+            &mut index,
+            bench.velodyne_path(p.seq, p.source),
+            format!("{:02}/{:06}", p.seq, p.source),
+        );
+        pairs.push(PairRef {
+            scene: format!("{:02}", p.seq),
+            target,
+            source,
+        });
     }
-    Ok(Plan { clouds, pairs, stream: false, strict: false })
+    Ok(Plan {
+        clouds,
+        pairs,
+        stream: false,
+        strict: false,
+    })
 }
 
 /// Consecutive pairs of each topic's clouds (a scan stream per topic, in log-time order).
@@ -181,19 +282,37 @@ fn mcap_plan(path: &Path, topics: &[String]) -> anyhow::Result<Plan> {
         let topic = m.raw.channel.topic.clone();
         clouds.push(CloudRef {
             name: m.name(),
-            source: CloudSource::Mcap { path: path.to_path_buf(), index, topics: topics.to_vec() },
+            source: CloudSource::Mcap {
+                path: path.to_path_buf(),
+                index,
+                topics: topics.to_vec(),
+            },
             stamp_ns: Some(m.raw.log_time),
         });
         if let Some(prev) = last.insert(topic.clone(), index) {
-            pairs.push(PairRef { scene: topic, target: prev, source: index });
+            pairs.push(PairRef {
+                scene: topic,
+                target: prev,
+                source: index,
+            });
         }
     }
     if pairs.is_empty() {
-        bail!("{}: need at least two point-cloud messages on one topic, found {} (topics {:?})", path.display(), found.len(), last.keys().collect::<Vec<_>>());
+        bail!(
+            "{}: need at least two point-cloud messages on one topic, found {} (topics {:?})",
+            path.display(),
+            found.len(),
+            last.keys().collect::<Vec<_>>()
+        );
     }
     // One topic: a scan stream whose trajectory is written; several: one chain each.
     let stream = last.len() == 1;
-    Ok(Plan { clouds, pairs, stream, strict: false })
+    Ok(Plan {
+        clouds,
+        pairs,
+        stream,
+        strict: false,
+    })
 }
 
 #[cfg(test)]
@@ -210,10 +329,17 @@ mod tests {
         let plan = plan_for(&dir, "test").unwrap();
         let names: Vec<&str> = plan.clouds.iter().map(|c| c.name.as_str()).collect();
         assert_eq!(names, ["a", "b", "c"]);
-        assert_eq!(plan.pairs.iter().map(|p| (p.target, p.source)).collect::<Vec<_>>(), [(0, 1), (1, 2)]);
+        assert_eq!(
+            plan.pairs
+                .iter()
+                .map(|p| (p.target, p.source))
+                .collect::<Vec<_>>(),
+            [(0, 1), (1, 2)]
+        );
         assert_eq!(plan.uses(1, |_| true), 2);
         std::fs::remove_dir_all(&dir).unwrap();
-        let real = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/real/3dmatch-redkitchen-0-6");
+        let real = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/data/real/3dmatch-redkitchen-0-6");
         if real.is_dir() {
             let plan = plan_for(&real, "test").unwrap();
             assert_eq!(plan.pairs.len(), 1);

@@ -8,7 +8,10 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use d3former_common::msg::{IpcNode, Layout, MsgKind, Qos, StageId, TensorName, TensorPublisher, TensorSpec, TensorSubscriber};
+use d3former_common::msg::{
+    IpcNode, Layout, MsgKind, Qos, StageId, TensorName, TensorPublisher, TensorSpec,
+    TensorSubscriber,
+};
 
 use super::stats::Summary;
 
@@ -17,13 +20,27 @@ pub const SIZES: [usize; 3] = [4 << 10, 1 << 20, 16 << 20];
 const WAIT: Duration = Duration::from_secs(5);
 
 fn qos() -> Qos {
-    Qos { buffer: 2, lossless: true, initial_max_bytes: SIZES[2] + 64, max_publishers: 1, max_subscribers: 1 }
+    Qos {
+        buffer: 2,
+        lossless: true,
+        initial_max_bytes: SIZES[2] + 64,
+        max_publishers: 1,
+        max_subscribers: 1,
+    }
 }
 
 /// Loans a message with one `Bytes` tensor of `len` bytes; the payload is not touched
 /// (written in place means: the producer would write its tensor right here).
-fn send_bytes(publisher: &TensorPublisher, len: usize, kind: MsgKind, seq: u64) -> anyhow::Result<()> {
-    let layout = Layout::new(&publisher.channel, &[TensorSpec::u8(TensorName::Bytes, len)])?;
+fn send_bytes(
+    publisher: &TensorPublisher,
+    len: usize,
+    kind: MsgKind,
+    seq: u64,
+) -> anyhow::Result<()> {
+    let layout = Layout::new(
+        &publisher.channel,
+        &[TensorSpec::u8(TensorName::Bytes, len)],
+    )?;
     let mut msg = publisher.loan(layout)?;
     let h = msg.header_mut();
     h.kind = kind as u32;
@@ -64,7 +81,8 @@ pub fn run_echo(pipeline_id: &str, socket: &Path) -> anyhow::Result<()> {
         }
         send_bytes(&pong, len, MsgKind::Data, 0)?;
     }
-    let mut stream = UnixStream::connect(socket).with_context(|| format!("connect {}", socket.display()))?;
+    let mut stream =
+        UnixStream::connect(socket).with_context(|| format!("connect {}", socket.display()))?;
     let mut buf = vec![0u8; SIZES[2]];
     loop {
         let mut len = [0u8; 8];
@@ -114,7 +132,8 @@ pub fn run_bench(exe: &Path, iters: usize) -> anyhow::Result<Vec<IpcRow>> {
     let pipeline_id = format!("bench{}", std::process::id());
     let socket = std::env::temp_dir().join(format!("d3former-ipc-{pipeline_id}.sock"));
     let _ = std::fs::remove_file(&socket);
-    let listener = UnixListener::bind(&socket).with_context(|| format!("bind {}", socket.display()))?;
+    let listener =
+        UnixListener::bind(&socket).with_context(|| format!("bind {}", socket.display()))?;
     let result = (|| {
         let node = IpcNode::new(&pipeline_id, "ipc-bench")?;
         let ping = node.publisher("bench/ping", &qos())?;
@@ -157,7 +176,11 @@ pub fn run_bench(exe: &Path, iters: usize) -> anyhow::Result<Vec<IpcRow>> {
                         us.push(t0.elapsed().as_secs_f64() * 1e6);
                     }
                 }
-                rows.push(IpcRow { bytes, iceoryx_us: ice[k].clone(), socket_us: Summary::of(&us) });
+                rows.push(IpcRow {
+                    bytes,
+                    iceoryx_us: ice[k].clone(),
+                    socket_us: Summary::of(&us),
+                });
             }
             drop(stream);
             Ok::<_, anyhow::Error>(rows)
@@ -181,10 +204,19 @@ pub fn format_table(rows: &[IpcRow]) -> String {
          payload  | iceoryx2 + events p50 / p95 / p99 | unix socket copy p50 / p95 / p99\n",
     );
     for r in rows {
-        let size = if r.bytes >= 1 << 20 { format!("{} MB", r.bytes >> 20) } else { format!("{} KB", r.bytes >> 10) };
+        let size = if r.bytes >= 1 << 20 {
+            format!("{} MB", r.bytes >> 20)
+        } else {
+            format!("{} KB", r.bytes >> 10)
+        };
         s.push_str(&format!(
             "{size:<8} | {:>9.1} / {:>9.1} / {:>9.1}     | {:>9.1} / {:>9.1} / {:>9.1}\n",
-            r.iceoryx_us.p50, r.iceoryx_us.p95, r.iceoryx_us.p99, r.socket_us.p50, r.socket_us.p95, r.socket_us.p99
+            r.iceoryx_us.p50,
+            r.iceoryx_us.p95,
+            r.iceoryx_us.p99,
+            r.socket_us.p50,
+            r.socket_us.p95,
+            r.socket_us.p99
         ));
     }
     if let (Some(a), Some(b)) = (rows.first(), rows.last()) {

@@ -17,7 +17,9 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 
-use d3former_common::msg::{MsgHeader, MsgKind, StageTime, TensorPublisher, TensorSubscriber, ROLE_SOURCE, ROLE_TARGET};
+use d3former_common::msg::{
+    MsgHeader, MsgKind, StageTime, TensorPublisher, TensorSubscriber, ROLE_SOURCE, ROLE_TARGET,
+};
 
 use super::codec::{decode_features, send_corr, send_error, Envelope};
 use super::dag::{CORR, FEATURES, PAIRS};
@@ -51,7 +53,14 @@ impl<P> PairJoin<P> {
         let (replica, replicas) = (ctx.replica as u64, ctx.replicas as u64);
         let mut my_pairs_of: HashMap<u64, Vec<u64>> = HashMap::new();
         if replicas > 1 {
-            for (i, p) in ctx.spec.plan.pairs.iter().enumerate().filter(|(i, _)| *i as u64 % replicas == replica) {
+            for (i, p) in ctx
+                .spec
+                .plan
+                .pairs
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i as u64 % replicas == replica)
+            {
                 for c in [p.target, p.source] {
                     my_pairs_of.entry(c as u64).or_default().push(i as u64);
                 }
@@ -75,7 +84,9 @@ impl<P> PairJoin<P> {
 
     /// A pair message (the first one of a pair id wins until the pair is handled).
     pub fn add_pair(&mut self, header: MsgHeader, payload: P) {
-        self.pending.entry(header.pair_id).or_insert((header, payload));
+        self.pending
+            .entry(header.pair_id)
+            .or_insert((header, payload));
     }
 
     /// Takes every per-cloud message waiting on `sub` (FPFH features or backbone outputs;
@@ -94,7 +105,14 @@ impl<P> PairJoin<P> {
             if let Err(e) = &result {
                 ctx.log(format!("{}: {e}", ids(&header)));
             }
-            self.clouds.insert(header.cloud_id, Cloud { features: result, header, uses_left: header.uses.max(1) });
+            self.clouds.insert(
+                header.cloud_id,
+                Cloud {
+                    features: result,
+                    header,
+                    uses_left: header.uses.max(1),
+                },
+            );
         }
         Ok(())
     }
@@ -106,18 +124,32 @@ impl<P> PairJoin<P> {
         &mut self,
         ctx: &StageCtx,
         out: &TensorPublisher,
-        mut f: impl FnMut(&MsgHeader, P, &CloudFeatures, &CloudFeatures, StageTime) -> anyhow::Result<()>,
+        mut f: impl FnMut(
+            &MsgHeader,
+            P,
+            &CloudFeatures,
+            &CloudFeatures,
+            StageTime,
+        ) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {
         let ready: Vec<u64> = self
             .pending
             .iter()
-            .filter(|(_, (h, _))| self.clouds.contains_key(&h.target_cloud_id) && self.clouds.contains_key(&h.source_cloud_id))
+            .filter(|(_, (h, _))| {
+                self.clouds.contains_key(&h.target_cloud_id)
+                    && self.clouds.contains_key(&h.source_cloud_id)
+            })
             .map(|(id, _)| *id)
             .collect();
         for pair_id in ready {
-            let Some((pair, payload)) = self.pending.remove(&pair_id) else { continue };
+            let Some((pair, payload)) = self.pending.remove(&pair_id) else {
+                continue;
+            };
             let time = ctx.pair_time();
-            let (tgt, src) = (&self.clouds[&pair.target_cloud_id], &self.clouds[&pair.source_cloud_id]);
+            let (tgt, src) = (
+                &self.clouds[&pair.target_cloud_id],
+                &self.clouds[&pair.source_cloud_id],
+            );
             let mut header = pair;
             if self.merge_trails {
                 merge_trail(&mut header, &tgt.header, ROLE_TARGET);
@@ -125,14 +157,28 @@ impl<P> PairJoin<P> {
             }
             match (&src.features, &tgt.features) {
                 (Ok(s), Ok(t)) => f(&header, payload, s, t, time)?,
-                (Err(e), _) => send_error(out, &header, ctx.stage, Some(time), &format!("source cloud: {e}"))?,
-                (_, Err(e)) => send_error(out, &header, ctx.stage, Some(time), &format!("target cloud: {e}"))?,
+                (Err(e), _) => send_error(
+                    out,
+                    &header,
+                    ctx.stage,
+                    Some(time),
+                    &format!("source cloud: {e}"),
+                )?,
+                (_, Err(e)) => send_error(
+                    out,
+                    &header,
+                    ctx.stage,
+                    Some(time),
+                    &format!("target cloud: {e}"),
+                )?,
             }
             self.handled.insert(pair_id);
             for cloud in [pair.target_cloud_id, pair.source_cloud_id] {
                 if self.replicas > 1 {
-                    let all_handled =
-                        self.my_pairs_of.get(&cloud).is_none_or(|ps| ps.iter().all(|p| self.handled.contains(p)));
+                    let all_handled = self
+                        .my_pairs_of
+                        .get(&cloud)
+                        .is_none_or(|ps| ps.iter().all(|p| self.handled.contains(p)));
                     if all_handled {
                         self.clouds.remove(&cloud);
                     }
@@ -162,7 +208,16 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
         join.receive_clouds(&ctx, &features)?;
         join.run_ready(&ctx, &corr, |header, (), s, t, time| {
             match registrar.correspond(s, t) {
-                Ok(c) => send_corr(&corr, Envelope { base: header, kind: MsgKind::Data, sender: ctx.stage, time: Some(time) }, &c)?,
+                Ok(c) => send_corr(
+                    &corr,
+                    Envelope {
+                        base: header,
+                        kind: MsgKind::Data,
+                        sender: ctx.stage,
+                        time: Some(time),
+                    },
+                    &c,
+                )?,
                 Err(e) => send_error(&corr, header, ctx.stage, Some(time), &format!("{e:#}"))?,
             }
             Ok(())
@@ -173,7 +228,12 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
 
 /// Takes the source's pair announcements (no tensors) into `join`; a malformed one becomes an
 /// error record on `out` at once.
-pub fn receive_pairs(ctx: &StageCtx, pairs: &TensorSubscriber, out: &TensorPublisher, join: &mut PairJoin<()>) -> anyhow::Result<()> {
+pub fn receive_pairs(
+    ctx: &StageCtx,
+    pairs: &TensorSubscriber,
+    out: &TensorPublisher,
+    join: &mut PairJoin<()>,
+) -> anyhow::Result<()> {
     while let Some(msg) = pairs.receive()? {
         let header = *msg.header();
         if !join.mine(header.pair_id) {
@@ -181,7 +241,13 @@ pub fn receive_pairs(ctx: &StageCtx, pairs: &TensorSubscriber, out: &TensorPubli
         }
         match msg.view() {
             Ok(_) => join.add_pair(header, ()),
-            Err(e) => send_error(out, &header, ctx.stage, Some(ctx.pair_time()), &e.to_string())?,
+            Err(e) => send_error(
+                out,
+                &header,
+                ctx.stage,
+                Some(ctx.pair_time()),
+                &e.to_string(),
+            )?,
         }
     }
     Ok(())

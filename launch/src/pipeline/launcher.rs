@@ -14,8 +14,8 @@ use super::dag::stages_for;
 use super::inputs::plan_for_with;
 use super::spec::{InputOptions, Mode, PairOptions, RunSpec};
 
-use super::trajectory::write_trajectory;
 use super::supervisor::{pids_path, Outcome, Supervisor};
+use super::trajectory::write_trajectory;
 use crate::registration::{load_model, Method, RegisterOptions, Scene};
 
 /// What to run.
@@ -61,11 +61,18 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
         voxel_size_m: cfg.voxel_size_m,
         ransac_iters: cfg.ransac_iters,
         seed: cfg.seed,
-        model: cfg.model.as_ref().map(|m| absolute(Path::new(m))).transpose()?,
+        model: cfg
+            .model
+            .as_ref()
+            .map(|m| absolute(Path::new(m)))
+            .transpose()?,
         preset: cfg.preset.clone(),
         samples: cfg.samples,
         max_superpoints: cfg.max_superpoints,
-        fpfh_nn: cfg.fpfh_nn.parse().map_err(|e: String| anyhow::anyhow!("fpfh_nn: {e}"))?,
+        fpfh_nn: cfg
+            .fpfh_nn
+            .parse()
+            .map_err(|e: String| anyhow::anyhow!("fpfh_nn: {e}"))?,
     };
     let scene = match cfg.scene.as_str() {
         "indoor" => Scene::Indoor,
@@ -89,7 +96,9 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
             }
             match (scene, first_err) {
                 (Some(s), _) => s,
-                (None, Some(e)) => return Err(e.context("no pair's clouds could be read to detect the scene")),
+                (None, Some(e)) => {
+                    return Err(e.context("no pair's clouds could be read to detect the scene"))
+                }
                 (None, None) => unreachable!("pairs is not empty"),
             }
         }
@@ -102,9 +111,15 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
 /// `x_poses_{kitti,tum}.txt`.
 fn trajectory_paths(output: &Path, mcap: bool) -> (PathBuf, PathBuf) {
     if mcap {
-        let stem = output.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let stem = output
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let dir = output.parent().unwrap_or(Path::new(""));
-        (dir.join(format!("{stem}_poses_kitti.txt")), dir.join(format!("{stem}_poses_tum.txt")))
+        (
+            dir.join(format!("{stem}_poses_kitti.txt")),
+            dir.join(format!("{stem}_poses_tum.txt")),
+        )
     } else {
         (output.join("poses_kitti.txt"), output.join("poses_tum.txt"))
     }
@@ -116,9 +131,15 @@ fn absolute(path: &Path) -> anyhow::Result<PathBuf> {
 }
 
 fn output_paths(output: &Path, force: bool) -> anyhow::Result<(PathBuf, Option<PathBuf>)> {
-    let mcap = output.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
-    let (results, mcap_path) =
-        if mcap { (output.with_extension("jsonl"), Some(output.to_path_buf())) } else { (output.join("results.jsonl"), None) };
+    let mcap = output
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let (results, mcap_path) = if mcap {
+        (output.with_extension("jsonl"), Some(output.to_path_buf()))
+    } else {
+        (output.join("results.jsonl"), None)
+    };
     if !force {
         for earlier in std::iter::once(&results).chain(mcap_path.as_ref()) {
             anyhow::ensure!(
@@ -128,7 +149,11 @@ fn output_paths(output: &Path, force: bool) -> anyhow::Result<(PathBuf, Option<P
             );
         }
     }
-    let dir = if mcap { output.parent().filter(|d| !d.as_os_str().is_empty()) } else { Some(output) };
+    let dir = if mcap {
+        output.parent().filter(|d| !d.as_os_str().is_empty())
+    } else {
+        Some(output)
+    };
     if let Some(dir) = dir {
         std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
     }
@@ -138,7 +163,10 @@ fn output_paths(output: &Path, force: bool) -> anyhow::Result<(PathBuf, Option<P
 pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     let stale = clean_stale_pipelines();
     if !stale.is_empty() {
-        tracing::info!("removed stale iceoryx2 files of {} dead pipeline(s)", stale.len());
+        tracing::info!(
+            "removed stale iceoryx2 files of {} dead pipeline(s)",
+            stale.len()
+        );
     }
     let stages = stages_for(req.config.method);
     let plan = plan_for_with(&req.input, &req.kitti_split, &req.inputs)?;
@@ -148,9 +176,17 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
         let (opts, scene) = options.register_options()?;
         load_model(&opts, scene).context("the learned pipeline's model")?;
     }
-    let pipeline_id = format!("p{}x{}", std::process::id(), RUNS.fetch_add(1, Ordering::Relaxed));
+    let pipeline_id = format!(
+        "p{}x{}",
+        std::process::id(),
+        RUNS.fetch_add(1, Ordering::Relaxed)
+    );
     anyhow::ensure!(
-        !req.inputs.mcap_clouds || req.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap")),
+        !req.inputs.mcap_clouds
+            || req
+                .output
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("mcap")),
         "--clouds is for an .mcap --output ({} is a folder)",
         req.output.display()
     );
@@ -192,7 +228,9 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
         let outcome = sup.run()?;
         Ok::<_, anyhow::Error>((outcome, sup.restarts))
     })();
-    let summary = std::fs::read_to_string(&spec.summary_path).ok().and_then(|s| serde_json::from_str(&s).ok());
+    let summary = std::fs::read_to_string(&spec.summary_path)
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok());
     let _ = std::fs::remove_dir_all(&run_dir);
     let _ = std::fs::remove_file(pids_path(&results_path));
     remove_pipeline_files(&pipeline_id);
@@ -208,8 +246,21 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
                 tum.display()
             );
         }
-        eprintln!("[launch] trajectory ({} poses) in {} and {}", traj.poses.iter().flatten().count(), kitti.display(), tum.display());
+        eprintln!(
+            "[launch] trajectory ({} poses) in {} and {}",
+            traj.poses.iter().flatten().count(),
+            kitti.display(),
+            tum.display()
+        );
         trajectory = Some((kitti, tum));
     }
-    Ok(LaunchReport { outcome, pipeline_id, results_path, summary, restarts, options, trajectory })
+    Ok(LaunchReport {
+        outcome,
+        pipeline_id,
+        results_path,
+        summary,
+        restarts,
+        options,
+        trajectory,
+    })
 }

@@ -20,7 +20,10 @@ use super::join::{receive_pairs, PairJoin};
 use super::stage_ctx::StageCtx;
 use crate::registration::{CloudFeatures, LearnedCloud, Registrar};
 
-fn learned<'a>(s: &'a CloudFeatures, t: &'a CloudFeatures) -> anyhow::Result<(&'a LearnedCloud, &'a LearnedCloud)> {
+fn learned<'a>(
+    s: &'a CloudFeatures,
+    t: &'a CloudFeatures,
+) -> anyhow::Result<(&'a LearnedCloud, &'a LearnedCloud)> {
     match (s, t) {
         (CloudFeatures::Learned(s), CloudFeatures::Learned(t)) => Ok((s, t)),
         _ => anyhow::bail!("expected backbone outputs for both clouds, got FPFH features"),
@@ -41,7 +44,12 @@ pub fn run_fedl(ctx: StageCtx) -> anyhow::Result<()> {
         join.run_ready(&ctx, &out, |header, (), s, t, time| {
             match learned(s, t).and_then(|(s, t)| registrar.fedl(s, t)) {
                 Ok(f) => {
-                    let env = Envelope { base: header, kind: MsgKind::Data, sender: ctx.stage, time: Some(time) };
+                    let env = Envelope {
+                        base: header,
+                        kind: MsgKind::Data,
+                        sender: ctx.stage,
+                        time: Some(time),
+                    };
                     send_fedl(&out, env, &f.src_feats, &f.tgt_feats)?
                 }
                 Err(e) => send_error(&out, header, ctx.stage, Some(time), &format!("{e:#}"))?,
@@ -71,12 +79,20 @@ pub fn run_rkdl(ctx: StageCtx) -> anyhow::Result<()> {
                 continue;
             }
             match msg.view() {
-                Ok(view) if view.kind == MsgKind::Error => join.add_pair(header, Err(view.error_text())),
+                Ok(view) if view.kind == MsgKind::Error => {
+                    join.add_pair(header, Err(view.error_text()))
+                }
                 Ok(view) => join.add_pair(header, decode_fedl(&view).map_err(|e| e.to_string())),
                 // Ids that cannot be trusted: an error record now, nothing waits for them.
                 Err(e) => {
                     ctx.log(format!("bad input: {e}"));
-                    send_error(&corr, &header, ctx.stage, Some(ctx.pair_time()), &e.to_string())?
+                    send_error(
+                        &corr,
+                        &header,
+                        ctx.stage,
+                        Some(ctx.pair_time()),
+                        &e.to_string(),
+                    )?
                 }
             }
         }
@@ -95,7 +111,16 @@ pub fn run_rkdl(ctx: StageCtx) -> anyhow::Result<()> {
                 Ok(registrar.rkdl(&fs, &ft, s, t)?.correspondences)
             });
             match result {
-                Ok(c) => send_corr(&corr, Envelope { base: header, kind: MsgKind::Data, sender: ctx.stage, time: Some(time) }, &c)?,
+                Ok(c) => send_corr(
+                    &corr,
+                    Envelope {
+                        base: header,
+                        kind: MsgKind::Data,
+                        sender: ctx.stage,
+                        time: Some(time),
+                    },
+                    &c,
+                )?,
                 Err(e) => send_error(&corr, header, ctx.stage, Some(time), &format!("{e:#}"))?,
             }
             Ok(())

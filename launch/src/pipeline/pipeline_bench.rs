@@ -68,10 +68,21 @@ pub fn synthetic_scans(dir: &Path, n: usize, seed: u64) -> anyhow::Result<PathBu
         return Ok(scans);
     }
     let raw = dir.join("synth");
-    let cfg = IndoorConfig { seed, scenes: 1, fragments_per_scene: n.max(2), ..IndoorConfig::default() };
-    tracing::info!("generating {} fragments of one indoor scene into {} (once)", cfg.fragments_per_scene, raw.display());
+    let cfg = IndoorConfig {
+        seed,
+        scenes: 1,
+        fragments_per_scene: n.max(2),
+        ..IndoorConfig::default()
+    };
+    tracing::info!(
+        "generating {} fragments of one indoor scene into {} (once)",
+        cfg.fragments_per_scene,
+        raw.display()
+    );
     generate_indoor(&raw, &cfg, &|_| {}).context("generate the synthetic scans")?;
-    let fragments = raw.join("fragments").join(d3former_synth::indoor::dataset::scene_name(0));
+    let fragments = raw
+        .join("fragments")
+        .join(d3former_synth::indoor::dataset::scene_name(0));
     std::fs::create_dir_all(&scans).with_context(|| format!("create {}", scans.display()))?;
     for i in 0..cfg.fragments_per_scene {
         let from = fragments.join(format!("cloud_bin_{i}.ply"));
@@ -79,7 +90,10 @@ pub fn synthetic_scans(dir: &Path, n: usize, seed: u64) -> anyhow::Result<PathBu
         let _ = std::fs::remove_file(&to);
         std::os::unix::fs::symlink(&from, &to).with_context(|| format!("link {}", to.display()))?;
     }
-    std::fs::write(&done, format!("{} fragments, seed {seed}\n", cfg.fragments_per_scene))?;
+    std::fs::write(
+        &done,
+        format!("{} fragments, seed {seed}\n", cfg.fragments_per_scene),
+    )?;
     Ok(scans)
 }
 
@@ -102,7 +116,8 @@ pub fn run_sequential(plan: &Plan, registrar: &Registrar) -> anyhow::Result<SeqR
     let mut stage_s = [0f64; 4];
     let mut timed = |i: usize, t: Instant| stage_s[i] += t.elapsed().as_secs_f64();
     let mut loader = CloudLoader::new(plan);
-    let mut cache: Vec<Option<anyhow::Result<CloudFeatures>>> = (0..plan.clouds.len()).map(|_| None).collect();
+    let mut cache: Vec<Option<anyhow::Result<CloudFeatures>>> =
+        (0..plan.clouds.len()).map(|_| None).collect();
     let mut transforms = Vec::with_capacity(plan.pairs.len());
     for pair in &plan.pairs {
         for c in [pair.target, pair.source] {
@@ -121,7 +136,10 @@ pub fn run_sequential(plan: &Plan, registrar: &Registrar) -> anyhow::Result<SeqR
                 let corr = registrar.correspond(s, t);
                 timed(2, t0);
                 let t0 = Instant::now();
-                let r = corr.ok().and_then(|c| registrar.estimate(&c).ok()).map(|r| r.t_target_source);
+                let r = corr
+                    .ok()
+                    .and_then(|c| registrar.estimate(&c).ok())
+                    .map(|r| r.t_target_source);
                 timed(3, t0);
                 r
             }
@@ -133,7 +151,11 @@ pub fn run_sequential(plan: &Plan, registrar: &Registrar) -> anyhow::Result<SeqR
             cache[c] = None;
         }
     }
-    Ok(SeqRun { wall_s: start.elapsed().as_secs_f64(), stage_s, transforms })
+    Ok(SeqRun {
+        wall_s: start.elapsed().as_secs_f64(),
+        stage_s,
+        transforms,
+    })
 }
 
 /// `register`'s steps for every pair: load and describe both clouds, match, estimate.
@@ -154,26 +176,39 @@ pub fn run_per_pair(plan: &Plan, registrar: &Registrar) -> anyhow::Result<SeqRun
         let corr = registrar.correspond(&s, &tg);
         stage_s[2] += t.elapsed().as_secs_f64();
         let t = Instant::now();
-        transforms.push(corr.ok().and_then(|c| registrar.estimate(&c).ok()).map(|r| r.t_target_source));
+        transforms.push(
+            corr.ok()
+                .and_then(|c| registrar.estimate(&c).ok())
+                .map(|r| r.t_target_source),
+        );
         stage_s[3] += t.elapsed().as_secs_f64();
     }
-    Ok(SeqRun { wall_s: start.elapsed().as_secs_f64(), stage_s, transforms })
+    Ok(SeqRun {
+        wall_s: start.elapsed().as_secs_f64(),
+        stage_s,
+        transforms,
+    })
 }
 
 /// The pipeline's `T_target_source` per pair from results.jsonl, as printed (`None`: an
 /// error line). Compared as text: serde_json's default float parsing is best-effort (may be
 /// 1 ulp off), its printing is the exact shortest round-trip form.
 fn pipeline_transforms(results: &Path, pairs: usize) -> anyhow::Result<Vec<Option<String>>> {
-    let text = std::fs::read_to_string(results).with_context(|| format!("read {}", results.display()))?;
+    let text =
+        std::fs::read_to_string(results).with_context(|| format!("read {}", results.display()))?;
     let mut out = vec![None; pairs];
     let mut seen = vec![false; pairs];
     for line in text.lines() {
-        let v: serde_json::Value = serde_json::from_str(line).with_context(|| format!("parse {line}"))?;
+        let v: serde_json::Value =
+            serde_json::from_str(line).with_context(|| format!("parse {line}"))?;
         if v.get("unplanned").is_some() {
             continue;
         }
         let pair = v["pair"].as_u64().context("result line without pair")? as usize;
-        anyhow::ensure!(pair < pairs && !seen[pair], "pair {pair}: unexpected or duplicate line");
+        anyhow::ensure!(
+            pair < pairs && !seen[pair],
+            "pair {pair}: unexpected or duplicate line"
+        );
         seen[pair] = true;
         out[pair] = raw_transform(line);
     }
@@ -205,15 +240,22 @@ pub fn run(req: &BenchRequest, pairs: usize) -> anyhow::Result<BenchReport> {
         };
         Ok((sequential, per_pair))
     };
-    let mut baselines = if req.pipeline_first { None } else { Some(in_process()?) };
+    let mut baselines = if req.pipeline_first {
+        None
+    } else {
+        Some(in_process()?)
+    };
     // The pipeline reads a folder: give it exactly the planned scans.
     let input = req.out.join("input");
     let _ = std::fs::remove_dir_all(&input);
     std::fs::create_dir_all(&input).with_context(|| format!("create {}", input.display()))?;
     for (i, c) in plan.clouds.iter().enumerate().take(pairs + 1) {
-        let super::spec::CloudSource::File(path) = &c.source else { anyhow::bail!("scan {i} is not a file") };
+        let super::spec::CloudSource::File(path) = &c.source else {
+            anyhow::bail!("scan {i} is not a file")
+        };
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("ply");
-        let target = std::fs::canonicalize(path).with_context(|| format!("resolve {}", path.display()))?;
+        let target =
+            std::fs::canonicalize(path).with_context(|| format!("resolve {}", path.display()))?;
         std::os::unix::fs::symlink(&target, input.join(format!("frame_{i:05}.{ext}")))?;
     }
     tracing::info!("multi-process pipeline ...");
@@ -232,15 +274,29 @@ pub fn run(req: &BenchRequest, pairs: usize) -> anyhow::Result<BenchReport> {
     let start = Instant::now();
     let report = launch(&launch_req)?;
     let pipeline_wall_s = start.elapsed().as_secs_f64();
-    anyhow::ensure!(report.outcome == Outcome::Finished, "the pipeline run was interrupted");
+    anyhow::ensure!(
+        report.outcome == Outcome::Finished,
+        "the pipeline run was interrupted"
+    );
     let (sequential, per_pair) = match baselines.take() {
         Some(b) => b,
         None => in_process()?,
     };
     let piped = pipeline_transforms(&report.results_path, pairs)?;
     let printed = |t: &Option<Transform>| t.as_ref().map(|t| transform_rows(t).to_string());
-    let identical = piped.iter().zip(&sequential.transforms).filter(|(a, b)| **a == printed(b)).count();
-    Ok(BenchReport { pairs, pipeline_wall_s, summary: report.summary, sequential, per_pair, identical })
+    let identical = piped
+        .iter()
+        .zip(&sequential.transforms)
+        .filter(|(a, b)| **a == printed(b))
+        .count();
+    Ok(BenchReport {
+        pairs,
+        pipeline_wall_s,
+        summary: report.summary,
+        sequential,
+        per_pair,
+        identical,
+    })
 }
 
 /// The comparison table.
@@ -248,29 +304,50 @@ pub fn format_report(r: &BenchReport) -> String {
     let rate = |s: f64| r.pairs as f64 / s.max(1e-9);
     let mut s = String::new();
     s.push_str(&format!("{} pairs (stream: consecutive scans)\n", r.pairs));
-    s.push_str(&format!("{:<44} {:>8} {:>10}\n", "run", "wall s", "pairs/s"));
+    s.push_str(&format!(
+        "{:<44} {:>8} {:>10}\n",
+        "run", "wall s", "pairs/s"
+    ));
     let row = |name: &str, wall: f64| format!("{name:<44} {wall:>8.2} {:>10.2}\n", rate(wall));
-    s.push_str(&row("in-process sequential (cloud described once)", r.sequential.wall_s));
+    s.push_str(&row(
+        "in-process sequential (cloud described once)",
+        r.sequential.wall_s,
+    ));
     if let Some(p) = &r.per_pair {
         s.push_str(&row("in-process, register per pair", p.wall_s));
     }
-    s.push_str(&row("pipeline (processes, incl. start + stop)", r.pipeline_wall_s));
+    s.push_str(&row(
+        "pipeline (processes, incl. start + stop)",
+        r.pipeline_wall_s,
+    ));
     let steady = r.summary.as_ref().and_then(|v| v["pairs_per_s"].as_f64());
     if let Some(pps) = steady {
-        s.push_str(&format!("{:<44} {:>8} {:>10.2}\n", "pipeline steady state (first input..last result)", "", pps));
+        s.push_str(&format!(
+            "{:<44} {:>8} {:>10.2}\n",
+            "pipeline steady state (first input..last result)", "", pps
+        ));
     }
     let ratio = r.sequential.wall_s / r.pipeline_wall_s.max(1e-9);
     s.push_str(&format!("ratio pipeline / sequential: {ratio:.2}"));
     if let Some(pps) = steady {
-        s.push_str(&format!(" (steady state {:.2})", pps / rate(r.sequential.wall_s)));
+        s.push_str(&format!(
+            " (steady state {:.2})",
+            pps / rate(r.sequential.wall_s)
+        ));
     }
     if let Some(p) = &r.per_pair {
-        s.push_str(&format!("; pipeline / register per pair: {:.2}", p.wall_s / r.pipeline_wall_s.max(1e-9)));
+        s.push_str(&format!(
+            "; pipeline / register per pair: {:.2}",
+            p.wall_s / r.pipeline_wall_s.max(1e-9)
+        ));
     }
     s.push('\n');
     if let Some(v) = &r.summary {
         let busy = v["busy"].as_object().map(|m| {
-            m.iter().map(|(k, v)| format!("{k} {:.0}%", v.as_f64().unwrap_or(0.0) * 100.0)).collect::<Vec<_>>().join(", ")
+            m.iter()
+                .map(|(k, v)| format!("{k} {:.0}%", v.as_f64().unwrap_or(0.0) * 100.0))
+                .collect::<Vec<_>>()
+                .join(", ")
         });
         s.push_str(&format!(
             "bounded by: {} (busy: {})\n",
@@ -287,6 +364,9 @@ pub fn format_report(r: &BenchReport) -> String {
         matching * 1e3 / n,
         pose * 1e3 / n
     ));
-    s.push_str(&format!("results identical to sequential: {} of {} pairs\n", r.identical, r.pairs));
+    s.push_str(&format!(
+        "results identical to sequential: {} of {} pairs\n",
+        r.identical, r.pairs
+    ));
     s
 }

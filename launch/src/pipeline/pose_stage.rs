@@ -10,7 +10,10 @@ use crate::registration::{Method, RegisterOptions, Registrar};
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let (opts, scene) = ctx.spec.options.register_options()?;
     // The estimator does not depend on the front end: no model to load here.
-    let opts = RegisterOptions { method: Method::Fpfh, ..opts };
+    let opts = RegisterOptions {
+        method: Method::Fpfh,
+        ..opts
+    };
     let registrar = Registrar::new(&opts, scene)?;
     let corr = ctx.subscriber(CORR)?;
     let results = ctx.publisher(RESULTS)?;
@@ -31,8 +34,16 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
                 send_error(&results, &header, ctx.stage, Some(time), &view.error_text())?;
                 continue;
             }
-            let env = Envelope { base: &header, kind: MsgKind::Data, sender: ctx.stage, time: Some(time) };
-            match decode_corr(&view).map_err(anyhow::Error::from).and_then(|c| registrar.estimate(&c)) {
+            let env = Envelope {
+                base: &header,
+                kind: MsgKind::Data,
+                sender: ctx.stage,
+                time: Some(time),
+            };
+            match decode_corr(&view)
+                .map_err(anyhow::Error::from)
+                .and_then(|c| registrar.estimate(&c))
+            {
                 Ok(r) => send_result(&results, env, &r)?,
                 Err(e) => send_error(&results, &header, ctx.stage, Some(time), &format!("{e:#}"))?,
             }

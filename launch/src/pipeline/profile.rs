@@ -37,13 +37,19 @@ pub fn pair_timings(trail: &[StageTime], sink_in_ns: u64) -> PairTimings {
             .map(|u| u.t_out_ns)
             .max();
         let ms = |ns: u64| ns as f64 * 1e-6;
-        out.compute_ms.insert(label(t), ms(t.t_out_ns.saturating_sub(t.t_in_ns)));
+        out.compute_ms
+            .insert(label(t), ms(t.t_out_ns.saturating_sub(t.t_in_ns)));
         if let Some(up) = upstream {
-            out.queue_ms.insert(label(t), ms(t.t_in_ns.saturating_sub(up)));
+            out.queue_ms
+                .insert(label(t), ms(t.t_in_ns.saturating_sub(up)));
         }
     }
-    if let (Some(first), Some(last)) = (trail.iter().map(|t| t.t_in_ns).min(), trail.iter().map(|t| t.t_out_ns).max()) {
-        out.queue_ms.insert("sink".into(), sink_in_ns.saturating_sub(last) as f64 * 1e-6);
+    if let (Some(first), Some(last)) = (
+        trail.iter().map(|t| t.t_in_ns).min(),
+        trail.iter().map(|t| t.t_out_ns).max(),
+    ) {
+        out.queue_ms
+            .insert("sink".into(), sink_in_ns.saturating_sub(last) as f64 * 1e-6);
         out.end_to_end_ms = sink_in_ns.saturating_sub(first) as f64 * 1e-6;
     }
     out
@@ -83,21 +89,39 @@ pub fn profile(pairs: &[(Vec<StageTime>, u64, PairTimings)]) -> Profile {
             t0 = t0.min(s.t_in_ns);
             if seen.insert((s.stage, s.replica, s.t_in_ns)) && !is_announcement(s) {
                 let name = StageId::from_id(s.stage).map_or("unknown", |s| s.name());
-                *busy_ns.entry(format!("{name}.{}", s.replica)).or_default() += s.t_out_ns.saturating_sub(s.t_in_ns);
+                *busy_ns.entry(format!("{name}.{}", s.replica)).or_default() +=
+                    s.t_out_ns.saturating_sub(s.t_in_ns);
             }
         }
         t1 = t1.max(*sink_ns);
     }
     let wall_ns = t1.saturating_sub(t0).max(1);
-    let busy: BTreeMap<String, f64> = busy_ns.into_iter().map(|(k, v)| (k, v as f64 / wall_ns as f64)).collect();
-    let bounding_stage = busy.iter().max_by(|a, b| a.1.total_cmp(b.1)).map(|(k, _)| k.clone()).unwrap_or_default();
+    let busy: BTreeMap<String, f64> = busy_ns
+        .into_iter()
+        .map(|(k, v)| (k, v as f64 / wall_ns as f64))
+        .collect();
+    let bounding_stage = busy
+        .iter()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(k, _)| k.clone())
+        .unwrap_or_default();
     let wall_s = wall_ns as f64 * 1e-9;
     Profile {
         pairs: pairs.len(),
         wall_s,
-        pairs_per_s: if pairs.is_empty() { 0.0 } else { pairs.len() as f64 / wall_s },
-        compute_ms: compute.into_iter().map(|(k, v)| (k, Summary::of(&v))).collect(),
-        queue_ms: queue.into_iter().map(|(k, v)| (k, Summary::of(&v))).collect(),
+        pairs_per_s: if pairs.is_empty() {
+            0.0
+        } else {
+            pairs.len() as f64 / wall_s
+        },
+        compute_ms: compute
+            .into_iter()
+            .map(|(k, v)| (k, Summary::of(&v)))
+            .collect(),
+        queue_ms: queue
+            .into_iter()
+            .map(|(k, v)| (k, Summary::of(&v)))
+            .collect(),
         end_to_end_ms: Summary::of(&e2e),
         busy,
         bounding_stage,
@@ -108,7 +132,13 @@ pub fn profile(pairs: &[(Vec<StageTime>, u64, PairTimings)]) -> Profile {
 pub fn format_profile(p: &Profile) -> String {
     let mut s = format!(
         "{} pairs in {:.2} s: {:.2} pairs/s; bounded by {}\n{:<18} {:>30} {:>30}\n",
-        p.pairs, p.wall_s, p.pairs_per_s, p.bounding_stage, "stage", "compute ms p50 / p95 / p99", "queue wait ms p50 / p95 / p99"
+        p.pairs,
+        p.wall_s,
+        p.pairs_per_s,
+        p.bounding_stage,
+        "stage",
+        "compute ms p50 / p95 / p99",
+        "queue wait ms p50 / p95 / p99"
     );
     let empty = Summary::default();
     let mut keys: Vec<&String> = p.compute_ms.keys().chain(p.queue_ms.keys()).collect();
@@ -123,8 +153,15 @@ pub fn format_profile(p: &Profile) -> String {
         ));
     }
     let e = &p.end_to_end_ms;
-    s.push_str(&format!("{:<18} {:>9.2} / {:>8.2} / {:>8.2}\n", "end_to_end", e.p50, e.p95, e.p99));
-    let busy: Vec<String> = p.busy.iter().map(|(k, v)| format!("{k} {:.0}%", v * 100.0)).collect();
+    s.push_str(&format!(
+        "{:<18} {:>9.2} / {:>8.2} / {:>8.2}\n",
+        "end_to_end", e.p50, e.p95, e.p99
+    ));
+    let busy: Vec<String> = p
+        .busy
+        .iter()
+        .map(|(k, v)| format!("{k} {:.0}%", v * 100.0))
+        .collect();
     s.push_str(&format!("busy: {}\n", busy.join(", ")));
     s
 }
@@ -134,7 +171,13 @@ mod tests {
     use super::*;
 
     fn t(stage: StageId, role: u16, t_in_ns: u64, t_out_ns: u64) -> StageTime {
-        StageTime { stage: stage as u32, role, replica: 0, t_in_ns, t_out_ns }
+        StageTime {
+            stage: stage as u32,
+            role,
+            replica: 0,
+            t_in_ns,
+            t_out_ns,
+        }
     }
 
     #[test]
@@ -151,7 +194,10 @@ mod tests {
         let p = pair_timings(&trail, 21 * ms);
         assert_eq!(p.compute_ms["describe_target"], 7.0);
         assert_eq!(p.queue_ms["describe_target"], 1.0);
-        assert_eq!(p.queue_ms["describe_source"], 6.0, "waits on the source cloud, not the target's describe");
+        assert_eq!(
+            p.queue_ms["describe_source"], 6.0,
+            "waits on the source cloud, not the target's describe"
+        );
         assert_eq!(p.queue_ms["match"], 1.0);
         assert_eq!(p.queue_ms["sink"], 1.0);
         assert_eq!(p.end_to_end_ms, 21.0);

@@ -29,7 +29,9 @@ pub struct PairTimings {
 }
 
 pub fn transform_rows(t: &Transform) -> Value {
-    json!((0..4).map(|r| (0..4).map(|c| t[(r, c)]).collect::<Vec<f64>>()).collect::<Vec<_>>())
+    json!((0..4)
+        .map(|r| (0..4).map(|c| t[(r, c)]).collect::<Vec<f64>>())
+        .collect::<Vec<_>>())
 }
 
 fn names(plan: &Plan, pair: u64) -> Option<(Value, Value, Value)> {
@@ -43,17 +45,28 @@ fn names(plan: &Plan, pair: u64) -> Option<(Value, Value, Value)> {
 /// `correspondence_inlier_rmse_m`) and Open3D's `RegistrationResult` on the whole clouds
 /// (`fitness`, `inlier_rmse_m`, at `fitness_threshold_m`; null when they could not be
 /// computed).
-pub fn result_fields(method: &str, estimator: &str, r: &RegistrationResult, fit: Option<&Fitness>) -> Map<String, Value> {
+pub fn result_fields(
+    method: &str,
+    estimator: &str,
+    r: &RegistrationResult,
+    fit: Option<&Fitness>,
+) -> Map<String, Value> {
     let mut m = Map::new();
     m.insert("T_target_source".into(), transform_rows(&r.t_target_source));
     m.insert("method".into(), json!(method));
     m.insert("estimator".into(), json!(estimator));
     m.insert("correspondences".into(), json!(r.num_correspondences));
     m.insert("inliers".into(), json!(r.num_inliers));
-    m.insert("correspondence_inlier_rmse_m".into(), json!(r.inlier_rmse_m));
+    m.insert(
+        "correspondence_inlier_rmse_m".into(),
+        json!(r.inlier_rmse_m),
+    );
     m.insert("fitness".into(), json!(fit.map(|f| f.fitness)));
     m.insert("inlier_rmse_m".into(), json!(fit.map(|f| f.inlier_rmse_m)));
-    m.insert("fitness_threshold_m".into(), json!(fit.map(|f| f.threshold_m)));
+    m.insert(
+        "fitness_threshold_m".into(),
+        json!(fit.map(|f| f.threshold_m)),
+    );
     m
 }
 
@@ -66,7 +79,8 @@ pub fn ok_line(
     fit: Result<&Fitness, &str>,
     t: &PairTimings,
 ) -> Value {
-    let (scene, target, source) = names(plan, pair).unwrap_or((Value::Null, Value::Null, Value::Null));
+    let (scene, target, source) =
+        names(plan, pair).unwrap_or((Value::Null, Value::Null, Value::Null));
     let mut m = Map::new();
     m.insert("pair".into(), json!(pair));
     m.insert("scene".into(), scene);
@@ -98,7 +112,9 @@ pub fn error_line(plan: &Plan, pair: u64, error: &str) -> Value {
 
 /// Pair ids of the planned lines already in `path` (missing file: none).
 pub fn finished_pairs(path: &Path) -> Vec<u64> {
-    let Ok(file) = std::fs::File::open(path) else { return Vec::new() };
+    let Ok(file) = std::fs::File::open(path) else {
+        return Vec::new();
+    };
     std::io::BufReader::new(file)
         .lines()
         .map_while(Result::ok)
@@ -129,10 +145,22 @@ mod tests {
     fn lines_round_trip_the_transform_exactly_and_skip_unplanned_ids() {
         let plan = Plan {
             clouds: vec![
-                CloudRef { name: "a".into(), source: CloudSource::File("a.ply".into()), stamp_ns: None },
-                CloudRef { name: "b".into(), source: CloudSource::File("b.ply".into()), stamp_ns: None },
+                CloudRef {
+                    name: "a".into(),
+                    source: CloudSource::File("a.ply".into()),
+                    stamp_ns: None,
+                },
+                CloudRef {
+                    name: "b".into(),
+                    source: CloudSource::File("b.ply".into()),
+                    stamp_ns: None,
+                },
             ],
-            pairs: vec![PairRef { scene: "s".into(), target: 0, source: 1 }],
+            pairs: vec![PairRef {
+                scene: "s".into(),
+                target: 0,
+                source: 1,
+            }],
             stream: false,
             strict: false,
         };
@@ -148,14 +176,31 @@ mod tests {
             num_hypotheses_scored: 1,
             refine_iters: 0,
         };
-        let fit = Fitness { fitness: 0.5, inlier_rmse_m: 0.02, threshold_m: 0.05 };
-        let line = ok_line(&plan, 0, ("fpfh", "ransac"), &r, Ok(&fit), &PairTimings::default());
+        let fit = Fitness {
+            fitness: 0.5,
+            inlier_rmse_m: 0.02,
+            threshold_m: 0.05,
+        };
+        let line = ok_line(
+            &plan,
+            0,
+            ("fpfh", "ransac"),
+            &r,
+            Ok(&fit),
+            &PairTimings::default(),
+        );
         let back: Value = serde_json::from_str(&line.to_string()).unwrap();
         assert_eq!(parse_transform(&back["T_target_source"]).unwrap(), t);
         assert_eq!(back["target"], "a");
-        assert_eq!((back["fitness"].as_f64(), back["inlier_rmse_m"].as_f64()), (Some(0.5), Some(0.02)));
+        assert_eq!(
+            (back["fitness"].as_f64(), back["inlier_rmse_m"].as_f64()),
+            (Some(0.5), Some(0.02))
+        );
         assert_eq!(back["correspondence_inlier_rmse_m"].as_f64(), Some(0.01));
-        let path = std::env::temp_dir().join(format!("d3former-results-test-{}.jsonl", std::process::id()));
+        let path = std::env::temp_dir().join(format!(
+            "d3former-results-test-{}.jsonl",
+            std::process::id()
+        ));
         let text = format!("{}\n{}\n", line, error_line(&plan, 77, "bad"));
         std::fs::write(&path, text).unwrap();
         assert_eq!(finished_pairs(&path), vec![0]);

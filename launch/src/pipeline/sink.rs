@@ -4,8 +4,8 @@
 //! the MCAP.
 
 use std::collections::{BTreeMap, HashSet};
-use std::path::Path;
 use std::io::Write;
+use std::path::Path;
 use std::time::Instant;
 
 use anyhow::Context;
@@ -57,23 +57,44 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
             if planned && done.contains(&pair) {
                 // A re-sent pair that already has its line (or one a restarted sink found in
                 // the file): tell the source again, its first `done` may have been lost.
-                let base = MsgHeader { pair_id: pair, ..Default::default() };
-                send_empty(&done_pub, Envelope { base: &base, kind: MsgKind::Done, sender: StageId::Sink, time: None })?;
+                let base = MsgHeader {
+                    pair_id: pair,
+                    ..Default::default()
+                };
+                send_empty(
+                    &done_pub,
+                    Envelope {
+                        base: &base,
+                        kind: MsgKind::Done,
+                        sender: StageId::Sink,
+                        time: None,
+                    },
+                )?;
                 continue;
             }
             let line = match msg.view() {
                 Err(e) => error_line(plan, pair, &e.to_string()),
-                Ok(view) if view.kind == MsgKind::Error => error_line(plan, pair, &view.error_text()),
+                Ok(view) if view.kind == MsgKind::Error => {
+                    error_line(plan, pair, &view.error_text())
+                }
                 Ok(view) => match decode_result(&view) {
                     Err(e) => error_line(plan, pair, &e.to_string()),
                     Ok(r) => {
                         let t = pair_timings(header.times(), sink_in);
                         let fit = if planned {
-                            fits.evaluate(pair as usize, &r.t_target_source).map_err(|e| format!("{e:#}"))
+                            fits.evaluate(pair as usize, &r.t_target_source)
+                                .map_err(|e| format!("{e:#}"))
                         } else {
                             Err("not in the plan".to_string())
                         };
-                        let line = ok_line(plan, pair, names, &r, fit.as_ref().map_err(String::as_str), &t);
+                        let line = ok_line(
+                            plan,
+                            pair,
+                            names,
+                            &r,
+                            fit.as_ref().map_err(String::as_str),
+                            &t,
+                        );
                         if planned {
                             finished.push((header.times().to_vec(), sink_in, t));
                             transforms.push((pair, r.t_target_source));
@@ -89,12 +110,26 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
             file.flush()?;
             last_result = Instant::now();
             if !planned {
-                ctx.log(format!("{}: not in the plan, recorded as an error line", ids(&header)));
+                ctx.log(format!(
+                    "{}: not in the plan, recorded as an error line",
+                    ids(&header)
+                ));
                 continue;
             }
             done.insert(pair);
-            let base = MsgHeader { pair_id: pair, ..Default::default() };
-            send_empty(&done_pub, Envelope { base: &base, kind: MsgKind::Done, sender: StageId::Sink, time: None })?;
+            let base = MsgHeader {
+                pair_id: pair,
+                ..Default::default()
+            };
+            send_empty(
+                &done_pub,
+                Envelope {
+                    base: &base,
+                    kind: MsgKind::Done,
+                    sender: StageId::Sink,
+                    time: None,
+                },
+            )?;
         }
         if spec.mode == Mode::Live && last_result.elapsed().as_millis() as u64 > spec.live_idle_ms {
             break;
@@ -114,8 +149,11 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     std::fs::write(&spec.summary_path, serde_json::to_string_pretty(&prof)?)
         .with_context(|| format!("write {}", spec.summary_path.display()))?;
     if let Some(path) = &spec.trace_path {
-        let trails: Vec<(u64, Vec<StageTime>)> =
-            finished.iter().zip(&transforms).map(|((trail, _, _), (pair, _))| (*pair, trail.clone())).collect();
+        let trails: Vec<(u64, Vec<StageTime>)> = finished
+            .iter()
+            .zip(&transforms)
+            .map(|((trail, _, _), (pair, _))| (*pair, trail.clone()))
+            .collect();
         write_trace(path, &trails)?;
     }
     if let Some(path) = &spec.mcap_path {
@@ -178,7 +216,11 @@ fn write_mcap(
     metadata.insert("model".to_string(), model_id(spec));
     metadata.insert("options".to_string(), serde_json::to_string(&spec.options)?);
     metadata.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
-    let out = McapOutput { metadata, with_clouds: spec.mcap_clouds, path };
+    let out = McapOutput {
+        metadata,
+        with_clouds: spec.mcap_clouds,
+        path,
+    };
     write_results_mcap(&out, &pairs)?;
     Ok(())
 }

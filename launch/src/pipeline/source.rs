@@ -38,7 +38,11 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let mut in_flight: BTreeSet<usize> = BTreeSet::new();
     let mut next = 0usize;
     let mut frame = 0u64;
-    let mut send_pair = |p: usize, resend: &mut Option<HashSet<usize>>, done: &[bool], cloud_sent: &mut [bool]| -> anyhow::Result<()> {
+    let mut send_pair = |p: usize,
+                         resend: &mut Option<HashSet<usize>>,
+                         done: &[bool],
+                         cloud_sent: &mut [bool]|
+     -> anyhow::Result<()> {
         let pair = &plan.pairs[p];
         frame += 1;
         let base = MsgHeader {
@@ -49,7 +53,15 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
             ..Default::default()
         };
         let time = ctx.time(ROLE_PAIR);
-        send_empty(&pairs, Envelope { base: &base, kind: MsgKind::Data, sender: StageId::Source, time: Some(time) })?;
+        send_empty(
+            &pairs,
+            Envelope {
+                base: &base,
+                kind: MsgKind::Data,
+                sender: StageId::Source,
+                time: Some(time),
+            },
+        )?;
         for c in [pair.target, pair.source] {
             let again = resend.as_mut().is_some_and(|set| set.insert(c));
             if cloud_sent[c] && !again {
@@ -58,16 +70,30 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
             cloud_sent[c] = true;
             frame += 1;
             let uses = plan.uses(c, |i| !done[i]);
-            let base = MsgHeader { frame_id: frame, cloud_id: c as u64, uses, ..Default::default() };
+            let base = MsgHeader {
+                frame_id: frame,
+                cloud_id: c as u64,
+                uses,
+                ..Default::default()
+            };
             let time = ctx.time(ROLE_PAIR);
             match loader.load_counted(c) {
                 Ok((cloud, dropped)) => {
                     if dropped > 0 {
-                        ctx.log(format!("{}: dropped {dropped} NaN / infinite points", plan.clouds[c].name));
+                        ctx.log(format!(
+                            "{}: dropped {dropped} NaN / infinite points",
+                            plan.clouds[c].name
+                        ));
                     }
                     send_cloud_msg(&clouds, &base, time, &cloud)?
                 }
-                Err(e) => send_error(&clouds, &base, StageId::Source, Some(time), &format!("{e:#}"))?,
+                Err(e) => send_error(
+                    &clouds,
+                    &base,
+                    StageId::Source,
+                    Some(time),
+                    &format!("{e:#}"),
+                )?,
             }
         }
         Ok(())
@@ -119,6 +145,11 @@ fn send_cloud_msg(
     time: d3former_common::msg::StageTime,
     cloud: &PointCloud,
 ) -> anyhow::Result<()> {
-    let env = Envelope { base, kind: MsgKind::Data, sender: StageId::Source, time: Some(time) };
+    let env = Envelope {
+        base,
+        kind: MsgKind::Data,
+        sender: StageId::Source,
+        time: Some(time),
+    };
     Ok(send_cloud(publisher, env, cloud)?)
 }

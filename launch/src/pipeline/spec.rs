@@ -197,7 +197,10 @@ pub struct RunSpec {
 
 impl RunSpec {
     pub fn qos(&self) -> Qos {
-        Qos { lossless: self.mode == Mode::Lossless, ..self.qos }
+        Qos {
+            lossless: self.mode == Mode::Lossless,
+            ..self.qos
+        }
     }
 
     pub fn write(&self, path: &Path) -> anyhow::Result<()> {
@@ -206,7 +209,8 @@ impl RunSpec {
     }
 
     pub fn read(path: &Path) -> anyhow::Result<RunSpec> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?;
         serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))
     }
 

@@ -4,7 +4,10 @@ use std::path::Path;
 use std::time::Duration;
 
 use anyhow::Context;
-use d3former_common::msg::{now_ns, Inbox, IpcNode, MsgHeader, StageId, StageTime, TensorPublisher, TensorSubscriber, Wake, ROLE_PAIR};
+use d3former_common::msg::{
+    now_ns, Inbox, IpcNode, MsgHeader, StageId, StageTime, TensorPublisher, TensorSubscriber, Wake,
+    ROLE_PAIR,
+};
 
 use super::dag::qos_for;
 use super::spec::RunSpec;
@@ -22,26 +25,43 @@ pub struct StageCtx {
 }
 
 impl StageCtx {
-    pub fn new(spec_path: &Path, stage: StageId, replica: usize, replicas: usize) -> anyhow::Result<Self> {
+    pub fn new(
+        spec_path: &Path,
+        stage: StageId,
+        replica: usize,
+        replicas: usize,
+    ) -> anyhow::Result<Self> {
         quiet_iceoryx();
         let spec = RunSpec::read(spec_path)?;
         let node = IpcNode::new(&spec.pipeline_id, &format!("{}-{replica}", stage.name()))?;
-        Ok(StageCtx { spec, stage, replica, replicas: replicas.max(1), node, inbox: Inbox::new()? })
+        Ok(StageCtx {
+            spec,
+            stage,
+            replica,
+            replicas: replicas.max(1),
+            node,
+            inbox: Inbox::new()?,
+        })
     }
 
     pub fn publisher(&self, channel: &str) -> anyhow::Result<TensorPublisher> {
-        Ok(self.node.publisher(channel, &qos_for(channel, self.spec.qos()))?)
+        Ok(self
+            .node
+            .publisher(channel, &qos_for(channel, self.spec.qos()))?)
     }
 
     pub fn subscriber(&self, channel: &str) -> anyhow::Result<TensorSubscriber> {
-        Ok(self.node.subscriber(channel, &qos_for(channel, self.spec.qos()))?)
+        Ok(self
+            .node
+            .subscriber(channel, &qos_for(channel, self.spec.qos()))?)
     }
 
     /// Tells the supervisor this process's ports exist.
     pub fn ready(&self) -> anyhow::Result<()> {
         tracing::debug!(pipeline = %self.spec.pipeline_id, pid = std::process::id(), "ready");
         let path = self.spec.ready_path(self.stage.name(), self.replica);
-        std::fs::write(&path, std::process::id().to_string()).with_context(|| format!("write {}", path.display()))
+        std::fs::write(&path, std::process::id().to_string())
+            .with_context(|| format!("write {}", path.display()))
     }
 
     /// Blocks for input; `false` on a stop request.
@@ -51,7 +71,13 @@ impl StageCtx {
 
     /// A timing entry for this stage that starts now.
     pub fn time(&self, role: u16) -> StageTime {
-        StageTime { stage: self.stage as u32, role, replica: self.replica as u16, t_in_ns: now_ns(), t_out_ns: 0 }
+        StageTime {
+            stage: self.stage as u32,
+            role,
+            replica: self.replica as u16,
+            t_in_ns: now_ns(),
+            t_out_ns: 0,
+        }
     }
 
     pub fn pair_time(&self) -> StageTime {
@@ -66,7 +92,13 @@ impl StageCtx {
 
 /// A short description of the ids of a message for logs and error records.
 pub fn ids(h: &MsgHeader) -> String {
-    let show = |v: u64| if v == u64::MAX { "-".to_string() } else { v.to_string() };
+    let show = |v: u64| {
+        if v == u64::MAX {
+            "-".to_string()
+        } else {
+            v.to_string()
+        }
+    };
     format!("pair {} cloud {}", show(h.pair_id), show(h.cloud_id))
 }
 

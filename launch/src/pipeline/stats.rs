@@ -38,7 +38,10 @@ mod tests {
     fn nearest_rank_percentiles() {
         let v: Vec<f64> = (1..=100).rev().map(f64::from).collect();
         let s = Summary::of(&v);
-        assert_eq!((s.p50, s.p95, s.p99, s.max, s.n), (50.0, 95.0, 99.0, 100.0, 100));
+        assert_eq!(
+            (s.p50, s.p95, s.p99, s.max, s.n),
+            (50.0, 95.0, 99.0, 100.0, 100)
+        );
         assert_eq!(s.mean, 50.5);
         assert_eq!(Summary::of(&[]), Summary::default());
         assert_eq!(Summary::of(&[3.0]).p99, 3.0);

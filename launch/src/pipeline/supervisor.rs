@@ -79,7 +79,10 @@ fn own_binary() -> anyhow::Result<PathBuf> {
 
 /// Where a run with results at `results_path` lists its processes.
 pub fn pids_path(results_path: &Path) -> PathBuf {
-    let stem = results_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "results".into());
+    let stem = results_path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "results".into());
     results_path.with_file_name(format!("{stem}.pids.json"))
 }
 
@@ -102,17 +105,33 @@ pub struct PidsFile {
 }
 
 impl Supervisor {
-    pub fn new(spec: RunSpec, spec_path: &Path, cfg: &PipelineConfig, stages: &[StageId]) -> anyhow::Result<Self> {
+    pub fn new(
+        spec: RunSpec,
+        spec_path: &Path,
+        cfg: &PipelineConfig,
+        stages: &[StageId],
+    ) -> anyhow::Result<Self> {
         super::stage_ctx::quiet_iceoryx();
         let node = IpcNode::new(&spec.pipeline_id, "supervisor")?;
         let control = node.publisher(CONTROL, &qos_for(CONTROL, spec.qos()))?;
         let mut procs = Vec::new();
         for &stage in stages {
             let sc = cfg.stage(stage.name());
-            let replicable = matches!(stage, StageId::Describe | StageId::Backbone | StageId::Match);
+            let replicable = matches!(
+                stage,
+                StageId::Describe | StageId::Backbone | StageId::Match
+            );
             let replicas = if replicable { sc.replicas.max(1) } else { 1 };
             for replica in 0..replicas {
-                procs.push(Proc { stage, replica, replicas, cfg: sc.clone(), child: None, restarts: 0, finished: false });
+                procs.push(Proc {
+                    stage,
+                    replica,
+                    replicas,
+                    cfg: sc.clone(),
+                    child: None,
+                    restarts: 0,
+                    finished: false,
+                });
             }
         }
         Ok(Supervisor {
@@ -150,8 +169,16 @@ impl Supervisor {
             c.args(&p.cfg.command[1..]);
             c
         };
-        cmd.arg("--pipeline").arg(&self.spec.pipeline_id).arg("--run").arg(&self.spec_path);
-        cmd.args(["--replica", &p.replica.to_string(), "--replicas", &p.replicas.to_string()]);
+        cmd.arg("--pipeline")
+            .arg(&self.spec.pipeline_id)
+            .arg("--run")
+            .arg(&self.spec_path);
+        cmd.args([
+            "--replica",
+            &p.replica.to_string(),
+            "--replicas",
+            &p.replicas.to_string(),
+        ]);
         if let Some(preset) = &p.cfg.preset {
             cmd.args(["--preset", preset]);
         }
@@ -176,7 +203,9 @@ impl Supervisor {
                 Ok(())
             });
         }
-        let mut child = cmd.spawn().with_context(|| format!("start stage {}", p.stage.name()))?;
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("start stage {}", p.stage.name()))?;
         if let Some(err) = child.stderr.take() {
             forward_lines(err);
         }
@@ -184,8 +213,15 @@ impl Supervisor {
         let stage = p.stage;
         self.procs[i].child = Some(child);
         while !ready.exists() {
-            if let Some(status) = self.procs[i].child.as_mut().and_then(|c| c.try_wait().ok().flatten()) {
-                bail!("stage {} exited before it was ready ({status})", stage.name());
+            if let Some(status) = self.procs[i]
+                .child
+                .as_mut()
+                .and_then(|c| c.try_wait().ok().flatten())
+            {
+                bail!(
+                    "stage {} exited before it was ready ({status})",
+                    stage.name()
+                );
             }
             if Instant::now() > deadline || self.node.stop_requested() {
                 bail!("stage {} not ready after {READY_TIMEOUT:?}", stage.name());
@@ -202,7 +238,12 @@ impl Supervisor {
             .iter()
             .filter_map(|p| {
                 let pid = p.child.as_ref()?.id();
-                Some(StagePid { stage: p.stage.name().to_string(), replica: p.replica, pid, restarts: p.restarts })
+                Some(StagePid {
+                    stage: p.stage.name().to_string(),
+                    replica: p.replica,
+                    pid,
+                    restarts: p.restarts,
+                })
             })
             .collect();
         let file = PidsFile {
@@ -212,14 +253,17 @@ impl Supervisor {
             stages,
         };
         let tmp = self.pids_path.with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_string_pretty(&file)?).with_context(|| format!("write {}", tmp.display()))?;
-        std::fs::rename(&tmp, &self.pids_path).with_context(|| format!("write {}", self.pids_path.display()))
+        std::fs::write(&tmp, serde_json::to_string_pretty(&file)?)
+            .with_context(|| format!("write {}", tmp.display()))?;
+        std::fs::rename(&tmp, &self.pids_path)
+            .with_context(|| format!("write {}", self.pids_path.display()))
     }
 
     /// Starts every stage (source last).
     pub fn start(&mut self) -> anyhow::Result<()> {
         self.node.cleanup_dead_nodes();
-        let (sources, others): (Vec<usize>, Vec<usize>) = (0..self.procs.len()).partition(|&i| self.procs[i].stage == StageId::Source);
+        let (sources, others): (Vec<usize>, Vec<usize>) =
+            (0..self.procs.len()).partition(|&i| self.procs[i].stage == StageId::Source);
         for i in others.into_iter().chain(sources) {
             if let Err(e) = self.spawn(i) {
                 self.stop();
@@ -231,7 +275,12 @@ impl Supervisor {
 
     fn resend(&self) -> anyhow::Result<()> {
         let base = MsgHeader::default();
-        let env = Envelope { base: &base, kind: MsgKind::Resend, sender: StageId::Supervisor, time: None };
+        let env = Envelope {
+            base: &base,
+            kind: MsgKind::Resend,
+            sender: StageId::Supervisor,
+            time: None,
+        };
         Ok(send_empty(&self.control, env)?)
     }
 
@@ -245,7 +294,13 @@ impl Supervisor {
                 return Ok(Outcome::Interrupted);
             }
             for i in 0..self.procs.len() {
-                let Some(status) = self.procs[i].child.as_mut().and_then(|c| c.try_wait().ok().flatten()) else { continue };
+                let Some(status) = self.procs[i]
+                    .child
+                    .as_mut()
+                    .and_then(|c| c.try_wait().ok().flatten())
+                else {
+                    continue;
+                };
                 self.procs[i].child = None;
                 if let Err(e) = self.on_exit(i, status) {
                     self.stop();
@@ -263,7 +318,10 @@ impl Supervisor {
             if count != last_count {
                 (last_count, last_progress) = (count, Instant::now());
             } else if last_progress.elapsed() > self.watchdog {
-                tracing::warn!("no result for {:?}: re-sending unfinished pairs", self.watchdog);
+                tracing::warn!(
+                    "no result for {:?}: re-sending unfinished pairs",
+                    self.watchdog
+                );
                 self.resend()?;
                 last_progress = Instant::now();
             }
@@ -277,7 +335,9 @@ impl Supervisor {
         let restart = match p.cfg.restart {
             Restart::Never => false,
             Restart::OnFailure => !status.success(),
-            Restart::Always => !status.success() || !matches!(p.stage, StageId::Sink | StageId::Source),
+            Restart::Always => {
+                !status.success() || !matches!(p.stage, StageId::Sink | StageId::Source)
+            }
         };
         if status.success() && !restart {
             p.finished = true;
@@ -287,12 +347,19 @@ impl Supervisor {
             bail!("stage {name} failed ({status}) and its restart policy is never");
         }
         if p.restarts >= p.cfg.max_restarts {
-            bail!("stage {name} failed ({status}) after {} restarts", p.restarts);
+            bail!(
+                "stage {name} failed ({status}) after {} restarts",
+                p.restarts
+            );
         }
-        let backoff = Duration::from_millis(p.cfg.backoff_ms.saturating_mul(1 << p.restarts.min(10)));
+        let backoff =
+            Duration::from_millis(p.cfg.backoff_ms.saturating_mul(1 << p.restarts.min(10)));
         p.restarts += 1;
         self.restarts += 1;
-        tracing::warn!("stage {name} exited ({status}); restart {} in {backoff:?}", p.restarts);
+        tracing::warn!(
+            "stage {name} exited ({status}); restart {} in {backoff:?}",
+            p.restarts
+        );
         let cleaned = self.node.cleanup_dead_nodes();
         tracing::info!("cleaned {cleaned} dead iceoryx2 node(s)");
         std::thread::sleep(backoff);
@@ -328,7 +395,10 @@ impl Supervisor {
 
     /// Pid of the first live process of `stage` (for tests and tools).
     pub fn pid_of(&self, stage: StageId) -> Option<u32> {
-        self.procs.iter().find(|p| p.stage == stage).and_then(|p| p.child.as_ref().map(|c| c.id()))
+        self.procs
+            .iter()
+            .find(|p| p.stage == stage)
+            .and_then(|p| p.child.as_ref().map(|c| c.id()))
     }
 }
 

@@ -15,7 +15,11 @@ pub fn trace_json(pairs: &[(u64, Vec<StageTime>)]) -> Value {
     let mut events = Vec::new();
     let mut seen = HashSet::new();
     let mut tracks = BTreeSet::new();
-    let t0 = pairs.iter().flat_map(|(_, t)| t.iter().map(|s| s.t_in_ns)).min().unwrap_or(0);
+    let t0 = pairs
+        .iter()
+        .flat_map(|(_, t)| t.iter().map(|s| s.t_in_ns))
+        .min()
+        .unwrap_or(0);
     for (pair, trail) in pairs {
         for s in trail {
             if s.t_out_ns <= s.t_in_ns || !seen.insert((s.stage, s.replica, s.t_in_ns)) {
@@ -55,7 +59,13 @@ mod tests {
 
     #[test]
     fn one_slice_per_stage_work_and_one_track_per_process() {
-        let d = |t_in_ns| StageTime { stage: StageId::Describe as u32, role: 1, replica: 0, t_in_ns, t_out_ns: t_in_ns + 5000 };
+        let d = |t_in_ns| StageTime {
+            stage: StageId::Describe as u32,
+            role: 1,
+            replica: 0,
+            t_in_ns,
+            t_out_ns: t_in_ns + 5000,
+        };
         // the shared cloud's describe (t_in 1000) appears in both pairs' trails: one slice
         let v = trace_json(&[(0, vec![d(0), d(1000)]), (1, vec![d(1000), d(9000)])]);
         let ev = v["traceEvents"].as_array().unwrap();

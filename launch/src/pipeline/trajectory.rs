@@ -31,22 +31,33 @@ pub struct Trajectory {
 
 /// Chains the pairs' transforms from `results.jsonl`.
 pub fn accumulate(plan: &Plan, results: &Path) -> anyhow::Result<Trajectory> {
-    let text = std::fs::read_to_string(results).with_context(|| format!("read {}", results.display()))?;
+    let text =
+        std::fs::read_to_string(results).with_context(|| format!("read {}", results.display()))?;
     let mut by_pair: BTreeMap<u64, Result<Transform, String>> = BTreeMap::new();
     for line in text.lines() {
-        let Ok(v) = serde_json::from_str::<Value>(line) else { continue };
+        let Ok(v) = serde_json::from_str::<Value>(line) else {
+            continue;
+        };
         if v.get("unplanned").is_some() {
             continue;
         }
-        let Some(pair) = v.get("pair").and_then(Value::as_u64) else { continue };
-        let entry = match (v.get("error").and_then(Value::as_str), v.get("T_target_source").and_then(parse_transform)) {
+        let Some(pair) = v.get("pair").and_then(Value::as_u64) else {
+            continue;
+        };
+        let entry = match (
+            v.get("error").and_then(Value::as_str),
+            v.get("T_target_source").and_then(parse_transform),
+        ) {
             (Some(e), _) => Err(e.to_string()),
             (None, Some(t)) => Ok(t),
             (None, None) => Err("no T_target_source in its line".to_string()),
         };
         by_pair.entry(pair).or_insert(entry);
     }
-    let mut traj = Trajectory { poses: vec![None; plan.clouds.len()], failed: Vec::new() };
+    let mut traj = Trajectory {
+        poses: vec![None; plan.clouds.len()],
+        failed: Vec::new(),
+    };
     for (i, p) in plan.pairs.iter().enumerate() {
         let base = *traj.poses[p.target].get_or_insert_with(Transform::identity);
         let pose = match by_pair.get(&(i as u64)) {
@@ -56,7 +67,8 @@ pub fn accumulate(plan: &Plan, results: &Path) -> anyhow::Result<Trajectory> {
                 base
             }
             None => {
-                traj.failed.push((i, p.source, "no result line".to_string()));
+                traj.failed
+                    .push((i, p.source, "no result line".to_string()));
                 base
             }
         };
@@ -67,15 +79,20 @@ pub fn accumulate(plan: &Plan, results: &Path) -> anyhow::Result<Trajectory> {
 
 /// The scans in stream order that have a pose.
 fn posed(traj: &Trajectory) -> impl Iterator<Item = (usize, &Transform)> {
-    traj.poses.iter().enumerate().filter_map(|(i, p)| p.as_ref().map(|p| (i, p)))
+    traj.poses
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| p.as_ref().map(|p| (i, p)))
 }
 
 /// KITTI odometry poses: `r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz` a line.
 pub fn kitti_text(traj: &Trajectory) -> String {
     let mut out = String::new();
     for (_, t) in posed(traj) {
-        let v: Vec<String> =
-            (0..3).flat_map(|r| (0..4).map(move |c| (r, c))).map(|(r, c)| format!("{:e}", t[(r, c)])).collect();
+        let v: Vec<String> = (0..3)
+            .flat_map(|r| (0..4).map(move |c| (r, c)))
+            .map(|(r, c)| format!("{:e}", t[(r, c)]))
+            .collect();
         out.push_str(&v.join(" "));
         out.push('\n');
     }
@@ -118,10 +135,17 @@ pub fn tum_text(plan: &Plan, traj: &Trajectory) -> String {
 }
 
 /// Writes both files; returns the trajectory (the caller reports failures).
-pub fn write_trajectory(plan: &Plan, results: &Path, kitti: &Path, tum: &Path) -> anyhow::Result<Trajectory> {
+pub fn write_trajectory(
+    plan: &Plan,
+    results: &Path,
+    kitti: &Path,
+    tum: &Path,
+) -> anyhow::Result<Trajectory> {
     let traj = accumulate(plan, results)?;
-    std::fs::write(kitti, kitti_text(&traj)).with_context(|| format!("write {}", kitti.display()))?;
-    std::fs::write(tum, tum_text(plan, &traj)).with_context(|| format!("write {}", tum.display()))?;
+    std::fs::write(kitti, kitti_text(&traj))
+        .with_context(|| format!("write {}", kitti.display()))?;
+    std::fs::write(tum, tum_text(plan, &traj))
+        .with_context(|| format!("write {}", tum.display()))?;
     Ok(traj)
 }
 
@@ -139,8 +163,19 @@ mod tests {
                 stamp_ns: None,
             })
             .collect();
-        let pairs = (1..4).map(|i| PairRef { scene: "x".into(), target: i - 1, source: i }).collect();
-        let plan = Plan { clouds, pairs, stream: true, strict: false };
+        let pairs = (1..4)
+            .map(|i| PairRef {
+                scene: "x".into(),
+                target: i - 1,
+                source: i,
+            })
+            .collect();
+        let plan = Plan {
+            clouds,
+            pairs,
+            stream: true,
+            strict: false,
+        };
         let mut step = Transform::identity();
         step[(0, 3)] = 1.0;
         let rows = crate::pipeline::results::transform_rows(&step);
@@ -160,6 +195,9 @@ mod tests {
         assert_eq!(kitti_text(&traj).lines().count(), 4);
         let tum = tum_text(&plan, &traj);
         assert_eq!(tum.lines().filter(|l| !l.starts_with('#')).count(), 4);
-        assert!(tum.contains("# pair 1 (s2 -> s1) failed: registration failed: too few"), "{tum}");
+        assert!(
+            tum.contains("# pair 1 (s2 -> s1) failed: registration failed: too few"),
+            "{tum}"
+        );
     }
 }

@@ -21,7 +21,12 @@ pub struct TrainState {
     pub elapsed_s: f64,
 }
 
-fn write_dir(dir: &Path, model: &HashMap<String, Tensor>, optim: &HashMap<String, Tensor>, state: &TrainState) -> Result<()> {
+fn write_dir(
+    dir: &Path,
+    model: &HashMap<String, Tensor>,
+    optim: &HashMap<String, Tensor>,
+    state: &TrainState,
+) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     candle_core::safetensors::save(model, dir.join("model.safetensors"))?;
     candle_core::safetensors::save(optim, dir.join("optimizer.safetensors"))?;
@@ -30,8 +35,17 @@ fn write_dir(dir: &Path, model: &HashMap<String, Tensor>, optim: &HashMap<String
 }
 
 /// Writes a checkpoint of `model` tensors, optimiser state and `state`.
-pub fn save_checkpoint(run_dir: &Path, model: &HashMap<String, Tensor>, optim: &HashMap<String, Tensor>, state: &TrainState) -> Result<()> {
-    let (cur, tmp, old) = (run_dir.join("checkpoint"), run_dir.join("checkpoint.tmp"), run_dir.join("checkpoint.old"));
+pub fn save_checkpoint(
+    run_dir: &Path,
+    model: &HashMap<String, Tensor>,
+    optim: &HashMap<String, Tensor>,
+    state: &TrainState,
+) -> Result<()> {
+    let (cur, tmp, old) = (
+        run_dir.join("checkpoint"),
+        run_dir.join("checkpoint.tmp"),
+        run_dir.join("checkpoint.old"),
+    );
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp)?;
     }
@@ -71,8 +85,16 @@ pub fn load_checkpoint(run_dir: &Path) -> Result<Checkpoint> {
         }
         let state: TrainState = serde_json::from_str(&std::fs::read_to_string(&state_path)?)
             .with_context(|| format!("parsing {}", state_path.display()))?;
-        let load = |f: &str| candle_core::safetensors::load(dir.join(f), &Device::Cpu).with_context(|| format!("reading {}", dir.join(f).display()));
-        return Ok(Checkpoint { model: load("model.safetensors")?, optim: load("optimizer.safetensors")?, state, dir });
+        let load = |f: &str| {
+            candle_core::safetensors::load(dir.join(f), &Device::Cpu)
+                .with_context(|| format!("reading {}", dir.join(f).display()))
+        };
+        return Ok(Checkpoint {
+            model: load("model.safetensors")?,
+            optim: load("optimizer.safetensors")?,
+            state,
+            dir,
+        });
     }
     bail!("no checkpoint in {} (nothing to resume)", run_dir.display())
 }
@@ -84,15 +106,43 @@ mod tests {
     #[test]
     fn save_then_load_round_trips_and_replaces() {
         let dir = tempfile::tempdir().unwrap();
-        let t = |v: f32| HashMap::from([("w".to_string(), Tensor::new(&[v, 2.0], &Device::Cpu).unwrap())]);
+        let t = |v: f32| {
+            HashMap::from([(
+                "w".to_string(),
+                Tensor::new(&[v, 2.0], &Device::Cpu).unwrap(),
+            )])
+        };
         assert!(load_checkpoint(dir.path()).is_err());
-        save_checkpoint(dir.path(), &t(1.0), &t(3.0), &TrainState { step: 5, seed: 1, elapsed_s: 2.0 }).unwrap();
-        save_checkpoint(dir.path(), &t(7.0), &t(8.0), &TrainState { step: 9, seed: 1, elapsed_s: 4.0 }).unwrap();
+        save_checkpoint(
+            dir.path(),
+            &t(1.0),
+            &t(3.0),
+            &TrainState {
+                step: 5,
+                seed: 1,
+                elapsed_s: 2.0,
+            },
+        )
+        .unwrap();
+        save_checkpoint(
+            dir.path(),
+            &t(7.0),
+            &t(8.0),
+            &TrainState {
+                step: 9,
+                seed: 1,
+                elapsed_s: 4.0,
+            },
+        )
+        .unwrap();
         let c = load_checkpoint(dir.path()).unwrap();
         assert_eq!(c.state.step, 9);
         assert_eq!(c.model["w"].to_vec1::<f32>().unwrap(), vec![7.0, 2.0]);
         assert_eq!(c.optim["w"].to_vec1::<f32>().unwrap(), vec![8.0, 2.0]);
         assert!(dir.path().join("model.safetensors").is_file());
-        assert!(!dir.path().join("checkpoint.tmp").exists() && !dir.path().join("checkpoint.old").exists());
+        assert!(
+            !dir.path().join("checkpoint.tmp").exists()
+                && !dir.path().join("checkpoint.old").exists()
+        );
     }
 }

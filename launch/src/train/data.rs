@@ -76,7 +76,14 @@ impl DataConfig {
     }
 
     pub fn kitti() -> Self {
-        Self { layout: Layout::Kitti, noise_m: 0.01, scale_min: 0.8, scale_max: 1.2, shift_m: 2.0, ..Self::threedmatch() }
+        Self {
+            layout: Layout::Kitti,
+            noise_m: 0.01,
+            scale_min: 0.8,
+            scale_max: 1.2,
+            shift_m: 2.0,
+            ..Self::threedmatch()
+        }
     }
 }
 
@@ -107,8 +114,14 @@ pub struct PairSet {
 
 fn read_split(root: &Path, split: &str) -> Result<Vec<String>> {
     let path = root.join("splits").join(format!("{split}.txt"));
-    let text = std::fs::read_to_string(&path).with_context(|| format!("reading the split list {}", path.display()))?;
-    Ok(text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect())
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading the split list {}", path.display()))?;
+    Ok(text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(String::from)
+        .collect())
 }
 
 impl PairSet {
@@ -123,7 +136,8 @@ impl PairSet {
                     if !dir.is_dir() {
                         continue;
                     }
-                    let b = ThreeDMatchBenchmark::open(&dir).with_context(|| format!("opening {}", dir.display()))?;
+                    let b = ThreeDMatchBenchmark::open(&dir)
+                        .with_context(|| format!("opening {}", dir.display()))?;
                     for s in b.scenes.iter().filter(|s| scenes.contains(&s.name)) {
                         for p in &s.pairs {
                             pairs.push(PairRef {
@@ -141,7 +155,8 @@ impl PairSet {
                 pairs
             }
             Layout::Kitti => {
-                let b = KittiBenchmark::open(root, split).with_context(|| format!("opening the KITTI layout {}", root.display()))?;
+                let b = KittiBenchmark::open(root, split)
+                    .with_context(|| format!("opening the KITTI layout {}", root.display()))?;
                 b.pairs
                     .iter()
                     .map(|p| PairRef {
@@ -234,7 +249,10 @@ fn capped_rotation(rng: &mut ChaCha8Rng, cap_deg: f64) -> Matrix4<f64> {
         return q.to_homogeneous();
     }
     match q.axis_angle() {
-        Some((axis, angle)) => nalgebra::UnitQuaternion::from_axis_angle(&axis, angle * cap_deg / 180.0).to_homogeneous(),
+        Some((axis, angle)) => {
+            nalgebra::UnitQuaternion::from_axis_angle(&axis, angle * cap_deg / 180.0)
+                .to_homogeneous()
+        }
         None => Matrix4::identity(),
     }
 }
@@ -242,8 +260,18 @@ fn capped_rotation(rng: &mut ChaCha8Rng, cap_deg: f64) -> Matrix4<f64> {
 /// Applies `A_t` to the target and `A_s` to the source (similarities), keeping the
 /// GT consistent: `T' = A_t T A_s^-1`; then adds the noise. `rotation_cap_deg`: see
 /// [`DataConfig::rotation_cap_deg`].
-pub fn augment(sample_in: Sample, cfg: &DataConfig, rng: &mut ChaCha8Rng, rotation_cap_deg: f64) -> Sample {
-    let Sample { name, mut target, mut source, t_target_source } = sample_in;
+pub fn augment(
+    sample_in: Sample,
+    cfg: &DataConfig,
+    rng: &mut ChaCha8Rng,
+    rotation_cap_deg: f64,
+) -> Sample {
+    let Sample {
+        name,
+        mut target,
+        mut source,
+        t_target_source,
+    } = sample_in;
     let mut a_t = Matrix4::<f64>::identity();
     let mut a_s = Matrix4::<f64>::identity();
     if cfg.rotate {
@@ -273,24 +301,52 @@ pub fn augment(sample_in: Sample, cfg: &DataConfig, rng: &mut ChaCha8Rng, rotati
     if cfg.noise_m > 0.0 {
         for p in target.iter_mut().chain(source.iter_mut()) {
             for c in p.iter_mut() {
-                let n = if cfg.gaussian_noise { gauss(rng) * cfg.noise_m } else { (rng.random::<f64>() - 0.5) * cfg.noise_m };
+                let n = if cfg.gaussian_noise {
+                    gauss(rng) * cfg.noise_m
+                } else {
+                    (rng.random::<f64>() - 0.5) * cfg.noise_m
+                };
                 *c += n as f32;
             }
         }
     }
-    Sample { name, target, source, t_target_source: t }
+    Sample {
+        name,
+        target,
+        source,
+        t_target_source: t,
+    }
 }
 
 /// Loads pair `pair` as sample `index` of `epoch`: subsampled, and augmented when
 /// `train` is set (with the rotation curriculum at `step`); every random draw comes from
 /// `(seed, epoch, index)`.
-pub fn load_sample(pair: &PairRef, cfg: &DataConfig, seed: u64, (epoch, index, step): (u64, u64, u64), train: bool) -> Result<Sample> {
-    let read = |p: &Path| read_cloud(p).with_context(|| format!("reading {}", p.display())).map(|c| c.points);
+pub fn load_sample(
+    pair: &PairRef,
+    cfg: &DataConfig,
+    seed: u64,
+    (epoch, index, step): (u64, u64, u64),
+    train: bool,
+) -> Result<Sample> {
+    let read = |p: &Path| {
+        read_cloud(p)
+            .with_context(|| format!("reading {}", p.display()))
+            .map(|c| c.points)
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(&[seed, STREAM_AUGMENT, epoch, index]));
     let target = subsample(read(&pair.target_path)?, cfg.point_limit, &mut rng);
     let source = subsample(read(&pair.source_path)?, cfg.point_limit, &mut rng);
-    let s = Sample { name: pair.name.clone(), target, source, t_target_source: pair.t_target_source };
-    Ok(if train { augment(s, cfg, &mut rng, cfg.rotation_cap_deg(step)) } else { s })
+    let s = Sample {
+        name: pair.name.clone(),
+        target,
+        source,
+        t_target_source: pair.t_target_source,
+    };
+    Ok(if train {
+        augment(s, cfg, &mut rng, cfg.rotation_cap_deg(step))
+    } else {
+        s
+    })
 }
 
 #[cfg(test)]

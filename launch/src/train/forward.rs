@@ -54,7 +54,11 @@ impl LossConfig {
     }
 
     pub fn kitti() -> Self {
-        Self { circle: CircleLossConfig::kitti(), matching_radius_m: 0.6, ..Self::threedmatch() }
+        Self {
+            circle: CircleLossConfig::kitti(),
+            matching_radius_m: 0.6,
+            ..Self::threedmatch()
+        }
     }
 }
 
@@ -81,7 +85,9 @@ pub struct PreparedCloud {
 /// builds the pyramid.
 pub fn prepare_cloud(points: &[[f32; 3]], cfg: &ModelConfig, seed: u64) -> Result<PreparedCloud> {
     let p = cfg.pyramid();
-    let mut pts = voxel_downsample(points, p.init_voxel_size).context("voxelising a training cloud")?.points;
+    let mut pts = voxel_downsample(points, p.init_voxel_size)
+        .context("voxelising a training cloud")?
+        .points;
     if let Some(limit) = cfg.point_limit {
         if pts.len() > limit {
             let mut idx = sample(&mut ChaCha8Rng::seed_from_u64(seed), pts.len(), limit).into_vec();
@@ -124,15 +130,36 @@ pub struct FeatureSpread {
 impl FeatureSpread {
     /// # Shapes
     /// `target_feats`: `[m, c]`, `source_feats`: `[n, c]`, unit rows.
-    pub fn measure(target_feats: &Tensor, source_feats: &Tensor, overlaps: &[(u32, u32, f32)]) -> Result<Self> {
-        let d: Vec<Vec<f32>> = super::loss_circle::feature_distances(&target_feats.detach(), &source_feats.detach())?.to_vec2()?;
+    pub fn measure(
+        target_feats: &Tensor,
+        source_feats: &Tensor,
+        overlaps: &[(u32, u32, f32)],
+    ) -> Result<Self> {
+        let d: Vec<Vec<f32>> =
+            super::loss_circle::feature_distances(&target_feats.detach(), &source_feats.detach())?
+                .to_vec2()?;
         let all: Vec<f64> = d.iter().flatten().map(|&x| x as f64).collect();
         let n = all.len().max(1) as f64;
         let all_mean = all.iter().sum::<f64>() / n;
         let all_std = (all.iter().map(|x| (x - all_mean).powi(2)).sum::<f64>() / n).sqrt();
-        let pos: Vec<f64> = overlaps.iter().filter_map(|&(i, j, _)| d.get(i as usize).and_then(|r| r.get(j as usize)).map(|&x| x as f64)).collect();
-        let positive_mean = if pos.is_empty() { f64::NAN } else { pos.iter().sum::<f64>() / pos.len() as f64 };
-        Ok(Self { positive_mean, all_mean, all_std })
+        let pos: Vec<f64> = overlaps
+            .iter()
+            .filter_map(|&(i, j, _)| {
+                d.get(i as usize)
+                    .and_then(|r| r.get(j as usize))
+                    .map(|&x| x as f64)
+            })
+            .collect();
+        let positive_mean = if pos.is_empty() {
+            f64::NAN
+        } else {
+            pos.iter().sum::<f64>() / pos.len() as f64
+        };
+        Ok(Self {
+            positive_mean,
+            all_mean,
+            all_std,
+        })
     }
 }
 
@@ -146,9 +173,14 @@ fn scalar(t: &Option<Tensor>) -> Result<Option<f64>> {
 /// Gathers the patch rows of `nodes` from a padded `[n + 1, c]` feature matrix.
 fn patch_feats(padded: &Tensor, patches: &Patches, nodes: &[u32]) -> Result<Tensor> {
     let k = patches.k;
-    let idx: Vec<u32> = nodes.iter().flat_map(|&j| patches.row(j as usize).0.iter().copied()).collect();
+    let idx: Vec<u32> = nodes
+        .iter()
+        .flat_map(|&j| patches.row(j as usize).0.iter().copied())
+        .collect();
     let idx = Tensor::from_vec(idx, nodes.len() * k, padded.device())?;
-    Ok(padded.index_select(&idx, 0)?.reshape((nodes.len(), k, padded.dim(1)?))?) // [p, k, c]
+    Ok(padded
+        .index_select(&idx, 0)?
+        .reshape((nodes.len(), k, padded.dim(1)?))?) // [p, k, c]
 }
 
 /// The training forward of `model` on one pair; `None` when the pair gives no
@@ -170,11 +202,18 @@ pub fn train_losses(
     };
     // The fused KPConv kernel is differentiable (its own backward) and much faster
     // than the generic gather path.
-    let bt = model.backbone.forward_with(&target.tensors, KpConvPath::Fused)?;
-    let bs = model.backbone.forward_with(&source.tensors, KpConvPath::Fused)?;
+    let bt = model
+        .backbone
+        .forward_with(&target.tensors, KpConvPath::Fused)?;
+    let bs = model
+        .backbone
+        .forward_with(&source.tensors, KpConvPath::Fused)?;
     lap("backbone");
     let (sal_t, sal_s) = match seg {
-        Segmenter::Off => (vec![false; bt.superpoints.len()], vec![false; bs.superpoints.len()]),
+        Segmenter::Off => (
+            vec![false; bt.superpoints.len()],
+            vec![false; bs.superpoints.len()],
+        ),
         Segmenter::Frozen(bb) => {
             let ft = bb.forward_inference(&target.tensors)?;
             let fs = bb.forward_inference(&source.tensors)?;
@@ -188,13 +227,27 @@ pub fn train_losses(
             (s.tgt_salient, s.src_salient)
         }
         Segmenter::Own => {
-            let s = salient_masks(&bs.superpoint_feats, &bs.superpoint_neighbors, &bt.superpoint_feats, &bt.superpoint_neighbors, model.cfg.fedl.salient_fraction)?;
+            let s = salient_masks(
+                &bs.superpoint_feats,
+                &bs.superpoint_neighbors,
+                &bt.superpoint_feats,
+                &bt.superpoint_neighbors,
+                model.cfg.fedl.salient_fraction,
+            )?;
             (s.tgt_salient, s.src_salient)
         }
     };
     let (f_s, f_t) = model.fedl.forward_mode(
-        FedlInput { points: &bs.superpoints, feats: &bs.superpoint_feats, salient: &sal_s },
-        FedlInput { points: &bt.superpoints, feats: &bt.superpoint_feats, salient: &sal_t },
+        FedlInput {
+            points: &bs.superpoints,
+            feats: &bs.superpoint_feats,
+            salient: &sal_s,
+        },
+        FedlInput {
+            points: &bt.superpoints,
+            feats: &bt.superpoint_feats,
+            salient: &sal_t,
+        },
         EmbeddingMode::Lookup,
     )?;
     lap("fedl");
@@ -202,7 +255,16 @@ pub fn train_losses(
     let pt = point_to_node_partition(&bt.superpoints, &bt.dense_points, k)?;
     let ps = point_to_node_partition(&bs.superpoints, &bs.dense_points, k)?;
     let r = cfg.matching_radius_m;
-    let overlaps = node_overlaps(&bt.superpoints, &bt.dense_points, &pt, &bs.superpoints, &bs.dense_points, &ps, t_target_source, r);
+    let overlaps = node_overlaps(
+        &bt.superpoints,
+        &bt.dense_points,
+        &pt,
+        &bs.superpoints,
+        &bs.dense_points,
+        &ps,
+        t_target_source,
+        r,
+    );
     let coarse = circle_loss(&f_t, &f_s, &overlaps, &cfg.circle)?;
     let spread = FeatureSpread::measure(&f_t, &f_s, &overlaps)?;
     let pairs = sample_fine_targets(&overlaps, cfg.fine_min_overlap, cfg.fine_max_pairs, seed);
@@ -210,21 +272,58 @@ pub fn train_losses(
     let mut fine = None;
     if !pairs.is_empty() {
         let (ti, si): (Vec<u32>, Vec<u32>) = pairs.iter().map(|p| (p.0, p.1)).unzip();
-        let pad = |f: &Tensor| -> Result<Tensor> { Ok(Tensor::cat(&[f, &f.zeros_like()?.narrow(0, 0, 1)?], 0)?) };
+        let pad = |f: &Tensor| -> Result<Tensor> {
+            Ok(Tensor::cat(&[f, &f.zeros_like()?.narrow(0, 0, 1)?], 0)?)
+        };
         let c = bt.dense_feats.dim(1)?;
         let ft = patch_feats(&pad(&bt.dense_feats)?, &pt, &ti)?; // [p, k, c]
         let fs = patch_feats(&pad(&bs.dense_feats)?, &ps, &si)?; // [p, k, c]
         let scores = (ft.matmul(&fs.transpose(1, 2)?.contiguous()?)? / (c as f64).sqrt())?; // [p, k, k]
-        let masks = |p: &Patches, nodes: &[u32]| -> Vec<bool> { nodes.iter().flat_map(|&j| p.row(j as usize).1.iter().copied()).collect() };
+        let masks = |p: &Patches, nodes: &[u32]| -> Vec<bool> {
+            nodes
+                .iter()
+                .flat_map(|&j| p.row(j as usize).1.iter().copied())
+                .collect()
+        };
         let (mt, ms) = (masks(&pt, &ti), masks(&ps, &si));
-        let as_u8 = |m: &[bool]| Tensor::from_vec(m.iter().map(|&b| b as u8).collect::<Vec<u8>>(), (pairs.len(), k), &Device::Cpu);
-        let log_assign = log_optimal_transport_t(&scores, &as_u8(&mt)?, &as_u8(&ms)?, model.rkdl.alpha(), model.cfg.rkdl.num_sinkhorn_iterations)?;
+        let as_u8 = |m: &[bool]| {
+            Tensor::from_vec(
+                m.iter().map(|&b| b as u8).collect::<Vec<u8>>(),
+                (pairs.len(), k),
+                &Device::Cpu,
+            )
+        };
+        let log_assign = log_optimal_transport_t(
+            &scores,
+            &as_u8(&mt)?,
+            &as_u8(&ms)?,
+            model.rkdl.alpha(),
+            model.cfg.rkdl.num_sinkhorn_iterations,
+        )?;
         let pts = |p: &Patches, dense: &[[f32; 3]], nodes: &[u32]| -> Vec<[f32; 3]> {
             let all = patch_points(p, dense);
-            nodes.iter().flat_map(|&j| all[j as usize * k..(j as usize + 1) * k].to_vec()).collect()
+            nodes
+                .iter()
+                .flat_map(|&j| all[j as usize * k..(j as usize + 1) * k].to_vec())
+                .collect()
         };
-        let (xt, xs) = (pts(&pt, &bt.dense_points, &ti), pts(&ps, &bs.dense_points, &si));
-        let labels = FineLabels::new(PatchPoints { points: &xt, masks: &mt }, PatchPoints { points: &xs, masks: &ms }, k, t_target_source, r as f64);
+        let (xt, xs) = (
+            pts(&pt, &bt.dense_points, &ti),
+            pts(&ps, &bs.dense_points, &si),
+        );
+        let labels = FineLabels::new(
+            PatchPoints {
+                points: &xt,
+                masks: &mt,
+            },
+            PatchPoints {
+                points: &xs,
+                masks: &ms,
+            },
+            k,
+            t_target_source,
+            r as f64,
+        );
         fine = fine_loss(&log_assign, &labels)?;
     }
     lap("fine");
@@ -235,7 +334,11 @@ pub fn train_losses(
         (None, Some(f)) => (f * cfg.weight_fine)?,
         (None, None) => return Ok(None),
     };
-    Ok(Some(StepLosses { total, coarse: c_val, fine: f_val, gt_pairs: overlaps.len(),
+    Ok(Some(StepLosses {
+        total,
+        coarse: c_val,
+        fine: f_val,
+        gt_pairs: overlaps.len(),
         fine_pairs: pairs.len(),
         superpoints: [bt.superpoints.len(), bs.superpoints.len()],
         forward_ms,

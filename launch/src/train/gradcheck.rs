@@ -34,12 +34,27 @@ pub fn check_gradient(vars: &[&Var], f: impl Fn(&[&Tensor]) -> Result<Tensor>, h
             };
             let numeric = (eval(h) - eval(-h)) / (2.0 * h);
             let err = (numeric - analytic[k]).abs() / analytic[k].abs().max(1.0);
-            assert!(err < tol, "var {vi} element {k}: autograd {} vs finite difference {numeric}", analytic[k]);
+            assert!(
+                err < tol,
+                "var {vi} element {k}: autograd {} vs finite difference {numeric}",
+                analytic[k]
+            );
         }
     }
     // A check that cannot fail is no check: some gradient must be non-zero.
     let any = vars.iter().any(|v| {
-        grads.get(v.as_tensor()).map(|g| g.abs().unwrap().sum_all().unwrap().to_scalar::<f64>().unwrap() > 0.0).unwrap_or(false)
+        grads
+            .get(v.as_tensor())
+            .map(|g| {
+                g.abs()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f64>()
+                    .unwrap()
+                    > 0.0
+            })
+            .unwrap_or(false)
     });
     assert!(any, "all gradients are zero");
 }

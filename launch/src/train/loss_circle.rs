@@ -53,7 +53,10 @@ impl CircleLossConfig {
     }
 
     pub fn kitti() -> Self {
-        Self { log_scale: 40.0, ..Self::threedmatch() }
+        Self {
+            log_scale: 40.0,
+            ..Self::threedmatch()
+        }
     }
 }
 
@@ -91,9 +94,17 @@ impl CircleWeights {
     /// overlaps `(target_index, source_index, overlap)` of the pairs with overlap > 0
     /// (every other pair has overlap 0, i.e. is negative). Indices out of range are
     /// ignored.
-    pub fn new(dist: &Tensor, overlaps: &[(u32, u32, f32)], cfg: &CircleLossConfig) -> Result<Self> {
+    pub fn new(
+        dist: &Tensor,
+        overlaps: &[(u32, u32, f32)],
+        cfg: &CircleLossConfig,
+    ) -> Result<Self> {
         let (m, n) = dist.dims2()?;
-        let d: Vec<f64> = dist.detach().to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
+        let d: Vec<f64> = dist
+            .detach()
+            .to_dtype(DType::F64)?
+            .flatten_all()?
+            .to_vec1()?;
         let mut ov = vec![0f64; m * n];
         for &(i, j, o) in overlaps {
             if (i as usize) < m && (j as usize) < n {
@@ -122,8 +133,14 @@ impl CircleWeights {
         Ok(Self {
             pos_weights: Tensor::from_vec(pos_w, (m, n), dev)?.to_dtype(dtype)?,
             neg_weights: Tensor::from_vec(neg_w, (m, n), dev)?.to_dtype(dtype)?,
-            rows: (0..m).filter(|&i| row_pos[i] && row_neg[i]).map(|i| i as u32).collect(),
-            cols: (0..n).filter(|&j| col_pos[j] && col_neg[j]).map(|j| j as u32).collect(),
+            rows: (0..m)
+                .filter(|&i| row_pos[i] && row_neg[i])
+                .map(|i| i as u32)
+                .collect(),
+            cols: (0..n)
+                .filter(|&j| col_pos[j] && col_neg[j])
+                .map(|j| j as u32)
+                .collect(),
         })
     }
 
@@ -138,7 +155,11 @@ impl CircleWeights {
 ///
 /// # Shapes
 /// `dist: [m, n]` -> scalar.
-pub fn circle_loss_weighted(dist: &Tensor, w: &CircleWeights, cfg: &CircleLossConfig) -> Result<Option<Tensor>> {
+pub fn circle_loss_weighted(
+    dist: &Tensor,
+    w: &CircleWeights,
+    cfg: &CircleLossConfig,
+) -> Result<Option<Tensor>> {
     let s = cfg.log_scale;
     let pos_logits = (dist.affine(s, -s * cfg.positive_margin)? * &w.pos_weights)?; // [m, n]
     let neg_logits = (dist.affine(-s, s * cfg.negative_margin)? * &w.neg_weights)?; // [m, n]
@@ -195,7 +216,11 @@ mod tests {
         // (0,0) positive with overlap 0.25, (1,1) positive 1.0, the rest negative.
         let ov = [(0, 0, 0.25f32), (1, 1, 1.0)];
         let cfg = CircleLossConfig::threedmatch();
-        let loss: f64 = circle_loss(&t, &s, &ov, &cfg).unwrap().unwrap().to_scalar().unwrap();
+        let loss: f64 = circle_loss(&t, &s, &ov, &cfg)
+            .unwrap()
+            .unwrap()
+            .to_scalar()
+            .unwrap();
         // Every d is sqrt 2 (positives) or 0 (negatives, floored at sqrt(1e-12)).
         let (r2, dn) = (2f64.sqrt(), 1e-6f64);
         let row = |o: f64| {
@@ -228,20 +253,35 @@ mod tests {
         assert!((nw[2][0] - (1.4 - d[2][0]).max(0.0)).abs() < 1e-12);
         assert_eq!(pw[0][1], 0.0);
         assert!(circle_loss(&t, &s, &[], &cfg).unwrap().is_none());
-        assert!(circle_loss(&t, &s, &[(0, 0, 0.05)], &cfg).unwrap().is_none());
+        assert!(circle_loss(&t, &s, &[(0, 0, 0.05)], &cfg)
+            .unwrap()
+            .is_none());
     }
 
     #[test]
     fn gradient_matches_finite_differences() {
         let tv = var_f64(&[0.3, -0.2, 0.9, 0.5, 0.7, -0.1, -0.4, 0.1, 0.6], (3, 3));
-        let sv = var_f64(&[0.2, -0.1, 0.8, -0.6, 0.3, 0.2, 0.1, 0.9, -0.3, 0.5, 0.5, 0.5], (4, 3));
+        let sv = var_f64(
+            &[
+                0.2, -0.1, 0.8, -0.6, 0.3, 0.2, 0.1, 0.9, -0.3, 0.5, 0.5, 0.5,
+            ],
+            (4, 3),
+        );
         let ov = [(0u32, 0u32, 0.7f32), (1, 1, 0.3), (2, 2, 0.5), (0, 3, 0.05)];
-        let cfg = CircleLossConfig { log_scale: 4.0, ..CircleLossConfig::threedmatch() };
+        let cfg = CircleLossConfig {
+            log_scale: 4.0,
+            ..CircleLossConfig::threedmatch()
+        };
         let norm = |x: &Tensor| x.broadcast_div(&x.sqr()?.sum_keepdim(1)?.sqrt()?);
         let dist = |v: &[&Tensor]| feature_distances(&norm(v[0])?, &norm(v[1])?);
         // The weights are detached: hold them fixed at the base point, as autograd does.
         let w = CircleWeights::new(&dist(&[&tv, &sv]).unwrap(), &ov, &cfg).unwrap();
         assert!(w.pos_weights.sum_all().unwrap().to_scalar::<f64>().unwrap() > 0.0);
-        check_gradient(&[&tv, &sv], |v| Ok(circle_loss_weighted(&dist(v)?, &w, &cfg)?.unwrap()), 1e-6, 1e-6);
+        check_gradient(
+            &[&tv, &sv],
+            |v| Ok(circle_loss_weighted(&dist(v)?, &w, &cfg)?.unwrap()),
+            1e-6,
+            1e-6,
+        );
     }
 }

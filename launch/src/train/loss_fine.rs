@@ -35,7 +35,13 @@ pub struct PatchPoints<'a> {
 
 impl FineLabels {
     /// Labels of `p` patch pairs of `k` points each under `t_target_source`.
-    pub fn new(target: PatchPoints<'_>, source: PatchPoints<'_>, k: usize, t_target_source: &Transform, radius_m: f64) -> Self {
+    pub fn new(
+        target: PatchPoints<'_>,
+        source: PatchPoints<'_>,
+        k: usize,
+        t_target_source: &Transform,
+        radius_m: f64,
+    ) -> Self {
         let p = if k == 0 { 0 } else { target.points.len() / k };
         let r2 = radius_m * radius_m;
         let k1 = k + 1;
@@ -81,7 +87,12 @@ impl FineLabels {
             }
         }
         indices.sort_unstable();
-        Self { indices, num_pairs: p, k, num_matches }
+        Self {
+            indices,
+            num_pairs: p,
+            k,
+            num_matches,
+        }
     }
 }
 
@@ -93,7 +104,11 @@ pub fn fine_loss(log_assign: &Tensor, labels: &FineLabels) -> Result<Option<Tens
     if labels.indices.is_empty() {
         return Ok(None);
     }
-    let idx = Tensor::from_vec(labels.indices.clone(), labels.indices.len(), log_assign.device())?;
+    let idx = Tensor::from_vec(
+        labels.indices.clone(),
+        labels.indices.len(),
+        log_assign.device(),
+    )?;
     let picked = log_assign.flatten_all()?.index_select(&idx, 0)?; // [l]
     Ok(Some(picked.mean_all()?.neg()?))
 }
@@ -112,8 +127,14 @@ mod tests {
         let mut t = Transform::identity();
         t[(0, 3)] = 1.0;
         let l = FineLabels::new(
-            PatchPoints { points: &tgt, masks: &[true, true] },
-            PatchPoints { points: &src, masks: &[true, false] },
+            PatchPoints {
+                points: &tgt,
+                masks: &[true, true],
+            },
+            PatchPoints {
+                points: &src,
+                masks: &[true, false],
+            },
             2,
             &t,
             0.05,
@@ -123,8 +144,14 @@ mod tests {
         assert_eq!(l.num_matches, 1);
         // Without the shift nothing matches: both targets and source 0 go to slack.
         let l0 = FineLabels::new(
-            PatchPoints { points: &tgt, masks: &[true, true] },
-            PatchPoints { points: &src, masks: &[true, false] },
+            PatchPoints {
+                points: &tgt,
+                masks: &[true, true],
+            },
+            PatchPoints {
+                points: &src,
+                masks: &[true, false],
+            },
             2,
             &Transform::identity(),
             0.05,
@@ -137,10 +164,26 @@ mod tests {
     fn loss_is_the_mean_negative_log_likelihood_and_its_gradient_checks() {
         let vals: Vec<f64> = (0..18).map(|i| -0.1 * i as f64).collect();
         let v = var_f64(&vals, (2, 3, 3));
-        let labels = FineLabels { indices: vec![0, 5, 9 + 4, 9 + 6], num_pairs: 2, k: 2, num_matches: 2 };
-        let loss: f64 = fine_loss(v.as_tensor(), &labels).unwrap().unwrap().to_scalar().unwrap();
+        let labels = FineLabels {
+            indices: vec![0, 5, 9 + 4, 9 + 6],
+            num_pairs: 2,
+            k: 2,
+            num_matches: 2,
+        };
+        let loss: f64 = fine_loss(v.as_tensor(), &labels)
+            .unwrap()
+            .unwrap()
+            .to_scalar()
+            .unwrap();
         assert!((loss - (0.0 + 0.5 + 1.3 + 1.5) / 4.0).abs() < 1e-12);
-        check_gradient(&[&v], |x| Ok(fine_loss(x[0], &labels)?.unwrap()), 1e-6, 1e-8);
-        assert!(fine_loss(v.as_tensor(), &FineLabels::default()).unwrap().is_none());
+        check_gradient(
+            &[&v],
+            |x| Ok(fine_loss(x[0], &labels)?.unwrap()),
+            1e-6,
+            1e-8,
+        );
+        assert!(fine_loss(v.as_tensor(), &FineLabels::default())
+            .unwrap()
+            .is_none());
     }
 }

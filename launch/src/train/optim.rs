@@ -67,7 +67,11 @@ impl OptimConfig {
     /// The LR of (0-based) `step` in `epoch`: [`OptimConfig::lr_at_epoch`] times the
     /// warm-up factor `min(1, (step + 1) / warmup_steps)`.
     pub fn lr_at(&self, step: u64, epoch: u64) -> f64 {
-        let warm = if self.warmup_steps == 0 { 1.0 } else { ((step + 1) as f64 / self.warmup_steps as f64).min(1.0) };
+        let warm = if self.warmup_steps == 0 {
+            1.0
+        } else {
+            ((step + 1) as f64 / self.warmup_steps as f64).min(1.0)
+        };
         self.lr_at_epoch(epoch) * warm
     }
 }
@@ -94,10 +98,19 @@ impl Adam {
             .into_iter()
             .map(|(name, var)| {
                 let z = var.as_tensor().zeros_like()?;
-                Ok(Slot { name, m: z.clone(), v: z, var, step: 0 })
+                Ok(Slot {
+                    name,
+                    m: z.clone(),
+                    v: z,
+                    var,
+                    step: 0,
+                })
             })
             .collect::<Result<_>>()?;
-        Ok(Self { cfg: cfg.clone(), slots })
+        Ok(Self {
+            cfg: cfg.clone(),
+            slots,
+        })
     }
 
     pub fn config(&self) -> &OptimConfig {
@@ -112,7 +125,9 @@ impl Adam {
     pub fn step(&mut self, grads: &GradStore, lr: f64) -> Result<()> {
         let c = &self.cfg;
         for s in &mut self.slots {
-            let Some(g) = grads.get(s.var.as_tensor()) else { continue };
+            let Some(g) = grads.get(s.var.as_tensor()) else {
+                continue;
+            };
             let p = s.var.as_tensor();
             let mut g = g.to_dtype(p.dtype())?;
             let mut p_new = p.clone();
@@ -146,7 +161,10 @@ impl Adam {
         for s in &self.slots {
             out.insert(format!("adam.m.{}", s.name), s.m.clone());
             out.insert(format!("adam.v.{}", s.name), s.v.clone());
-            out.insert(format!("adam.step.{}", s.name), Tensor::new(&[s.step], s.m.device())?);
+            out.insert(
+                format!("adam.step.{}", s.name),
+                Tensor::new(&[s.step], s.m.device())?,
+            );
         }
         Ok(out)
     }
@@ -156,15 +174,28 @@ impl Adam {
     pub fn load_state(&mut self, state: &HashMap<String, Tensor>) -> Result<()> {
         for s in &mut self.slots {
             let get = |k: &str| {
-                state.get(&format!("adam.{k}.{}", s.name)).ok_or_else(|| candle_core::Error::Msg(format!("optimiser state lacks adam.{k}.{}", s.name)))
+                state.get(&format!("adam.{k}.{}", s.name)).ok_or_else(|| {
+                    candle_core::Error::Msg(format!("optimiser state lacks adam.{k}.{}", s.name))
+                })
             };
             let (m, v) = (get("m")?, get("v")?);
             if m.shape() != s.var.shape() || v.shape() != s.var.shape() {
-                candle_core::bail!("optimiser state for {} has shape {:?}, variable {:?}", s.name, m.shape(), s.var.shape());
+                candle_core::bail!(
+                    "optimiser state for {} has shape {:?}, variable {:?}",
+                    s.name,
+                    m.shape(),
+                    s.var.shape()
+                );
             }
             s.m = m.to_dtype(s.var.dtype())?;
             s.v = v.to_dtype(s.var.dtype())?;
-            s.step = get("step")?.to_dtype(DType::U32)?.flatten_all()?.to_vec1::<u32>()?.first().copied().unwrap_or(0);
+            s.step = get("step")?
+                .to_dtype(DType::U32)?
+                .flatten_all()?
+                .to_vec1::<u32>()?
+                .first()
+                .copied()
+                .unwrap_or(0);
         }
         Ok(())
     }
@@ -175,7 +206,11 @@ pub fn grad_norm(grads: &GradStore, vars: &[&Var]) -> Result<f64> {
     let mut sum = 0f64;
     for v in vars {
         if let Some(g) = grads.get(v.as_tensor()) {
-            sum += g.to_dtype(DType::F64)?.sqr()?.sum_all()?.to_scalar::<f64>()?;
+            sum += g
+                .to_dtype(DType::F64)?
+                .sqr()?
+                .sum_all()?
+                .to_scalar::<f64>()?;
         }
     }
     Ok(sum.sqrt())
@@ -210,12 +245,21 @@ mod tests {
     fn first_adam_step_moves_each_weight_by_lr() {
         // t = 1: m/(1-b1) = g, sqrt(v/(1-b2)) = |g|, so the step is lr * sign(g).
         let w = var(&[1.0, -2.0]);
-        let cfg = OptimConfig { weight_decay: 0.0, ..Default::default() };
+        let cfg = OptimConfig {
+            weight_decay: 0.0,
+            ..Default::default()
+        };
         let mut opt = Adam::new(vec![("w".into(), w.clone())], &cfg).unwrap();
-        let loss = (w.as_tensor() * &Tensor::new(&[3.0f32, -0.5], &Device::Cpu).unwrap()).unwrap().sum_all().unwrap();
+        let loss = (w.as_tensor() * &Tensor::new(&[3.0f32, -0.5], &Device::Cpu).unwrap())
+            .unwrap()
+            .sum_all()
+            .unwrap();
         opt.step(&loss.backward().unwrap(), 0.1).unwrap();
         let got: Vec<f32> = w.as_tensor().to_vec1().unwrap();
-        assert!((got[0] - 0.9).abs() < 1e-6 && (got[1] + 1.9).abs() < 1e-6, "{got:?}");
+        assert!(
+            (got[0] - 0.9).abs() < 1e-6 && (got[1] + 1.9).abs() < 1e-6,
+            "{got:?}"
+        );
     }
 
     #[test]
@@ -224,14 +268,21 @@ mod tests {
         // moments must not be, or every step's tensors stay alive (memory grows
         // without bound over a training run).
         let w = var(&[0.5, -1.5]);
-        let cfg = OptimConfig { weight_decay: 1e-2, decoupled_weight_decay: false, ..Default::default() };
+        let cfg = OptimConfig {
+            weight_decay: 1e-2,
+            decoupled_weight_decay: false,
+            ..Default::default()
+        };
         let mut opt = Adam::new(vec![("w".into(), w.clone())], &cfg).unwrap();
         for _ in 0..3 {
             let l = w.as_tensor().sqr().unwrap().sum_all().unwrap();
             opt.step(&l.backward().unwrap(), 0.01).unwrap();
         }
         for s in &opt.slots {
-            assert!(!s.m.track_op() && !s.v.track_op(), "Adam moments keep a backprop graph");
+            assert!(
+                !s.m.track_op() && !s.v.track_op(),
+                "Adam moments keep a backprop graph"
+            );
         }
         assert!(w.as_tensor().is_variable());
     }
@@ -271,8 +322,14 @@ mod tests {
     fn clipping_scales_to_the_max_norm_and_schedule_decays() {
         let a = var(&[3.0]);
         let b = var(&[4.0]);
-        let loss = (a.as_tensor().sqr().unwrap() * 0.5).unwrap().sum_all().unwrap()
-            + (b.as_tensor().sqr().unwrap() * 0.5).unwrap().sum_all().unwrap();
+        let loss = (a.as_tensor().sqr().unwrap() * 0.5)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            + (b.as_tensor().sqr().unwrap() * 0.5)
+                .unwrap()
+                .sum_all()
+                .unwrap();
         let mut g = loss.unwrap().backward().unwrap();
         let norm = clip_grad_norm(&mut g, &[&a, &b], 1.0).unwrap();
         assert!((norm - 5.0).abs() < 1e-9);
@@ -281,8 +338,13 @@ mod tests {
         assert_eq!(cfg.lr_at_epoch(0), 1e-4);
         assert!((cfg.lr_at_epoch(2) - 1e-4 * 0.9025).abs() < 1e-15);
         assert_eq!(cfg.lr_at(0, 0), 1e-4);
-        let warm = OptimConfig { warmup_steps: 100, ..cfg };
-        assert!((warm.lr_at(0, 0) - 1e-6).abs() < 1e-18 && (warm.lr_at(49, 0) - 5e-5).abs() < 1e-15);
+        let warm = OptimConfig {
+            warmup_steps: 100,
+            ..cfg
+        };
+        assert!(
+            (warm.lr_at(0, 0) - 1e-6).abs() < 1e-18 && (warm.lr_at(49, 0) - 5e-5).abs() < 1e-15
+        );
         assert_eq!(warm.lr_at(100, 0), 1e-4);
     }
 }

@@ -22,7 +22,11 @@ fn d2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
 
 /// Coordinates of every patch slot (padding slots get the origin), `[m * k]`.
 pub fn patch_points(patches: &Patches, dense: &[[f32; 3]]) -> Vec<[f32; 3]> {
-    patches.knn.iter().map(|&i| dense.get(i as usize).copied().unwrap_or([0.0; 3])).collect()
+    patches
+        .knn
+        .iter()
+        .map(|&i| dense.get(i as usize).copied().unwrap_or([0.0; 3]))
+        .collect()
 }
 
 fn slots(p: &Patches, j: usize) -> std::ops::Range<usize> {
@@ -42,12 +46,21 @@ pub fn node_overlaps(
     radius_m: f32,
 ) -> Vec<(u32, u32, f32)> {
     let tp = patch_points(target_patches, target_dense);
-    let sp: Vec<[f32; 3]> = patch_points(source_patches, source_dense).iter().map(|p| transform_point(t_target_source, p)).collect();
-    let sn: Vec<[f32; 3]> = source_nodes.iter().map(|p| transform_point(t_target_source, p)).collect();
+    let sp: Vec<[f32; 3]> = patch_points(source_patches, source_dense)
+        .iter()
+        .map(|p| transform_point(t_target_source, p))
+        .collect();
+    let sn: Vec<[f32; 3]> = source_nodes
+        .iter()
+        .map(|p| transform_point(t_target_source, p))
+        .collect();
     let max_dist = |nodes: &[[f32; 3]], pts: &[[f32; 3]], patches: &Patches| -> Vec<f32> {
         (0..nodes.len())
             .map(|j| {
-                slots(patches, j).filter(|&s| patches.knn_mask[s]).map(|s| d2(&pts[s], &nodes[j]).sqrt()).fold(0.0, f32::max)
+                slots(patches, j)
+                    .filter(|&s| patches.knn_mask[s])
+                    .map(|s| d2(&pts[s], &nodes[j]).sqrt())
+                    .fold(0.0, f32::max)
             })
             .collect()
     };
@@ -61,12 +74,18 @@ pub fn node_overlaps(
             if !target_patches.node_mask[i] {
                 return out;
             }
-            let t_slots: Vec<usize> = slots(target_patches, i).filter(|&s| target_patches.knn_mask[s]).collect();
+            let t_slots: Vec<usize> = slots(target_patches, i)
+                .filter(|&s| target_patches.knn_mask[s])
+                .collect();
             for j in 0..sn.len() {
-                if !source_patches.node_mask[j] || t_max[i] + s_max[j] + radius_m - d2(&target_nodes[i], &sn[j]).sqrt() <= 0.0 {
+                if !source_patches.node_mask[j]
+                    || t_max[i] + s_max[j] + radius_m - d2(&target_nodes[i], &sn[j]).sqrt() <= 0.0
+                {
                     continue;
                 }
-                let s_slots: Vec<usize> = slots(source_patches, j).filter(|&s| source_patches.knn_mask[s]).collect();
+                let s_slots: Vec<usize> = slots(source_patches, j)
+                    .filter(|&s| source_patches.knn_mask[s])
+                    .collect();
                 let mut s_hit = vec![false; s_slots.len()];
                 let mut t_count = 0usize;
                 for &a in &t_slots {
@@ -80,7 +99,9 @@ pub fn node_overlaps(
                     t_count += hit as usize;
                 }
                 let s_count = s_hit.iter().filter(|&&h| h).count();
-                let overlap = (t_count as f32 / t_slots.len() as f32 + s_count as f32 / s_slots.len() as f32) / 2.0;
+                let overlap = (t_count as f32 / t_slots.len() as f32
+                    + s_count as f32 / s_slots.len() as f32)
+                    / 2.0;
                 if overlap > 0.0 {
                     out.push((i as u32, j as u32, overlap));
                 }
@@ -93,8 +114,17 @@ pub fn node_overlaps(
 
 /// At most `max_pairs` of the pairs with overlap > `min_overlap`, chosen without
 /// replacement by a ChaCha8 RNG seeded with `seed`; returned in input order.
-pub fn sample_fine_targets(overlaps: &[(u32, u32, f32)], min_overlap: f32, max_pairs: usize, seed: u64) -> Vec<(u32, u32, f32)> {
-    let keep: Vec<(u32, u32, f32)> = overlaps.iter().copied().filter(|o| o.2 > min_overlap).collect();
+pub fn sample_fine_targets(
+    overlaps: &[(u32, u32, f32)],
+    min_overlap: f32,
+    max_pairs: usize,
+    seed: u64,
+) -> Vec<(u32, u32, f32)> {
+    let keep: Vec<(u32, u32, f32)> = overlaps
+        .iter()
+        .copied()
+        .filter(|o| o.2 > min_overlap)
+        .collect();
     if keep.len() <= max_pairs {
         return keep;
     }
@@ -130,7 +160,9 @@ mod tests {
 
     #[test]
     fn sampling_is_seeded_and_bounded() {
-        let ov: Vec<(u32, u32, f32)> = (0..300).map(|i| (i, i, if i % 3 == 0 { 0.05 } else { 0.5 })).collect();
+        let ov: Vec<(u32, u32, f32)> = (0..300)
+            .map(|i| (i, i, if i % 3 == 0 { 0.05 } else { 0.5 }))
+            .collect();
         let a = sample_fine_targets(&ov, 0.1, 128, 7);
         assert_eq!(a.len(), 128);
         assert!(a.iter().all(|o| o.2 > 0.1));

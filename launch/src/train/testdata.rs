@@ -47,12 +47,26 @@ pub fn write_layout(root: &Path, scenes: usize) {
         let mut poses = Vec::new();
         for f in 0..3 {
             let a = 0.3 * f as f64 + 0.1 * s as f64;
-            let pose: Transform = (Translation3::new(0.1 * f as f64, -0.05 * f as f64, 0.02) * Rotation3::from_euler_angles(0.05, -0.1, a)).to_homogeneous();
+            let pose: Transform = (Translation3::new(0.1 * f as f64, -0.05 * f as f64, 0.02)
+                * Rotation3::from_euler_angles(0.05, -0.1, a))
+            .to_homogeneous();
             let inv = pose.try_inverse().unwrap();
             let lo = 0.3 * f as f32;
-            let pts: Vec<[f32; 3]> = world.iter().filter(|p| p[0] + p[1] >= lo && p[0] + p[1] <= lo + 2.6).map(|p| d3former_common::cloud::transform_point(&inv, p)).collect();
-            write_ply(&frag_dir.join(format!("cloud_bin_{f}.ply")), &PointCloud::new(pts)).unwrap();
-            std::fs::copy(frag_dir.join(format!("cloud_bin_{f}.ply")), gt_dir.join(format!("cloud_bin_{f}.ply"))).unwrap();
+            let pts: Vec<[f32; 3]> = world
+                .iter()
+                .filter(|p| p[0] + p[1] >= lo && p[0] + p[1] <= lo + 2.6)
+                .map(|p| d3former_common::cloud::transform_point(&inv, p))
+                .collect();
+            write_ply(
+                &frag_dir.join(format!("cloud_bin_{f}.ply")),
+                &PointCloud::new(pts),
+            )
+            .unwrap();
+            std::fs::copy(
+                frag_dir.join(format!("cloud_bin_{f}.ply")),
+                gt_dir.join(format!("cloud_bin_{f}.ply")),
+            )
+            .unwrap();
             poses.push(pose);
         }
         let mut log = String::new();
@@ -60,7 +74,14 @@ pub fn write_layout(root: &Path, scenes: usize) {
             let t = poses[i].try_inverse().unwrap() * poses[j];
             let _ = writeln!(log, "{i}\t {j}\t 3\t");
             for r in 0..4 {
-                let _ = writeln!(log, " {} {} {} {}", t[(r, 0)], t[(r, 1)], t[(r, 2)], t[(r, 3)]);
+                let _ = writeln!(
+                    log,
+                    " {} {} {} {}",
+                    t[(r, 0)],
+                    t[(r, 1)],
+                    t[(r, 2)],
+                    t[(r, 3)]
+                );
             }
         }
         std::fs::write(gt_dir.join("gt.log"), log).unwrap();

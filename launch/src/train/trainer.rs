@@ -103,7 +103,11 @@ pub fn phase_model_config(base: &ModelConfig, phase: Phase) -> ModelConfig {
 }
 
 /// A model whose variables come from `tensors` where present, seeded otherwise.
-pub fn build_model(cfg: &ModelConfig, tensors: HashMap<String, Tensor>, seed: u64) -> Result<Model> {
+pub fn build_model(
+    cfg: &ModelConfig,
+    tensors: HashMap<String, Tensor>,
+    seed: u64,
+) -> Result<Model> {
     let varmap = VarMap::new();
     let vb = seeded_var_builder(&varmap, seed, tensors, DType::F32, &Device::Cpu);
     let m = Model::new(vb, cfg)?;
@@ -116,7 +120,12 @@ fn frozen_backbone(cfg: &ModelConfig, tensors: HashMap<String, Tensor>) -> Resul
 }
 
 fn named_vars(model: &Model) -> Vec<(String, Var)> {
-    let data = model.varmap.data().lock().map(|d| d.clone()).unwrap_or_default();
+    let data = model
+        .varmap
+        .data()
+        .lock()
+        .map(|d| d.clone())
+        .unwrap_or_default();
     data.into_iter().filter(|(n, _)| !is_buffer(n)).collect()
 }
 
@@ -135,7 +144,10 @@ pub struct Trainer {
 }
 
 /// Gradient norm of each module's variables (before clipping).
-fn module_grad_norms(grads: &candle_core::backprop::GradStore, modules: &[(String, Vec<Var>)]) -> Result<serde_json::Map<String, serde_json::Value>> {
+fn module_grad_norms(
+    grads: &candle_core::backprop::GradStore,
+    modules: &[(String, Vec<Var>)],
+) -> Result<serde_json::Map<String, serde_json::Value>> {
     let mut out = serde_json::Map::new();
     for (name, vars) in modules {
         let refs: Vec<&Var> = vars.iter().collect();
@@ -158,47 +170,79 @@ fn group_by_module(vars: &[(String, Var)]) -> Vec<(String, Vec<Var>)> {
 }
 
 fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
 }
 
 impl Trainer {
     /// Starts a fresh run: writes the configs, builds the model (from `init` where
     /// given; phase `full` needs it: the baseline weights).
-    pub fn create(run_dir: &Path, data_dir: &Path, cfg: TrainConfig, preset: &ModelConfig, init: Option<&Path>) -> Result<Self> {
+    pub fn create(
+        run_dir: &Path,
+        data_dir: &Path,
+        cfg: TrainConfig,
+        preset: &ModelConfig,
+        init: Option<&Path>,
+    ) -> Result<Self> {
         if run_dir.join("checkpoint").exists() {
-            bail!("{} already holds a run: use --resume, or another --out", run_dir.display());
+            bail!(
+                "{} already holds a run: use --resume, or another --out",
+                run_dir.display()
+            );
         }
-        std::fs::create_dir_all(run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+        std::fs::create_dir_all(run_dir)
+            .with_context(|| format!("creating {}", run_dir.display()))?;
         let mcfg = phase_model_config(preset, cfg.phase);
         if cfg.phase == Phase::Full {
-            let Some(init) = init else { bail!("phase full starts from the baseline: pass --init BASELINE/model.safetensors") };
-            std::fs::copy(init, run_dir.join("init.safetensors")).with_context(|| format!("copying {}", init.display()))?;
+            let Some(init) = init else {
+                bail!("phase full starts from the baseline: pass --init BASELINE/model.safetensors")
+            };
+            std::fs::copy(init, run_dir.join("init.safetensors"))
+                .with_context(|| format!("copying {}", init.display()))?;
         }
         std::fs::write(run_dir.join("config.toml"), mcfg.to_toml())?;
         std::fs::write(run_dir.join("train_config.toml"), toml::to_string(&cfg)?)?;
         let _ = std::fs::remove_file(run_dir.join("train_log.jsonl"));
         let tensors = match init {
-            Some(p) => candle_core::safetensors::load(p, &Device::Cpu).with_context(|| format!("reading --init {}", p.display()))?,
+            Some(p) => candle_core::safetensors::load(p, &Device::Cpu)
+                .with_context(|| format!("reading --init {}", p.display()))?,
             None => HashMap::new(),
         };
         let model = build_model(&mcfg, tensors, cfg.seed)?;
-        let state = TrainState { step: 0, seed: cfg.seed, elapsed_s: 0.0 };
+        let state = TrainState {
+            step: 0,
+            seed: cfg.seed,
+            elapsed_s: 0.0,
+        };
         Self::assemble(run_dir, data_dir, cfg, model, None, state)
     }
 
     /// Continues the run in `run_dir` from its newest checkpoint.
     pub fn resume(run_dir: &Path, data_dir: &Path) -> Result<Self> {
         let cfg: TrainConfig = load_toml(&run_dir.join("train_config.toml"))?;
-        let mcfg = ModelConfig::from_toml(&std::fs::read_to_string(run_dir.join("config.toml"))?, "config.toml")?;
+        let mcfg = ModelConfig::from_toml(
+            &std::fs::read_to_string(run_dir.join("config.toml"))?,
+            "config.toml",
+        )?;
         let ck = load_checkpoint(run_dir)?;
         let model = build_model(&mcfg, ck.model, cfg.seed)?;
         Self::assemble(run_dir, data_dir, cfg, model, Some(ck.optim), ck.state)
     }
 
-    fn assemble(run_dir: &Path, data_dir: &Path, cfg: TrainConfig, model: Model, optim: Option<HashMap<String, Tensor>>, state: TrainState) -> Result<Self> {
+    fn assemble(
+        run_dir: &Path,
+        data_dir: &Path,
+        cfg: TrainConfig,
+        model: Model,
+        optim: Option<HashMap<String, Tensor>>,
+        state: TrainState,
+    ) -> Result<Self> {
         let seg = match (cfg.phase, cfg.segment_with) {
-            (Phase::Full, SegmentWith::Frozen) => Some(frozen_backbone(&model.cfg, candle_core::safetensors::load(run_dir.join("init.safetensors"), &Device::Cpu)?)?),
+            (Phase::Full, SegmentWith::Frozen) => Some(frozen_backbone(
+                &model.cfg,
+                candle_core::safetensors::load(run_dir.join("init.safetensors"), &Device::Cpu)?,
+            )?),
             _ => None,
         };
         let named = named_vars(&model);
@@ -209,7 +253,17 @@ impl Trainer {
         }
         let train = PairSet::open(data_dir, cfg.data.layout, "train")?;
         let val = PairSet::open(data_dir, cfg.data.layout, "val").ok();
-        let t = Self { run_dir: run_dir.to_path_buf(), cfg, model, seg, adam, train, val, state, module_vars };
+        let t = Self {
+            run_dir: run_dir.to_path_buf(),
+            cfg,
+            model,
+            seg,
+            adam,
+            train,
+            val,
+            state,
+            module_vars,
+        };
         t.trim_log()?;
         Ok(t)
     }
@@ -217,10 +271,17 @@ impl Trainer {
     /// Drops log lines of steps after the checkpoint (they will be redone).
     fn trim_log(&self) -> Result<()> {
         let path = self.run_dir.join("train_log.jsonl");
-        let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            return Ok(());
+        };
         let keep: String = text
             .lines()
-            .filter(|l| serde_json::from_str::<serde_json::Value>(l).ok().and_then(|v| v["step"].as_u64()).is_some_and(|s| s <= self.state.step))
+            .filter(|l| {
+                serde_json::from_str::<serde_json::Value>(l)
+                    .ok()
+                    .and_then(|v| v["step"].as_u64())
+                    .is_some_and(|s| s <= self.state.step)
+            })
             .map(|l| format!("{l}\n"))
             .collect();
         std::fs::write(&path, keep)?;
@@ -236,14 +297,22 @@ impl Trainer {
     }
 
     fn log(&self, line: serde_json::Value) -> Result<()> {
-        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(self.run_dir.join("train_log.jsonl"))?;
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.run_dir.join("train_log.jsonl"))?;
         writeln!(f, "{line}")?;
         Ok(())
     }
 
     /// Writes a checkpoint of the current state.
     pub fn checkpoint(&self) -> Result<()> {
-        save_checkpoint(&self.run_dir, &self.model.tensors(), &self.adam.state_tensors()?, &self.state)
+        save_checkpoint(
+            &self.run_dir,
+            &self.model.tensors(),
+            &self.adam.state_tensors()?,
+            &self.state,
+        )
     }
 
     /// One step; returns `(loss, coarse, fine, grad_norm, skipped)`.
@@ -257,7 +326,15 @@ impl Trainer {
         let pt = prepare_cloud(&s.target, &self.model.cfg, sub)?;
         let ps = prepare_cloud(&s.source, &self.model.cfg, sub ^ 1)?;
         let lr = self.cfg.optim.lr_at(step, epoch);
-        let out = train_losses(&self.model, self.segmenter(), &pt, &ps, &s.t_target_source, &self.cfg.loss, sub)?;
+        let out = train_losses(
+            &self.model,
+            self.segmenter(),
+            &pt,
+            &ps,
+            &s.t_target_source,
+            &self.cfg.loss,
+            sub,
+        )?;
         let mut rec = json!({ "step": step + 1, "epoch": epoch, "lr": lr, "pair": s.name });
         match out {
             None => rec["skipped"] = json!("no GT superpoint overlap"),
@@ -272,7 +349,11 @@ impl Trainer {
                 let norm = clip_grad_norm(&mut grads, &refs, self.cfg.optim.grad_clip_norm)?;
                 rec["grad_norm_by_module"] = json!(by_module);
                 rec["feat_spread"] = json!(l.spread);
-                rec["rotation_cap_deg"] = json!(if self.cfg.data.rotate { self.cfg.data.rotation_cap_deg(step) } else { 0.0 });
+                rec["rotation_cap_deg"] = json!(if self.cfg.data.rotate {
+                    self.cfg.data.rotation_cap_deg(step)
+                } else {
+                    0.0
+                });
                 rec["loss"] = json!(loss);
                 rec["coarse"] = json!(l.coarse);
                 rec["fine"] = json!(l.fine);
@@ -280,7 +361,11 @@ impl Trainer {
                 rec["gt_pairs"] = json!(l.gt_pairs);
                 rec["fine_pairs"] = json!(l.fine_pairs);
                 rec["superpoints"] = json!(l.superpoints);
-                let mut ms: serde_json::Map<String, serde_json::Value> = l.forward_ms.iter().map(|(k, v)| (k.to_string(), json!(v.round()))).collect();
+                let mut ms: serde_json::Map<String, serde_json::Value> = l
+                    .forward_ms
+                    .iter()
+                    .map(|(k, v)| (k.to_string(), json!(v.round())))
+                    .collect();
                 ms.insert("backward".into(), json!(backward_ms.round()));
                 rec["ms"] = serde_json::Value::Object(ms);
                 if loss.is_finite() && norm.is_finite() {
@@ -297,10 +382,26 @@ impl Trainer {
     /// Validation on the val split (if there is one), logged.
     pub fn validate(&self) -> Result<()> {
         let Some(val) = &self.val else { return Ok(()) };
-        let m = validate(&self.model, self.segmenter(), val, &self.cfg.data, self.cfg.val_pairs, self.cfg.seed, false)?;
+        let m = validate(
+            &self.model,
+            self.segmenter(),
+            val,
+            &self.cfg.data,
+            self.cfg.val_pairs,
+            self.cfg.seed,
+            false,
+        )?;
         let mut line = json!({ "step": self.state.step, "val": m });
         if self.cfg.val_rotated {
-            line["val_rotated"] = json!(validate(&self.model, self.segmenter(), val, &self.cfg.data, self.cfg.val_pairs, self.cfg.seed, true)?);
+            line["val_rotated"] = json!(validate(
+                &self.model,
+                self.segmenter(),
+                val,
+                &self.cfg.data,
+                self.cfg.val_pairs,
+                self.cfg.seed,
+                true
+            )?);
         }
         self.log(line)
     }
@@ -322,7 +423,10 @@ impl Trainer {
                 window = (Instant::now(), done);
                 rec["steps_per_s"] = json!(rate);
                 self.log(rec.clone())?;
-                bar.set_message(format!("loss {:.4} | {rate:.2} steps/s", rec["loss"].as_f64().unwrap_or(f64::NAN)));
+                bar.set_message(format!(
+                    "loss {:.4} | {rate:.2} steps/s",
+                    rec["loss"].as_f64().unwrap_or(f64::NAN)
+                ));
             }
             bar.set_position(done);
             if self.cfg.val_every > 0 && done % self.cfg.val_every == 0 && done < total {

@@ -24,7 +24,15 @@ fn tiny_preset() -> ModelConfig {
 }
 
 fn tiny_cfg(phase: Phase, steps: u64) -> TrainConfig {
-    let mut cfg = TrainConfig { phase, steps, log_every: 1, val_every: 0, val_pairs: 1, checkpoint_every_s: 1e9, ..Default::default() };
+    let mut cfg = TrainConfig {
+        phase,
+        steps,
+        log_every: 1,
+        val_every: 0,
+        val_pairs: 1,
+        checkpoint_every_s: 1e9,
+        ..Default::default()
+    };
     cfg.loss.matching_radius_m = 0.1;
     cfg.loss.fine_max_pairs = 4;
     cfg.data.point_limit = 4000;
@@ -33,11 +41,12 @@ fn tiny_cfg(phase: Phase, steps: u64) -> TrainConfig {
 }
 
 fn weights(dir: &Path) -> Vec<(String, Vec<f32>)> {
-    let mut w: Vec<(String, Vec<f32>)> = candle_core::safetensors::load(dir.join("model.safetensors"), &Device::Cpu)
-        .unwrap()
-        .into_iter()
-        .map(|(k, t)| (k, t.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
-        .collect();
+    let mut w: Vec<(String, Vec<f32>)> =
+        candle_core::safetensors::load(dir.join("model.safetensors"), &Device::Cpu)
+            .unwrap()
+            .into_iter()
+            .map(|(k, t)| (k, t.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+            .collect();
     w.sort_by(|a, b| a.0.cmp(&b.0));
     w
 }
@@ -52,9 +61,21 @@ fn straight_run_equals_half_resume_half_and_full_phase_starts_from_baseline() {
     let n = 4;
 
     let a = tempfile::tempdir().unwrap();
-    let mut t = Trainer::create(a.path(), data.path(), tiny_cfg(Phase::Baseline, n), &preset, None).unwrap();
+    let mut t = Trainer::create(
+        a.path(),
+        data.path(),
+        tiny_cfg(Phase::Baseline, n),
+        &preset,
+        None,
+    )
+    .unwrap();
     let w0: Vec<(String, Vec<f32>)> = {
-        let mut v: Vec<_> = t.model.tensors().into_iter().map(|(k, t)| (k, t.flatten_all().unwrap().to_vec1::<f32>().unwrap())).collect();
+        let mut v: Vec<_> = t
+            .model
+            .tensors()
+            .into_iter()
+            .map(|(k, t)| (k, t.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+            .collect();
         v.sort_by(|x, y| x.0.cmp(&y.0));
         v
     };
@@ -63,7 +84,14 @@ fn straight_run_equals_half_resume_half_and_full_phase_starts_from_baseline() {
     assert_ne!(straight, w0, "training changed nothing");
 
     let b = tempfile::tempdir().unwrap();
-    let mut t = Trainer::create(b.path(), data.path(), tiny_cfg(Phase::Baseline, n), &preset, None).unwrap();
+    let mut t = Trainer::create(
+        b.path(),
+        data.path(),
+        tiny_cfg(Phase::Baseline, n),
+        &preset,
+        None,
+    )
+    .unwrap();
     t.cfg.steps = n / 2;
     t.run(&go, &bar).unwrap();
     drop(t);
@@ -74,24 +102,60 @@ fn straight_run_equals_half_resume_half_and_full_phase_starts_from_baseline() {
 
     // The log: one line per step plus the final validation, steps 1..=n.
     let log = std::fs::read_to_string(b.path().join("train_log.jsonl")).unwrap();
-    let lines: Vec<serde_json::Value> = log.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let steps: Vec<u64> = lines.iter().filter(|l| l.get("loss").is_some() || l.get("skipped").is_some()).map(|l| l["step"].as_u64().unwrap()).collect();
+    let lines: Vec<serde_json::Value> = log
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let steps: Vec<u64> = lines
+        .iter()
+        .filter(|l| l.get("loss").is_some() || l.get("skipped").is_some())
+        .map(|l| l["step"].as_u64().unwrap())
+        .collect();
     assert_eq!(steps, (1..=n).collect::<Vec<_>>());
     assert!(lines.iter().any(|l| l.get("val").is_some()));
     assert!(lines.iter().all(|l| l.get("skipped").is_none()), "{log}");
-    assert!(lines.iter().any(|l| l["coarse"].is_number() && l["fine"].is_number()), "{log}");
+    assert!(
+        lines
+            .iter()
+            .any(|l| l["coarse"].is_number() && l["fine"].is_number()),
+        "{log}"
+    );
     let cfg_text = std::fs::read_to_string(b.path().join("config.toml")).unwrap();
-    assert!(ModelConfig::from_toml(&cfg_text, "t").unwrap().fedl.fedl_attention == false);
+    assert!(
+        ModelConfig::from_toml(&cfg_text, "t")
+            .unwrap()
+            .fedl
+            .fedl_attention
+            == false
+    );
 
     // Phase full from the baseline: FEDL's saliency layers are added, the rest copied.
     let c = tempfile::tempdir().unwrap();
-    assert!(Trainer::create(c.path(), data.path(), tiny_cfg(Phase::Full, 1), &preset, None).is_err());
-    let mut t = Trainer::create(c.path(), data.path(), tiny_cfg(Phase::Full, 1), &preset, Some(&a.path().join("model.safetensors"))).unwrap();
+    assert!(Trainer::create(
+        c.path(),
+        data.path(),
+        tiny_cfg(Phase::Full, 1),
+        &preset,
+        None
+    )
+    .is_err());
+    let mut t = Trainer::create(
+        c.path(),
+        data.path(),
+        tiny_cfg(Phase::Full, 1),
+        &preset,
+        Some(&a.path().join("model.safetensors")),
+    )
+    .unwrap();
     let before = t.model.tensors();
     assert!(before.keys().any(|k| k.contains("saliency_layers")));
-    let base = candle_core::safetensors::load(a.path().join("model.safetensors"), &Device::Cpu).unwrap();
+    let base =
+        candle_core::safetensors::load(a.path().join("model.safetensors"), &Device::Cpu).unwrap();
     let k = "backbone.encoder1_1.KPConv.weights";
-    assert_eq!(before[k].flatten_all().unwrap().to_vec1::<f32>().unwrap(), base[k].flatten_all().unwrap().to_vec1::<f32>().unwrap());
+    assert_eq!(
+        before[k].flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+        base[k].flatten_all().unwrap().to_vec1::<f32>().unwrap()
+    );
     t.run(&go, &bar).unwrap();
     assert_eq!(t.state.step, 1);
 }
@@ -101,9 +165,23 @@ fn a_stop_request_checkpoints_before_the_end() {
     let data = tempfile::tempdir().unwrap();
     write_layout(data.path(), 1);
     let run = tempfile::tempdir().unwrap();
-    let mut t = Trainer::create(run.path(), data.path(), tiny_cfg(Phase::Baseline, 50), &tiny_preset(), None).unwrap();
+    let mut t = Trainer::create(
+        run.path(),
+        data.path(),
+        tiny_cfg(Phase::Baseline, 50),
+        &tiny_preset(),
+        None,
+    )
+    .unwrap();
     let stop = AtomicBool::new(true);
     t.run(&stop, &indicatif::ProgressBar::hidden()).unwrap();
     assert_eq!(load_checkpoint(run.path()).unwrap().state.step, 0);
-    assert!(Trainer::create(run.path(), data.path(), tiny_cfg(Phase::Baseline, 50), &tiny_preset(), None).is_err());
+    assert!(Trainer::create(
+        run.path(),
+        data.path(),
+        tiny_cfg(Phase::Baseline, 50),
+        &tiny_preset(),
+        None
+    )
+    .is_err());
 }

@@ -5,7 +5,9 @@
 //! (KITTI: RRE < 5 deg and RTE < 2 m).
 
 use anyhow::Result;
-use d3former_common::metrics::{feature_match_recall, inlier_ratio, kitti_registered, FMR_INLIER_RATIO};
+use d3former_common::metrics::{
+    feature_match_recall, inlier_ratio, kitti_registered, FMR_INLIER_RATIO,
+};
 use d3former_common::Transform;
 use d3former_fedl::{salient_masks, FedlInput};
 use d3former_pose::{Estimator, EstimatorConfig};
@@ -30,13 +32,18 @@ pub struct ValMetrics {
 }
 
 fn rmse_under(t_gt: &Transform, t_est: &Transform, pts: &[[f32; 3]]) -> f64 {
-    let Some(inv) = t_gt.try_inverse() else { return f64::INFINITY };
+    let Some(inv) = t_gt.try_inverse() else {
+        return f64::INFINITY;
+    };
     let d = inv * t_est;
     let sum: f64 = pts
         .iter()
         .map(|p| {
             let q = d3former_common::cloud::transform_point(&d, p);
-            (0..3).map(|c| (q[c] - p[c]) as f64).map(|x| x * x).sum::<f64>()
+            (0..3)
+                .map(|c| (q[c] - p[c]) as f64)
+                .map(|x| x * x)
+                .sum::<f64>()
         })
         .sum();
     (sum / pts.len().max(1) as f64).sqrt()
@@ -46,9 +53,21 @@ fn rmse_under(t_gt: &Transform, t_est: &Transform, pts: &[[f32; 3]]) -> f64 {
 /// augmentation; with `rotated`, each source turned about its centroid by a uniform
 /// rotation seeded by `seed` and the pair's index: the RotatedMatch protocol) and scores
 /// them.
-pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataConfig, max_pairs: usize, seed: u64, rotated: bool) -> Result<ValMetrics> {
+pub fn validate(
+    model: &Model,
+    seg: Segmenter<'_>,
+    set: &PairSet,
+    data: &DataConfig,
+    max_pairs: usize,
+    seed: u64,
+    rotated: bool,
+) -> Result<ValMetrics> {
     let outdoor = data.layout == Layout::Kitti;
-    let (ir_radius, est_cfg) = if outdoor { (1.0, EstimatorConfig::outdoor()) } else { (0.1, EstimatorConfig::indoor()) };
+    let (ir_radius, est_cfg) = if outdoor {
+        (1.0, EstimatorConfig::outdoor())
+    } else {
+        (0.1, EstimatorConfig::indoor())
+    };
     let mut irs = Vec::new();
     let mut pirs = Vec::new();
     let overlap_radius_m = KeypointRadii::for_kitti(outdoor).patch_overlap_m;
@@ -56,9 +75,15 @@ pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataCon
     for (i, pair) in set.pairs.iter().take(max_pairs).enumerate() {
         let mut s = load_sample(pair, data, seed, (0, i as u64, 0), false)?;
         if rotated {
-            use d3former_common::geometry::{centroid, transform_points, turn_about, uniform_rotation};
+            use d3former_common::geometry::{
+                centroid, transform_points, turn_about, uniform_rotation,
+            };
             use rand::SeedableRng;
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(super::data::mix_seed(&[seed, 0x0007_07a7, i as u64]));
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(super::data::mix_seed(&[
+                seed,
+                0x0007_07a7,
+                i as u64,
+            ]));
             let m = turn_about(&uniform_rotation(&mut rng), &centroid(&s.source));
             transform_points(&m, &mut s.source);
             s.t_target_source *= m.try_inverse().unwrap_or_else(Transform::identity);
@@ -68,29 +93,77 @@ pub fn validate(model: &Model, seg: Segmenter<'_>, set: &PairSet, data: &DataCon
         let bt = model.backbone.forward_inference(&pt.tensors)?;
         let bs = model.backbone.forward_inference(&ps.tensors)?;
         let (sal_t, sal_s) = match seg {
-            Segmenter::Off => (vec![false; bt.superpoints.len()], vec![false; bs.superpoints.len()]),
+            Segmenter::Off => (
+                vec![false; bt.superpoints.len()],
+                vec![false; bs.superpoints.len()],
+            ),
             Segmenter::Frozen(bb) => {
-                let (ft, fs) = (bb.forward_inference(&pt.tensors)?, bb.forward_inference(&ps.tensors)?);
-                let m = salient_masks(&fs.superpoint_feats, &fs.superpoint_neighbors, &ft.superpoint_feats, &ft.superpoint_neighbors, model.cfg.fedl.salient_fraction)?;
+                let (ft, fs) = (
+                    bb.forward_inference(&pt.tensors)?,
+                    bb.forward_inference(&ps.tensors)?,
+                );
+                let m = salient_masks(
+                    &fs.superpoint_feats,
+                    &fs.superpoint_neighbors,
+                    &ft.superpoint_feats,
+                    &ft.superpoint_neighbors,
+                    model.cfg.fedl.salient_fraction,
+                )?;
                 (m.tgt_salient, m.src_salient)
             }
             Segmenter::Own => {
-                let m = salient_masks(&bs.superpoint_feats, &bs.superpoint_neighbors, &bt.superpoint_feats, &bt.superpoint_neighbors, model.cfg.fedl.salient_fraction)?;
+                let m = salient_masks(
+                    &bs.superpoint_feats,
+                    &bs.superpoint_neighbors,
+                    &bt.superpoint_feats,
+                    &bt.superpoint_neighbors,
+                    model.cfg.fedl.salient_fraction,
+                )?;
                 (m.tgt_salient, m.src_salient)
             }
         };
         let (f_s, f_t) = model.fedl.forward(
-            FedlInput { points: &bs.superpoints, feats: &bs.superpoint_feats, salient: &sal_s },
-            FedlInput { points: &bt.superpoints, feats: &bt.superpoint_feats, salient: &sal_t },
+            FedlInput {
+                points: &bs.superpoints,
+                feats: &bs.superpoint_feats,
+                salient: &sal_s,
+            },
+            FedlInput {
+                points: &bt.superpoints,
+                feats: &bt.superpoint_feats,
+                salient: &sal_t,
+            },
         )?;
         let dl = bt.dense_level;
         let out = model.rkdl.forward(
-            RkdlCloud { superpoints: &bs.superpoints, superpoint_feats: &f_s, dense_points: &bs.dense_points, dense_feats: &bs.dense_feats, dense_neighbors: &ps.pyramid.levels[dl].neighbors },
-            RkdlCloud { superpoints: &bt.superpoints, superpoint_feats: &f_t, dense_points: &bt.dense_points, dense_feats: &bt.dense_feats, dense_neighbors: &pt.pyramid.levels[dl].neighbors },
+            RkdlCloud {
+                superpoints: &bs.superpoints,
+                superpoint_feats: &f_s,
+                dense_points: &bs.dense_points,
+                dense_feats: &bs.dense_feats,
+                dense_neighbors: &ps.pyramid.levels[dl].neighbors,
+            },
+            RkdlCloud {
+                superpoints: &bt.superpoints,
+                superpoint_feats: &f_t,
+                dense_points: &bt.dense_points,
+                dense_feats: &bt.dense_feats,
+                dense_neighbors: &pt.pyramid.levels[dl].neighbors,
+            },
             model.cfg.rkdl.samples,
         )?;
-        irs.push(inlier_ratio(&out.correspondences, &s.t_target_source, ir_radius));
-        pirs.push(superpoint_pir(&out, &bs.dense_points, &bt.dense_points, &s.t_target_source, overlap_radius_m));
+        irs.push(inlier_ratio(
+            &out.correspondences,
+            &s.t_target_source,
+            ir_radius,
+        ));
+        pirs.push(superpoint_pir(
+            &out,
+            &bs.dense_points,
+            &bt.dense_points,
+            &s.t_target_source,
+            overlap_radius_m,
+        ));
         if let Ok(res) = Estimator::Lgr.estimate(&out.correspondences, &est_cfg) {
             let ok = if outdoor {
                 kitti_registered(&res.t_target_source, &s.t_target_source)

@@ -12,7 +12,9 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use d3former_backbone::flops::backbone_flops;
-use d3former_backbone::{frozen_var_builder, seeded_var_builder, BackboneConfig, KpConvFpn, KpConvPath, PyramidTensors};
+use d3former_backbone::{
+    frozen_var_builder, seeded_var_builder, BackboneConfig, KpConvFpn, KpConvPath, PyramidTensors,
+};
 use d3former_common::geometry::calibrate_neighbor_limits;
 use d3former_common::geometry::pyramid::build_pyramid;
 
@@ -29,12 +31,20 @@ fn shared_data() -> PathBuf {
 }
 
 fn cloud(rel: &str) -> Vec<[f32; 3]> {
-    d3former_common::io::read_cloud(shared_data().join(rel)).expect("shared test cloud").points
+    d3former_common::io::read_cloud(shared_data().join(rel))
+        .expect("shared test cloud")
+        .points
 }
 
 /// Inference weights (detached: no backprop graph), as the binary loads them.
 fn model(cfg: &BackboneConfig) -> KpConvFpn {
-    let vb = frozen_var_builder(&VarMap::new(), 0, Default::default(), DType::F32, &Device::Cpu);
+    let vb = frozen_var_builder(
+        &VarMap::new(),
+        0,
+        Default::default(),
+        DType::F32,
+        &Device::Cpu,
+    );
     KpConvFpn::new(vb.pp("backbone"), cfg).expect("model")
 }
 
@@ -46,7 +56,11 @@ fn trainable(cfg: &BackboneConfig) -> (VarMap, KpConvFpn) {
 }
 
 fn pyramid(cfg: &BackboneConfig, pts: &[[f32; 3]]) -> PyramidTensors {
-    PyramidTensors::new(&build_pyramid(pts, &cfg.pyramid).expect("pyramid"), &Device::Cpu).expect("tensors")
+    PyramidTensors::new(
+        &build_pyramid(pts, &cfg.pyramid).expect("pyramid"),
+        &Device::Cpu,
+    )
+    .expect("tensors")
 }
 
 fn matmul_peak(c: &mut Criterion) {
@@ -68,8 +82,18 @@ fn forward(c: &mut Criterion) {
     let lidar_src = cloud("real/lidar-urban-pair/source.pcd");
     for (name, cfg, pts, pts2) in [
         ("3dmatch", BackboneConfig::threedmatch(), &target, &source),
-        ("indoor-small", BackboneConfig::indoor_small(), &target, &source),
-        ("outdoor-small", BackboneConfig::outdoor_small(), &lidar, &lidar_src),
+        (
+            "indoor-small",
+            BackboneConfig::indoor_small(),
+            &target,
+            &source,
+        ),
+        (
+            "outdoor-small",
+            BackboneConfig::outdoor_small(),
+            &lidar,
+            &lidar_src,
+        ),
     ] {
         let limits = calibrate_neighbor_limits(&[pts, pts2], &cfg.pyramid, 0.8).unwrap_or_default();
         let pyr = pyramid(&cfg, pts);
@@ -80,18 +104,30 @@ fn forward(c: &mut Criterion) {
         let mut g = c.benchmark_group(format!("backbone_{name}"));
         g.throughput(Throughput::Elements(flops));
         g.sample_size(10);
-        g.bench_function("forward_generic", |b| b.iter(|| m.forward(&pyr).expect("fwd").dense_feats));
-        g.bench_function("forward_fused", |b| b.iter(|| m.forward_inference(&pyr).expect("fwd").dense_feats));
+        g.bench_function("forward_generic", |b| {
+            b.iter(|| m.forward(&pyr).expect("fwd").dense_feats)
+        });
+        g.bench_function("forward_fused", |b| {
+            b.iter(|| m.forward_inference(&pyr).expect("fwd").dense_feats)
+        });
         if name != "3dmatch" {
             let pyr2 = pyramid(&cfg, pts2);
             let (_, tm) = trainable(&cfg);
-            g.throughput(Throughput::Elements(3 * (flops + backbone_flops(&cfg, &pyr2))));
-            for (label, path) in [("train_step_pair_generic", KpConvPath::Generic), ("train_step_pair_fused", KpConvPath::Fused)] {
+            g.throughput(Throughput::Elements(
+                3 * (flops + backbone_flops(&cfg, &pyr2)),
+            ));
+            for (label, path) in [
+                ("train_step_pair_generic", KpConvPath::Generic),
+                ("train_step_pair_fused", KpConvPath::Fused),
+            ] {
                 g.bench_function(label, |b| {
                     b.iter(|| {
                         let loss = |p: &PyramidTensors| -> candle_core::Result<Tensor> {
-                            let o = tm.forward_with(p, path).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-                            o.dense_feats.sqr()?.mean_all()? + o.superpoint_feats.sqr()?.mean_all()?
+                            let o = tm
+                                .forward_with(p, path)
+                                .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+                            o.dense_feats.sqr()?.mean_all()?
+                                + o.superpoint_feats.sqr()?.mean_all()?
                         };
                         let l = (loss(&pyr).expect("a") + loss(&pyr2).expect("b")).expect("sum");
                         l.backward().expect("backward")
@@ -103,7 +139,6 @@ fn forward(c: &mut Criterion) {
     }
 }
 
-
 fn ops(c: &mut Criterion) {
     use candle_nn::Module;
     let dev = Device::Cpu;
@@ -111,13 +146,26 @@ fn ops(c: &mut Criterion) {
     let x = Tensor::randn(0f32, 1., (5105, 64), &dev).expect("x");
     let gn = d3former_backbone::group_norm::GroupNorm::new(vb.pp("gn"), 16, 64).expect("gn");
     let lin = candle_nn::linear(64, 128, vb.pp("lin")).expect("lin");
-    let idx = Tensor::from_vec((0..5105u32 * 24).map(|i| (i * 7919) % 5105).collect::<Vec<u32>>(), 5105 * 24, &dev).expect("idx");
+    let idx = Tensor::from_vec(
+        (0..5105u32 * 24)
+            .map(|i| (i * 7919) % 5105)
+            .collect::<Vec<u32>>(),
+        5105 * 24,
+        &dev,
+    )
+    .expect("idx");
     let mut g = c.benchmark_group("ops_5105x64");
     g.sample_size(30);
     g.bench_function("group_norm", |b| b.iter(|| gn.forward(&x).expect("gn")));
-    g.bench_function("leaky_relu", |b| b.iter(|| d3former_backbone::ops::leaky_relu(&x).expect("lr")));
-    g.bench_function("linear_64_128", |b| b.iter(|| lin.forward(&x).expect("lin")));
-    g.bench_function("index_select_x24", |b| b.iter(|| x.index_select(&idx, 0).expect("is")));
+    g.bench_function("leaky_relu", |b| {
+        b.iter(|| d3former_backbone::ops::leaky_relu(&x).expect("lr"))
+    });
+    g.bench_function("linear_64_128", |b| {
+        b.iter(|| lin.forward(&x).expect("lin"))
+    });
+    g.bench_function("index_select_x24", |b| {
+        b.iter(|| x.index_select(&idx, 0).expect("is"))
+    });
     g.bench_function("add", |b| b.iter(|| (&x + &x).expect("add")));
     g.bench_function("sum_dim0", |b| b.iter(|| x.sum_keepdim(0).expect("s")));
     g.finish();

@@ -56,13 +56,30 @@ impl KpConvFpn {
             let w = cfg.level_dim(l);
             let blocks = if l == 0 {
                 vec![
-                    EncoderBlock::Conv(ConvBlock::new(vb.pp(name(1)), cfg.input_dim, cfg.init_dim, geo(0))?),
-                    EncoderBlock::Res(ResidualBlock::new(vb.pp(name(2)), cfg.init_dim, w, geo(0), false)?),
+                    EncoderBlock::Conv(ConvBlock::new(
+                        vb.pp(name(1)),
+                        cfg.input_dim,
+                        cfg.init_dim,
+                        geo(0),
+                    )?),
+                    EncoderBlock::Res(ResidualBlock::new(
+                        vb.pp(name(2)),
+                        cfg.init_dim,
+                        w,
+                        geo(0),
+                        false,
+                    )?),
                 ]
             } else {
                 let prev = cfg.level_dim(l - 1);
                 vec![
-                    EncoderBlock::Res(ResidualBlock::new(vb.pp(name(1)), prev, prev, geo(l - 1), true)?),
+                    EncoderBlock::Res(ResidualBlock::new(
+                        vb.pp(name(1)),
+                        prev,
+                        prev,
+                        geo(l - 1),
+                        true,
+                    )?),
                     EncoderBlock::Res(ResidualBlock::new(vb.pp(name(2)), prev, w, geo(l), false)?),
                     EncoderBlock::Res(ResidualBlock::new(vb.pp(name(3)), w, w, geo(l), false)?),
                 ]
@@ -73,12 +90,27 @@ impl KpConvFpn {
         let mut latent = cfg.level_dim(s - 1);
         for l in (cfg.dense_level + 1..s - 1).rev() {
             let w = cfg.level_dim(l);
-            decoders.push(UnaryBlock::new(vb.pp(format!("decoder{}", l + 1)), latent + w, w, cfg.group_norm, true)?);
+            decoders.push(UnaryBlock::new(
+                vb.pp(format!("decoder{}", l + 1)),
+                latent + w,
+                w,
+                cfg.group_norm,
+                true,
+            )?);
             latent = w;
         }
         let dl = cfg.dense_level;
-        let last = LastUnaryBlock::new(vb.pp(format!("decoder{}", dl + 1)), latent + cfg.level_dim(dl), cfg.output_dim)?;
-        Ok(Self { cfg: cfg.clone(), encoders, decoders, last })
+        let last = LastUnaryBlock::new(
+            vb.pp(format!("decoder{}", dl + 1)),
+            latent + cfg.level_dim(dl),
+            cfg.output_dim,
+        )?;
+        Ok(Self {
+            cfg: cfg.clone(),
+            encoders,
+            decoders,
+            last,
+        })
     }
 
     pub fn config(&self) -> &BackboneConfig {
@@ -88,7 +120,11 @@ impl KpConvFpn {
     /// The non-trainable `kernel_points` buffers with their full key paths; save them
     /// beside the `VarMap`'s tensors.
     pub fn named_buffers(&self) -> Vec<(String, Tensor)> {
-        self.encoders.iter().flatten().map(|b| b.kpconv().kernel_points_buffer()).collect()
+        self.encoders
+            .iter()
+            .flatten()
+            .map(|b| b.kpconv().kernel_points_buffer())
+            .collect()
     }
 
     /// Differentiable forward (generic candle ops): use for training.
@@ -109,7 +145,10 @@ impl KpConvFpn {
     pub fn forward_with(&self, pyr: &PyramidTensors, path: KpConvPath) -> Result<BackboneOutput> {
         let s = self.cfg.num_stages();
         if pyr.num_levels() != s {
-            return Err(BackboneError::Pyramid(format!("{} levels for a {s}-stage backbone", pyr.num_levels())));
+            return Err(BackboneError::Pyramid(format!(
+                "{} levels for a {s}-stage backbone",
+                pyr.num_levels()
+            )));
         }
         let feats = self.encode(pyr, path)?;
         let dl = self.cfg.dense_level;
@@ -146,7 +185,11 @@ impl KpConvFpn {
         for (l, blocks) in self.encoders.iter().enumerate() {
             for (i, block) in blocks.iter().enumerate() {
                 let strided = l > 0 && i == 0;
-                let (support, nbrs) = if strided { (&lv[l - 1], &pyr.subsampling[l - 1]) } else { (&lv[l], &lv[l].neighbors) };
+                let (support, nbrs) = if strided {
+                    (&lv[l - 1], &pyr.subsampling[l - 1])
+                } else {
+                    (&lv[l], &lv[l].neighbors)
+                };
                 x = match block {
                     EncoderBlock::Conv(b) => b.forward(&x, &lv[l], support, nbrs, path)?,
                     EncoderBlock::Res(b) => b.forward(&x, &lv[l], support, nbrs, path)?,

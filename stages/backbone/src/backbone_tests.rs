@@ -21,7 +21,11 @@ fn room(n: usize, seed: u64) -> Vec<[f32; 3]> {
     let mut pts = Vec::new();
     for axis in 0..3 {
         for _ in 0..n {
-            let mut p = [rng.random::<f32>() * 1.6, rng.random::<f32>() * 1.6, rng.random::<f32>() * 1.6];
+            let mut p = [
+                rng.random::<f32>() * 1.6,
+                rng.random::<f32>() * 1.6,
+                rng.random::<f32>() * 1.6,
+            ];
             p[axis] = rng.random::<f32>() * 0.01;
             pts.push(p);
         }
@@ -34,7 +38,14 @@ fn inputs(cfg: &BackboneConfig, pts: &[[f32; 3]]) -> PyramidTensors {
 }
 
 fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
 }
 
 #[test]
@@ -44,11 +55,19 @@ fn parameter_counts_of_the_presets() {
     let ck = count(BackboneConfig::kitti());
     let ci = count(BackboneConfig::indoor_small());
     let co = count(BackboneConfig::outdoor_small());
-    println!("backbone parameters: 3dmatch {c3}, kitti {ck}, indoor-small {ci}, outdoor-small {co}");
-    assert!((c3 as f64 - 6.0e6).abs() / 6.0e6 < 0.01, "3dmatch backbone has {c3} parameters");
+    println!(
+        "backbone parameters: 3dmatch {c3}, kitti {ck}, indoor-small {ci}, outdoor-small {co}"
+    );
+    assert!(
+        (c3 as f64 - 6.0e6).abs() / 6.0e6 < 0.01,
+        "3dmatch backbone has {c3} parameters"
+    );
     // GeoTransformer KITTI: about 25.5 M in total, of which the transformer (hidden 128)
     // is about 1.2 M.
-    assert!((24.0e6..24.6e6).contains(&(ck as f64)), "kitti backbone has {ck}");
+    assert!(
+        (24.0e6..24.6e6).contains(&(ck as f64)),
+        "kitti backbone has {ck}"
+    );
     assert!(ci < 500_000 && co < 2_000_000);
 }
 
@@ -56,14 +75,25 @@ fn parameter_counts_of_the_presets() {
 fn key_paths_mirror_geotransformer() {
     let (map, m) = model(&BackboneConfig::threedmatch(), 0);
     let data = map.data().lock().unwrap();
-    let shape = |k: &str| data.get(k).unwrap_or_else(|| panic!("missing {k}")).dims().to_vec();
+    let shape = |k: &str| {
+        data.get(k)
+            .unwrap_or_else(|| panic!("missing {k}"))
+            .dims()
+            .to_vec()
+    };
     assert_eq!(shape("backbone.encoder1_1.KPConv.weights"), vec![15, 1, 64]);
     assert_eq!(shape("backbone.encoder1_1.KPConv.bias"), vec![64]);
     assert_eq!(shape("backbone.encoder1_1.norm.norm.weight"), vec![64]);
     assert_eq!(shape("backbone.encoder1_2.unary1.mlp.weight"), vec![32, 64]);
-    assert_eq!(shape("backbone.encoder1_2.unary_shortcut.norm.norm.bias"), vec![128]);
+    assert_eq!(
+        shape("backbone.encoder1_2.unary_shortcut.norm.norm.bias"),
+        vec![128]
+    );
     assert_eq!(shape("backbone.encoder2_1.norm_conv.norm.weight"), vec![32]);
-    assert_eq!(shape("backbone.encoder4_3.unary2.mlp.weight"), vec![1024, 256]);
+    assert_eq!(
+        shape("backbone.encoder4_3.unary2.mlp.weight"),
+        vec![1024, 256]
+    );
     assert_eq!(shape("backbone.decoder3.mlp.weight"), vec![512, 1536]);
     assert_eq!(shape("backbone.decoder3.norm.norm.weight"), vec![512]);
     assert_eq!(shape("backbone.decoder2.mlp.weight"), vec![256, 768]);
@@ -83,8 +113,19 @@ fn fused_inference_equals_the_generic_path() {
     let a = m.forward(&pyr).unwrap();
     let b = m.forward_inference(&pyr).unwrap();
     assert_eq!(a.dense_feats.dims(), &[pyr.levels[0].points.len(), 128]);
-    assert_eq!(a.superpoint_feats.dims(), &[pyr.levels[2].points.len(), 256]);
-    let scale = a.dense_feats.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap().max(1.0);
+    assert_eq!(
+        a.superpoint_feats.dims(),
+        &[pyr.levels[2].points.len(), 256]
+    );
+    let scale = a
+        .dense_feats
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+        .max(1.0);
     assert!(max_abs_diff(&a.dense_feats, &b.dense_feats) / scale < 1e-4);
     assert!(max_abs_diff(&a.superpoint_feats, &b.superpoint_feats) / scale < 1e-4);
 }
@@ -95,12 +136,26 @@ fn deterministic_for_a_seed_and_any_thread_count() {
     let pyr = inputs(&cfg, &room(2000, 2));
     let run = |threads: usize| {
         let (_, m) = model(&cfg, 11);
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| m.forward_inference(&pyr).unwrap()).dense_feats.to_vec2::<f32>().unwrap()
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| m.forward_inference(&pyr).unwrap())
+            .dense_feats
+            .to_vec2::<f32>()
+            .unwrap()
     };
     assert_eq!(run(1), run(2));
     let (_, other) = model(&cfg, 12);
-    assert_ne!(run(1), other.forward_inference(&pyr).unwrap().dense_feats.to_vec2::<f32>().unwrap());
+    assert_ne!(
+        run(1),
+        other
+            .forward_inference(&pyr)
+            .unwrap()
+            .dense_feats
+            .to_vec2::<f32>()
+            .unwrap()
+    );
 }
 
 #[test]
@@ -109,14 +164,26 @@ fn gradients_reach_every_trainable_tensor() {
     let (map, m) = model(&cfg, 5);
     let pyr = inputs(&cfg, &room(1000, 3));
     let out = m.forward(&pyr).unwrap();
-    let loss = (out.dense_feats.sqr().unwrap().mean_all().unwrap() + out.superpoint_feats.sqr().unwrap().mean_all().unwrap()).unwrap();
+    let loss = (out.dense_feats.sqr().unwrap().mean_all().unwrap()
+        + out.superpoint_feats.sqr().unwrap().mean_all().unwrap())
+    .unwrap();
     let grads = loss.backward().unwrap();
     for (name, var) in map.data().lock().unwrap().iter() {
-        let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("no gradient for {name}"));
+        let g = grads
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("no gradient for {name}"));
         assert_eq!(g.dims(), var.dims(), "{name}");
     }
     let w = map.data().lock().unwrap()["backbone.encoder1_1.KPConv.weights"].clone();
-    let g = grads.get(w.as_tensor()).unwrap().abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+    let g = grads
+        .get(w.as_tensor())
+        .unwrap()
+        .abs()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     assert!(g > 0.0);
 }
 
@@ -124,7 +191,13 @@ fn gradients_reach_every_trainable_tensor() {
 fn pyramid_of_the_wrong_depth_is_an_error() {
     let cfg = BackboneConfig::indoor_small();
     let (_, m) = model(&cfg, 0);
-    let pyr = inputs(&BackboneConfig::outdoor_small(), &room(500, 4).iter().map(|p| [p[0] * 20.0, p[1] * 20.0, p[2] * 20.0]).collect::<Vec<_>>());
+    let pyr = inputs(
+        &BackboneConfig::outdoor_small(),
+        &room(500, 4)
+            .iter()
+            .map(|p| [p[0] * 20.0, p[1] * 20.0, p[2] * 20.0])
+            .collect::<Vec<_>>(),
+    );
     assert!(matches!(m.forward(&pyr), Err(BackboneError::Pyramid(_))));
 }
 
@@ -135,15 +208,29 @@ fn fused_gradients_equal_the_generic_gradients() {
     let pyr = inputs(&cfg, &room(1200, 6));
     let grads = |path: KpConvPath| {
         let out = m.forward_with(&pyr, path).unwrap();
-        let loss = (out.dense_feats.sqr().unwrap().mean_all().unwrap() + out.superpoint_feats.sin().unwrap().mean_all().unwrap()).unwrap();
+        let loss = (out.dense_feats.sqr().unwrap().mean_all().unwrap()
+            + out.superpoint_feats.sin().unwrap().mean_all().unwrap())
+        .unwrap();
         loss.backward().unwrap()
     };
     let (g, f) = (grads(KpConvPath::Generic), grads(KpConvPath::Fused));
     for (name, var) in map.data().lock().unwrap().iter() {
-        let (a, b) = (g.get(var.as_tensor()).unwrap(), f.get(var.as_tensor()).unwrap());
+        let (a, b) = (
+            g.get(var.as_tensor()).unwrap(),
+            f.get(var.as_tensor()).unwrap(),
+        );
         // Biases right before a GroupNorm get ~0 gradients: compare with an absolute floor.
-        let scale = a.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        let scale = a
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         let diff = max_abs_diff(a, b);
-        assert!(diff <= 5e-3 * scale + 1e-5, "{name}: max diff {diff} at scale {scale}");
+        assert!(
+            diff <= 5e-3 * scale + 1e-5,
+            "{name}: max diff {diff} at scale {scale}"
+        );
     }
 }

@@ -17,7 +17,13 @@ pub struct UnaryBlock {
 }
 
 impl UnaryBlock {
-    pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize, groups: usize, relu: bool) -> Result<Self> {
+    pub fn new(
+        vb: VarBuilder,
+        in_dim: usize,
+        out_dim: usize,
+        groups: usize,
+        relu: bool,
+    ) -> Result<Self> {
         Ok(Self {
             mlp: linear(in_dim, out_dim, vb.pp("mlp"))?,
             norm: GroupNorm::new(vb.pp("norm"), groups, out_dim)?,
@@ -45,7 +51,9 @@ pub struct LastUnaryBlock {
 
 impl LastUnaryBlock {
     pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize) -> Result<Self> {
-        Ok(Self { mlp: linear(in_dim, out_dim, vb.pp("mlp"))? })
+        Ok(Self {
+            mlp: linear(in_dim, out_dim, vb.pp("mlp"))?,
+        })
     }
 
     /// # Shapes
@@ -74,7 +82,15 @@ pub struct ConvGeometry {
 impl ConvBlock {
     pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize, g: ConvGeometry) -> Result<Self> {
         Ok(Self {
-            kpconv: KpConv::new(vb.pp("KPConv"), in_dim, out_dim, g.kernel_size, g.radius_m, g.sigma_m, true)?,
+            kpconv: KpConv::new(
+                vb.pp("KPConv"),
+                in_dim,
+                out_dim,
+                g.kernel_size,
+                g.radius_m,
+                g.sigma_m,
+                true,
+            )?,
             norm: GroupNorm::new(vb.pp("norm"), g.groups, out_dim)?,
         })
     }
@@ -89,7 +105,9 @@ impl ConvBlock {
         neighbors: &NeighborIndex,
         path: KpConvPath,
     ) -> Result<Tensor> {
-        let x = self.kpconv.forward(s_feats, query, support, neighbors, path)?;
+        let x = self
+            .kpconv
+            .forward(s_feats, query, support, neighbors, path)?;
         leaky_relu(&self.norm.forward(&x)?)
     }
 }

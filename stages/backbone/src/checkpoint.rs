@@ -27,12 +27,16 @@ pub struct ImportReport {
 
 /// Reads every tensor of a PyTorch zip checkpoint, from its `model` entry when present.
 pub fn read_torch_checkpoint(path: &Path) -> Result<Vec<(String, Tensor)>> {
-    let err = |msg: String| BackboneError::File { path: path.to_path_buf(), msg };
+    let err = |msg: String| BackboneError::File {
+        path: path.to_path_buf(),
+        msg,
+    };
     let head = {
         use std::io::Read;
         let mut f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
         let mut b = [0u8; 4];
-        f.read_exact(&mut b).map_err(|e| err(format!("too short for a checkpoint: {e}")))?;
+        f.read_exact(&mut b)
+            .map_err(|e| err(format!("too short for a checkpoint: {e}")))?;
         b
     };
     if &head != b"PK\x03\x04" {
@@ -79,7 +83,9 @@ pub fn map_state_dict(
                 report.mapped.push(key.clone());
             }
             Some(t) => {
-                report.mismatched.push((key.clone(), t.dims().to_vec(), mine.dims().to_vec()));
+                report
+                    .mismatched
+                    .push((key.clone(), t.dims().to_vec(), mine.dims().to_vec()));
                 out.insert(key.clone(), mine.clone());
             }
             None => {
@@ -94,5 +100,8 @@ pub fn map_state_dict(
 
 /// Converts every tensor to f32 (what the d3former models run in).
 pub fn to_f32(tensors: HashMap<String, Tensor>) -> Result<HashMap<String, Tensor>> {
-    tensors.into_iter().map(|(k, t)| Ok((k, t.to_dtype(DType::F32)?))).collect()
+    tensors
+        .into_iter()
+        .map(|(k, t)| Ok((k, t.to_dtype(DType::F32)?)))
+        .collect()
 }

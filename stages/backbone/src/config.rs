@@ -54,7 +54,10 @@ impl BackboneConfig {
     /// GeoTransformer's KITTI backbone: 5 stages, 0.3 m, radius 4.25 v, sigma 2 v,
     /// 64 -> 2048, dense 256-d at 0.6 m; neighbour limits from `PyramidConfig::kitti()`.
     pub fn kitti() -> Self {
-        Self { pyramid: PyramidConfig::kitti(), ..Self::threedmatch() }
+        Self {
+            pyramid: PyramidConfig::kitti(),
+            ..Self::threedmatch()
+        }
     }
 
     /// The project's indoor CPU preset: 3 stages at 0.05 / 0.1 / 0.2 m, widths 32 -> 256
@@ -140,20 +143,35 @@ impl BackboneConfig {
             return bad(format!("num_stages {s} outside 2..=8"));
         }
         if self.dense_level + 1 >= s {
-            return bad(format!("dense_level {} must be below the superpoint level {}", self.dense_level, s - 1));
+            return bad(format!(
+                "dense_level {} must be below the superpoint level {}",
+                self.dense_level,
+                s - 1
+            ));
         }
         if self.pyramid.neighbor_limits.len() != s {
-            return bad(format!("{} neighbour limits for {s} stages", self.pyramid.neighbor_limits.len()));
+            return bad(format!(
+                "{} neighbour limits for {s} stages",
+                self.pyramid.neighbor_limits.len()
+            ));
         }
-        if self.input_dim == 0 || self.output_dim == 0 || self.init_dim < 2 || self.group_norm == 0 {
+        if self.input_dim == 0 || self.output_dim == 0 || self.init_dim < 2 || self.group_norm == 0
+        {
             return bad("zero width or group count".into());
         }
         // The narrowest normalised width is the first residual block's mid width init_dim / 2.
         if (self.init_dim / 2) % self.group_norm != 0 || self.init_dim % 2 != 0 {
-            return bad(format!("init_dim / 2 = {} not divisible by group_norm {}", self.init_dim / 2, self.group_norm));
+            return bad(format!(
+                "init_dim / 2 = {} not divisible by group_norm {}",
+                self.init_dim / 2,
+                self.group_norm
+            ));
         }
         if self.kernel_size != 15 {
-            return bad(format!("kernel_size {} (only 15 is built in)", self.kernel_size));
+            return bad(format!(
+                "kernel_size {} (only 15 is built in)",
+                self.kernel_size
+            ));
         }
         if !(self.pyramid.init_radius > 0.0 && self.pyramid.init_sigma > 0.0) {
             return bad("radius and sigma must be positive".into());
@@ -183,7 +201,10 @@ mod tests {
         assert_eq!(cfg.init_dim, 32);
         assert_eq!(cfg.pyramid, PyramidConfig::threedmatch());
         let text = toml::to_string(&BackboneConfig::kitti()).unwrap();
-        assert_eq!(toml::from_str::<BackboneConfig>(&text).unwrap(), BackboneConfig::kitti());
+        assert_eq!(
+            toml::from_str::<BackboneConfig>(&text).unwrap(),
+            BackboneConfig::kitti()
+        );
         let mut bad = BackboneConfig::threedmatch();
         bad.group_norm = 7;
         assert!(bad.validate().is_err());

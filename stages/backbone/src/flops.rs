@@ -11,7 +11,14 @@ pub fn kpconv_flops(m: usize, h: usize, kernel_size: usize, c_in: usize, c_out: 
     2 * (m * h * kernel_size * c_in) as u64 + 2 * (m * kernel_size * c_in * c_out) as u64
 }
 
-fn residual_flops(n_support: usize, m: usize, h: usize, k: usize, c_in: usize, c_out: usize) -> u64 {
+fn residual_flops(
+    n_support: usize,
+    m: usize,
+    h: usize,
+    k: usize,
+    c_in: usize,
+    c_out: usize,
+) -> u64 {
     let mid = c_out / 4;
     let mut f = kpconv_flops(m, h, k, mid, mid) + 2 * (m * mid * c_out) as u64;
     if c_in != mid {
@@ -40,7 +47,11 @@ pub fn backbone_flops(cfg: &BackboneConfig, pyr: &PyramidTensors) -> u64 {
     let mut latent = cfg.level_dim(s - 1);
     for l in (cfg.dense_level..s - 1).rev() {
         let w = cfg.level_dim(l);
-        let out = if l == cfg.dense_level { cfg.output_dim } else { w };
+        let out = if l == cfg.dense_level {
+            cfg.output_dim
+        } else {
+            w
+        };
         f += 2 * (n(l) * (latent + w) * out) as u64;
         latent = w;
     }
@@ -54,6 +65,9 @@ mod tests {
     #[test]
     fn kpconv_count_by_hand() {
         // 10 queries, 4 slots, 15 kernel points, 2 -> 3 channels.
-        assert_eq!(kpconv_flops(10, 4, 15, 2, 3), 2 * 10 * 4 * 15 * 2 + 2 * 10 * 15 * 2 * 3);
+        assert_eq!(
+            kpconv_flops(10, 4, 15, 2, 3),
+            2 * 10 * 4 * 15 * 2 + 2 * 10 * 15 * 2 * 3
+        );
     }
 }

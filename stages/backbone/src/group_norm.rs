@@ -19,12 +19,19 @@ pub struct GroupNorm {
 impl GroupNorm {
     pub fn new(vb: VarBuilder, num_groups: usize, num_channels: usize) -> Result<Self> {
         if num_groups == 0 || num_channels % num_groups != 0 {
-            candle_core::bail!("GroupNorm: {num_channels} channels not divisible into {num_groups} groups");
+            candle_core::bail!(
+                "GroupNorm: {num_channels} channels not divisible into {num_groups} groups"
+            );
         }
         let vb = vb.pp("norm");
         let weight = vb.get_with_hints(num_channels, "weight", Init::Const(1.0))?;
         let bias = vb.get_with_hints(num_channels, "bias", Init::Const(0.0))?;
-        Ok(Self { weight, bias, num_groups, eps: 1e-5 })
+        Ok(Self {
+            weight,
+            bias,
+            num_groups,
+            eps: 1e-5,
+        })
     }
 
     /// # Shapes
@@ -45,7 +52,10 @@ impl GroupNorm {
         };
         let centred = x.broadcast_sub(&group_mean(x)?)?; // [n, c]
         let var = group_mean(&centred.sqr()?)?; // [1, c]
-        let scale = self.weight.unsqueeze(0)?.broadcast_div(&(var + self.eps)?.sqrt()?)?; // [1, c]
+        let scale = self
+            .weight
+            .unsqueeze(0)?
+            .broadcast_div(&(var + self.eps)?.sqrt()?)?; // [1, c]
         centred.broadcast_mul(&scale)?.broadcast_add(&self.bias)
     }
 }
@@ -67,7 +77,10 @@ mod tests {
         let y = gn.forward(&x).unwrap().to_vec2::<f32>().unwrap();
         let s0 = (1.25f32 + 1e-5).sqrt();
         let s1 = (12f32 + 1e-5).sqrt();
-        let want = [[-1.5 / s0, -0.5 / s0, -2. / s1, -2. / s1], [0.5 / s0, 1.5 / s0, -2. / s1, 6. / s1]];
+        let want = [
+            [-1.5 / s0, -0.5 / s0, -2. / s1, -2. / s1],
+            [0.5 / s0, 1.5 / s0, -2. / s1, 6. / s1],
+        ];
         for (r, w) in y.iter().zip(want.iter()) {
             for (a, b) in r.iter().zip(w.iter()) {
                 assert!((a - b).abs() < 1e-5, "{a} vs {b}");

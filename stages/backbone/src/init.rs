@@ -33,7 +33,12 @@ pub fn parameter_count(varmap: &VarMap) -> usize {
     varmap
         .data()
         .lock()
-        .map(|d| d.iter().filter(|(k, _)| !is_buffer(k)).map(|(_, v)| v.elem_count()).sum())
+        .map(|d| {
+            d.iter()
+                .filter(|(k, _)| !is_buffer(k))
+                .map(|(_, v)| v.elem_count())
+                .sum()
+        })
         .unwrap_or(0)
 }
 
@@ -66,19 +71,43 @@ fn name_seed(seed: u64, name: &str) -> u64 {
 }
 
 /// Draws `shape` values of `init` from the stream of `(seed, name)`.
-pub fn sample_init(seed: u64, name: &str, shape: &Shape, init: Init, device: &Device) -> Result<Tensor> {
+pub fn sample_init(
+    seed: u64,
+    name: &str,
+    shape: &Shape,
+    init: Init,
+    device: &Device,
+) -> Result<Tensor> {
     let n = shape.elem_count();
     let mut rng = ChaCha8Rng::seed_from_u64(name_seed(seed, name));
-    let mut uniform = |lo: f64, up: f64| -> Vec<f32> { (0..n).map(|_| (lo + (up - lo) * rng.random::<f64>()) as f32).collect() };
+    let mut uniform = |lo: f64, up: f64| -> Vec<f32> {
+        (0..n)
+            .map(|_| (lo + (up - lo) * rng.random::<f64>()) as f32)
+            .collect()
+    };
     let values: Vec<f32> = match init {
         Init::Const(c) => vec![c as f32; n],
         Init::Uniform { lo, up } => uniform(lo, up),
-        Init::Randn { mean, stdev } => normal(&mut ChaCha8Rng::seed_from_u64(name_seed(seed, name)), n, mean, stdev),
-        Init::Kaiming { dist, fan, non_linearity } => {
+        Init::Randn { mean, stdev } => normal(
+            &mut ChaCha8Rng::seed_from_u64(name_seed(seed, name)),
+            n,
+            mean,
+            stdev,
+        ),
+        Init::Kaiming {
+            dist,
+            fan,
+            non_linearity,
+        } => {
             let std = non_linearity.gain() / (fan.for_shape(shape).max(1) as f64).sqrt();
             match dist {
                 NormalOrUniform::Uniform => uniform(-(3f64.sqrt()) * std, 3f64.sqrt() * std),
-                NormalOrUniform::Normal => normal(&mut ChaCha8Rng::seed_from_u64(name_seed(seed, name)), n, 0.0, std),
+                NormalOrUniform::Normal => normal(
+                    &mut ChaCha8Rng::seed_from_u64(name_seed(seed, name)),
+                    n,
+                    0.0,
+                    std,
+                ),
             }
         }
     };
@@ -98,7 +127,11 @@ fn normal(rng: &mut ChaCha8Rng, n: usize, mean: f64, stdev: f64) -> Vec<f32> {
 
 fn check_shape(name: &str, t: &Tensor, s: &Shape) -> Result<()> {
     if t.shape() != s {
-        candle_core::bail!("{name}: shape {:?} in the weights, the model expects {:?}", t.dims(), s.dims());
+        candle_core::bail!(
+            "{name}: shape {:?} in the weights, the model expects {:?}",
+            t.dims(),
+            s.dims()
+        );
     }
     Ok(())
 }
@@ -111,7 +144,11 @@ impl SimpleBackend for SeededVarMap {
                 return t.to_dtype(dtype)?.to_device(dev);
             }
         }
-        let mut data = self.varmap.data().lock().map_err(|_| candle_core::Error::Msg("poisoned VarMap".into()))?;
+        let mut data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("poisoned VarMap".into()))?;
         if let Some(v) = data.get(name) {
             check_shape(name, v.as_tensor(), &s)?;
             return Ok(self.serve(v.as_tensor()));
@@ -135,7 +172,11 @@ impl SimpleBackend for SeededVarMap {
         if let Some(t) = self.initial.get(name) {
             return t.to_dtype(dtype)?.to_device(dev);
         }
-        let data = self.varmap.data().lock().map_err(|_| candle_core::Error::Msg("poisoned VarMap".into()))?;
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("poisoned VarMap".into()))?;
         match data.get(name) {
             Some(v) => Ok(self.serve(v.as_tensor())),
             None => candle_core::bail!("cannot find tensor {name}"),
@@ -143,7 +184,13 @@ impl SimpleBackend for SeededVarMap {
     }
 
     fn contains_tensor(&self, name: &str) -> bool {
-        self.initial.contains_key(name) || self.varmap.data().lock().map(|d| d.contains_key(name)).unwrap_or(false)
+        self.initial.contains_key(name)
+            || self
+                .varmap
+                .data()
+                .lock()
+                .map(|d| d.contains_key(name))
+                .unwrap_or(false)
     }
 }
 
@@ -155,7 +202,12 @@ pub fn seeded_var_builder(
     dtype: DType,
     device: &Device,
 ) -> VarBuilder<'static> {
-    let backend = SeededVarMap { varmap: varmap.clone(), seed, initial, frozen: false };
+    let backend = SeededVarMap {
+        varmap: varmap.clone(),
+        seed,
+        initial,
+        frozen: false,
+    };
     VarBuilder::from_backend(Box::new(backend), dtype, device.clone())
 }
 
@@ -168,7 +220,12 @@ pub fn frozen_var_builder(
     dtype: DType,
     device: &Device,
 ) -> VarBuilder<'static> {
-    let backend = SeededVarMap { varmap: varmap.clone(), seed, initial, frozen: true };
+    let backend = SeededVarMap {
+        varmap: varmap.clone(),
+        seed,
+        initial,
+        frozen: true,
+    };
     VarBuilder::from_backend(Box::new(backend), dtype, device.clone())
 }
 
@@ -189,7 +246,13 @@ mod tests {
         let x2 = vb.get_with_hints(5, "x", init).unwrap();
         assert_eq!(x1.to_vec1::<f32>().unwrap(), x2.to_vec1::<f32>().unwrap());
         let vc = seeded_var_builder(&VarMap::new(), 8, HashMap::new(), DType::F32, &dev);
-        assert_ne!(x1.to_vec1::<f32>().unwrap(), vc.get_with_hints(5, "x", init).unwrap().to_vec1::<f32>().unwrap());
+        assert_ne!(
+            x1.to_vec1::<f32>().unwrap(),
+            vc.get_with_hints(5, "x", init)
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        );
         assert_eq!(parameter_count(&a), 8);
     }
 
@@ -198,8 +261,12 @@ mod tests {
         let dev = Device::Cpu;
         let (a, b) = (VarMap::new(), VarMap::new());
         let init = Init::Uniform { lo: -1.0, up: 1.0 };
-        let w = seeded_var_builder(&a, 7, HashMap::new(), DType::F32, &dev).get_with_hints(4, "w", init).unwrap();
-        let f = frozen_var_builder(&b, 7, HashMap::new(), DType::F32, &dev).get_with_hints(4, "w", init).unwrap();
+        let w = seeded_var_builder(&a, 7, HashMap::new(), DType::F32, &dev)
+            .get_with_hints(4, "w", init)
+            .unwrap();
+        let f = frozen_var_builder(&b, 7, HashMap::new(), DType::F32, &dev)
+            .get_with_hints(4, "w", init)
+            .unwrap();
         assert_eq!(w.to_vec1::<f32>().unwrap(), f.to_vec1::<f32>().unwrap());
         // The VarMap still holds a variable (saving, counting) ...
         assert_eq!(parameter_count(&b), 4);

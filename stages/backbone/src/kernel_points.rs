@@ -17,18 +17,50 @@ use crate::error::{BackboneError, Result};
 pub const KERNEL_POINTS_15_CENTER: [[f64; 3]; 15] = [
     [0.0, 0.0, 0.0],
     [-0.4982061244651975, 0.4182679671551277, 0.1173671831925196],
-    [-0.24123564899318725, -0.3421404836489065, -0.5115480969173494],
-    [-0.2828808007398322, -0.5861426591615737, 0.11553227719987667],
-    [0.29054036421745955, -0.10093209154426704, -0.5850910017747533],
+    [
+        -0.24123564899318725,
+        -0.3421404836489065,
+        -0.5115480969173494,
+    ],
+    [
+        -0.2828808007398322,
+        -0.5861426591615737,
+        0.11553227719987667,
+    ],
+    [
+        0.29054036421745955,
+        -0.10093209154426704,
+        -0.5850910017747533,
+    ],
     [0.428200390449578, 0.39929883025634566, -0.3068181339821517],
-    [-0.635864927863347, -0.08196440772765984, -0.16090402983021967],
-    [-0.4318108191655937, -0.14729416644105348, 0.4783095747872299],
+    [
+        -0.635864927863347,
+        -0.08196440772765984,
+        -0.16090402983021967,
+    ],
+    [
+        -0.4318108191655937,
+        -0.14729416644105348,
+        0.4783095747872299,
+    ],
     [-0.0446660016247351, 0.2797321413633876, 0.5972330819203726],
     [0.22552417024986607, -0.344625435411299, 0.5079465901181037],
-    [0.6388921231157457, -0.16914905918114065, -0.011901081494663384],
-    [-0.22552414870165857, 0.3446254511305206, -0.5079465890257602],
+    [
+        0.6388921231157457,
+        -0.16914905918114065,
+        -0.011901081494663384,
+    ],
+    [
+        -0.22552414870165857,
+        0.3446254511305206,
+        -0.5079465890257602,
+    ],
     [0.4905466554531465, 0.26880703235056747, 0.35219206363799427],
-    [0.25233083792271604, -0.5970665260439326, -0.12951142127628598],
+    [
+        0.25233083792271604,
+        -0.5970665260439326,
+        -0.12951142127628598,
+    ],
     [0.03415393794300986, 0.6585834126638934, 0.04513958377027336],
 ];
 
@@ -44,14 +76,23 @@ pub fn disposition(kernel_size: usize, radius: f64) -> Result<Vec<[f32; 3]>> {
     }
     Ok(KERNEL_POINTS_15_CENTER
         .iter()
-        .map(|p| [(p[0] * radius) as f32, (p[1] * radius) as f32, (p[2] * radius) as f32])
+        .map(|p| {
+            [
+                (p[0] * radius) as f32,
+                (p[1] * radius) as f32,
+                (p[2] * radius) as f32,
+            ]
+        })
         .collect())
 }
 
 /// Reads a binary little-endian PLY of `float64` (or `float32`) x, y, z vertices, as
 /// KPConv writes its disposition files.
 pub fn read_kernel_ply(path: &Path) -> Result<Vec<[f64; 3]>> {
-    let err = |msg: String| BackboneError::File { path: path.to_path_buf(), msg };
+    let err = |msg: String| BackboneError::File {
+        path: path.to_path_buf(),
+        msg,
+    };
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
     let marker = b"end_header\n";
     let body = bytes
@@ -80,7 +121,10 @@ pub fn read_kernel_ply(path: &Path) -> Result<Vec<[f64; 3]>> {
     };
     let data = &bytes[body..];
     if data.len() < count * 3 * width {
-        return Err(err(format!("truncated: {} bytes for {count} vertices", data.len())));
+        return Err(err(format!(
+            "truncated: {} bytes for {count} vertices",
+            data.len()
+        )));
     }
     let value = |i: usize| -> f64 {
         let b = &data[i * width..(i + 1) * width];
@@ -90,7 +134,9 @@ pub fn read_kernel_ply(path: &Path) -> Result<Vec<[f64; 3]>> {
             f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64
         }
     };
-    Ok((0..count).map(|v| [value(3 * v), value(3 * v + 1), value(3 * v + 2)]).collect())
+    Ok((0..count)
+        .map(|v| [value(3 * v), value(3 * v + 1), value(3 * v + 2)])
+        .collect())
 }
 
 #[cfg(test)]

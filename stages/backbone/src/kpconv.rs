@@ -49,13 +49,23 @@ impl KpConv {
     ) -> Result<Self> {
         // PyTorch kaiming_uniform(a = sqrt 5) on [K, in, out]: fan_in = in * out.
         let bound = 1.0 / ((in_dim * out_dim) as f64).sqrt();
-        let init = Init::Uniform { lo: -bound, up: bound };
+        let init = Init::Uniform {
+            lo: -bound,
+            up: bound,
+        };
         let weights = vb.get_with_hints((kernel_size, in_dim, out_dim), "weights", init)?;
-        let bias = if bias { Some(vb.get_with_hints(out_dim, "bias", init)?) } else { None };
-        let kernel_points = if vb.contains_tensor("kernel_points") {
-            vb.get((kernel_size, 3), "kernel_points")?.to_dtype(DType::F32)?.detach()
+        let bias = if bias {
+            Some(vb.get_with_hints(out_dim, "bias", init)?)
         } else {
-            let kp = disposition(kernel_size, radius).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+            None
+        };
+        let kernel_points = if vb.contains_tensor("kernel_points") {
+            vb.get((kernel_size, 3), "kernel_points")?
+                .to_dtype(DType::F32)?
+                .detach()
+        } else {
+            let kp = disposition(kernel_size, radius)
+                .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
             Tensor::from_iter(kp.into_iter().flatten(), vb.device())?.reshape((kernel_size, 3))?
         };
         let kernel_points_v = kernel_points
@@ -64,12 +74,25 @@ impl KpConv {
             .map(|r| [r[0], r[1], r[2]])
             .collect();
         let prefix = vb.prefix();
-        Ok(Self { weights, bias, kernel_points, kernel_points_v, sigma, in_dim, out_dim, prefix })
+        Ok(Self {
+            weights,
+            bias,
+            kernel_points,
+            kernel_points_v,
+            sigma,
+            in_dim,
+            out_dim,
+            prefix,
+        })
     }
 
     /// `(name, tensor)` of the non-trainable `kernel_points` buffer, for saving weights.
     pub fn kernel_points_buffer(&self) -> (String, Tensor) {
-        let name = if self.prefix.is_empty() { "kernel_points".to_string() } else { format!("{}.kernel_points", self.prefix) };
+        let name = if self.prefix.is_empty() {
+            "kernel_points".to_string()
+        } else {
+            format!("{}.kernel_points", self.prefix)
+        };
         (name, self.kernel_points.clone())
     }
 
@@ -90,7 +113,11 @@ impl KpConv {
     ) -> Result<Tensor> {
         let (_, c) = s_feats.dims2()?;
         if c != self.in_dim {
-            candle_core::bail!("KPConv {}: {c} input channels, expected {}", self.prefix, self.in_dim);
+            candle_core::bail!(
+                "KPConv {}: {c} input channels, expected {}",
+                self.prefix,
+                self.in_dim
+            );
         }
         let kk = self.kernel_size();
         let (weighted, count) = match path {
@@ -126,7 +153,10 @@ impl KpConv {
         let (m, h) = (neighbors.num_queries(), neighbors.k());
         let (n, c) = s_feats.dims2()?;
         let kk = self.kernel_size();
-        let nbr = support.padded_points.index_select(&neighbors.flat, 0)?.reshape((m, h, 3))?;
+        let nbr = support
+            .padded_points
+            .index_select(&neighbors.flat, 0)?
+            .reshape((m, h, 3))?;
         let rel = nbr.broadcast_sub(&query.points_t.unsqueeze(1)?)?; // [m, h, 3]
         let mut sq: Option<Tensor> = None;
         for d in 0..3 {
@@ -143,7 +173,9 @@ impl KpConv {
         let zero = Tensor::zeros((1, c), s_feats.dtype(), s_feats.device())?;
         let padded = Tensor::cat(&[s_feats, &zero], 0)?; // [n + 1, c]
         debug_assert_eq!(padded.dim(0)?, n + 1);
-        let nbr_feats = padded.index_select(&neighbors.flat, 0)?.reshape((m, h, c))?; // [m, h, c]
+        let nbr_feats = padded
+            .index_select(&neighbors.flat, 0)?
+            .reshape((m, h, c))?; // [m, h, c]
         let weighted = influence.matmul(&nbr_feats)?.reshape((m, kk * c))?; // [m, K*c]
         let count = nbr_feats
             .detach()
@@ -181,11 +213,20 @@ mod tests {
     /// One kernel point at the origin, identity weights, sigma 1.
     fn one_point_kpconv(c: usize) -> KpConv {
         let dev = Device::Cpu;
-        let eye = Tensor::eye(c, DType::F32, &dev).unwrap().reshape((1, c, c)).unwrap();
+        let eye = Tensor::eye(c, DType::F32, &dev)
+            .unwrap()
+            .reshape((1, c, c))
+            .unwrap();
         let tensors = HashMap::from([
             ("weights".to_string(), eye),
-            ("bias".to_string(), Tensor::zeros(c, DType::F32, &dev).unwrap()),
-            ("kernel_points".to_string(), Tensor::zeros((1, 3), DType::F32, &dev).unwrap()),
+            (
+                "bias".to_string(),
+                Tensor::zeros(c, DType::F32, &dev).unwrap(),
+            ),
+            (
+                "kernel_points".to_string(),
+                Tensor::zeros((1, 3), DType::F32, &dev).unwrap(),
+            ),
         ]);
         let vb = VarBuilder::from_tensors(tensors, DType::F32, &dev);
         KpConv::new(vb, c, c, 1, 1.0, 1.0, true).unwrap()
@@ -195,39 +236,92 @@ mod tests {
     fn one_kernel_point_identity_weights_is_a_weighted_neighbour_mean() {
         // Support: points at distance 0, 0.5 and 2 (outside sigma) from the query at the
         // origin, plus a point with a negative feature sum at distance 0.75.
-        let support_pts = vec![[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 0.75]];
-        let feats = Tensor::new(&[[1f32, 2.], [4., 6.], [100., 100.], [-8., 0.]], &Device::Cpu).unwrap();
-        let full = NeighborTable { indices: vec![0, 1, 2, 3, 4, 4], num_queries: 1, k: 6, num_support: 4 };
+        let support_pts = vec![
+            [0.0, 0.0, 0.0],
+            [0.5, 0.0, 0.0],
+            [0.0, 2.0, 0.0],
+            [0.0, 0.0, 0.75],
+        ];
+        let feats = Tensor::new(
+            &[[1f32, 2.], [4., 6.], [100., 100.], [-8., 0.]],
+            &Device::Cpu,
+        )
+        .unwrap();
+        let full = NeighborTable {
+            indices: vec![0, 1, 2, 3, 4, 4],
+            num_queries: 1,
+            k: 6,
+            num_support: 4,
+        };
         let support = level(support_pts, full.clone());
-        let query = level(vec![[0.0, 0.0, 0.0]], NeighborTable { indices: vec![0], num_queries: 1, k: 1, num_support: 1 });
+        let query = level(
+            vec![[0.0, 0.0, 0.0]],
+            NeighborTable {
+                indices: vec![0],
+                num_queries: 1,
+                k: 1,
+                num_support: 1,
+            },
+        );
         let nbrs = NeighborIndex::new(&full, &Device::Cpu).unwrap();
         let conv = one_point_kpconv(2);
         // Influences 1, 0.5, 0, 0.25; three neighbours with a positive sum (the shadow
         // rows and the negative one do not count).
-        let want = [(1.0 + 0.5 * 4.0 - 0.25 * 8.0) / 3.0, (2.0 + 0.5 * 6.0) / 3.0];
+        let want = [
+            (1.0 + 0.5 * 4.0 - 0.25 * 8.0) / 3.0,
+            (2.0 + 0.5 * 6.0) / 3.0,
+        ];
         for path in [KpConvPath::Generic, KpConvPath::Fused] {
-            let out = conv.forward(&feats, &query, &support, &nbrs, path).unwrap().to_vec2::<f32>().unwrap();
+            let out = conv
+                .forward(&feats, &query, &support, &nbrs, path)
+                .unwrap()
+                .to_vec2::<f32>()
+                .unwrap();
             for (a, b) in out[0].iter().zip(want.iter()) {
                 assert!((a - b).abs() < 1e-6, "{path:?}: {a} vs {b}");
             }
         }
         // The shadow contributes nothing: dropping the padding gives the same output.
-        let short = NeighborTable { indices: vec![0, 1, 2, 3], num_queries: 1, k: 4, num_support: 4 };
+        let short = NeighborTable {
+            indices: vec![0, 1, 2, 3],
+            num_queries: 1,
+            k: 4,
+            num_support: 4,
+        };
         let nbrs_short = NeighborIndex::new(&short, &Device::Cpu).unwrap();
-        let a = conv.forward(&feats, &query, &support, &nbrs_short, KpConvPath::Generic).unwrap();
-        let b = conv.forward(&feats, &query, &support, &nbrs, KpConvPath::Generic).unwrap();
+        let a = conv
+            .forward(&feats, &query, &support, &nbrs_short, KpConvPath::Generic)
+            .unwrap();
+        let b = conv
+            .forward(&feats, &query, &support, &nbrs, KpConvPath::Generic)
+            .unwrap();
         assert_eq!(a.to_vec2::<f32>().unwrap(), b.to_vec2::<f32>().unwrap());
     }
 
     #[test]
     fn all_shadow_neighbourhood_gives_the_bias() {
-        let support = level(vec![[0.0, 0.0, 0.0]], NeighborTable { indices: vec![0], num_queries: 1, k: 1, num_support: 1 });
-        let table = NeighborTable { indices: vec![1, 1], num_queries: 1, k: 2, num_support: 1 };
+        let support = level(
+            vec![[0.0, 0.0, 0.0]],
+            NeighborTable {
+                indices: vec![0],
+                num_queries: 1,
+                k: 1,
+                num_support: 1,
+            },
+        );
+        let table = NeighborTable {
+            indices: vec![1, 1],
+            num_queries: 1,
+            k: 2,
+            num_support: 1,
+        };
         let nbrs = NeighborIndex::new(&table, &Device::Cpu).unwrap();
         let feats = Tensor::new(&[[3f32, 5.]], &Device::Cpu).unwrap();
         let conv = one_point_kpconv(2);
         for path in [KpConvPath::Generic, KpConvPath::Fused] {
-            let out = conv.forward(&feats, &support, &support, &nbrs, path).unwrap();
+            let out = conv
+                .forward(&feats, &support, &support, &nbrs, path)
+                .unwrap();
             assert_eq!(out.to_vec2::<f32>().unwrap(), vec![vec![0.0, 0.0]]);
         }
     }

@@ -60,7 +60,10 @@ impl Correlate {
         if n != self.support.len() || t.num_support != n || self.query.len() != t.num_queries {
             candle_core::bail!(
                 "fused KPConv: {n} feature rows, {} support points, table {} x {} over {}",
-                self.support.len(), t.num_queries, t.k, t.num_support
+                self.support.len(),
+                t.num_queries,
+                t.k,
+                t.num_support
             );
         }
         Ok(())
@@ -72,24 +75,27 @@ impl Correlate {
         let (n, kk) = (self.support.len(), self.kernel_points.len());
         let row_len = kk * c;
         let mut out = vec![0f32; self.table.num_queries * row_len];
-        out.par_chunks_mut(row_len.max(1)).enumerate().with_min_len(16).for_each(|(q, row)| {
-            let mut w = vec![0f32; kk];
-            for &j in self.table.row(q) {
-                let j = j as usize;
-                if j >= n {
-                    continue; // shadow: zero features, zero influence
-                }
-                self.influences(q, j, &mut w);
-                let f = &feats[j * c..(j + 1) * c];
-                for (k, &wk) in w.iter().enumerate() {
-                    if wk > 0.0 {
-                        for (a, x) in row[k * c..(k + 1) * c].iter_mut().zip(f) {
-                            *a += wk * x;
+        out.par_chunks_mut(row_len.max(1))
+            .enumerate()
+            .with_min_len(16)
+            .for_each(|(q, row)| {
+                let mut w = vec![0f32; kk];
+                for &j in self.table.row(q) {
+                    let j = j as usize;
+                    if j >= n {
+                        continue; // shadow: zero features, zero influence
+                    }
+                    self.influences(q, j, &mut w);
+                    let f = &feats[j * c..(j + 1) * c];
+                    for (k, &wk) in w.iter().enumerate() {
+                        if wk > 0.0 {
+                            for (a, x) in row[k * c..(k + 1) * c].iter_mut().zip(f) {
+                                *a += wk * x;
+                            }
                         }
                     }
                 }
-            }
-        });
+            });
         out
     }
 
@@ -118,21 +124,24 @@ impl Correlate {
             }
         }
         let mut out = vec![0f32; n * c];
-        out.par_chunks_mut(c.max(1)).enumerate().with_min_len(16).for_each(|(j, row)| {
-            let mut w = vec![0f32; kk];
-            for &q in &queries[start[j]..start[j + 1]] {
-                let q = q as usize;
-                self.influences(q, j, &mut w);
-                let g = &grad[q * kk * c..(q + 1) * kk * c];
-                for (k, &wk) in w.iter().enumerate() {
-                    if wk > 0.0 {
-                        for (a, x) in row.iter_mut().zip(&g[k * c..(k + 1) * c]) {
-                            *a += wk * x;
+        out.par_chunks_mut(c.max(1))
+            .enumerate()
+            .with_min_len(16)
+            .for_each(|(j, row)| {
+                let mut w = vec![0f32; kk];
+                for &q in &queries[start[j]..start[j + 1]] {
+                    let q = q as usize;
+                    self.influences(q, j, &mut w);
+                    let g = &grad[q * kk * c..(q + 1) * kk * c];
+                    for (k, &wk) in w.iter().enumerate() {
+                        if wk > 0.0 {
+                            for (a, x) in row.iter_mut().zip(&g[k * c..(k + 1) * c]) {
+                                *a += wk * x;
+                            }
                         }
                     }
                 }
-            }
-        });
+            });
         out
     }
 }
@@ -146,7 +155,10 @@ impl CustomOp1 for Correlate {
         let (n, c) = layout.shape().dims2()?;
         self.check(n)?;
         let out = self.forward_rows(slice_of(storage, layout)?, c);
-        Ok((CpuStorage::F32(out), Shape::from((self.table.num_queries, self.kernel_points.len() * c))))
+        Ok((
+            CpuStorage::F32(out),
+            Shape::from((self.table.num_queries, self.kernel_points.len() * c)),
+        ))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
@@ -163,9 +175,20 @@ impl CustomOp1 for Correlate {
 /// `s_feats: [n, c]`, `table: [m, k]` -> `[m]`.
 pub fn neighbor_counts(s_feats: &Tensor, table: &NeighborTable) -> Result<Tensor> {
     let (n, c) = s_feats.dims2()?;
-    let positive: Vec<bool> = with_f32_slice(s_feats, |f| f.chunks(c.max(1)).map(|r| r.iter().sum::<f32>() > 0.0).collect())?;
+    let positive: Vec<bool> = with_f32_slice(s_feats, |f| {
+        f.chunks(c.max(1))
+            .map(|r| r.iter().sum::<f32>() > 0.0)
+            .collect()
+    })?;
     let counts: Vec<f32> = (0..table.num_queries)
-        .map(|q| table.row(q).iter().filter(|&&j| (j as usize) < n && positive[j as usize]).count().max(1) as f32)
+        .map(|q| {
+            table
+                .row(q)
+                .iter()
+                .filter(|&&j| (j as usize) < n && positive[j as usize])
+                .count()
+                .max(1) as f32
+        })
         .collect();
     Tensor::from_vec(counts, table.num_queries, s_feats.device())
 }

@@ -31,7 +31,10 @@ pub fn pad_zero_row(x: &Tensor) -> Result<Tensor> {
 pub fn maxpool(x: &Tensor, neighbors: &NeighborIndex) -> Result<Tensor> {
     let (_, c) = x.dims2()?;
     let (m, k) = (neighbors.num_queries(), neighbors.k());
-    pad_zero_row(x)?.index_select(&neighbors.flat, 0)?.reshape((m, k, c))?.max(1)
+    pad_zero_row(x)?
+        .index_select(&neighbors.flat, 0)?
+        .reshape((m, k, c))?
+        .max(1)
 }
 
 /// Features of each query's nearest support point (first neighbour; zero if shadow).

@@ -31,7 +31,11 @@ impl NeighborIndex {
                 table.k
             )));
         }
-        if let Some(bad) = table.indices.iter().find(|&&i| i as usize > table.num_support) {
+        if let Some(bad) = table
+            .indices
+            .iter()
+            .find(|&&i| i as usize > table.num_support)
+        {
             return Err(BackboneError::Pyramid(format!(
                 "neighbour index {bad} beyond shadow {}",
                 table.num_support
@@ -81,7 +85,9 @@ pub struct PyramidTensors {
 fn level_tensors(level: &PyramidLevel, device: &Device) -> Result<LevelTensors> {
     let n = level.points.len();
     if n == 0 {
-        return Err(BackboneError::Pyramid("a pyramid level has no points".into()));
+        return Err(BackboneError::Pyramid(
+            "a pyramid level has no points".into(),
+        ));
     }
     let nb = &level.neighbors;
     if nb.num_queries != n || nb.num_support != n {
@@ -123,15 +129,23 @@ impl PyramidTensors {
             let (fine, coarse) = (levels[l].points.len(), levels[l + 1].points.len());
             let (sub, up) = (&pyramid.subsampling[l], &pyramid.upsampling[l]);
             if sub.num_queries != coarse || sub.num_support != fine {
-                return Err(BackboneError::Pyramid(format!("subsampling table {l} does not link {fine} -> {coarse} points")));
+                return Err(BackboneError::Pyramid(format!(
+                    "subsampling table {l} does not link {fine} -> {coarse} points"
+                )));
             }
             if up.num_queries != fine || up.num_support != coarse {
-                return Err(BackboneError::Pyramid(format!("upsampling table {l} does not link {coarse} -> {fine} points")));
+                return Err(BackboneError::Pyramid(format!(
+                    "upsampling table {l} does not link {coarse} -> {fine} points"
+                )));
             }
             subsampling.push(NeighborIndex::new(sub, device)?);
             upsampling.push(NeighborIndex::new(up, device)?);
         }
-        Ok(Self { levels, subsampling, upsampling })
+        Ok(Self {
+            levels,
+            subsampling,
+            upsampling,
+        })
     }
 
     pub fn num_levels(&self) -> usize {

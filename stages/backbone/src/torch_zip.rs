@@ -30,7 +30,8 @@ impl Pickle {
         self.0.extend(format!("{module}\n{name}\n").as_bytes());
     }
     fn int(&mut self, v: usize) -> Result<()> {
-        let v = i32::try_from(v).map_err(|_| BackboneError::Config(format!("{v} too large for the pickle writer")))?;
+        let v = i32::try_from(v)
+            .map_err(|_| BackboneError::Config(format!("{v} too large for the pickle writer")))?;
         self.op(b'J');
         self.0.extend(v.to_le_bytes());
         Ok(())
@@ -56,15 +57,29 @@ fn storage_class(dtype: DType) -> Result<&'static str> {
         DType::F64 => "DoubleStorage",
         DType::I64 => "LongStorage",
         DType::U8 => "ByteStorage",
-        other => return Err(BackboneError::Config(format!("dtype {other:?} not supported by the checkpoint writer"))),
+        other => {
+            return Err(BackboneError::Config(format!(
+                "dtype {other:?} not supported by the checkpoint writer"
+            )))
+        }
     })
 }
 
 /// Writes `tensors` (in order) as a PyTorch zip checkpoint at `path`, under
 /// `{top_key: state_dict}` when `top_key` is given (GeoTransformer uses `model`).
-pub fn write_torch_zip(path: &Path, tensors: &[(String, Tensor)], top_key: Option<&str>) -> Result<()> {
-    let io = |e: std::io::Error| BackboneError::File { path: path.to_path_buf(), msg: e.to_string() };
-    let zerr = |e: zip::result::ZipError| BackboneError::File { path: path.to_path_buf(), msg: e.to_string() };
+pub fn write_torch_zip(
+    path: &Path,
+    tensors: &[(String, Tensor)],
+    top_key: Option<&str>,
+) -> Result<()> {
+    let io = |e: std::io::Error| BackboneError::File {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    };
+    let zerr = |e: zip::result::ZipError| BackboneError::File {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    };
     let mut p = Pickle(vec![0x80, 2]);
     if let Some(key) = top_key {
         p.op(b'}');
@@ -109,11 +124,13 @@ pub fn write_torch_zip(path: &Path, tensors: &[(String, Tensor)], top_key: Optio
 
     let file = std::fs::File::create(path).map_err(io)?;
     let mut zip = zip::ZipWriter::new(file);
-    let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+    let opts =
+        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
     zip.start_file("archive/data.pkl", opts).map_err(zerr)?;
     zip.write_all(&p.0).map_err(io)?;
     for (i, bytes) in storages.iter().enumerate() {
-        zip.start_file(format!("archive/data/{i}"), opts).map_err(zerr)?;
+        zip.start_file(format!("archive/data/{i}"), opts)
+            .map_err(zerr)?;
         zip.write_all(bytes).map_err(io)?;
     }
     zip.start_file("archive/version", opts).map_err(zerr)?;
@@ -125,11 +142,27 @@ pub fn write_torch_zip(path: &Path, tensors: &[(String, Tensor)], top_key: Optio
 fn raw_bytes(t: &Tensor) -> Result<Vec<u8>> {
     let flat = t.flatten_all()?;
     Ok(match t.dtype() {
-        DType::F32 => flat.to_vec1::<f32>()?.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        DType::F64 => flat.to_vec1::<f64>()?.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        DType::I64 => flat.to_vec1::<i64>()?.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        DType::F32 => flat
+            .to_vec1::<f32>()?
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect(),
+        DType::F64 => flat
+            .to_vec1::<f64>()?
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect(),
+        DType::I64 => flat
+            .to_vec1::<i64>()?
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect(),
         DType::U8 => flat.to_vec1::<u8>()?,
-        other => return Err(BackboneError::Config(format!("dtype {other:?} not supported by the checkpoint writer"))),
+        other => {
+            return Err(BackboneError::Config(format!(
+                "dtype {other:?} not supported by the checkpoint writer"
+            )))
+        }
     })
 }
 
@@ -145,7 +178,10 @@ mod tests {
         let dev = Device::Cpu;
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("ckpt.pth.tar");
-        let a = Tensor::arange(0f32, 6.0, &dev).unwrap().reshape((2, 3)).unwrap();
+        let a = Tensor::arange(0f32, 6.0, &dev)
+            .unwrap()
+            .reshape((2, 3))
+            .unwrap();
         let b = Tensor::new(&[1.5f64, -2.25], &dev).unwrap();
         let c = Tensor::new(&[[[7f32]]], &dev).unwrap();
         let entries = vec![
@@ -157,18 +193,36 @@ mod tests {
         let back = read_torch_checkpoint(&path).unwrap();
         assert_eq!(back.len(), 3);
         let model = HashMap::from([
-            ("backbone.x.weight".to_string(), Tensor::zeros((2, 3), DType::F32, &dev).unwrap()),
-            ("backbone.y.bias".to_string(), Tensor::zeros(2, DType::F32, &dev).unwrap()),
-            ("backbone.w.missing".to_string(), Tensor::ones(4, DType::F32, &dev).unwrap()),
+            (
+                "backbone.x.weight".to_string(),
+                Tensor::zeros((2, 3), DType::F32, &dev).unwrap(),
+            ),
+            (
+                "backbone.y.bias".to_string(),
+                Tensor::zeros(2, DType::F32, &dev).unwrap(),
+            ),
+            (
+                "backbone.w.missing".to_string(),
+                Tensor::ones(4, DType::F32, &dev).unwrap(),
+            ),
         ]);
         let (out, report) = map_state_dict(back, &model).unwrap();
         assert_eq!(report.mapped, vec!["backbone.x.weight", "backbone.y.bias"]);
         assert_eq!(report.missing, vec!["backbone.w.missing"]);
         assert_eq!(report.unexpected, vec!["extra.z"]);
         assert!(report.mismatched.is_empty());
-        assert_eq!(out["backbone.x.weight"].to_vec2::<f32>().unwrap(), a.to_vec2::<f32>().unwrap());
-        assert_eq!(out["backbone.y.bias"].to_vec1::<f32>().unwrap(), vec![1.5, -2.25]);
-        assert_eq!(out["backbone.w.missing"].to_vec1::<f32>().unwrap(), vec![1.0; 4]);
+        assert_eq!(
+            out["backbone.x.weight"].to_vec2::<f32>().unwrap(),
+            a.to_vec2::<f32>().unwrap()
+        );
+        assert_eq!(
+            out["backbone.y.bias"].to_vec1::<f32>().unwrap(),
+            vec![1.5, -2.25]
+        );
+        assert_eq!(
+            out["backbone.w.missing"].to_vec1::<f32>().unwrap(),
+            vec![1.0; 4]
+        );
         // Without a top-level key the state dict is the top-level object.
         write_torch_zip(&path, &entries[..1], None).unwrap();
         assert_eq!(read_torch_checkpoint(&path).unwrap().len(), 1);

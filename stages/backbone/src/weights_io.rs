@@ -13,7 +13,11 @@ pub fn model_tensors(varmap: &VarMap, buffers: &[(String, Tensor)]) -> HashMap<S
     let mut out: HashMap<String, Tensor> = varmap
         .data()
         .lock()
-        .map(|d| d.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect())
+        .map(|d| {
+            d.iter()
+                .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+                .collect()
+        })
         .unwrap_or_default();
     for (k, t) in buffers {
         out.insert(k.clone(), t.clone());
@@ -23,12 +27,16 @@ pub fn model_tensors(varmap: &VarMap, buffers: &[(String, Tensor)]) -> HashMap<S
 
 /// Writes `tensors` as a safetensors file.
 pub fn save_safetensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
-    candle_core::safetensors::save(tensors, path)
-        .map_err(|e| BackboneError::File { path: path.to_path_buf(), msg: e.to_string() })
+    candle_core::safetensors::save(tensors, path).map_err(|e| BackboneError::File {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    })
 }
 
 /// Reads every tensor of a safetensors file onto the CPU.
 pub fn load_safetensors(path: &Path) -> Result<HashMap<String, Tensor>> {
-    candle_core::safetensors::load(path, &Device::Cpu)
-        .map_err(|e| BackboneError::File { path: path.to_path_buf(), msg: e.to_string() })
+    candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| BackboneError::File {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    })
 }

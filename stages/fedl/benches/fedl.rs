@@ -7,16 +7,33 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use d3former_fedl::{geo_indices, Fedl, FedlConfig, FedlInput, GeoEmbedding};
 
 fn cloud(n: usize, seed: f32) -> Vec<[f32; 3]> {
-    (0..n).map(|i| {
-        let t = i as f32 + seed;
-        [(t * 0.37).sin() * 2.0, (t * 0.91).cos() * 1.5, (t * 0.13).sin()]
-    }).collect()
+    (0..n)
+        .map(|i| {
+            let t = i as f32 + seed;
+            [
+                (t * 0.37).sin() * 2.0,
+                (t * 0.91).cos() * 1.5,
+                (t * 0.13).sin(),
+            ]
+        })
+        .collect()
 }
 
 fn bench(c: &mut Criterion) {
     let dev = Device::Cpu;
     let n = 300;
-    for (name, cfg) in [("3dmatch", FedlConfig::threedmatch()), ("small", FedlConfig { input_dim: 256, hidden_dim: 128, output_dim: 128, ..FedlConfig::threedmatch() })] {
+    for (name, cfg) in [
+        ("3dmatch", FedlConfig::threedmatch()),
+        (
+            "small",
+            FedlConfig {
+                input_dim: 256,
+                hidden_dim: 128,
+                output_dim: 128,
+                ..FedlConfig::threedmatch()
+            },
+        ),
+    ] {
         let vm = VarMap::new();
         let fedl = Fedl::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), &cfg).unwrap();
         let (ps, pt) = (cloud(n, 0.0), cloud(n, 0.5));
@@ -26,17 +43,31 @@ fn bench(c: &mut Criterion) {
         c.bench_function(&format!("fedl_forward_{name}_n300"), |b| {
             b.iter(|| {
                 fedl.forward(
-                    FedlInput { points: &ps, feats: &fs, salient: &sal },
-                    FedlInput { points: &pt, feats: &ft, salient: &sal },
+                    FedlInput {
+                        points: &ps,
+                        feats: &fs,
+                        salient: &sal,
+                    },
+                    FedlInput {
+                        points: &pt,
+                        feats: &ft,
+                        salient: &sal,
+                    },
                 )
                 .unwrap()
             })
         });
-        let emb = GeoEmbedding::new(VarBuilder::from_varmap(&vm, DType::F32, &dev).pp("e"), cfg.hidden_dim, cfg.reduction_a).unwrap();
+        let emb = GeoEmbedding::new(
+            VarBuilder::from_varmap(&vm, DType::F32, &dev).pp("e"),
+            cfg.hidden_dim,
+            cfg.reduction_a,
+        )
+        .unwrap();
         c.bench_function(&format!("geo_indices_and_tables_{name}_n300"), |b| {
             b.iter(|| {
                 let g = geo_indices(&ps, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
-                emb.tables(g.rho_max(), 12.0, cfg.table_tolerance, 0.05).unwrap()
+                emb.tables(g.rho_max(), 12.0, cfg.table_tolerance, 0.05)
+                    .unwrap()
             })
         });
     }

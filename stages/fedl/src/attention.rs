@@ -17,9 +17,15 @@ use candle_nn::{Linear, VarBuilder};
 /// training then sat at a constant circle loss.
 pub fn torch_linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linear> {
     let bound = 1.0 / (in_dim.max(1) as f64).sqrt();
-    let init = candle_nn::Init::Uniform { lo: -bound, up: bound };
+    let init = candle_nn::Init::Uniform {
+        lo: -bound,
+        up: bound,
+    };
     let weight = vb.get_with_hints((out_dim, in_dim), "weight", init)?;
-    Ok(Linear::new(weight, Some(vb.get_with_hints(out_dim, "bias", init)?)))
+    Ok(Linear::new(
+        weight,
+        Some(vb.get_with_hints(out_dim, "bias", init)?),
+    ))
 }
 
 /// PyTorch-style LayerNorm (`weight`, `bias`).
@@ -41,12 +47,19 @@ impl Norm {
     /// `x`: `[.., d]` -> `[.., d]`.
     pub fn forward(&self, x: &Tensor, diff: bool) -> Result<Tensor> {
         if !diff {
-            return candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps as f32);
+            return candle_nn::ops::layer_norm(
+                &x.contiguous()?,
+                &self.weight,
+                &self.bias,
+                self.eps as f32,
+            );
         }
         let mean = x.mean_keepdim(D::Minus1)?;
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
-        xc.broadcast_div(&(var + self.eps)?.sqrt()?)?.broadcast_mul(&self.weight)?.broadcast_add(&self.bias)
+        xc.broadcast_div(&(var + self.eps)?.sqrt()?)?
+            .broadcast_mul(&self.weight)?
+            .broadcast_add(&self.bias)
     }
 }
 
@@ -62,7 +75,9 @@ pub fn softmax(x: &Tensor, diff: bool) -> Result<Tensor> {
 /// `[n, H * c]` -> `[H, n, c]`.
 pub fn split_heads(x: &Tensor, heads: usize) -> Result<Tensor> {
     let (n, d) = x.dims2()?;
-    x.reshape((n, heads, d / heads))?.transpose(0, 1)?.contiguous()
+    x.reshape((n, heads, d / heads))?
+        .transpose(0, 1)?
+        .contiguous()
 }
 
 /// `[H, n, c]` -> `[n, H * c]`.
@@ -133,7 +148,11 @@ impl Ffn {
 
     /// The bare MLP `squeeze(ReLU(expand(x)))` (no residual, no norm).
     pub fn mlp(vb: VarBuilder, d: usize) -> Result<Self> {
-        Ok(Self { expand: torch_linear(d, 2 * d, vb.pp("expand"))?, squeeze: torch_linear(2 * d, d, vb.pp("squeeze"))?, norm: None })
+        Ok(Self {
+            expand: torch_linear(d, 2 * d, vb.pp("expand"))?,
+            squeeze: torch_linear(2 * d, d, vb.pp("squeeze"))?,
+            norm: None,
+        })
     }
 
     /// # Shapes
@@ -177,7 +196,11 @@ mod tests {
         let vm = candle_nn::VarMap::new();
         let p = QkvProj::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), 2, 1).unwrap();
         for (name, var) in vm.data().lock().unwrap().iter() {
-            let t = if name.ends_with("weight") { Tensor::eye(2, DType::F32, &dev) } else { Tensor::zeros(2, DType::F32, &dev) };
+            let t = if name.ends_with("weight") {
+                Tensor::eye(2, DType::F32, &dev)
+            } else {
+                Tensor::zeros(2, DType::F32, &dev)
+            };
             var.set(&t.unwrap()).unwrap();
         }
         let x = Tensor::new(&[[10.0f32, 0.0]], &dev).unwrap();

@@ -110,17 +110,28 @@ impl FedlConfig {
 
     /// GeoTransformer's KITTI transformer plus the FEDL layers.
     pub fn kitti() -> Self {
-        Self { input_dim: 2048, hidden_dim: 128, sigma_d: 4.8, ..Self::threedmatch() }
+        Self {
+            input_dim: 2048,
+            hidden_dim: 128,
+            sigma_d: 4.8,
+            ..Self::threedmatch()
+        }
     }
 
     /// Checks the numbers that would otherwise fail deep inside a forward.
     pub fn validate(&self) -> Result<(), crate::FedlError> {
         let bad = |reason: String| Err(crate::FedlError::Config { reason });
         if self.num_heads == 0 || self.hidden_dim == 0 || self.hidden_dim % self.num_heads != 0 {
-            return bad(format!("hidden_dim {} must be a positive multiple of num_heads {}", self.hidden_dim, self.num_heads));
+            return bad(format!(
+                "hidden_dim {} must be a positive multiple of num_heads {}",
+                self.hidden_dim, self.num_heads
+            ));
         }
         if self.hidden_dim % 2 != 0 {
-            return bad(format!("hidden_dim {} must be even (sin/cos pairs)", self.hidden_dim));
+            return bad(format!(
+                "hidden_dim {} must be even (sin/cos pairs)",
+                self.hidden_dim
+            ));
         }
         if self.input_dim == 0 || self.output_dim == 0 || self.angle_k == 0 {
             return bad("input_dim, output_dim and angle_k must be positive".into());
@@ -129,7 +140,10 @@ impl FedlConfig {
             return bad("sigma_d, sigma_a_deg and table_tolerance must be positive".into());
         }
         if !(0.0..=1.0).contains(&self.salient_fraction) {
-            return bad(format!("salient_fraction {} not in [0, 1]", self.salient_fraction));
+            return bad(format!(
+                "salient_fraction {} not in [0, 1]",
+                self.salient_fraction
+            ));
         }
         Ok(())
     }

@@ -9,12 +9,14 @@ use candle_nn::{Linear, VarBuilder};
 use crate::attention::torch_linear;
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
-use crate::lookup_op::GeoLookup;
 use crate::lerp_table::{second_derivative_bound, step_for_tolerance, LerpTable};
+use crate::lookup_op::GeoLookup;
 
 /// `omega_t = exp(-2t ln(10000) / d)`, `t = 0 .. d/2`.
 pub fn omegas(d: usize) -> Vec<f32> {
-    (0..d / 2).map(|t| (-((2 * t) as f64) * 10000f64.ln() / d as f64).exp() as f32).collect()
+    (0..d / 2)
+        .map(|t| (-((2 * t) as f64) * 10000f64.ln() / d as f64).exp() as f32)
+        .collect()
 }
 
 /// Interleaved sinusoidal embedding `[sin(w_0 x), cos(w_0 x), sin(w_1 x), ...]`.
@@ -57,7 +59,12 @@ pub struct GeoTables {
 
 impl GeoEmbedding {
     pub fn new(vb: VarBuilder, d: usize, reduction: AngleReduction) -> candle_core::Result<Self> {
-        Ok(Self { proj_d: torch_linear(d, d, vb.pp("proj_d"))?, proj_a: torch_linear(d, d, vb.pp("proj_a"))?, d, reduction })
+        Ok(Self {
+            proj_d: torch_linear(d, d, vb.pp("proj_d"))?,
+            proj_a: torch_linear(d, d, vb.pp("proj_a"))?,
+            d,
+            reduction,
+        })
     }
 
     /// The direct (differentiable) formula.
@@ -83,17 +90,34 @@ impl GeoEmbedding {
     ///
     /// # Shapes
     /// returns `[n, n, d]`.
-    pub fn forward_lookup(&self, g: &GeoIndices, angle_max: f32, tol: f32, max_step: f32) -> candle_core::Result<Tensor> {
+    pub fn forward_lookup(
+        &self,
+        g: &GeoIndices,
+        angle_max: f32,
+        tol: f32,
+        max_step: f32,
+    ) -> candle_core::Result<Tensor> {
         let t = self.lookup_tables(g, angle_max, tol, max_step)?;
         t.dist.apply_op2(&t.angle, t.op)
     }
 
     /// The differentiable sample tables of [`Self::forward_lookup`], for
     /// [`crate::lookup_op::GeoScores`].
-    pub fn lookup_tables(&self, g: &GeoIndices, angle_max: f32, tol: f32, max_step: f32) -> candle_core::Result<LookupTables> {
+    pub fn lookup_tables(
+        &self,
+        g: &GeoIndices,
+        angle_max: f32,
+        tol: f32,
+        max_step: f32,
+    ) -> candle_core::Result<LookupTables> {
         let sample = |proj: &Linear, x_max: f32| -> candle_core::Result<(Tensor, f32)> {
-            let w = proj.weight().to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
-            let step = step_for_tolerance(second_derivative_bound(&w, self.d), tol, max_step).max(1.0 / 256.0);
+            let w = proj
+                .weight()
+                .to_dtype(DType::F32)?
+                .flatten_all()?
+                .to_vec1::<f32>()?;
+            let step = step_for_tolerance(second_derivative_bound(&w, self.d), tol, max_step)
+                .max(1.0 / 256.0);
             let rows = (x_max.max(0.0) / step).ceil() as usize + 2;
             let xs: Vec<f32> = (0..rows).map(|r| r as f32 * step).collect();
             let x = Tensor::from_slice(&xs, rows, proj.weight().device())?;
@@ -101,14 +125,29 @@ impl GeoEmbedding {
         };
         let (td, step_d) = sample(&self.proj_d, g.rho_max())?;
         let (ta, step_a) = sample(&self.proj_a, angle_max)?;
-        let op = GeoLookup { geo: Arc::new(g.clone()), step_d, step_a, reduction: self.reduction };
-        Ok(LookupTables { dist: td, angle: ta, op })
+        let op = GeoLookup {
+            geo: Arc::new(g.clone()),
+            step_d,
+            step_a,
+            reduction: self.reduction,
+        };
+        Ok(LookupTables {
+            dist: td,
+            angle: ta,
+            op,
+        })
     }
 
     /// Interpolation tables of `W_D emb(x) + b_D` on `[0, rho_max]` and of
     /// `W_A emb(x) + b_A` on `[0, angle_max]`, each with a step chosen so the
     /// interpolation error is at most `tol` per component (at most `max_step`).
-    pub fn tables(&self, rho_max: f32, angle_max: f32, tol: f32, max_step: f32) -> candle_core::Result<GeoTables> {
+    pub fn tables(
+        &self,
+        rho_max: f32,
+        angle_max: f32,
+        tol: f32,
+        max_step: f32,
+    ) -> candle_core::Result<GeoTables> {
         Ok(GeoTables {
             dist: self.table(&self.proj_d, rho_max, tol, max_step)?,
             angle: self.table(&self.proj_a, angle_max, tol, max_step)?,
@@ -116,14 +155,27 @@ impl GeoEmbedding {
         })
     }
 
-    fn table(&self, proj: &Linear, x_max: f32, tol: f32, max_step: f32) -> candle_core::Result<LerpTable> {
-        let w = proj.weight().to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+    fn table(
+        &self,
+        proj: &Linear,
+        x_max: f32,
+        tol: f32,
+        max_step: f32,
+    ) -> candle_core::Result<LerpTable> {
+        let w = proj
+            .weight()
+            .to_dtype(DType::F32)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
         let step = step_for_tolerance(second_derivative_bound(&w, self.d), tol, max_step);
         let rows = (x_max.max(0.0) / step).ceil() as usize + 2;
         let xs: Vec<f32> = (0..rows).map(|g| g as f32 * step).collect();
         let x = Tensor::from_slice(&xs, rows, proj.weight().device())?;
         let value = proj.forward(&sinusoidal(&x, self.d)?)?; // [rows, d]
-        let value = value.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+        let value = value
+            .to_dtype(DType::F32)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
         Ok(LerpTable::from_samples(step, self.d, &value))
     }
 }
@@ -155,12 +207,20 @@ mod tests {
         for v in vm.all_vars() {
             v.set(&(v.as_tensor() * 8.0).unwrap()).unwrap();
         }
-        let pts: Vec<[f32; 3]> = (0..9).map(|i| {
-            let t = i as f32;
-            [(t * 0.7).sin() * 1.3, (t * 1.1).cos() * 0.9, t * 0.21]
-        }).collect();
+        let pts: Vec<[f32; 3]> = (0..9)
+            .map(|i| {
+                let t = i as f32;
+                [(t * 0.7).sin() * 1.3, (t * 1.1).cos() * 0.9, t * 0.21]
+            })
+            .collect();
         let g = geo_indices(&pts, 0.2, 15.0, 3);
-        let direct = emb.forward_direct(&g, &Device::Cpu).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let direct = emb
+            .forward_direct(&g, &Device::Cpu)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         let tabs = emb.tables(g.rho_max(), 12.0, 2.5e-5, 0.05).unwrap();
         let mut r = vec![0.0; d];
         let mut worst = 0.0f32;
@@ -184,30 +244,67 @@ mod tests {
         for v in vm.all_vars() {
             v.set(&(v.as_tensor() * 4.0).unwrap()).unwrap();
         }
-        let pts: Vec<[f32; 3]> = (0..7).map(|i| {
-            let t = i as f32;
-            [(t * 0.9).sin(), (t * 1.3).cos() * 0.8, t * 0.17]
-        }).collect();
+        let pts: Vec<[f32; 3]> = (0..7)
+            .map(|i| {
+                let t = i as f32;
+                [(t * 0.9).sin(), (t * 1.3).cos() * 0.8, t * 0.17]
+            })
+            .collect();
         let g = geo_indices(&pts, 0.2, 15.0, 3);
         // Pairs (i, i) have all k angles 0, a tie that candle's max backward
         // credits to every tied input: weight them 0 so both paths agree.
         let n = g.n;
-        let wv: Vec<f32> = (0..n * n * d).map(|e| if (e / d) / n == (e / d) % n { 0.0 } else { (e as f32 * 1e-3 - 0.2).sin() }).collect();
+        let wv: Vec<f32> = (0..n * n * d)
+            .map(|e| {
+                if (e / d) / n == (e / d) % n {
+                    0.0
+                } else {
+                    (e as f32 * 1e-3 - 0.2).sin()
+                }
+            })
+            .collect();
         let wts = Tensor::from_vec(wv, (n, n, d), &Device::Cpu).unwrap();
         let run = |lookup: bool| {
-            let r = if lookup { emb.forward_lookup(&g, 12.0, 1e-6, 0.05).unwrap() } else { emb.forward_direct(&g, &Device::Cpu).unwrap() };
+            let r = if lookup {
+                emb.forward_lookup(&g, 12.0, 1e-6, 0.05).unwrap()
+            } else {
+                emb.forward_direct(&g, &Device::Cpu).unwrap()
+            };
             let loss = (&r * &wts).unwrap().sum_all().unwrap();
             let grads = loss.backward().unwrap();
-            let gs: Vec<Vec<f32>> = vm.all_vars().iter().map(|v| grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect();
+            let gs: Vec<Vec<f32>> = vm
+                .all_vars()
+                .iter()
+                .map(|v| {
+                    grads
+                        .get(v.as_tensor())
+                        .unwrap()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap()
+                })
+                .collect();
             (r.flatten_all().unwrap().to_vec1::<f32>().unwrap(), gs)
         };
         let ((ra, ga), (rb, gb)) = (run(true), run(false));
-        let worst = ra.iter().zip(&rb).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let worst = ra
+            .iter()
+            .zip(&rb)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
         assert!(worst < 1e-4, "max |lookup - direct| = {worst}");
         for (a, b) in ga.iter().zip(&gb) {
             let scale = b.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-            let diff = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-            assert!(diff <= 1e-3 * scale + 1e-4, "gradient diff {diff} at scale {scale}");
+            let diff = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max);
+            assert!(
+                diff <= 1e-3 * scale + 1e-4,
+                "gradient diff {diff} at scale {scale}"
+            );
         }
     }
 }

@@ -27,15 +27,30 @@ impl GeoTables {
     pub fn embed_into(&self, rho: f32, thetas: &[f32], out: &mut [f32]) {
         let d = self.dist.dim();
         self.dist.eval_into(rho, out);
-        let mut acc = vec![if self.reduction == AngleReduction::Max { f32::NEG_INFINITY } else { 0.0 }; d];
+        let mut acc = vec![
+            if self.reduction == AngleReduction::Max {
+                f32::NEG_INFINITY
+            } else {
+                0.0
+            };
+            d
+        ];
         let mut f = vec![0.0; d];
         for &t in thetas {
             self.angle.eval_into(t, &mut f);
             for c in 0..d {
-                acc[c] = if self.reduction == AngleReduction::Max { acc[c].max(f[c]) } else { acc[c] + f[c] };
+                acc[c] = if self.reduction == AngleReduction::Max {
+                    acc[c].max(f[c])
+                } else {
+                    acc[c] + f[c]
+                };
             }
         }
-        let scale = if self.reduction == AngleReduction::Max { 1.0 } else { 1.0 / thetas.len().max(1) as f32 };
+        let scale = if self.reduction == AngleReduction::Max {
+            1.0
+        } else {
+            1.0 / thetas.len().max(1) as f32
+        };
         for c in 0..d {
             out[c] += acc[c] * scale;
         }
@@ -46,11 +61,19 @@ impl GeoTables {
 ///
 /// # Shapes
 /// `qt`: `[H, n, d]` row-major -> `[H, n, n]` row-major.
-pub fn fused_position_scores(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables) -> Vec<f32> {
+pub fn fused_position_scores(
+    qt: &[f32],
+    heads: usize,
+    g: &GeoIndices,
+    tables: &GeoTables,
+) -> Vec<f32> {
     let n = g.n;
     let d = tables.dist.dim();
     debug_assert_eq!(qt.len(), heads * n * d);
-    let rows: Vec<Vec<f32>> = (0..n).into_par_iter().map(|i| row_scores(qt, heads, g, tables, i)).collect();
+    let rows: Vec<Vec<f32>> = (0..n)
+        .into_par_iter()
+        .map(|i| row_scores(qt, heads, g, tables, i))
+        .collect();
     heads_major(&rows, heads, n)
 }
 
@@ -103,12 +126,20 @@ macro_rules! avx2_dispatch {
 /// per head, each a straight loop over `d` (zipped slices, 8-lane accumulators)
 /// that the compiler vectorises without bounds checks.
 #[inline(always)]
-fn row_scores_impl(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables, i: usize) -> Vec<f32> {
+fn row_scores_impl(
+    qt: &[f32],
+    heads: usize,
+    g: &GeoIndices,
+    tables: &GeoTables,
+    i: usize,
+) -> Vec<f32> {
     let (n, k) = (g.n, g.k);
     let d = tables.dist.dim();
     let is_max = tables.reduction == AngleReduction::Max;
     let scale = if is_max { 1.0 } else { 1.0 / k.max(1) as f32 };
-    let q: Vec<&[f32]> = (0..heads).map(|h| &qt[(h * n + i) * d..(h * n + i + 1) * d]).collect();
+    let q: Vec<&[f32]> = (0..heads)
+        .map(|h| &qt[(h * n + i) * d..(h * n + i + 1) * d])
+        .collect();
     let mut out = vec![0.0f32; heads * n];
     let (mut reduced, mut r) = (vec![0.0f32; d], vec![0.0f32; d]);
     for j in 0..n {
@@ -118,14 +149,26 @@ fn row_scores_impl(qt: &[f32], heads: usize, g: &GeoIndices, tables: &GeoTables,
             let (blk, t) = tables.angle.lookup(theta);
             let (v, dv) = blk.split_at(d);
             if is_max {
-                reduced.iter_mut().zip(v).zip(dv).for_each(|((a, v), dv)| *a = a.max(v + t * dv));
+                reduced
+                    .iter_mut()
+                    .zip(v)
+                    .zip(dv)
+                    .for_each(|((a, v), dv)| *a = a.max(v + t * dv));
             } else {
-                reduced.iter_mut().zip(v).zip(dv).for_each(|((a, v), dv)| *a += v + t * dv);
+                reduced
+                    .iter_mut()
+                    .zip(v)
+                    .zip(dv)
+                    .for_each(|((a, v), dv)| *a += v + t * dv);
             }
         }
         let (blk, td) = tables.dist.lookup(g.rho[p]);
         let (v, dv) = blk.split_at(d);
-        r.iter_mut().zip(v).zip(dv).zip(&reduced).for_each(|(((r, v), dv), a)| *r = v + td * dv + a * scale);
+        r.iter_mut()
+            .zip(v)
+            .zip(dv)
+            .zip(&reduced)
+            .for_each(|(((r, v), dv), a)| *r = v + td * dv + a * scale);
         for (h, qh) in q.iter().enumerate() {
             out[h * n + j] = dot8(qh, &r);
         }
@@ -159,10 +202,23 @@ mod tests {
     fn kernel_matches_reference_embedding() {
         // d = 12 (not a multiple of 8) exercises the tail; 2 heads, k = 2.
         let d = 12;
-        let vals = |s: f32| (0..4 * d).map(|e| ((e as f32) * s).sin()).collect::<Vec<f32>>();
+        let vals = |s: f32| {
+            (0..4 * d)
+                .map(|e| ((e as f32) * s).sin())
+                .collect::<Vec<f32>>()
+        };
         for reduction in [AngleReduction::Max, AngleReduction::Mean] {
-            let tables = GeoTables { dist: LerpTable::from_samples(0.5, d, &vals(0.3)), angle: LerpTable::from_samples(0.5, d, &vals(0.7)), reduction };
-            let g = GeoIndices { n: 2, k: 2, rho: vec![0.0, 0.7, 0.7, 0.0], theta: vec![0.1, 1.2, 0.4, 0.9, 1.4, 0.2, 0.0, 0.0] };
+            let tables = GeoTables {
+                dist: LerpTable::from_samples(0.5, d, &vals(0.3)),
+                angle: LerpTable::from_samples(0.5, d, &vals(0.7)),
+                reduction,
+            };
+            let g = GeoIndices {
+                n: 2,
+                k: 2,
+                rho: vec![0.0, 0.7, 0.7, 0.0],
+                theta: vec![0.1, 1.2, 0.4, 0.9, 1.4, 0.2, 0.0, 0.0],
+            };
             let qt: Vec<f32> = (0..2 * 2 * d).map(|e| (e as f32 * 0.11).cos()).collect();
             let s = fused_position_scores(&qt, 2, &g, &tables);
             let mut r = vec![0.0; d];
@@ -171,7 +227,11 @@ mod tests {
                     for j in 0..2 {
                         let p = i * 2 + j;
                         tables.embed_into(g.rho[p], &g.theta[p * 2..p * 2 + 2], &mut r);
-                        let want: f32 = qt[(h * 2 + i) * d..(h * 2 + i + 1) * d].iter().zip(&r).map(|(a, b)| a * b).sum();
+                        let want: f32 = qt[(h * 2 + i) * d..(h * 2 + i + 1) * d]
+                            .iter()
+                            .zip(&r)
+                            .map(|(a, b)| a * b)
+                            .sum();
                         assert!((s[(h * 2 + i) * 2 + j] - want).abs() < 1e-5);
                     }
                 }

@@ -64,14 +64,21 @@ pub fn geo_indices(points: &[[f32; 3]], sigma_d: f32, sigma_a_deg: f32, k: usize
     let rows: Vec<(Vec<f32>, Vec<f32>)> = (0..n)
         .into_par_iter()
         .map(|i| {
-            let refs: Vec<[f32; 3]> = knn_others(points, i, k).iter().map(|&m| sub(&points[m], &points[i])).collect();
+            let refs: Vec<[f32; 3]> = knn_others(points, i, k)
+                .iter()
+                .map(|&m| sub(&points[m], &points[i]))
+                .collect();
             let mut rho = Vec::with_capacity(n);
             let mut theta = Vec::with_capacity(n * k);
             for pj in points {
                 let b = sub(pj, &points[i]);
                 rho.push((b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt() / sigma_d);
                 for a in &refs {
-                    let c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+                    let c = [
+                        a[1] * b[2] - a[2] * b[1],
+                        a[2] * b[0] - a[0] * b[2],
+                        a[0] * b[1] - a[1] * b[0],
+                    ];
                     let sin = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
                     let cos = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
                     theta.push(sin.atan2(cos) * factor_a);
@@ -80,7 +87,12 @@ pub fn geo_indices(points: &[[f32; 3]], sigma_d: f32, sigma_a_deg: f32, k: usize
             (rho, theta)
         })
         .collect();
-    let mut out = GeoIndices { n, k, rho: Vec::with_capacity(n * n), theta: Vec::with_capacity(n * n * k) };
+    let mut out = GeoIndices {
+        n,
+        k,
+        rho: Vec::with_capacity(n * n),
+        theta: Vec::with_capacity(n * n * k),
+    };
     for (r, t) in rows {
         out.rho.extend(r);
         out.theta.extend(t);
@@ -102,16 +114,22 @@ mod tests {
         assert!((g.theta[2] - 6.0).abs() < 1e-5); // 90 deg / 15
         assert!(g.theta[1].abs() < 1e-6); // p1 along its own reference
         assert_eq!(g.theta[0], 0.0); // j == i: zero vector
-        // p2's nearest is p0 (distance 2 < sqrt 5); angle(p0 - p2, p1 - p2).
+                                     // p2's nearest is p0 (distance 2 < sqrt 5); angle(p0 - p2, p1 - p2).
         let a = [0.0f32, -2.0, 0.0];
         let b = [1.0f32, -2.0, 0.0];
-        let want = ((a[0] * b[0] + a[1] * b[1]) / (2.0 * 5f32.sqrt())).acos().to_degrees() / 15.0;
+        let want = ((a[0] * b[0] + a[1] * b[1]) / (2.0 * 5f32.sqrt()))
+            .acos()
+            .to_degrees()
+            / 15.0;
         assert!((g.theta[2 * 3 + 1] - want).abs() < 1e-4);
     }
 
     #[test]
     fn few_points_repeat_neighbours() {
-        assert_eq!(knn_others(&[[0.0; 3], [1.0, 0.0, 0.0]], 0, 3), vec![1, 1, 1]);
+        assert_eq!(
+            knn_others(&[[0.0; 3], [1.0, 0.0, 0.0]], 0, 3),
+            vec![1, 1, 1]
+        );
         assert_eq!(knn_others(&[[0.0; 3]], 0, 2), vec![0, 0]);
         let g = geo_indices(&[[0.0; 3]], 0.2, 15.0, 3);
         assert_eq!(g.theta, vec![0.0; 3]);

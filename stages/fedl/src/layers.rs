@@ -8,9 +8,9 @@ use candle_nn::{Linear, VarBuilder};
 
 use crate::attention::{merge_heads, softmax, torch_linear, Ffn, Norm, QkvProj};
 use crate::embedding::{GeoTables, LookupTables};
-use crate::lookup_op::GeoScores;
 use crate::geo_scores::fused_position_scores;
 use crate::geometry::GeoIndices;
+use crate::lookup_op::GeoScores;
 
 /// The geometric structure embedding of one cloud, in the form a mode needs.
 #[derive(Clone, Copy, Debug)]
@@ -61,7 +61,11 @@ impl GeoSelfLayer {
                 let w = self.proj_p.weight().reshape((heads, c, d))?;
                 let qt = q.matmul(&w)?.permute((1, 2, 0))?.contiguous()?; // [n, d, H]
                 let s = r.matmul(&qt)?.permute((2, 0, 1))?; // [n, n, H] -> [H, n, n]
-                let b = self.proj_p.bias().map(|b| b.reshape((heads, c, 1))).transpose()?;
+                let b = self
+                    .proj_p
+                    .bias()
+                    .map(|b| b.reshape((heads, c, 1)))
+                    .transpose()?;
                 match b {
                     Some(b) => s.broadcast_add(&q.matmul(&b)?)?,
                     None => s,
@@ -71,7 +75,11 @@ impl GeoSelfLayer {
                 let w = self.proj_p.weight().reshape((heads, c, d))?;
                 let qt = q.matmul(&w)?.contiguous()?; // [H, n, d]
                 let s = qt.apply_op3(&lt.dist, &lt.angle, GeoScores(lt.op.clone()))?; // [H, n, n]
-                let b = self.proj_p.bias().map(|b| b.reshape((heads, c, 1))).transpose()?;
+                let b = self
+                    .proj_p
+                    .bias()
+                    .map(|b| b.reshape((heads, c, 1)))
+                    .transpose()?;
                 match b {
                     Some(b) => s.broadcast_add(&q.matmul(&b)?)?,
                     None => s,
@@ -84,7 +92,11 @@ impl GeoSelfLayer {
                 let qt_flat = qt.flatten_all()?.to_vec1::<f32>()?;
                 let s = fused_position_scores(&qt_flat, heads, g, tables);
                 let s = Tensor::from_vec(s, (heads, n, n), x.device())?;
-                let b = self.proj_p.bias().map(|b| b.reshape((heads, c, 1))).transpose()?;
+                let b = self
+                    .proj_p
+                    .bias()
+                    .map(|b| b.reshape((heads, c, 1)))
+                    .transpose()?;
                 match b {
                     Some(b) => s.broadcast_add(&q.matmul(&b)?)?, // + q^h . b_P^h, [H, n, 1]
                     None => s,
@@ -144,14 +156,25 @@ mod tests {
         let (d, heads) = (16, 4);
         let emb = GeoEmbedding::new(vb.pp("embedding"), d, AngleReduction::Max).unwrap();
         let layer = GeoSelfLayer::new(vb.pp("layer"), d, heads, 1e-5).unwrap();
-        let pts: Vec<[f32; 3]> = (0..7).map(|i| [i as f32 * 0.1, (i * i) as f32 * 0.03, 0.05]).collect();
+        let pts: Vec<[f32; 3]> = (0..7)
+            .map(|i| [i as f32 * 0.1, (i * i) as f32 * 0.03, 0.05])
+            .collect();
         let g = geo_indices(&pts, 0.2, 15.0, 3);
         let x = Tensor::randn(0f32, 1.0, (7, d), &dev).unwrap();
         let r = emb.forward_direct(&g, &dev).unwrap();
         let tabs = emb.tables(g.rho_max(), 12.0, 2.5e-5, 0.05).unwrap();
         let a = layer.forward(&x, Position::Direct(&r), true).unwrap();
-        let b = layer.forward(&x, Position::Tabulated(&g, &tabs), false).unwrap();
-        let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        let b = layer
+            .forward(&x, Position::Tabulated(&g, &tabs), false)
+            .unwrap();
+        let diff = (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!(diff < 1e-4, "max diff {diff}");
     }
 }

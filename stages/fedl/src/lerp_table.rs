@@ -34,7 +34,13 @@ impl LerpTable {
             data.extend_from_slice(a);
             data.extend(a.iter().zip(b).map(|(x, y)| y - x));
         }
-        Self { step, inv_step: 1.0 / step, d, segments, data }
+        Self {
+            step,
+            inv_step: 1.0 / step,
+            d,
+            segments,
+            data,
+        }
     }
 
     pub fn dim(&self) -> usize {
@@ -69,13 +75,22 @@ pub fn second_derivative_bound(weight: &[f32], d: usize) -> f32 {
     let w2: Vec<f32> = omegas(d).iter().map(|w| w * w).collect();
     weight
         .chunks(d)
-        .map(|row| row.chunks(2).zip(&w2).map(|(p, o)| o * p.iter().map(|x| x.abs()).sum::<f32>()).sum::<f32>())
+        .map(|row| {
+            row.chunks(2)
+                .zip(&w2)
+                .map(|(p, o)| o * p.iter().map(|x| x.abs()).sum::<f32>())
+                .sum::<f32>()
+        })
         .fold(0.0, f32::max)
 }
 
 /// The largest step with `step^2 / 8 * bound <= tol`, clamped to `[1/1024, max_step]`.
 pub fn step_for_tolerance(bound: f32, tol: f32, max_step: f32) -> f32 {
-    let s = if bound > 0.0 { (8.0 * tol / bound).sqrt() } else { max_step };
+    let s = if bound > 0.0 {
+        (8.0 * tol / bound).sqrt()
+    } else {
+        max_step
+    };
     s.clamp(1.0 / 1024.0, max_step)
 }
 
@@ -92,7 +107,9 @@ mod tests {
         t.eval_into(5.0, &mut out); // clamped to x = 1
         assert_eq!(out, [2.0, -1.0]);
         let step = step_for_tolerance(1.0, 1e-5, 0.1); // f = sin, |f''| <= 1
-        let xs: Vec<f32> = (0..=(4.0 / step) as usize + 1).map(|g| (g as f32 * step).sin()).collect();
+        let xs: Vec<f32> = (0..=(4.0 / step) as usize + 1)
+            .map(|g| (g as f32 * step).sin())
+            .collect();
         let s = LerpTable::from_samples(step, 1, &xs);
         let mut o = [0.0];
         for i in 0..400 {

@@ -57,7 +57,16 @@ impl GeoLookup {
     /// Branch-free over `d` (selects, not jumps) so it vectorises.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn eval_with(&self, td: &[f32], ta: &[f32], d: usize, p: usize, out: &mut [f32], acc: &mut [f32], win: &mut [u8]) {
+    fn eval_with(
+        &self,
+        td: &[f32],
+        ta: &[f32],
+        d: usize,
+        p: usize,
+        out: &mut [f32],
+        acc: &mut [f32],
+        win: &mut [u8],
+    ) {
         let (rows_d, rows_a) = (td.len() / d, ta.len() / d);
         let k = self.geo.k;
         let is_max = self.reduction == AngleReduction::Max;
@@ -75,7 +84,10 @@ impl GeoLookup {
                     *w = if better { m } else { *w };
                 }
             } else {
-                acc.iter_mut().zip(x).zip(y).for_each(|((a, x), y)| *a += x + tm * (y - x));
+                acc.iter_mut()
+                    .zip(x)
+                    .zip(y)
+                    .for_each(|((a, x), y)| *a += x + tm * (y - x));
             }
         }
         let scale = if is_max { 1.0 } else { 1.0 / k.max(1) as f32 };
@@ -138,19 +150,48 @@ impl candle_core::CustomOp3 for GeoScores {
         "geo-scores"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (heads, n, d) = l1.shape().dims3()?;
         let ((rows_d, d2), (rows_a, d3)) = (l2.shape().dims2()?, l3.shape().dims2()?);
         let lk = &self.0;
         if n != lk.geo.n || d != d2 || d != d3 || rows_d < 2 || rows_a < 2 || lk.geo.k > 255 {
-            candle_core::bail!("geo-scores: qt {:?}, tables [{rows_d}, {d2}] / [{rows_a}, {d3}], {} points", l1.shape().dims(), lk.geo.n);
+            candle_core::bail!(
+                "geo-scores: qt {:?}, tables [{rows_d}, {d2}] / [{rows_a}, {d3}], {} points",
+                l1.shape().dims(),
+                lk.geo.n
+            );
         }
-        let (qt, td, ta) = (slice(s1, l1, "qt")?, slice(s2, l2, "distance")?, slice(s3, l3, "angle")?);
-        let rows: Vec<Vec<f32>> = (0..n).into_par_iter().map(|i| scores_row(lk, qt, td, ta, heads, d, i)).collect();
-        Ok((CpuStorage::F32(heads_major(&rows, heads, n)), Shape::from((heads, n, n))))
+        let (qt, td, ta) = (
+            slice(s1, l1, "qt")?,
+            slice(s2, l2, "distance")?,
+            slice(s3, l3, "angle")?,
+        );
+        let rows: Vec<Vec<f32>> = (0..n)
+            .into_par_iter()
+            .map(|i| scores_row(lk, qt, td, ta, heads, d, i))
+            .collect();
+        Ok((
+            CpuStorage::F32(heads_major(&rows, heads, n)),
+            Shape::from((heads, n, n)),
+        ))
     }
 
-    fn bwd(&self, qt: &Tensor, table_d: &Tensor, table_a: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        qt: &Tensor,
+        table_d: &Tensor,
+        table_a: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (heads, n, d) = qt.dims3()?;
         let (rows_d, rows_a) = (table_d.dim(0)?, table_a.dim(0)?);
         let lk = &self.0;
@@ -162,7 +203,19 @@ impl candle_core::CustomOp3 for GeoScores {
         // Per chunk of rows: dqt rows [rows, H, d] and table gradients.
         let parts: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = (0..CHUNKS)
             .into_par_iter()
-            .map(|ch| scores_grad_rows(lk, &q, &td, &ta, &g, heads, d, (ch * per_chunk).min(n), ((ch + 1) * per_chunk).min(n)))
+            .map(|ch| {
+                scores_grad_rows(
+                    lk,
+                    &q,
+                    &td,
+                    &ta,
+                    &g,
+                    heads,
+                    d,
+                    (ch * per_chunk).min(n),
+                    ((ch + 1) * per_chunk).min(n),
+                )
+            })
             .collect();
         let mut dqt = vec![0.0f32; heads * n * d];
         let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
@@ -170,7 +223,8 @@ impl candle_core::CustomOp3 for GeoScores {
             let lo = (ch * per_chunk).min(n);
             for (ii, rows) in dq.chunks(heads * d).enumerate() {
                 for h in 0..heads {
-                    dqt[(h * n + lo + ii) * d..(h * n + lo + ii + 1) * d].copy_from_slice(&rows[h * d..(h + 1) * d]);
+                    dqt[(h * n + lo + ii) * d..(h * n + lo + ii + 1) * d]
+                        .copy_from_slice(&rows[h * d..(h + 1) * d]);
                 }
             }
             gd.iter_mut().zip(pd).for_each(|(a, b)| *a += b);
@@ -192,22 +246,39 @@ impl CustomOp2 for GeoLookup {
 
     /// # Shapes
     /// `table_d`: `[rows_d, d]`, `table_a`: `[rows_a, d]` -> `[n, n, d]`.
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let (rows_d, d) = l1.shape().dims2()?;
         let (rows_a, d2) = l2.shape().dims2()?;
         if d != d2 || rows_d < 2 || rows_a < 2 || self.geo.k > 255 {
             candle_core::bail!("geo-lookup: tables [{rows_d}, {d}] and [{rows_a}, {d2}] (need >= 2 rows, same width, k <= 255)");
         }
-        let (td, ta) = (contiguous(s1, l1, "distance")?, contiguous(s2, l2, "angle")?);
+        let (td, ta) = (
+            contiguous(s1, l1, "distance")?,
+            contiguous(s2, l2, "angle")?,
+        );
         let n = self.geo.n;
         let mut out = vec![0.0f32; n * n * d];
         if d > 0 {
-            out.par_chunks_mut(n * d).enumerate().for_each(|(i, row)| lookup_row(self, td, ta, d, i, row));
+            out.par_chunks_mut(n * d)
+                .enumerate()
+                .for_each(|(i, row)| lookup_row(self, td, ta, d, i, row));
         }
         Ok((CpuStorage::F32(out), Shape::from((n, n, d))))
     }
 
-    fn bwd(&self, table_d: &Tensor, table_a: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        table_d: &Tensor,
+        table_a: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let (rows_d, d) = table_d.dims2()?;
         let rows_a = table_a.dim(0)?;
         let td = table_d.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
@@ -217,7 +288,17 @@ impl CustomOp2 for GeoLookup {
         let per_chunk = n.div_ceil(CHUNKS).max(1);
         let partial: Vec<(Vec<f32>, Vec<f32>)> = (0..CHUNKS)
             .into_par_iter()
-            .map(|ch| lookup_grad_rows(self, &td, &ta, &grad, d, (ch * per_chunk).min(n), ((ch + 1) * per_chunk).min(n)))
+            .map(|ch| {
+                lookup_grad_rows(
+                    self,
+                    &td,
+                    &ta,
+                    &grad,
+                    d,
+                    (ch * per_chunk).min(n),
+                    ((ch + 1) * per_chunk).min(n),
+                )
+            })
             .collect();
         let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
         for (pd, pa) in &partial {
@@ -241,7 +322,15 @@ crate::avx2_dispatch! {
 }
 
 #[inline(always)]
-fn scores_row_impl(lk: &GeoLookup, qt: &[f32], td: &[f32], ta: &[f32], heads: usize, d: usize, i: usize) -> Vec<f32> {
+fn scores_row_impl(
+    lk: &GeoLookup,
+    qt: &[f32],
+    td: &[f32],
+    ta: &[f32],
+    heads: usize,
+    d: usize,
+    i: usize,
+) -> Vec<f32> {
     let n = lk.geo.n;
     let (mut r, mut acc, mut win) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d]);
     let mut out = vec![0.0f32; heads * n];
@@ -261,11 +350,26 @@ crate::avx2_dispatch! {
 
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn scores_grad_rows_impl(lk: &GeoLookup, q: &[f32], td: &[f32], ta: &[f32], g: &[f32], heads: usize, d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+fn scores_grad_rows_impl(
+    lk: &GeoLookup,
+    q: &[f32],
+    td: &[f32],
+    ta: &[f32],
+    g: &[f32],
+    heads: usize,
+    d: usize,
+    lo: usize,
+    hi: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let n = lk.geo.n;
     let (mut gd, mut ga) = (vec![0.0f32; td.len()], vec![0.0f32; ta.len()]);
     let mut dq = vec![0.0f32; (hi - lo) * heads * d];
-    let (mut r, mut acc, mut win, mut gr) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d], vec![0.0f32; d]);
+    let (mut r, mut acc, mut win, mut gr) = (
+        vec![0.0f32; d],
+        vec![0.0f32; d],
+        vec![0u8; d],
+        vec![0.0f32; d],
+    );
     for i in lo..hi {
         for j in 0..n {
             let p = i * n + j;
@@ -309,7 +413,15 @@ crate::avx2_dispatch! {
 }
 
 #[inline(always)]
-fn lookup_grad_rows_impl(lk: &GeoLookup, td: &[f32], ta: &[f32], grad: &[f32], d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>) {
+fn lookup_grad_rows_impl(
+    lk: &GeoLookup,
+    td: &[f32],
+    ta: &[f32],
+    grad: &[f32],
+    d: usize,
+    lo: usize,
+    hi: usize,
+) -> (Vec<f32>, Vec<f32>) {
     let n = lk.geo.n;
     let is_max = lk.reduction == AngleReduction::Max;
     let (mut gd, mut ga) = (vec![0.0f32; td.len()], vec![0.0f32; ta.len()]);
@@ -332,7 +444,12 @@ mod tests {
     use candle_core::{Device, Var};
 
     fn geo() -> GeoIndices {
-        GeoIndices { n: 2, k: 2, rho: vec![0.0, 0.7, 0.7, 0.0], theta: vec![0.1, 1.2, 0.4, 0.9, 1.4, 0.2, 0.0, 0.0] }
+        GeoIndices {
+            n: 2,
+            k: 2,
+            rho: vec![0.0, 0.7, 0.7, 0.0],
+            theta: vec![0.1, 1.2, 0.4, 0.9, 1.4, 0.2, 0.0, 0.0],
+        }
     }
 
     /// The op against the same interpolation written with plain arithmetic.
@@ -341,7 +458,12 @@ mod tests {
         let dev = Device::Cpu;
         let td = Tensor::new(&[[0.0f32, 1.0], [2.0, -1.0], [4.0, 0.0]], &dev).unwrap(); // step 0.5
         let ta = Tensor::new(&[[1.0f32, 0.0], [0.0, 2.0], [3.0, 1.0], [1.0, 1.0]], &dev).unwrap();
-        let op = GeoLookup { geo: Arc::new(geo()), step_d: 0.5, step_a: 0.5, reduction: AngleReduction::Max };
+        let op = GeoLookup {
+            geo: Arc::new(geo()),
+            step_d: 0.5,
+            step_a: 0.5,
+            reduction: AngleReduction::Max,
+        };
         let r = td.apply_op2(&ta, op).unwrap().to_vec3::<f32>().unwrap();
         // Pair (0, 1): rho 0.7 -> g 1, t 0.4: (2 + 0.4 * 2, -1 + 0.4 * 1) = (2.8, -0.6).
         // theta 0.4 -> g 0, t 0.8: (0.2, 1.6); theta 0.9 -> g 1, t 0.8: (2.4, 1.2); max (2.4, 1.6).
@@ -358,26 +480,75 @@ mod tests {
         for reduction in [AngleReduction::Max, AngleReduction::Mean] {
             let td0: Vec<f32> = (0..8).map(|e| (e as f32 * 0.37).sin()).collect();
             let ta0: Vec<f32> = (0..10).map(|e| (e as f32 * 0.61).cos()).collect();
-            let wts = Tensor::new((0..8).map(|e| 0.5 + e as f32 * 0.1).collect::<Vec<f32>>().as_slice(), &dev).unwrap().reshape((2, 2, 2)).unwrap();
-            let op = GeoLookup { geo: Arc::new(geo()), step_d: 0.5, step_a: 0.5, reduction };
+            let wts = Tensor::new(
+                (0..8)
+                    .map(|e| 0.5 + e as f32 * 0.1)
+                    .collect::<Vec<f32>>()
+                    .as_slice(),
+                &dev,
+            )
+            .unwrap()
+            .reshape((2, 2, 2))
+            .unwrap();
+            let op = GeoLookup {
+                geo: Arc::new(geo()),
+                step_d: 0.5,
+                step_a: 0.5,
+                reduction,
+            };
             let loss = |td: &[f32], ta: &[f32]| -> f32 {
                 let a = Tensor::from_slice(td, (4, 2), &dev).unwrap();
                 let b = Tensor::from_slice(ta, (5, 2), &dev).unwrap();
-                (a.apply_op2(&b, op.clone()).unwrap() * &wts).unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap()
+                (a.apply_op2(&b, op.clone()).unwrap() * &wts)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
             };
-            let (vd, va) = (Var::from_slice(&td0, (4, 2), &dev).unwrap(), Var::from_slice(&ta0, (5, 2), &dev).unwrap());
-            let l = (vd.as_tensor().apply_op2(va.as_tensor(), op.clone()).unwrap() * &wts).unwrap().sum_all().unwrap();
+            let (vd, va) = (
+                Var::from_slice(&td0, (4, 2), &dev).unwrap(),
+                Var::from_slice(&ta0, (5, 2), &dev).unwrap(),
+            );
+            let l = (vd
+                .as_tensor()
+                .apply_op2(va.as_tensor(), op.clone())
+                .unwrap()
+                * &wts)
+                .unwrap()
+                .sum_all()
+                .unwrap();
             let grads = l.backward().unwrap();
-            let gd = grads.get(vd.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-            let ga = grads.get(va.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let gd = grads
+                .get(vd.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let ga = grads
+                .get(va.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
             let h = 1e-2;
             for (which, base, g) in [(0, &td0, &gd), (1, &ta0, &ga)] {
                 for e in 0..base.len() {
                     let (mut p, mut m) = (base.clone(), base.clone());
                     p[e] += h;
                     m[e] -= h;
-                    let fd = if which == 0 { (loss(&p, &ta0) - loss(&m, &ta0)) / (2.0 * h) } else { (loss(&td0, &p) - loss(&td0, &m)) / (2.0 * h) };
-                    assert!((fd - g[e]).abs() < 2e-3, "{reduction:?} table {which} entry {e}: fd {fd} vs {}", g[e]);
+                    let fd = if which == 0 {
+                        (loss(&p, &ta0) - loss(&m, &ta0)) / (2.0 * h)
+                    } else {
+                        (loss(&td0, &p) - loss(&td0, &m)) / (2.0 * h)
+                    };
+                    assert!(
+                        (fd - g[e]).abs() < 2e-3,
+                        "{reduction:?} table {which} entry {e}: fd {fd} vs {}",
+                        g[e]
+                    );
                 }
             }
         }
@@ -392,24 +563,50 @@ mod tests {
         let geo = Arc::new(geo());
         let n = geo.n;
         for reduction in [AngleReduction::Max, AngleReduction::Mean] {
-            let op = GeoLookup { geo: geo.clone(), step_d: 0.5, step_a: 0.5, reduction };
-            let vals = |len: usize, s: f32| (0..len).map(|e| (e as f32 * s).sin()).collect::<Vec<f32>>();
+            let op = GeoLookup {
+                geo: geo.clone(),
+                step_d: 0.5,
+                step_a: 0.5,
+                reduction,
+            };
+            let vals =
+                |len: usize, s: f32| (0..len).map(|e| (e as f32 * s).sin()).collect::<Vec<f32>>();
             let q = Var::from_slice(&vals(heads * n * d, 0.7), (heads, n, d), &dev).unwrap();
             let td = Var::from_slice(&vals(4 * d, 0.37), (4, d), &dev).unwrap();
             let ta = Var::from_slice(&vals(5 * d, 0.61), (5, d), &dev).unwrap();
             let w = Tensor::from_slice(&vals(heads * n * n, 1.3), (heads, n, n), &dev).unwrap();
             let run = |fused: bool| {
                 let s = if fused {
-                    q.as_tensor().apply_op3(td.as_tensor(), ta.as_tensor(), GeoScores(op.clone())).unwrap()
+                    q.as_tensor()
+                        .apply_op3(td.as_tensor(), ta.as_tensor(), GeoScores(op.clone()))
+                        .unwrap()
                 } else {
-                    let r = td.as_tensor().apply_op2(ta.as_tensor(), op.clone()).unwrap(); // [n, n, d]
-                    let qt = q.as_tensor().permute((1, 2, 0)).unwrap().contiguous().unwrap(); // [n, d, H]
-                    r.matmul(&qt).unwrap().permute((2, 0, 1)).unwrap().contiguous().unwrap()
+                    let r = td
+                        .as_tensor()
+                        .apply_op2(ta.as_tensor(), op.clone())
+                        .unwrap(); // [n, n, d]
+                    let qt = q
+                        .as_tensor()
+                        .permute((1, 2, 0))
+                        .unwrap()
+                        .contiguous()
+                        .unwrap(); // [n, d, H]
+                    r.matmul(&qt)
+                        .unwrap()
+                        .permute((2, 0, 1))
+                        .unwrap()
+                        .contiguous()
+                        .unwrap()
                 };
                 let loss = (&s * &w).unwrap().sum_all().unwrap();
                 let g = loss.backward().unwrap();
                 let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-                (flat(&s), flat(g.get(q.as_tensor()).unwrap()), flat(g.get(td.as_tensor()).unwrap()), flat(g.get(ta.as_tensor()).unwrap()))
+                (
+                    flat(&s),
+                    flat(g.get(q.as_tensor()).unwrap()),
+                    flat(g.get(td.as_tensor()).unwrap()),
+                    flat(g.get(ta.as_tensor()).unwrap()),
+                )
             };
             let (a, b) = (run(true), run(false));
             for (x, y) in [(&a.0, &b.0), (&a.1, &b.1), (&a.2, &b.2), (&a.3, &b.3)] {

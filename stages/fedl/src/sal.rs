@@ -31,7 +31,11 @@ impl SalLayer {
     pub fn forward(&self, x: &Tensor, salient: &[bool], diff: bool) -> Result<Tensor> {
         let n = x.dim(0)?;
         if salient.len() != n {
-            candle_core::bail!("saliency mask has {} entries for {} superpoints", salient.len(), n);
+            candle_core::bail!(
+                "saliency mask has {} entries for {} superpoints",
+                salient.len(),
+                n
+            );
         }
         let s_idx: Vec<u32> = (0..n as u32).filter(|&i| salient[i as usize]).collect();
         let ns_idx: Vec<u32> = (0..n as u32).filter(|&i| !salient[i as usize]).collect();
@@ -42,7 +46,9 @@ impl SalLayer {
         let f_s = x.index_select(&Tensor::new(s_idx.as_slice(), dev)?, 0)?; // [n_s, d]
         let f_ns = x.index_select(&Tensor::new(ns_idx.as_slice(), dev)?, 0)?; // [n_ns, d]
         let a_ns = self.qkv.attend(&f_ns, &f_s, diff)?; // [n_ns, d]
-        let f_ns = self.norm.forward(&(f_ns + self.mlp.forward(&a_ns, diff)?)?, diff)?;
+        let f_ns = self
+            .norm
+            .forward(&(f_ns + self.mlp.forward(&a_ns, diff)?)?, diff)?;
         // Put the updated rows back: out = cat[x, f_ns][perm], differentiable.
         let mut perm: Vec<u32> = (0..n as u32).collect();
         for (pos, &i) in ns_idx.iter().enumerate() {
@@ -61,7 +67,8 @@ mod tests {
     fn salient_rows_unchanged_nonsalient_see_only_salient() {
         let dev = Device::Cpu;
         let vm = candle_nn::VarMap::new();
-        let layer = SalLayer::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), 8, 2, 1e-5).unwrap();
+        let layer =
+            SalLayer::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), 8, 2, 1e-5).unwrap();
         let x = Tensor::randn(0f32, 1.0, (5, 8), &dev).unwrap();
         let mask = [true, false, true, false, false];
         let y = layer.forward(&x, &mask, false).unwrap();
@@ -72,12 +79,20 @@ mod tests {
         // Changing another non-salient row must not change row 1 (it only queries S).
         let mut x2 = xv.clone();
         x2[3] = vec![5.0; 8];
-        let y2 = layer.forward(&Tensor::new(x2, &dev).unwrap(), &mask, true).unwrap().to_vec2::<f32>().unwrap();
+        let y2 = layer
+            .forward(&Tensor::new(x2, &dev).unwrap(), &mask, true)
+            .unwrap()
+            .to_vec2::<f32>()
+            .unwrap();
         for (a, b) in yv[1].iter().zip(&y2[1]) {
             assert!((a - b).abs() < 1e-5);
         }
         // All salient: identity.
-        let z = layer.forward(&x, &[true; 5], false).unwrap().to_vec2::<f32>().unwrap();
+        let z = layer
+            .forward(&x, &[true; 5], false)
+            .unwrap()
+            .to_vec2::<f32>()
+            .unwrap();
         assert_eq!(z, xv);
     }
 }

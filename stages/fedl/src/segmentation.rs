@@ -33,7 +33,16 @@ pub fn salient_masks(
     let flat = |t: &Tensor| t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>();
     let (fs, ft) = (flat(src_feats)?, flat(tgt_feats)?);
     let mut scores = joint_saliency(
-        &[SaliencyInput { feats: &fs, neighbors: src_nbrs }, SaliencyInput { feats: &ft, neighbors: tgt_nbrs }],
+        &[
+            SaliencyInput {
+                feats: &fs,
+                neighbors: src_nbrs,
+            },
+            SaliencyInput {
+                feats: &ft,
+                neighbors: tgt_nbrs,
+            },
+        ],
         c,
     )?;
     let tgt_scores = scores.pop().unwrap_or_default();

@@ -59,7 +59,12 @@ impl Fedl {
         for kind in &cfg.blocks {
             match kind {
                 BlockKind::SelfAttn => {
-                    blocks.push(Block::SelfAttn(GeoSelfLayer::new(layers.pp(li), d, h, eps)?));
+                    blocks.push(Block::SelfAttn(GeoSelfLayer::new(
+                        layers.pp(li),
+                        d,
+                        h,
+                        eps,
+                    )?));
                     li += 1;
                 }
                 BlockKind::Cross => {
@@ -91,12 +96,21 @@ impl Fedl {
     /// # Shapes
     /// `src.feats`: `[n_s, input_dim]`, `tgt.feats`: `[n_t, input_dim]` ->
     /// `(src [n_s, output_dim], tgt [n_t, output_dim])`, rows L2-normalised.
-    pub fn forward(&self, src: FedlInput<'_>, tgt: FedlInput<'_>) -> Result<(Tensor, Tensor), FedlError> {
+    pub fn forward(
+        &self,
+        src: FedlInput<'_>,
+        tgt: FedlInput<'_>,
+    ) -> Result<(Tensor, Tensor), FedlError> {
         self.forward_mode(src, tgt, self.cfg.embedding_mode)
     }
 
     /// [`Self::forward`] with an explicit mode (`Direct` is differentiable).
-    pub fn forward_mode(&self, src: FedlInput<'_>, tgt: FedlInput<'_>, mode: EmbeddingMode) -> Result<(Tensor, Tensor), FedlError> {
+    pub fn forward_mode(
+        &self,
+        src: FedlInput<'_>,
+        tgt: FedlInput<'_>,
+        mode: EmbeddingMode,
+    ) -> Result<(Tensor, Tensor), FedlError> {
         for (cloud, inp) in [("source", &src), ("target", &tgt)] {
             let (n, c) = inp.feats.dims2()?;
             if n != inp.points.len() || c != self.cfg.input_dim || inp.salient.len() != n {
@@ -113,7 +127,10 @@ impl Fedl {
                 });
             }
             if n == 0 {
-                return Err(FedlError::Input { cloud, reason: "no superpoints".into() });
+                return Err(FedlError::Input {
+                    cloud,
+                    reason: "no superpoints".into(),
+                });
             }
         }
         let cfg = &self.cfg;
@@ -131,7 +148,12 @@ impl Fedl {
         let (r_s, r_t) = (direct(&g_s)?, direct(&g_t)?);
         let lookup = |g| -> Result<Option<LookupTables>, FedlError> {
             Ok(match mode {
-                EmbeddingMode::Lookup => Some(self.embedding.lookup_tables(g, angle_max, cfg.table_tolerance, 0.05)?),
+                EmbeddingMode::Lookup => {
+                    Some(
+                        self.embedding
+                            .lookup_tables(g, angle_max, cfg.table_tolerance, 0.05)?,
+                    )
+                }
                 _ => None,
             })
         };
@@ -140,9 +162,17 @@ impl Fedl {
         let tabs = if diff {
             None
         } else {
-            Some(self.embedding.tables(g_s.rho_max().max(g_t.rho_max()), angle_max, cfg.table_tolerance, 0.05)?)
+            Some(self.embedding.tables(
+                g_s.rho_max().max(g_t.rho_max()),
+                angle_max,
+                cfg.table_tolerance,
+                0.05,
+            )?)
         };
-        let (pos_s, pos_t) = (position(&r_s, &l_s, &g_s, &tabs)?, position(&r_t, &l_t, &g_t, &tabs)?);
+        let (pos_s, pos_t) = (
+            position(&r_s, &l_s, &g_s, &tabs)?,
+            position(&r_t, &l_t, &g_t, &tabs)?,
+        );
         let mut f_s = self.in_proj.forward(src.feats)?; // [n_s, d]
         let mut f_t = self.in_proj.forward(tgt.feats)?; // [n_t, d]
         for block in &self.blocks {
@@ -161,7 +191,10 @@ impl Fedl {
                 }
             }
         }
-        Ok((l2_normalize(&self.out_proj.forward(&f_s)?)?, l2_normalize(&self.out_proj.forward(&f_t)?)?))
+        Ok((
+            l2_normalize(&self.out_proj.forward(&f_s)?)?,
+            l2_normalize(&self.out_proj.forward(&f_t)?)?,
+        ))
     }
 
     /// The compute device of the weights.
@@ -171,12 +204,19 @@ impl Fedl {
 }
 
 /// The embedding in the form the mode built.
-fn position<'a>(r: &'a Option<Tensor>, l: &'a Option<LookupTables>, g: &'a GeoIndices, tab: &'a Option<GeoTables>) -> Result<Position<'a>, FedlError> {
+fn position<'a>(
+    r: &'a Option<Tensor>,
+    l: &'a Option<LookupTables>,
+    g: &'a GeoIndices,
+    tab: &'a Option<GeoTables>,
+) -> Result<Position<'a>, FedlError> {
     match (r, l, tab) {
         (Some(r), _, _) => Ok(Position::Direct(r)),
         (None, Some(l), _) => Ok(Position::Lookup(l)),
         (None, None, Some(t)) => Ok(Position::Tabulated(g, t)),
-        (None, None, None) => Err(FedlError::Config { reason: "no geometric embedding was built".into() }),
+        (None, None, None) => Err(FedlError::Config {
+            reason: "no geometric embedding was built".into(),
+        }),
     }
 }
 
@@ -200,28 +240,55 @@ mod timing {
     #[test]
     #[ignore]
     fn training_step_timing() {
-        let n: usize = std::env::var("FEDL_N").ok().and_then(|s| s.parse().ok()).unwrap_or(600);
+        let n: usize = std::env::var("FEDL_N")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(600);
         let mut cfg = FedlConfig::threedmatch();
         cfg.input_dim = 256;
         cfg.hidden_dim = 128;
         cfg.output_dim = 128;
         let vm = VarMap::new();
         let fedl = Fedl::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), &cfg).unwrap();
-        let pts: Vec<[f32; 3]> = (0..n).map(|i| {
-            let t = i as f32;
-            [(t * 0.37).sin() * 2.0, (t * 0.11).cos() * 2.0, (t * 0.07).sin()]
-        }).collect();
+        let pts: Vec<[f32; 3]> = (0..n)
+            .map(|i| {
+                let t = i as f32;
+                [
+                    (t * 0.37).sin() * 2.0,
+                    (t * 0.11).cos() * 2.0,
+                    (t * 0.07).sin(),
+                ]
+            })
+            .collect();
         let feats = Tensor::randn(0f32, 1.0, (n, 256), &Device::Cpu).unwrap();
         let sal = vec![false; n];
         for mode in [EmbeddingMode::Lookup] {
             let t = std::time::Instant::now();
-            let inp = FedlInput { points: &pts, feats: &feats, salient: &sal };
-            let (a, b) = fedl.forward_mode(inp, FedlInput { points: &pts, feats: &feats, salient: &sal }, mode).unwrap();
+            let inp = FedlInput {
+                points: &pts,
+                feats: &feats,
+                salient: &sal,
+            };
+            let (a, b) = fedl
+                .forward_mode(
+                    inp,
+                    FedlInput {
+                        points: &pts,
+                        feats: &feats,
+                        salient: &sal,
+                    },
+                    mode,
+                )
+                .unwrap();
             let loss = (a.sum_all().unwrap() + b.sqr().unwrap().sum_all().unwrap()).unwrap();
             let fwd = t.elapsed().as_secs_f64();
             let t = std::time::Instant::now();
             let _g = loss.backward().unwrap();
-            eprintln!("n {n} {mode:?}: forward {:.0} ms, backward {:.0} ms", fwd * 1e3, t.elapsed().as_secs_f64() * 1e3);
+            eprintln!(
+                "n {n} {mode:?}: forward {:.0} ms, backward {:.0} ms",
+                fwd * 1e3,
+                t.elapsed().as_secs_f64() * 1e3
+            );
         }
     }
 }

@@ -31,13 +31,23 @@ fn bench(c: &mut Criterion) {
         return;
     };
     for voxel in [0.05f32, 0.025] {
-        let Ok(fpfh) = Fpfh::new(FpfhConfig::indoor(voxel)) else { return };
-        let (Ok(a), Ok(b)) = (fpfh.describe(&src), fpfh.describe(&tgt)) else { return };
+        let Ok(fpfh) = Fpfh::new(FpfhConfig::indoor(voxel)) else {
+            return;
+        };
+        let (Ok(a), Ok(b)) = (fpfh.describe(&src), fpfh.describe(&tgt)) else {
+            return;
+        };
         let mut g = c.benchmark_group(format!("fpfh_redkitchen_v{voxel}"));
         g.sample_size(10);
-        g.bench_function("describe_source", |bch| bch.iter(|| fpfh.describe(&src).map(|d| d.points.len())));
-        g.bench_function("describe_target", |bch| bch.iter(|| fpfh.describe(&tgt).map(|d| d.points.len())));
-        g.bench_function("match_mutual", |bch| bch.iter(|| fpfh.match_descriptors(&a, &b).len()));
+        g.bench_function("describe_source", |bch| {
+            bch.iter(|| fpfh.describe(&src).map(|d| d.points.len()))
+        });
+        g.bench_function("describe_target", |bch| {
+            bch.iter(|| fpfh.describe(&tgt).map(|d| d.points.len()))
+        });
+        g.bench_function("match_mutual", |bch| {
+            bch.iter(|| fpfh.match_descriptors(&a, &b).len())
+        });
         g.bench_function("describe_both_and_match", |bch| {
             bch.iter(|| match (fpfh.describe(&src), fpfh.describe(&tgt)) {
                 (Ok(a), Ok(b)) => fpfh.match_descriptors(&a, &b).len(),

@@ -17,7 +17,10 @@ fn pair() -> Option<(PointCloud, PointCloud)> {
     loop {
         let cand = dir.join("shared/data/real/3dmatch-redkitchen-0-6");
         if cand.is_dir() {
-            return Some((read_cloud(cand.join("source_cloud_bin_6.npy")).ok()?, read_cloud(cand.join("target_cloud_bin_0.npy")).ok()?));
+            return Some((
+                read_cloud(cand.join("source_cloud_bin_6.npy")).ok()?,
+                read_cloud(cand.join("target_cloud_bin_0.npy")).ok()?,
+            ));
         }
         if !dir.pop() {
             return None;
@@ -26,11 +29,23 @@ fn pair() -> Option<(PointCloud, PointCloud)> {
 }
 
 fn tiled(c: &PointCloud, k: usize) -> PointCloud {
-    PointCloud::new((0..k).flat_map(|i| c.points.iter().map(move |p| [p[0] + 10.0 * i as f32, p[1], p[2]])).collect())
+    PointCloud::new(
+        (0..k)
+            .flat_map(|i| {
+                c.points
+                    .iter()
+                    .map(move |p| [p[0] + 10.0 * i as f32, p[1], p[2]])
+            })
+            .collect(),
+    )
 }
 
 fn set(c: &Correspondences) -> HashSet<([u32; 3], [u32; 3])> {
-    c.src.iter().zip(&c.tgt).map(|(s, t)| (s.map(f32::to_bits), t.map(f32::to_bits))).collect()
+    c.src
+        .iter()
+        .zip(&c.tgt)
+        .map(|(s, t)| (s.map(f32::to_bits), t.map(f32::to_bits)))
+        .collect()
 }
 
 fn bench(c: &mut Criterion) {
@@ -42,11 +57,24 @@ fn bench(c: &mut Criterion) {
         .ok()
         .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
         .unwrap_or_else(|| vec![1, 2, 4, 8]);
-    let Ok(fpfh) = Fpfh::new(FpfhConfig::indoor(0.05)) else { return };
-    let (exact, approx) = (NnConfig::with_mode(NnMode::Exact), NnConfig::with_mode(NnMode::Approx));
+    let Ok(fpfh) = Fpfh::new(FpfhConfig::indoor(0.05)) else {
+        return;
+    };
+    let (exact, approx) = (
+        NnConfig::with_mode(NnMode::Exact),
+        NnConfig::with_mode(NnMode::Approx),
+    );
     for k in tiles {
-        let (Ok(a), Ok(b)) = (fpfh.describe(&tiled(&src, k)), fpfh.describe(&tiled(&tgt, k))) else { return };
-        let (e, f) = (match_descriptors_with(&a, &b, true, &exact), match_descriptors_with(&a, &b, true, &approx));
+        let (Ok(a), Ok(b)) = (
+            fpfh.describe(&tiled(&src, k)),
+            fpfh.describe(&tiled(&tgt, k)),
+        ) else {
+            return;
+        };
+        let (e, f) = (
+            match_descriptors_with(&a, &b, true, &exact),
+            match_descriptors_with(&a, &b, true, &approx),
+        );
         let (se, sf) = (set(&e), set(&f));
         let kept = se.intersection(&sf).count();
         eprintln!(
@@ -59,8 +87,12 @@ fn bench(c: &mut Criterion) {
         );
         let mut g = c.benchmark_group(format!("nearest_{k}x"));
         g.sample_size(10);
-        g.bench_function("brute_force", |bch| bch.iter(|| match_descriptors_with(&a, &b, true, &exact).len()));
-        g.bench_function("forest", |bch| bch.iter(|| match_descriptors_with(&a, &b, true, &approx).len()));
+        g.bench_function("brute_force", |bch| {
+            bch.iter(|| match_descriptors_with(&a, &b, true, &exact).len())
+        });
+        g.bench_function("forest", |bch| {
+            bch.iter(|| match_descriptors_with(&a, &b, true, &approx).len())
+        });
         g.finish();
     }
 }

@@ -67,11 +67,19 @@ impl FpfhConfig {
     pub fn validate(&self) -> Result<(), FpfhError> {
         let bad = |reason: String| Err(FpfhError::InvalidConfig { reason });
         if !(self.voxel_size_m > 0.0 && self.voxel_size_m.is_finite()) {
-            return bad(format!("voxel_size_m must be positive and finite, got {}", self.voxel_size_m));
+            return bad(format!(
+                "voxel_size_m must be positive and finite, got {}",
+                self.voxel_size_m
+            ));
         }
-        for (name, f) in [("normal", self.normal_radius_factor), ("feature", self.feature_radius_factor)] {
+        for (name, f) in [
+            ("normal", self.normal_radius_factor),
+            ("feature", self.feature_radius_factor),
+        ] {
             if !(f > 0.0 && f.is_finite()) {
-                return bad(format!("{name}_radius_factor must be positive and finite, got {f}"));
+                return bad(format!(
+                    "{name}_radius_factor must be positive and finite, got {f}"
+                ));
             }
         }
         if self.max_nn_normal < 3 || self.max_nn_feature < 2 {

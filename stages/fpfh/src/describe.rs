@@ -1,6 +1,8 @@
 //! `Fpfh`: voxelise a cloud, estimate normals, compute FPFH descriptors.
 
-use d3former_common::geometry::{normal_of_neighbourhood, voxel_downsample, KdTree3, NormalOrientation};
+use d3former_common::geometry::{
+    normal_of_neighbourhood, voxel_downsample, KdTree3, NormalOrientation,
+};
 use d3former_common::{Correspondences, PointCloud};
 use rayon::prelude::*;
 
@@ -11,7 +13,11 @@ use crate::{match_descriptors, FpfhConfig, FpfhError};
 /// neighbourhood of `p`): towards the convex side of the local surface. The sign then
 /// follows the geometry, not the frame; on a plane (mean on the plane) the eigen-solver's
 /// sign stays, as it would with any rule.
-fn convex_side<'a>(n: [f32; 3], p: &[f32; 3], neighbours: impl Iterator<Item = &'a [f32; 3]>) -> [f32; 3] {
+fn convex_side<'a>(
+    n: [f32; 3],
+    p: &[f32; 3],
+    neighbours: impl Iterator<Item = &'a [f32; 3]>,
+) -> [f32; 3] {
     let (mut mean, mut count) = ([0f64; 3], 0usize);
     for q in neighbours {
         for a in 0..3 {
@@ -20,7 +26,9 @@ fn convex_side<'a>(n: [f32; 3], p: &[f32; 3], neighbours: impl Iterator<Item = &
         count += 1;
     }
     let k = count.max(1) as f64;
-    let dot: f64 = (0..3).map(|a| n[a] as f64 * (p[a] as f64 - mean[a] / k)).sum();
+    let dot: f64 = (0..3)
+        .map(|a| n[a] as f64 * (p[a] as f64 - mean[a] / k))
+        .sum();
     if dot < 0.0 {
         [-n[0], -n[1], -n[2]]
     } else {
@@ -78,7 +86,12 @@ impl Fpfh {
         let k = cfg.max_nn_normal.max(cfg.max_nn_feature);
         let m = points.len();
 
-        let mut nb = Neighbourhoods { k, counts: vec![0; m], index: vec![0; m * k], dist2: vec![0.0; m * k] };
+        let mut nb = Neighbourhoods {
+            k,
+            counts: vec![0; m],
+            index: vec![0; m * k],
+            dist2: vec![0.0; m * k],
+        };
         nb.index
             .par_chunks_mut(k)
             .zip(nb.dist2.par_chunks_mut(k))
@@ -101,10 +114,17 @@ impl Fpfh {
         let normals: Vec<[f32; 3]> = (0..m)
             .into_par_iter()
             .map(|i| {
-                let nbrs = nb.prefix(i, rn2, cfg.max_nn_normal).map(|(j, _)| points[j as usize]);
+                let nbrs = nb
+                    .prefix(i, rn2, cfg.max_nn_normal)
+                    .map(|(j, _)| points[j as usize]);
                 let n = normal_of_neighbourhood(&points[i], nbrs, cfg.normal_orientation);
                 if local {
-                    convex_side(n, &points[i], nb.prefix(i, rf2, cfg.max_nn_feature).map(|(j, _)| &points[j as usize]))
+                    convex_side(
+                        n,
+                        &points[i],
+                        nb.prefix(i, rf2, cfg.max_nn_feature)
+                            .map(|(j, _)| &points[j as usize]),
+                    )
                 } else {
                     n
                 }
@@ -112,7 +132,11 @@ impl Fpfh {
             .collect();
         let s = spfh(&points, &normals, &nb, rf2, cfg.max_nn_feature);
         let descriptors = fpfh(&s, &nb, rf2, cfg.max_nn_feature);
-        Ok(Described { points, normals, descriptors })
+        Ok(Described {
+            points,
+            normals,
+            descriptors,
+        })
     }
 
     /// Nearest neighbours in descriptor space between two described clouds, mutual if

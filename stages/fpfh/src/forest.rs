@@ -42,7 +42,12 @@ impl Default for ForestParams {
     /// at equal checks more randomised trees kept fewer of the mutual matches than one tree
     /// on the principal axes, and larger leaves cost fewer heap operations per candidate.
     fn default() -> Self {
-        Self { trees: 1, checks: 2048, leaf_size: 128, seed: 0 }
+        Self {
+            trees: 1,
+            checks: 2048,
+            leaf_size: 128,
+            seed: 0,
+        }
     }
 }
 
@@ -86,7 +91,13 @@ fn build_tree(data: &[Desc], leaf_size: usize, rng: Option<&mut ChaCha8Rng>) -> 
     let mut nodes = Vec::new();
     let mut rng = rng;
     build_node(data, &mut perm, 0, leaf_size.max(1), &mut nodes, &mut rng);
-    Tree { nodes, perm, blocks: Vec::new(), lanes: Vec::new(), leaf_blocks: Vec::new() }
+    Tree {
+        nodes,
+        perm,
+        blocks: Vec::new(),
+        lanes: Vec::new(),
+        leaf_blocks: Vec::new(),
+    }
 }
 
 /// Builds the subtree over `perm` (whose first element sits at `offset` of the tree's
@@ -100,14 +111,23 @@ fn build_node(
     rng: &mut Option<&mut ChaCha8Rng>,
 ) -> u32 {
     let me = nodes.len() as u32;
-    let leaf = Node { dim: LEAF, split: 0.0, a: offset as u32, b: (offset + perm.len()) as u32 };
+    let leaf = Node {
+        dim: LEAF,
+        split: 0.0,
+        a: offset as u32,
+        b: (offset + perm.len()) as u32,
+    };
     nodes.push(leaf);
     if perm.len() <= leaf_size {
         return me;
     }
     // Per-dimension variance over about VARIANCE_SAMPLE points spread over the node (the
     // node keeps index order, and neighbouring indices are neighbouring points).
-    let sample: Vec<u32> = perm.iter().copied().step_by(perm.len().div_ceil(VARIANCE_SAMPLE)).collect();
+    let sample: Vec<u32> = perm
+        .iter()
+        .copied()
+        .step_by(perm.len().div_ceil(VARIANCE_SAMPLE))
+        .collect();
     let mut mean = [0f64; FPFH_BINS];
     for &i in &sample {
         for k in 0..FPFH_BINS {
@@ -134,7 +154,10 @@ fn build_node(
     // is constant here, along the next one by variance; a node of identical descriptors
     // stays a leaf.
     let order = std::iter::once(dim).chain(dims.iter().copied().filter(|&d| d != dim));
-    let Some((dim, split)) = order.into_iter().find_map(|d| split_value(data, perm, d).map(|v| (d, v))) else {
+    let Some((dim, split)) = order
+        .into_iter()
+        .find_map(|d| split_value(data, perm, d).map(|v| (d, v)))
+    else {
         return me;
     };
     // Stable partition: left keeps its order, so the build is deterministic.
@@ -145,7 +168,12 @@ fn build_node(
     let (l, r) = perm.split_at_mut(left_len);
     let a = build_node(data, l, offset, leaf_size, nodes, rng);
     let b = build_node(data, r, offset + left_len, leaf_size, nodes, rng);
-    nodes[me as usize] = Node { dim: dim as u32, split, a, b };
+    nodes[me as usize] = Node {
+        dim: dim as u32,
+        split,
+        a,
+        b,
+    };
     me
 }
 
@@ -158,7 +186,11 @@ fn split_value(data: &[Desc], perm: &[u32], d: usize) -> Option<f32> {
     if below.iter().any(|&v| v < m) {
         return Some(m);
     }
-    above.iter().copied().filter(|&v| v > m).min_by(f32::total_cmp)
+    above
+        .iter()
+        .copied()
+        .filter(|&v| v > m)
+        .min_by(f32::total_cmp)
 }
 
 /// A randomised kd-forest over a descriptor set.
@@ -189,8 +221,13 @@ fn principal_axes(data: &[Desc]) -> ([[f32; FPFH_BINS]; FPFH_BINS], Desc) {
     }
     let eig = nalgebra::SymmetricEigen::new(cov / n);
     let mut order: Vec<usize> = (0..FPFH_BINS).collect();
-    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]).then(a.cmp(&b)));
-    let axes = std::array::from_fn(|r| std::array::from_fn(|k| eig.eigenvectors[(k, order[r])] as f32));
+    order.sort_by(|&a, &b| {
+        eig.eigenvalues[b]
+            .total_cmp(&eig.eigenvalues[a])
+            .then(a.cmp(&b))
+    });
+    let axes =
+        std::array::from_fn(|r| std::array::from_fn(|k| eig.eigenvectors[(k, order[r])] as f32));
     (axes, std::array::from_fn(|k| mean[k] as f32))
 }
 
@@ -217,7 +254,12 @@ fn pack_leaves(tree: &mut Tree, data: &[Desc]) {
         }
         tree.leaf_blocks.push((b0, tree.blocks.len() as u32));
         let leaf = (tree.leaf_blocks.len() - 1) as u32;
-        tree.nodes[ni] = Node { dim: LEAF, split: 0.0, a: leaf, b: n.b - n.a };
+        tree.nodes[ni] = Node {
+            dim: LEAF,
+            split: 0.0,
+            a: leaf,
+            b: n.b - n.a,
+        };
     }
 }
 
@@ -271,12 +313,22 @@ impl<'a> Forest<'a> {
                 tree
             })
             .collect();
-        Self { data, axes, mean, trees, params }
+        Self {
+            data,
+            axes,
+            mean,
+            trees,
+            params,
+        }
     }
 
     /// The approximate nearest neighbour `(squared distance, index)` of `q`.
     #[inline(always)]
-    pub(crate) fn nearest(&self, q: &Desc, heap: &mut BinaryHeap<Reverse<(u32, u32, u32)>>) -> Best {
+    pub(crate) fn nearest(
+        &self,
+        q: &Desc,
+        heap: &mut BinaryHeap<Reverse<(u32, u32, u32)>>,
+    ) -> Best {
         if self.data.is_empty() {
             return NONE;
         }
@@ -292,7 +344,16 @@ impl<'a> Forest<'a> {
             if checked >= self.params.checks || f32::from_bits(bound) > best.0 {
                 break;
             }
-            self.descend(t as usize, node, f32::from_bits(bound), q, &r, &mut best, &mut checked, heap);
+            self.descend(
+                t as usize,
+                node,
+                f32::from_bits(bound),
+                q,
+                &r,
+                &mut best,
+                &mut checked,
+                heap,
+            );
         }
         best
     }
@@ -338,7 +399,9 @@ impl<'a> Forest<'a> {
             if n.dim == LEAF {
                 let (b0, b1) = tree.leaf_blocks[n.a as usize];
                 for bi in b0 as usize..b1 as usize {
-                    let Some(d) = block_dist2(q, &tree.blocks[bi], best.0) else { continue };
+                    let Some(d) = block_dist2(q, &tree.blocks[bi], best.0) else {
+                        continue;
+                    };
                     for (l, &i) in tree.lanes[bi].iter().enumerate() {
                         if i != u32::MAX && better((d[l], i), *best) {
                             *best = (d[l], i);
@@ -363,7 +426,11 @@ impl<'a> Forest<'a> {
 ///
 /// # Shapes
 /// `s`: `[m_s, 33]`, `t`: `[m_t, 33]` -> (`[m_s]`, `[m_t]`).
-pub(crate) fn nearest_both_ways_forest(s: &[Desc], t: &[Desc], params: ForestParams) -> (Vec<Best>, Vec<Best>) {
+pub(crate) fn nearest_both_ways_forest(
+    s: &[Desc],
+    t: &[Desc],
+    params: ForestParams,
+) -> (Vec<Best>, Vec<Best>) {
     if s.is_empty() || t.is_empty() {
         return (vec![NONE; s.len()], vec![NONE; t.len()]);
     }
@@ -374,7 +441,10 @@ pub(crate) fn nearest_both_ways_forest(s: &[Desc], t: &[Desc], params: ForestPar
     let one_way = |f: &Forest, own: &Forest, queries: &[Desc]| -> Vec<Best> {
         let order = &own.trees[0].perm;
         let ordered: Vec<Desc> = order.iter().map(|&i| queries[i as usize]).collect();
-        let found: Vec<Best> = ordered.par_chunks(256).flat_map_iter(|qs| f.nearest_many(qs)).collect();
+        let found: Vec<Best> = ordered
+            .par_chunks(256)
+            .flat_map_iter(|qs| f.nearest_many(qs))
+            .collect();
         let mut out = vec![NONE; queries.len()];
         for (&i, b) in order.iter().zip(found) {
             out[i as usize] = b;
@@ -394,15 +464,24 @@ mod tests {
     /// as FPFH is).
     fn descriptors(n: usize, seed: u64) -> Vec<Desc> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let protos: Vec<Desc> = (0..12).map(|_| std::array::from_fn(|_| rng.random_range(0.0..1.0f32))).collect();
+        let protos: Vec<Desc> = (0..12)
+            .map(|_| std::array::from_fn(|_| rng.random_range(0.0..1.0f32)))
+            .collect();
         (0..n)
             .map(|_| {
-                let (p, q) = (&protos[rng.random_range(0..protos.len())], &protos[rng.random_range(0..protos.len())]);
+                let (p, q) = (
+                    &protos[rng.random_range(0..protos.len())],
+                    &protos[rng.random_range(0..protos.len())],
+                );
                 let a = rng.random_range(0.0..1.0f32);
-                let mut d: Desc = std::array::from_fn(|k| (a * p[k] + (1.0 - a) * q[k] + rng.random_range(0.0..0.02f32)).max(0.0));
+                let mut d: Desc = std::array::from_fn(|k| {
+                    (a * p[k] + (1.0 - a) * q[k] + rng.random_range(0.0..0.02f32)).max(0.0)
+                });
                 for b in 0..3 {
                     let s: f32 = d[b * 11..(b + 1) * 11].iter().sum();
-                    d[b * 11..(b + 1) * 11].iter_mut().for_each(|x| *x *= 200.0 / s);
+                    d[b * 11..(b + 1) * 11]
+                        .iter_mut()
+                        .for_each(|x| *x *= 200.0 / s);
                 }
                 d
             })
@@ -421,7 +500,11 @@ mod tests {
     fn answers_are_true_candidates_never_better_than_brute_force_and_mostly_equal() {
         let (s, t) = (descriptors(3000, 1), descriptors(3500, 2));
         let (bs, bt) = nearest_both_ways(&s, &t);
-        let params = ForestParams { checks: 512, leaf_size: 64, ..ForestParams::default() };
+        let params = ForestParams {
+            checks: 512,
+            leaf_size: 64,
+            ..ForestParams::default()
+        };
         let (fs, ft) = nearest_both_ways_forest(&s, &t, params);
         for (queries, data, brute, forest) in [(&s, &t, &bs, &fs), (&t, &s, &bt, &ft)] {
             let mut same = 0;
@@ -439,7 +522,11 @@ mod tests {
             assert!(share > 0.85, "only {share} of the nearest neighbours found");
         }
         // Enough checks to see every point: brute force's answer everywhere.
-        let all = ForestParams { checks: usize::MAX, leaf_size: 32, ..ForestParams::default() };
+        let all = ForestParams {
+            checks: usize::MAX,
+            leaf_size: 32,
+            ..ForestParams::default()
+        };
         let (fs, _) = nearest_both_ways_forest(&s[..200], &t, all);
         let (bs, _) = nearest_both_ways(&s[..200], &t);
         let share = fs.iter().zip(&bs).filter(|(a, b)| a == b).count();
@@ -449,9 +536,18 @@ mod tests {
     #[test]
     fn deterministic_across_thread_counts_and_seeded() {
         let (s, t) = (descriptors(2000, 3), descriptors(2500, 4));
-        let params = ForestParams { trees: 3, checks: 128, leaf_size: 16, seed: 5 };
+        let params = ForestParams {
+            trees: 3,
+            checks: 128,
+            leaf_size: 16,
+            seed: 5,
+        };
         let run = |threads: usize| {
-            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| nearest_both_ways_forest(&s, &t, params))
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| nearest_both_ways_forest(&s, &t, params))
         };
         let one = run(1);
         assert_eq!(one, run(2));
@@ -474,7 +570,14 @@ mod tests {
         assert_eq!(a, vec![(0.0, 0)]);
         // Identical descriptors only: one leaf, ties to the lowest index.
         let dup = vec![t[0]; 300];
-        let (a, _) = nearest_both_ways_forest(&dup, &dup, ForestParams { leaf_size: 8, ..ForestParams::default() });
+        let (a, _) = nearest_both_ways_forest(
+            &dup,
+            &dup,
+            ForestParams {
+                leaf_size: 8,
+                ..ForestParams::default()
+            },
+        );
         assert!(a.iter().all(|x| *x == (0.0, 0)));
     }
 }

@@ -26,7 +26,12 @@ impl Neighbourhoods {
     /// The entries of row `i` within squared radius `r2`, at most `limit` of them
     /// (a prefix, since rows are sorted).
     #[inline]
-    pub fn prefix(&self, i: usize, r2: f32, limit: usize) -> impl Iterator<Item = (u32, f32)> + Clone + '_ {
+    pub fn prefix(
+        &self,
+        i: usize,
+        r2: f32,
+        limit: usize,
+    ) -> impl Iterator<Item = (u32, f32)> + Clone + '_ {
         let row = i * self.k..i * self.k + self.counts[i] as usize;
         self.index[row.clone()]
             .iter()
@@ -78,7 +83,12 @@ pub(crate) fn spfh(
 ///
 /// # Shapes
 /// `spfh`: `[n, 33]` -> `[n, 33]`.
-pub(crate) fn fpfh(spfh: &[[f32; FPFH_BINS]], nb: &Neighbourhoods, r2: f32, limit: usize) -> Vec<[f32; FPFH_BINS]> {
+pub(crate) fn fpfh(
+    spfh: &[[f32; FPFH_BINS]],
+    nb: &Neighbourhoods,
+    r2: f32,
+    limit: usize,
+) -> Vec<[f32; FPFH_BINS]> {
     (0..spfh.len())
         .into_par_iter()
         .map(|i| {

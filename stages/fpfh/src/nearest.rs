@@ -47,7 +47,13 @@ fn pack(t: &[Desc]) -> Vec<Block> {
 /// vectorise too (strict `<` while indices grow keeps the lowest index on ties).
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // index loops over fixed-size lanes vectorise as written
-fn scan_body(s: &[Desc], lo: usize, hi: usize, blocks: &[Block], m_t: usize) -> (Vec<Best>, Vec<Best>) {
+fn scan_body(
+    s: &[Desc],
+    lo: usize,
+    hi: usize,
+    blocks: &[Block],
+    m_t: usize,
+) -> (Vec<Best>, Vec<Best>) {
     let mut row_best = Vec::with_capacity(hi - lo);
     let mut col_d = vec![[f32::INFINITY; LANES]; blocks.len()];
     let mut col_i = vec![[u32::MAX; LANES]; blocks.len()];
@@ -97,13 +103,21 @@ fn scan_body(s: &[Desc], lo: usize, hi: usize, blocks: &[Block], m_t: usize) -> 
         }
         i += ROWS;
     }
-    let col_best = (0..m_t).map(|j| (col_d[j / LANES][j % LANES], col_i[j / LANES][j % LANES])).collect();
+    let col_best = (0..m_t)
+        .map(|j| (col_d[j / LANES][j % LANES], col_i[j / LANES][j % LANES]))
+        .collect();
     (row_best, col_best)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn scan_avx2(s: &[Desc], lo: usize, hi: usize, blocks: &[Block], m_t: usize) -> (Vec<Best>, Vec<Best>) {
+unsafe fn scan_avx2(
+    s: &[Desc],
+    lo: usize,
+    hi: usize,
+    blocks: &[Block],
+    m_t: usize,
+) -> (Vec<Best>, Vec<Best>) {
     scan_body(s, lo, hi, blocks, m_t)
 }
 
@@ -127,7 +141,10 @@ pub(crate) fn nearest_both_ways(s: &[Desc], t: &[Desc]) -> (Vec<Best>, Vec<Best>
         return (vec![NONE; m_s], vec![NONE; m_t]);
     }
     let blocks = pack(t);
-    let chunk = m_s.div_ceil(4 * rayon::current_num_threads()).next_multiple_of(ROWS).max(4 * ROWS);
+    let chunk = m_s
+        .div_ceil(4 * rayon::current_num_threads())
+        .next_multiple_of(ROWS)
+        .max(4 * ROWS);
     let parts: Vec<(Vec<Best>, Vec<Best>)> = (0..m_s.div_ceil(chunk))
         .into_par_iter()
         .map(|c| scan(s, c * chunk, ((c + 1) * chunk).min(m_s), &blocks, m_t))
@@ -163,7 +180,13 @@ mod tests {
     #[test]
     fn matches_a_plain_scan_both_ways_with_ragged_sizes() {
         let gen = |n: usize, seed: usize| -> Vec<Desc> {
-            (0..n).map(|i| std::array::from_fn(|k| (((i * 31 + k * 17 + seed) * 2654435761) % 1000) as f32 / 5.0)).collect()
+            (0..n)
+                .map(|i| {
+                    std::array::from_fn(|k| {
+                        (((i * 31 + k * 17 + seed) * 2654435761) % 1000) as f32 / 5.0
+                    })
+                })
+                .collect()
         };
         let (s, t) = (gen(37, 1), gen(21, 2));
         let (rb, cb) = nearest_both_ways(&s, &t);

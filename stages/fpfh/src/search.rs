@@ -39,7 +39,9 @@ impl FromStr for NnMode {
             "auto" => Ok(NnMode::Auto),
             "exact" => Ok(NnMode::Exact),
             "approx" => Ok(NnMode::Approx),
-            _ => Err(format!("unknown nearest-neighbour mode {s:?} (expected auto, exact or approx)")),
+            _ => Err(format!(
+                "unknown nearest-neighbour mode {s:?} (expected auto, exact or approx)"
+            )),
         }
     }
 }
@@ -57,13 +59,20 @@ pub struct NnConfig {
 
 impl Default for NnConfig {
     fn default() -> Self {
-        Self { mode: NnMode::Auto, brute_force_max_pairs: 32_000_000, forest: ForestParams::default() }
+        Self {
+            mode: NnMode::Auto,
+            brute_force_max_pairs: 32_000_000,
+            forest: ForestParams::default(),
+        }
     }
 }
 
 impl NnConfig {
     pub fn with_mode(mode: NnMode) -> Self {
-        Self { mode, ..Self::default() }
+        Self {
+            mode,
+            ..Self::default()
+        }
     }
 
     /// Whether brute force runs for `m_s` x `m_t` descriptors.

@@ -16,7 +16,10 @@ fn surface() -> PointCloud {
             let h = ((i * 7919 + j * 104729) % 1000) as f32 / 1000.0;
             let x = i as f32 * 0.01 + 0.002 * h;
             let y = j as f32 * 0.01 + 0.002 * (1.0 - h);
-            let z = 1.0 + 0.05 * (9.0 * x).sin() * (6.0 * y).cos() + 0.03 * (17.0 * x * y).sin() + 0.04 * (x - 0.4).powi(2);
+            let z = 1.0
+                + 0.05 * (9.0 * x).sin() * (6.0 * y).cos()
+                + 0.03 * (17.0 * x * y).sin()
+                + 0.04 * (x - 0.4).powi(2);
             pts.push([x, y, z]);
         }
     }
@@ -25,11 +28,19 @@ fn surface() -> PointCloud {
 
 /// Voxel 1 mm keeps every point of [`surface`] as is; radii 4 cm (normals) and 8 cm.
 fn config() -> FpfhConfig {
-    FpfhConfig { normal_radius_factor: 40.0, feature_radius_factor: 80.0, ..FpfhConfig::indoor(0.001) }
+    FpfhConfig {
+        normal_radius_factor: 40.0,
+        feature_radius_factor: 80.0,
+        ..FpfhConfig::indoor(0.001)
+    }
 }
 
 fn rotation() -> Transform {
-    Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(Vector3::new(0.3, -1.0, 0.5)), 0.9).to_homogeneous()
+    Rotation3::from_axis_angle(
+        &nalgebra::Unit::new_normalize(Vector3::new(0.3, -1.0, 0.5)),
+        0.9,
+    )
+    .to_homogeneous()
 }
 
 #[test]
@@ -38,14 +49,19 @@ fn blocks_sum_to_200_and_normals_are_unit() {
     assert_eq!(d.points.len(), 3600);
     for (h, n) in d.descriptors.iter().zip(&d.normals) {
         for b in 0..3 {
-            let s: f32 = h[b * FPFH_BINS_PER_FEATURE..(b + 1) * FPFH_BINS_PER_FEATURE].iter().sum();
+            let s: f32 = h[b * FPFH_BINS_PER_FEATURE..(b + 1) * FPFH_BINS_PER_FEATURE]
+                .iter()
+                .sum();
             assert!((s - 200.0).abs() < 1e-2, "{s}");
         }
         assert!(h.iter().all(|&x| x >= 0.0));
         assert!(((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() - 1.0).abs() < 1e-5);
     }
     // With a known sensor position the normals face it: the surface is above the origin.
-    let towards = FpfhConfig { normal_orientation: NormalOrientation::TowardsViewpoint([0.0; 3]), ..config() };
+    let towards = FpfhConfig {
+        normal_orientation: NormalOrientation::TowardsViewpoint([0.0; 3]),
+        ..config()
+    };
     let d = Fpfh::new(towards).unwrap().describe(&surface()).unwrap();
     assert!(d.normals.iter().all(|n| n[2] < 0.0));
 }
@@ -62,8 +78,13 @@ fn descriptor_change(fpfh: &Fpfh, cloud: &PointCloud, t: &Transform) -> (f32, f3
         .iter()
         .zip(&a.descriptors)
         .map(|(p, h)| {
-            let (_, j) = tree.nearest(&d3former_common::cloud::transform_point(t, p)).unwrap();
-            h.iter().zip(&b.descriptors[j as usize]).map(|(x, y)| (x - y).abs()).sum()
+            let (_, j) = tree
+                .nearest(&d3former_common::cloud::transform_point(t, p))
+                .unwrap();
+            h.iter()
+                .zip(&b.descriptors[j as usize])
+                .map(|(x, y)| (x - y).abs())
+                .sum()
         })
         .collect();
     l1.sort_by(f32::total_cmp);
@@ -83,10 +104,19 @@ fn descriptors_do_not_depend_on_the_frame() {
     let onto_origin = nalgebra::Translation3::from(-c).to_homogeneous();
     let t = onto_origin * d3former_common::geometry::turn_about(&flip, &c);
     let (median, p99, changed) = descriptor_change(&Fpfh::new(config()).unwrap(), &cloud, &t);
-    assert!(median < 1e-3 && p99 < 1.0 && changed < 0.01, "median {median} p99 {p99} changed {changed}");
-    let origin = FpfhConfig { normal_orientation: NormalOrientation::TowardsViewpoint([0.0; 3]), ..config() };
+    assert!(
+        median < 1e-3 && p99 < 1.0 && changed < 0.01,
+        "median {median} p99 {p99} changed {changed}"
+    );
+    let origin = FpfhConfig {
+        normal_orientation: NormalOrientation::TowardsViewpoint([0.0; 3]),
+        ..config()
+    };
     let (median, p99, changed) = descriptor_change(&Fpfh::new(origin).unwrap(), &cloud, &t);
-    assert!(changed > 0.05, "origin-oriented descriptors barely changed: median {median} p99 {p99} changed {changed}");
+    assert!(
+        changed > 0.05,
+        "origin-oriented descriptors barely changed: median {median} p99 {p99} changed {changed}"
+    );
 }
 
 #[test]
@@ -103,7 +133,12 @@ fn descriptors_are_invariant_to_a_rotation() {
         let q = d3former_common::cloud::transform_point(&t, p);
         let (d2, j) = tree.nearest(&q).unwrap();
         assert!(d2 < 1e-10);
-        l1.push(h.iter().zip(&b.descriptors[j as usize]).map(|(x, y)| (x - y).abs()).sum());
+        l1.push(
+            h.iter()
+                .zip(&b.descriptors[j as usize])
+                .map(|(x, y)| (x - y).abs())
+                .sum(),
+        );
     }
     l1.sort_by(f32::total_cmp);
     // Total mass 600; bin-boundary rounding may move a few pair votes.
@@ -137,9 +172,15 @@ fn mutual_matching_finds_the_true_partners_of_a_rotated_copy() {
 #[test]
 fn bad_configs_and_clouds_are_errors() {
     assert!(Fpfh::new(FpfhConfig::indoor(0.0)).is_err());
-    assert!(Fpfh::new(FpfhConfig { max_nn_normal: 2, ..FpfhConfig::indoor(0.05) }).is_err());
+    assert!(Fpfh::new(FpfhConfig {
+        max_nn_normal: 2,
+        ..FpfhConfig::indoor(0.05)
+    })
+    .is_err());
     let fpfh = Fpfh::new(FpfhConfig::indoor(0.05)).unwrap();
-    assert!(fpfh.describe(&PointCloud::new(vec![[f32::NAN, 0.0, 0.0]])).is_err());
+    assert!(fpfh
+        .describe(&PointCloud::new(vec![[f32::NAN, 0.0, 0.0]]))
+        .is_err());
     let empty = fpfh.describe(&PointCloud::default()).unwrap();
     assert!(empty.points.is_empty());
     assert!(fpfh.match_descriptors(&empty, &empty).is_empty());
@@ -158,16 +199,31 @@ fn real_pair_tiled(k: usize) -> Option<(PointCloud, PointCloud)> {
         }
     };
     let tile = |c: PointCloud| {
-        let pts = (0..k).flat_map(|i| c.points.iter().map(move |p| [p[0] + 10.0 * i as f32, p[1], p[2]])).collect();
+        let pts = (0..k)
+            .flat_map(|i| {
+                c.points
+                    .iter()
+                    .map(move |p| [p[0] + 10.0 * i as f32, p[1], p[2]])
+            })
+            .collect();
         PointCloud::new(pts)
     };
     let read = |f: &str| d3former_common::io::read_cloud(base.join(f)).ok();
-    Some((tile(read("source_cloud_bin_6.npy")?), tile(read("target_cloud_bin_0.npy")?)))
+    Some((
+        tile(read("source_cloud_bin_6.npy")?),
+        tile(read("target_cloud_bin_0.npy")?),
+    ))
 }
 
-fn pairs_of(c: &d3former_common::Correspondences) -> std::collections::HashSet<([u32; 3], [u32; 3])> {
+fn pairs_of(
+    c: &d3former_common::Correspondences,
+) -> std::collections::HashSet<([u32; 3], [u32; 3])> {
     let bits = |p: &[f32; 3]| p.map(f32::to_bits);
-    c.src.iter().zip(&c.tgt).map(|(s, t)| (bits(s), bits(t))).collect()
+    c.src
+        .iter()
+        .zip(&c.tgt)
+        .map(|(s, t)| (bits(s), bits(t)))
+        .collect()
 }
 
 #[test]
@@ -182,8 +238,17 @@ fn the_forest_keeps_the_mutual_matches_of_the_real_pair_and_auto_keeps_brute_for
         let approx = match_descriptors_with(&a, &b, true, &NnConfig::with_mode(NnMode::Approx));
         let (e, f) = (pairs_of(&exact), pairs_of(&approx));
         let kept = e.intersection(&f).count() as f64 / e.len() as f64;
-        assert!(kept >= 0.99, "{k}x: the forest kept {kept} of {} mutual matches", e.len());
-        assert!(f.len() as f64 <= 1.01 * e.len() as f64, "{k}x: {} forest matches vs {}", f.len(), e.len());
+        assert!(
+            kept >= 0.99,
+            "{k}x: the forest kept {kept} of {} mutual matches",
+            e.len()
+        );
+        assert!(
+            f.len() as f64 <= 1.01 * e.len() as f64,
+            "{k}x: {} forest matches vs {}",
+            f.len(),
+            e.len()
+        );
         if k == 1 {
             // 4,144 x 5,105 descriptors: under the brute-force limit, the same result bit for bit.
             assert_eq!(match_descriptors(&a, &b, true), exact);

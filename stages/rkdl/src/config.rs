@@ -24,11 +24,46 @@ pub struct SamplingPlan {
 impl SamplingPlan {
     /// Table 1 of D3Former, one row per supported `samples` value.
     pub const TABLE1: [SamplingPlan; 5] = [
-        SamplingPlan { samples: 250, superpoint_feat: 256, superpoint_saliency: 128, dense_k: 1, dense_feat: Some(500), dense_saliency: 250 },
-        SamplingPlan { samples: 500, superpoint_feat: 256, superpoint_saliency: 128, dense_k: 1, dense_feat: Some(750), dense_saliency: 500 },
-        SamplingPlan { samples: 1000, superpoint_feat: 256, superpoint_saliency: 192, dense_k: 2, dense_feat: Some(1500), dense_saliency: 1000 },
-        SamplingPlan { samples: 2500, superpoint_feat: 256, superpoint_saliency: 256, dense_k: 2, dense_feat: Some(3500), dense_saliency: 2500 },
-        SamplingPlan { samples: 5000, superpoint_feat: 256, superpoint_saliency: 256, dense_k: 3, dense_feat: None, dense_saliency: 5000 },
+        SamplingPlan {
+            samples: 250,
+            superpoint_feat: 256,
+            superpoint_saliency: 128,
+            dense_k: 1,
+            dense_feat: Some(500),
+            dense_saliency: 250,
+        },
+        SamplingPlan {
+            samples: 500,
+            superpoint_feat: 256,
+            superpoint_saliency: 128,
+            dense_k: 1,
+            dense_feat: Some(750),
+            dense_saliency: 500,
+        },
+        SamplingPlan {
+            samples: 1000,
+            superpoint_feat: 256,
+            superpoint_saliency: 192,
+            dense_k: 2,
+            dense_feat: Some(1500),
+            dense_saliency: 1000,
+        },
+        SamplingPlan {
+            samples: 2500,
+            superpoint_feat: 256,
+            superpoint_saliency: 256,
+            dense_k: 2,
+            dense_feat: Some(3500),
+            dense_saliency: 2500,
+        },
+        SamplingPlan {
+            samples: 5000,
+            superpoint_feat: 256,
+            superpoint_saliency: 256,
+            dense_k: 3,
+            dense_feat: None,
+            dense_saliency: 5000,
+        },
     ];
 
     /// The Table 1 row for `samples`.
@@ -83,16 +118,23 @@ impl RkdlConfig {
     }
 
     pub fn kitti() -> Self {
-        Self { num_points_in_patch: 128, ..Self::threedmatch() }
+        Self {
+            num_points_in_patch: 128,
+            ..Self::threedmatch()
+        }
     }
 
     pub fn validate(&self) -> Result<(), RkdlError> {
         SamplingPlan::for_samples(self.samples)?;
         if self.num_points_in_patch == 0 {
-            return Err(RkdlError::Config { reason: "num_points_in_patch must be positive".into() });
+            return Err(RkdlError::Config {
+                reason: "num_points_in_patch must be positive".into(),
+            });
         }
         if !(self.confidence_threshold.is_finite() && self.confidence_threshold >= 0.0) {
-            return Err(RkdlError::Config { reason: format!("confidence_threshold {}", self.confidence_threshold) });
+            return Err(RkdlError::Config {
+                reason: format!("confidence_threshold {}", self.confidence_threshold),
+            });
         }
         Ok(())
     }
@@ -105,10 +147,24 @@ mod tests {
     #[test]
     fn table1_rows() {
         let p = SamplingPlan::for_samples(1000).unwrap();
-        assert_eq!((p.superpoint_saliency, p.dense_k, p.dense_feat, p.dense_saliency), (192, 2, Some(1500), 1000));
+        assert_eq!(
+            (
+                p.superpoint_saliency,
+                p.dense_k,
+                p.dense_feat,
+                p.dense_saliency
+            ),
+            (192, 2, Some(1500), 1000)
+        );
         assert_eq!(SamplingPlan::for_samples(5000).unwrap().dense_feat, None);
-        assert!(matches!(SamplingPlan::for_samples(300), Err(RkdlError::Samples { samples: 300 })));
+        assert!(matches!(
+            SamplingPlan::for_samples(300),
+            Err(RkdlError::Samples { samples: 300 })
+        ));
         let c: RkdlConfig = toml::from_str("samples = 250\nnum_points_in_patch = 128").unwrap();
-        assert_eq!((c.samples, c.num_points_in_patch, c.num_sinkhorn_iterations), (250, 128, 100));
+        assert_eq!(
+            (c.samples, c.num_points_in_patch, c.num_sinkhorn_iterations),
+            (250, 128, 100)
+        );
     }
 }

@@ -24,7 +24,16 @@ fn top_k_strided(values: impl Iterator<Item = f32>, k: usize) -> Vec<usize> {
 ///
 /// # Shapes
 /// `conf`: `[rows, cols]` (slack dropped, `exp` applied), masks `[rows]`, `[cols]`.
-pub fn mutual_topk(conf: &[f32], rows: usize, cols: usize, row_mask: &[bool], col_mask: &[bool], k: usize, threshold: f32, mutual: bool) -> Vec<PatchCorr> {
+pub fn mutual_topk(
+    conf: &[f32],
+    rows: usize,
+    cols: usize,
+    row_mask: &[bool],
+    col_mask: &[bool],
+    k: usize,
+    threshold: f32,
+    mutual: bool,
+) -> Vec<PatchCorr> {
     let mut from_rows = vec![false; rows * cols];
     let mut from_cols = vec![false; rows * cols];
     for i in 0..rows {
@@ -41,9 +50,17 @@ pub fn mutual_topk(conf: &[f32], rows: usize, cols: usize, row_mask: &[bool], co
     for i in 0..rows {
         for j in 0..cols {
             let e = i * cols + j;
-            let hit = if mutual { from_rows[e] && from_cols[e] } else { from_rows[e] || from_cols[e] };
+            let hit = if mutual {
+                from_rows[e] && from_cols[e]
+            } else {
+                from_rows[e] || from_cols[e]
+            };
             if hit && row_mask[i] && col_mask[j] {
-                out.push(PatchCorr { row: i as u32, col: j as u32, confidence: conf[e] });
+                out.push(PatchCorr {
+                    row: i as u32,
+                    col: j as u32,
+                    confidence: conf[e],
+                });
             }
         }
     }
@@ -56,12 +73,19 @@ pub fn mutual_topk(conf: &[f32], rows: usize, cols: usize, row_mask: &[bool], co
 ///
 /// # Shapes
 /// `confidence`, `saliency`: `[n]` -> at most `min(feat, saliency)` sorted indices.
-pub fn refilter(confidence: &[f32], saliency: Option<(&[f32], usize)>, feat: Option<usize>) -> Vec<usize> {
+pub fn refilter(
+    confidence: &[f32],
+    saliency: Option<(&[f32], usize)>,
+    feat: Option<usize>,
+) -> Vec<usize> {
     let n = confidence.len();
     let mut kept = top_k_indices(confidence, feat.unwrap_or(n).min(n));
     if let Some((sal, keep)) = saliency {
         let s: Vec<f32> = kept.iter().map(|&i| sal[i]).collect();
-        kept = top_k_indices(&s, keep.min(s.len())).into_iter().map(|t| kept[t]).collect();
+        kept = top_k_indices(&s, keep.min(s.len()))
+            .into_iter()
+            .map(|t| kept[t])
+            .collect();
     }
     kept.sort_unstable();
     kept
@@ -76,13 +100,27 @@ mod tests {
         // Row 0 prefers col 0, row 1 prefers col 0 too; col 0 prefers row 1.
         let conf = [0.5f32, 0.2, 0.6, 0.1];
         let m = mutual_topk(&conf, 2, 2, &[true, true], &[true, true], 1, 0.05, true);
-        assert_eq!(m, vec![PatchCorr { row: 1, col: 0, confidence: 0.6 }]);
+        assert_eq!(
+            m,
+            vec![PatchCorr {
+                row: 1,
+                col: 0,
+                confidence: 0.6
+            }]
+        );
         // One-sided: row 0's choice (0, 0) and col 1's choice (0, 1) join.
         let o = mutual_topk(&conf, 2, 2, &[true, true], &[true, true], 1, 0.05, false);
-        assert_eq!(o.iter().map(|c| (c.row, c.col)).collect::<Vec<_>>(), vec![(0, 0), (0, 1), (1, 0)]);
+        assert_eq!(
+            o.iter().map(|c| (c.row, c.col)).collect::<Vec<_>>(),
+            vec![(0, 0), (0, 1), (1, 0)]
+        );
         // Threshold and masks.
         assert!(mutual_topk(&conf, 2, 2, &[true, true], &[true, true], 1, 0.7, true).is_empty());
-        assert!(mutual_topk(&conf, 2, 2, &[false, true], &[true, true], 2, 0.05, true).iter().all(|c| c.row == 1));
+        assert!(
+            mutual_topk(&conf, 2, 2, &[false, true], &[true, true], 2, 0.05, true)
+                .iter()
+                .all(|c| c.row == 1)
+        );
     }
 
     #[test]

@@ -57,8 +57,13 @@ impl Rkdl {
     /// `vb` is the model root (the slack lives at `optimal_transport.alpha`).
     pub fn new(vb: VarBuilder, cfg: &RkdlConfig) -> Result<Self, RkdlError> {
         cfg.validate()?;
-        let alpha = vb.pp("optimal_transport").get_with_hints((), "alpha", candle_nn::Init::Const(1.0))?;
-        Ok(Self { cfg: cfg.clone(), alpha })
+        let alpha =
+            vb.pp("optimal_transport")
+                .get_with_hints((), "alpha", candle_nn::Init::Const(1.0))?;
+        Ok(Self {
+            cfg: cfg.clone(),
+            alpha,
+        })
     }
 
     pub fn config(&self) -> &RkdlConfig {
@@ -74,15 +79,25 @@ impl Rkdl {
     ///
     /// # Shapes
     /// see [`RkdlCloud`]; returns at most `samples` correspondences.
-    pub fn forward(&self, src: RkdlCloud<'_>, tgt: RkdlCloud<'_>, samples: usize) -> Result<RkdlOutput, RkdlError> {
+    pub fn forward(
+        &self,
+        src: RkdlCloud<'_>,
+        tgt: RkdlCloud<'_>,
+        samples: usize,
+    ) -> Result<RkdlOutput, RkdlError> {
         let plan = SamplingPlan::for_samples(samples)?;
         let cfg = &self.cfg;
         for (cloud, c) in [("source", &src), ("target", &tgt)] {
             check_cloud(cloud, c)?;
         }
         let c_s = src.superpoint_feats.dim(1)?;
-        if tgt.superpoint_feats.dim(1)? != c_s || tgt.dense_feats.dim(1)? != src.dense_feats.dim(1)? {
-            return Err(RkdlError::Input { cloud: "target", reason: "feature widths differ from the source's".into() });
+        if tgt.superpoint_feats.dim(1)? != c_s
+            || tgt.dense_feats.dim(1)? != src.dense_feats.dim(1)?
+        {
+            return Err(RkdlError::Input {
+                cloud: "target",
+                reason: "feature widths differ from the source's".into(),
+            });
         }
         let c_d = src.dense_feats.dim(1)?;
         let k = cfg.num_points_in_patch;
@@ -90,9 +105,17 @@ impl Rkdl {
             point_to_node_partition(src.superpoints, src.dense_points, k)?,
             point_to_node_partition(tgt.superpoints, tgt.dense_points, k)?,
         );
-        let (ds_src, ds_tgt) = dense_saliency(src.dense_feats, src.dense_neighbors, tgt.dense_feats, tgt.dense_neighbors)?;
+        let (ds_src, ds_tgt) = dense_saliency(
+            src.dense_feats,
+            src.dense_neighbors,
+            tgt.dense_feats,
+            tgt.dense_neighbors,
+        )?;
         let sal = cfg.saliency_filter;
-        let (sp_src, sp_tgt) = (patch_saliency(&p_src, &ds_src), patch_saliency(&p_tgt, &ds_tgt));
+        let (sp_src, sp_tgt) = (
+            patch_saliency(&p_src, &ds_src),
+            patch_saliency(&p_tgt, &ds_tgt),
+        );
         let matches = match_superpoints(
             &rows_f32(src.superpoint_feats)?,
             &p_src.node_mask,
@@ -101,7 +124,11 @@ impl Rkdl {
             c_s,
             cfg.dual_normalization,
             plan.superpoint_feat,
-            sal.then_some((plan.superpoint_saliency, sp_src.as_slice(), sp_tgt.as_slice())),
+            sal.then_some((
+                plan.superpoint_saliency,
+                sp_src.as_slice(),
+                sp_tgt.as_slice(),
+            )),
         );
         let (f_src, f_tgt) = (rows_f32(src.dense_feats)?, rows_f32(tgt.dense_feats)?);
         let alpha = self.alpha.to_dtype(DType::F32)?.to_scalar::<f32>()?;
@@ -116,13 +143,25 @@ impl Rkdl {
             let (t_idx, _) = p_tgt.row(m.tgt as usize);
             let (s_idx, _) = p_src.row(m.src as usize);
             for c in corrs {
-                let (ti, si) = (t_idx[c.row as usize] as usize, s_idx[c.col as usize] as usize);
-                all.push(src.dense_points[si], tgt.dense_points[ti], c.confidence, mi as u32);
+                let (ti, si) = (
+                    t_idx[c.row as usize] as usize,
+                    s_idx[c.col as usize] as usize,
+                );
+                all.push(
+                    src.dense_points[si],
+                    tgt.dense_points[ti],
+                    c.confidence,
+                    mi as u32,
+                );
                 point_sal.push(ds_src[si] + ds_tgt[ti]);
             }
         }
         let kept = if sal {
-            refilter(&all.weights, Some((&point_sal, plan.dense_saliency)), plan.dense_feat)
+            refilter(
+                &all.weights,
+                Some((&point_sal, plan.dense_saliency)),
+                plan.dense_feat,
+            )
         } else {
             refilter(&all.weights, None, Some(plan.samples))
         };
@@ -142,7 +181,17 @@ impl Rkdl {
 
     /// Sinkhorn + mutual top-k of one superpoint match (rows = target patch).
     #[allow(clippy::too_many_arguments)]
-    fn match_patch(&self, m: &SuperpointMatch, p_src: &Patches, p_tgt: &Patches, f_src: &[f32], f_tgt: &[f32], c: usize, alpha: f32, dense_k: usize) -> Vec<PatchCorr> {
+    fn match_patch(
+        &self,
+        m: &SuperpointMatch,
+        p_src: &Patches,
+        p_tgt: &Patches,
+        f_src: &[f32],
+        f_tgt: &[f32],
+        c: usize,
+        alpha: f32,
+        dense_k: usize,
+    ) -> Vec<PatchCorr> {
         let (t_idx, t_mask) = p_tgt.row(m.tgt as usize);
         let (s_idx, s_mask) = p_src.row(m.src as usize);
         let (r, cols) = (t_idx.len(), s_idx.len());
@@ -160,10 +209,27 @@ impl Rkdl {
                 }
             }
         }
-        let p = OtProblem { scores: &scores, rows: r, cols, row_mask: t_mask, col_mask: s_mask };
+        let p = OtProblem {
+            scores: &scores,
+            rows: r,
+            cols,
+            row_mask: t_mask,
+            col_mask: s_mask,
+        };
         let log = log_optimal_transport(&p, alpha, self.cfg.num_sinkhorn_iterations);
-        let conf: Vec<f32> = (0..r * cols).map(|e| log[(e / cols) * (cols + 1) + e % cols].exp()).collect();
-        mutual_topk(&conf, r, cols, t_mask, s_mask, dense_k, self.cfg.confidence_threshold, self.cfg.mutual)
+        let conf: Vec<f32> = (0..r * cols)
+            .map(|e| log[(e / cols) * (cols + 1) + e % cols].exp())
+            .collect();
+        mutual_topk(
+            &conf,
+            r,
+            cols,
+            t_mask,
+            s_mask,
+            dense_k,
+            self.cfg.confidence_threshold,
+            self.cfg.mutual,
+        )
     }
 }
 
@@ -172,13 +238,24 @@ fn check_cloud(cloud: &'static str, c: &RkdlCloud<'_>) -> Result<(), RkdlError> 
     let (ns, _) = c.superpoint_feats.dims2()?;
     let (nd, _) = c.dense_feats.dims2()?;
     if ns != c.superpoints.len() {
-        return bad(format!("{} superpoints but {} feature rows", c.superpoints.len(), ns));
+        return bad(format!(
+            "{} superpoints but {} feature rows",
+            c.superpoints.len(),
+            ns
+        ));
     }
     if nd != c.dense_points.len() {
-        return bad(format!("{} dense points but {} feature rows", c.dense_points.len(), nd));
+        return bad(format!(
+            "{} dense points but {} feature rows",
+            c.dense_points.len(),
+            nd
+        ));
     }
     if c.dense_neighbors.num_queries != nd || c.dense_neighbors.num_support != nd {
-        return bad(format!("dense neighbour table {}x{} for {} points", c.dense_neighbors.num_queries, c.dense_neighbors.k, nd));
+        return bad(format!(
+            "dense neighbour table {}x{} for {} points",
+            c.dense_neighbors.num_queries, c.dense_neighbors.k, nd
+        ));
     }
     Ok(())
 }

@@ -22,7 +22,10 @@ pub struct Patches {
 
 impl Patches {
     pub fn row(&self, s: usize) -> (&[u32], &[bool]) {
-        (&self.knn[s * self.k..(s + 1) * self.k], &self.knn_mask[s * self.k..(s + 1) * self.k])
+        (
+            &self.knn[s * self.k..(s + 1) * self.k],
+            &self.knn_mask[s * self.k..(s + 1) * self.k],
+        )
     }
 
     /// Number of valid points of patch `s`.
@@ -33,7 +36,11 @@ impl Patches {
 
 /// # Shapes
 /// `superpoints`: `[n_s, 3]`, `dense`: `[n_d, 3]` -> [`Patches`] `[n_s, k]`.
-pub fn point_to_node_partition(superpoints: &[[f32; 3]], dense: &[[f32; 3]], k: usize) -> Result<Patches, RkdlError> {
+pub fn point_to_node_partition(
+    superpoints: &[[f32; 3]],
+    dense: &[[f32; 3]],
+    k: usize,
+) -> Result<Patches, RkdlError> {
     let n_s = superpoints.len();
     let mut members: Vec<Vec<(f32, u32)>> = vec![Vec::new(); n_s];
     if n_s > 0 && !dense.is_empty() {
@@ -43,7 +50,13 @@ pub fn point_to_node_partition(superpoints: &[[f32; 3]], dense: &[[f32; 3]], k: 
         }
     }
     let pad = dense.len() as u32;
-    let mut out = Patches { k, n_dense: dense.len(), knn: Vec::with_capacity(n_s * k), knn_mask: Vec::with_capacity(n_s * k), node_mask: Vec::with_capacity(n_s) };
+    let mut out = Patches {
+        k,
+        n_dense: dense.len(),
+        knn: Vec::with_capacity(n_s * k),
+        knn_mask: Vec::with_capacity(n_s * k),
+        node_mask: Vec::with_capacity(n_s),
+    };
     for m in &mut members {
         m.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         out.node_mask.push(!m.is_empty());
@@ -70,7 +83,13 @@ mod tests {
     #[test]
     fn nearest_assignment_truncation_and_padding() {
         let sp = [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [50.0, 0.0, 0.0]];
-        let dense = [[1.0, 0.0, 0.0], [0.5, 0.0, 0.0], [9.0, 0.0, 0.0], [2.0, 0.0, 0.0], [6.0, 0.0, 0.0]];
+        let dense = [
+            [1.0, 0.0, 0.0],
+            [0.5, 0.0, 0.0],
+            [9.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [6.0, 0.0, 0.0],
+        ];
         let p = point_to_node_partition(&sp, &dense, 2).unwrap();
         // Superpoint 0 owns points 1 (0.5), 0 (1.0), 3 (2.0): keeps the 2 nearest.
         assert_eq!(p.row(0), (&[1u32, 0][..], &[true, true][..]));

@@ -22,7 +22,16 @@ pub fn dense_saliency(
     let flat = |t: &Tensor| t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>();
     let (fs, ft) = (flat(src_feats)?, flat(tgt_feats)?);
     let mut s = joint_saliency(
-        &[SaliencyInput { feats: &fs, neighbors: src_nbrs }, SaliencyInput { feats: &ft, neighbors: tgt_nbrs }],
+        &[
+            SaliencyInput {
+                feats: &fs,
+                neighbors: src_nbrs,
+            },
+            SaliencyInput {
+                feats: &ft,
+                neighbors: tgt_nbrs,
+            },
+        ],
         c,
     )?;
     let t = s.pop().unwrap_or_default();
@@ -60,7 +69,13 @@ mod tests {
 
     #[test]
     fn patch_mean_skips_padding() {
-        let p = Patches { k: 3, n_dense: 3, knn: vec![0, 2, 3, 3, 3, 3], knn_mask: vec![true, true, false, false, false, false], node_mask: vec![true, false] };
+        let p = Patches {
+            k: 3,
+            n_dense: 3,
+            knn: vec![0, 2, 3, 3, 3, 3],
+            knn_mask: vec![true, true, false, false, false, false],
+            node_mask: vec![true, false],
+        };
         assert_eq!(patch_saliency(&p, &[1.0, 5.0, 3.0]), vec![2.0, 0.0]);
     }
 }

@@ -46,10 +46,22 @@ pub fn log_optimal_transport(p: &OtProblem<'_>, alpha: f32, iterations: usize) -
         }
     }
     let total = (m + n) as f64;
-    let mu: Vec<f64> = (0..mr).map(|a| if a < m { 1.0 } else { n as f64 } / total).collect();
-    let nu: Vec<f64> = (0..nc).map(|b| if b < n { 1.0 } else { m as f64 } / total).collect();
-    let row_max: Vec<f64> = (0..mr).map(|a| z[a * nc..(a + 1) * nc].iter().fold(f64::NEG_INFINITY, |x, &y| x.max(y))).collect();
-    let k: Vec<f64> = (0..mr * nc).map(|e| (z[e] - row_max[e / nc]).exp()).collect();
+    let mu: Vec<f64> = (0..mr)
+        .map(|a| if a < m { 1.0 } else { n as f64 } / total)
+        .collect();
+    let nu: Vec<f64> = (0..nc)
+        .map(|b| if b < n { 1.0 } else { m as f64 } / total)
+        .collect();
+    let row_max: Vec<f64> = (0..mr)
+        .map(|a| {
+            z[a * nc..(a + 1) * nc]
+                .iter()
+                .fold(f64::NEG_INFINITY, |x, &y| x.max(y))
+        })
+        .collect();
+    let k: Vec<f64> = (0..mr * nc)
+        .map(|e| (z[e] - row_max[e / nc]).exp())
+        .collect();
     let mut ua = vec![0.0f64; mr];
     let mut vb = vec![1.0f64; nc];
     let mut col_acc = vec![0.0f64; nc];
@@ -84,8 +96,15 @@ pub fn log_optimal_transport(p: &OtProblem<'_>, alpha: f32, iterations: usize) -
 
 /// [`log_optimal_transport`] over a batch, in parallel (one task per problem;
 /// results do not depend on scheduling).
-pub fn log_optimal_transport_batch(problems: &[OtProblem<'_>], alpha: f32, iterations: usize) -> Vec<Vec<f32>> {
-    problems.par_iter().map(|p| log_optimal_transport(p, alpha, iterations)).collect()
+pub fn log_optimal_transport_batch(
+    problems: &[OtProblem<'_>],
+    alpha: f32,
+    iterations: usize,
+) -> Vec<Vec<f32>> {
+    problems
+        .par_iter()
+        .map(|p| log_optimal_transport(p, alpha, iterations))
+        .collect()
 }
 
 #[cfg(test)]
@@ -97,7 +116,13 @@ mod tests {
         let scores: Vec<f32> = (0..12).map(|x| ((x * 7) % 5) as f32 * 0.8 - 1.0).collect(); // [3, 4]
         let rm = [true, true, false];
         let cm = [true, false, true, true];
-        let p = OtProblem { scores: &scores, rows: 3, cols: 4, row_mask: &rm, col_mask: &cm };
+        let p = OtProblem {
+            scores: &scores,
+            rows: 3,
+            cols: 4,
+            row_mask: &rm,
+            col_mask: &cm,
+        };
         let out = log_optimal_transport(&p, 1.0, 100);
         let e = |i: usize, j: usize| (out[i * 5 + j] as f64).exp();
         // Valid rows sum to 1 over valid columns + slack; the slack row to n = 3.
@@ -119,7 +144,13 @@ mod tests {
     fn strong_diagonal_is_matched() {
         let scores = [5.0f32, 0.0, 0.0, 5.0];
         let mask = [true, true];
-        let p = OtProblem { scores: &scores, rows: 2, cols: 2, row_mask: &mask, col_mask: &mask };
+        let p = OtProblem {
+            scores: &scores,
+            rows: 2,
+            cols: 2,
+            row_mask: &mask,
+            col_mask: &mask,
+        };
         let out = log_optimal_transport(&p, 1.0, 100);
         let e: Vec<f32> = out.iter().map(|x| x.exp()).collect();
         assert!(e[0] > 0.8 && e[1] < 0.01 && e[4] > 0.8, "{e:?}");

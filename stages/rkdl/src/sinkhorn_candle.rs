@@ -18,16 +18,41 @@ const INF: f64 = 1e12;
 /// # Shapes
 /// `scores`: `[B, R, C]`, `row_mask`: `[B, R]`, `col_mask`: `[B, C]` (u8/f32, 1 =
 /// valid), `alpha`: `[]` -> `[B, R + 1, C + 1]` log assignment.
-pub fn log_optimal_transport_t(scores: &Tensor, row_mask: &Tensor, col_mask: &Tensor, alpha: &Tensor, iterations: usize) -> Result<Tensor> {
+pub fn log_optimal_transport_t(
+    scores: &Tensor,
+    row_mask: &Tensor,
+    col_mask: &Tensor,
+    alpha: &Tensor,
+    iterations: usize,
+) -> Result<Tensor> {
     let (b, r, c) = scores.dims3()?;
-    let flags = |m: &Tensor| -> Result<Vec<bool>> { Ok(m.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?.iter().map(|&x| x != 0.0).collect()) };
-    let op = SinkhornOp { batch: b, rows: r, cols: c, row_valid: flags(row_mask)?, col_valid: flags(col_mask)?, iterations };
+    let flags = |m: &Tensor| -> Result<Vec<bool>> {
+        Ok(m.to_dtype(DType::F32)?
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .iter()
+            .map(|&x| x != 0.0)
+            .collect())
+    };
+    let op = SinkhornOp {
+        batch: b,
+        rows: r,
+        cols: c,
+        row_valid: flags(row_mask)?,
+        col_valid: flags(col_mask)?,
+        iterations,
+    };
     padded_scores(scores, row_mask, col_mask, alpha)?.apply_op1(op)
 }
 
 /// `[B, R + 1, C + 1]`: scores with the learnable slack row/column `alpha`,
 /// masked entries `-1e12`.
-fn padded_scores(scores: &Tensor, row_mask: &Tensor, col_mask: &Tensor, alpha: &Tensor) -> Result<Tensor> {
+fn padded_scores(
+    scores: &Tensor,
+    row_mask: &Tensor,
+    col_mask: &Tensor,
+    alpha: &Tensor,
+) -> Result<Tensor> {
     let (b, r, c) = scores.dims3()?;
     let dev = scores.device();
     let rm = row_mask.to_dtype(DType::F32)?;
@@ -37,8 +62,16 @@ fn padded_scores(scores: &Tensor, row_mask: &Tensor, col_mask: &Tensor, alpha: &
     let pcm = Tensor::cat(&[&cm, &one], 1)?;
     let valid = prm.unsqueeze(2)?.broadcast_mul(&pcm.unsqueeze(1)?)?;
     let a = alpha.reshape((1, 1, 1))?;
-    let z = Tensor::cat(&[&Tensor::cat(&[scores, &a.broadcast_as((b, r, 1))?], 2)?, &a.broadcast_as((b, 1, c + 1))?], 1)?;
-    valid.ne(0f32)?.where_cond(&z, &Tensor::full(-INF as f32, z.shape(), dev)?)
+    let z = Tensor::cat(
+        &[
+            &Tensor::cat(&[scores, &a.broadcast_as((b, r, 1))?], 2)?,
+            &a.broadcast_as((b, 1, c + 1))?,
+        ],
+        1,
+    )?;
+    valid
+        .ne(0f32)?
+        .where_cond(&z, &Tensor::full(-INF as f32, z.shape(), dev)?)
 }
 
 /// The Sinkhorn iterations of one batch of padded problems as a custom op.
@@ -66,21 +99,46 @@ struct Compact {
 impl SinkhornOp {
     fn compact(&self, z: &[f32], b: usize) -> Compact {
         let (r1, c1) = (self.rows + 1, self.cols + 1);
-        let mut ri: Vec<usize> = (0..self.rows).filter(|&i| self.row_valid[b * self.rows + i]).collect();
-        let mut ci: Vec<usize> = (0..self.cols).filter(|&j| self.col_valid[b * self.cols + j]).collect();
+        let mut ri: Vec<usize> = (0..self.rows)
+            .filter(|&i| self.row_valid[b * self.rows + i])
+            .collect();
+        let mut ci: Vec<usize> = (0..self.cols)
+            .filter(|&j| self.col_valid[b * self.cols + j])
+            .collect();
         let (m, n) = (ri.len(), ci.len());
         ri.push(self.rows);
         ci.push(self.cols);
         let zb = &z[b * r1 * c1..(b + 1) * r1 * c1];
         let total = (m + n).max(1) as f64;
-        let mu: Vec<f64> = (0..=m).map(|a| if a < m { 1.0 } else { n as f64 } / total).collect();
-        let nu: Vec<f64> = (0..=n).map(|a| if a < n { 1.0 } else { m as f64 } / total).collect();
-        let row_max: Vec<f64> = ri.iter().map(|&i| ci.iter().map(|&j| zb[i * c1 + j] as f64).fold(f64::NEG_INFINITY, f64::max)).collect();
+        let mu: Vec<f64> = (0..=m)
+            .map(|a| if a < m { 1.0 } else { n as f64 } / total)
+            .collect();
+        let nu: Vec<f64> = (0..=n)
+            .map(|a| if a < n { 1.0 } else { m as f64 } / total)
+            .collect();
+        let row_max: Vec<f64> = ri
+            .iter()
+            .map(|&i| {
+                ci.iter()
+                    .map(|&j| zb[i * c1 + j] as f64)
+                    .fold(f64::NEG_INFINITY, f64::max)
+            })
+            .collect();
         let mut k = Vec::with_capacity((m + 1) * (n + 1));
         for (a, &i) in ri.iter().enumerate() {
-            k.extend(ci.iter().map(|&j| (zb[i * c1 + j] as f64 - row_max[a]).exp()));
+            k.extend(
+                ci.iter()
+                    .map(|&j| (zb[i * c1 + j] as f64 - row_max[a]).exp()),
+            );
         }
-        Compact { ri, ci, k, row_max, mu, nu }
+        Compact {
+            ri,
+            ci,
+            k,
+            row_max,
+            mu,
+            nu,
+        }
     }
 
     /// Scalings `ua_t` (t = 1..T) and `vb_t` (t = 0..T), flattened per iteration.
@@ -94,7 +152,11 @@ impl SinkhornOp {
             let v_prev = &v_prev[t * nc..];
             let u = &mut ua[t * mr..(t + 1) * mr];
             for a in 0..mr {
-                let s: f64 = p.k[a * nc..(a + 1) * nc].iter().zip(v_prev).map(|(x, y)| x * y).sum();
+                let s: f64 = p.k[a * nc..(a + 1) * nc]
+                    .iter()
+                    .zip(v_prev)
+                    .map(|(x, y)| x * y)
+                    .sum();
                 u[a] = p.mu[a] / s;
             }
             col.fill(0.0);
@@ -119,7 +181,11 @@ impl CustomOp1 for SinkhornOp {
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let (r1, c1) = (self.rows + 1, self.cols + 1);
         if layout.shape().dims() != [self.batch, r1, c1] || self.iterations == 0 {
-            candle_core::bail!("sinkhorn: input {:?}, want [{}, {r1}, {c1}] and iterations > 0", layout.shape().dims(), self.batch);
+            candle_core::bail!(
+                "sinkhorn: input {:?}, want [{}, {r1}, {c1}] and iterations > 0",
+                layout.shape().dims(),
+                self.batch
+            );
         }
         let z = match layout.contiguous_offsets() {
             Some((a, b)) => &storage.as_slice::<f32>()?[a..b],
@@ -131,7 +197,10 @@ impl CustomOp1 for SinkhornOp {
             let (ua, vb) = self.iterate(&p);
             let (mr, nc) = (p.ri.len(), p.ci.len());
             let log_total = ((mr + nc).max(3) - 2) as f64;
-            let (u, v) = (&ua[(self.iterations - 1) * mr..], &vb[self.iterations * nc..]);
+            let (u, v) = (
+                &ua[(self.iterations - 1) * mr..],
+                &vb[self.iterations * nc..],
+            );
             for (a, &i) in p.ri.iter().enumerate() {
                 let lu = u[a].ln() - p.row_max[a] + log_total.ln();
                 for (bb, &j) in p.ci.iter().enumerate() {
@@ -196,12 +265,22 @@ impl CustomOp1 for SinkhornOp {
                 }
             }
         });
-        Ok(Some(Tensor::from_vec(dz, (self.batch, r1, c1), arg.device())?))
+        Ok(Some(Tensor::from_vec(
+            dz,
+            (self.batch, r1, c1),
+            arg.device(),
+        )?))
     }
 }
 
 /// The same computation as plain candle ops, unrolled (reference for tests).
-pub fn log_optimal_transport_unrolled(scores: &Tensor, row_mask: &Tensor, col_mask: &Tensor, alpha: &Tensor, iterations: usize) -> Result<Tensor> {
+pub fn log_optimal_transport_unrolled(
+    scores: &Tensor,
+    row_mask: &Tensor,
+    col_mask: &Tensor,
+    alpha: &Tensor,
+    iterations: usize,
+) -> Result<Tensor> {
     let (b, r, c) = scores.dims3()?;
     let dev = scores.device();
     let rm = row_mask.to_dtype(DType::F32)?; // [B, R]
@@ -225,7 +304,9 @@ pub fn log_optimal_transport_unrolled(scores: &Tensor, row_mask: &Tensor, col_ma
         u = (&log_mu - z.broadcast_add(&v.unsqueeze(1)?)?.log_sum_exp(D::Minus1)?)?;
         v = (&log_nu - z.broadcast_add(&u.unsqueeze(2)?)?.log_sum_exp(1)?)?;
     }
-    z.broadcast_add(&u.unsqueeze(2)?)?.broadcast_add(&v.unsqueeze(1)?)?.broadcast_sub(&norm.unsqueeze(2)?)
+    z.broadcast_add(&u.unsqueeze(2)?)?
+        .broadcast_add(&v.unsqueeze(1)?)?
+        .broadcast_sub(&norm.unsqueeze(2)?)
 }
 
 #[cfg(test)]
@@ -252,13 +333,24 @@ mod tests {
         for bi in 0..2 {
             let rmb: Vec<bool> = rm[bi * 3..bi * 3 + 3].iter().map(|&x| x == 1).collect();
             let cmb: Vec<bool> = cm[bi * 4..bi * 4 + 4].iter().map(|&x| x == 1).collect();
-            let p = OtProblem { scores: &scores[bi * 12..bi * 12 + 12], rows: 3, cols: 4, row_mask: &rmb, col_mask: &cmb };
+            let p = OtProblem {
+                scores: &scores[bi * 12..bi * 12 + 12],
+                rows: 3,
+                cols: 4,
+                row_mask: &rmb,
+                col_mask: &cmb,
+            };
             let f = log_optimal_transport(&p, 0.7, 100);
             for i in 0..4 {
                 for j in 0..5 {
                     let valid = (i == 3 || rmb[i]) && (j == 4 || cmb[j]);
                     if valid {
-                        assert!((f[i * 5 + j] - t[bi][i][j]).abs() < 1e-4, "b{bi} ({i},{j}): {} vs {}", f[i * 5 + j], t[bi][i][j]);
+                        assert!(
+                            (f[i * 5 + j] - t[bi][i][j]).abs() < 1e-4,
+                            "b{bi} ({i},{j}): {} vs {}",
+                            f[i * 5 + j],
+                            t[bi][i][j]
+                        );
                     }
                 }
             }
@@ -271,38 +363,76 @@ mod tests {
     fn op_equals_unrolled_with_gradients() {
         let dev = Device::Cpu;
         let (b, r, c) = (2, 3, 4);
-        let s0: Vec<f32> = (0..b * r * c).map(|x| ((x * 5) % 7) as f32 * 0.6 - 1.5).collect();
+        let s0: Vec<f32> = (0..b * r * c)
+            .map(|x| ((x * 5) % 7) as f32 * 0.6 - 1.5)
+            .collect();
         let rm = Tensor::from_slice(&[1u8, 1, 0, 1, 1, 1], (b, r), &dev).unwrap();
         let cm = Tensor::from_slice(&[1u8, 0, 1, 1, 1, 1, 1, 0], (b, c), &dev).unwrap();
         let valid: Vec<f32> = (0..b * (r + 1) * (c + 1))
             .map(|e| {
-                let (bi, i, j) = (e / ((r + 1) * (c + 1)), (e / (c + 1)) % (r + 1), e % (c + 1));
+                let (bi, i, j) = (
+                    e / ((r + 1) * (c + 1)),
+                    (e / (c + 1)) % (r + 1),
+                    e % (c + 1),
+                );
                 let rv = i == r || [1u8, 1, 0, 1, 1, 1][bi * r + i] == 1;
                 let cv = j == c || [1u8, 0, 1, 1, 1, 1, 1, 0][bi * c + j] == 1;
-                if rv && cv { 0.3 + (e % 5) as f32 * 0.2 } else { 0.0 }
+                if rv && cv {
+                    0.3 + (e % 5) as f32 * 0.2
+                } else {
+                    0.0
+                }
             })
             .collect();
         let w = Tensor::from_vec(valid, (b, r + 1, c + 1), &dev).unwrap();
         let run = |fused: bool| {
             let sv = candle_core::Var::from_slice(&s0, (b, r, c), &dev).unwrap();
             let av = candle_core::Var::new(0.7f32, &dev).unwrap();
-            let f = if fused { log_optimal_transport_t } else { log_optimal_transport_unrolled };
+            let f = if fused {
+                log_optimal_transport_t
+            } else {
+                log_optimal_transport_unrolled
+            };
             let out = f(sv.as_tensor(), &rm, &cm, av.as_tensor(), 30).unwrap();
-            let loss = (out.broadcast_mul(&w).unwrap().exp().unwrap() * 2.0).unwrap().sum_all().unwrap();
+            let loss = (out.broadcast_mul(&w).unwrap().exp().unwrap() * 2.0)
+                .unwrap()
+                .sum_all()
+                .unwrap();
             let g = loss.backward().unwrap();
-            let gs = g.get(sv.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let gs = g
+                .get(sv.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
             let ga = g.get(av.as_tensor()).unwrap().to_scalar::<f32>().unwrap();
-            let masked = out.broadcast_mul(&w.ne(0f32).unwrap().to_dtype(DType::F32).unwrap()).unwrap();
-            (masked.flatten_all().unwrap().to_vec1::<f32>().unwrap(), gs, ga)
+            let masked = out
+                .broadcast_mul(&w.ne(0f32).unwrap().to_dtype(DType::F32).unwrap())
+                .unwrap();
+            (
+                masked.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                gs,
+                ga,
+            )
         };
         let ((oa, ga, aa), (ob, gb, ab)) = (run(true), run(false));
         for (x, y) in oa.iter().zip(&ob) {
             assert!((x - y).abs() < 1e-4, "value {x} vs {y}");
         }
         for (x, y) in ga.iter().zip(&gb) {
-            assert!((x - y).abs() < 1e-4 * (1.0 + y.abs()), "score gradient {x} vs {y}");
+            assert!(
+                (x - y).abs() < 1e-4 * (1.0 + y.abs()),
+                "score gradient {x} vs {y}"
+            );
         }
-        assert!((aa - ab).abs() < 1e-4 * (1.0 + ab.abs()), "alpha gradient {aa} vs {ab}");
-        assert!(ga.iter().any(|g| g.abs() > 1e-3), "the gradient is not trivially zero");
+        assert!(
+            (aa - ab).abs() < 1e-4 * (1.0 + ab.abs()),
+            "alpha gradient {aa} vs {ab}"
+        );
+        assert!(
+            ga.iter().any(|g| g.abs() > 1e-3),
+            "the gradient is not trivially zero"
+        );
     }
 }

@@ -25,7 +25,11 @@ pub fn matching_scores(src: &[f32], tgt: &[f32], c: usize, dual: bool) -> Vec<f3
     s.par_chunks_mut(n.max(1)).enumerate().for_each(|(i, row)| {
         let a = &src[i * c..(i + 1) * c];
         for (j, e) in row.iter_mut().enumerate() {
-            let dot: f32 = a.iter().zip(&tgt[j * c..(j + 1) * c]).map(|(a, b)| a * b).sum();
+            let dot: f32 = a
+                .iter()
+                .zip(&tgt[j * c..(j + 1) * c])
+                .map(|(a, b)| a * b)
+                .sum();
             *e = (-(2.0 - 2.0 * dot).max(0.0)).exp();
         }
     });
@@ -57,15 +61,26 @@ pub fn match_superpoints(
 ) -> Vec<SuperpointMatch> {
     let si: Vec<usize> = (0..src_valid.len()).filter(|&i| src_valid[i]).collect();
     let ti: Vec<usize> = (0..tgt_valid.len()).filter(|&j| tgt_valid[j]).collect();
-    let gather = |f: &[f32], idx: &[usize]| idx.iter().flat_map(|&i| f[i * c..(i + 1) * c].iter().copied()).collect::<Vec<_>>();
+    let gather = |f: &[f32], idx: &[usize]| {
+        idx.iter()
+            .flat_map(|&i| f[i * c..(i + 1) * c].iter().copied())
+            .collect::<Vec<_>>()
+    };
     let s = matching_scores(&gather(src_feats, &si), &gather(tgt_feats, &ti), c, dual);
     let n = ti.len();
     let mut matches: Vec<SuperpointMatch> = top_k_indices(&s, feat.min(s.len()))
         .into_iter()
-        .map(|e| SuperpointMatch { src: si[e / n] as u32, tgt: ti[e % n] as u32, score: s[e] })
+        .map(|e| SuperpointMatch {
+            src: si[e / n] as u32,
+            tgt: ti[e % n] as u32,
+            score: s[e],
+        })
         .collect();
     if let Some((keep, s_src, s_tgt)) = saliency {
-        let sal: Vec<f32> = matches.iter().map(|m| s_src[m.src as usize] + s_tgt[m.tgt as usize]).collect();
+        let sal: Vec<f32> = matches
+            .iter()
+            .map(|m| s_src[m.src as usize] + s_tgt[m.tgt as usize])
+            .collect();
         let mut kept = top_k_indices(&sal, keep.min(sal.len()));
         kept.sort_unstable(); // keep the score order
         matches = kept.into_iter().map(|k| matches[k]).collect();
@@ -99,7 +114,16 @@ mod tests {
         assert_eq!((m[0].src, m[0].tgt), (0, 0));
         // Keep 2 of the top 4 by saliency: source 2 is the most salient.
         let (ss, st) = ([0.0f32, 0.1, 5.0], [0.0f32, 0.0, 1.0]);
-        let k = match_superpoints(&f, &[true; 3], &f, &[true, false, true], 2, true, 4, Some((2, &ss, &st)));
+        let k = match_superpoints(
+            &f,
+            &[true; 3],
+            &f,
+            &[true, false, true],
+            2,
+            true,
+            4,
+            Some((2, &ss, &st)),
+        );
         assert_eq!(k.len(), 2);
         assert!(k.iter().all(|x| x.src == 2));
         assert!(k[0].score >= k[1].score);

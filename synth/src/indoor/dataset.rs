@@ -80,9 +80,15 @@ pub fn scene_name(i: usize) -> String {
 
 /// Generates the dataset into `out`; `progress(n)` is called with each
 /// finished fragment count increment (from worker threads).
-pub fn generate_indoor(out: &Path, cfg: &IndoorConfig, progress: &(dyn Fn(u64) + Sync)) -> Result<IndoorSummary> {
+pub fn generate_indoor(
+    out: &Path,
+    cfg: &IndoorConfig,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<IndoorSummary> {
     if cfg.scenes == 0 || cfg.fragments_per_scene < 2 {
-        return Err(SynthError::Config("need at least 1 scene and 2 fragments per scene".into()));
+        return Err(SynthError::Config(
+            "need at least 1 scene and 2 fragments per scene".into(),
+        ));
     }
     create_dir(out)?;
     let json = serde_json::to_string_pretty(cfg).map_err(|e| SynthError::Config(e.to_string()))?;
@@ -93,11 +99,21 @@ pub fn generate_indoor(out: &Path, cfg: &IndoorConfig, progress: &(dyn Fn(u64) +
         .collect::<Result<_>>()?;
     let splits = assign(cfg.seed, cfg.scenes, &cfg.split);
     create_dir(&out.join("splits"))?;
-    for (which, file) in [(Split::Train, "train.txt"), (Split::Val, "val.txt"), (Split::Test, "test.txt")] {
-        let names: String = (0..cfg.scenes).filter(|&s| splits[s] == which).map(|s| scene_name(s) + "\n").collect();
+    for (which, file) in [
+        (Split::Train, "train.txt"),
+        (Split::Val, "val.txt"),
+        (Split::Test, "test.txt"),
+    ] {
+        let names: String = (0..cfg.scenes)
+            .filter(|&s| splits[s] == which)
+            .map(|s| scene_name(s) + "\n")
+            .collect();
         write_text(&out.join("splits").join(file), &names)?;
     }
-    let mut sum = IndoorSummary { scenes: cfg.scenes, ..Default::default() };
+    let mut sum = IndoorSummary {
+        scenes: cfg.scenes,
+        ..Default::default()
+    };
     for r in per_scene {
         sum.fragments += r.points.len();
         sum.points_per_fragment.extend(r.points);
@@ -115,11 +131,22 @@ struct SceneResult {
     n_lomatch: usize,
 }
 
-fn generate_scene(out: &Path, cfg: &IndoorConfig, s: usize, progress: &(dyn Fn(u64) + Sync)) -> Result<SceneResult> {
+fn generate_scene(
+    out: &Path,
+    cfg: &IndoorConfig,
+    s: usize,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<SceneResult> {
     let name = scene_name(s);
     let k = cfg.fragments_per_scene;
     let scene = build_scene(cfg.seed, s as u64, &cfg.scene);
-    let traj = plan(&scene, cfg.seed, s as u64, k as f32 * cfg.fragment.length_m, &cfg.trajectory);
+    let traj = plan(
+        &scene,
+        cfg.seed,
+        s as u64,
+        k as f32 * cfg.fragment.length_m,
+        &cfg.trajectory,
+    );
     let frag_dir = out.join("fragments").join(&name);
     create_dir(&frag_dir)?;
     let frags: Vec<Fragment> = (0..k)
@@ -132,25 +159,52 @@ fn generate_scene(out: &Path, cfg: &IndoorConfig, s: usize, progress: &(dyn Fn(u
             Ok(frag)
         })
         .collect::<Result<_>>()?;
-    let trees: Vec<KdTree3> = frags.par_iter().map(|f| KdTree3::new(&f.cloud.points)).collect::<std::result::Result<_, _>>()?;
-    let ij: Vec<(usize, usize)> = (0..k).flat_map(|i| (i + 1..k).map(move |j| (i, j))).collect();
+    let trees: Vec<KdTree3> = frags
+        .par_iter()
+        .map(|f| KdTree3::new(&f.cloud.points))
+        .collect::<std::result::Result<_, _>>()?;
+    let ij: Vec<(usize, usize)> = (0..k)
+        .flat_map(|i| (i + 1..k).map(move |j| (i, j)))
+        .collect();
     let pairs: Vec<GtPair> = ij
         .par_iter()
         .map(|&(i, j)| {
             let t = (frags[i].pose.inverse() * frags[j].pose).to_homogeneous();
             let ov = overlapping_points(&trees[i], &frags[j].cloud.points, &t, OVERLAP_RADIUS_M);
-            let overlap = if frags[j].cloud.is_empty() { 0.0 } else { ov.len() as f64 / frags[j].cloud.len() as f64 };
-            GtPair { target: i, source: j, num_fragments: k, t_target_source: t, info: Some(info_matrix(&ov)), overlap: Some(overlap) }
+            let overlap = if frags[j].cloud.is_empty() {
+                0.0
+            } else {
+                ov.len() as f64 / frags[j].cloud.len() as f64
+            };
+            GtPair {
+                target: i,
+                source: j,
+                num_fragments: k,
+                t_target_source: t,
+                info: Some(info_matrix(&ov)),
+                overlap: Some(overlap),
+            }
         })
         .collect();
     let ov = |p: &GtPair| p.overlap.unwrap_or(0.0);
-    let hi: Vec<GtPair> = pairs.iter().filter(|p| ov(p) > cfg.match_min_overlap).cloned().collect();
-    let lo: Vec<GtPair> =
-        pairs.iter().filter(|p| ov(p) >= cfg.lomatch_min_overlap && ov(p) <= cfg.match_min_overlap).cloned().collect();
+    let hi: Vec<GtPair> = pairs
+        .iter()
+        .filter(|p| ov(p) > cfg.match_min_overlap)
+        .cloned()
+        .collect();
+    let lo: Vec<GtPair> = pairs
+        .iter()
+        .filter(|p| ov(p) >= cfg.lomatch_min_overlap && ov(p) <= cfg.match_min_overlap)
+        .cloned()
+        .collect();
     for (bench, list) in [("3dmatch", &hi), ("3dlomatch", &lo)] {
         let dir = out.join(bench).join(&name);
         create_dir(&dir)?;
-        let (log, info, overlap) = (dir.join("gt.log"), dir.join("gt.info"), dir.join("gt_overlap.log"));
+        let (log, info, overlap) = (
+            dir.join("gt.log"),
+            dir.join("gt.info"),
+            dir.join("gt_overlap.log"),
+        );
         write_gt_log(&log, list).map_err(scan(&log))?;
         write_gt_info(&info, list).map_err(scan(&info))?;
         // Every pair of the scene, as the official gt_overlap.log.
@@ -179,5 +233,7 @@ fn link_fragment(frag_dir: &Path, dir: &Path, scene: &str, f: usize, copy: bool)
         return std::os::unix::fs::symlink(&rel, &dst).map_err(|e| SynthError::io(&dst, e));
     }
     let _ = scene;
-    std::fs::copy(frag_dir.join(&file), &dst).map(|_| ()).map_err(|e| SynthError::io(&dst, e))
+    std::fs::copy(frag_dir.join(&file), &dst)
+        .map(|_| ())
+        .map_err(|e| SynthError::io(&dst, e))
 }

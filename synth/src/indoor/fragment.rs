@@ -38,7 +38,10 @@ impl Default for FragmentConfig {
             length_m: 0.6,
             voxel_m: 0.025,
             thin_ratio: 0.25,
-            camera: DepthCameraConfig { pixel_stride: 2, ..Default::default() },
+            camera: DepthCameraConfig {
+                pixel_stride: 2,
+                ..Default::default()
+            },
         }
     }
 }
@@ -75,7 +78,11 @@ pub fn render_fragment(
     for k in 0..frames {
         let pose = traj.pose_at(s0 + k as f32 * cfg.length_m / frames as f32);
         let frag_from_cam = frag_from_world * pose;
-        let mut rng = NoiseRng::new(derive(seed, Stream::IndoorNoise, &[scene_index, fragment, k as u64]));
+        let mut rng = NoiseRng::new(derive(
+            seed,
+            Stream::IndoorNoise,
+            &[scene_index, fragment, k as u64],
+        ));
         cam.capture(&scene.bvh, &pose, &mut rng, |p| {
             let q = frag_from_cam * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
             raw.push([q.x as f32, q.y as f32, q.z as f32]);
@@ -83,7 +90,10 @@ pub fn render_fragment(
     }
     let grid = voxel_downsample(&raw, cfg.voxel_m)?;
     let points = thin_by_support(&grid.points, &grid.counts, cfg.voxel_m, cfg.thin_ratio);
-    Ok(Fragment { cloud: PointCloud::new(points), pose: pose0 })
+    Ok(Fragment {
+        cloud: PointCloud::new(points),
+        pose: pose0,
+    })
 }
 
 /// Keeps the voxels (barycentres `points` with raw counts `counts`) holding at
@@ -91,12 +101,21 @@ pub fn render_fragment(
 ///
 /// # Shapes
 /// `points`: `[m, 3]`, `counts`: `[m]`; result `[k, 3]`, k <= m.
-pub fn thin_by_support(points: &[[f32; 3]], counts: &[u32], voxel_m: f32, ratio: f32) -> Vec<[f32; 3]> {
+pub fn thin_by_support(
+    points: &[[f32; 3]],
+    counts: &[u32],
+    voxel_m: f32,
+    ratio: f32,
+) -> Vec<[f32; 3]> {
     if ratio <= 0.0 {
         return points.to_vec();
     }
     let key = |p: &[f32; 3]| p.map(|c| (c / voxel_m).floor() as i32);
-    let map: HashMap<[i32; 3], u32> = points.iter().zip(counts).map(|(p, &c)| (key(p), c)).collect();
+    let map: HashMap<[i32; 3], u32> = points
+        .iter()
+        .zip(counts)
+        .map(|(p, &c)| (key(p), c))
+        .collect();
     points
         .iter()
         .zip(counts)

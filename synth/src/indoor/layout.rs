@@ -27,7 +27,10 @@ impl Rect {
     }
 
     pub fn inflated(&self, m: f32) -> Rect {
-        Rect { lo: [self.lo[0] - m, self.lo[1] - m], hi: [self.hi[0] + m, self.hi[1] + m] }
+        Rect {
+            lo: [self.lo[0] - m, self.lo[1] - m],
+            hi: [self.hi[0] + m, self.hi[1] + m],
+        }
     }
 }
 
@@ -66,7 +69,10 @@ pub fn build_layout(rng: &mut ChaCha8Rng, out: &mut Vec<Primitive>) -> Layout {
     let d = rng.random_range(4.0f32..11.0);
     let ceiling_m = rng.random_range(2.4f32..3.1);
     let th = rng.random_range(0.08f32..0.2);
-    let foot = Rect { lo: [0.0, 0.0], hi: [w, d] };
+    let foot = Rect {
+        lo: [0.0, 0.0],
+        hi: [w, d],
+    };
     let mut rooms = Vec::new();
     let mut splits = Vec::new();
     split(rng, foot, 0, &mut rooms, &mut splits);
@@ -76,14 +82,37 @@ pub fn build_layout(rng: &mut ChaCha8Rng, out: &mut Vec<Primitive>) -> Layout {
         // One door (sometimes a wide open passage) per splitting wall; the splits
         // of the children cross it, so keep the door inside one stretch of it.
         let wide = rng.random_bool(0.25);
-        let width = if wide { rng.random_range(1.2f32..2.2) } else { rng.random_range(0.8f32..1.0) };
-        let top = if wide { ceiling_m - rng.random_range(0.0f32..0.4) } else { rng.random_range(2.0f32..2.2).min(ceiling_m - 0.1) };
+        let width = if wide {
+            rng.random_range(1.2f32..2.2)
+        } else {
+            rng.random_range(0.8f32..1.0)
+        };
+        let top = if wide {
+            ceiling_m - rng.random_range(0.0f32..0.4)
+        } else {
+            rng.random_range(2.0f32..2.2).min(ceiling_m - 0.1)
+        };
         let centre_along = pick_door(rng, axis, fixed, from, to, width, &rooms);
         let mut c = [0.0; 2];
         c[axis] = centre_along;
         c[1 - axis] = fixed;
-        doors.push(Door { centre: c, normal_axis: 1 - axis, width });
-        walls.push(Wall { axis, fixed, from, to, openings: vec![[centre_along - 0.5 * width, centre_along + 0.5 * width, 0.0, top]] });
+        doors.push(Door {
+            centre: c,
+            normal_axis: 1 - axis,
+            width,
+        });
+        walls.push(Wall {
+            axis,
+            fixed,
+            from,
+            to,
+            openings: vec![[
+                centre_along - 0.5 * width,
+                centre_along + 0.5 * width,
+                0.0,
+                top,
+            ]],
+        });
     }
     // Exterior walls with windows.
     for (axis, fixed) in [(0usize, 0.0f32), (0, d), (1, 0.0), (1, w)] {
@@ -99,15 +128,27 @@ pub fn build_layout(rng: &mut ChaCha8Rng, out: &mut Vec<Primitive>) -> Layout {
             openings.push([c - 0.5 * ww, c + 0.5 * ww, bottom, top]);
         }
         let out_off = if fixed == 0.0 { -th } else { th };
-        walls.push(Wall { axis, fixed: fixed + 0.5 * out_off, from: -th, to: len + th, openings });
+        walls.push(Wall {
+            axis,
+            fixed: fixed + 0.5 * out_off,
+            from: -th,
+            to: len + th,
+            openings,
+        });
     }
     let shell = Material::new(rng.random_range(0.4f32..0.9), 0.0);
     for wall in &walls {
         emit_wall(wall, th, ceiling_m, shell, out);
     }
     // Floor and ceiling slabs.
-    out.push(Primitive::aabox([-th, -th, -0.1], [w + th, d + th, 0.0]).with_material(Material::new(0.5, 0.0)));
-    out.push(Primitive::aabox([-th, -th, ceiling_m], [w + th, d + th, ceiling_m + 0.1]).with_material(shell));
+    out.push(
+        Primitive::aabox([-th, -th, -0.1], [w + th, d + th, 0.0])
+            .with_material(Material::new(0.5, 0.0)),
+    );
+    out.push(
+        Primitive::aabox([-th, -th, ceiling_m], [w + th, d + th, ceiling_m + 0.1])
+            .with_material(shell),
+    );
     if rng.random_bool(0.6) {
         emit_skirting(&rooms, th, out);
     }
@@ -122,11 +163,22 @@ pub fn build_layout(rng: &mut ChaCha8Rng, out: &mut Vec<Primitive>) -> Layout {
         hi[1 - along] = pos + 0.15;
         out.push(Primitive::aabox(lo, hi).with_material(shell));
     }
-    Layout { rooms, doors, ceiling_m, wall_thickness_m: th }
+    Layout {
+        rooms,
+        doors,
+        ceiling_m,
+        wall_thickness_m: th,
+    }
 }
 
 /// Recursive split; `splits` gets (axis of the wall, fixed coordinate, from, to).
-fn split(rng: &mut ChaCha8Rng, r: Rect, depth: u32, rooms: &mut Vec<Rect>, splits: &mut Vec<(usize, f32, f32, f32)>) {
+fn split(
+    rng: &mut ChaCha8Rng,
+    r: Rect,
+    depth: u32,
+    rooms: &mut Vec<Rect>,
+    splits: &mut Vec<(usize, f32, f32, f32)>,
+) {
     let long = if r.size(0) >= r.size(1) { 0 } else { 1 };
     let len = r.size(long);
     let want = len > 10.0 || (len >= 6.0 && depth < 3 && rng.random_bool(0.75));
@@ -134,7 +186,12 @@ fn split(rng: &mut ChaCha8Rng, r: Rect, depth: u32, rooms: &mut Vec<Rect>, split
         rooms.push(r);
         return;
     }
-    let cut = r.lo[long] + if len > 6.2 { rng.random_range(3.0f32..len - 3.0) } else { 0.5 * len };
+    let cut = r.lo[long]
+        + if len > 6.2 {
+            rng.random_range(3.0f32..len - 3.0)
+        } else {
+            0.5 * len
+        };
     let (mut a, mut b) = (r, r);
     a.hi[long] = cut;
     b.lo[long] = cut;
@@ -145,7 +202,15 @@ fn split(rng: &mut ChaCha8Rng, r: Rect, depth: u32, rooms: &mut Vec<Rect>, split
 }
 
 /// A door position along a split wall that lies inside a single room on each side.
-fn pick_door(rng: &mut ChaCha8Rng, axis: usize, fixed: f32, from: f32, to: f32, width: f32, rooms: &[Rect]) -> f32 {
+fn pick_door(
+    rng: &mut ChaCha8Rng,
+    axis: usize,
+    fixed: f32,
+    from: f32,
+    to: f32,
+    width: f32,
+    rooms: &[Rect],
+) -> f32 {
     let half = 0.5 * width + 0.25;
     let mut best = 0.5 * (from + to);
     for _ in 0..30 {
@@ -154,7 +219,9 @@ fn pick_door(rng: &mut ChaCha8Rng, axis: usize, fixed: f32, from: f32, to: f32, 
         p[axis] = c;
         let ok = [-0.3f32, 0.3].iter().all(|off| {
             p[1 - axis] = fixed + off;
-            rooms.iter().any(|r| r.lo[axis] <= c - half && r.hi[axis] >= c + half && r.contains(p, 0.0))
+            rooms
+                .iter()
+                .any(|r| r.lo[axis] <= c - half && r.hi[axis] >= c + half && r.contains(p, 0.0))
         });
         best = c;
         if ok {
@@ -203,7 +270,12 @@ fn emit_skirting(rooms: &[Rect], th: f32, out: &mut Vec<Primitive>) {
     let (h, t) = (0.08f32, 0.015f32);
     let m = Material::new(0.8, 0.0);
     for r in rooms {
-        let (x0, y0, x1, y1) = (r.lo[0] + 0.5 * th, r.lo[1] + 0.5 * th, r.hi[0] - 0.5 * th, r.hi[1] - 0.5 * th);
+        let (x0, y0, x1, y1) = (
+            r.lo[0] + 0.5 * th,
+            r.lo[1] + 0.5 * th,
+            r.hi[0] - 0.5 * th,
+            r.hi[1] - 0.5 * th,
+        );
         out.push(Primitive::aabox([x0, y0, 0.0], [x1, y0 + t, h]).with_material(m));
         out.push(Primitive::aabox([x0, y1 - t, 0.0], [x1, y1, h]).with_material(m));
         out.push(Primitive::aabox([x0, y0, 0.0], [x0 + t, y1, h]).with_material(m));
@@ -223,10 +295,18 @@ mod tests {
             let mut prims = Vec::new();
             let lay = build_layout(&mut r, &mut prims);
             let area: f32 = lay.rooms.iter().map(|r| r.size(0) * r.size(1)).sum();
-            let (w, d) = lay.rooms.iter().fold((0.0f32, 0.0f32), |acc, r| (acc.0.max(r.hi[0]), acc.1.max(r.hi[1])));
+            let (w, d) = lay.rooms.iter().fold((0.0f32, 0.0f32), |acc, r| {
+                (acc.0.max(r.hi[0]), acc.1.max(r.hi[1]))
+            });
             assert!((area - w * d).abs() < 1e-2, "rooms do not tile");
             for room in &lay.rooms {
-                assert!(room.size(0) >= 2.95 && room.size(1) >= 2.95 && room.size(0) <= 10.0 && room.size(1) <= 10.0, "{room:?}");
+                assert!(
+                    room.size(0) >= 2.95
+                        && room.size(1) >= 2.95
+                        && room.size(0) <= 10.0
+                        && room.size(1) <= 10.0,
+                    "{room:?}"
+                );
             }
             assert_eq!(lay.doors.len(), lay.rooms.len() - 1);
             assert!(prims.len() >= 6);

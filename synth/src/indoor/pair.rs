@@ -27,7 +27,10 @@ pub struct SynthPair {
 pub fn quick_fragment_config() -> FragmentConfig {
     FragmentConfig {
         frames: 10,
-        camera: DepthCameraConfig { pixel_stride: 2, ..Default::default() },
+        camera: DepthCameraConfig {
+            pixel_stride: 2,
+            ..Default::default()
+        },
         ..Default::default()
     }
 }
@@ -36,7 +39,13 @@ pub fn quick_fragment_config() -> FragmentConfig {
 pub fn generate_pair(seed: u64) -> Result<SynthPair> {
     let cfg = quick_fragment_config();
     let scene = build_scene(seed, 0, &IndoorSceneConfig::default());
-    let traj = plan(&scene, seed, 0, 2.0 * cfg.length_m, &TrajectoryConfig::default());
+    let traj = plan(
+        &scene,
+        seed,
+        0,
+        2.0 * cfg.length_m,
+        &TrajectoryConfig::default(),
+    );
     let (target, source) = rayon::join(
         || render_fragment(&scene, &traj, seed, 0, 0, &cfg),
         || render_fragment(&scene, &traj, seed, 0, 1, &cfg),
@@ -44,8 +53,19 @@ pub fn generate_pair(seed: u64) -> Result<SynthPair> {
     let (target, source) = (target?, source?);
     let t_target_source = (target.pose.inverse() * source.pose).to_homogeneous();
     let tree = KdTree3::new(&target.cloud.points)?;
-    let overlap = overlap_ratio(&tree, &source.cloud.points, &t_target_source, OVERLAP_RADIUS_M);
-    Ok(SynthPair { source: source.cloud, target: target.cloud, t_target_source, overlap, world_from_target: target.pose.to_homogeneous() })
+    let overlap = overlap_ratio(
+        &tree,
+        &source.cloud.points,
+        &t_target_source,
+        OVERLAP_RADIUS_M,
+    );
+    Ok(SynthPair {
+        source: source.cloud,
+        target: target.cloud,
+        t_target_source,
+        overlap,
+        world_from_target: target.pose.to_homogeneous(),
+    })
 }
 
 #[cfg(test)]
@@ -58,7 +78,12 @@ mod tests {
         let b = generate_pair(5).unwrap();
         assert_eq!(a.source, b.source);
         assert_eq!(a.t_target_source, b.t_target_source);
-        assert!(a.source.len() > 2000 && a.target.len() > 2000, "{} {}", a.source.len(), a.target.len());
+        assert!(
+            a.source.len() > 2000 && a.target.len() > 2000,
+            "{} {}",
+            a.source.len(),
+            a.target.len()
+        );
         assert!(a.overlap > 0.1, "overlap {}", a.overlap);
         // The GT is not the identity: the fragments are in their own camera frames.
         assert!((a.t_target_source - Transform::identity()).norm() > 0.05);

@@ -24,7 +24,10 @@ pub struct IndoorSceneConfig {
 
 impl Default for IndoorSceneConfig {
     fn default() -> Self {
-        Self { clutter_per_m2: 0.3, panels_per_m: 0.15 }
+        Self {
+            clutter_per_m2: 0.3,
+            panels_per_m: 0.15,
+        }
     }
 }
 
@@ -48,13 +51,22 @@ pub fn build_scene(seed: u64, index: u64, cfg: &IndoorSceneConfig) -> IndoorScen
     let weights = WeightedIndex::new(Kind::WEIGHTS).ok();
     let half_th = 0.5 * layout.wall_thickness_m;
     for room in layout.rooms.clone() {
-        let inner = Rect { lo: [room.lo[0] + half_th, room.lo[1] + half_th], hi: [room.hi[0] - half_th, room.hi[1] - half_th] };
+        let inner = Rect {
+            lo: [room.lo[0] + half_th, room.lo[1] + half_th],
+            hi: [room.hi[0] - half_th, room.hi[1] - half_th],
+        };
         let area = inner.size(0) * inner.size(1);
         let n = (area * cfg.clutter_per_m2 * r.random_range(0.6f32..1.4)).round() as usize;
         for _ in 0..n {
-            let kind = weights.as_ref().map_or(Kind::Boxes, |w| Kind::ALL[w.sample(&mut r)]);
+            let kind = weights
+                .as_ref()
+                .map_or(Kind::Boxes, |w| Kind::ALL[w.sample(&mut r)]);
             let item = furniture::build(kind, &mut r, layout.ceiling_m);
-            let Some((yaw, at, fp)) = find_spot(&mut r, &item, kind.against_wall(), &inner, &placed) else { continue };
+            let Some((yaw, at, fp)) =
+                find_spot(&mut r, &item, kind.against_wall(), &inner, &placed)
+            else {
+                continue;
+            };
             emit(&item, yaw, at, &mut prims);
             placed.push(fp);
             if item.tall {
@@ -73,7 +85,11 @@ pub fn build_scene(seed: u64, index: u64, cfg: &IndoorSceneConfig) -> IndoorScen
             }
         }
     }
-    IndoorScene { bvh: Bvh::build(prims), layout, obstacles }
+    IndoorScene {
+        bvh: Bvh::build(prims),
+        layout,
+        obstacles,
+    }
 }
 
 /// Floor zones in front of doors that stay free (so the camera can pass).
@@ -99,27 +115,81 @@ fn footprint(item: &Item, yaw: f32, at: [f32; 2]) -> Rect {
     let (s, c) = yaw.sin_cos();
     let ex = c.abs() * item.half[0] + s.abs() * item.half[1];
     let ey = s.abs() * item.half[0] + c.abs() * item.half[1];
-    Rect { lo: [at[0] - ex, at[1] - ey], hi: [at[0] + ex, at[1] + ey] }
+    Rect {
+        lo: [at[0] - ex, at[1] - ey],
+        hi: [at[0] + ex, at[1] + ey],
+    }
 }
 
-fn find_spot(r: &mut ChaCha8Rng, item: &Item, wall: bool, inner: &Rect, placed: &[Rect]) -> Option<(f32, [f32; 2], Rect)> {
+fn find_spot(
+    r: &mut ChaCha8Rng,
+    item: &Item,
+    wall: bool,
+    inner: &Rect,
+    placed: &[Rect],
+) -> Option<(f32, [f32; 2], Rect)> {
     for _ in 0..25 {
         let (yaw, at) = if wall {
             let gap = r.random_range(0.0f32..0.03);
             let side = r.random_range(0..4);
             let (hx, hy) = (item.half[0], item.half[1] + gap);
             match side {
-                0 => (PI, [r.random_range(inner.lo[0] + hx..(inner.hi[0] - hx).max(inner.lo[0] + hx + 1e-3)), inner.lo[1] + hy]),
-                1 => (0.0, [r.random_range(inner.lo[0] + hx..(inner.hi[0] - hx).max(inner.lo[0] + hx + 1e-3)), inner.hi[1] - hy]),
-                2 => (FRAC_PI_2, [inner.lo[0] + hy, r.random_range(inner.lo[1] + hx..(inner.hi[1] - hx).max(inner.lo[1] + hx + 1e-3))]),
-                _ => (-FRAC_PI_2, [inner.hi[0] - hy, r.random_range(inner.lo[1] + hx..(inner.hi[1] - hx).max(inner.lo[1] + hx + 1e-3))]),
+                0 => (
+                    PI,
+                    [
+                        r.random_range(
+                            inner.lo[0] + hx..(inner.hi[0] - hx).max(inner.lo[0] + hx + 1e-3),
+                        ),
+                        inner.lo[1] + hy,
+                    ],
+                ),
+                1 => (
+                    0.0,
+                    [
+                        r.random_range(
+                            inner.lo[0] + hx..(inner.hi[0] - hx).max(inner.lo[0] + hx + 1e-3),
+                        ),
+                        inner.hi[1] - hy,
+                    ],
+                ),
+                2 => (
+                    FRAC_PI_2,
+                    [
+                        inner.lo[0] + hy,
+                        r.random_range(
+                            inner.lo[1] + hx..(inner.hi[1] - hx).max(inner.lo[1] + hx + 1e-3),
+                        ),
+                    ],
+                ),
+                _ => (
+                    -FRAC_PI_2,
+                    [
+                        inner.hi[0] - hy,
+                        r.random_range(
+                            inner.lo[1] + hx..(inner.hi[1] - hx).max(inner.lo[1] + hx + 1e-3),
+                        ),
+                    ],
+                ),
             }
         } else {
-            let yaw = if r.random_bool(0.5) { r.random_range(0..4) as f32 * FRAC_PI_2 + r.random_range(-0.1f32..0.1) } else { r.random_range(0.0..TAU) };
-            (yaw, [r.random_range(inner.lo[0]..inner.hi[0]), r.random_range(inner.lo[1]..inner.hi[1])])
+            let yaw = if r.random_bool(0.5) {
+                r.random_range(0..4) as f32 * FRAC_PI_2 + r.random_range(-0.1f32..0.1)
+            } else {
+                r.random_range(0.0..TAU)
+            };
+            (
+                yaw,
+                [
+                    r.random_range(inner.lo[0]..inner.hi[0]),
+                    r.random_range(inner.lo[1]..inner.hi[1]),
+                ],
+            )
         };
         let fp = footprint(item, yaw, at);
-        let inside = fp.lo[0] >= inner.lo[0] - 1e-3 && fp.lo[1] >= inner.lo[1] - 1e-3 && fp.hi[0] <= inner.hi[0] + 1e-3 && fp.hi[1] <= inner.hi[1] + 1e-3;
+        let inside = fp.lo[0] >= inner.lo[0] - 1e-3
+            && fp.lo[1] >= inner.lo[1] - 1e-3
+            && fp.hi[0] <= inner.hi[0] + 1e-3
+            && fp.hi[1] <= inner.hi[1] + 1e-3;
         if inside && !placed.iter().any(|p| p.overlaps(&fp.inflated(0.03))) {
             return Some((yaw, at, fp));
         }
@@ -128,7 +198,15 @@ fn find_spot(r: &mut ChaCha8Rng, item: &Item, wall: bool, inner: &Rect, placed: 
 }
 
 /// Chairs around a table, facing it.
-fn add_chairs(r: &mut ChaCha8Rng, layout: &Layout, inner: &Rect, at: [f32; 2], table: &Item, placed: &mut Vec<Rect>, prims: &mut Vec<Primitive>) {
+fn add_chairs(
+    r: &mut ChaCha8Rng,
+    layout: &Layout,
+    inner: &Rect,
+    at: [f32; 2],
+    table: &Item,
+    placed: &mut Vec<Rect>,
+    prims: &mut Vec<Primitive>,
+) {
     for _ in 0..r.random_range(0..=4) {
         let chair = furniture::build(Kind::Chair, r, layout.ceiling_m);
         let ang = r.random_range(0.0f32..TAU);
@@ -137,7 +215,10 @@ fn add_chairs(r: &mut ChaCha8Rng, layout: &Layout, inner: &Rect, at: [f32; 2], t
         // Local front (-y) faces the table: yaw so that -y points along -(cos, sin).
         let yaw = ang - FRAC_PI_2 + r.random_range(-0.3f32..0.3);
         let fp = footprint(&chair, yaw, pos);
-        if inner.contains(fp.lo, 0.0) && inner.contains(fp.hi, 0.0) && !placed.iter().any(|p| p.overlaps(&fp)) {
+        if inner.contains(fp.lo, 0.0)
+            && inner.contains(fp.hi, 0.0)
+            && !placed.iter().any(|p| p.overlaps(&fp))
+        {
             emit(&chair, yaw, pos, prims);
             placed.push(fp);
         }
@@ -147,7 +228,11 @@ fn add_chairs(r: &mut ChaCha8Rng, layout: &Layout, inner: &Rect, at: [f32; 2], t
 fn emit(item: &Item, yaw: f32, at: [f32; 2], out: &mut Vec<Primitive>) {
     let rot = yaw_rotation(yaw);
     let t = Vector3::new(at[0], at[1], 0.0);
-    out.extend(item.prims.iter().map(|p| Primitive { pos: rot * p.pos + t, rot: rot * p.rot, ..*p }));
+    out.extend(item.prims.iter().map(|p| Primitive {
+        pos: rot * p.pos + t,
+        rot: rot * p.rot,
+        ..*p
+    }));
 }
 
 #[cfg(test)]
@@ -163,7 +248,9 @@ mod tests {
         let c = build_scene(3, 2, &cfg);
         assert_ne!(a.bvh.primitives().len(), 0);
         assert_ne!(a.bvh.primitives(), c.bvh.primitives());
-        let total: usize = (0..10).map(|i| build_scene(9, i, &cfg).bvh.primitives().len()).sum();
+        let total: usize = (0..10)
+            .map(|i| build_scene(9, i, &cfg).bvh.primitives().len())
+            .sum();
         assert!(total / 10 > 60, "mean primitives per scene {}", total / 10);
     }
 

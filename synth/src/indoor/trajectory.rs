@@ -75,23 +75,41 @@ impl Trajectory {
         let p = [a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1])];
         // Heading from a +-0.3 m chord: smooth through the spline's turns.
         let k = (0.3 / STEP_M) as usize;
-        let (ha, hb) = (self.points[i.saturating_sub(k)], self.points[(i + k).min(n - 1)]);
+        let (ha, hb) = (
+            self.points[i.saturating_sub(k)],
+            self.points[(i + k).min(n - 1)],
+        );
         let heading = (hb[1] - ha[1]).atan2(hb[0] - ha[0]);
-        let wave = |(amp, lambda, phase): (f32, f32, f32)| amp * (std::f32::consts::TAU * s_m / lambda + phase).sin();
+        let wave = |(amp, lambda, phase): (f32, f32, f32)| {
+            amp * (std::f32::consts::TAU * s_m / lambda + phase).sin()
+        };
         let yaw = heading + wave(self.yaw[0]) + wave(self.yaw[1]);
         let pitch = self.pitch_mean + wave(self.pitch);
         let z = self.height + wave(self.bob);
-        camera_pose([p[0] as f64, p[1] as f64, z as f64], yaw as f64, pitch as f64, wave(self.roll) as f64)
+        camera_pose(
+            [p[0] as f64, p[1] as f64, z as f64],
+            yaw as f64,
+            pitch as f64,
+            wave(self.roll) as f64,
+        )
     }
 }
 
 /// Plans a path of at least `length_m` through `scene` (scene `index`).
-pub fn plan(scene: &IndoorScene, seed: u64, index: u64, length_m: f32, cfg: &TrajectoryConfig) -> Trajectory {
+pub fn plan(
+    scene: &IndoorScene,
+    seed: u64,
+    index: u64,
+    length_m: f32,
+    cfg: &TrajectoryConfig,
+) -> Trajectory {
     let mut r = rng(seed, Stream::IndoorTrajectory, &[index]);
     let rooms = &scene.layout.rooms;
     let margin = cfg.wall_margin_m + 0.5 * scene.layout.wall_thickness_m;
     let mut room = r.random_range(0..rooms.len());
-    let mut way = vec![free_point(&mut r, scene, &rooms[room], margin, cfg, None).unwrap_or(centre(&rooms[room]))];
+    let mut way =
+        vec![free_point(&mut r, scene, &rooms[room], margin, cfg, None)
+            .unwrap_or(centre(&rooms[room]))];
     let mut total = 0.0f32;
     let mut guard = 0;
     while total < length_m + 2.0 && guard < 200 {
@@ -115,7 +133,13 @@ pub fn plan(scene: &IndoorScene, seed: u64, index: u64, length_m: f32, cfg: &Tra
                 b[d.normal_axis] += 0.7;
                 let ra = rooms.iter().position(|q| q.contains(a, 0.0))?;
                 let rb = rooms.iter().position(|q| q.contains(b, 0.0))?;
-                if ra == room { Some((rb, a, d.centre, b)) } else if rb == room { Some((ra, b, d.centre, a)) } else { None }
+                if ra == room {
+                    Some((rb, a, d.centre, b))
+                } else if rb == room {
+                    Some((ra, b, d.centre, a))
+                } else {
+                    None
+                }
             })
             .collect();
         if !exits.is_empty() && r.random_bool(0.7) {
@@ -129,11 +153,20 @@ pub fn plan(scene: &IndoorScene, seed: u64, index: u64, length_m: f32, cfg: &Tra
     }
     let points = resample(&spline(&way));
     let deg = |d: f32| d.to_radians();
-    let mut wave = |amp: f32, l0: f32, l1: f32| (amp, r.random_range(l0..l1), r.random_range(0.0..std::f32::consts::TAU));
+    let mut wave = |amp: f32, l0: f32, l1: f32| {
+        (
+            amp,
+            r.random_range(l0..l1),
+            r.random_range(0.0..std::f32::consts::TAU),
+        )
+    };
     Trajectory {
         points,
         height: 0.0,
-        yaw: [wave(deg(cfg.yaw_sweep_deg), 3.0, 6.0), wave(deg(0.3 * cfg.yaw_sweep_deg), 1.2, 2.0)],
+        yaw: [
+            wave(deg(cfg.yaw_sweep_deg), 3.0, 6.0),
+            wave(deg(0.3 * cfg.yaw_sweep_deg), 1.2, 2.0),
+        ],
         pitch: wave(deg(cfg.pitch_sweep_deg), 2.0, 4.0),
         pitch_mean: deg(cfg.pitch_mean_deg),
         roll: wave(deg(cfg.roll_deg), 1.5, 3.0),
@@ -158,15 +191,28 @@ fn dist(a: [f32; 2], b: [f32; 2]) -> f32 {
 }
 
 fn blocked(scene: &IndoorScene, p: [f32; 2], m: f32) -> bool {
-    scene.obstacles.iter().any(|o| o.inflated(m).contains(p, 0.0))
+    scene
+        .obstacles
+        .iter()
+        .any(|o| o.inflated(m).contains(p, 0.0))
 }
 
 /// A random floor point of `room` clear of walls and tall furniture, reachable
 /// from `from` along a clear straight line.
-fn free_point(r: &mut ChaCha8Rng, scene: &IndoorScene, room: &Rect, margin: f32, cfg: &TrajectoryConfig, from: Option<[f32; 2]>) -> Option<[f32; 2]> {
+fn free_point(
+    r: &mut ChaCha8Rng,
+    scene: &IndoorScene,
+    room: &Rect,
+    margin: f32,
+    cfg: &TrajectoryConfig,
+    from: Option<[f32; 2]>,
+) -> Option<[f32; 2]> {
     let m = margin.min(0.45 * room.size(0)).min(0.45 * room.size(1));
     for _ in 0..30 {
-        let p = [r.random_range(room.lo[0] + m..room.hi[0] - m), r.random_range(room.lo[1] + m..room.hi[1] - m)];
+        let p = [
+            r.random_range(room.lo[0] + m..room.hi[0] - m),
+            r.random_range(room.lo[1] + m..room.hi[1] - m),
+        ];
         if blocked(scene, p, cfg.obstacle_margin_m) {
             continue;
         }
@@ -174,7 +220,11 @@ fn free_point(r: &mut ChaCha8Rng, scene: &IndoorScene, room: &Rect, margin: f32,
             let n = (dist(f, p) / 0.1).ceil() as usize;
             (0..=n).all(|k| {
                 let t = k as f32 / n.max(1) as f32;
-                !blocked(scene, [f[0] + t * (p[0] - f[0]), f[1] + t * (p[1] - f[1])], cfg.obstacle_margin_m)
+                !blocked(
+                    scene,
+                    [f[0] + t * (p[0] - f[0]), f[1] + t * (p[1] - f[1])],
+                    cfg.obstacle_margin_m,
+                )
             })
         });
         if clear && from.is_none_or(|f| dist(f, p) > 0.8) {
@@ -197,7 +247,9 @@ fn spline(way: &[[f32; 2]]) -> Vec<[f32; 2]> {
             let t = k as f32 / 20.0;
             let (t2, t3) = (t * t, t * t * t);
             let c = |a: usize| {
-                0.5 * (2.0 * p1[a] + (p2[a] - p0[a]) * t + (2.0 * p0[a] - 5.0 * p1[a] + 4.0 * p2[a] - p3[a]) * t2
+                0.5 * (2.0 * p1[a]
+                    + (p2[a] - p0[a]) * t
+                    + (2.0 * p0[a] - 5.0 * p1[a] + 4.0 * p2[a] - p3[a]) * t2
                     + (3.0 * p1[a] - p0[a] - 3.0 * p2[a] + p3[a]) * t3)
             };
             out.push([c(0), c(1)]);
@@ -216,7 +268,10 @@ fn resample(line: &[[f32; 2]]) -> Vec<[f32; 2]> {
         let mut s = STEP_M - carry;
         while s <= seg {
             let t = s / seg;
-            out.push([w[0][0] + t * (w[1][0] - w[0][0]), w[0][1] + t * (w[1][1] - w[0][1])]);
+            out.push([
+                w[0][0] + t * (w[1][0] - w[0][0]),
+                w[0][1] + t * (w[1][1] - w[0][1]),
+            ]);
             s += STEP_M;
         }
         carry = seg - (s - STEP_M);
@@ -243,11 +298,20 @@ mod tests {
             for w in traj.points.windows(2) {
                 assert!(dist(w[0], w[1]) < 0.021);
             }
-            let foot = scene.layout.rooms.iter().fold(Rect { lo: [1e9; 2], hi: [-1e9; 2] }, |a, r| Rect {
-                lo: [a.lo[0].min(r.lo[0]), a.lo[1].min(r.lo[1])],
-                hi: [a.hi[0].max(r.hi[0]), a.hi[1].max(r.hi[1])],
-            });
-            assert!(traj.points.iter().all(|p| foot.contains(*p, 0.2)), "path leaves the footprint");
+            let foot = scene.layout.rooms.iter().fold(
+                Rect {
+                    lo: [1e9; 2],
+                    hi: [-1e9; 2],
+                },
+                |a, r| Rect {
+                    lo: [a.lo[0].min(r.lo[0]), a.lo[1].min(r.lo[1])],
+                    hi: [a.hi[0].max(r.hi[0]), a.hi[1].max(r.hi[1])],
+                },
+            );
+            assert!(
+                traj.points.iter().all(|p| foot.contains(*p, 0.2)),
+                "path leaves the footprint"
+            );
             let z = traj.pose_at(3.0).translation.vector.z;
             assert!((1.1..=1.8).contains(&z));
         }

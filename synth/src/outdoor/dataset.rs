@@ -71,25 +71,47 @@ pub struct OutdoorSummary {
 }
 
 /// Generates the dataset into `out`; `progress(1)` after each sweep.
-pub fn generate_outdoor(out: &Path, cfg: &OutdoorConfig, progress: &(dyn Fn(u64) + Sync)) -> Result<OutdoorSummary> {
-    if cfg.sequences == 0 || cfg.sequences > 100 || cfg.frames_per_sequence < 2 || cfg.frames_per_sequence > 1_000_000 {
-        return Err(SynthError::Config("need 1-100 sequences of 2-1000000 frames".into()));
+pub fn generate_outdoor(
+    out: &Path,
+    cfg: &OutdoorConfig,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<OutdoorSummary> {
+    if cfg.sequences == 0
+        || cfg.sequences > 100
+        || cfg.frames_per_sequence < 2
+        || cfg.frames_per_sequence > 1_000_000
+    {
+        return Err(SynthError::Config(
+            "need 1-100 sequences of 2-1000000 frames".into(),
+        ));
     }
     create_dir(out)?;
     let json = serde_json::to_string_pretty(cfg).map_err(|e| SynthError::Config(e.to_string()))?;
     write_text(&out.join("synth.json"), &json)?;
     create_dir(&out.join("poses"))?;
     let length = cfg.frames_per_sequence as f32 * cfg.frame_spacing_m;
-    let streets: Vec<Street> = (0..cfg.sequences).into_par_iter().map(|q| build_street(cfg.seed, q as u64, length, &cfg.street)).collect();
+    let streets: Vec<Street> = (0..cfg.sequences)
+        .into_par_iter()
+        .map(|q| build_street(cfg.seed, q as u64, length, &cfg.street))
+        .collect();
     let lidar = Lidar::new(cfg.lidar.clone());
     for q in 0..cfg.sequences {
         create_dir(&out.join(format!("sequences/{q:02}/velodyne")))?;
     }
-    let jobs: Vec<(usize, usize)> = (0..cfg.sequences).flat_map(|q| (0..cfg.frames_per_sequence).map(move |f| (q, f))).collect();
+    let jobs: Vec<(usize, usize)> = (0..cfg.sequences)
+        .flat_map(|q| (0..cfg.frames_per_sequence).map(move |f| (q, f)))
+        .collect();
     let done: Vec<(Transform, usize)> = jobs
         .par_iter()
         .map(|&(q, f)| {
-            let (pose, pts) = sweep(&streets[q], &lidar, cfg.seed, q as u64, f as u64, f as f32 * cfg.frame_spacing_m);
+            let (pose, pts) = sweep(
+                &streets[q],
+                &lidar,
+                cfg.seed,
+                q as u64,
+                f as u64,
+                f as f32 * cfg.frame_spacing_m,
+            );
             let path = out.join(format!("sequences/{q:02}/velodyne/{f:06}.bin"));
             let cloud = PointCloud::new(pts.iter().map(|p| p.xyz).collect());
             let intensity: Vec<f32> = pts.iter().map(|p| p.intensity).collect();
@@ -99,7 +121,11 @@ pub fn generate_outdoor(out: &Path, cfg: &OutdoorConfig, progress: &(dyn Fn(u64)
         })
         .collect::<Result<_>>()?;
     let splits = assign(cfg.seed, cfg.sequences, &cfg.split);
-    let mut sum = OutdoorSummary { sequences: cfg.sequences, sweeps: jobs.len(), ..Default::default() };
+    let mut sum = OutdoorSummary {
+        sequences: cfg.sequences,
+        sweeps: jobs.len(),
+        ..Default::default()
+    };
     let mut lists: [Vec<KittiPairId>; 3] = Default::default();
     for q in 0..cfg.sequences {
         let rows = &done[q * cfg.frames_per_sequence..(q + 1) * cfg.frames_per_sequence];
@@ -113,12 +139,24 @@ pub fn generate_outdoor(out: &Path, cfg: &OutdoorConfig, progress: &(dyn Fn(u64)
             Split::Val => &mut lists[1],
             Split::Test => &mut lists[2],
         };
-        for (t, j, d) in select_pairs(&poses, cfg.pair_stride, cfg.min_pair_distance_m, cfg.max_pair_distance_m) {
-            list.push(KittiPairId { seq: q, target: t, source: j });
+        for (t, j, d) in select_pairs(
+            &poses,
+            cfg.pair_stride,
+            cfg.min_pair_distance_m,
+            cfg.max_pair_distance_m,
+        ) {
+            list.push(KittiPairId {
+                seq: q,
+                target: t,
+                source: j,
+            });
             sum.pairs.push((q, t, j, d));
         }
     }
-    for (list, name) in lists.iter().zip(["pairs_train.txt", "pairs_val.txt", "pairs_test.txt"]) {
+    for (list, name) in lists
+        .iter()
+        .zip(["pairs_train.txt", "pairs_val.txt", "pairs_test.txt"])
+    {
         let path = out.join(name);
         write_pairs(&path, list).map_err(scan(&path))?;
     }
@@ -127,11 +165,18 @@ pub fn generate_outdoor(out: &Path, cfg: &OutdoorConfig, progress: &(dyn Fn(u64)
 
 /// For every `stride`-th frame, the farthest later frame within `max_m`
 /// (sensor positions), kept if at least `min_m` away: `(target, source, distance)`.
-pub fn select_pairs(poses: &[Transform], stride: usize, min_m: f64, max_m: f64) -> Vec<(usize, usize, f64)> {
+pub fn select_pairs(
+    poses: &[Transform],
+    stride: usize,
+    min_m: f64,
+    max_m: f64,
+) -> Vec<(usize, usize, f64)> {
     let pos = |i: usize| poses[i].fixed_view::<3, 1>(0, 3).into_owned();
     let mut out = Vec::new();
     for t in (0..poses.len()).step_by(stride.max(1)) {
-        let best = (t + 1..poses.len()).take_while(|&j| (pos(j) - pos(t)).norm() <= max_m).last();
+        let best = (t + 1..poses.len())
+            .take_while(|&j| (pos(j) - pos(t)).norm() <= max_m)
+            .last();
         if let Some(j) = best.filter(|&j| (pos(j) - pos(t)).norm() >= min_m) {
             out.push((t, j, (pos(j) - pos(t)).norm()));
         }
@@ -157,6 +202,9 @@ mod tests {
         assert!((pairs[0].2 - 9.9).abs() < 1e-9);
         assert!(pairs.iter().all(|p| p.2 <= 10.0 && p.2 >= 5.0 && p.1 > p.0));
         // Targets 0, 5, 10, 15, 20 have a partner >= 5 m on; 25 only 4.4 m.
-        assert_eq!(pairs.iter().map(|p| p.0).collect::<Vec<_>>(), [0, 5, 10, 15, 20]);
+        assert_eq!(
+            pairs.iter().map(|p| p.0).collect::<Vec<_>>(),
+            [0, 5, 10, 15, 20]
+        );
     }
 }

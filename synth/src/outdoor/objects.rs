@@ -14,7 +14,11 @@ fn put(line: &Centreline, s: f32, lateral: f32, ground: f32, local: Primitive) -
     let rot = line.upright(s);
     let base = line.point(s, lateral, ground);
     let p = rot * local.pos;
-    Primitive { pos: Vector3::new(base[0] + p.x, base[1] + p.y, base[2] + p.z), rot: rot * local.rot, ..local }
+    Primitive {
+        pos: Vector3::new(base[0] + p.x, base[1] + p.y, base[2] + p.z),
+        rot: rot * local.rot,
+        ..local
+    }
 }
 
 fn wheel_rot() -> Matrix3<f32> {
@@ -22,7 +26,15 @@ fn wheel_rot() -> Matrix3<f32> {
 }
 
 /// Cars, poles, trees, signs and pedestrians along one side of `[s0, s1]`.
-pub fn street_furniture(r: &mut ChaCha8Rng, line: &Centreline, sec: &Section, side: f32, s0: f32, s1: f32, out: &mut Vec<Primitive>) {
+pub fn street_furniture(
+    r: &mut ChaCha8Rng,
+    line: &Centreline,
+    sec: &Section,
+    side: f32,
+    s0: f32,
+    s1: f32,
+    out: &mut Vec<Primitive>,
+) {
     // Parked cars along the curb.
     let mut s = s0 + r.random_range(0.0f32..10.0);
     while s < s1 {
@@ -39,9 +51,28 @@ pub fn street_furniture(r: &mut ChaCha8Rng, line: &Centreline, sec: &Section, si
         let lat = side * (sec.road_half + 0.5);
         let h = r.random_range(5.0f32..8.0);
         let metal = Material::new(0.5, 0.0);
-        out.push(put(line, s, lat, sec.curb, Primitive::cylinder([0.0, 0.0, 0.5 * h], 0.08, 0.5 * h).with_material(metal)));
-        out.push(put(line, s, lat, sec.curb, Primitive::cuboid([0.0, -side * 0.7, h], [0.06, 0.7, 0.05], 0.0).with_material(metal)));
-        out.push(put(line, s, lat, sec.curb, Primitive::cuboid([0.0, -side * 1.3, h - 0.1], [0.25, 0.15, 0.08], 0.0).with_material(Material::new(0.8, 0.0))));
+        out.push(put(
+            line,
+            s,
+            lat,
+            sec.curb,
+            Primitive::cylinder([0.0, 0.0, 0.5 * h], 0.08, 0.5 * h).with_material(metal),
+        ));
+        out.push(put(
+            line,
+            s,
+            lat,
+            sec.curb,
+            Primitive::cuboid([0.0, -side * 0.7, h], [0.06, 0.7, 0.05], 0.0).with_material(metal),
+        ));
+        out.push(put(
+            line,
+            s,
+            lat,
+            sec.curb,
+            Primitive::cuboid([0.0, -side * 1.3, h - 0.1], [0.25, 0.15, 0.08], 0.0)
+                .with_material(Material::new(0.8, 0.0)),
+        ));
         s += spacing;
     }
     // Trees (some streets have none).
@@ -49,7 +80,14 @@ pub fn street_furniture(r: &mut ChaCha8Rng, line: &Centreline, sec: &Section, si
         let mut s = s0 + r.random_range(0.0f32..10.0);
         let spacing = r.random_range(7.0f32..16.0);
         while s < s1 {
-            tree(r, line, s, side * (sec.road_half + 0.5 * sec.walk + 0.3), sec.curb, out);
+            tree(
+                r,
+                line,
+                s,
+                side * (sec.road_half + 0.5 * sec.walk + 0.3),
+                sec.curb,
+                out,
+            );
             s += spacing * r.random_range(0.7f32..1.3);
         }
     }
@@ -57,16 +95,46 @@ pub fn street_furniture(r: &mut ChaCha8Rng, line: &Centreline, sec: &Section, si
     for _ in 0..((s1 - s0) / 25.0) as usize {
         let s = r.random_range(s0..s1);
         let lat = side * (sec.road_half + r.random_range(0.3f32..0.8));
-        out.push(put(line, s, lat, sec.curb, Primitive::cylinder([0.0, 0.0, 1.3], 0.04, 1.3)));
-        out.push(put(line, s, lat, sec.curb, Primitive::cuboid([0.0, 0.0, 2.4], [0.02, 0.3, 0.3], 0.0).with_material(Material::new(0.95, 0.0))));
+        out.push(put(
+            line,
+            s,
+            lat,
+            sec.curb,
+            Primitive::cylinder([0.0, 0.0, 1.3], 0.04, 1.3),
+        ));
+        out.push(put(
+            line,
+            s,
+            lat,
+            sec.curb,
+            Primitive::cuboid([0.0, 0.0, 2.4], [0.02, 0.3, 0.3], 0.0)
+                .with_material(Material::new(0.95, 0.0)),
+        ));
     }
     for _ in 0..((s1 - s0) / 12.0) as usize {
         let s = r.random_range(s0..s1);
         let lat = side * (sec.road_half + r.random_range(0.8f32..sec.walk.max(1.0)));
         let h = r.random_range(1.0f32..1.35);
         let m = Material::new(r.random_range(0.2f32..0.6), 0.0);
-        out.push(put(line, s, lat, sec.curb, Primitive::ellipsoid([0.0, 0.0, 0.5 * h], [0.2, 0.28, 0.5 * h], r.random_range(0.0f32..6.28)).with_material(m)));
-        out.push(put(line, s, lat, sec.curb, Primitive::sphere([0.0, 0.0, h + 0.15], 0.11).with_material(m)));
+        out.push(put(
+            line,
+            s,
+            lat,
+            sec.curb,
+            Primitive::ellipsoid(
+                [0.0, 0.0, 0.5 * h],
+                [0.2, 0.28, 0.5 * h],
+                r.random_range(0.0f32..6.28),
+            )
+            .with_material(m),
+        ));
+        out.push(put(
+            line,
+            s,
+            lat,
+            sec.curb,
+            Primitive::sphere([0.0, 0.0, h + 0.15], 0.11).with_material(m),
+        ));
     }
 }
 
@@ -77,48 +145,142 @@ fn car(r: &mut ChaCha8Rng, line: &Centreline, s: f32, lat: f32, out: &mut Vec<Pr
     let yaw = r.random_range(-0.05f32..0.05);
     let clear = 0.25;
     let body_h = r.random_range(0.55f32..0.75);
-    out.push(put(line, s, lat, 0.0, Primitive::cuboid([0.0, 0.0, clear + 0.5 * body_h], [hl, hw, 0.5 * body_h], yaw).with_material(paint)));
+    out.push(put(
+        line,
+        s,
+        lat,
+        0.0,
+        Primitive::cuboid(
+            [0.0, 0.0, clear + 0.5 * body_h],
+            [hl, hw, 0.5 * body_h],
+            yaw,
+        )
+        .with_material(paint),
+    ));
     let cab_h = r.random_range(0.4f32..0.6);
     let cab_l = hl * r.random_range(0.45f32..0.6);
-    out.push(put(line, s, lat, 0.0, Primitive::cuboid([-0.15 * hl, 0.0, clear + body_h + 0.5 * cab_h], [cab_l, hw - 0.08, 0.5 * cab_h], yaw).with_material(glass)));
+    out.push(put(
+        line,
+        s,
+        lat,
+        0.0,
+        Primitive::cuboid(
+            [-0.15 * hl, 0.0, clear + body_h + 0.5 * cab_h],
+            [cab_l, hw - 0.08, 0.5 * cab_h],
+            yaw,
+        )
+        .with_material(glass),
+    ));
     for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
-        let w = Primitive::cylinder_rot([sx * (hl - 0.65), sy * (hw - 0.1), 0.32], 0.32, 0.1, wheel_rot()).with_material(Material::new(0.05, 0.0));
+        let w = Primitive::cylinder_rot(
+            [sx * (hl - 0.65), sy * (hw - 0.1), 0.32],
+            0.32,
+            0.1,
+            wheel_rot(),
+        )
+        .with_material(Material::new(0.05, 0.0));
         out.push(put(line, s, lat, 0.0, w));
     }
 }
 
-fn tree(r: &mut ChaCha8Rng, line: &Centreline, s: f32, lat: f32, ground: f32, out: &mut Vec<Primitive>) {
+fn tree(
+    r: &mut ChaCha8Rng,
+    line: &Centreline,
+    s: f32,
+    lat: f32,
+    ground: f32,
+    out: &mut Vec<Primitive>,
+) {
     let trunk_h = r.random_range(2.0f32..3.5);
     let bark = Material::new(0.35, 0.0);
-    out.push(put(line, s, lat, ground, Primitive::cylinder([0.0, 0.0, 0.5 * trunk_h], r.random_range(0.12f32..0.3), 0.5 * trunk_h).with_material(bark)));
+    out.push(put(
+        line,
+        s,
+        lat,
+        ground,
+        Primitive::cylinder(
+            [0.0, 0.0, 0.5 * trunk_h],
+            r.random_range(0.12f32..0.3),
+            0.5 * trunk_h,
+        )
+        .with_material(bark),
+    ));
     let leaves = Material::new(0.45, 0.55);
     let crown = r.random_range(1.5f32..3.0);
     for _ in 0..r.random_range(2..5) {
-        let c = [r.random_range(-0.6f32..0.6) * crown, r.random_range(-0.6f32..0.6) * crown, trunk_h + crown * r.random_range(0.6f32..1.2)];
+        let c = [
+            r.random_range(-0.6f32..0.6) * crown,
+            r.random_range(-0.6f32..0.6) * crown,
+            trunk_h + crown * r.random_range(0.6f32..1.2),
+        ];
         let rr = crown * r.random_range(0.6f32..1.0);
-        out.push(put(line, s, lat, ground, Primitive::ellipsoid(c, [rr, rr, rr * 0.8], 0.0).with_material(leaves)));
+        out.push(put(
+            line,
+            s,
+            lat,
+            ground,
+            Primitive::ellipsoid(c, [rr, rr, rr * 0.8], 0.0).with_material(leaves),
+        ));
     }
 }
 
 /// A fence (posts + rails + mesh) or a wall along an open lot `[s0, s1]`.
-pub fn boundary(r: &mut ChaCha8Rng, line: &Centreline, sec: &Section, side: f32, s0: f32, s1: f32, out: &mut Vec<Primitive>) {
+pub fn boundary(
+    r: &mut ChaCha8Rng,
+    line: &Centreline,
+    sec: &Section,
+    side: f32,
+    s0: f32,
+    s1: f32,
+    out: &mut Vec<Primitive>,
+) {
     let lat = side * (sec.road_half + sec.walk);
     let c = 0.5 * (s0 + s1);
     let half = 0.5 * (s1 - s0);
     if r.random_bool(0.5) {
         let h = r.random_range(0.6f32..2.0);
-        out.push(put(line, c, lat, sec.curb - 0.3, Primitive::cuboid([0.0, 0.0, 0.5 * h + 0.15], [half, 0.12, 0.5 * h + 0.15], 0.0).with_material(Material::new(0.5, 0.0))));
+        out.push(put(
+            line,
+            c,
+            lat,
+            sec.curb - 0.3,
+            Primitive::cuboid(
+                [0.0, 0.0, 0.5 * h + 0.15],
+                [half, 0.12, 0.5 * h + 0.15],
+                0.0,
+            )
+            .with_material(Material::new(0.5, 0.0)),
+        ));
         return;
     }
     let h = r.random_range(1.0f32..2.0);
     let metal = Material::new(0.6, 0.0);
     let mut s = s0;
     while s <= s1 {
-        out.push(put(line, s, lat, sec.curb, Primitive::cuboid([0.0, 0.0, 0.5 * h], [0.03, 0.03, 0.5 * h], 0.0).with_material(metal)));
+        out.push(put(
+            line,
+            s,
+            lat,
+            sec.curb,
+            Primitive::cuboid([0.0, 0.0, 0.5 * h], [0.03, 0.03, 0.5 * h], 0.0).with_material(metal),
+        ));
         s += 2.0;
     }
     for z in [0.15, h - 0.05] {
-        out.push(put(line, c, lat, sec.curb, Primitive::cuboid([0.0, 0.0, z], [half, 0.02, 0.025], 0.0).with_material(metal)));
+        out.push(put(
+            line,
+            c,
+            lat,
+            sec.curb,
+            Primitive::cuboid([0.0, 0.0, z], [half, 0.02, 0.025], 0.0).with_material(metal),
+        ));
     }
-    out.push(put(line, c, lat, sec.curb, Primitive::cuboid([0.0, 0.0, 0.5 * h], [half, 0.01, 0.5 * h - 0.1], 0.0).with_material(Material::new(0.5, 0.7))));
+    out.push(put(
+        line,
+        c,
+        lat,
+        sec.curb,
+        Primitive::cuboid([0.0, 0.0, 0.5 * h], [half, 0.01, 0.5 * h - 0.1], 0.0)
+            .with_material(Material::new(0.5, 0.7)),
+    ));
 }

@@ -22,9 +22,23 @@ impl Centreline {
     /// A random centreline covering arc lengths `[s_min, s_max]`.
     pub fn random(rng: &mut ChaCha8Rng, s_min: f32, s_max: f32) -> Self {
         let h0 = rng.random_range(0.0f32..std::f32::consts::TAU);
-        let curve = (rng.random_range(0.0f32..0.35), rng.random_range(150.0f32..400.0), rng.random_range(0.0f32..6.28));
-        let hill = (rng.random_range(0.0f32..4.0), rng.random_range(250.0f32..500.0), rng.random_range(0.0f32..6.28));
-        let mut c = Centreline { h0, curve, hill, xy: Vec::new(), s_min };
+        let curve = (
+            rng.random_range(0.0f32..0.35),
+            rng.random_range(150.0f32..400.0),
+            rng.random_range(0.0f32..6.28),
+        );
+        let hill = (
+            rng.random_range(0.0f32..4.0),
+            rng.random_range(250.0f32..500.0),
+            rng.random_range(0.0f32..6.28),
+        );
+        let mut c = Centreline {
+            h0,
+            curve,
+            hill,
+            xy: Vec::new(),
+            s_min,
+        };
         let n = ((s_max - s_min) / STEP_M).ceil() as usize + 2;
         let mut p = [0.0f32, 0.0];
         for k in 0..n {
@@ -58,7 +72,10 @@ impl Centreline {
         let w = f - i as f32;
         let (a, b) = (self.xy[i], self.xy[i + 1]);
         let h = self.heading(s);
-        let (x, y) = (a[0] + w * (b[0] - a[0]) - lateral * h.sin(), a[1] + w * (b[1] - a[1]) + lateral * h.cos());
+        let (x, y) = (
+            a[0] + w * (b[0] - a[0]) - lateral * h.sin(),
+            a[1] + w * (b[1] - a[1]) + lateral * h.cos(),
+        );
         [x, y, self.height(s) + up]
     }
 

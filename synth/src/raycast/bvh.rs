@@ -84,7 +84,11 @@ impl Bvh {
                 for p in &self.prims[first..first + node.count as usize] {
                     if let Some((t, normal)) = p.intersect(ray, best_t) {
                         best_t = t;
-                        best = Some(Hit { t, normal, material: p.material });
+                        best = Some(Hit {
+                            t,
+                            normal,
+                            material: p.material,
+                        });
                     }
                 }
                 continue;
@@ -95,7 +99,11 @@ impl Bvh {
             // Push the farther child first so the nearer one is visited next.
             match (tl, tr) {
                 (Some(a), Some(b)) if sp + 2 <= stack.len() => {
-                    let (near, far) = if a <= b { ((l, a), (r, b)) } else { ((r, b), (l, a)) };
+                    let (near, far) = if a <= b {
+                        ((l, a), (r, b))
+                    } else {
+                        ((r, b), (l, a))
+                    };
                     stack[sp] = far;
                     stack[sp + 1] = near;
                     sp += 2;
@@ -116,7 +124,11 @@ impl Bvh {
 }
 
 fn surface(b: &Aabb) -> f32 {
-    let d = [b.max[0] - b.min[0], b.max[1] - b.min[1], b.max[2] - b.min[2]];
+    let d = [
+        b.max[0] - b.min[0],
+        b.max[1] - b.min[1],
+        b.max[2] - b.min[2],
+    ];
     if d[0] < 0.0 {
         return 0.0;
     }
@@ -180,7 +192,12 @@ fn build_node(boxes: &[Aabb], order: &mut [u32], offset: usize, nodes: &mut Vec<
         cb.grow_point(&Vector3::new(b.centre(0), b.centre(1), b.centre(2)));
     }
     let index = nodes.len() as u32;
-    nodes.push(Node { aabb: bounds, first: offset as u32, count: order.len() as u32, right: 0 });
+    nodes.push(Node {
+        aabb: bounds,
+        first: offset as u32,
+        count: order.len() as u32,
+        right: 0,
+    });
     if order.len() <= LEAF_SIZE {
         return index;
     }
@@ -188,14 +205,24 @@ fn build_node(boxes: &[Aabb], order: &mut [u32], offset: usize, nodes: &mut Vec<
         return index; // a leaf is cheaper, or all centroids coincide
     };
     let (lo, ext) = (cb.min[axis], cb.max[axis] - cb.min[axis]);
-    let bin_of = |i: u32| (((boxes[i as usize].centre(axis) - lo) / ext * BINS as f32) as usize).min(BINS - 1);
+    let bin_of = |i: u32| {
+        (((boxes[i as usize].centre(axis) - lo) / ext * BINS as f32) as usize).min(BINS - 1)
+    };
     // Stable partition by (side, index): the same input gives the same tree.
     order.sort_unstable_by_key(|&i| (bin_of(i) > bin, i));
-    let mid = order.iter().position(|&i| bin_of(i) > bin).unwrap_or(order.len() / 2);
+    let mid = order
+        .iter()
+        .position(|&i| bin_of(i) > bin)
+        .unwrap_or(order.len() / 2);
     let (lo_part, hi_part) = order.split_at_mut(mid);
     let left = build_node(boxes, lo_part, offset, nodes);
     let right = build_node(boxes, hi_part, offset + mid, nodes);
-    nodes[index as usize] = Node { aabb: bounds, first: left, count: 0, right };
+    nodes[index as usize] = Node {
+        aabb: bounds,
+        first: left,
+        count: 0,
+        right,
+    };
     index
 }
 
@@ -215,16 +242,30 @@ mod tests {
         let mut prims = Vec::new();
         for i in 0..40 {
             let f = i as f32;
-            prims.push(Primitive::cuboid([f * 0.7 - 14.0, (f * 1.3).sin() * 3.0, (f * 0.3).cos()], [0.3, 0.2, 0.4], f));
-            prims.push(Primitive::cylinder([(f * 2.1).sin() * 10.0, f * 0.5 - 10.0, 0.0], 0.2, 1.0));
-            prims.push(Primitive::sphere([(f * 0.9).cos() * 8.0, (f * 0.4).sin() * 8.0, 1.0], 0.4));
+            prims.push(Primitive::cuboid(
+                [f * 0.7 - 14.0, (f * 1.3).sin() * 3.0, (f * 0.3).cos()],
+                [0.3, 0.2, 0.4],
+                f,
+            ));
+            prims.push(Primitive::cylinder(
+                [(f * 2.1).sin() * 10.0, f * 0.5 - 10.0, 0.0],
+                0.2,
+                1.0,
+            ));
+            prims.push(Primitive::sphere(
+                [(f * 0.9).cos() * 8.0, (f * 0.4).sin() * 8.0, 1.0],
+                0.4,
+            ));
         }
         let bvh = Bvh::build(prims.clone());
         let mut hits = 0;
         for k in 0..500 {
             let a = k as f32 * 0.0127;
             let b = (k as f32 * 0.31).sin() * 0.3;
-            let ray = Ray::new(Vector3::new(0.0, 0.0, 0.5), Vector3::new(a.cos(), a.sin(), b));
+            let ray = Ray::new(
+                Vector3::new(0.0, 0.0, 0.5),
+                Vector3::new(a.cos(), a.sin(), b),
+            );
             let got = bvh.cast(&ray, 1e9).map(|h| h.t);
             let want = brute(&prims, &ray);
             assert_eq!(got.is_some(), want.is_some(), "ray {k}");

@@ -18,7 +18,10 @@ pub struct Ray {
 
 impl Ray {
     pub fn new(origin: Vector3<f32>, dir: Vector3<f32>) -> Self {
-        Self { origin, dir: dir.normalize() }
+        Self {
+            origin,
+            dir: dir.normalize(),
+        }
     }
 
     pub fn at(&self, t: f32) -> Vector3<f32> {
@@ -34,7 +37,10 @@ pub struct Aabb {
 }
 
 impl Aabb {
-    pub const EMPTY: Aabb = Aabb { min: [f32::INFINITY; 3], max: [f32::NEG_INFINITY; 3] };
+    pub const EMPTY: Aabb = Aabb {
+        min: [f32::INFINITY; 3],
+        max: [f32::NEG_INFINITY; 3],
+    };
 
     pub fn grow_point(&mut self, p: &Vector3<f32>) {
         for a in 0..3 {

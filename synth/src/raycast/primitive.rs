@@ -31,10 +31,16 @@ pub struct Material {
 }
 
 impl Material {
-    pub const MATTE: Material = Material { reflectivity: 0.6, porosity: 0.0 };
+    pub const MATTE: Material = Material {
+        reflectivity: 0.6,
+        porosity: 0.0,
+    };
 
     pub fn new(reflectivity: f32, porosity: f32) -> Self {
-        Self { reflectivity, porosity }
+        Self {
+            reflectivity,
+            porosity,
+        }
     }
 }
 
@@ -57,7 +63,9 @@ impl Primitive {
 
     pub fn cuboid_rot(centre: [f32; 3], half: [f32; 3], rot: Matrix3<f32>) -> Self {
         Self {
-            shape: Shape::Cuboid { half: Vector3::from(half) },
+            shape: Shape::Cuboid {
+                half: Vector3::from(half),
+            },
             rot,
             pos: Vector3::from(centre),
             material: Material::MATTE,
@@ -66,8 +74,16 @@ impl Primitive {
 
     /// A box spanning the axis-aligned corners `lo`..`hi`.
     pub fn aabox(lo: [f32; 3], hi: [f32; 3]) -> Self {
-        let c = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
-        let h = [0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1]), 0.5 * (hi[2] - lo[2])];
+        let c = [
+            0.5 * (lo[0] + hi[0]),
+            0.5 * (lo[1] + hi[1]),
+            0.5 * (lo[2] + hi[2]),
+        ];
+        let h = [
+            0.5 * (hi[0] - lo[0]),
+            0.5 * (hi[1] - lo[1]),
+            0.5 * (hi[2] - lo[2]),
+        ];
         Self::cuboid(c, h, 0.0)
     }
 
@@ -77,9 +93,17 @@ impl Primitive {
     }
 
     /// A cylinder whose local z axis is mapped by `rot`.
-    pub fn cylinder_rot(centre: [f32; 3], radius: f32, half_height: f32, rot: Matrix3<f32>) -> Self {
+    pub fn cylinder_rot(
+        centre: [f32; 3],
+        radius: f32,
+        half_height: f32,
+        rot: Matrix3<f32>,
+    ) -> Self {
         Self {
-            shape: Shape::Cylinder { radius, half_height },
+            shape: Shape::Cylinder {
+                radius,
+                half_height,
+            },
             rot,
             pos: Vector3::from(centre),
             material: Material::MATTE,
@@ -88,7 +112,9 @@ impl Primitive {
 
     pub fn ellipsoid(centre: [f32; 3], radii: [f32; 3], yaw: f32) -> Self {
         Self {
-            shape: Shape::Ellipsoid { radii: Vector3::from(radii) },
+            shape: Shape::Ellipsoid {
+                radii: Vector3::from(radii),
+            },
             rot: yaw_rotation(yaw),
             pos: Vector3::from(centre),
             material: Material::MATTE,
@@ -108,7 +134,10 @@ impl Primitive {
     fn local_half(&self) -> Vector3<f32> {
         match self.shape {
             Shape::Cuboid { half } => half,
-            Shape::Cylinder { radius, half_height } => Vector3::new(radius, radius, half_height),
+            Shape::Cylinder {
+                radius,
+                half_height,
+            } => Vector3::new(radius, radius, half_height),
             Shape::Ellipsoid { radii } => radii,
         }
     }
@@ -135,7 +164,10 @@ impl Primitive {
         let d = self.rot.tr_mul(&ray.dir);
         let (t, n_local) = match self.shape {
             Shape::Cuboid { half } => hit_cuboid(&o, &d, &half)?,
-            Shape::Cylinder { radius, half_height } => hit_cylinder(&o, &d, radius, half_height)?,
+            Shape::Cylinder {
+                radius,
+                half_height,
+            } => hit_cylinder(&o, &d, radius, half_height)?,
             Shape::Ellipsoid { radii } => hit_ellipsoid(&o, &d, &radii)?,
         };
         if t <= T_EPS || t >= t_max {
@@ -165,7 +197,11 @@ fn hit_cuboid(o: &Vector3<f32>, d: &Vector3<f32>, h: &Vector3<f32>) -> Option<(f
         let (t0, t1) = {
             let ta = (-h[a] - o[a]) * inv;
             let tb = (h[a] - o[a]) * inv;
-            if ta < tb { (ta, tb) } else { (tb, ta) }
+            if ta < tb {
+                (ta, tb)
+            } else {
+                (tb, ta)
+            }
         };
         if t0 > t_in {
             t_in = t0;
@@ -181,7 +217,12 @@ fn hit_cuboid(o: &Vector3<f32>, d: &Vector3<f32>, h: &Vector3<f32>) -> Option<(f
     Some((t_in, n))
 }
 
-fn hit_cylinder(o: &Vector3<f32>, d: &Vector3<f32>, r: f32, hh: f32) -> Option<(f32, Vector3<f32>)> {
+fn hit_cylinder(
+    o: &Vector3<f32>,
+    d: &Vector3<f32>,
+    r: f32,
+    hh: f32,
+) -> Option<(f32, Vector3<f32>)> {
     let mut best: Option<(f32, Vector3<f32>)> = None;
     let a = d.x * d.x + d.y * d.y;
     if a > 1e-12 {
@@ -207,7 +248,11 @@ fn hit_cylinder(o: &Vector3<f32>, d: &Vector3<f32>, r: f32, hh: f32) -> Option<(
     best
 }
 
-fn hit_ellipsoid(o: &Vector3<f32>, d: &Vector3<f32>, radii: &Vector3<f32>) -> Option<(f32, Vector3<f32>)> {
+fn hit_ellipsoid(
+    o: &Vector3<f32>,
+    d: &Vector3<f32>,
+    radii: &Vector3<f32>,
+) -> Option<(f32, Vector3<f32>)> {
     let os = o.component_div(radii);
     let ds = d.component_div(radii);
     let a = ds.dot(&ds);
@@ -236,24 +281,40 @@ mod tests {
     #[test]
     fn box_hit_distance_and_normal() {
         let b = Primitive::aabox([1.0, -1.0, -1.0], [2.0, 1.0, 1.0]);
-        let (t, n) = b.intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0).unwrap();
+        let (t, n) = b
+            .intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0)
+            .unwrap();
         assert!((t - 1.0).abs() < 1e-6);
         assert!((n - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-6);
         // Oblique: from (0,0,0) towards (1, 0.5, 0): hits x=1 at t = sqrt(1.25).
-        let (t, _) = b.intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.5, 0.0]), 100.0).unwrap();
+        let (t, _) = b
+            .intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.5, 0.0]), 100.0)
+            .unwrap();
         assert!((t - 1.25f32.sqrt()).abs() < 1e-5);
-        assert!(b.intersect(&ray([0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]), 100.0).is_none());
-        assert!(b.intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 0.5).is_none());
+        assert!(b
+            .intersect(&ray([0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]), 100.0)
+            .is_none());
+        assert!(b
+            .intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 0.5)
+            .is_none());
         // From inside: no hit.
-        assert!(b.intersect(&ray([1.5, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0).is_none());
+        assert!(b
+            .intersect(&ray([1.5, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0)
+            .is_none());
     }
 
     #[test]
     fn rotated_box_hits_its_rotated_face() {
         // A 45-degree yawed cube of half size 1 at x = 3: the nearest point
         // along +x is the corner at 3 - sqrt(2).
-        let b = Primitive::cuboid([3.0, 0.0, 0.0], [1.0, 1.0, 1.0], std::f32::consts::FRAC_PI_4);
-        let (t, _) = b.intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0).unwrap();
+        let b = Primitive::cuboid(
+            [3.0, 0.0, 0.0],
+            [1.0, 1.0, 1.0],
+            std::f32::consts::FRAC_PI_4,
+        );
+        let (t, _) = b
+            .intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0)
+            .unwrap();
         assert!((t - (3.0 - 2f32.sqrt())).abs() < 1e-5);
     }
 
@@ -263,7 +324,9 @@ mod tests {
         // below horizontal hits at t = 1.5 / sin(30 deg) = 3.
         let floor = Primitive::aabox([-50.0, -50.0, -0.1], [50.0, 50.0, 0.0]);
         let a = 30f32.to_radians();
-        let (t, n) = floor.intersect(&ray([0.0, 0.0, 1.5], [a.cos(), 0.0, -a.sin()]), 100.0).unwrap();
+        let (t, n) = floor
+            .intersect(&ray([0.0, 0.0, 1.5], [a.cos(), 0.0, -a.sin()]), 100.0)
+            .unwrap();
         assert!((t - 3.0).abs() < 1e-4);
         assert!((n.z - 1.0).abs() < 1e-6);
     }
@@ -271,36 +334,53 @@ mod tests {
     #[test]
     fn cylinder_side_and_cap() {
         let c = Primitive::cylinder([5.0, 0.0, 0.0], 0.5, 1.0);
-        let (t, n) = c.intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0).unwrap();
+        let (t, n) = c
+            .intersect(&ray([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0)
+            .unwrap();
         assert!((t - 4.5).abs() < 1e-5);
         assert!((n.x + 1.0).abs() < 1e-6);
         // From above, straight down onto the top cap at z = 1.
-        let (t, n) = c.intersect(&ray([5.2, 0.0, 3.0], [0.0, 0.0, -1.0]), 100.0).unwrap();
+        let (t, n) = c
+            .intersect(&ray([5.2, 0.0, 3.0], [0.0, 0.0, -1.0]), 100.0)
+            .unwrap();
         assert!((t - 2.0).abs() < 1e-5);
         assert!((n.z - 1.0).abs() < 1e-6);
         // Passing above the cap: miss.
-        assert!(c.intersect(&ray([0.0, 0.0, 1.5], [1.0, 0.0, 0.0]), 100.0).is_none());
+        assert!(c
+            .intersect(&ray([0.0, 0.0, 1.5], [1.0, 0.0, 0.0]), 100.0)
+            .is_none());
         // A horizontal cylinder (local z -> world x) hit from above.
-        let rot = *Rotation3::from_axis_angle(&Vector3::y_axis(), std::f32::consts::FRAC_PI_2).matrix();
+        let rot =
+            *Rotation3::from_axis_angle(&Vector3::y_axis(), std::f32::consts::FRAC_PI_2).matrix();
         let h = Primitive::cylinder_rot([0.0, 0.0, 0.0], 0.2, 2.0, rot);
-        let (t, _) = h.intersect(&ray([1.0, 0.0, 1.0], [0.0, 0.0, -1.0]), 100.0).unwrap();
+        let (t, _) = h
+            .intersect(&ray([1.0, 0.0, 1.0], [0.0, 0.0, -1.0]), 100.0)
+            .unwrap();
         assert!((t - 0.8).abs() < 1e-5);
     }
 
     #[test]
     fn sphere_and_ellipsoid() {
         let s = Primitive::sphere([0.0, 0.0, 10.0], 2.0);
-        let (t, n) = s.intersect(&ray([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]), 100.0).unwrap();
+        let (t, n) = s
+            .intersect(&ray([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]), 100.0)
+            .unwrap();
         assert!((t - 8.0).abs() < 1e-5);
         assert!((n.z + 1.0).abs() < 1e-6);
         let e = Primitive::ellipsoid([0.0, 10.0, 0.0], [1.0, 3.0, 1.0], 0.0);
-        let (t, _) = e.intersect(&ray([0.0, 0.0, 0.0], [0.0, 1.0, 0.0]), 100.0).unwrap();
+        let (t, _) = e
+            .intersect(&ray([0.0, 0.0, 0.0], [0.0, 1.0, 0.0]), 100.0)
+            .unwrap();
         assert!((t - 7.0).abs() < 1e-5);
     }
 
     #[test]
     fn aabb_of_rotated_box_contains_corners() {
-        let b = Primitive::cuboid([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], std::f32::consts::FRAC_PI_4);
+        let b = Primitive::cuboid(
+            [0.0, 0.0, 0.0],
+            [1.0, 1.0, 1.0],
+            std::f32::consts::FRAC_PI_4,
+        );
         let bb = b.aabb();
         assert!((bb.max[0] - 2f32.sqrt()).abs() < 1e-5);
         assert!((bb.max[2] - 1.0).abs() < 1e-6);

@@ -112,13 +112,22 @@ impl DepthCamera {
     ///
     /// # Shapes
     /// At most `(width / stride) * (height / stride)` points per frame.
-    pub fn capture(&self, scene: &Bvh, pose: &Pose, rng: &mut NoiseRng, mut emit: impl FnMut([f32; 3])) {
+    pub fn capture(
+        &self,
+        scene: &Bvh,
+        pose: &Pose,
+        rng: &mut NoiseRng,
+        mut emit: impl FnMut([f32; 3]),
+    ) {
         let cfg = &self.cfg;
         let rot = pose.rotation.to_rotation_matrix().matrix().cast::<f32>();
         let origin = pose.translation.vector.cast::<f32>();
         let (cx, cy) = (0.5 * cfg.width as f32, 0.5 * cfg.height as f32);
         let t_max = cfg.max_depth_m * 1.6; // slant range of a corner pixel at max depth
-        let (g0, g1) = (cfg.grazing_start_deg.to_radians().cos(), cfg.grazing_end_deg.to_radians().cos());
+        let (g0, g1) = (
+            cfg.grazing_start_deg.to_radians().cos(),
+            cfg.grazing_end_deg.to_radians().cos(),
+        );
         let stride = cfg.pixel_stride.max(1);
         for v in (0..cfg.height).step_by(stride as usize) {
             for u in (0..cfg.width).step_by(stride as usize) {
@@ -132,8 +141,13 @@ impl DepthCamera {
                 .normalize();
                 let drop_draw = rng.uniform();
                 let noise_draw = rng.normal();
-                let ray = Ray { origin, dir: rot * dir_cam };
-                let Some(hit) = scene.cast(&ray, t_max) else { continue };
+                let ray = Ray {
+                    origin,
+                    dir: rot * dir_cam,
+                };
+                let Some(hit) = scene.cast(&ray, t_max) else {
+                    continue;
+                };
                 let z = hit.t * dir_cam.z;
                 if z < cfg.min_depth_m || z > cfg.max_depth_m {
                     continue;
@@ -141,9 +155,11 @@ impl DepthCamera {
                 let cos_inc = -ray.dir.dot(&hit.normal);
                 // Grazing: smoothstep over cos(incidence) from cos(start) down to cos(end).
                 let p_graze = 1.0 - smoothstep(g1, g0, cos_inc);
-                let p_far = cfg.far_dropout_max * smoothstep(cfg.far_dropout_start_m, cfg.max_depth_m, z);
+                let p_far =
+                    cfg.far_dropout_max * smoothstep(cfg.far_dropout_start_m, cfg.max_depth_m, z);
                 let p_dark = (0.25 - hit.material.reflectivity).max(0.0) * 2.0;
-                let p_drop = 1.0 - (1.0 - cfg.base_dropout) * (1.0 - p_graze) * (1.0 - p_far) * (1.0 - p_dark);
+                let p_drop = 1.0
+                    - (1.0 - cfg.base_dropout) * (1.0 - p_graze) * (1.0 - p_far) * (1.0 - p_dark);
                 if drop_draw < p_drop {
                     continue;
                 }
@@ -183,7 +199,10 @@ mod tests {
         // A wall 2 m in front of a camera looking along +x.
         let wall = Primitive::aabox([2.0, -5.0, -5.0], [2.2, 5.0, 5.0]);
         let scene = Bvh::build(vec![wall]);
-        let cfg = DepthCameraConfig { pixel_stride: 4, ..Default::default() };
+        let cfg = DepthCameraConfig {
+            pixel_stride: 4,
+            ..Default::default()
+        };
         let cam = DepthCamera::new(cfg);
         let pose = camera_pose([0.0, 0.0, 1.0], 0.0, 0.0, 0.0);
         let mut rng = NoiseRng::new(1);
@@ -202,7 +221,10 @@ mod tests {
         let floor = Primitive::aabox([-50.0, -50.0, -0.1], [50.0, 50.0, 0.0]);
         let far_wall = Primitive::aabox([6.0, -50.0, -5.0], [6.2, 50.0, 5.0]);
         let scene = Bvh::build(vec![floor, far_wall]);
-        let cam = DepthCamera::new(DepthCameraConfig { pixel_stride: 2, ..Default::default() });
+        let cam = DepthCamera::new(DepthCameraConfig {
+            pixel_stride: 2,
+            ..Default::default()
+        });
         let pose = camera_pose([0.0, 0.0, 0.3], 0.0, 0.0, 0.0);
         let mut rng = NoiseRng::new(3);
         let mut pts = Vec::new();
@@ -210,6 +232,9 @@ mod tests {
         // Only floor points; the floor seen from 0.3 m height within 4 m depth:
         // incidence > 85 deg beyond z = 0.3 / tan(5 deg) = 3.4 m: none there.
         assert!(!pts.is_empty());
-        assert!(pts.iter().all(|p| p[2] < 3.45), "a grazing or far point survived");
+        assert!(
+            pts.iter().all(|p| p[2] < 3.45),
+            "a grazing or far point survived"
+        );
     }
 }

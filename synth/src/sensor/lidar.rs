@@ -88,7 +88,9 @@ impl Lidar {
         for a in 0..cfg.azimuth_steps {
             let az0 = std::f32::consts::TAU * a as f32 / cfg.azimuth_steps as f32;
             for b in 0..beams {
-                let el = (cfg.elevation_max_deg - d_el * b as f32 + cfg.angle_noise_deg * rng.normal()).to_radians();
+                let el = (cfg.elevation_max_deg - d_el * b as f32
+                    + cfg.angle_noise_deg * rng.normal())
+                .to_radians();
                 let az = az0 + cfg.angle_noise_deg.to_radians() * rng.normal();
                 let dir_s = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
                 let drop_draw = rng.uniform();
@@ -102,7 +104,10 @@ impl Lidar {
                         continue;
                     }
                     let q = dir_s * r;
-                    out.push(LidarPoint { xyz: [q.x, q.y, q.z], intensity: p.1 });
+                    out.push(LidarPoint {
+                        xyz: [q.x, q.y, q.z],
+                        intensity: p.1,
+                    });
                 }
             }
         }
@@ -110,10 +115,19 @@ impl Lidar {
     }
 
     /// Range and intensity of the first non-passed surface along `dir` (world).
-    fn trace(&self, scene: &Bvh, origin: Vector3<f32>, dir: Vector3<f32>, rng: &mut NoiseRng) -> Option<(f32, f32)> {
+    fn trace(
+        &self,
+        scene: &Bvh,
+        origin: Vector3<f32>,
+        dir: Vector3<f32>,
+        rng: &mut NoiseRng,
+    ) -> Option<(f32, f32)> {
         let mut start = 0.0f32;
         for _ in 0..=self.cfg.max_pass_through {
-            let ray = Ray { origin: origin + dir * start, dir };
+            let ray = Ray {
+                origin: origin + dir * start,
+                dir,
+            };
             let hit = scene.cast(&ray, self.cfg.max_range_m - start)?;
             let range = start + hit.t;
             if hit.material.porosity > 0.0 && rng.uniform() < hit.material.porosity {
@@ -145,7 +159,12 @@ mod tests {
         // range 1.73 / sin(24.8 deg) = 4.12 m.
         let ground = Primitive::aabox([-100.0, -100.0, -0.2], [100.0, 100.0, 0.0]);
         let scene = Bvh::build(vec![ground]);
-        let cfg = LidarConfig { azimuth_steps: 360, base_dropout: 0.0, angle_noise_deg: 0.0, ..Default::default() };
+        let cfg = LidarConfig {
+            azimuth_steps: 360,
+            base_dropout: 0.0,
+            angle_noise_deg: 0.0,
+            ..Default::default()
+        };
         let lidar = Lidar::new(cfg);
         let pose = lidar_pose([0.0, 0.0, 1.73], 0.3, 0.0, 0.0);
         let pts = lidar.sweep(&scene, &pose, &mut NoiseRng::new(5));
@@ -160,7 +179,10 @@ mod tests {
             .collect();
         assert!(lowest.len() > 300, "{}", lowest.len());
         let mean = lowest.iter().sum::<f32>() / lowest.len() as f32;
-        assert!((mean - 1.73 / 24.8f32.to_radians().sin()).abs() < 0.01, "mean {mean}");
+        assert!(
+            (mean - 1.73 / 24.8f32.to_radians().sin()).abs() < 0.01,
+            "mean {mean}"
+        );
         // Every point lies on the ground (z = -1.73 in the sensor frame) within noise.
         assert!(pts.iter().all(|p| (p.xyz[2] + 1.73).abs() < 0.1));
         // Upward beams see nothing.
@@ -169,11 +191,20 @@ mod tests {
 
     #[test]
     fn fully_porous_surface_is_invisible() {
-        let screen = Primitive::aabox([5.0, -50.0, -50.0], [5.1, 50.0, 50.0]).with_material(Material::new(0.5, 1.0));
+        let screen = Primitive::aabox([5.0, -50.0, -50.0], [5.1, 50.0, 50.0])
+            .with_material(Material::new(0.5, 1.0));
         let wall = Primitive::aabox([10.0, -50.0, -50.0], [10.1, 50.0, 50.0]);
         let scene = Bvh::build(vec![screen, wall]);
-        let cfg = LidarConfig { azimuth_steps: 100, base_dropout: 0.0, ..Default::default() };
-        let pts = Lidar::new(cfg).sweep(&scene, &lidar_pose([0.0; 3], 0.0, 0.0, 0.0), &mut NoiseRng::new(1));
+        let cfg = LidarConfig {
+            azimuth_steps: 100,
+            base_dropout: 0.0,
+            ..Default::default()
+        };
+        let pts = Lidar::new(cfg).sweep(
+            &scene,
+            &lidar_pose([0.0; 3], 0.0, 0.0, 0.0),
+            &mut NoiseRng::new(1),
+        );
         assert!(!pts.is_empty());
         assert!(pts.iter().all(|p| p.xyz[0] > 9.5));
     }

@@ -11,7 +11,11 @@ pub type Pose = Isometry3<f64>;
 /// (the frame 3DMatch fragments are expressed in). Yaw turns about world z from
 /// +x, pitch raises the optical axis, roll turns about it.
 pub fn camera_pose(position: [f64; 3], yaw: f64, pitch: f64, roll: f64) -> Pose {
-    let f = Vector3::new(pitch.cos() * yaw.cos(), pitch.cos() * yaw.sin(), pitch.sin());
+    let f = Vector3::new(
+        pitch.cos() * yaw.cos(),
+        pitch.cos() * yaw.sin(),
+        pitch.sin(),
+    );
     let right0 = f.cross(&Vector3::z()).normalize();
     let down0 = f.cross(&right0);
     let (s, c) = roll.sin_cos();

@@ -15,5 +15,8 @@ pub(crate) fn create_dir(path: &Path) -> Result<()> {
 
 /// Wraps a common-I/O error with the file it concerns.
 pub(crate) fn scan(path: &Path) -> impl FnOnce(ScanError) -> SynthError + '_ {
-    move |source| SynthError::Scan { path: path.to_path_buf(), source }
+    move |source| SynthError::Scan {
+        path: path.to_path_buf(),
+        source,
+    }
 }

@@ -9,22 +9,45 @@ fn bench_dir() -> std::path::PathBuf {
 fn reads_real_gt_files() {
     let log = read_gt_log(bench_dir().join("gt.log")).unwrap();
     assert_eq!(log.len(), 506);
-    assert_eq!((log[0].target, log[0].source, log[0].num_fragments), (0, 1, 60));
+    assert_eq!(
+        (log[0].target, log[0].source, log[0].num_fragments),
+        (0, 1, 60)
+    );
     assert_eq!(log[0].t_target_source[(0, 0)], 0.996926560);
     assert_eq!(log[0].t_target_source[(0, 3)], -0.115576939);
-    assert!(log.iter().all(|p| p.num_fragments == 60 && p.info.is_none()));
+    assert!(log
+        .iter()
+        .all(|p| p.num_fragments == 60 && p.info.is_none()));
     let p06 = log.iter().find(|p| (p.target, p.source) == (0, 6)).unwrap();
-    let t = read_transform(data_dir().join("real/3dmatch-redkitchen-0-6/T_target_source.txt")).unwrap();
+    let t =
+        read_transform(data_dir().join("real/3dmatch-redkitchen-0-6/T_target_source.txt")).unwrap();
     assert!((p06.t_target_source - t).abs().max() < 1e-8);
     assert!(!log[0].counts_for_recall() && p06.counts_for_recall());
     let info = read_gt_info(bench_dir().join("gt.info")).unwrap();
     assert_eq!(info.len(), 506);
-    assert_eq!((info[0].info[(0, 0)], info[0].info[(0, 4)]), (5000.0, 1.08436729e4));
+    assert_eq!(
+        (info[0].info[(0, 0)], info[0].info[(0, 4)]),
+        (5000.0, 1.08436729e4)
+    );
     assert_eq!(info[0].info[(4, 0)], info[0].info[(0, 4)]);
     let ov = read_gt_overlap(bench_dir().join("gt_overlap.log")).unwrap();
     assert_eq!(ov.len(), 1770);
-    assert_eq!(ov[0], GtOverlap { target: 0, source: 1, overlap: 0.8017 });
-    assert_eq!(ov[1769], GtOverlap { target: 58, source: 59, overlap: 0.7272 });
+    assert_eq!(
+        ov[0],
+        GtOverlap {
+            target: 0,
+            source: 1,
+            overlap: 0.8017
+        }
+    );
+    assert_eq!(
+        ov[1769],
+        GtOverlap {
+            target: 58,
+            source: 59,
+            overlap: 0.7272
+        }
+    );
 }
 
 #[test]
@@ -32,7 +55,9 @@ fn writers_round_trip_the_real_files() {
     let d = tmp();
     let b = ThreeDMatchBenchmark::open(bench_dir()).unwrap();
     let pairs = &b.scenes[0].pairs;
-    assert!(pairs.iter().all(|p| p.info.is_some() && p.overlap.is_some()));
+    assert!(pairs
+        .iter()
+        .all(|p| p.info.is_some() && p.overlap.is_some()));
     for name in ["gt.log", "gt.info", "gt_overlap.log"] {
         let p = d.path().join(name);
         match name {
@@ -53,30 +78,89 @@ fn cut_short_and_garbage_gt_files() {
     let cut = format!("{BLOCK}2 1 3\n1 0 0 0\n0 1 0 0\n");
     let p = put(&d, "cut.log", cut.as_bytes());
     match read_gt_log(&p).unwrap_err() {
-        ScanError::BlockCutShort { line, header, expected, found, .. } => {
+        ScanError::BlockCutShort {
+            line,
+            header,
+            expected,
+            found,
+            ..
+        } => {
             assert_eq!((line, header.as_str(), expected, found), (6, "2 1 3", 4, 2))
         }
         e => panic!("{e}"),
     }
     // Cut short by the next block's header.
-    let p = put(&d, "cut2.log", format!("0 1 3\n1 0 0 0\n{BLOCK}").as_bytes());
-    assert!(matches!(read_gt_log(&p).unwrap_err(), ScanError::BlockCutShort { line: 1, found: 1, .. }));
+    let p = put(
+        &d,
+        "cut2.log",
+        format!("0 1 3\n1 0 0 0\n{BLOCK}").as_bytes(),
+    );
+    assert!(matches!(
+        read_gt_log(&p).unwrap_err(),
+        ScanError::BlockCutShort {
+            line: 1,
+            found: 1,
+            ..
+        }
+    ));
     let p = put(&d, "g.log", BLOCK.replace("0 1 0 0", "0 x 0 0").as_bytes());
-    assert!(matches!(read_gt_log(&p).unwrap_err(), ScanError::BadNumber { line: 3, .. }));
-    let p = put(&d, "w.log", BLOCK.replace("0 1 0 0", "0 1 0 0 0").as_bytes());
-    assert!(matches!(read_gt_log(&p).unwrap_err(), ScanError::BadNumber { line: 3, .. }));
+    assert!(matches!(
+        read_gt_log(&p).unwrap_err(),
+        ScanError::BadNumber { line: 3, .. }
+    ));
+    let p = put(
+        &d,
+        "w.log",
+        BLOCK.replace("0 1 0 0", "0 1 0 0 0").as_bytes(),
+    );
+    assert!(matches!(
+        read_gt_log(&p).unwrap_err(),
+        ScanError::BadNumber { line: 3, .. }
+    ));
     let p = put(&d, "h.log", BLOCK.replace("0 1 3", "0 1").as_bytes());
-    assert!(matches!(read_gt_log(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Line(1), .. }));
-    let p = put(&d, "r.log", format!("{BLOCK}{}", BLOCK.replace("1 0 0 0.5", "3 0 0 0.5")).as_bytes());
-    assert!(matches!(read_gt_log(&p).unwrap_err(), ScanError::BadTransform { at: Pos::Line(6), .. }));
+    assert!(matches!(
+        read_gt_log(&p).unwrap_err(),
+        ScanError::BadHeader {
+            at: Pos::Line(1),
+            ..
+        }
+    ));
+    let p = put(
+        &d,
+        "r.log",
+        format!("{BLOCK}{}", BLOCK.replace("1 0 0 0.5", "3 0 0 0.5")).as_bytes(),
+    );
+    assert!(matches!(
+        read_gt_log(&p).unwrap_err(),
+        ScanError::BadTransform {
+            at: Pos::Line(6),
+            ..
+        }
+    ));
     let p = put(&d, "n.log", BLOCK.replace("0.5", "inf").as_bytes());
-    assert!(matches!(read_gt_log(&p).unwrap_err(), ScanError::BadNumber { line: 2, .. }));
+    assert!(matches!(
+        read_gt_log(&p).unwrap_err(),
+        ScanError::BadNumber { line: 2, .. }
+    ));
     let info = "0 1 3\n1 0 0 0 0 0\n0 1 0 0 0 0\n0 0 1 0 0 0\n0 0 0 1 0 0\n0 0 0 0 1 0\n";
     let p = put(&d, "gt.info", info.as_bytes());
-    assert!(matches!(read_gt_info(&p).unwrap_err(),
-        ScanError::BlockCutShort { line: 1, expected: 6, found: 5, .. }));
+    assert!(matches!(
+        read_gt_info(&p).unwrap_err(),
+        ScanError::BlockCutShort {
+            line: 1,
+            expected: 6,
+            found: 5,
+            ..
+        }
+    ));
     let p = put(&d, "o.log", b"0,1,0.5\n0,2\n");
-    assert!(matches!(read_gt_overlap(&p).unwrap_err(), ScanError::BadNumber { line: 2, .. }));
+    assert!(matches!(
+        read_gt_overlap(&p).unwrap_err(),
+        ScanError::BadNumber { line: 2, .. }
+    ));
     let p = put(&d, "o2.log", b"0 1 1.5\n");
-    assert!(matches!(read_gt_overlap(&p).unwrap_err(), ScanError::BadNumber { line: 1, .. }));
+    assert!(matches!(
+        read_gt_overlap(&p).unwrap_err(),
+        ScanError::BadNumber { line: 1, .. }
+    ));
 }

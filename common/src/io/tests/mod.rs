@@ -1,14 +1,14 @@
 //! Tests of the readers on `shared/data` and on broken files made here.
 
-mod npy;
 mod gt;
 mod kitti;
 mod layout;
+mod npy;
 mod pcd;
 mod pcd_lzf;
+mod ply;
 mod robust;
 mod transform;
-mod ply;
 
 use std::path::{Path, PathBuf};
 

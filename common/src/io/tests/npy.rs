@@ -23,7 +23,9 @@ fn reads_real_3dmatch_fragments() {
     assert_eq!(src.len(), 15953);
     // numpy: a[0] = [0.04799998 0.21599996 0.80000001]
     let p = tgt.points[0];
-    assert!((p[0] - 0.048).abs() < 1e-6 && (p[1] - 0.216).abs() < 1e-6 && (p[2] - 0.8).abs() < 1e-6);
+    assert!(
+        (p[0] - 0.048).abs() < 1e-6 && (p[1] - 0.216).abs() < 1e-6 && (p[2] - 0.8).abs() < 1e-6
+    );
     let (lo, hi) = tgt.bounds().unwrap();
     assert!((lo[0] + 1.35).abs() < 1e-5 && (hi[2] - 3.482).abs() < 1e-5);
 }
@@ -53,7 +55,12 @@ fn truncated_body_names_offset() {
     b.extend(f64_body(&[1.0; 5])); // one value short
     let p = put(&d, "t.npy", &b);
     match read_cloud(&p).unwrap_err() {
-        ScanError::Truncated { path, offset, needed, available } => {
+        ScanError::Truncated {
+            path,
+            offset,
+            needed,
+            available,
+        } => {
             assert_eq!(path, p);
             assert_eq!((offset, needed, available), (start, 48, 40));
         }
@@ -67,14 +74,26 @@ fn absurd_shape_is_refused_before_allocating() {
     let mut b = header("<f8", "False", "(1000000000000000000, 3)");
     b.extend(f64_body(&[1.0; 3]));
     let p = put(&d, "a.npy", &b);
-    assert!(matches!(read_cloud(&p).unwrap_err(),
-        ScanError::AbsurdCount { count: 3_000_000_000_000_000_000, at: Pos::Byte(10), .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::AbsurdCount {
+            count: 3_000_000_000_000_000_000,
+            at: Pos::Byte(10),
+            ..
+        }
+    ));
     // Large but not absurd: checked against the file length.
     let mut b = header("<f4", "False", "(100000000, 3)");
     b.extend(f64_body(&[1.0; 3]));
     let p = put(&d, "big.npy", &b);
-    assert!(matches!(read_cloud(&p).unwrap_err(),
-        ScanError::Truncated { needed: 1_200_000_000, available: 24, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::Truncated {
+            needed: 1_200_000_000,
+            available: 24,
+            ..
+        }
+    ));
 }
 
 #[test]
@@ -104,17 +123,39 @@ fn nan_zero_points_and_garbage() {
     let mut b = header("<f8", "False", "(2, 3)");
     b.extend(f64_body(&[0.0, 1.0, 2.0, 3.0, f64::NAN, 5.0]));
     let p = put(&d, "nan.npy", &b);
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NonFinite { index: 1, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NonFinite { index: 1, .. }
+    ));
     let p = put(&d, "zero.npy", &header("<f8", "False", "(0, 3)"));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NoPoints { .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NoPoints { .. }
+    ));
     let p = put(&d, "junk.npy", b"hello world, not numpy");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Byte(0), .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadHeader {
+            at: Pos::Byte(0),
+            ..
+        }
+    ));
     let p = put(&d, "short.npy", b"\x93NU");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Truncated { offset: 0, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::Truncated { offset: 0, .. }
+    ));
     let mut b = b"\x93NUMPY\x01\x00".to_vec();
     b.extend_from_slice(&60000u16.to_le_bytes());
     let p = put(&d, "hdr.npy", &b);
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Truncated { offset: 10, needed: 60000, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::Truncated {
+            offset: 10,
+            needed: 60000,
+            ..
+        }
+    ));
 }
 
 #[test]
@@ -124,8 +165,17 @@ fn f64_array_round_trip() {
     let vals: Vec<f64> = (0..16).map(|i| i as f64 * 0.1).collect();
     write_npy_f64(&p, &[4, 4], &vals).unwrap();
     let a = read_npy(&p).unwrap();
-    assert_eq!(a, NpyArray { shape: vec![4, 4], data: vals });
-    assert!(matches!(write_npy_f64(&p, &[3], &[1.0]).unwrap_err(), ScanError::BadInput { .. }));
+    assert_eq!(
+        a,
+        NpyArray {
+            shape: vec![4, 4],
+            data: vals
+        }
+    );
+    assert!(matches!(
+        write_npy_f64(&p, &[3], &[1.0]).unwrap_err(),
+        ScanError::BadInput { .. }
+    ));
 }
 
 #[test]
@@ -157,7 +207,10 @@ fn reads_n_by_k_arrays_of_every_float_and_integer_dtype_first_three_columns() {
         }
         let p = put(&d, "k.npy", &b);
         let c = read_cloud(&p).unwrap_or_else(|e| panic!("{descr}: {e}"));
-        let want: Vec<[f32; 3]> = vals.chunks(4).map(|r| [r[0] as f32, r[1] as f32, r[2] as f32]).collect();
+        let want: Vec<[f32; 3]> = vals
+            .chunks(4)
+            .map(|r| [r[0] as f32, r[1] as f32, r[2] as f32])
+            .collect();
         assert_eq!(c.points, want, "{descr}");
     }
 }
@@ -178,36 +231,83 @@ fn half_bits(v: f64) -> u16 {
 fn nan_rows_are_dropped_and_counted_unless_strict() {
     let d = tmp();
     let mut b = header("<f8", "False", "(3, 3)");
-    b.extend(f64_body(&[1.0, 2.0, 3.0, f64::NAN, 0.0, 0.0, 4.0, 5.0, f64::INFINITY]));
+    b.extend(f64_body(&[
+        1.0,
+        2.0,
+        3.0,
+        f64::NAN,
+        0.0,
+        0.0,
+        4.0,
+        5.0,
+        f64::INFINITY,
+    ]));
     let p = put(&d, "nan.npy", &b);
     let l = read_cloud_with(&p, CloudReadOptions::default()).unwrap();
-    assert_eq!((l.cloud.points.clone(), l.dropped_non_finite), (vec![[1.0, 2.0, 3.0]], 2));
-    assert!(matches!(read_cloud_with(&p, CloudReadOptions { strict: true }).unwrap_err(), ScanError::NonFinite { index: 1, .. }));
+    assert_eq!(
+        (l.cloud.points.clone(), l.dropped_non_finite),
+        (vec![[1.0, 2.0, 3.0]], 2)
+    );
+    assert!(matches!(
+        read_cloud_with(&p, CloudReadOptions { strict: true }).unwrap_err(),
+        ScanError::NonFinite { index: 1, .. }
+    ));
     let mut b = header("<f8", "False", "(1, 3)");
     b.extend(f64_body(&[f64::NAN, 0.0, 0.0]));
     let p = put(&d, "allnan.npy", &b);
-    assert!(matches!(read_cloud_with(&p, CloudReadOptions::default()).unwrap_err(), ScanError::NoPoints { .. }));
+    assert!(matches!(
+        read_cloud_with(&p, CloudReadOptions::default()).unwrap_err(),
+        ScanError::NoPoints { .. }
+    ));
 }
 
 #[test]
 fn text_clouds_read_like_open3d_and_name_the_bad_line() {
     let d = tmp();
     let p = put(&d, "a.xyz", b"# comment\n1 2 3\n\n4,5,6,0.5\n");
-    assert_eq!(read_cloud(&p).unwrap().points, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+    assert_eq!(
+        read_cloud(&p).unwrap().points,
+        vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
+    );
     let p = put(&d, "a.xyzn", b"1 2 3 0 0 1\n");
     assert_eq!(read_cloud(&p).unwrap().len(), 1);
     let p = put(&d, "a.txt", b"1 2 3\n");
     assert_eq!(read_cloud(&p).unwrap().len(), 1);
     let p = put(&d, "a.pts", b"2\n1 2 3 10 255 0 0\n4 5 6 11 0 255 0\n");
-    assert_eq!(read_cloud(&p).unwrap().points, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+    assert_eq!(
+        read_cloud(&p).unwrap().points,
+        vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
+    );
     let p = put(&d, "short.pts", b"3\n1 2 3\n4 5 6\n");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::TooFewRows { expected: 3, found: 2, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::TooFewRows {
+            expected: 3,
+            found: 2,
+            ..
+        }
+    ));
     let p = put(&d, "long.pts", b"1\n1 2 3\n4 5 6\n");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Line(1), .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadHeader {
+            at: Pos::Line(1),
+            ..
+        }
+    ));
     let p = put(&d, "bad.xyz", b"1 2 3\n4 five 6\n");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadNumber { line: 2, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadNumber { line: 2, .. }
+    ));
     let p = put(&d, "two.xyz", b"1 2\n");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadNumber { line: 1, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadNumber { line: 1, .. }
+    ));
     let p = put(&d, "empty.xyz", b"# nothing\n");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NoPoints { .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NoPoints { .. }
+    ));
 }

@@ -39,16 +39,39 @@ fn binary_mixed_fields_and_ascii_with_counts() {
         b.extend(y.to_le_bytes());
     }
     let p = put(&d, "m.pcd", &b);
-    assert_eq!(read_cloud(&p).unwrap().points, vec![[1.5, -2.0, 3.25], [4.0, 5.0, -6.0]]);
-    let a = "FIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\n\
+    assert_eq!(
+        read_cloud(&p).unwrap().points,
+        vec![[1.5, -2.0, 3.25], [4.0, 5.0, -6.0]]
+    );
+    let a =
+        "FIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\n\
         1 2 3 4278190080\n-1e-1 0 5 0\n";
     let p = put(&d, "a.pcd", a.as_bytes());
-    assert_eq!(read_cloud(&p).unwrap().points, vec![[1.0, 2.0, 3.0], [-0.1, 0.0, 5.0]]);
-    let p = put(&d, "few.pcd", a.replace("POINTS 2", "POINTS 3").replace("WIDTH 2", "WIDTH 3").as_bytes());
-    assert!(matches!(read_cloud(&p).unwrap_err(),
-        ScanError::TooFewRows { line: 9, expected: 3, found: 2, .. }));
+    assert_eq!(
+        read_cloud(&p).unwrap().points,
+        vec![[1.0, 2.0, 3.0], [-0.1, 0.0, 5.0]]
+    );
+    let p = put(
+        &d,
+        "few.pcd",
+        a.replace("POINTS 2", "POINTS 3")
+            .replace("WIDTH 2", "WIDTH 3")
+            .as_bytes(),
+    );
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::TooFewRows {
+            line: 9,
+            expected: 3,
+            found: 2,
+            ..
+        }
+    ));
     let p = put(&d, "nan.pcd", a.replace("-1e-1", "nan").as_bytes());
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NonFinite { index: 1, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NonFinite { index: 1, .. }
+    ));
 }
 
 #[test]
@@ -59,43 +82,113 @@ fn truncated_lying_and_absurd() {
     assert_eq!(read_cloud(put(&d, "ok.pcd", &full)).unwrap().len(), 3);
     let p = put(&d, "t.pcd", &full[..full.len() - 1]);
     match read_cloud(&p).unwrap_err() {
-        ScanError::Truncated { offset, needed, available, .. } => assert_eq!((offset, needed, available), (start, 48, 47)),
+        ScanError::Truncated {
+            offset,
+            needed,
+            available,
+            ..
+        } => assert_eq!((offset, needed, available), (start, 48, 47)),
         e => panic!("{e}"),
     }
-    let lie = HDR.replace("WIDTH 3", "WIDTH 300000").replace("POINTS 3", "POINTS 300000");
+    let lie = HDR
+        .replace("WIDTH 3", "WIDTH 300000")
+        .replace("POINTS 3", "POINTS 300000");
     let p = put(&d, "lie.pcd", &pcd(&lie, &[1.0; 12]));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Truncated { needed: 4_800_000, available: 48, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::Truncated {
+            needed: 4_800_000,
+            available: 48,
+            ..
+        }
+    ));
     let absurd = HDR.replace("POINTS 3", "POINTS 1000000000000000000");
     let p = put(&d, "abs.pcd", &pcd(&absurd, &[1.0; 12]));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::AbsurdCount { at: Pos::Line(10), .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::AbsurdCount {
+            at: Pos::Line(10),
+            ..
+        }
+    ));
     let mism = HDR.replace("POINTS 3", "POINTS 4");
     let p = put(&d, "mism.pcd", &pcd(&mism, &[1.0; 16]));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { .. }));
-    let zero = HDR.replace("POINTS 3", "POINTS 0").replace("WIDTH 3", "WIDTH 0");
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadHeader { .. }
+    ));
+    let zero = HDR
+        .replace("POINTS 3", "POINTS 0")
+        .replace("WIDTH 3", "WIDTH 0");
     let p = put(&d, "zero.pcd", &pcd(&zero, &[]));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NoPoints { .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NoPoints { .. }
+    ));
     let mut v = [1.0f32; 12];
     v[9] = f32::NAN; // point 2, x
     let p = put(&d, "nan.pcd", &pcd(HDR, &v));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NonFinite { index: 2, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NonFinite { index: 2, .. }
+    ));
 }
 
 #[test]
 fn refused_headers() {
     let d = tmp();
-    let p = put(&d, "ty.pcd", &pcd(&HDR.replace("TYPE F F F F", "TYPE F F F Q"), &[0.0; 12]));
+    let p = put(
+        &d,
+        "ty.pcd",
+        &pcd(&HDR.replace("TYPE F F F F", "TYPE F F F Q"), &[0.0; 12]),
+    );
     match read_cloud(&p).unwrap_err() {
-        ScanError::UnknownType { at, ty, .. } => assert_eq!((at, ty.as_str()), (Pos::Line(5), "Q with SIZE 4")),
+        ScanError::UnknownType { at, ty, .. } => {
+            assert_eq!((at, ty.as_str()), (Pos::Line(5), "Q with SIZE 4"))
+        }
         e => panic!("{e}"),
     }
     let p = put(&d, "h.pcd", HDR.replace("DATA binary\n", "").as_bytes());
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::HeaderUnterminated { at: Pos::Line(11), .. }));
-    let p = put(&d, "noz.pcd", &pcd(&HDR.replace("x y z", "x y w"), &[0.0; 12]));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { .. }));
-    let p = put(&d, "len.pcd", &pcd(&HDR.replace("SIZE 4 4 4 4", "SIZE 4 4 4"), &[0.0; 12]));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Line(11), .. }));
-    let p = put(&d, "key.pcd", &pcd(&HDR.replace("VERSION", "VERSON"), &[0.0; 12]));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Line(2), .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::HeaderUnterminated {
+            at: Pos::Line(11),
+            ..
+        }
+    ));
+    let p = put(
+        &d,
+        "noz.pcd",
+        &pcd(&HDR.replace("x y z", "x y w"), &[0.0; 12]),
+    );
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadHeader { .. }
+    ));
+    let p = put(
+        &d,
+        "len.pcd",
+        &pcd(&HDR.replace("SIZE 4 4 4 4", "SIZE 4 4 4"), &[0.0; 12]),
+    );
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadHeader {
+            at: Pos::Line(11),
+            ..
+        }
+    ));
+    let p = put(
+        &d,
+        "key.pcd",
+        &pcd(&HDR.replace("VERSION", "VERSON"), &[0.0; 12]),
+    );
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadHeader {
+            at: Pos::Line(2),
+            ..
+        }
+    ));
 }
 
 #[test]
@@ -109,12 +202,25 @@ fn velodyne_round_trip_and_broken() {
     assert_eq!(&bytes[28..32], &0.25f32.to_le_bytes());
     assert_eq!(read_cloud(&p).unwrap(), cloud);
     let p = put(&d, "cut.bin", &bytes[..21]);
-    assert!(matches!(read_cloud(&p).unwrap_err(),
-        ScanError::Truncated { offset: 16, needed: 16, available: 5, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::Truncated {
+            offset: 16,
+            needed: 16,
+            available: 5,
+            ..
+        }
+    ));
     let p = put(&d, "empty.bin", &[]);
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NoPoints { .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NoPoints { .. }
+    ));
     let mut nan = bytes.clone();
     nan[20..24].copy_from_slice(&f32::NAN.to_le_bytes());
     let p = put(&d, "nan.bin", &nan);
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NonFinite { index: 1, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NonFinite { index: 1, .. }
+    ));
 }

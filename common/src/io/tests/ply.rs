@@ -40,7 +40,10 @@ fn writes_and_reads_back_plain_and_coloured() {
     assert_eq!(read_cloud(&q).unwrap(), cloud);
     let len = std::fs::metadata(&q).unwrap().len() as usize;
     assert!(std::fs::read(&q).unwrap()[len - 3..] == [0, 255, 7]);
-    assert!(matches!(write_ply_rgb(&q, &cloud, &[[0; 3]]).unwrap_err(), ScanError::BadInput { .. }));
+    assert!(matches!(
+        write_ply_rgb(&q, &cloud, &[[0; 3]]).unwrap_err(),
+        ScanError::BadInput { .. }
+    ));
 }
 
 #[test]
@@ -52,7 +55,10 @@ fn ascii_with_other_properties_elements_and_lists() {
         element face 1\r\nproperty list uchar int vertex_indices\r\nend_header\r\n\
         3 1 2 3 0.5\r\n255 3.0 2 9 9 2.0 1.0\r\n7 -6 0 -5 4\r\n3 0 1 1\r\n";
     let p = put(&d, "a.ply", text.as_bytes());
-    assert_eq!(read_cloud(&p).unwrap().points, vec![[1.0, 2.0, 3.0], [4.0, -5.0, -6.0]]);
+    assert_eq!(
+        read_cloud(&p).unwrap().points,
+        vec![[1.0, 2.0, 3.0], [4.0, -5.0, -6.0]]
+    );
 }
 
 #[test]
@@ -69,12 +75,21 @@ fn binary_big_endian_with_lists_and_leading_element() {
     let h = "format binary_big_endian 1.0\nelement meta 1\nproperty list uchar int32 m\n\
         element vertex 2\nproperty list uint8 short s\nproperty float x\nproperty float y\nproperty float z\n";
     let p = put(&d, "be.ply", &ply(h, &data));
-    assert_eq!(read_cloud(&p).unwrap().points, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+    assert_eq!(
+        read_cloud(&p).unwrap().points,
+        vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
+    );
     // Cut inside the second vertex's list-walked row.
     let full = ply(h, &data);
     let p = put(&d, "cut.ply", &full[..full.len() - 2]);
-    assert!(matches!(read_cloud(&p).unwrap_err(),
-        ScanError::Truncated { needed: 4, available: 2, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::Truncated {
+            needed: 4,
+            available: 2,
+            ..
+        }
+    ));
 }
 
 #[test]
@@ -84,50 +99,125 @@ fn truncated_and_lying_counts() {
     let start = (full.len() - 36) as u64;
     let p = put(&d, "t.ply", &full[..full.len() - 6]);
     match read_cloud(&p).unwrap_err() {
-        ScanError::Truncated { offset, needed, available, .. } => {
+        ScanError::Truncated {
+            offset,
+            needed,
+            available,
+            ..
+        } => {
             assert_eq!((offset, needed, available), (start, 36, 30))
         }
         e => panic!("{e}"),
     }
-    let lie = ply(&XYZ_LE.replace("vertex 3", "vertex 4000000000"), &le(&[0.0; 9]));
+    let lie = ply(
+        &XYZ_LE.replace("vertex 3", "vertex 4000000000"),
+        &le(&[0.0; 9]),
+    );
     let p = put(&d, "lie.ply", &lie);
-    assert!(matches!(read_cloud(&p).unwrap_err(),
-        ScanError::Truncated { needed: 48_000_000_000, available: 36, .. }));
-    let absurd = ply(&XYZ_LE.replace("vertex 3", "vertex 1000000000000000000"), &le(&[0.0; 9]));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::Truncated {
+            needed: 48_000_000_000,
+            available: 36,
+            ..
+        }
+    ));
+    let absurd = ply(
+        &XYZ_LE.replace("vertex 3", "vertex 1000000000000000000"),
+        &le(&[0.0; 9]),
+    );
     let p = put(&d, "absurd.ply", &absurd);
-    assert!(matches!(read_cloud(&p).unwrap_err(),
-        ScanError::AbsurdCount { at: Pos::Line(3), count: 1_000_000_000_000_000_000, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::AbsurdCount {
+            at: Pos::Line(3),
+            count: 1_000_000_000_000_000_000,
+            ..
+        }
+    ));
     let ascii = "ply\nformat ascii 1.0\nelement vertex 1000000000\nproperty float x\n\
         property float y\nproperty float z\nend_header\n1 2 3\n4 5\n";
     let p = put(&d, "a.ply", ascii.as_bytes());
-    assert!(matches!(read_cloud(&p).unwrap_err(),
-        ScanError::TooFewRows { line: 9, expected: 1_000_000_000, found: 1, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::TooFewRows {
+            line: 9,
+            expected: 1_000_000_000,
+            found: 1,
+            ..
+        }
+    ));
 }
 
 #[test]
 fn broken_headers() {
     let d = tmp();
-    let p = put(&d, "noend.ply", b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n");
-    assert!(matches!(read_cloud(&p).unwrap_err(),
-        ScanError::HeaderUnterminated { at: Pos::Line(5), .. }));
+    let p = put(
+        &d,
+        "noend.ply",
+        b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n",
+    );
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::HeaderUnterminated {
+            at: Pos::Line(5),
+            ..
+        }
+    ));
     let mut huge = b"ply\nformat ascii 1.0\n".to_vec();
-    huge.extend(std::iter::repeat_n(b"comment padding padding padding\n".iter().copied(), 3000).flatten());
+    huge.extend(
+        std::iter::repeat_n(b"comment padding padding padding\n".iter().copied(), 3000).flatten(),
+    );
     let p = put(&d, "huge.ply", &huge);
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::HeaderTooLarge { limit: 65536, .. }));
-    let p = put(&d, "ty.ply", &ply(&XYZ_LE.replace("float y", "float128 y"), &le(&[0.0; 9])));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::HeaderTooLarge { limit: 65536, .. }
+    ));
+    let p = put(
+        &d,
+        "ty.ply",
+        &ply(&XYZ_LE.replace("float y", "float128 y"), &le(&[0.0; 9])),
+    );
     match read_cloud(&p).unwrap_err() {
-        ScanError::UnknownType { at, ty, .. } => assert_eq!((at, ty.as_str()), (Pos::Line(5), "float128")),
+        ScanError::UnknownType { at, ty, .. } => {
+            assert_eq!((at, ty.as_str()), (Pos::Line(5), "float128"))
+        }
         e => panic!("{e}"),
     }
-    let p = put(&d, "noz.ply", &ply(&XYZ_LE.replace("float z", "float w"), &le(&[0.0; 9])));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Line(3), .. }));
+    let p = put(
+        &d,
+        "noz.ply",
+        &ply(&XYZ_LE.replace("float z", "float w"), &le(&[0.0; 9])),
+    );
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadHeader {
+            at: Pos::Line(3),
+            ..
+        }
+    ));
     let listx = XYZ_LE.replace("property float x", "property list uchar float x");
     let p = put(&d, "lx.ply", &ply(&listx, &[]));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Unsupported { at: Pos::Line(4), .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::Unsupported {
+            at: Pos::Line(4),
+            ..
+        }
+    ));
     let p = put(&d, "magic.ply", b"plx\nformat ascii 1.0\nend_header\n");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::BadHeader { at: Pos::Line(1), .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::BadHeader {
+            at: Pos::Line(1),
+            ..
+        }
+    ));
     let p = put(&d, "x.obj", b"v 1 2 3\n");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::UnknownExtension { .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::UnknownExtension { .. }
+    ));
     let p = d.path().join("missing.ply");
     assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Io { .. }));
 }
@@ -135,10 +225,27 @@ fn broken_headers() {
 #[test]
 fn nan_zero_points_bad_tokens() {
     let d = tmp();
-    let p = put(&d, "nan.ply", &ply(XYZ_LE, &le(&[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, f32::INFINITY, 2.0])));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NonFinite { index: 2, .. }));
-    let p = put(&d, "zero.ply", &ply(&XYZ_LE.replace("vertex 3", "vertex 0"), &[]));
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NoPoints { .. }));
+    let p = put(
+        &d,
+        "nan.ply",
+        &ply(
+            XYZ_LE,
+            &le(&[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, f32::INFINITY, 2.0]),
+        ),
+    );
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NonFinite { index: 2, .. }
+    ));
+    let p = put(
+        &d,
+        "zero.ply",
+        &ply(&XYZ_LE.replace("vertex 3", "vertex 0"), &[]),
+    );
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NoPoints { .. }
+    ));
     let ascii = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n\
         property float z\nend_header\n1 2 3\n4 five 6\n";
     let p = put(&d, "tok.ply", ascii.as_bytes());
@@ -147,5 +254,8 @@ fn nan_zero_points_bad_tokens() {
         e => panic!("{e}"),
     }
     let p = put(&d, "nan.ply", ascii.replace("five", "nan").as_bytes());
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::NonFinite { index: 1, .. }));
+    assert!(matches!(
+        read_cloud(&p).unwrap_err(),
+        ScanError::NonFinite { index: 1, .. }
+    ));
 }

@@ -19,17 +19,25 @@ fn samples() -> Vec<(&'static str, Parser, Vec<u8>)> {
     write_npy_cloud(&d.path().join("a.npy"), &cloud).unwrap();
     write_velodyne(&d.path().join("a.bin"), &cloud, None).unwrap();
     let rd = |n: &str| std::fs::read(d.path().join(n)).unwrap();
-    let ascii_ply = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n\
-        property list uchar int f\nproperty float z\nend_header\n1 2 2 7 7 3\n4 5 0 6\n".to_vec();
+    let ascii_ply =
+        b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n\
+        property list uchar int f\nproperty float z\nend_header\n1 2 2 7 7 3\n4 5 0 6\n"
+            .to_vec();
     let pcd_bin = {
         let mut b = b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary\n".to_vec();
         b.extend(cloud.as_flat().iter().flat_map(|v| v.to_le_bytes()));
         b
     };
-    let pcd_ascii = b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nPOINTS 2\nDATA ascii\n1 2 3\n4 5 6\n".to_vec();
+    let pcd_ascii =
+        b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nPOINTS 2\nDATA ascii\n1 2 3\n4 5 6\n"
+            .to_vec();
     let pcd_lzf = {
-        let mut b = b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nDATA binary_compressed\n".to_vec();
-        let raw: Vec<u8> = [1f32, 4.0, 2.0, 5.0, 3.0, 6.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let mut b =
+            b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nDATA binary_compressed\n".to_vec();
+        let raw: Vec<u8> = [1f32, 4.0, 2.0, 5.0, 3.0, 6.0]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
         b.extend_from_slice(&25u32.to_le_bytes());
         b.extend_from_slice(&24u32.to_le_bytes());
         b.push(23);
@@ -39,10 +47,33 @@ fn samples() -> Vec<(&'static str, Parser, Vec<u8>)> {
     let las = {
         // A LAS 1.2 file of the two points, written by the las crate's writer.
         let mut header = ::las::Builder::from((1, 2));
-        header.transforms = ::las::Vector { x: ::las::Transform { scale: 0.001, offset: 0.0 }, y: ::las::Transform { scale: 0.001, offset: 0.0 }, z: ::las::Transform { scale: 0.001, offset: 0.0 } };
-        let mut w = ::las::Writer::new(std::io::Cursor::new(Vec::new()), header.into_header().unwrap()).unwrap();
+        header.transforms = ::las::Vector {
+            x: ::las::Transform {
+                scale: 0.001,
+                offset: 0.0,
+            },
+            y: ::las::Transform {
+                scale: 0.001,
+                offset: 0.0,
+            },
+            z: ::las::Transform {
+                scale: 0.001,
+                offset: 0.0,
+            },
+        };
+        let mut w = ::las::Writer::new(
+            std::io::Cursor::new(Vec::new()),
+            header.into_header().unwrap(),
+        )
+        .unwrap();
         for p in &cloud.points {
-            w.write_point(::las::Point { x: p[0] as f64, y: p[1] as f64, z: p[2] as f64, ..Default::default() }).unwrap();
+            w.write_point(::las::Point {
+                x: p[0] as f64,
+                y: p[1] as f64,
+                z: p[2] as f64,
+                ..Default::default()
+            })
+            .unwrap();
         }
         w.close().unwrap();
         w.into_inner().unwrap().into_inner()
@@ -51,7 +82,11 @@ fn samples() -> Vec<(&'static str, Parser, Vec<u8>)> {
         ("a.las", parse_las as Parser, las),
         ("a.xyz", parse_xyz, b"1 2 3\n4 5 6\n".to_vec()),
         ("a.pts", parse_pts, b"2\n1 2 3 7\n4 5 6 8\n".to_vec()),
-        ("kpconv.ply", parse_ply as Parser, std::fs::read(data_dir().join("kpconv/k_015_center_3D.ply")).unwrap()),
+        (
+            "kpconv.ply",
+            parse_ply as Parser,
+            std::fs::read(data_dir().join("kpconv/k_015_center_3D.ply")).unwrap(),
+        ),
         ("a.ply", parse_ply, rd("a.ply")),
         ("ascii.ply", parse_ply, ascii_ply),
         ("a.npy", parse_npy_cloud, rd("a.npy")),
@@ -67,16 +102,27 @@ fn parse_las(path: &Path, data: &[u8]) -> Result<PointCloud> {
 }
 
 fn parse_xyz(path: &Path, data: &[u8]) -> Result<PointCloud> {
-    crate::io::bytes::finish(path, crate::io::xyz_text::xyz_text_points(path, data, false)?)
+    crate::io::bytes::finish(
+        path,
+        crate::io::xyz_text::xyz_text_points(path, data, false)?,
+    )
 }
 
 fn parse_pts(path: &Path, data: &[u8]) -> Result<PointCloud> {
-    crate::io::bytes::finish(path, crate::io::xyz_text::xyz_text_points(path, data, true)?)
+    crate::io::bytes::finish(
+        path,
+        crate::io::xyz_text::xyz_text_points(path, data, true)?,
+    )
 }
 
 fn parse_npy_cloud(path: &Path, data: &[u8]) -> Result<PointCloud> {
     let a = parse_npy(path, data)?;
-    Ok(PointCloud::new(a.data.chunks_exact(3).map(|c| [c[0] as f32, c[1] as f32, c[2] as f32]).collect()))
+    Ok(PointCloud::new(
+        a.data
+            .chunks_exact(3)
+            .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32])
+            .collect(),
+    ))
 }
 
 fn no_panic(name: &str, what: &str, parse: Parser, bytes: &[u8]) {
@@ -103,7 +149,10 @@ fn every_prefix_is_an_error_not_a_panic() {
                 _ => false, // ASCII: a prefix can be a valid file with shorter numbers
             };
             if must_fail {
-                assert!(parse(Path::new(name), &bytes[..len]).is_err(), "{name}: prefix {len} accepted");
+                assert!(
+                    parse(Path::new(name), &bytes[..len]).is_err(),
+                    "{name}: prefix {len} accepted"
+                );
             }
         }
     }
@@ -126,7 +175,14 @@ fn byte_corruptions_never_panic() {
 fn gt_log_prefixes_never_panic() {
     let d = tmp();
     let text = std::fs::read(data_dir().join("real/3dmatch-benchmark-redkitchen/gt.log")).unwrap();
-    let block = &text[..text.iter().enumerate().filter(|(_, &c)| c == b'\n').nth(9).unwrap().0 + 1];
+    let block = &text[..text
+        .iter()
+        .enumerate()
+        .filter(|(_, &c)| c == b'\n')
+        .nth(9)
+        .unwrap()
+        .0
+        + 1];
     for len in 0..block.len() {
         let p = put(&d, "gt.log", &block[..len]);
         let r = std::panic::catch_unwind(|| read_gt_log(&p).map(|v| v.len()));

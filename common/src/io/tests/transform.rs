@@ -48,14 +48,40 @@ fn garbage_transforms_give_typed_errors() {
         let p = put(&d, &format!("{name}.txt"), text.as_bytes());
         let e = read_transform(&p).unwrap_err();
         let ok = match name {
-            "garbage" => matches!(&e, ScanError::BadNumber { line: 1, token, .. } if token == "hello"),
-            "five" => matches!(e, ScanError::BadTransform { at: Pos::Line(2), .. }),
-            "two" => matches!(e, ScanError::BadTransform { at: Pos::Line(2), .. }),
-            _ => matches!(e, ScanError::BadTransform { at: Pos::Line(1), .. }),
+            "garbage" => {
+                matches!(&e, ScanError::BadNumber { line: 1, token, .. } if token == "hello")
+            }
+            "five" => matches!(
+                e,
+                ScanError::BadTransform {
+                    at: Pos::Line(2),
+                    ..
+                }
+            ),
+            "two" => matches!(
+                e,
+                ScanError::BadTransform {
+                    at: Pos::Line(2),
+                    ..
+                }
+            ),
+            _ => matches!(
+                e,
+                ScanError::BadTransform {
+                    at: Pos::Line(1),
+                    ..
+                }
+            ),
         };
         assert!(ok, "{name}: {e}");
     }
     let p = d.path().join("m.npy");
     write_npy_f64(&p, &[3, 3], &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]).unwrap();
-    assert!(matches!(read_transform(&p).unwrap_err(), ScanError::BadTransform { at: Pos::Byte(0), .. }));
+    assert!(matches!(
+        read_transform(&p).unwrap_err(),
+        ScanError::BadTransform {
+            at: Pos::Byte(0),
+            ..
+        }
+    ));
 }

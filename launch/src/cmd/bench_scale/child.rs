@@ -50,16 +50,23 @@ pub fn measure(
     let mut t = Timings::default();
     let learned = registrar.model().is_some();
     let per_cloud = if learned { "backbone" } else { "describe" };
-    let s = t.time(&format!("{per_cloud}_source"), || registrar.describe(source))?;
-    let g = t.time(&format!("{per_cloud}_target"), || registrar.describe(target))?;
+    let s = t.time(&format!("{per_cloud}_source"), || {
+        registrar.describe(source)
+    })?;
+    let g = t.time(&format!("{per_cloud}_target"), || {
+        registrar.describe(target)
+    })?;
     let corr = match (&s, &g) {
         (CloudFeatures::Learned(a), CloudFeatures::Learned(b)) => {
             let f = t.time("fedl", || registrar.fedl(a, b))?;
-            t.time("rkdl", || registrar.rkdl(&f.src_feats, &f.tgt_feats, a, b))?.correspondences
+            t.time("rkdl", || registrar.rkdl(&f.src_feats, &f.tgt_feats, a, b))?
+                .correspondences
         }
         _ => t.time("match", || registrar.correspond(&s, &g))?,
     };
-    let result = t.time("pose", || registrar.estimate(&corr)).context("pose")?;
+    let result = t
+        .time("pose", || registrar.estimate(&corr))
+        .context("pose")?;
     let total_ms = start.elapsed().as_secs_f64() * 1e3;
     let est = &result.t_target_source;
     Ok(ScaleSample {

@@ -88,7 +88,11 @@ impl ScaleOptions {
 
     fn register_options(&self, method: Method, scene: Scene) -> anyhow::Result<RegisterOptions> {
         anyhow::ensure!(self.ransac_iters > 0, "--ransac-iters must be at least 1");
-        anyhow::ensure!(self.spacing.is_finite() && self.spacing > 0.0, "--spacing must be positive, got {}", self.spacing);
+        anyhow::ensure!(
+            self.spacing.is_finite() && self.spacing > 0.0,
+            "--spacing must be positive, got {}",
+            self.spacing
+        );
         Ok(RegisterOptions {
             method,
             estimator: self.estimator.parse::<Estimator>()?,
@@ -115,7 +119,12 @@ pub struct ScaleArgs {
     #[arg(long, value_delimiter = ',', default_value = "fpfh")]
     pub method: Vec<String>,
     /// Comma-separated tiling factors k.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8", conflicts_with = "points")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "1,2,4,8",
+        conflicts_with = "points"
+    )]
     pub tiles: Vec<usize>,
     /// Comma-separated total point counts (source + target) instead of `--tiles`.
     #[arg(long, value_delimiter = ',')]
@@ -154,11 +163,18 @@ fn default_pair() -> anyhow::Result<(PathBuf, PathBuf, PathBuf)> {
         for dir in start.ancestors() {
             let cand = dir.join(rel);
             if cand.is_dir() {
-                return Ok((cand.join("source_cloud_bin_6.npy"), cand.join("target_cloud_bin_0.npy"), cand.join("T_target_source.txt")));
+                return Ok((
+                    cand.join("source_cloud_bin_6.npy"),
+                    cand.join("target_cloud_bin_0.npy"),
+                    cand.join("T_target_source.txt"),
+                ));
             }
         }
     }
-    anyhow::bail!("no SOURCE TARGET given and {} not found above the working directory", rel.display())
+    anyhow::bail!(
+        "no SOURCE TARGET given and {} not found above the working directory",
+        rel.display()
+    )
 }
 
 /// Peak RSS (MB) and exit status of a finished child, from `wait4`.
@@ -168,26 +184,62 @@ fn wait_with_rss(pid: u32) -> anyhow::Result<(f64, i32)> {
     let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
     // SAFETY: `pid` is a child of this process that nobody else waits for.
     let r = unsafe { libc::wait4(pid as libc::pid_t, &mut status, 0, &mut ru) };
-    anyhow::ensure!(r == pid as libc::pid_t, "wait4 on the child {pid}: {}", std::io::Error::last_os_error());
-    let code = if libc::WIFEXITED(status) { libc::WEXITSTATUS(status) } else { -1 };
+    anyhow::ensure!(
+        r == pid as libc::pid_t,
+        "wait4 on the child {pid}: {}",
+        std::io::Error::last_os_error()
+    );
+    let code = if libc::WIFEXITED(status) {
+        libc::WEXITSTATUS(status)
+    } else {
+        -1
+    };
     // Linux reports ru_maxrss in KiB.
     Ok((ru.ru_maxrss as f64 / 1024.0, code))
 }
 
-fn run_child(exe: &Path, src: &Path, tgt: &Path, method: &str, size: (&str, usize), opts: &ScaleOptions) -> anyhow::Result<ScaleSample> {
+fn run_child(
+    exe: &Path,
+    src: &Path,
+    tgt: &Path,
+    method: &str,
+    size: (&str, usize),
+    opts: &ScaleOptions,
+) -> anyhow::Result<ScaleSample> {
     let mut cmd = Command::new(exe);
-    cmd.args(["bench", "scale-run"]).arg(src).arg(tgt).arg(format!("--method={method}")).arg(format!("--{}={}", size.0, size.1));
-    cmd.args(opts.to_args()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    cmd.args(["bench", "scale-run"])
+        .arg(src)
+        .arg(tgt)
+        .arg(format!("--method={method}"))
+        .arg(format!("--{}={}", size.0, size.1));
+    cmd.args(opts.to_args())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
     let mut child = cmd.spawn().context("starting the bench child")?;
     let mut out = String::new();
     let mut err = String::new();
     use std::io::Read;
     // The child prints one line; stderr stays small (errors only).
-    child.stdout.take().context("child stdout")?.read_to_string(&mut out)?;
-    child.stderr.take().context("child stderr")?.read_to_string(&mut err)?;
+    child
+        .stdout
+        .take()
+        .context("child stdout")?
+        .read_to_string(&mut out)?;
+    child
+        .stderr
+        .take()
+        .context("child stderr")?
+        .read_to_string(&mut err)?;
     let (rss, code) = wait_with_rss(child.id())?;
-    anyhow::ensure!(code == 0, "{method} at {}={}: the child exited with {code}: {}", size.0, size.1, err.trim());
-    let mut s: ScaleSample = serde_json::from_str(out.trim()).with_context(|| format!("the child's output {out:?}"))?;
+    anyhow::ensure!(
+        code == 0,
+        "{method} at {}={}: the child exited with {code}: {}",
+        size.0,
+        size.1,
+        err.trim()
+    );
+    let mut s: ScaleSample =
+        serde_json::from_str(out.trim()).with_context(|| format!("the child's output {out:?}"))?;
     s.peak_rss_mb = rss;
     Ok(s)
 }
@@ -210,13 +262,23 @@ pub fn run(args: ScaleArgs) -> anyhow::Result<()> {
         Some(p) => p.iter().map(|&n| ("points", n)).collect(),
         None => args.tiles.iter().map(|&k| ("tiles", k)).collect(),
     };
-    anyhow::ensure!(sizes.iter().all(|s| s.1 >= 1), "every tiling factor / point count must be at least 1");
+    anyhow::ensure!(
+        sizes.iter().all(|s| s.1 >= 1),
+        "every tiling factor / point count must be at least 1"
+    );
     let exe = std::env::current_exe()?;
     let mut log = match &args.json {
-        Some(p) => Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?),
+        Some(p) => {
+            Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)
+        }
         None => None,
     };
-    println!("pair: {} -> {} ({} runs per size, the median total shown)", src.display(), tgt.display(), args.repeat);
+    println!(
+        "pair: {} -> {} ({} runs per size, the median total shown)",
+        src.display(),
+        tgt.display(),
+        args.repeat
+    );
     for method in &args.method {
         let _: Method = method.parse()?;
         let mut rows = Vec::new();
@@ -226,7 +288,11 @@ pub fn run(args: ScaleArgs) -> anyhow::Result<()> {
                 let s = run_child(&exe, &src, &tgt, method, size, &opts)?;
                 if let Some(f) = log.as_mut() {
                     use std::io::Write;
-                    writeln!(f, "{}", serde_json::json!({"method": method, "size": size.1, "sample": s}))?;
+                    writeln!(
+                        f,
+                        "{}",
+                        serde_json::json!({"method": method, "size": size.1, "sample": s})
+                    )?;
                 }
                 runs.push(s);
             }
@@ -249,7 +315,13 @@ pub fn run_one(args: ScaleRunArgs) -> anyhow::Result<()> {
     let scene = Scene::detect(&source, &target);
     let (s, t) = match (args.tiles, args.points) {
         (_, Some(n)) => tile_to_points(&source, &target, t_gt.as_ref(), n, args.opts.spacing),
-        (k, None) => tile_pair(&source, &target, t_gt.as_ref(), k.unwrap_or(1).max(1), args.opts.spacing),
+        (k, None) => tile_pair(
+            &source,
+            &target,
+            t_gt.as_ref(),
+            k.unwrap_or(1).max(1),
+            args.opts.spacing,
+        ),
     };
     let opts = args.opts.register_options(method, scene)?;
     let sample = child::measure(&s, &t, &opts, scene, t_gt.as_ref())?;

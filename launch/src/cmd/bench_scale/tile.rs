@@ -9,14 +9,28 @@ use d3former_common::{PointCloud, Transform};
 ///
 /// # Shapes
 /// `source`: `[n_s, 3]`, `target`: `[n_t, 3]` -> `[k n_s, 3]`, `[k n_t, 3]` (copy by copy).
-pub fn tile_pair(source: &PointCloud, target: &PointCloud, t_gt: Option<&Transform>, k: usize, spacing_m: f64) -> (PointCloud, PointCloud) {
-    let r = t_gt.map(|t| t.fixed_view::<3, 3>(0, 0).into_owned()).unwrap_or_else(nalgebra::Matrix3::identity);
+pub fn tile_pair(
+    source: &PointCloud,
+    target: &PointCloud,
+    t_gt: Option<&Transform>,
+    k: usize,
+    spacing_m: f64,
+) -> (PointCloud, PointCloud) {
+    let r = t_gt
+        .map(|t| t.fixed_view::<3, 3>(0, 0).into_owned())
+        .unwrap_or_else(nalgebra::Matrix3::identity);
     let copies = |c: &PointCloud, rotate: bool| {
         let mut out = Vec::with_capacity(c.len() * k);
         for i in 0..k {
             let o = nalgebra::Vector3::new(spacing_m * i as f64, 0.0, 0.0);
             let o = if rotate { r * o } else { o };
-            out.extend(c.points.iter().map(|p| [(p[0] as f64 + o.x) as f32, (p[1] as f64 + o.y) as f32, (p[2] as f64 + o.z) as f32]));
+            out.extend(c.points.iter().map(|p| {
+                [
+                    (p[0] as f64 + o.x) as f32,
+                    (p[1] as f64 + o.y) as f32,
+                    (p[2] as f64 + o.z) as f32,
+                ]
+            }));
         }
         PointCloud::new(out)
     };

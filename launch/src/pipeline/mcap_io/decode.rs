@@ -41,8 +41,11 @@ pub fn decode_cloud(kind: CloudKind, data: &[u8]) -> Result<Decoded, String> {
     match kind {
         CloudKind::FoxgloveProtobuf => {
             let m = FoxCloud::decode(data).map_err(|e| format!("protobuf: {e}"))?;
-            let fields: Vec<(String, u32, i32)> =
-                m.fields.iter().map(|f| (f.name.clone(), f.offset, f.r#type)).collect();
+            let fields: Vec<(String, u32, i32)> = m
+                .fields
+                .iter()
+                .map(|f| (f.name.clone(), f.offset, f.r#type))
+                .collect();
             foxglove_points(&fields, m.point_stride, &m.data, m.pose.as_ref())
         }
         CloudKind::FoxgloveJson => foxglove_json(data),
@@ -51,21 +54,29 @@ pub fn decode_cloud(kind: CloudKind, data: &[u8]) -> Result<Decoded, String> {
 }
 
 fn foxglove_num(t: i32) -> Result<Num, String> {
-    Ok(match NumericType::try_from(t).map_err(|_| format!("unknown numeric type {t}"))? {
-        NumericType::Uint8 => Num::U8,
-        NumericType::Int8 => Num::I8,
-        NumericType::Uint16 => Num::U16,
-        NumericType::Int16 => Num::I16,
-        NumericType::Uint32 => Num::U32,
-        NumericType::Int32 => Num::I32,
-        NumericType::Float32 => Num::F32,
-        NumericType::Float64 => Num::F64,
-        NumericType::Unknown => return Err("numeric type UNKNOWN".into()),
-    })
+    Ok(
+        match NumericType::try_from(t).map_err(|_| format!("unknown numeric type {t}"))? {
+            NumericType::Uint8 => Num::U8,
+            NumericType::Int8 => Num::I8,
+            NumericType::Uint16 => Num::U16,
+            NumericType::Int16 => Num::I16,
+            NumericType::Uint32 => Num::U32,
+            NumericType::Int32 => Num::I32,
+            NumericType::Float32 => Num::F32,
+            NumericType::Float64 => Num::F64,
+            NumericType::Unknown => return Err("numeric type UNKNOWN".into()),
+        },
+    )
 }
 
 fn xyz_fields<T: Copy>(fields: &[(String, T)]) -> Result<[T; 3], String> {
-    let find = |n: &str| fields.iter().find(|f| f.0 == n).map(|f| f.1).ok_or_else(|| format!("no {n} field"));
+    let find = |n: &str| {
+        fields
+            .iter()
+            .find(|f| f.0 == n)
+            .map(|f| f.1)
+            .ok_or_else(|| format!("no {n} field"))
+    };
     Ok([find("x")?, find("y")?, find("z")?])
 }
 
@@ -75,7 +86,10 @@ fn foxglove_points(
     data: &[u8],
     pose: Option<&Pose>,
 ) -> Result<Decoded, String> {
-    let named: Vec<(String, (u32, i32))> = fields.iter().map(|(n, o, t)| (n.clone(), (*o, *t))).collect();
+    let named: Vec<(String, (u32, i32))> = fields
+        .iter()
+        .map(|(n, o, t)| (n.clone(), (*o, *t)))
+        .collect();
     let xyz = xyz_fields(&named)?;
     let mut spec = [(0usize, Num::F32); 3];
     for (s, (off, ty)) in spec.iter_mut().zip(xyz) {
@@ -86,10 +100,20 @@ fn foxglove_points(
         return Err("point_stride is 0".into());
     }
     if !data.len().is_multiple_of(stride) {
-        return Err(format!("{} data bytes are not a whole number of {stride}-byte points", data.len()));
+        return Err(format!(
+            "{} data bytes are not a whole number of {stride}-byte points",
+            data.len()
+        ));
     }
     let width = data.len() / stride;
-    let layout = Layout { xyz: spec, point_step: stride, width, height: 1, row_step: data.len(), big_endian: false };
+    let layout = Layout {
+        xyz: spec,
+        point_step: stride,
+        width,
+        height: 1,
+        row_step: data.len(),
+        big_endian: false,
+    };
     let mut points = decode(&layout, data)?;
     if let Some(p) = pose {
         apply_pose(p, &mut points)?;
@@ -99,8 +123,13 @@ fn foxglove_points(
 
 /// The cloud's `pose` (its origin in `frame_id`) applied to its points.
 fn apply_pose(p: &Pose, points: &mut [[f64; 3]]) -> Result<(), String> {
-    let t = p.position.as_ref().map_or(Vector3::zeros(), |v| Vector3::new(v.x, v.y, v.z));
-    let q = p.orientation.as_ref().map_or(Quaternion::identity(), |q| Quaternion::new(q.w, q.x, q.y, q.z));
+    let t = p
+        .position
+        .as_ref()
+        .map_or(Vector3::zeros(), |v| Vector3::new(v.x, v.y, v.z));
+    let q = p.orientation.as_ref().map_or(Quaternion::identity(), |q| {
+        Quaternion::new(q.w, q.x, q.y, q.z)
+    });
     if q.norm() < 1e-9 || !q.norm().is_finite() {
         return Err("pose orientation is not a rotation".into());
     }
@@ -118,31 +147,56 @@ fn apply_pose(p: &Pose, points: &mut [[f64; 3]]) -> Result<(), String> {
 fn foxglove_json(data: &[u8]) -> Result<Decoded, String> {
     let v: Value = serde_json::from_slice(data).map_err(|e| format!("JSON: {e}"))?;
     let u = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(0.0);
-    let stride = v.get("point_stride").and_then(Value::as_u64).ok_or("no point_stride")?;
+    let stride = v
+        .get("point_stride")
+        .and_then(Value::as_u64)
+        .ok_or("no point_stride")?;
     let mut fields = Vec::new();
-    for f in v.get("fields").and_then(Value::as_array).ok_or("no fields")? {
-        let name = f.get("name").and_then(Value::as_str).ok_or("field without name")?.to_string();
+    for f in v
+        .get("fields")
+        .and_then(Value::as_array)
+        .ok_or("no fields")?
+    {
+        let name = f
+            .get("name")
+            .and_then(Value::as_str)
+            .ok_or("field without name")?
+            .to_string();
         let offset = f.get("offset").and_then(Value::as_u64).unwrap_or(0) as u32;
         let ty = match f.get("type") {
             Some(Value::Number(n)) => n.as_i64().unwrap_or(-1) as i32,
-            Some(Value::String(s)) => {
-                NumericType::from_str_name(s).map(|t| t as i32).ok_or(format!("unknown type {s:?}"))?
-            }
+            Some(Value::String(s)) => NumericType::from_str_name(s)
+                .map(|t| t as i32)
+                .ok_or(format!("unknown type {s:?}"))?,
             _ => return Err(format!("field {name}: no type")),
         };
         fields.push((name, offset, ty));
     }
-    let b64 = v.get("data").and_then(Value::as_str).ok_or("no data (a base64 string)")?;
-    let bytes = base64::engine::general_purpose::STANDARD.decode(b64).map_err(|e| format!("data: base64: {e}"))?;
+    let b64 = v
+        .get("data")
+        .and_then(Value::as_str)
+        .ok_or("no data (a base64 string)")?;
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(b64)
+        .map_err(|e| format!("data: base64: {e}"))?;
     let pose = v.get("pose").map(|p| {
-        let pos = p.get("position").map(|q| foxglove::messages::Vector3 { x: u(q, "x"), y: u(q, "y"), z: u(q, "z") });
-        let ori = p.get("orientation").map(|q| foxglove::messages::Quaternion {
+        let pos = p.get("position").map(|q| foxglove::messages::Vector3 {
             x: u(q, "x"),
             y: u(q, "y"),
             z: u(q, "z"),
-            w: q.get("w").and_then(Value::as_f64).unwrap_or(1.0),
         });
-        Pose { position: pos, orientation: ori }
+        let ori = p
+            .get("orientation")
+            .map(|q| foxglove::messages::Quaternion {
+                x: u(q, "x"),
+                y: u(q, "y"),
+                z: u(q, "z"),
+                w: q.get("w").and_then(Value::as_f64).unwrap_or(1.0),
+            });
+        Pose {
+            position: pos,
+            orientation: ori,
+        }
     });
     foxglove_points(&fields, stride as u32, &bytes, pose.as_ref())
 }
@@ -158,9 +212,16 @@ struct Cdr<'a> {
 impl<'a> Cdr<'a> {
     fn take(&mut self, n: usize, align: usize, what: &str) -> Result<&'a [u8], String> {
         let start = 4 + (self.pos - 4).next_multiple_of(align);
-        let end = start.checked_add(n).filter(|&e| e <= self.b.len()).ok_or_else(|| {
-            format!("CDR ends inside {what} (needs {n} bytes at payload byte {}, message has {})", start, self.b.len())
-        })?;
+        let end = start
+            .checked_add(n)
+            .filter(|&e| e <= self.b.len())
+            .ok_or_else(|| {
+                format!(
+                    "CDR ends inside {what} (needs {n} bytes at payload byte {}, message has {})",
+                    start,
+                    self.b.len()
+                )
+            })?;
         self.pos = end;
         Ok(&self.b[start..end])
     }
@@ -168,7 +229,11 @@ impl<'a> Cdr<'a> {
     fn u32(&mut self, what: &str) -> Result<u32, String> {
         let s = self.take(4, 4, what)?;
         let a = [s[0], s[1], s[2], s[3]];
-        Ok(if self.big { u32::from_be_bytes(a) } else { u32::from_le_bytes(a) })
+        Ok(if self.big {
+            u32::from_be_bytes(a)
+        } else {
+            u32::from_le_bytes(a)
+        })
     }
 
     fn u8(&mut self, what: &str) -> Result<u8, String> {
@@ -236,8 +301,17 @@ fn ros2_cdr(b: &[u8]) -> Result<Decoded, String> {
     for (s, (off, ty)) in spec.iter_mut().zip(xyz) {
         *s = (off, ros_num(ty)?);
     }
-    let layout = Layout { xyz: spec, point_step, width, height, row_step, big_endian: is_bigendian };
-    Ok(Decoded { points: decode(&layout, data)? })
+    let layout = Layout {
+        xyz: spec,
+        point_step,
+        width,
+        height,
+        row_step,
+        big_endian: is_bigendian,
+    };
+    Ok(Decoded {
+        points: decode(&layout, data)?,
+    })
 }
 
 #[cfg(test)]
@@ -253,7 +327,10 @@ mod tests {
 
     impl W {
         fn new(big: bool) -> W {
-            W { b: vec![0, if big { 0 } else { 1 }, 0, 0], big }
+            W {
+                b: vec![0, if big { 0 } else { 1 }, 0, 0],
+                big,
+            }
         }
         fn align(&mut self, n: usize) {
             while !(self.b.len() - 4).is_multiple_of(n) {
@@ -262,7 +339,11 @@ mod tests {
         }
         fn u32(&mut self, v: u32) {
             self.align(4);
-            self.b.extend(if self.big { v.to_be_bytes() } else { v.to_le_bytes() });
+            self.b.extend(if self.big {
+                v.to_be_bytes()
+            } else {
+                v.to_le_bytes()
+            });
         }
         fn u8(&mut self, v: u8) {
             self.b.push(v);
@@ -319,7 +400,8 @@ mod tests {
 
     #[test]
     fn foxglove_json_takes_numeric_or_named_types_and_applies_the_pose() {
-        let data = base64::engine::general_purpose::STANDARD.encode([1.0f32, 2.0, 3.0].map(f32::to_le_bytes).concat());
+        let data = base64::engine::general_purpose::STANDARD
+            .encode([1.0f32, 2.0, 3.0].map(f32::to_le_bytes).concat());
         for ty in [serde_json::json!(7), serde_json::json!("FLOAT32")] {
             let msg = serde_json::json!({
                 "point_stride": 12,
@@ -330,7 +412,12 @@ mod tests {
             let d = decode_cloud(CloudKind::FoxgloveJson, msg.to_string().as_bytes()).unwrap();
             // 180 deg about z, then +10 in x: (1, 2, 3) -> (9, -2, 3).
             let p = d.points[0];
-            assert!((p[0] - 9.0).abs() < 1e-12 && (p[1] + 2.0).abs() < 1e-12 && (p[2] - 3.0).abs() < 1e-12, "{p:?}");
+            assert!(
+                (p[0] - 9.0).abs() < 1e-12
+                    && (p[1] + 2.0).abs() < 1e-12
+                    && (p[2] - 3.0).abs() < 1e-12,
+                "{p:?}"
+            );
         }
         let bad = serde_json::json!({"point_stride": 12, "fields": [{"name": "x", "offset": 10, "type": 7}, {"name": "y", "offset": 4, "type": 7}, {"name": "z", "offset": 8, "type": 7}], "data": data});
         let e = decode_cloud(CloudKind::FoxgloveJson, bad.to_string().as_bytes()).unwrap_err();

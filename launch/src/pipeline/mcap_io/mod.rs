@@ -58,12 +58,19 @@ impl CloudMessage {
 /// The point-cloud messages of `topics` (all point-cloud topics when empty), in log-time
 /// order (file order among equal times).
 pub fn index_mcap(path: &Path, topics: &[String]) -> Result<Vec<CloudMessage>, McapIoError> {
-    let data = std::fs::read(path).map_err(|cause| McapIoError::Io { path: path.to_path_buf(), cause })?;
-    let keep =
-        |c: &records::ChannelInfo| CloudKind::of(c).is_some() && (topics.is_empty() || topics.contains(&c.topic));
+    let data = std::fs::read(path).map_err(|cause| McapIoError::Io {
+        path: path.to_path_buf(),
+        cause,
+    })?;
+    let keep = |c: &records::ChannelInfo| {
+        CloudKind::of(c).is_some() && (topics.is_empty() || topics.contains(&c.topic))
+    };
     let (mut messages, channels) = records::read_messages(path, &data, &keep)?;
-    let cloud_topics: Vec<&str> =
-        channels.iter().filter(|c| CloudKind::of(c).is_some()).map(|c| c.topic.as_str()).collect();
+    let cloud_topics: Vec<&str> = channels
+        .iter()
+        .filter(|c| CloudKind::of(c).is_some())
+        .map(|c| c.topic.as_str())
+        .collect();
     for t in topics {
         match channels.iter().find(|c| c.topic == *t) {
             None => {
@@ -94,15 +101,25 @@ pub fn index_mcap(path: &Path, topics: &[String]) -> Result<Vec<CloudMessage>, M
             let n = counts.entry(raw.channel.topic.clone()).or_default();
             let index_in_topic = *n;
             *n += 1;
-            CloudMessage { raw, kind, index_in_topic }
+            CloudMessage {
+                raw,
+                kind,
+                index_in_topic,
+            }
         })
         .collect())
 }
 
 /// Decodes one message into a cloud: NaN / infinite points dropped (and counted) unless
 /// `strict`. The error names the file, topic, sequence and byte offset.
-pub fn decode_message(path: &Path, msg: &CloudMessage, strict: bool) -> anyhow::Result<(PointCloud, usize)> {
+pub fn decode_message(
+    path: &Path,
+    msg: &CloudMessage,
+    strict: bool,
+) -> anyhow::Result<(PointCloud, usize)> {
     let what = || format!("{}: {}", path.display(), msg.describe());
-    let d = decode::decode_cloud(msg.kind, &msg.raw.data).map_err(anyhow::Error::msg).with_context(what)?;
+    let d = decode::decode_cloud(msg.kind, &msg.raw.data)
+        .map_err(anyhow::Error::msg)
+        .with_context(what)?;
     finish_lenient(path, d.points, strict).with_context(what)
 }

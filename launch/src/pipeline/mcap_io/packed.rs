@@ -72,12 +72,22 @@ pub fn decode(layout: &Layout, data: &[u8]) -> Result<Vec<[f64; 3]>, String> {
             ));
         }
     }
-    if l.width > 0 && l.point_step.checked_mul(l.width).is_none_or(|w| w > l.row_step) {
-        return Err(format!("row_step {} is shorter than width {} x point_step {}", l.row_step, l.width, l.point_step));
+    if l.width > 0
+        && l.point_step
+            .checked_mul(l.width)
+            .is_none_or(|w| w > l.row_step)
+    {
+        return Err(format!(
+            "row_step {} is shorter than width {} x point_step {}",
+            l.row_step, l.width, l.point_step
+        ));
     }
     let needed = match l.height {
         0 => Some(0),
-        h => l.row_step.checked_mul(h - 1).and_then(|v| v.checked_add(l.point_step.checked_mul(l.width)?)),
+        h => l
+            .row_step
+            .checked_mul(h - 1)
+            .and_then(|v| v.checked_add(l.point_step.checked_mul(l.width)?)),
     };
     let needed = needed.ok_or_else(|| "the declared size overflows".to_string())?;
     if needed > data.len() {

@@ -48,26 +48,43 @@ struct Linker<'k> {
 
 impl Linker<'_> {
     fn add(&mut self, path: &Path, offset: u64, record: Record<'_>) -> Result<(), McapIoError> {
-        let invalid = |msg: String| McapIoError::Invalid { path: path.to_path_buf(), offset, msg };
+        let invalid = |msg: String| McapIoError::Invalid {
+            path: path.to_path_buf(),
+            offset,
+            msg,
+        };
         match record {
             Record::Schema { header, .. } => {
                 if header.id == 0 {
                     return Err(invalid("schema with id 0".into()));
                 }
-                self.schemas.insert(header.id, Schema { name: header.name, encoding: header.encoding });
+                self.schemas.insert(
+                    header.id,
+                    Schema {
+                        name: header.name,
+                        encoding: header.encoding,
+                    },
+                );
             }
             Record::Channel(c) => {
                 let (schema_name, schema_encoding) = match c.schema_id {
                     0 => (String::new(), String::new()),
                     id => {
                         let s = self.schemas.get(&id).ok_or_else(|| {
-                            invalid(format!("channel {} ({}) names schema {id}, not defined before it", c.id, c.topic))
+                            invalid(format!(
+                                "channel {} ({}) names schema {id}, not defined before it",
+                                c.id, c.topic
+                            ))
                         })?;
                         (s.name.clone(), s.encoding.clone())
                     }
                 };
-                let info =
-                    ChannelInfo { topic: c.topic, message_encoding: c.message_encoding, schema_name, schema_encoding };
+                let info = ChannelInfo {
+                    topic: c.topic,
+                    message_encoding: c.message_encoding,
+                    schema_name,
+                    schema_encoding,
+                };
                 self.channels.insert(c.id, Arc::new(info));
             }
             Record::Message { header, data } => {
@@ -130,13 +147,24 @@ pub fn read_messages(
         return Err(truncated(0, "the magic".into(), MAGIC.len() as u64));
     }
     if &data[..MAGIC.len()] != MAGIC {
-        return Err(McapIoError::BadMagic { path: path.to_path_buf() });
+        return Err(McapIoError::BadMagic {
+            path: path.to_path_buf(),
+        });
     }
-    let mut linker = Linker { schemas: HashMap::new(), channels: HashMap::new(), keep, out: Vec::new() };
+    let mut linker = Linker {
+        schemas: HashMap::new(),
+        channels: HashMap::new(),
+        keep,
+        out: Vec::new(),
+    };
     let mut at = MAGIC.len();
     loop {
         if data.len() - at < 9 {
-            return Err(truncated(at, "a record header (no footer before the end of the file)".into(), 9));
+            return Err(truncated(
+                at,
+                "a record header (no footer before the end of the file)".into(),
+                9,
+            ));
         }
         let opcode = data[at];
         let len = u64::from_le_bytes(data[at + 1..at + 9].try_into().expect("8 bytes"));
@@ -145,7 +173,12 @@ pub fn read_messages(
             return Err(truncated(at, format!("{what} record body"), len));
         }
         let body = &data[at + 9..at + 9 + len as usize];
-        let bad = |cause| McapIoError::BadRecord { path: path.to_path_buf(), offset: at as u64, what, cause };
+        let bad = |cause| McapIoError::BadRecord {
+            path: path.to_path_buf(),
+            offset: at as u64,
+            what,
+            cause,
+        };
         let record = parse_record(opcode, body).map_err(bad)?;
         match record {
             Record::Footer(_) => {
@@ -162,7 +195,10 @@ pub fn read_messages(
                 }
                 break;
             }
-            Record::Chunk { header, data: chunk } => {
+            Record::Chunk {
+                header,
+                data: chunk,
+            } => {
                 let reader = ChunkReader::new(header, &chunk).map_err(bad)?;
                 for inner in reader {
                     linker.add(path, at as u64, inner.map_err(bad)?)?;

@@ -6,8 +6,8 @@ use std::path::Path;
 
 use d3former_common::{PointCloud, Transform};
 use foxglove::messages::{
-    packed_element_field::NumericType, FrameTransform, PackedElementField, PointCloud as FoxCloud, Quaternion,
-    Timestamp, Vector3,
+    packed_element_field::NumericType, FrameTransform, PackedElementField, PointCloud as FoxCloud,
+    Quaternion, Timestamp, Vector3,
 };
 use foxglove::Encode;
 use mcap::records::{MessageHeader, Metadata};
@@ -49,7 +49,10 @@ pub struct McapOutput<'a> {
 }
 
 fn timestamp(ns: u64) -> Timestamp {
-    Timestamp::new((ns / 1_000_000_000).min(u32::MAX as u64) as u32, (ns % 1_000_000_000) as u32)
+    Timestamp::new(
+        (ns / 1_000_000_000).min(u32::MAX as u64) as u32,
+        (ns % 1_000_000_000) as u32,
+    )
 }
 
 fn frame_transform(t: &Transform, parent: &str, child: &str, ns: u64) -> FrameTransform {
@@ -59,15 +62,27 @@ fn frame_transform(t: &Transform, parent: &str, child: &str, ns: u64) -> FrameTr
         timestamp: Some(timestamp(ns)),
         parent_frame_id: parent.to_string(),
         child_frame_id: child.to_string(),
-        translation: Some(Vector3 { x: t[(0, 3)], y: t[(1, 3)], z: t[(2, 3)] }),
-        rotation: Some(Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }),
+        translation: Some(Vector3 {
+            x: t[(0, 3)],
+            y: t[(1, 3)],
+            z: t[(2, 3)],
+        }),
+        rotation: Some(Quaternion {
+            x: q.i,
+            y: q.j,
+            z: q.k,
+            w: q.w,
+        }),
     }
 }
 
 /// A float32 x y z cloud in `frame`.
 fn fox_cloud(cloud: &PointCloud, frame: &str, ns: u64) -> FoxCloud {
-    let field =
-        |name: &str, offset: u32| PackedElementField { name: name.into(), offset, r#type: NumericType::Float32 as i32 };
+    let field = |name: &str, offset: u32| PackedElementField {
+        name: name.into(),
+        offset,
+        r#type: NumericType::Float32 as i32,
+    };
     let mut data = Vec::with_capacity(cloud.len() * 12);
     for p in &cloud.points {
         for v in p {
@@ -91,29 +106,63 @@ fn schema_of<T: Encode>() -> foxglove::Schema {
 /// Writes the output MCAP: chunked, zstd-compressed, with a summary and indexes.
 pub fn write_results_mcap(out: &McapOutput<'_>, pairs: &[McapPair<'_>]) -> Result<(), McapIoError> {
     let path = out.path;
-    let werr = |cause| McapIoError::Write { path: path.to_path_buf(), cause };
-    let file = std::fs::File::create(path).map_err(|cause| McapIoError::Io { path: path.to_path_buf(), cause })?;
-    let opts = WriteOptions::new().compression(Some(Compression::Zstd)).library("d3former");
-    let mut w: Writer<BufWriter<std::fs::File>> = Writer::with_options(BufWriter::new(file), opts).map_err(werr)?;
+    let werr = |cause| McapIoError::Write {
+        path: path.to_path_buf(),
+        cause,
+    };
+    let file = std::fs::File::create(path).map_err(|cause| McapIoError::Io {
+        path: path.to_path_buf(),
+        cause,
+    })?;
+    let opts = WriteOptions::new()
+        .compression(Some(Compression::Zstd))
+        .library("d3former");
+    let mut w: Writer<BufWriter<std::fs::File>> =
+        Writer::with_options(BufWriter::new(file), opts).map_err(werr)?;
     let tf_schema = schema_of::<FrameTransform>();
-    let tf_sid = w.add_schema(&tf_schema.name, &tf_schema.encoding, &tf_schema.data).map_err(werr)?;
-    let tf = w.add_channel(tf_sid, TF_TOPIC, "protobuf", &BTreeMap::new()).map_err(werr)?;
-    let res_sid = w.add_schema("d3former.PairResult", "jsonschema", RESULT_SCHEMA.as_bytes()).map_err(werr)?;
-    let res = w.add_channel(res_sid, RESULTS_TOPIC, "json", &BTreeMap::new()).map_err(werr)?;
+    let tf_sid = w
+        .add_schema(&tf_schema.name, &tf_schema.encoding, &tf_schema.data)
+        .map_err(werr)?;
+    let tf = w
+        .add_channel(tf_sid, TF_TOPIC, "protobuf", &BTreeMap::new())
+        .map_err(werr)?;
+    let res_sid = w
+        .add_schema(
+            "d3former.PairResult",
+            "jsonschema",
+            RESULT_SCHEMA.as_bytes(),
+        )
+        .map_err(werr)?;
+    let res = w
+        .add_channel(res_sid, RESULTS_TOPIC, "json", &BTreeMap::new())
+        .map_err(werr)?;
     let clouds = if out.with_clouds {
         let s = schema_of::<FoxCloud>();
         let sid = w.add_schema(&s.name, &s.encoding, &s.data).map_err(werr)?;
-        let t = w.add_channel(sid, TARGET_TOPIC, "protobuf", &BTreeMap::new()).map_err(werr)?;
-        let a = w.add_channel(sid, SOURCE_TOPIC, "protobuf", &BTreeMap::new()).map_err(werr)?;
+        let t = w
+            .add_channel(sid, TARGET_TOPIC, "protobuf", &BTreeMap::new())
+            .map_err(werr)?;
+        let a = w
+            .add_channel(sid, SOURCE_TOPIC, "protobuf", &BTreeMap::new())
+            .map_err(werr)?;
         Some((t, a))
     } else {
         None
     };
-    w.write_metadata(&Metadata { name: "d3former".into(), metadata: out.metadata.clone() }).map_err(werr)?;
+    w.write_metadata(&Metadata {
+        name: "d3former".into(),
+        metadata: out.metadata.clone(),
+    })
+    .map_err(werr)?;
     let mut seq = BTreeMap::<u16, u32>::new();
     let mut put = |w: &mut Writer<_>, channel_id: u16, ns: u64, data: &[u8]| {
         let s = seq.entry(channel_id).or_default();
-        let header = MessageHeader { channel_id, sequence: *s, log_time: ns, publish_time: ns };
+        let header = MessageHeader {
+            channel_id,
+            sequence: *s,
+            log_time: ns,
+            publish_time: ns,
+        };
         *s += 1;
         w.write_to_known_channel(&header, data)
     };
@@ -123,7 +172,8 @@ pub fn write_results_mcap(out: &McapOutput<'_>, pairs: &[McapPair<'_>]) -> Resul
             put(&mut w, tf, p.stamp_ns, &msg.encode_to_vec()).map_err(werr)?;
         }
         put(&mut w, res, p.stamp_ns, p.line.to_string().as_bytes()).map_err(werr)?;
-        if let (Some((tc, ac)), Some((target, source)), Some(t)) = (clouds, p.clouds, &p.transform) {
+        if let (Some((tc, ac)), Some((target, source)), Some(t)) = (clouds, p.clouds, &p.transform)
+        {
             let tmsg = fox_cloud(target, p.target_frame, p.stamp_ns);
             put(&mut w, tc, p.stamp_ns, &tmsg.encode_to_vec()).map_err(werr)?;
             let amsg = fox_cloud(&source.transformed(t), p.target_frame, p.stamp_ns);
