@@ -16,8 +16,149 @@ use crate::PointCloud;
 
 /// Smallest LAS header (versions 1.0-1.2: 227 bytes).
 const MIN_HEADER: u64 = 227;
+/// Most LAZ points one byte of compressed data may stand for. Real LiDAR compresses to about
+/// 2-4 bytes a point, identical points to a few hundredths of a byte; above this a count is
+/// a lie that would only cost memory.
+const MAX_LAZ_POINTS_PER_BYTE: u64 = 1000;
 /// Points decoded per batch.
 const BATCH: u64 = 1 << 20;
+
+/// LAZ keeps a table of its compressed chunks: an `i64` offset at the start of the point
+/// data (or, when that is -1, in the file's last 8 bytes) to `u32 version, u32 count`. The
+/// laz crate allocates the count as stated (a lying one asked for 45 GB; the `las` fuzz
+/// target), so it is checked here: the table lies inside the file after the point data,
+/// and every chunk holds at least one byte of it.
+fn check_laz_chunk_table(path: &Path, data: &[u8], start: usize) -> Result<()> {
+    need(path, data, start, 8)?;
+    let i64_at = |k: usize| i64::from_le_bytes(data[k..k + 8].try_into().expect("8 bytes"));
+    let mut table = i64_at(start);
+    if table == -1 && data.len() >= start + 16 {
+        table = i64_at(data.len() - 8);
+    }
+    let bad = |msg: String| ScanError::BadData {
+        path: path.to_path_buf(),
+        at: Pos::Byte(start as u64),
+        msg,
+    };
+    let in_file = table >= (start + 8) as i64 && table <= data.len() as i64 - 8;
+    if !in_file {
+        return Err(bad(format!(
+            "LAZ chunk table at byte {table}, outside the file ({} bytes) after the point data",
+            data.len()
+        )));
+    }
+    let table = table as usize;
+    let count = u32::from_le_bytes(data[table + 4..table + 8].try_into().expect("4 bytes")) as u64;
+    if count > (table - start) as u64 {
+        return Err(ScanError::AbsurdCount {
+            path: path.to_path_buf(),
+            at: Pos::Byte(table as u64 + 4),
+            count,
+        });
+    }
+    Ok(())
+}
+
+/// Byte-count layers of one item of LAS 1.4's layered compression: every chunk starts with
+/// the raw first point, a `u32` point count and one `u32` size per layer, then the layers.
+fn layers_of(item: &laz::LazItem) -> Option<usize> {
+    use laz::LazItemType as T;
+    match item.item_type() {
+        T::Point14 => Some(9),
+        T::RGB14 | T::WavePacket14 => Some(1),
+        T::RGBNIR14 => Some(2),
+        T::Byte14(n) => Some(n as usize),
+        _ => None,
+    }
+}
+
+/// LAS 1.4's layered LAZ (point formats 6-10): the decompressor reads each chunk's layer
+/// sizes and allocates them before it reads a byte of them (a 682-byte file took 2.1 GB,
+/// and one of 630 bytes 2.7 GB; the `las` fuzz target). The chunks follow each other in the
+/// file, so their headers are walked here, as the decompressor will meet them, and each
+/// chunk's layers must fit in the bytes before the chunk table. Variable-size chunks take
+/// their point counts from the chunk table, which must then cover every point (the crate
+/// indexes it unchecked).
+fn check_laz_layers(
+    path: &Path,
+    data: &[u8],
+    start: usize,
+    header: &las::Header,
+    count: u64,
+) -> Result<()> {
+    let bad = |at: usize, msg: String| ScanError::BadData {
+        path: path.to_path_buf(),
+        at: Pos::Byte(at as u64),
+        msg,
+    };
+    let vlr = header
+        .laz_vlr()
+        .map_err(|e| bad(start, format!("LAZ description (laszip VLR): {e}")))?;
+    let table_at = |k: usize| i64::from_le_bytes(data[k..k + 8].try_into().expect("8 bytes"));
+    // In the file after the point data: check_laz_chunk_table ran first.
+    let mut limit = table_at(start);
+    if limit == -1 {
+        limit = table_at(data.len() - 8);
+    }
+    let limit = limit as usize;
+    let chunk_points: Vec<u64> = if vlr.uses_variable_size_chunks() {
+        let mut src = Cursor::new(data);
+        src.set_position(start as u64);
+        let table = laz::laszip::ChunkTable::read_from(&mut src, &vlr)
+            .map_err(|e| bad(limit, format!("LAZ chunk table: {e}")))?;
+        let points: Vec<u64> = table.as_ref().iter().map(|c| c.point_count).collect();
+        let covered = points.iter().fold(0u64, |a, &p| a.saturating_add(p));
+        if covered < count {
+            return Err(bad(
+                limit,
+                format!("LAZ chunk table covers {covered} points, the header says {count}"),
+            ));
+        }
+        points
+    } else {
+        Vec::new()
+    };
+    let items = vlr.items();
+    let Some(layers) = items.iter().map(layers_of).sum::<Option<usize>>() else {
+        return Ok(()); // point-wise compression: no layer table
+    };
+    let raw = vlr.items_size() as usize;
+    let (mut pos, mut left, mut chunk) = (start + 8, count, 0);
+    while left > 0 {
+        let sizes_at = pos + raw + 4;
+        if sizes_at + 4 * layers > limit {
+            break; // the decompressor's reads fail here, before any large allocation
+        }
+        let claimed: u64 = (0..layers)
+            .map(|l| {
+                let k = sizes_at + 4 * l;
+                u32::from_le_bytes(data[k..k + 4].try_into().expect("4 bytes")) as u64
+            })
+            .sum();
+        let body = sizes_at + 4 * layers;
+        if claimed > (limit - body) as u64 {
+            return Err(bad(
+                sizes_at,
+                format!(
+                    "LAZ chunk {chunk}: its layers claim {claimed} bytes, {} are left before \
+                     the chunk table",
+                    limit - body
+                ),
+            ));
+        }
+        pos = body + claimed as usize;
+        let n = match chunk_points.get(chunk) {
+            Some(&n) => n,
+            None => vlr.chunk_size() as u64,
+        };
+        if n == 0 {
+            break; // one chunk holds the rest
+        }
+        left = left.saturating_sub(n);
+        chunk += 1;
+    }
+    Ok(())
+}
 
 /// Reads the points of a `.las` / `.laz` file.
 pub fn read_las(path: &Path) -> Result<PointCloud> {
@@ -41,6 +182,35 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let start = u32::from_le_bytes(data[96..100].try_into().expect("4 bytes")) as usize;
     need(path, data, 0, start as u64)?;
     let compressed = data[104] & 0x80 != 0;
+    // The header's point counts are checked before the crate reads them: it multiplies the
+    // count by the record length unchecked (a lying count overflowed there, found by the
+    // `las` fuzz target). Legacy u32 count at byte 107; LAS 1.4's u64 count at byte 247.
+    let legacy = u32::from_le_bytes(data[107..111].try_into().expect("4 bytes")) as u64;
+    let mut counts = vec![(107, legacy)];
+    if header_size < MIN_HEADER {
+        return Err(ScanError::BadHeader {
+            path: path.to_path_buf(),
+            at: Pos::Byte(94),
+            msg: format!("header size {header_size}, at least {MIN_HEADER}"),
+        });
+    }
+    // The crate reads LAS 1.4's fields whatever the header size says (a header size of 2
+    // let a lying 1.4 count through; the `las` fuzz target).
+    if (data[24], data[25]) >= (1, 4) {
+        need(path, data, 0, 255)?;
+        let count = u64::from_le_bytes(data[247..255].try_into().expect("8 bytes"));
+        counts.push((247, count));
+    }
+    if let Some(&(at, count)) = counts.iter().find(|(_, c)| *c > MAX_POINTS) {
+        return Err(ScanError::AbsurdCount {
+            path: path.to_path_buf(),
+            at: Pos::Byte(at),
+            count,
+        });
+    }
+    if compressed {
+        check_laz_chunk_table(path, data, start)?;
+    }
     let mut reader =
         las::Reader::new(Cursor::new(data.to_vec())).map_err(|e| match compressed {
             // The LAZ reader reads its chunk table (at the end) when it opens.
@@ -67,6 +237,17 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let record = header.point_format().len() as u64;
     if !header.point_format().is_compressed {
         need(path, data, start, count.saturating_mul(record))?;
+    } else if count > MAX_LAZ_POINTS_PER_BYTE * (data.len() - start) as u64 {
+        // The laz decoder goes on producing points from a few bytes (a 682-byte file
+        // claiming 2^32 points took > 2 GB; the `las` fuzz target).
+        return Err(ScanError::AbsurdCount {
+            path: path.to_path_buf(),
+            at: Pos::Byte(107),
+            count,
+        });
+    }
+    if compressed {
+        check_laz_layers(path, data, start, &header, count)?;
     }
     let mut out = Vec::with_capacity(count.min(BATCH) as usize);
     while (out.len() as u64) < count {

@@ -91,6 +91,13 @@ pub fn read_cloud(path: impl AsRef<Path>) -> Result<PointCloud> {
 /// (organised and sensor clouds mark missing returns that way, as PCL and Open3D expect).
 pub fn read_cloud_with(path: impl AsRef<Path>, opts: CloudReadOptions) -> Result<LoadedCloud> {
     let path = path.as_ref();
+    cloud_extension(path)?;
+    let data = bytes::read_file(path)?;
+    parse_cloud(path, &data, opts)
+}
+
+/// The lower-case extension of `path`, one of [`CLOUD_EXTENSIONS`].
+fn cloud_extension(path: &Path) -> Result<String> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -102,16 +109,21 @@ pub fn read_cloud_with(path: impl AsRef<Path>, opts: CloudReadOptions) -> Result
             ext,
         });
     }
-    let data = bytes::read_file(path)?;
-    let xyz = match ext.as_str() {
-        "ply" => ply::ply_points(path, &data)?,
-        "npy" => npy::npy_points(path, &data)?,
-        "pcd" => pcd::pcd_points(path, &data)?,
-        "bin" => velodyne::velodyne_points(path, &data)?,
-        "pts" => xyz_text::xyz_text_points(path, &data, true)?,
-        "las" | "laz" => las::las_points(path, &data)?,
-        "e57" => e57_scan::e57_points(path, &data)?,
-        _ => xyz_text::xyz_text_points(path, &data, false)?,
+    Ok(ext)
+}
+
+/// [`read_cloud_with`] on the bytes of a file: `path` chooses the format by its extension
+/// and names the file in errors; nothing is read from disk.
+pub fn parse_cloud(path: &Path, data: &[u8], opts: CloudReadOptions) -> Result<LoadedCloud> {
+    let xyz = match cloud_extension(path)?.as_str() {
+        "ply" => ply::ply_points(path, data)?,
+        "npy" => npy::npy_points(path, data)?,
+        "pcd" => pcd::pcd_points(path, data)?,
+        "bin" => velodyne::velodyne_points(path, data)?,
+        "pts" => xyz_text::xyz_text_points(path, data, true)?,
+        "las" | "laz" => las::las_points(path, data)?,
+        "e57" => e57_scan::e57_points(path, data)?,
+        _ => xyz_text::xyz_text_points(path, data, false)?,
     };
     let (cloud, dropped_non_finite) = bytes::finish_lenient(path, xyz, opts.strict)?;
     Ok(LoadedCloud {

@@ -85,7 +85,10 @@ impl ModelConfig {
             origin: origin.to_string(),
             msg: e.to_string(),
         })?;
-        cfg.validate()?;
+        cfg.validate().map_err(|e| ModelError::InvalidConfig {
+            origin: origin.to_string(),
+            source: Box::new(e),
+        })?;
         Ok(cfg)
     }
 
@@ -157,10 +160,22 @@ mod tests {
     #[test]
     fn width_mismatch_is_reported() {
         let text = PRESETS[0].1.replace("input_dim = 1024", "input_dim = 512");
-        assert!(matches!(
-            ModelConfig::from_toml(&text, "t"),
-            Err(ModelError::Config { .. })
-        ));
+        let err = ModelConfig::from_toml(&text, "my.toml").unwrap_err();
+        assert!(
+            matches!(&err, ModelError::InvalidConfig { source, .. } if matches!(**source, ModelError::Config { .. })),
+            "{err}"
+        );
+        // The error names the file (found by the `configs` fuzz target: it did not).
+        let text = PRESETS[0]
+            .1
+            .replace("salient_fraction = 0.35", "salient_fraction = 1.35");
+        let err = ModelConfig::from_toml(&text, "my.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("my.toml: ") && err.contains("salient_fraction"),
+            "{err}"
+        );
         let text = PRESETS[0].1.replace("samples = 5000", "samples = 77");
         assert!(ModelConfig::from_toml(&text, "t").is_err());
     }

@@ -12,8 +12,24 @@ pub enum ModelError {
     ConfigParse { origin: String, msg: String },
     #[error("model config {name:?}: {reason}")]
     Config { name: String, reason: String },
+    /// A config that parses but does not validate; `origin` names the file or preset.
+    #[error("{origin}: {source}")]
+    InvalidConfig {
+        origin: String,
+        #[source]
+        source: Box<ModelError>,
+    },
     #[error("{}: cannot read weights: {msg}", path.display())]
     WeightsFile { path: PathBuf, msg: String },
+    /// The bytes are not the ones recorded (a `.sha256` sidecar, or the MODEL_CARD of an
+    /// embedded model): truncated, altered, or another file.
+    #[error("{}: sha256 {found} is not the recorded {expected} ({record}): refusing altered or truncated weights", path.display())]
+    Checksum {
+        path: PathBuf,
+        expected: String,
+        found: String,
+        record: String,
+    },
     #[error("{}: tensor {name:?} is missing", path.display())]
     MissingTensor { path: PathBuf, name: String },
     #[error("{}: tensor {name:?} has shape {found:?}, the model expects {expected:?}", path.display())]

@@ -3,6 +3,7 @@
 mod gt;
 mod kitti;
 mod layout;
+mod laz;
 mod npy;
 mod pcd;
 mod pcd_lzf;

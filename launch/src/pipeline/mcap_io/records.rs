@@ -1,13 +1,13 @@
 //! A walk over an MCAP file's records that knows where each one starts, so every error
-//! names a byte offset: top-level records are framed here (opcode, u64 length, body), their
-//! bodies parsed by the `mcap` crate (`parse_record`, `ChunkReader` for chunks, which also
-//! decompresses zstd / lz4).
+//! names a byte offset: top-level records are framed here (opcode, u64 length, body), the
+//! bodies of the records used parsed by the `mcap` crate (`parse_record`); chunks are
+//! decompressed here (zstd / lz4) and their records framed the same way.
 
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use mcap::read::{parse_record, ChunkReader};
+use mcap::read::parse_record;
 use mcap::records::{op, Record};
 
 use super::error::McapIoError;
@@ -112,6 +112,11 @@ impl Linker<'_> {
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
+/// The records that are parsed; every other one (attachments, metadata, indexes, the
+/// summary) is skipped by its checked length. Besides saving work, the mcap crate's parsers
+/// of some of them panic on a short body (an attachment did; the `mcap` fuzz target).
+const READ: [u8; 5] = [op::SCHEMA, op::CHANNEL, op::MESSAGE, op::CHUNK, op::FOOTER];
+
 fn opcode_name(opcode: u8) -> &'static str {
     match opcode {
         op::HEADER => "header",
@@ -127,6 +132,94 @@ fn opcode_name(opcode: u8) -> &'static str {
         op::DATA_END => "data end",
         _ => "other",
     }
+}
+
+/// Largest decompressed chunk accepted, and the largest ratio of decompressed to compressed
+/// bytes: the mcap crate allocates a chunk's `uncompressed_size` as the header states it
+/// (a lying header asked for 2^61 bytes, found by the `mcap` fuzz target). Writers chunk
+/// at a few MB; point clouds do not compress 1000:1.
+const MAX_CHUNK_BYTES: u64 = 1 << 31;
+const MAX_CHUNK_RATIO: u64 = 1024;
+
+/// Fails unless the chunk's stated size is possible for its compressed bytes.
+fn check_chunk_size(
+    path: &Path,
+    at: usize,
+    header: &mcap::records::ChunkHeader,
+    compressed: usize,
+) -> Result<(), McapIoError> {
+    let size = header.uncompressed_size;
+    let ok = match header.compression.as_str() {
+        "" => size == compressed as u64,
+        _ => size <= MAX_CHUNK_BYTES && size <= MAX_CHUNK_RATIO * (compressed as u64).max(1024),
+    };
+    if ok {
+        return Ok(());
+    }
+    Err(McapIoError::Invalid {
+        path: path.to_path_buf(),
+        offset: at as u64,
+        msg: format!(
+            "chunk states {size} uncompressed bytes for {compressed} {} bytes (at most {} x and {MAX_CHUNK_BYTES} bytes)",
+            if header.compression.is_empty() { "uncompressed" } else { header.compression.as_str() },
+            MAX_CHUNK_RATIO
+        ),
+    })
+}
+
+fn chunk_error(path: &Path, at: usize, msg: String) -> McapIoError {
+    McapIoError::Invalid {
+        path: path.to_path_buf(),
+        offset: at as u64,
+        msg: format!("chunk: {msg}"),
+    }
+}
+
+/// The chunk's records, decompressed here rather than by the mcap crate, whose chunk
+/// reader reserves what each inner record header states (a lying one asked for 2^59
+/// bytes; the `mcap` fuzz target): at most the checked `uncompressed_size` is allocated,
+/// and the result must have that size and the stated CRC.
+fn decompress_chunk(
+    path: &Path,
+    at: usize,
+    header: &mcap::records::ChunkHeader,
+    compressed: &[u8],
+) -> Result<Vec<u8>, McapIoError> {
+    use std::io::Read;
+    let size = header.uncompressed_size as usize;
+    let content = match header.compression.as_str() {
+        "" => compressed.to_vec(),
+        "zstd" => zstd::bulk::decompress(compressed, size)
+            .map_err(|e| chunk_error(path, at, format!("zstd: {e}")))?,
+        "lz4" => {
+            let mut out = Vec::with_capacity(size);
+            lz4::Decoder::new(compressed)
+                .and_then(|d| d.take(size as u64 + 1).read_to_end(&mut out))
+                .map_err(|e| chunk_error(path, at, format!("lz4: {e}")))?;
+            out
+        }
+        other => {
+            return Err(chunk_error(
+                path,
+                at,
+                format!("unsupported compression {other:?}"),
+            ))
+        }
+    };
+    if content.len() != size {
+        return Err(chunk_error(
+            path,
+            at,
+            format!(
+                "{} bytes decompressed, the header states {size}",
+                content.len()
+            ),
+        ));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(&content) != header.uncompressed_crc {
+        return Err(chunk_error(path, at, "uncompressed CRC mismatch".into()));
+    }
+    Ok(content)
 }
 
 /// Every message of the channels `keep` accepts, in file order, with the channels of the
@@ -179,6 +272,10 @@ pub fn read_messages(
             what,
             cause,
         };
+        if !READ.contains(&opcode) {
+            at += 9 + len as usize;
+            continue;
+        }
         let record = parse_record(opcode, body).map_err(bad)?;
         match record {
             Record::Footer(_) => {
@@ -199,9 +296,37 @@ pub fn read_messages(
                 header,
                 data: chunk,
             } => {
-                let reader = ChunkReader::new(header, &chunk).map_err(bad)?;
-                for inner in reader {
-                    linker.add(path, at as u64, inner.map_err(bad)?)?;
+                check_chunk_size(path, at, &header, chunk.len())?;
+                let content = decompress_chunk(path, at, &header, &chunk)?;
+                let mut k = 0;
+                while k < content.len() {
+                    // Inner records: the same length check against what is there.
+                    if content.len() - k < 9 {
+                        return Err(chunk_error(
+                            path,
+                            at,
+                            format!("a record header cut short at chunk byte {k}"),
+                        ));
+                    }
+                    let opcode = content[k];
+                    let len =
+                        u64::from_le_bytes(content[k + 1..k + 9].try_into().expect("8 bytes"));
+                    if len > (content.len() - k - 9) as u64 {
+                        return Err(chunk_error(
+                            path,
+                            at,
+                            format!(
+                                "a {} record of {len} bytes at chunk byte {k}, {} there",
+                                opcode_name(opcode),
+                                content.len() - k - 9
+                            ),
+                        ));
+                    }
+                    if READ.contains(&opcode) {
+                        let body = &content[k + 9..k + 9 + len as usize];
+                        linker.add(path, at as u64, parse_record(opcode, body).map_err(bad)?)?;
+                    }
+                    k += 9 + len as usize;
                 }
             }
             other => linker.add(path, at as u64, other)?,
@@ -212,4 +337,31 @@ pub fn read_messages(
     channels.sort_by(|a, b| a.topic.cmp(&b.topic));
     channels.dedup_by(|a, b| a.topic == b.topic);
     Ok((linker.out, channels))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(size: u64, compression: &str) -> mcap::records::ChunkHeader {
+        mcap::records::ChunkHeader {
+            message_start_time: 0,
+            message_end_time: 0,
+            uncompressed_size: size,
+            uncompressed_crc: 0,
+            compression: compression.into(),
+            compressed_size: 100,
+        }
+    }
+
+    #[test]
+    fn a_chunk_size_the_compressed_bytes_cannot_hold_is_refused_before_allocating() {
+        let p = Path::new("x.mcap");
+        assert!(check_chunk_size(p, 8, &header(100, ""), 100).is_ok());
+        assert!(check_chunk_size(p, 8, &header(101, ""), 100).is_err());
+        assert!(check_chunk_size(p, 8, &header(1 << 20, "zstd"), 100_000).is_ok());
+        let err = check_chunk_size(p, 8, &header(1 << 61, "zstd"), 100).unwrap_err();
+        assert!(err.to_string().contains("x.mcap: byte 8"), "{err}");
+        assert!(check_chunk_size(p, 8, &header(1 << 32, "lz4"), 1 << 30).is_err());
+    }
 }

@@ -1,0 +1,103 @@
+//! LAS 1.4 layered LAZ (point format 6): several chunks read back exactly, and a chunk whose
+//! layer table claims more bytes than the file holds is refused before the decompressor
+//! allocates them.
+
+use std::path::Path;
+
+use crate::io::las::las_points;
+use crate::io::ScanError;
+
+/// Points per LAZ chunk the las crate writes (laz's default).
+const CHUNK: usize = 50_000;
+
+/// A point-format-6 LAZ of `n` points on a 1 mm grid, and the points.
+fn layered_laz(n: usize) -> (Vec<u8>, Vec<[f64; 3]>) {
+    let mut header = ::las::Builder::from((1, 4));
+    header.point_format = ::las::point::Format::new(6).unwrap();
+    header.point_format.is_compressed = true;
+    let t = ::las::Transform {
+        scale: 0.001,
+        offset: 0.0,
+    };
+    header.transforms = ::las::Vector { x: t, y: t, z: t };
+    let mut w = ::las::Writer::new(
+        std::io::Cursor::new(Vec::new()),
+        header.into_header().unwrap(),
+    )
+    .unwrap();
+    let points: Vec<[f64; 3]> = (0..n)
+        .map(|i| {
+            let i = i as f64;
+            [
+                (i % 97.0) * 0.001,
+                (i % 89.0) * 0.002,
+                (i / 500.0).floor() * 0.003,
+            ]
+        })
+        .collect();
+    for (k, p) in points.iter().enumerate() {
+        w.write_point(::las::Point {
+            x: p[0],
+            y: p[1],
+            z: p[2],
+            gps_time: Some(k as f64),
+            ..Default::default()
+        })
+        .unwrap();
+    }
+    w.close().unwrap();
+    (w.into_inner().unwrap().into_inner(), points)
+}
+
+fn u32_at(data: &[u8], k: usize) -> u32 {
+    u32::from_le_bytes(data[k..k + 4].try_into().unwrap())
+}
+
+/// Byte offset of the layer-size table of every chunk (raw first point: 30 bytes, then the
+/// point count, then 9 sizes).
+fn layer_tables(data: &[u8], chunks: usize) -> Vec<usize> {
+    let start = u32_at(data, 96) as usize;
+    let mut pos = start + 8;
+    let mut out = Vec::new();
+    for _ in 0..chunks {
+        let sizes = pos + 30 + 4;
+        out.push(sizes);
+        let body: usize = (0..9).map(|l| u32_at(data, sizes + 4 * l) as usize).sum();
+        pos = sizes + 36 + body;
+    }
+    out
+}
+
+#[test]
+fn a_layered_laz_of_three_chunks_reads_back_exactly() {
+    let (data, points) = layered_laz(2 * CHUNK + 123);
+    let got = las_points(Path::new("x.laz"), &data).unwrap();
+    assert_eq!(got.len(), points.len());
+    for (g, p) in got.iter().zip(&points) {
+        for d in 0..3 {
+            assert!((g[d] - p[d]).abs() < 1e-9, "{g:?} vs {p:?}");
+        }
+    }
+}
+
+#[test]
+fn a_lying_layer_size_in_any_chunk_is_a_typed_error_naming_the_chunk() {
+    let (data, _) = layered_laz(2 * CHUNK + 123);
+    let tables = layer_tables(&data, 3);
+    for (chunk, &at) in tables.iter().enumerate() {
+        for layer in [0, 8] {
+            let mut bad = data.clone();
+            let k = at + 4 * layer;
+            bad[k..k + 4].copy_from_slice(&0x7fff_ffffu32.to_le_bytes());
+            let err = las_points(Path::new("x.laz"), &bad).unwrap_err();
+            assert!(
+                matches!(err, ScanError::BadData { .. })
+                    && err
+                        .to_string()
+                        .contains(&format!("LAZ chunk {chunk}: its layers claim"))
+                    && err.to_string().contains(&format!("byte {at}")),
+                "chunk {chunk} layer {layer}: {err}"
+            );
+        }
+    }
+}

@@ -1,0 +1,100 @@
+//! Replays the committed fuzz corpus (`fuzz/corpus/<target>`) and the inputs that once
+//! crashed a reader (`fuzz/regressions/<target>`) through the targets: every one returns.
+
+use std::path::{Path, PathBuf};
+
+fn inputs(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.is_file())
+                .collect()
+        })
+        .unwrap_or_default();
+    files.sort();
+    files
+}
+
+#[test]
+fn every_corpus_and_regression_input_returns() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for target in d3former_fuzz::TARGETS {
+        let corpus = inputs(&root.join("corpus").join(target));
+        assert!(
+            corpus.iter().any(|p| p
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("seed-"))),
+            "no seed input for {target}"
+        );
+        for input in corpus
+            .iter()
+            .chain(&inputs(&root.join("regressions").join(target)))
+        {
+            let data = std::fs::read(input).unwrap();
+            let done = std::panic::catch_unwind(|| d3former_fuzz::run(target, &data));
+            assert!(
+                matches!(done, Ok(true)),
+                "{target}: {} panicked",
+                input.display()
+            );
+        }
+    }
+}
+
+#[test]
+fn an_unknown_target_is_refused() {
+    assert!(!d3former_fuzz::run("no-such-target", b""));
+}
+
+/// The inputs that crashed a target, each with the typed error it gives now (the replay
+/// above only shows that they return; release builds would not even have panicked on the
+/// LAS overflows, which wrap there).
+#[test]
+fn the_fixed_crashes_give_typed_errors() {
+    use d3former::pipeline::mcap_io::index_mcap;
+    use d3former_common::io::{parse_cloud, CloudReadOptions, ScanError};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("regressions");
+    let cloud = |file: &str, name: &str| {
+        let data = std::fs::read(root.join(file)).unwrap();
+        let err = parse_cloud(Path::new(name), &data, CloudReadOptions::default()).unwrap_err();
+        assert!(err.to_string().contains(name), "{err}");
+        err
+    };
+    let err = cloud("las/lying-point-count-overflows-the-crate", "x.las");
+    assert!(matches!(err, ScanError::AbsurdCount { .. }), "{err}");
+    let err = cloud("las/header-size-2-hides-a-lying-1.4-count", "x.las");
+    assert!(matches!(err, ScanError::BadHeader { .. }), "{err}");
+    let err = cloud("las/laz-chunk-table-count-45-gb", "x.laz");
+    assert!(
+        matches!(
+            err,
+            ScanError::AbsurdCount { .. } | ScanError::BadData { .. }
+        ),
+        "{err}"
+    );
+
+    // LAS 1.4 layered LAZ: chunk layer tables claiming 2.1 / 2.7 GB in 682 / 630 bytes; the
+    // layers are checked before the decompressor allocates them.
+    for file in ["las/laz-layer-sizes-2-gb", "las/laz-layer-sizes-2.7-gb"] {
+        let err = cloud(file, "x.laz");
+        assert!(
+            matches!(err, ScanError::BadData { .. }) && err.to_string().contains("layers claim"),
+            "{file}: {err}"
+        );
+    }
+
+    let mcap = |file: &str| index_mcap(&root.join(file), &[]).map(|m| m.len());
+    let err = mcap("mcap/chunk-states-2-61-uncompressed-bytes").unwrap_err();
+    assert!(err.to_string().contains("byte 42: chunk"), "{err}");
+    let err = mcap("mcap/inner-record-states-2-59-bytes").unwrap_err();
+    assert!(err.to_string().contains("chunk"), "{err}");
+    // A damaged attachment is skipped by its length, not parsed: no panic, whatever the
+    // rest of the file gives.
+    let _ = mcap("mcap/attachment-body-shorter-than-its-crc");
+
+    let cfg =
+        std::fs::read_to_string(root.join("configs/invalid-model-config-error-names-no-file"));
+    let err = d3former::model::ModelConfig::from_toml(&cfg.unwrap(), "cfg.toml").unwrap_err();
+    assert!(err.to_string().starts_with("cfg.toml: "), "{err}");
+}
