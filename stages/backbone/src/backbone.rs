@@ -1,10 +1,13 @@
 //! The KPConv-FPN encoder-decoder (GeoTransformer's `KPConvFPN`, any stage count).
 
+use std::sync::Arc;
+
 use candle_core::{DType, Result as CResult, Tensor};
 use candle_nn::VarBuilder;
+use d3former_common::geometry::local_frame::{local_frames, LocalFrame};
 
 use crate::blocks::{ConvBlock, ConvGeometry, LastUnaryBlock, UnaryBlock};
-use crate::config::BackboneConfig;
+use crate::config::{BackboneConfig, KernelFrame};
 use crate::error::{BackboneError, Result};
 use crate::kpconv::{KpConv, KpConvPath};
 use crate::ops::nearest_upsample;
@@ -24,6 +27,31 @@ impl EncoderBlock {
             Self::Conv(b) => &b.kpconv,
             Self::Res(b) => &b.kpconv,
         }
+    }
+}
+
+/// The local frames of every KPConv neighbourhood of a pyramid: `same[l]` for the
+/// same-level table of level `l`, `subsampling[l]` for the strided table `l -> l+1`.
+/// Computed once per forward, from the points alone (no gradient flows through them).
+struct LevelFrames {
+    same: Vec<Arc<Vec<LocalFrame>>>,
+    subsampling: Vec<Arc<Vec<LocalFrame>>>,
+}
+
+impl LevelFrames {
+    fn new(pyr: &PyramidTensors) -> Self {
+        let lv = &pyr.levels;
+        let same = lv
+            .iter()
+            .map(|l| Arc::new(local_frames(&l.points, &l.points, &l.neighbors.table)))
+            .collect();
+        let subsampling = pyr
+            .subsampling
+            .iter()
+            .enumerate()
+            .map(|(l, t)| Arc::new(local_frames(&lv[l + 1].points, &lv[l].points, &t.table)))
+            .collect();
+        Self { same, subsampling }
     }
 }
 
@@ -179,20 +207,29 @@ impl KpConvFpn {
     /// Encoder outputs of every level, `[n_l, level_dim(l)]`.
     fn encode(&self, pyr: &PyramidTensors, path: KpConvPath) -> CResult<Vec<Tensor>> {
         let lv = &pyr.levels;
+        let frames = match self.cfg.kernel_frame {
+            KernelFrame::Global => None,
+            KernelFrame::Local => Some(LevelFrames::new(pyr)),
+        };
         let dev = lv[0].points_t.device();
         let mut x = Tensor::ones((lv[0].points.len(), self.cfg.input_dim), DType::F32, dev)?;
         let mut feats = Vec::with_capacity(lv.len());
         for (l, blocks) in self.encoders.iter().enumerate() {
             for (i, block) in blocks.iter().enumerate() {
                 let strided = l > 0 && i == 0;
-                let (support, nbrs) = if strided {
-                    (&lv[l - 1], &pyr.subsampling[l - 1])
+                let (support, nbrs, fr) = if strided {
+                    let fr = frames.as_ref().map(|f| &f.subsampling[l - 1]);
+                    (&lv[l - 1], &pyr.subsampling[l - 1], fr)
                 } else {
-                    (&lv[l], &lv[l].neighbors)
+                    (
+                        &lv[l],
+                        &lv[l].neighbors,
+                        frames.as_ref().map(|f| &f.same[l]),
+                    )
                 };
                 x = match block {
-                    EncoderBlock::Conv(b) => b.forward(&x, &lv[l], support, nbrs, path)?,
-                    EncoderBlock::Res(b) => b.forward(&x, &lv[l], support, nbrs, path)?,
+                    EncoderBlock::Conv(b) => b.forward(&x, &lv[l], support, nbrs, fr, path)?,
+                    EncoderBlock::Res(b) => b.forward(&x, &lv[l], support, nbrs, fr, path)?,
                 };
             }
             feats.push(x.clone());

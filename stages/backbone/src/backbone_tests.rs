@@ -105,11 +105,24 @@ fn key_paths_mirror_geotransformer() {
     assert_eq!(buffers[0].1.dims(), &[15, 3]);
 }
 
+fn local(mut cfg: BackboneConfig) -> BackboneConfig {
+    cfg.kernel_frame = KernelFrame::Local;
+    cfg
+}
+
 #[test]
 fn fused_inference_equals_the_generic_path() {
-    let cfg = BackboneConfig::indoor_small();
-    let (_, m) = model(&cfg, 3);
-    let pyr = inputs(&cfg, &room(3000, 1));
+    for cfg in [
+        BackboneConfig::indoor_small(),
+        local(BackboneConfig::indoor_small()),
+    ] {
+        fused_equals_generic(&cfg);
+    }
+}
+
+fn fused_equals_generic(cfg: &BackboneConfig) {
+    let (_, m) = model(cfg, 3);
+    let pyr = inputs(cfg, &room(3000, 1));
     let a = m.forward(&pyr).unwrap();
     let b = m.forward_inference(&pyr).unwrap();
     assert_eq!(a.dense_feats.dims(), &[pyr.levels[0].points.len(), 128]);
@@ -203,9 +216,17 @@ fn pyramid_of_the_wrong_depth_is_an_error() {
 
 #[test]
 fn fused_gradients_equal_the_generic_gradients() {
-    let cfg = BackboneConfig::indoor_small();
-    let (map, m) = model(&cfg, 8);
-    let pyr = inputs(&cfg, &room(1200, 6));
+    for cfg in [
+        BackboneConfig::indoor_small(),
+        local(BackboneConfig::indoor_small()),
+    ] {
+        fused_gradients_equal_generic(&cfg);
+    }
+}
+
+fn fused_gradients_equal_generic(cfg: &BackboneConfig) {
+    let (map, m) = model(cfg, 8);
+    let pyr = inputs(cfg, &room(1200, 6));
     let grads = |path: KpConvPath| {
         let out = m.forward_with(&pyr, path).unwrap();
         let loss = (out.dense_feats.sqr().unwrap().mean_all().unwrap()
@@ -231,6 +252,64 @@ fn fused_gradients_equal_the_generic_gradients() {
         assert!(
             diff <= 5e-3 * scale + 1e-5,
             "{name}: max diff {diff} at scale {scale}"
+        );
+    }
+}
+
+/// Dense features of `pts` and of `pts` turned by `turn`, row-matched by position:
+/// the largest feature difference relative to the largest feature.
+fn feature_change_under(
+    cfg: &BackboneConfig,
+    pts: &[[f32; 3]],
+    turn: fn([f32; 3]) -> [f32; 3],
+) -> f32 {
+    let (_, m) = model(cfg, 21);
+    let turned: Vec<[f32; 3]> = pts.iter().map(|&p| turn(p)).collect();
+    let (a, b) = (inputs(cfg, pts), inputs(cfg, &turned));
+    let (fa, fb) = (
+        m.forward_inference(&a).unwrap(),
+        m.forward_inference(&b).unwrap(),
+    );
+    let (va, vb) = (
+        fa.dense_feats.to_vec2::<f32>().unwrap(),
+        fb.dense_feats.to_vec2::<f32>().unwrap(),
+    );
+    // The turns are exact on the voxel grid: the same barycentres, turned (in any order).
+    assert_eq!(fa.dense_points.len(), fb.dense_points.len());
+    let key = |p: [f32; 3]| p.map(|c| (c * 1e4).round() as i64);
+    let index: std::collections::HashMap<_, _> = fb
+        .dense_points
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| (key(p), i))
+        .collect();
+    let (mut worst, mut scale) = (0f32, 0f32);
+    for (i, &p) in fa.dense_points.iter().enumerate() {
+        let j = index[&key(turn(p))];
+        for (x, y) in va[i].iter().zip(&vb[j]) {
+            worst = worst.max((x - y).abs());
+            scale = scale.max(x.abs());
+        }
+    }
+    worst / scale.max(1e-6)
+}
+
+#[test]
+fn local_kernel_frames_make_the_features_independent_of_a_rotation() {
+    // Quarter turns map the voxel grid onto itself, so the pyramid is the same point set
+    // turned and any change of the features comes from the kernels alone.
+    let pts = room(1500, 9);
+    let about_x: fn([f32; 3]) -> [f32; 3] = |p| [p[0], -p[2], p[1]];
+    let about_y: fn([f32; 3]) -> [f32; 3] = |p| [p[2], p[1], -p[0]];
+    let about_z: fn([f32; 3]) -> [f32; 3] = |p| [-p[1], p[0], p[2]];
+    let cfg = local(BackboneConfig::indoor_small());
+    for turn in [about_x, about_y, about_z] {
+        let change = feature_change_under(&cfg, &pts, turn);
+        assert!(change < 1e-3, "local frames: features changed by {change}");
+        let global = feature_change_under(&BackboneConfig::indoor_small(), &pts, turn);
+        assert!(
+            global > 0.05,
+            "global frame: features changed only by {global}"
         );
     }
 }

@@ -1,7 +1,11 @@
 //! Unary (Linear + GroupNorm [+ LeakyReLU]), last unary (Linear) and KPConv blocks.
 
+use std::sync::Arc;
+
 use candle_core::{Result, Tensor};
 use candle_nn::{linear, Linear, Module, VarBuilder};
+
+use d3former_common::geometry::local_frame::LocalFrame;
 
 use crate::group_norm::GroupNorm;
 use crate::kpconv::{KpConv, KpConvPath};
@@ -103,11 +107,12 @@ impl ConvBlock {
         query: &LevelTensors,
         support: &LevelTensors,
         neighbors: &NeighborIndex,
+        frames: Option<&Arc<Vec<LocalFrame>>>,
         path: KpConvPath,
     ) -> Result<Tensor> {
         let x = self
             .kpconv
-            .forward(s_feats, query, support, neighbors, path)?;
+            .forward(s_feats, query, support, neighbors, frames, path)?;
         leaky_relu(&self.norm.forward(&x)?)
     }
 }

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{BackboneError, Result};
 
-/// KPConv-FPN hyper-parameters (DESIGN.md §4-5). Defaults are GeoTransformer's 3DMatch
+/// KPConv-FPN hyper-parameters (docs/method.md §4-5). Defaults are GeoTransformer's 3DMatch
 /// backbone.
 ///
 /// Level `l` (0-based, finest first) has radius `init_radius * 2^l` and its encoder
@@ -28,6 +28,21 @@ pub struct BackboneConfig {
     pub dense_level: usize,
     /// Stages, voxel size, radius, sigma, neighbour limits. Default `PyramidConfig::threedmatch()`.
     pub pyramid: PyramidConfig,
+    /// The frame the kernel points live in. Default `global` (KPConv as published).
+    pub kernel_frame: KernelFrame,
+}
+
+/// Where a KPConv's kernel points are placed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KernelFrame {
+    /// In the cloud's coordinates, as Thomas et al. and GeoTransformer: the features turn
+    /// with the cloud.
+    #[default]
+    Global,
+    /// In each query's local reference frame (`d3former_common::geometry::local_frame`):
+    /// the features do not depend on the cloud's rotation, up to sampling.
+    Local,
 }
 
 impl Default for BackboneConfig {
@@ -48,6 +63,7 @@ impl BackboneConfig {
             group_norm: 32,
             dense_level: 1,
             pyramid: PyramidConfig::threedmatch(),
+            kernel_frame: KernelFrame::Global,
         }
     }
 
@@ -77,6 +93,7 @@ impl BackboneConfig {
                 init_sigma: 0.05 * 2.0,
                 neighbor_limits: vec![24, 24, 24],
             },
+            kernel_frame: KernelFrame::Global,
         }
     }
 
@@ -97,6 +114,7 @@ impl BackboneConfig {
                 init_sigma: 0.6 * 2.0,
                 neighbor_limits: vec![24, 24, 24, 24],
             },
+            kernel_frame: KernelFrame::Global,
         }
     }
 
@@ -160,7 +178,8 @@ impl BackboneConfig {
             return bad("zero width or group count".into());
         }
         // The narrowest normalised width is the first residual block's mid width init_dim / 2.
-        if (self.init_dim / 2) % self.group_norm != 0 || self.init_dim % 2 != 0 {
+        if !(self.init_dim / 2).is_multiple_of(self.group_norm) || !self.init_dim.is_multiple_of(2)
+        {
             return bad(format!(
                 "init_dim / 2 = {} not divisible by group_norm {}",
                 self.init_dim / 2,

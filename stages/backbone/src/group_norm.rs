@@ -18,7 +18,7 @@ pub struct GroupNorm {
 
 impl GroupNorm {
     pub fn new(vb: VarBuilder, num_groups: usize, num_channels: usize) -> Result<Self> {
-        if num_groups == 0 || num_channels % num_groups != 0 {
+        if num_groups == 0 || !num_channels.is_multiple_of(num_groups) {
             candle_core::bail!(
                 "GroupNorm: {num_channels} channels not divisible into {num_groups} groups"
             );

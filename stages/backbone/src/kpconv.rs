@@ -4,8 +4,11 @@
 //! zero features): influence `w_jm = max(0, 1 - |(x_j - q) - k_m| / sigma)`,
 //! `out = (sum_m (sum_j w_jm f_j) W_m) / max(1, #{j : sum(f_j) > 0}) + b`.
 
+use std::sync::Arc;
+
 use candle_core::{DType, Result, Tensor, D};
 use candle_nn::{Init, VarBuilder};
+use d3former_common::geometry::local_frame::LocalFrame;
 
 use crate::kernel_points::disposition;
 use crate::kpconv_fused;
@@ -100,15 +103,19 @@ impl KpConv {
         self.kernel_points_v.len()
     }
 
+    /// With `frames` (one per query), every neighbour offset is expressed in its query's
+    /// local frame before it meets the kernel points (`KernelFrame::Local`).
+    ///
     /// # Shapes
     /// `s_feats: [n, in]` on `support` (n points), queries `[m, 3]`, `neighbors: [m, k]`
-    /// into `support` -> `[m, out]`.
+    /// into `support`, `frames: [m]` -> `[m, out]`.
     pub fn forward(
         &self,
         s_feats: &Tensor,
         query: &LevelTensors,
         support: &LevelTensors,
         neighbors: &NeighborIndex,
+        frames: Option<&Arc<Vec<LocalFrame>>>,
         path: KpConvPath,
     ) -> Result<Tensor> {
         let (_, c) = s_feats.dims2()?;
@@ -121,7 +128,9 @@ impl KpConv {
         }
         let kk = self.kernel_size();
         let (weighted, count) = match path {
-            KpConvPath::Generic => self.correlate_generic(s_feats, query, support, neighbors)?,
+            KpConvPath::Generic => {
+                self.correlate_generic(s_feats, query, support, neighbors, frames)?
+            }
             KpConvPath::Fused => kpconv_fused::correlate(
                 s_feats,
                 kpconv_fused::Correlate {
@@ -130,6 +139,7 @@ impl KpConv {
                     table: neighbors.table.clone(),
                     kernel_points: self.kernel_points_v.clone(),
                     sigma: self.sigma as f32,
+                    frames: frames.cloned(),
                 },
             )?,
         };
@@ -149,6 +159,7 @@ impl KpConv {
         query: &LevelTensors,
         support: &LevelTensors,
         neighbors: &NeighborIndex,
+        frames: Option<&Arc<Vec<LocalFrame>>>,
     ) -> Result<(Tensor, Tensor)> {
         let (m, h) = (neighbors.num_queries(), neighbors.k());
         let (n, c) = s_feats.dims2()?;
@@ -157,7 +168,20 @@ impl KpConv {
             .padded_points
             .index_select(&neighbors.flat, 0)?
             .reshape((m, h, 3))?;
-        let rel = nbr.broadcast_sub(&query.points_t.unsqueeze(1)?)?; // [m, h, 3]
+        let mut rel = nbr.broadcast_sub(&query.points_t.unsqueeze(1)?)?; // [m, h, 3]
+        if let Some(frames) = frames {
+            if frames.len() != m {
+                candle_core::bail!(
+                    "KPConv {}: {} frames for {m} queries",
+                    self.prefix,
+                    frames.len()
+                );
+            }
+            // Rows of each frame are its axes: offset_local = F d, i.e. rel @ F^T.
+            let f = Tensor::from_iter(frames.iter().flatten().flatten().copied(), rel.device())?
+                .reshape((m, 3, 3))?;
+            rel = rel.matmul(&f.transpose(1, 2)?.contiguous()?)?;
+        }
         let mut sq: Option<Tensor> = None;
         for d in 0..3 {
             let kd = self.kernel_points.narrow(1, d, 1)?.reshape((1, 1, kk))?;
@@ -273,7 +297,7 @@ mod tests {
         ];
         for path in [KpConvPath::Generic, KpConvPath::Fused] {
             let out = conv
-                .forward(&feats, &query, &support, &nbrs, path)
+                .forward(&feats, &query, &support, &nbrs, None, path)
                 .unwrap()
                 .to_vec2::<f32>()
                 .unwrap();
@@ -290,10 +314,17 @@ mod tests {
         };
         let nbrs_short = NeighborIndex::new(&short, &Device::Cpu).unwrap();
         let a = conv
-            .forward(&feats, &query, &support, &nbrs_short, KpConvPath::Generic)
+            .forward(
+                &feats,
+                &query,
+                &support,
+                &nbrs_short,
+                None,
+                KpConvPath::Generic,
+            )
             .unwrap();
         let b = conv
-            .forward(&feats, &query, &support, &nbrs, KpConvPath::Generic)
+            .forward(&feats, &query, &support, &nbrs, None, KpConvPath::Generic)
             .unwrap();
         assert_eq!(a.to_vec2::<f32>().unwrap(), b.to_vec2::<f32>().unwrap());
     }
@@ -320,7 +351,7 @@ mod tests {
         let conv = one_point_kpconv(2);
         for path in [KpConvPath::Generic, KpConvPath::Fused] {
             let out = conv
-                .forward(&feats, &support, &support, &nbrs, path)
+                .forward(&feats, &support, &support, &nbrs, None, path)
                 .unwrap();
             assert_eq!(out.to_vec2::<f32>().unwrap(), vec![vec![0.0, 0.0]]);
         }

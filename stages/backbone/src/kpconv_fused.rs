@@ -11,6 +11,7 @@
 use std::sync::Arc;
 
 use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Storage, Tensor};
+use d3former_common::geometry::local_frame::{to_frame, LocalFrame};
 use d3former_common::geometry::pyramid::NeighborTable;
 use rayon::prelude::*;
 
@@ -40,6 +41,9 @@ pub struct Correlate {
     pub table: Arc<NeighborTable>,
     pub kernel_points: Vec<[f32; 3]>,
     pub sigma: f32,
+    /// Per-query local frames (`BackboneConfig::kernel_frame = local`): the neighbour
+    /// offsets are expressed in them before the kernel points are met.
+    pub frames: Option<Arc<Vec<LocalFrame>>>,
 }
 
 impl Correlate {
@@ -47,7 +51,10 @@ impl Correlate {
     #[inline]
     fn influences(&self, q: usize, j: usize, w: &mut [f32]) {
         let (p, qp) = (self.support[j], self.query[q]);
-        let rel = [p[0] - qp[0], p[1] - qp[1], p[2] - qp[2]];
+        let mut rel = [p[0] - qp[0], p[1] - qp[1], p[2] - qp[2]];
+        if let Some(frames) = &self.frames {
+            rel = to_frame(&frames[q], rel);
+        }
         let inv_sigma = 1.0 / self.sigma;
         for (wk, kp) in w.iter_mut().zip(&self.kernel_points) {
             let d = [rel[0] - kp[0], rel[1] - kp[1], rel[2] - kp[2]];
@@ -57,6 +64,15 @@ impl Correlate {
 
     fn check(&self, n: usize) -> Result<()> {
         let t = &self.table;
+        if let Some(f) = &self.frames {
+            if f.len() != t.num_queries {
+                candle_core::bail!(
+                    "fused KPConv: {} local frames for {} queries",
+                    f.len(),
+                    t.num_queries
+                );
+            }
+        }
         if n != self.support.len() || t.num_support != n || self.query.len() != t.num_queries {
             candle_core::bail!(
                 "fused KPConv: {n} feature rows, {} support points, table {} x {} over {}",

@@ -1,4 +1,4 @@
-//! d3former backbone stage: GeoTransformer's KPConv-FPN in candle (DESIGN.md §4-5).
+//! d3former backbone stage: GeoTransformer's KPConv-FPN in candle (docs/method.md §4-5).
 //!
 //! One cloud's pyramid in ([`PyramidTensors`]), superpoint and dense features out
 //! ([`BackboneOutput`]). Key paths mirror GeoTransformer's PyTorch `state_dict` when the
@@ -35,7 +35,7 @@ pub mod torch_zip;
 pub mod weights_io;
 
 pub use backbone::KpConvFpn;
-pub use config::BackboneConfig;
+pub use config::{BackboneConfig, KernelFrame};
 pub use error::{BackboneError, Result};
 pub use init::{frozen_var_builder, is_buffer, parameter_count, seeded_var_builder};
 pub use kpconv::KpConvPath;

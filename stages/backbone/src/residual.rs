@@ -1,7 +1,11 @@
 //! KPConv bottleneck residual block (GeoTransformer's `ResidualBlock`).
 
+use std::sync::Arc;
+
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
+
+use d3former_common::geometry::local_frame::LocalFrame;
 
 use crate::blocks::{ConvGeometry, UnaryBlock};
 use crate::group_norm::GroupNorm;
@@ -84,13 +88,16 @@ impl ResidualBlock {
         query: &LevelTensors,
         support: &LevelTensors,
         neighbors: &NeighborIndex,
+        frames: Option<&Arc<Vec<LocalFrame>>>,
         path: KpConvPath,
     ) -> Result<Tensor> {
         let x = match &self.unary1 {
             Some(u) => u.forward(s_feats)?,
             None => s_feats.clone(),
         }; // [n, mid]
-        let x = self.kpconv.forward(&x, query, support, neighbors, path)?; // [m, mid]
+        let x = self
+            .kpconv
+            .forward(&x, query, support, neighbors, frames, path)?; // [m, mid]
         let x = leaky_relu(&self.norm_conv.forward(&x)?)?;
         let x = self.unary2.forward(&x)?; // [m, out]
         let shortcut = if self.strided {
@@ -148,10 +155,12 @@ mod tests {
         let strided = ResidualBlock::new(vb.pp("b"), 16, 16, g, true).unwrap();
         for path in [KpConvPath::Generic, KpConvPath::Fused] {
             let l0 = &pyr.levels[0];
-            let y = plain.forward(&x, l0, l0, &l0.neighbors, path).unwrap();
+            let y = plain
+                .forward(&x, l0, l0, &l0.neighbors, None, path)
+                .unwrap();
             assert_eq!(y.dims(), &[512, 32]);
             let z = strided
-                .forward(&x, &pyr.levels[1], l0, &pyr.subsampling[0], path)
+                .forward(&x, &pyr.levels[1], l0, &pyr.subsampling[0], None, path)
                 .unwrap();
             assert_eq!(z.dims(), &[64, 16]);
         }
