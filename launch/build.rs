@@ -17,6 +17,23 @@ fn main() {
         }
         if Path::new(&file).is_file() {
             println!("cargo:rustc-cfg={flag}");
+            // The weights' sha256 as the MODEL_CARD records it (`- Weights sha256: `HEX``);
+            // the binary checks the embedded bytes against it, so a model file swapped or
+            // altered without its card is refused at load, not used silently.
+            let card = format!("{dir}/MODEL_CARD.md");
+            println!("cargo:rerun-if-changed={card}");
+            let text = std::fs::read_to_string(&card).unwrap_or_default();
+            let hex = text
+                .lines()
+                .filter(|l| l.contains("Weights sha256"))
+                .flat_map(|l| l.split(|c: char| !c.is_ascii_hexdigit()))
+                .find(|t| t.len() == 64)
+                .unwrap_or_else(|| panic!("{card} records no `Weights sha256` for {file}"));
+            let var = format!(
+                "D3FORMER_SHA256_{}",
+                preset.replace('-', "_").to_uppercase()
+            );
+            println!("cargo:rustc-env={var}={hex}");
         }
     }
 }

@@ -728,3 +728,438 @@ fn sigint_to_the_launcher_leaves_no_process_and_no_shared_memory() {
 fn ctrl_c_to_the_process_group_leaves_no_process_and_no_shared_memory() {
     interrupt_leaves_nothing(true);
 }
+
+/// A launch on the synthetic set with `toml` as the pipeline config; returns the run and the
+/// number of planned pairs.
+fn launch_with(dir: &Path, toml: &str) -> (Launch, usize) {
+    let root = synth_set(dir);
+    let n = synth_pair_count(&root);
+    let cfg = dir.join("pipeline.toml");
+    std::fs::write(&cfg, toml).unwrap();
+    let launch = Launch::start(&root, &dir.join("out"), &[cfg.to_str().unwrap()]);
+    (launch, n)
+}
+
+/// Every planned pair has exactly one line: a pose, or RANSAC's own failure (a few of the
+/// synthetic pairs fail at the tests' 2000 iterations, in any run), never a pipeline error.
+fn assert_every_pair_registered(results: &Path, n: usize) {
+    let all = lines(results);
+    let by_pair = planned_by_pair(&all);
+    assert_eq!(by_pair.len(), n, "one line per pair:\n{}", all.join("\n"));
+    assert_eq!(all.len(), n, "no pair twice:\n{}", all.join("\n"));
+    let mut posed = 0;
+    for line in by_pair.values() {
+        match parse(line)
+            .get("error")
+            .and_then(|e| e.as_str().map(String::from))
+        {
+            None => posed += 1,
+            Some(e) => assert!(e.starts_with("registration failed: ransac"), "{line}"),
+        }
+    }
+    assert!(posed > 0, "no pair of {n} registered");
+}
+
+#[test]
+fn a_stage_resumed_after_sigstop_keeps_working() {
+    // Linux ends a stopped process's epoll wait with EINTR on SIGCONT; the stage used to
+    // take that for a stop request and exit 0, and nothing restarted it.
+    let dir = tempfile::tempdir().unwrap();
+    let (mut launch, n) = launch_with(dir.path(), "window = 1\n");
+    launch.wait_lines(1);
+    let pid = launch.stage_pid("match");
+    signal(&pid.to_string(), "-STOP");
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(&pid.to_string(), "-CONT");
+    launch.wait_lines(n.min(2));
+    assert!(alive(pid), "match exited after SIGCONT");
+    assert_eq!(launch.stage_pid("match"), pid, "match was restarted");
+    let results = launch.results();
+    let (status, log) = launch.wait();
+    assert!(status.success(), "launch failed:\n{log}");
+    assert!(!log.contains("exited"), "a stage exited:\n{log}");
+    assert_every_pair_registered(&results, n);
+}
+
+#[test]
+fn a_stopped_stage_is_killed_by_the_heartbeat_watchdog_and_restarted() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = "window = 1\n[stages.match]\nhang_ms = 2000\n";
+    let (mut launch, n) = launch_with(dir.path(), toml);
+    launch.wait_lines(1);
+    let pid = launch.stage_pid("match");
+    let stopped = Instant::now();
+    signal(&pid.to_string(), "-STOP");
+    wait_until("match restarted", || {
+        (launch.stage_pid("match") != pid).then_some(())
+    });
+    let after = stopped.elapsed();
+    assert!(
+        after >= Duration::from_millis(2000),
+        "killed before its deadline, after {after:?}"
+    );
+    let results = launch.results();
+    let (status, log) = launch.wait();
+    assert!(status.success(), "launch failed:\n{log}");
+    assert!(
+        log.contains("stage match #0 sent no heartbeat") && log.contains("hung, killing it"),
+        "no watchdog line:\n{log}"
+    );
+    assert!(
+        log.contains("killed by the heartbeat watchdog"),
+        "the restart does not say why:\n{log}"
+    );
+    assert!(!alive(pid));
+    assert_every_pair_registered(&results, n);
+}
+
+#[test]
+fn a_stage_that_exits_0_mid_run_is_restarted() {
+    let dir = tempfile::tempdir().unwrap();
+    let mark = dir.path().join("exited-once");
+    // The first start signals readiness and exits 0; the restart runs the real stage.
+    let script = format!(
+        "if [ ! -e '{m}' ]; then : > '{m}'; echo $$ > \"$D3FORMER_READY_FILE\"; exit 0; fi; \
+         exec '{bin}' stage pose \"$@\"",
+        m = mark.display(),
+        bin = d3former_bin().display()
+    );
+    let toml = format!(
+        "[stages.pose]\ncommand = [\"sh\", \"-c\", {}, \"sh\"]\n",
+        serde_json::to_string(&script).unwrap()
+    );
+    let (launch, n) = launch_with(dir.path(), &toml);
+    let results = launch.results();
+    let (status, log) = launch.wait();
+    assert!(mark.exists(), "the early-exit start did not run");
+    assert!(status.success(), "launch failed:\n{log}");
+    assert!(
+        log.contains("stage pose #0 exited (exit status: 0 while the run was not over)"),
+        "the early exit was not taken for a failure:\n{log}"
+    );
+    assert_every_pair_registered(&results, n);
+}
+
+/// A pose stage that signals readiness and then sleeps for ever (no heartbeat, no output).
+fn sleeping_pose(extra: &str) -> String {
+    let script = "echo $$ > \"$D3FORMER_READY_FILE\"; exec sleep 100000";
+    format!(
+        "[stages.pose]\ncommand = [\"sh\", \"-c\", {}, \"sh\"]\n{extra}",
+        serde_json::to_string(script).unwrap()
+    )
+}
+
+/// The run ended with exit 1 and every planned pair has one line; the unfinished ones carry
+/// an error that contains `why`.
+fn assert_gave_up(status: ExitStatus, log: &str, results: &Path, n: usize, why: &str) {
+    assert_eq!(status.code(), Some(1), "expected exit 1:\n{log}");
+    let all = lines(results);
+    let by_pair = planned_by_pair(&all);
+    assert_eq!(by_pair.len(), n, "one line per pair:\n{}", all.join("\n"));
+    assert_eq!(all.len(), n, "no pair twice:\n{}", all.join("\n"));
+    for line in by_pair.values() {
+        let err = parse(line)["error"]
+            .as_str()
+            .unwrap_or_default()
+            .to_string();
+        assert!(err.contains(why), "{line}");
+    }
+}
+
+#[test]
+fn a_stage_that_sleeps_for_ever_ends_the_run_with_an_error_line_per_pair() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = sleeping_pose("hang_ms = 1000\nmax_restarts = 1\nbackoff_ms = 10\n");
+    let (launch, n) = launch_with(dir.path(), &toml);
+    let results = launch.results();
+    let (status, log) = launch.wait();
+    assert!(log.contains("hung, killing it"), "{log}");
+    assert_gave_up(status, &log, &results, n, "after 1 restarts");
+}
+
+#[test]
+fn re_sends_are_bounded_and_the_run_ends() {
+    // The sleeping stage's hang deadline is an hour: the result watchdog gives up first.
+    let dir = tempfile::tempdir().unwrap();
+    let toml = format!(
+        "watchdog_ms = 1000\nmax_resends = 2\n{}",
+        sleeping_pose("hang_ms = 3600000\n")
+    );
+    let (launch, n) = launch_with(dir.path(), &toml);
+    let results = launch.results();
+    let (status, log) = launch.wait();
+    assert!(
+        log.contains("re-sending unfinished pairs (2 of 2)"),
+        "{log}"
+    );
+    assert_gave_up(status, &log, &results, n, "after 2 re-sends");
+}
+
+/// Mode bits of `path` (no file: `None`).
+fn mode(path: &Path) -> Option<u32> {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::metadata(path)
+        .ok()
+        .map(|m| m.permissions().mode() & 0o7777)
+}
+
+#[test]
+fn two_pipelines_at_once_stay_apart_and_keep_their_files_private() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = synth_set(dir.path());
+    let n = synth_pair_count(&root);
+    let cfg = dir.path().join("window1.toml");
+    std::fs::write(&cfg, "window = 1\n").unwrap();
+    let cfg = cfg.to_str().unwrap();
+    let mut a = Launch::start(&root, &dir.path().join("a"), &[cfg]);
+    let mut b = Launch::start(&root, &dir.path().join("b"), &[cfg]);
+    let (pa, pb) = (a.pids(), b.pids());
+    let (ida, idb) = (
+        pa["pipeline"].as_str().unwrap().to_string(),
+        pb["pipeline"].as_str().unwrap().to_string(),
+    );
+    assert_ne!(ida, idb, "two runs share a pipeline id");
+    a.wait_lines(1);
+    b.wait_lines(1);
+    // While both run: every shared-memory file and the iceoryx2 root are the owner's only.
+    for id in [&ida, &idb] {
+        let prefix = format!("d3f_{id}_");
+        let shm: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+            .map(|e| e.path())
+            .collect();
+        assert!(!shm.is_empty(), "no shared memory of pipeline {id}");
+        for f in &shm {
+            if let Some(m) = mode(f) {
+                assert_eq!(m & 0o077, 0, "{} is {m:o}", f.display());
+            }
+        }
+        let iox = std::env::temp_dir().join("d3former-iox2").join(id);
+        assert_eq!(mode(&iox), Some(0o700), "{}", iox.display());
+    }
+    let (ra, rb) = (a.results(), b.results());
+    let ((sa, la), (sb, lb)) = (a.wait(), b.wait());
+    assert!(sa.success() && sb.success(), "a:\n{la}\nb:\n{lb}");
+    let (ga, gb) = (planned_by_pair(&lines(&ra)), planned_by_pair(&lines(&rb)));
+    assert_eq!((ga.len(), gb.len()), (n, n));
+    for (pair, line) in &ga {
+        // Each run saw only its own messages: the same pairs, the same poses (or errors).
+        match parse(line).get("error") {
+            Some(err) => assert_eq!(parse(&gb[pair]).get("error"), Some(err), "pair {pair}"),
+            None => assert_eq!(t_text(line), t_text(&gb[pair]), "pair {pair}"),
+        }
+    }
+}
+
+/// A tmpfs of `size` mounted on `dir` for the guard's life (root only; the test says so
+/// rather than skip).
+struct TinyDisk(PathBuf);
+
+impl TinyDisk {
+    fn mount(dir: &Path, size: &str) -> TinyDisk {
+        std::fs::create_dir_all(dir).unwrap();
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir)
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "mount -t tmpfs failed: the disk-full test needs root");
+        TinyDisk(dir.to_path_buf())
+    }
+}
+
+impl Drop for TinyDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_ends_the_run_with_exit_2_naming_the_file_and_no_half_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = synth_set(dir.path());
+    let out = dir.path().join("full");
+    // Two pages: the pids file and a few result lines, not eight (about 6 KB).
+    let disk = TinyDisk::mount(&out, "8k");
+    let launch = Launch::start(&root, &out, &[]);
+    let log_path = launch.log.clone();
+    let results = launch.results();
+    // The log is beside `out`, on the big disk.
+    assert!(!log_path.starts_with(&out));
+    let (status, log) = launch.wait();
+    assert_eq!(status.code(), Some(2), "expected exit 2:\n{log}");
+    let results_name = results.display().to_string();
+    assert!(
+        log.contains(&format!("write {results_name}")) && log.contains("No space left on device"),
+        "the error does not name the file:\n{log}"
+    );
+    // Every line in the file is whole JSON.
+    let text = std::fs::read_to_string(&results).unwrap_or_default();
+    assert!(
+        text.is_empty() || text.ends_with('\n'),
+        "half a line: {text:?}"
+    );
+    for line in text.lines() {
+        serde_json::from_str::<Value>(line).unwrap_or_else(|e| panic!("{e}: {line}"));
+    }
+    // Stages stopped, nothing of the pipeline left in /dev/shm.
+    let id = log
+        .split("pipeline ")
+        .nth(1)
+        .and_then(|s| s.split(':').next())
+        .expect("pipeline id in the log")
+        .to_string();
+    let leftover: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&format!("d3f_{id}_")))
+        .collect();
+    assert!(leftover.is_empty(), "left in /dev/shm: {leftover:?}");
+    let procs: Vec<String> = std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|e| std::fs::read(e.path().join("cmdline")).ok())
+        .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+        .filter(|c| c.contains(&format!("--pipeline {id} ")))
+        .collect();
+    assert!(procs.is_empty(), "stage processes left: {procs:?}");
+    drop(disk);
+}
+
+/// `d3former bench <what> ... --json F` in `dir`, its report.
+fn bench_json(what: &str, dir: &Path, args: &[&str]) -> Value {
+    let json_path = dir.join(format!("{what}.json"));
+    let mut all = vec!["bench", what, "--dir", dir.to_str().unwrap(), "--json"];
+    all.push(json_path.to_str().unwrap());
+    all.extend_from_slice(args);
+    let out = run(&all);
+    assert!(
+        out.status.success(),
+        "bench {what} failed: {}",
+        stderr(&out)
+    );
+    serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap()
+}
+
+/// Per process, RSS at the end at most 10 % + `slack_kb` above `early`'s.
+fn assert_rss_flat(early: &Value, last: &Value, slack_kb: f64) {
+    let by = |s: &Value| s["rss_kb_by_process"].as_object().unwrap().clone();
+    let (b0, b1) = (by(early), by(last));
+    for (name, kb) in &b1 {
+        let (k0, k1) = (b0[name].as_f64().unwrap(), kb.as_f64().unwrap());
+        assert!(k1 <= k0 * 1.10 + slack_kb, "{name}: RSS {k0} -> {k1} KB");
+    }
+}
+
+#[test]
+fn memory_files_and_shared_memory_stay_flat_over_a_long_stream_and_under_overload() {
+    // One scratch folder: the small clouds are made once for the three runs.
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+
+    // Soak, the short form of `d3former bench soak` (README: 10,000 pairs, where the
+    // growth of the sink that kept every pair's line and timings, 3-5 KB a pair, showed).
+    // Past the sink's profile window (1024 pairs): files and /dev/shm exactly flat, and no
+    // process growing by 10 % + 1 MB over 300 pairs (a leak of >= 10 KB a pair).
+    let r = bench_json(
+        "soak",
+        dir,
+        &["--pairs", "1400", "--every", "100", "--clouds", "10"],
+    );
+    assert_eq!(r["lines_planned"], 1400, "every pair one line");
+    assert_eq!(
+        (r["lines_total"].as_u64(), r["duplicates"].as_u64()),
+        (Some(1400), Some(0))
+    );
+    let samples = r["samples"].as_array().unwrap();
+    let early = samples
+        .iter()
+        .find(|s| s["pairs_done"].as_u64().unwrap() >= 1100)
+        .expect("a sample after 1100 pairs");
+    // The last sample taken while every process of `early` still ran: once the source has
+    // sent its last frame it exits, and its files and segments go with it (CI sampled that
+    // moment: 6 processes -> 5, 284 fds -> 185), which is the end of the stream, not a leak.
+    let running = |s: &Value| {
+        s["rss_kb_by_process"]
+            .as_object()
+            .map(|m| m.keys().cloned().collect::<Vec<_>>())
+    };
+    let last = samples
+        .iter()
+        .rev()
+        .find(|s| running(s) == running(early))
+        .unwrap();
+    assert!(
+        last["pairs_done"].as_u64().unwrap() >= 1300,
+        "no sample after 1300 pairs with every process running: {last}"
+    );
+    assert_eq!(
+        early["fds"], last["fds"],
+        "open files grew: {early} -> {last}"
+    );
+    // The segments' count and size are what a leak grows; their resident pages may still
+    // grow as the stream touches sample slots for the first time (CI saw +28 KB).
+    assert_eq!(
+        (&early["shm_files"], &early["shm_bytes"]),
+        (&last["shm_files"], &last["shm_bytes"]),
+        "/dev/shm grew: {early} -> {last}"
+    );
+    assert_rss_flat(early, last, 1024.0);
+
+    // Overload, live: 10x what the pipeline does. The joins kept every cloud whose pair a
+    // live channel had dropped (match grew by 30 MB a second) before they were capped.
+    let r = bench_json(
+        "overload",
+        dir,
+        &[
+            "--rate-hz",
+            "350",
+            "--seconds",
+            "8",
+            "--mode",
+            "live",
+            "--clouds",
+            "10",
+        ],
+    );
+    assert_eq!(
+        r["lines_planned"], 2800,
+        "every pair one line: {}",
+        r["lines_planned"]
+    );
+    assert_eq!(r["duplicates"], 0);
+    assert!(r["dropped"].as_u64().unwrap() > 0, "nothing dropped at 10x");
+    assert!(r["posed"].as_u64().unwrap() + r["failed"].as_u64().unwrap() > 0);
+    let samples = r["samples"].as_array().unwrap();
+    assert!(samples.len() >= 6, "{} samples", samples.len());
+    // The first seconds fill the channels' buffers and grow their segments: compare the
+    // second half of the run.
+    assert_rss_flat(&samples[samples.len() / 2], samples.last().unwrap(), 2048.0);
+
+    // Overload, lossless: held back by the window, nothing lost, memory bounded.
+    let r = bench_json(
+        "overload",
+        dir,
+        &[
+            "--rate-hz",
+            "350",
+            "--seconds",
+            "2",
+            "--mode",
+            "lossless",
+            "--clouds",
+            "10",
+        ],
+    );
+    assert_eq!(
+        (r["lines_planned"].as_u64(), r["dropped"].as_u64()),
+        (Some(700), Some(0))
+    );
+    assert_eq!(r["duplicates"], 0);
+    let samples = r["samples"].as_array().unwrap();
+    assert!(samples.len() >= 4, "{} samples", samples.len());
+    assert_rss_flat(&samples[samples.len() / 2], samples.last().unwrap(), 2048.0);
+}

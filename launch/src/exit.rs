@@ -19,7 +19,11 @@ impl std::error::Error for RegistrationFailed {}
 
 /// The process exit code for an error.
 pub fn exit_code(err: &anyhow::Error) -> i32 {
-    if err.chain().any(|e| e.is::<RegistrationFailed>()) {
+    // `downcast_ref` also finds a `RegistrationFailed` added with `.context(..)`, which the
+    // chain shows only as anyhow's private wrapper.
+    if err.downcast_ref::<RegistrationFailed>().is_some()
+        || err.chain().any(|e| e.is::<RegistrationFailed>())
+    {
         1
     } else {
         2

@@ -71,6 +71,49 @@ pub fn pipeline_root(pipeline_id: &str) -> PathBuf {
     std::env::temp_dir().join("d3former-iox2").join(pipeline_id)
 }
 
+/// Creates the pipeline's iceoryx2 root owner-only (0700) before iceoryx2 puts its node and
+/// service files there: another user must not open, list or remove a pipeline's services.
+fn private_root(pipeline_id: &str) -> Result<(), MsgError> {
+    use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
+    let root = pipeline_root(pipeline_id);
+    let fail = |e: std::io::Error| {
+        MsgError::ipc(
+            pipeline_id,
+            "iceoryx2 root",
+            format!("{}: {e}", root.display()),
+        )
+    };
+    if let Some(parent) = root.parent() {
+        std::fs::create_dir_all(parent).map_err(fail)?;
+    }
+    match std::fs::DirBuilder::new().mode(0o700).create(&root) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700)).map_err(fail)
+        }
+        Err(e) => Err(fail(e)),
+    }
+}
+
+/// iceoryx2 creates its domain-wide node counter (`<prefix>...global_mgmt` in `/dev/shm`)
+/// readable and writable by everyone, so that any user's process can join a domain. A
+/// pipeline's domain is its own and all its processes run as one user: make it 0600, as
+/// every other file of the pipeline is. Best effort (the file is not security-relevant to
+/// iceoryx2's own checks, and a racing second node may already have done it).
+fn restrict_global_segment(pipeline_id: &str) {
+    use std::os::unix::fs::PermissionsExt;
+    let prefix = format!("d3f_{pipeline_id}_");
+    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+        return;
+    };
+    for entry in dir.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with(&prefix) && name.ends_with(".global_mgmt") {
+            let _ = std::fs::set_permissions(entry.path(), std::fs::Permissions::from_mode(0o600));
+        }
+    }
+}
+
 /// Removes every shared-memory file and every iceoryx2 file of pipeline `pipeline_id`.
 /// Only call when no process of that pipeline is alive. Returns how many entries it removed.
 pub fn remove_pipeline_files(pipeline_id: &str) -> usize {
@@ -102,6 +145,7 @@ impl IpcNode {
     /// Creates a node named `name` that turns SIGINT/SIGTERM into a stop request.
     pub fn new(pipeline_id: &str, name: &str) -> Result<Self, MsgError> {
         let config = pipeline_config(pipeline_id)?;
+        private_root(pipeline_id)?;
         let node_name = NodeName::new(name).map_err(|e| MsgError::ipc(name, "node name", e))?;
         let node = NodeBuilder::new()
             .name(&node_name)
@@ -109,15 +153,20 @@ impl IpcNode {
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<Ipc>()
             .map_err(|e| MsgError::ipc(name, "node create", e))?;
+        restrict_global_segment(pipeline_id);
         Ok(IpcNode {
             node,
             pipeline_id: pipeline_id.to_string(),
         })
     }
 
-    /// True once SIGINT or SIGTERM arrived.
+    /// True once SIGINT or SIGTERM arrived. An interrupted sleep (EINTR, e.g. the SIGCONT
+    /// that resumes a stopped process) is not a stop request.
     pub fn stop_requested(&self) -> bool {
-        self.node.wait(Duration::ZERO).is_err()
+        matches!(
+            self.node.wait(Duration::ZERO),
+            Err(iceoryx2::node::NodeWaitFailure::TerminationRequest)
+        )
     }
 
     /// Removes the resources of dead nodes (processes killed without cleanup); returns how many.

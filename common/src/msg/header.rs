@@ -2,7 +2,7 @@
 //!
 //! The header holds the ids a consumer joins on, the timing trail of the stages the data went
 //! through, and the table of tensors in the payload. The payload is a slice of [`Block64`]
-//! (DESIGN §15: `[u8]` with a 64-byte payload alignment would inflate every byte to 64).
+//! (docs/method.md §15: `[u8]` with a 64-byte payload alignment would inflate every byte to 64).
 
 use iceoryx2::prelude::ZeroCopySend;
 

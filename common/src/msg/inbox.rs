@@ -17,6 +17,17 @@ pub enum Wake {
     Stop,
 }
 
+/// What a wait's result means: only SIGINT / SIGTERM stop a stage. An interrupted wait
+/// (EINTR) is a spurious wake: Linux ends epoll and timed waits with EINTR when a stopped
+/// process is resumed with SIGCONT, even with no handler installed, and a stage that took
+/// that for a stop request exited 0 after every SIGSTOP / SIGCONT.
+fn wake_of(result: WaitSetRunResult) -> Wake {
+    match result {
+        WaitSetRunResult::TerminationRequest => Wake::Stop,
+        _ => Wake::Ready,
+    }
+}
+
 /// Waits on the event services of a stage's inputs without spinning.
 pub struct Inbox {
     waitset: WaitSet<ipc::Service>,
@@ -50,9 +61,18 @@ impl Inbox {
         for input in inputs {
             input.drain_events();
         }
-        Ok(match result {
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Wake::Stop,
-            _ => Wake::Ready,
-        })
+        Ok(wake_of(result))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_termination_request_stops() {
+        assert_eq!(wake_of(WaitSetRunResult::TerminationRequest), Wake::Stop);
+        assert_eq!(wake_of(WaitSetRunResult::Interrupt), Wake::Ready);
+        assert_eq!(wake_of(WaitSetRunResult::AllEventsHandled), Wake::Ready);
     }
 }

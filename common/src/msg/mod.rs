@@ -15,6 +15,7 @@
 mod channel;
 mod error;
 mod header;
+mod heartbeat;
 mod inbox;
 mod layout;
 mod names;
@@ -33,6 +34,7 @@ pub use header::{
     now_ns, Block64, MsgHeader, MsgKind, StageTime, TensorEntry, MAX_STAGE_TIMES, MAX_TENSORS,
     MSG_MAGIC, NO_ID, ROLE_PAIR, ROLE_SOURCE, ROLE_TARGET, TENSOR_ALIGN,
 };
+pub use heartbeat::{Heartbeat, HeartbeatMonitor, MAX_HEARTBEAT_SLOT};
 pub use inbox::{Inbox, Wake};
 pub use layout::{Layout, TensorSpec};
 pub use names::{DType, StageId, TensorName};

@@ -66,7 +66,8 @@ fn a_well_formed_message_parses_and_views_in_place() {
 #[test]
 fn every_malformed_table_is_rejected_with_channel_and_tensor() {
     let (good, blocks) = local_message();
-    let cases: Vec<(&str, Box<dyn Fn(&mut MsgHeader)>)> = vec![
+    type Damage = Box<dyn Fn(&mut MsgHeader)>;
+    let cases: Vec<(&str, Damage)> = vec![
         ("magic", Box::new(|h| h.magic = 1)),
         ("unknown kind", Box::new(|h| h.kind = 99)),
         ("unknown sender", Box::new(|h| h.sender_stage = 77)),

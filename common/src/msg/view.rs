@@ -68,7 +68,7 @@ impl<'a> MsgView<'a> {
                 header.n_times
             )));
         }
-        if (payload.as_ptr() as usize) % TENSOR_ALIGN != 0 {
+        if !(payload.as_ptr() as usize).is_multiple_of(TENSOR_ALIGN) {
             return Err(bad("payload is not 64-byte aligned".into()));
         }
         let mut tensors: Vec<TensorRef<'a>> = Vec::with_capacity(n);
@@ -90,9 +90,9 @@ impl<'a> MsgView<'a> {
             }
             let mut shape = [0usize; 4];
             let mut elems: u64 = 1;
-            for d in 0..ndim {
-                shape[d] = e.shape[d] as usize;
-                elems = elems.saturating_mul(e.shape[d] as u64);
+            for (s, &dim) in shape.iter_mut().zip(&e.shape).take(ndim) {
+                *s = dim as usize;
+                elems = elems.saturating_mul(dim as u64);
             }
             let want = elems.saturating_mul(dtype.size() as u64);
             if want != e.byte_len {

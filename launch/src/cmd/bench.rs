@@ -1,12 +1,13 @@
 //! `d3former bench`: transport latency (`ipc`), pipeline vs in-process throughput
-//! (`pipeline`), and growth with the scan size (`scale`).
+//! (`pipeline`), growth with the scan size (`scale`), resources over a long stream (`soak`).
 
 use std::path::PathBuf;
 
 use clap::Subcommand;
 
 use crate::pipeline::config::PipelineConfig;
-use crate::pipeline::{ipc_bench, pipeline_bench};
+use crate::pipeline::spec::Mode;
+use crate::pipeline::{ipc_bench, overload, pipeline_bench, soak};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -55,6 +56,37 @@ pub enum BenchWhat {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// A long stream of small clouds through the FPFH pipeline: RSS, open files and
+    /// /dev/shm use sampled every second, printed every `--every` pairs.
+    Soak {
+        /// Pairs in the stream.
+        #[arg(long, default_value_t = 10_000)]
+        pairs: usize,
+        /// Print a row every this many pairs.
+        #[arg(long, default_value_t = 1000)]
+        every: usize,
+        #[command(flatten)]
+        stream: StreamArgs,
+    },
+    /// The FPFH pipeline fed faster than it can go (small clouds replayed at --rate-hz):
+    /// memory and /dev/shm sampled every second, stale frames dropped (live) or held back
+    /// (lossless).
+    Overload {
+        /// Pairs offered per second.
+        #[arg(long, default_value_t = 350.0)]
+        rate_hz: f64,
+        /// Seconds of input (rate_hz * seconds pairs).
+        #[arg(long, default_value_t = 300.0)]
+        seconds: f64,
+        /// live: stale frames dropped (latest wins); lossless: the source is held back.
+        #[arg(long, value_enum, default_value_t = Mode::Live)]
+        mode: Mode,
+        /// Print a row every this many seconds.
+        #[arg(long, default_value_t = 30)]
+        every_s: usize,
+        #[command(flatten)]
+        stream: StreamArgs,
+    },
     /// Registration of one pair under a fixed sweep of 24 source rotations covering SO(3)
     /// (6 axes incl. horizontal ones x 45/90/135/180 deg), both methods.
     Rotation(super::bench_rotation::RotationArgs),
@@ -73,6 +105,45 @@ pub enum BenchWhat {
         #[arg(long)]
         socket: PathBuf,
     },
+}
+
+/// What `bench soak` and `bench overload` share: the small clouds, RANSAC, where to work.
+#[derive(clap::Args, Debug)]
+pub struct StreamArgs {
+    /// Distinct small clouds the frames cycle over.
+    #[arg(long, default_value_t = 20)]
+    clouds: usize,
+    /// RANSAC iterations per pair.
+    #[arg(long, default_value_t = 1000)]
+    ransac_iters: usize,
+    /// Scratch folder (small clouds are made once and reused; default: temp dir).
+    #[arg(long)]
+    dir: Option<PathBuf>,
+    /// Also write the report (every sample) as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+impl StreamArgs {
+    fn config(&self) -> PipelineConfig {
+        PipelineConfig {
+            ransac_iters: self.ransac_iters,
+            ..PipelineConfig::default()
+        }
+    }
+
+    fn dir(&self) -> PathBuf {
+        self.dir
+            .clone()
+            .unwrap_or_else(|| std::env::temp_dir().join("d3former-bench-soak"))
+    }
+
+    fn write_json(&self, report: &impl serde::Serialize) -> anyhow::Result<()> {
+        if let Some(path) = &self.json {
+            std::fs::write(path, serde_json::to_string_pretty(report)?)?;
+        }
+        Ok(())
+    }
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -147,6 +218,41 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 );
             }
             Ok(())
+        }
+        BenchWhat::Soak {
+            pairs,
+            every,
+            stream,
+        } => {
+            let req = soak::SoakRequest {
+                pairs,
+                dir: stream.dir(),
+                config: stream.config(),
+                clouds: stream.clouds,
+                sample_every: std::time::Duration::from_secs(1),
+            };
+            let report = soak::run(&req)?;
+            print!("{}", soak::format_report(&report, every));
+            stream.write_json(&report)
+        }
+        BenchWhat::Overload {
+            rate_hz,
+            seconds,
+            mode,
+            every_s,
+            stream,
+        } => {
+            let req = overload::OverloadRequest {
+                rate_hz,
+                seconds,
+                mode,
+                dir: stream.dir(),
+                config: stream.config(),
+                clouds: stream.clouds,
+            };
+            let report = overload::run(&req)?;
+            print!("{}", overload::format_report(&report, every_s));
+            stream.write_json(&report)
         }
         BenchWhat::Rotation(r) => super::bench_rotation::run(r),
         BenchWhat::Scale(a) => super::bench_scale::run(a),

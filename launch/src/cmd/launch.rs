@@ -47,6 +47,10 @@ pub struct LaunchArgs {
     /// Chrome trace JSON (open in Perfetto).
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// Replay the input at most this many pairs per second, as a sensor would (overrides
+    /// the TOML's `rate_hz`; default: as fast as the mode allows).
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
     /// Correspondence front end (overrides the TOML's `method`).
     #[arg(long, value_enum)]
     pub method: Option<Method>,
@@ -91,6 +95,13 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     }
     if let Some(m) = args.model {
         config.model = Some(m.to_string_lossy().into_owned());
+    }
+    if let Some(r) = args.rate_hz {
+        anyhow::ensure!(
+            r > 0.0 && r.is_finite(),
+            "--rate-hz must be a positive number"
+        );
+        config.rate_hz = Some(r);
     }
     if let Some(p) = args.preset {
         config.preset = Some(p);

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use d3former_common::msg::StageId;
 
-use crate::pipeline::stage_ctx::StageCtx;
-use crate::pipeline::{describe, join, learned_stages, pose_stage, sink, source};
+use crate::pipeline::stage_ctx::{fatal_path, Fatal, StageCtx, FATAL_EXIT};
+use crate::pipeline::{describe, fedl_stage, match_stage, pose_stage, rkdl_stage, sink, source};
 
 #[derive(clap::Args, Debug)]
 pub struct StageArgs {
@@ -39,6 +39,8 @@ pub fn run(args: StageArgs) -> anyhow::Result<()> {
     let span = tracing::info_span!("stage", stage = stage.name(), replica = args.replica);
     let _entered = span.enter();
     let started = std::time::Instant::now();
+    let run_dir = args.run.parent().map(PathBuf::from).unwrap_or_default();
+    let fatal_file = fatal_path(&run_dir, stage.name(), args.replica);
     let result = run_stage(args, stage);
     match &result {
         Ok(()) => tracing::debug!(
@@ -46,6 +48,13 @@ pub fn run(args: StageArgs) -> anyhow::Result<()> {
             "finished"
         ),
         Err(e) => tracing::error!("{}", crate::exit::one_line(e)),
+    }
+    // The node is gone by now (run_stage dropped it), so exiting here leaves nothing behind.
+    if let Err(e) = &result {
+        if e.chain().any(|c| c.is::<Fatal>()) {
+            let _ = std::fs::write(&fatal_file, crate::exit::one_line(e));
+            std::process::exit(FATAL_EXIT);
+        }
     }
     result
 }
@@ -71,12 +80,12 @@ fn run_stage(args: StageArgs, stage: StageId) -> anyhow::Result<()> {
     match stage {
         StageId::Source => source::run(ctx),
         StageId::Describe => describe::run(ctx),
-        StageId::Match => join::run(ctx),
+        StageId::Match => match_stage::run(ctx),
         StageId::Pose => pose_stage::run(ctx),
         StageId::Sink => sink::run(ctx),
         StageId::Backbone => describe::run_backbone(ctx),
-        StageId::Fedl => learned_stages::run_fedl(ctx),
-        StageId::Rkdl => learned_stages::run_rkdl(ctx),
+        StageId::Fedl => fedl_stage::run(ctx),
+        StageId::Rkdl => rkdl_stage::run(ctx),
         other => anyhow::bail!("stage {} is not wired into the pipeline yet", other.name()),
     }
 }

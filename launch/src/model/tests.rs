@@ -84,3 +84,64 @@ fn save_load_round_trip_and_typed_errors() {
     assert!(Model::load(&ModelConfig::preset("outdoor-small").unwrap(), &path).is_err());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn truncated_or_altered_weights_are_refused_with_a_typed_error() {
+    let cfg = ModelConfig::preset("indoor-small").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("w.safetensors");
+    Model::random(&cfg, 6).unwrap().save(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    // Truncated, no sidecar: the safetensors reader's error, naming the file.
+    std::fs::write(&path, &bytes[..bytes.len() - 100]).unwrap();
+    match Model::load(&cfg, &path) {
+        Err(ModelError::WeightsFile { path: p, .. }) => assert_eq!(p, path),
+        other => panic!("{other:?}"),
+    }
+    // With the sidecar `d3former train` writes: the intact file loads ...
+    std::fs::write(&path, &bytes).unwrap();
+    weights::write_checksum(&path).unwrap();
+    Model::load(&cfg, &path).unwrap();
+    // ... one flipped bit in a tensor (the file still parses) and a truncation do not.
+    let mut altered = bytes.clone();
+    let at = altered.len() - 17;
+    altered[at] ^= 0x10;
+    for (what, b) in [
+        ("altered", altered),
+        ("truncated", bytes[..bytes.len() - 4].to_vec()),
+    ] {
+        std::fs::write(&path, &b).unwrap();
+        match Model::load(&cfg, &path) {
+            Err(ModelError::Checksum {
+                path: p, record, ..
+            }) => {
+                assert_eq!(p, path, "{what}");
+                assert!(record.ends_with("w.safetensors.sha256"), "{what}: {record}");
+            }
+            other => panic!("{what}: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn the_embedded_models_match_the_sha256_of_their_model_cards() {
+    for preset in ["indoor-small", "outdoor-small"] {
+        let card = std::fs::read_to_string(format!(
+            "{}/../models/{preset}/MODEL_CARD.md",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap();
+        let file = format!(
+            "{}/../models/{preset}/model.safetensors",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let hex = weights::sha256_hex(&std::fs::read(&file).unwrap());
+        assert!(card.contains(&hex), "{preset}: MODEL_CARD lacks {hex}");
+        // And the binary's check passes on the embedded bytes (a mismatch is an error).
+        embedded(preset).unwrap();
+    }
+    let err = weights::verify_checksum(Path::new("x"), b"abc", &"0".repeat(64), "card")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("ba7816bf") && err.contains("card"), "{err}");
+}

@@ -78,16 +78,85 @@ impl SimpleBackend for ArcBackend {
     }
 }
 
-/// Reads a safetensors file and checks it against `cfg`: every expected tensor
-/// present with its shape, nothing else except buffers (`*.kernel_points`).
-pub fn read_checked(cfg: &ModelConfig, path: &Path) -> Result<HashMap<String, Tensor>, ModelError> {
-    let tensors = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| {
-        ModelError::WeightsFile {
+/// Lower-case hex SHA-256 of `bytes`.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// The checksum sidecar of a weights file: `FILE.sha256`, in `sha256sum`'s format.
+pub fn checksum_path(path: &Path) -> std::path::PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(".sha256");
+    name.into()
+}
+
+/// Writes `FILE.sha256` for `path` (`d3former train` does for every weights file it saves;
+/// `sha256sum -c FILE.sha256` checks it too).
+pub fn write_checksum(path: &Path) -> std::io::Result<()> {
+    let hex = sha256_hex(&std::fs::read(path)?);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    std::fs::write(checksum_path(path), format!("{hex}  {name}\n"))
+}
+
+/// Checks `bytes` against `expected` (hex); `record` says where `expected` came from.
+pub fn verify_checksum(
+    path: &Path,
+    bytes: &[u8],
+    expected: &str,
+    record: &str,
+) -> Result<(), ModelError> {
+    let found = sha256_hex(bytes);
+    if found.eq_ignore_ascii_case(expected.trim()) {
+        Ok(())
+    } else {
+        Err(ModelError::Checksum {
             path: path.to_path_buf(),
-            msg: e.to_string(),
+            expected: expected.trim().to_ascii_lowercase(),
+            found,
+            record: record.to_string(),
+        })
+    }
+}
+
+/// The recorded checksum of `path` from its sidecar, if it has one.
+fn sidecar(path: &Path) -> Result<Option<(String, String)>, ModelError> {
+    let side = checksum_path(path);
+    match std::fs::read_to_string(&side) {
+        Ok(text) => {
+            let hex = text
+                .split_whitespace()
+                .next()
+                .unwrap_or_default()
+                .to_string();
+            Ok(Some((hex, side.display().to_string())))
         }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(ModelError::WeightsFile {
+            path: side,
+            msg: e.to_string(),
+        }),
+    }
+}
+
+/// Reads a safetensors file and checks it against `cfg`: every expected tensor
+/// present with its shape, nothing else except buffers (`*.kernel_points`). A file with a
+/// `.sha256` sidecar must match it.
+pub fn read_checked(cfg: &ModelConfig, path: &Path) -> Result<HashMap<String, Tensor>, ModelError> {
+    let bytes = std::fs::read(path).map_err(|e| ModelError::WeightsFile {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
     })?;
-    check_tensors(cfg, path, tensors)
+    if let Some((hex, record)) = sidecar(path)? {
+        verify_checksum(path, &bytes, &hex, &record)?;
+    }
+    read_checked_bytes(cfg, path, &bytes)
 }
 
 /// [`read_checked`] on safetensors bytes; `path` names them in errors.

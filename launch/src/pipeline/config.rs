@@ -26,19 +26,23 @@ scene = "auto"           # auto (from the first pair) | indoor | outdoor
 # voxel_size_m = 0.05
 window = 4               # pairs in flight (lossless)
 watchdog_ms = 60000      # re-send unfinished pairs after this long without a result
+max_resends = 3          # ... this many times in a row; then the run fails, each unfinished pair an error line
 live_idle_ms = 3000
+# rate_hz = 10.0         # the source replays at most this many pairs per second (a sensor's rate)
 [qos]
 buffer = 8
 initial_max_bytes = 65536
 [stages.describe]        # any stage: source, describe, match, pose, sink, backbone, fedl, rkdl
 replicas = 1             # describe, backbone (by cloud id) and match (by pair id) only
-# command = ["/path/to/other-binary", "stage", "describe"]   # replaces the process
+# command = ["/path/to/other-binary", "stage", "describe"]   # replaces the process; it gets
+#   D3FORMER_READY_FILE (write it once the ports exist) and D3FORMER_HEARTBEAT_SLOT (beat on it)
 # preset = "3dmatch"     # model stages: passed as --preset
 # model = "weights.safetensors"   # model stages: passed as --model
 threads = 1              # worker threads of the process (RAYON_NUM_THREADS); default: all cores
 restart = "on-failure"   # never | on-failure | always
 max_restarts = 3
 backoff_ms = 200
+hang_ms = 120000         # no heartbeat for this long (or 4x the longest gap seen): killed, restarted
 "#;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -64,6 +68,9 @@ pub struct StageConfig {
     pub restart: Restart,
     pub max_restarts: u32,
     pub backoff_ms: u64,
+    /// Watchdog: a stage that sends no heartbeat for `max(hang_ms, 4 x the longest gap
+    /// between its beats so far)` is taken for hung, killed and restarted by its policy.
+    pub hang_ms: u64,
 }
 
 impl Default for StageConfig {
@@ -77,6 +84,7 @@ impl Default for StageConfig {
             restart: Restart::OnFailure,
             max_restarts: 3,
             backoff_ms: 200,
+            hang_ms: 120_000,
         }
     }
 }
@@ -102,7 +110,11 @@ pub struct PipelineConfig {
     pub fpfh_nn: String,
     pub window: usize,
     pub watchdog_ms: u64,
+    /// Watchdog re-sends in a row without a new result before the run gives up.
+    pub max_resends: u32,
     pub live_idle_ms: u64,
+    /// Pairs per second the source replays at most (`None`: as fast as the mode allows).
+    pub rate_hz: Option<f64>,
     pub qos: Qos,
     pub stages: BTreeMap<String, StageConfig>,
 }
@@ -123,7 +135,9 @@ impl Default for PipelineConfig {
             fpfh_nn: "auto".into(),
             window: 4,
             watchdog_ms: 60_000,
+            max_resends: 3,
             live_idle_ms: 3_000,
+            rate_hz: None,
             qos: Qos {
                 buffer: 8,
                 ..Qos::default()
@@ -191,6 +205,14 @@ mod tests {
         assert_eq!(
             (describe.replicas, describe.threads, describe.restart),
             (1, Some(1), Restart::OnFailure)
+        );
+        assert_eq!(
+            (describe.max_restarts, describe.backoff_ms, describe.hang_ms),
+            (3, 200, StageConfig::default().hang_ms)
+        );
+        assert_eq!(
+            (cfg.watchdog_ms, cfg.max_resends),
+            (default.watchdog_ms, default.max_resends)
         );
     }
 }

@@ -210,6 +210,7 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
         summary_path: run_dir.join("summary.json"),
         config_json: serde_json::to_string(&req.config)?,
         live_idle_ms: req.config.live_idle_ms,
+        rate_hz: req.config.rate_hz.filter(|r| *r > 0.0),
     };
     let spec_path = run_dir.join("run.json");
     spec.write(&spec_path)?;

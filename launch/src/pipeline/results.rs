@@ -9,8 +9,8 @@
 //! message injected on a stage input) become `{"pair", "unplanned": true, "error"}`.
 
 use std::collections::BTreeMap;
-use std::io::BufRead;
-use std::path::Path;
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
 
 use d3former_common::Transform;
 use d3former_pose::RegistrationResult;
@@ -124,6 +124,62 @@ pub fn finished_pairs(path: &Path) -> Vec<u64> {
         .collect()
 }
 
+/// Follows a results file as it grows: each [`ResultsTail::poll`] reads only the bytes
+/// appended since the last one (whole lines), so watching a long run costs nothing per
+/// existing line. Counts the lines of planned pairs (a pair's first line; the sink writes
+/// one per pair).
+#[derive(Debug)]
+pub struct ResultsTail {
+    path: PathBuf,
+    offset: u64,
+    done: std::collections::HashSet<u64>,
+}
+
+impl ResultsTail {
+    pub fn new(path: &Path) -> Self {
+        let mut tail = Self {
+            path: path.to_path_buf(),
+            offset: 0,
+            done: Default::default(),
+        };
+        tail.poll();
+        tail
+    }
+
+    /// Planned pairs with a line so far.
+    pub fn poll(&mut self) -> usize {
+        use std::io::{Read, Seek, SeekFrom};
+        let Ok(mut f) = std::fs::File::open(&self.path) else {
+            return self.done.len();
+        };
+        let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+        if len < self.offset {
+            // Truncated (a new run with --force): start over.
+            (self.offset, self.done) = (0, Default::default());
+        }
+        let mut buf = Vec::new();
+        if f.seek(SeekFrom::Start(self.offset)).is_err() || f.read_to_end(&mut buf).is_err() {
+            return self.done.len();
+        }
+        let whole = buf.iter().rposition(|&c| c == b'\n').map_or(0, |i| i + 1);
+        for line in buf[..whole].split(|&c| c == b'\n') {
+            if let Ok(v) = serde_json::from_slice::<Value>(line) {
+                if v.get("unplanned").is_none() {
+                    if let Some(p) = v.get("pair").and_then(Value::as_u64) {
+                        self.done.insert(p);
+                    }
+                }
+            }
+        }
+        self.offset += whole as u64;
+        self.done.len()
+    }
+
+    pub fn contains(&self, pair: u64) -> bool {
+        self.done.contains(&pair)
+    }
+}
+
 /// Parses a `T_target_source` value back into a transform.
 pub fn parse_transform(v: &Value) -> Option<Transform> {
     let rows = v.as_array()?;
@@ -205,5 +261,64 @@ mod tests {
         std::fs::write(&path, text).unwrap();
         assert_eq!(finished_pairs(&path), vec![0]);
         std::fs::remove_file(&path).unwrap();
+    }
+}
+
+/// A results file could not be written (disk full, quota, I/O error): the run cannot go on,
+/// and restarting the writer would not help.
+#[derive(Debug, thiserror::Error)]
+#[error("write {}: {error}", path.display())]
+pub struct ResultsWriteError {
+    pub path: PathBuf,
+    /// Shown in the message, not as a cause (it would print twice).
+    pub error: std::io::Error,
+}
+
+/// Appends whole lines to a JSON-lines file: a line that cannot be written completely is
+/// cut off again, so the file never ends in half a line.
+pub struct LinesWriter {
+    file: std::fs::File,
+    path: PathBuf,
+    len: u64,
+}
+
+impl LinesWriter {
+    pub fn open(path: &Path) -> Result<Self, ResultsWriteError> {
+        let err = |error| ResultsWriteError {
+            path: path.to_path_buf(),
+            error,
+        };
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(err)?;
+        let len = file.metadata().map_err(err)?.len();
+        Ok(Self {
+            file,
+            path: path.to_path_buf(),
+            len,
+        })
+    }
+
+    /// Appends `text` (one or more lines, each ending in a newline) or nothing.
+    pub fn append(&mut self, text: &str) -> Result<(), ResultsWriteError> {
+        let written = self.file.write_all(text.as_bytes());
+        if let Err(error) = written {
+            // Cut back to the last whole line; if even that fails, the error still names
+            // the file and the reader skips an unterminated last line.
+            let _ = self.file.set_len(self.len);
+            return Err(ResultsWriteError {
+                path: self.path.clone(),
+                error,
+            });
+        }
+        self.len += text.len() as u64;
+        Ok(())
+    }
+
+    /// Appends one JSON value as a line.
+    pub fn append_value(&mut self, v: &Value) -> Result<(), ResultsWriteError> {
+        self.append(&format!("{v}\n"))
     }
 }

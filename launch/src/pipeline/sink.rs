@@ -3,7 +3,7 @@
 //! pairs are done, and at the end prints the profile and writes the trace, the summary and
 //! the MCAP.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashSet, VecDeque};
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
@@ -17,27 +17,33 @@ use super::dag::{DONE, RESULTS};
 use super::fit_cache::FitCache;
 use super::mcap_io::{write_results_mcap, McapOutput, McapPair};
 use super::profile::{format_profile, pair_timings, profile};
-use super::results::{error_line, finished_pairs, ok_line, PairTimings};
+use super::results::{error_line, finished_pairs, ok_line, LinesWriter, PairTimings};
 use super::spec::Mode;
-use super::stage_ctx::{ids, StageCtx};
+use super::stage_ctx::{fatal, ids, StageCtx};
 use super::trace::write_trace;
+
+/// Pairs whose timings the printed profile covers: all of a run up to this many, the last
+/// this many of a longer stream (its steady state), so the sink's memory does not grow.
+pub const PROFILE_WINDOW: usize = 1024;
 
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let spec = ctx.spec.clone();
     let plan = &spec.plan;
     let results = ctx.subscriber(RESULTS)?;
     let done_pub = ctx.publisher(DONE)?;
-    let mut file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&spec.results_path)
-        .with_context(|| format!("open {}", spec.results_path.display()))?;
+    let mut file = LinesWriter::open(&spec.results_path).map_err(fatal)?;
     let mut done: HashSet<u64> = finished_pairs(&spec.results_path).into_iter().collect();
     ctx.ready()?;
-    let mut finished: Vec<(Vec<StageTime>, u64, PairTimings)> = Vec::new();
+    // Memory stays flat over a long stream: the profile keeps the last PROFILE_WINDOW pairs'
+    // timings; the trails and poses of every pair only when a trace or an MCAP output asks
+    // for them, the lines only for an MCAP output.
+    let keep_all = spec.trace_path.is_some() || spec.mcap_path.is_some();
+    let mut finished: VecDeque<(Vec<StageTime>, u64, PairTimings)> = VecDeque::new();
+    let mut trails: Vec<(u64, Vec<StageTime>)> = Vec::new();
     let mut transforms: Vec<(u64, Transform)> = Vec::new();
     // Every planned pair's line, for the output MCAP's results channel.
     let mut lines: BTreeMap<u64, serde_json::Value> = BTreeMap::new();
+    let keep_lines = spec.mcap_path.is_some();
     let mut last_result = Instant::now();
     let (_, scene) = spec.options.register_options()?;
     let mut fits = FitCache::new(plan, scene.fitness_threshold_m());
@@ -96,18 +102,23 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
                             &t,
                         );
                         if planned {
-                            finished.push((header.times().to_vec(), sink_in, t));
-                            transforms.push((pair, r.t_target_source));
+                            if keep_all {
+                                trails.push((pair, header.times().to_vec()));
+                                transforms.push((pair, r.t_target_source));
+                            }
+                            finished.push_back((header.times().to_vec(), sink_in, t));
+                            if finished.len() > PROFILE_WINDOW {
+                                finished.pop_front();
+                            }
                         }
                         line
                     }
                 },
             };
-            writeln!(file, "{line}").context("write results.jsonl")?;
-            if planned {
+            file.append_value(&line).map_err(fatal)?;
+            if planned && keep_lines {
                 lines.insert(pair, line.clone());
             }
-            file.flush()?;
             last_result = Instant::now();
             if !planned {
                 ctx.log(format!(
@@ -138,26 +149,26 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     if spec.mode == Mode::Live {
         for p in (0..n).filter(|p| !done.contains(p)) {
             let line = error_line(plan, p, "dropped (live mode: latest wins)");
-            writeln!(file, "{line}")?;
-            lines.insert(p, line);
+            file.append_value(&line).map_err(fatal)?;
+            if keep_lines {
+                lines.insert(p, line);
+            }
         }
     }
-    file.flush()?;
-    let prof = profile(&finished);
+    // The outputs below can take a while for a long run: the watchdog should hear from us.
+    ctx.beat();
+    let prof = profile(finished.make_contiguous());
     print!("{}", format_profile(&prof));
     std::io::stdout().flush()?;
     std::fs::write(&spec.summary_path, serde_json::to_string_pretty(&prof)?)
-        .with_context(|| format!("write {}", spec.summary_path.display()))?;
+        .with_context(|| format!("write {}", spec.summary_path.display()))
+        .map_err(fatal)?;
     if let Some(path) = &spec.trace_path {
-        let trails: Vec<(u64, Vec<StageTime>)> = finished
-            .iter()
-            .zip(&transforms)
-            .map(|((trail, _, _), (pair, _))| (*pair, trail.clone()))
-            .collect();
-        write_trace(path, &trails)?;
+        write_trace(path, &trails).map_err(fatal)?;
     }
     if let Some(path) = &spec.mcap_path {
-        write_mcap(path, &spec, &lines, &transforms)?;
+        ctx.beat();
+        write_mcap(path, &spec, &lines, &transforms).map_err(fatal)?;
     }
     Ok(())
 }

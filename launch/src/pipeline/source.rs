@@ -98,11 +98,33 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
         }
         Ok(())
     };
+    // Pacing: pair k is announced no earlier than k / rate_hz after the first.
+    let paced_from = std::time::Instant::now();
+    let due = |k: usize| {
+        ctx.spec
+            .rate_hz
+            .map(|r| paced_from + std::time::Duration::from_secs_f64(k as f64 / r))
+    };
     loop {
         while next < plan.pairs.len() && (live || in_flight.len() < window) {
+            if let Some(at) = due(next) {
+                let now = std::time::Instant::now();
+                if at > now {
+                    // Short (at most one period): the inputs are drained after the send.
+                    std::thread::sleep(at - now);
+                }
+            }
+            // A live burst never waits for input: beat per pair so the watchdog sees work,
+            // and take the sink's `done`s (a full `done` channel would block the sink).
+            ctx.beat();
+            drain_done(&done_sub, &mut done, &mut in_flight)?;
             if !done[next] {
                 send_pair(next, &mut None, &done, &mut cloud_sent)?;
-                in_flight.insert(next);
+                // Live: a stale pair is not re-sent after a restart (latest wins), so only
+                // lossless runs track what is in flight (and memory stays flat).
+                if !live {
+                    in_flight.insert(next);
+                }
             }
             next += 1;
         }
@@ -112,15 +134,7 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
         if !ctx.wait(&[&done_sub, &control])? {
             return Ok(());
         }
-        while let Some(msg) = done_sub.receive()? {
-            let h = msg.header();
-            if h.kind == MsgKind::Done as u32 {
-                if let Some(d) = done.get_mut(h.pair_id as usize) {
-                    *d = true;
-                }
-                in_flight.remove(&(h.pair_id as usize));
-            }
-        }
+        drain_done(&done_sub, &mut done, &mut in_flight)?;
         let mut resend = false;
         while let Some(msg) = control.receive()? {
             resend |= msg.header().kind == MsgKind::Resend as u32;
@@ -137,6 +151,24 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
             }
         }
     }
+}
+
+/// Takes every `done` the sink sent: those pairs are finished and no longer in flight.
+fn drain_done(
+    done_sub: &d3former_common::msg::TensorSubscriber,
+    done: &mut [bool],
+    in_flight: &mut BTreeSet<usize>,
+) -> anyhow::Result<()> {
+    while let Some(msg) = done_sub.receive()? {
+        let h = msg.header();
+        if h.kind == MsgKind::Done as u32 {
+            if let Some(d) = done.get_mut(h.pair_id as usize) {
+                *d = true;
+            }
+            in_flight.remove(&(h.pair_id as usize));
+        }
+    }
+    Ok(())
 }
 
 fn send_cloud_msg(

@@ -170,6 +170,15 @@ pub enum Mode {
     Live,
 }
 
+impl Mode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Lossless => "lossless",
+            Mode::Live => "live",
+        }
+    }
+}
+
 /// Everything a stage process needs.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunSpec {
@@ -193,6 +202,10 @@ pub struct RunSpec {
     pub config_json: String,
     /// Live mode: the sink stops after this long without a result.
     pub live_idle_ms: u64,
+    /// The source announces at most this many pairs per second (a sensor's rate); `None`:
+    /// as fast as the mode allows.
+    #[serde(default)]
+    pub rate_hz: Option<f64>,
 }
 
 impl RunSpec {

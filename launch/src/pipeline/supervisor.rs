@@ -4,9 +4,18 @@
 //! message is published before its subscribers exist). Run: polls the children; a child
 //! that dies is restarted per its [`Restart`] policy with exponential backoff, after the
 //! dead node's iceoryx2 resources are cleaned (a dead subscriber would otherwise block a
-//! lossless publisher, DESIGN §15) and then the source is told to re-send every unfinished
-//! pair. A watchdog re-sends too when no result came for `watchdog_ms`. Stop: SIGTERM, then
-//! SIGKILL after a grace period, then dead-node cleanup.
+//! lossless publisher, docs/method.md §15) and then the source is told to re-send every unfinished
+//! pair. A stage that exits 0 while the run is not over (only the source and the sink end
+//! by themselves) counts as a failure.
+//!
+//! Watchdogs: every stage beats from its main loop ([`HeartbeatMonitor`]); one that sends
+//! no beat for `max(hang_ms, 4 x the longest gap between its beats so far)` (stopped,
+//! looping, deadlocked) is killed with SIGKILL and restarted by its policy. When no result
+//! came for `watchdog_ms` the unfinished pairs are re-sent, at most `max_resends` times in a
+//! row. A run that gives up (a stage out of restarts, re-sends exhausted) stops every stage
+//! and gives each unfinished pair an error line with the reason, so every run ends and every
+//! pair has its line. Stop: SIGTERM, then SIGKILL after a grace period, then dead-node
+//! cleanup.
 //!
 //! While it runs, the supervisor keeps `<results stem>.pids.json` beside `results.jsonl`
 //! up to date ([`pids_path`]): the pipeline id, the run spec and the pid of every stage
@@ -18,13 +27,17 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use d3former_common::msg::{IpcNode, MsgHeader, MsgKind, StageId, TensorPublisher};
+use d3former_common::msg::{
+    HeartbeatMonitor, IpcNode, MsgHeader, MsgKind, StageId, TensorPublisher,
+};
 
 use super::codec::{send_empty, Envelope};
 use super::config::{PipelineConfig, Restart, StageConfig};
 use super::dag::{qos_for, CONTROL};
-use super::results::finished_pairs;
+use super::results::{error_line, finished_pairs, LinesWriter, ResultsTail};
 use super::spec::RunSpec;
+use super::stage_ctx::{fatal_path, FATAL_EXIT, HEARTBEAT_SLOT_ENV, READY_FILE_ENV};
+use crate::exit::RegistrationFailed;
 use crate::progress::PairsBar;
 
 const READY_TIMEOUT: Duration = Duration::from_secs(60);
@@ -40,7 +53,29 @@ struct Proc {
     restarts: u32,
     /// Exited successfully and is not to be restarted.
     finished: bool,
+    /// When its last heartbeat arrived (from readiness on).
+    last_beat: Option<Instant>,
+    /// The longest gap between two of its beats so far (the deadline scales with it).
+    longest_gap: Duration,
+    /// Killed by the heartbeat watchdog (its exit is logged as such).
+    hung: bool,
 }
+
+impl Proc {
+    fn name(&self) -> String {
+        format!("{} #{}", self.stage.name(), self.replica)
+    }
+
+    /// How long it may go without a beat.
+    fn deadline(&self) -> Duration {
+        Duration::from_millis(self.cfg.hang_ms.max(1)).max(self.longest_gap * 4)
+    }
+}
+
+/// A stage hit an error that restarting cannot mend ([`super::stage_ctx::Fatal`]).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct FatalStage(String);
 
 /// How a supervised run ended.
 #[derive(Debug, PartialEq, Eq)]
@@ -57,8 +92,10 @@ pub struct Supervisor {
     exe: PathBuf,
     node: IpcNode,
     control: TensorPublisher,
+    heartbeats: HeartbeatMonitor,
     procs: Vec<Proc>,
     watchdog: Duration,
+    max_resends: u32,
     /// Restarts done so far (all stages).
     pub restarts: u32,
     pids_path: PathBuf,
@@ -114,6 +151,7 @@ impl Supervisor {
         super::stage_ctx::quiet_iceoryx();
         let node = IpcNode::new(&spec.pipeline_id, "supervisor")?;
         let control = node.publisher(CONTROL, &qos_for(CONTROL, spec.qos()))?;
+        let heartbeats = node.heartbeat_monitor()?;
         let mut procs = Vec::new();
         for &stage in stages {
             let sc = cfg.stage(stage.name());
@@ -131,6 +169,9 @@ impl Supervisor {
                     child: None,
                     restarts: 0,
                     finished: false,
+                    last_beat: None,
+                    longest_gap: Duration::ZERO,
+                    hung: false,
                 });
             }
         }
@@ -139,8 +180,10 @@ impl Supervisor {
             exe: own_binary()?,
             node,
             control,
+            heartbeats,
             procs,
             watchdog: Duration::from_millis(cfg.watchdog_ms.max(1000)),
+            max_resends: cfg.max_resends,
             restarts: 0,
             pids_path: pids_path(&spec.results_path),
             spec,
@@ -185,6 +228,8 @@ impl Supervisor {
         if let Some(model) = &p.cfg.model {
             cmd.args(["--model", model]);
         }
+        cmd.env(HEARTBEAT_SLOT_ENV, i.to_string())
+            .env(READY_FILE_ENV, &ready);
         if let Some(threads) = p.cfg.threads {
             cmd.env("RAYON_NUM_THREADS", threads.max(1).to_string());
         }
@@ -228,6 +273,8 @@ impl Supervisor {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
+        let p = &mut self.procs[i];
+        (p.last_beat, p.longest_gap, p.hung) = (Some(Instant::now()), Duration::ZERO, false);
         self.write_pids()
     }
 
@@ -284,15 +331,45 @@ impl Supervisor {
         Ok(send_empty(&self.control, env)?)
     }
 
-    /// Supervises until the sink finishes or a stop signal arrives.
+    /// Supervises until the sink finishes or a stop signal arrives. When the run gives up,
+    /// every stage is stopped and each unfinished pair gets an error line with the reason.
     pub fn run(&mut self) -> anyhow::Result<Outcome> {
-        let mut last_count = finished_pairs(&self.spec.results_path).len();
+        match self.supervise() {
+            // A stage's output cannot be written: no error lines either (they could not be
+            // written for the same reason), the message names the file; exit 2.
+            Err(e) if e.is::<FatalStage>() => {
+                self.stop();
+                Err(e)
+            }
+            Err(e) => {
+                self.stop();
+                let why = format!("the pipeline gave up: {e:#}");
+                match self.record_unfinished(&why) {
+                    // The inputs were fine; the registrations did not happen: exit 1.
+                    Ok(n) => Err(e.context(RegistrationFailed(format!(
+                        "the pipeline gave up; {n} unfinished pairs got an error line"
+                    )))),
+                    Err(w) => {
+                        tracing::error!("could not record the unfinished pairs: {w:#}");
+                        Err(e)
+                    }
+                }
+            }
+            ok => ok,
+        }
+    }
+
+    fn supervise(&mut self) -> anyhow::Result<Outcome> {
+        let mut tail = ResultsTail::new(&self.spec.results_path);
+        let mut last_count = tail.poll();
         let mut last_progress = Instant::now();
+        let mut resends = 0u32;
         loop {
             if self.node.stop_requested() {
                 self.stop();
                 return Ok(Outcome::Interrupted);
             }
+            self.check_heartbeats()?;
             for i in 0..self.procs.len() {
                 let Some(status) = self.procs[i]
                     .child
@@ -302,25 +379,30 @@ impl Supervisor {
                     continue;
                 };
                 self.procs[i].child = None;
-                if let Err(e) = self.on_exit(i, status) {
-                    self.stop();
-                    return Err(e);
-                }
+                self.on_exit(i, status)?;
                 if self.procs[i].stage == StageId::Sink && self.procs[i].finished {
                     self.stop();
                     return Ok(Outcome::Finished);
                 }
             }
-            let count = finished_pairs(&self.spec.results_path).len();
+            let count = tail.poll();
             if let Some(bar) = &self.bar {
                 bar.set_done(count);
             }
             if count != last_count {
-                (last_count, last_progress) = (count, Instant::now());
+                (last_count, last_progress, resends) = (count, Instant::now(), 0);
             } else if last_progress.elapsed() > self.watchdog {
+                if resends >= self.max_resends {
+                    bail!(
+                        "no result for {:?} after {resends} re-sends of the unfinished pairs",
+                        self.watchdog
+                    );
+                }
+                resends += 1;
                 tracing::warn!(
-                    "no result for {:?}: re-sending unfinished pairs",
-                    self.watchdog
+                    "no result for {:?}: re-sending unfinished pairs ({resends} of {})",
+                    self.watchdog,
+                    self.max_resends
                 );
                 self.resend()?;
                 last_progress = Instant::now();
@@ -329,20 +411,93 @@ impl Supervisor {
         }
     }
 
+    /// Takes the beats that arrived and kills every stage past its deadline (its exit is
+    /// then handled like any other failure).
+    fn check_heartbeats(&mut self) -> anyhow::Result<()> {
+        let now = Instant::now();
+        let procs = &mut self.procs;
+        self.heartbeats.drain(|slot| {
+            if let Some(p) = procs.get_mut(slot) {
+                if let Some(last) = p.last_beat {
+                    p.longest_gap = p.longest_gap.max(now - last);
+                }
+                if p.child.is_some() {
+                    p.last_beat = Some(now);
+                }
+            }
+        })?;
+        for p in procs.iter_mut() {
+            let (Some(child), Some(last)) = (&p.child, p.last_beat) else {
+                continue;
+            };
+            let silent = now - last;
+            if silent > p.deadline() {
+                tracing::warn!(
+                    "stage {} sent no heartbeat for {silent:.1?} (deadline {:?}): hung, killing it",
+                    p.name(),
+                    p.deadline()
+                );
+                // SAFETY: plain kill(2) on our own child's pid; SIGKILL also ends a stopped
+                // process.
+                unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGKILL) };
+                (p.last_beat, p.hung) = (None, true);
+            }
+        }
+        Ok(())
+    }
+
+    /// Appends an error line for every planned pair without a line (the sink is stopped,
+    /// so this process is the only writer).
+    fn record_unfinished(&self, why: &str) -> anyhow::Result<usize> {
+        let path = &self.spec.results_path;
+        let done: std::collections::HashSet<u64> = finished_pairs(path).into_iter().collect();
+        let plan = &self.spec.plan;
+        let mut text = String::new();
+        if std::fs::read(path).is_ok_and(|b| b.last().is_some_and(|&c| c != b'\n')) {
+            text.push('\n'); // a line the killed sink left half written ends here
+        }
+        let mut n = 0;
+        for pair in (0..plan.pairs.len() as u64).filter(|p| !done.contains(p)) {
+            text.push_str(&serde_json::to_string(&error_line(plan, pair, why))?);
+            text.push('\n');
+            n += 1;
+        }
+        LinesWriter::open(path)?.append(&text)?;
+        Ok(n)
+    }
+
     fn on_exit(&mut self, i: usize, status: ExitStatus) -> anyhow::Result<()> {
+        if status.code() == Some(FATAL_EXIT) {
+            let p = &self.procs[i];
+            let file = fatal_path(&self.spec.run_dir, p.stage.name(), p.replica);
+            let why = std::fs::read_to_string(&file).unwrap_or_else(|_| status.to_string());
+            return Err(anyhow::Error::new(FatalStage(format!(
+                "stage {}: {why}",
+                p.name()
+            ))));
+        }
         let p = &mut self.procs[i];
-        let name = format!("{} #{}", p.stage.name(), p.replica);
+        let name = p.name();
+        // Only the source (all pairs done) and the sink (all lines written) end by
+        // themselves; any other stage that exits 0 mid-run has stopped working.
+        let ends_by_itself = matches!(p.stage, StageId::Sink | StageId::Source);
+        let failed = !status.success() || !ends_by_itself;
+        // `always` once restarted stages that exit 0; such an exit is a failure now, so it
+        // and `on-failure` agree.
         let restart = match p.cfg.restart {
             Restart::Never => false,
-            Restart::OnFailure => !status.success(),
-            Restart::Always => {
-                !status.success() || !matches!(p.stage, StageId::Sink | StageId::Source)
-            }
+            Restart::OnFailure | Restart::Always => failed,
         };
-        if status.success() && !restart {
+        if !failed {
             p.finished = true;
             return Ok(());
         }
+        let status = match (p.hung, status.success()) {
+            (true, _) => format!("{status}, killed by the heartbeat watchdog"),
+            (false, true) => format!("{status} while the run was not over"),
+            (false, false) => status.to_string(),
+        };
+        p.last_beat = None;
         if !restart {
             bail!("stage {name} failed ({status}) and its restart policy is never");
         }
