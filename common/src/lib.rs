@@ -2,7 +2,7 @@
 //! kd-tree neighbourhoods, normals, the KPConv pyramid), benchmark metrics and the
 //! types that stages exchange.
 //!
-//! Conventions (see `DESIGN.md`): transforms are `T_target_source` (maps source
+//! Conventions (see `docs/method.md`): transforms are `T_target_source` (maps source
 //! points into the target frame), metres, `f32` storage, `f64` pose math.
 
 pub mod alloc;

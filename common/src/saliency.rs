@@ -1,4 +1,4 @@
-//! D3Feat's saliency score on a feature map (DESIGN.md §6), shared by FEDL
+//! D3Feat's saliency score on a feature map (docs/method.md §6), shared by FEDL
 //! (superpoint features) and RKDL (dense features).
 //!
 //! For the features `F` of one or more clouds (each `[n, c]` row-major) and each
@@ -196,7 +196,7 @@ mod tests {
         let mut indices = Vec::new();
         for r in rows {
             indices.extend_from_slice(r);
-            indices.extend(std::iter::repeat(n as u32).take(k - r.len()));
+            indices.extend(std::iter::repeat_n(n as u32, k - r.len()));
         }
         NeighborTable {
             indices,

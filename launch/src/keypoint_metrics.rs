@@ -1,7 +1,7 @@
 //! What `eval` and the trainer's validation measure of the learned path besides the pose:
 //! the patch inlier ratio of the superpoint matches (PIR) and the keypoint repeatability
 //! curve of the dense saliency (KR, the paper's Table 4), with seeded random keypoints as
-//! the peer (DESIGN §12).
+//! the peer (docs/method.md §12).
 
 use d3former_common::metrics::{keypoint_repeatability, patch_inlier_ratio, patch_overlap};
 use d3former_common::Transform;
@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 pub const KR_COUNTS: [usize; 8] = [4, 8, 16, 32, 64, 128, 256, 512];
 
 /// Radii of the two metrics: patch overlap = the matching radius of the losses
-/// (0.05 m / 0.6 m), KR = 0.1 m / 0.5 m (DESIGN §11-12).
+/// (0.05 m / 0.6 m), KR = 0.1 m / 0.5 m (docs/method.md §11-12).
 #[derive(Clone, Copy, Debug)]
 pub struct KeypointRadii {
     pub patch_overlap_m: f64,

@@ -9,8 +9,8 @@
 //!
 //! Preprocessing: each cloud is voxelised at the preset's `init_voxel_size`; when
 //! more than `point_limit` voxels remain, a seeded random subset of `point_limit`
-//! of them is kept (ChaCha8 with `subsample_seed`, partial Fisher-Yates, original
-//! order preserved), then the pyramid is built. Inference never reads GT.
+//! of them is kept (`geometry::limit_points` with `subsample_seed`; training uses the
+//! same function), then the pyramid is built. Inference never reads GT.
 
 use std::time::Instant;
 
@@ -18,12 +18,12 @@ use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use d3former_backbone::{BackboneOutput, PyramidTensors};
 use d3former_common::geometry::pyramid::build_pyramid;
-use d3former_common::geometry::{radius_neighbors, voxel_downsample, NeighborTable, Pyramid};
-use d3former_common::{Correspondences, PointCloud};
+use d3former_common::geometry::{
+    limit_points, radius_neighbors, voxel_downsample, NeighborTable, Pyramid,
+};
+use d3former_common::PointCloud;
 use d3former_fedl::{salient_masks, FedlInput, Segmentation};
 use d3former_rkdl::{RkdlCloud, RkdlOutput};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 use crate::model::Model;
 
@@ -46,23 +46,13 @@ pub type StageTimes = Vec<(String, f64)>;
 /// `[n, 3]` -> `[min(n_voxels, point_limit), 3]`.
 pub fn preprocess(model: &Model, cloud: &PointCloud) -> Result<Vec<[f32; 3]>> {
     let voxel = model.cfg.pyramid().init_voxel_size;
-    let mut pts = voxel_downsample(&cloud.points, voxel)
+    let pts = voxel_downsample(&cloud.points, voxel)
         .context("voxelising the input")?
         .points;
-    if let Some(limit) = model.cfg.point_limit {
-        if pts.len() > limit {
-            let mut rng = ChaCha8Rng::seed_from_u64(model.cfg.subsample_seed);
-            let mut idx: Vec<usize> = (0..pts.len()).collect();
-            for i in 0..limit {
-                let j = rng.random_range(i..idx.len());
-                idx.swap(i, j);
-            }
-            idx.truncate(limit);
-            idx.sort_unstable();
-            pts = idx.into_iter().map(|i| pts[i]).collect();
-        }
-    }
-    Ok(pts)
+    Ok(match model.cfg.point_limit {
+        Some(limit) => limit_points(pts, limit, model.cfg.subsample_seed),
+        None => pts,
+    })
 }
 
 /// Preprocessing + pyramid of one cloud.
@@ -174,18 +164,54 @@ pub fn rkdl_on_feats(
     )?)
 }
 
-/// The whole learned path in-process, with per-stage wall times.
-pub fn learned_correspondences(
-    model: &Model,
-    src: &PointCloud,
-    tgt: &PointCloud,
-    samples: usize,
-) -> Result<(Correspondences, StageTimes)> {
-    let (out, times) = learned_matching(model, src, tgt, samples)?;
-    Ok((out.correspondences, times))
+/// One cloud as the learned path's per-pair stages take it: the backbone's output (after
+/// the superpoint budget) and its dense level's radius neighbours.
+#[derive(Clone, Debug)]
+pub struct LearnedCloud {
+    pub backbone: BackboneOutput,
+    pub dense_neighbors: NeighborTable,
 }
 
-/// [`learned_correspondences`] returning RKDL's full output.
+/// The per-cloud half of inference: preprocessing, pyramid, backbone, then the superpoint
+/// budget (`max_superpoints`, else the preset's). `register`, `eval`, the pipeline's
+/// `backbone` process and training's validation all describe a cloud with this.
+pub fn describe_learned(
+    model: &Model,
+    cloud: &PointCloud,
+    max_superpoints: Option<usize>,
+) -> Result<LearnedCloud> {
+    let pyramid = cloud_pyramid(model, cloud)?;
+    let backbone = backbone_on_pyramid(model, &pyramid).context("backbone failed")?;
+    let cap = max_superpoints.or(model.cfg.max_superpoints);
+    let backbone = apply_superpoint_budget(backbone, cap, model.cfg.subsample_seed)
+        .context("superpoint budget")?;
+    let dense_neighbors = pyramid.levels[backbone.dense_level].neighbors.clone();
+    Ok(LearnedCloud {
+        backbone,
+        dense_neighbors,
+    })
+}
+
+/// The per-pair half of inference: FEDL, then RKDL with the Table 1 plan of `samples`;
+/// everything RKDL produced (superpoint matches, patches, dense saliency).
+pub fn match_learned(
+    model: &Model,
+    source: &LearnedCloud,
+    target: &LearnedCloud,
+    samples: usize,
+) -> Result<RkdlOutput> {
+    let fedl = fedl_stage(model, &source.backbone, &target.backbone).context("FEDL failed")?;
+    rkdl_on_feats(
+        model,
+        (&fedl.src_feats, &fedl.tgt_feats),
+        (&source.backbone, &source.dense_neighbors),
+        (&target.backbone, &target.dense_neighbors),
+        samples,
+    )
+    .context("RKDL matching failed")
+}
+
+/// [`describe_learned`] on both clouds and [`match_learned`], timed (`describe`, `match`).
 pub fn learned_matching(
     model: &Model,
     src: &PointCloud,
@@ -193,33 +219,13 @@ pub fn learned_matching(
     samples: usize,
 ) -> Result<(RkdlOutput, StageTimes)> {
     let mut times = StageTimes::new();
-    let mut lap =
-        |name: &str, t: Instant| times.push((name.to_string(), t.elapsed().as_secs_f64() * 1e3));
     let t = Instant::now();
-    let (ps, pt) = (
-        cloud_pyramid(model, src).context("source")?,
-        cloud_pyramid(model, tgt).context("target")?,
-    );
-    lap("pyramid", t);
+    let s = describe_learned(model, src, None).context("source")?;
+    let g = describe_learned(model, tgt, None).context("target")?;
+    times.push(("describe".into(), t.elapsed().as_secs_f64() * 1e3));
     let t = Instant::now();
-    let (bs, bt) = (
-        backbone_on_pyramid(model, &ps)?,
-        backbone_on_pyramid(model, &pt)?,
-    );
-    lap("backbone", t);
-    let t = Instant::now();
-    let fedl = fedl_stage(model, &bs, &bt)?;
-    lap("fedl", t);
-    let t = Instant::now();
-    let dl = bs.dense_level;
-    let out = rkdl_with_neighbors(
-        model,
-        &fedl,
-        (&bs, &ps.levels[dl].neighbors),
-        (&bt, &pt.levels[dl].neighbors),
-        samples,
-    )?;
-    lap("rkdl", t);
+    let out = match_learned(model, &s, &g, samples)?;
+    times.push(("match".into(), t.elapsed().as_secs_f64() * 1e3));
     Ok((out, times))
 }
 

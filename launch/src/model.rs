@@ -4,7 +4,7 @@
 
 mod config;
 mod error;
-mod weights;
+pub mod weights;
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -125,21 +125,29 @@ impl Model {
 /// The weights shipped inside the binary (`models/<preset>/model.safetensors`,
 /// trained by `d3former train`), by preset name.
 pub fn embedded(preset: &str) -> anyhow::Result<Model> {
-    let bytes: Option<&[u8]> = match preset {
+    // The bytes and the sha256 their MODEL_CARD records (build.rs reads it from the card).
+    let embedded: Option<(&[u8], &str)> = match preset {
         #[cfg(embed_indoor_small)]
-        "indoor-small" => Some(include_bytes!(
-            "../../models/indoor-small/model.safetensors"
+        "indoor-small" => Some((
+            include_bytes!("../../models/indoor-small/model.safetensors"),
+            env!("D3FORMER_SHA256_INDOOR_SMALL"),
         )),
         #[cfg(embed_outdoor_small)]
-        "outdoor-small" => Some(include_bytes!(
-            "../../models/outdoor-small/model.safetensors"
+        "outdoor-small" => Some((
+            include_bytes!("../../models/outdoor-small/model.safetensors"),
+            env!("D3FORMER_SHA256_OUTDOOR_SMALL"),
         )),
         _ => None,
     };
-    match bytes {
-        Some(b) => Model::from_safetensors_bytes(&ModelConfig::preset(preset)?, b),
-        None => anyhow::bail!("this build embeds no model for preset {preset}"),
-    }
+    let Some((bytes, sha256)) = embedded else {
+        anyhow::bail!("this build embeds no model for preset {preset}");
+    };
+    let name = Path::new("<embedded>")
+        .join(preset)
+        .join("model.safetensors");
+    let card = format!("models/{preset}/MODEL_CARD.md");
+    weights::verify_checksum(&name, bytes, sha256, &card)?;
+    Model::from_safetensors_bytes(&ModelConfig::preset(preset)?, bytes)
 }
 
 impl Model {

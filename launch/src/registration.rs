@@ -27,10 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::exit::RegistrationFailed;
 use crate::fitness::{evaluate_clouds, Fitness};
 use crate::hints;
-use crate::learned::{
-    apply_superpoint_budget, backbone_on_pyramid, cloud_pyramid, fedl_stage, rkdl_on_feats,
-    FedlOutput,
-};
+use crate::learned::{describe_learned, fedl_stage, match_learned, rkdl_on_feats, FedlOutput};
 use crate::model::{Model, ModelConfig};
 
 /// Which correspondence front end runs before the pose estimator.
@@ -143,7 +140,7 @@ pub struct RegisterOptions {
     pub scene: Option<Scene>,
     /// FPFH voxel size; `None`: the scene's default.
     pub voxel_size_m: Option<f32>,
-    /// RANSAC iterations (DESIGN §10: 50,000).
+    /// RANSAC iterations (docs/method.md §10: 50,000).
     pub ransac_iters: usize,
     pub seed: u64,
     /// Learned path: weights (`None`: the model embedded in the binary).
@@ -237,11 +234,7 @@ pub enum CloudFeatures {
     Learned(Box<LearnedCloud>),
 }
 
-#[derive(Clone, Debug)]
-pub struct LearnedCloud {
-    pub backbone: d3former_backbone::BackboneOutput,
-    pub dense_neighbors: d3former_common::geometry::NeighborTable,
-}
+pub use crate::learned::LearnedCloud;
 
 /// The preset a learned registration uses when none is named.
 pub fn default_preset(scene: Scene) -> &'static str {
@@ -327,18 +320,11 @@ impl Registrar {
                     .describe(cloud)
                     .context("FPFH description failed")?,
             )),
-            Some(model) => {
-                let pyramid = cloud_pyramid(model, cloud)?;
-                let backbone = backbone_on_pyramid(model, &pyramid).context("backbone failed")?;
-                let cap = self.opts.max_superpoints.or(model.cfg.max_superpoints);
-                let backbone = apply_superpoint_budget(backbone, cap, model.cfg.subsample_seed)
-                    .context("superpoint budget")?;
-                let dense_neighbors = pyramid.levels[backbone.dense_level].neighbors.clone();
-                Ok(CloudFeatures::Learned(Box::new(LearnedCloud {
-                    backbone,
-                    dense_neighbors,
-                })))
-            }
+            Some(model) => Ok(CloudFeatures::Learned(Box::new(describe_learned(
+                model,
+                cloud,
+                self.opts.max_superpoints,
+            )?))),
         }
     }
 
@@ -366,8 +352,7 @@ impl Registrar {
         source: &LearnedCloud,
         target: &LearnedCloud,
     ) -> anyhow::Result<d3former_rkdl::RkdlOutput> {
-        let fedl = self.fedl(source, target)?;
-        self.rkdl(&fedl.src_feats, &fedl.tgt_feats, source, target)
+        match_learned(self.learned_model()?, source, target, self.opts.samples)
     }
 
     fn learned_model(&self) -> anyhow::Result<&Model> {

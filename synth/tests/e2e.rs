@@ -190,7 +190,7 @@ fn outdoor_dataset_reads_back_with_consistent_ground_truth_and_is_thread_indepen
             let t = &p.t_target_source;
             let dist = t.fixed_view::<3, 1>(0, 3).norm();
             assert!(
-                dist <= 10.0 + 1e-9 && dist >= 5.0 - 1e-9,
+                (5.0 - 1e-9..=10.0 + 1e-9).contains(&dist),
                 "pair {}-{} {dist} m apart",
                 p.target,
                 p.source

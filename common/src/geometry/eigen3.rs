@@ -44,7 +44,7 @@ pub(crate) fn smallest_eigenvector(a: &Matrix3<f64>) -> (Vector3<f64>, [f64; 3])
         .copied()
         .unwrap_or_else(Vector3::z);
     let n2 = best.norm_squared();
-    if !(n2 > 1e-24) {
+    if n2.is_nan() || n2 <= 1e-24 {
         return (fallback(a).0, vals);
     }
     (best / n2.sqrt(), vals)

@@ -9,14 +9,17 @@ mod calibrate;
 mod eigen3;
 mod error;
 pub mod knn;
+pub mod local_frame;
 pub mod normals;
 pub mod pyramid;
 pub mod rotation;
+pub mod subset;
 pub mod voxel;
 
 pub use calibrate::{calibrate_neighbor_limits, neighbor_count_limit};
 pub use error::GeometryError;
 pub use knn::{knn_batch, nearest_batch, radius_neighbors, radius_neighbors_with_tree, KdTree3};
+pub use local_frame::{local_frames, LocalFrame};
 pub use normals::{
     estimate_normals, estimate_normals_with_tree, normal_of_neighbourhood, NormalConfig,
     NormalOrientation,
@@ -26,6 +29,7 @@ pub use rotation::{
     centroid, rotation_angle_axis, so3_sweep, transform_points, turn_about, uniform_rotation,
     SweepRotation,
 };
+pub use subset::{limit_points, seeded_subset};
 pub use voxel::{voxel_downsample, VoxelGrid};
 
 /// Checks that every coordinate is finite and that the count fits `u32` indices

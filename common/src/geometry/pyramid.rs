@@ -1,4 +1,4 @@
-//! The KPConv-FPN preprocessing pyramid (DESIGN.md §4).
+//! The KPConv-FPN preprocessing pyramid (docs/method.md §4).
 //!
 //! Stage `i` holds the input voxelised at `init_voxel_size * 2^i` (stage 0 is the
 //! voxelised input itself). Every stage has radius neighbours; consecutive stages
@@ -60,7 +60,7 @@ pub struct Pyramid {
     pub upsampling: Vec<NeighborTable>,
 }
 
-/// Pyramid parameters of a preset (DESIGN.md §4).
+/// Pyramid parameters of a preset (docs/method.md §4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PyramidConfig {
     pub num_stages: usize,
@@ -160,7 +160,7 @@ pub(crate) fn stage_points(
 }
 
 /// Builds the pyramid of one raw cloud, exactly as GeoTransformer's
-/// `precompute_data_stack_mode` (DESIGN.md §4).
+/// `precompute_data_stack_mode` (docs/method.md §4).
 ///
 /// # Shapes
 /// `points`: `[n, 3]` raw points -> levels `[n_i, 3]` with neighbours `[n_i, l_i]`;

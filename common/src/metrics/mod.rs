@@ -1,4 +1,4 @@
-//! Benchmark metrics (DESIGN.md §12): pure functions in `f64`.
+//! Benchmark metrics (docs/method.md §12): pure functions in `f64`.
 //!
 //! - correspondences: inlier ratio (IR), feature match recall (FMR);
 //! - pose errors: RRE, RTE, the KITTI success test;

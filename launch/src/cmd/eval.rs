@@ -1,7 +1,7 @@
 //! `d3former eval`: registration benchmarks on 3DMatch / 3DLoMatch / KITTI layout folders.
 //!
 //! Every cloud's per-cloud stage (descriptors / backbone) runs once and is reused for all
-//! the pairs it is part of. Metrics follow DESIGN §12.
+//! the pairs it is part of. Metrics follow docs/method.md §12.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -327,8 +327,8 @@ fn evaluate(
     for pair in pairs {
         let start = Instant::now();
         for path in [&pair.source_path, &pair.target_path] {
-            if !cache.contains_key(path) && !(rotate_source.is_some() && path == &pair.source_path)
-            {
+            let turned = rotate_source.is_some() && path == &pair.source_path;
+            if !cache.contains_key(path) && !turned {
                 let cloud = read_cloud(path)?;
                 cache.insert(
                     path.clone(),

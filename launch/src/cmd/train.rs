@@ -1,4 +1,4 @@
-//! `d3former train`: trains a preset on a dataset folder (DESIGN.md §11).
+//! `d3former train`: trains a preset on a dataset folder (docs/method.md §11).
 //!
 //! ```text
 //! d3former train --preset indoor-small --data DIR --out RUN_DIR [--phase baseline|full]

@@ -146,7 +146,7 @@ fn carried_unchecked(key: &str) -> bool {
 pub fn import(a: &ImportArgs) -> anyhow::Result<Imported> {
     let model = preset_tensors(&a.preset, a.seed)?;
     let ckpt = read_torch_checkpoint(&a.checkpoint)?;
-    let (unchecked, ckpt): (Vec<(String, Tensor)>, Vec<(String, Tensor)>) = ckpt
+    let (unchecked, ckpt): (Vec<_>, Vec<_>) = ckpt
         .into_iter()
         .partition(|(k, _)| carried_unchecked(k.strip_prefix("module.").unwrap_or(k)));
     let (mut merged, mut report) = map_state_dict(ckpt, &model)?;

@@ -60,7 +60,7 @@ fn end_to_end_random_weights_is_deterministic() {
     assert!(c.weights.iter().all(|&w| w > cfg.rkdl.confidence_threshold));
     assert_eq!(
         times.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(),
-        ["pyramid", "backbone", "fedl", "rkdl"]
+        ["describe", "match"]
     );
     // The stage functions give the same as the convenience path.
     let (bs, bt) = (

@@ -8,8 +8,8 @@ use candle_core::{Device, Tensor};
 use d3former_backbone::BackboneOutput;
 use d3former_common::geometry::NeighborTable;
 use d3former_common::msg::{
-    now_ns, Layout, MsgError, MsgHeader, MsgKind, MsgView, StageId, StageTime, TensorName,
-    TensorPublisher, TensorSpec, TensorWriter,
+    now_ns, write_table, Block64, Layout, MsgError, MsgHeader, MsgKind, MsgView, StageId,
+    StageTime, TensorName, TensorPublisher, TensorSpec, TensorWriter,
 };
 use d3former_common::{Correspondences, PointCloud, Transform};
 use d3former_fpfh::{Described, FPFH_BINS};
@@ -27,31 +27,98 @@ pub struct Envelope<'a> {
     pub time: Option<StageTime>,
 }
 
-/// Loans a sample for `specs`, lets `fill` write the tensors in place, stamps and sends it.
+/// Where encoded messages go: a channel's publisher, or a [`Captured`] buffer.
+pub trait MsgOut {
+    /// The channel's name, for errors.
+    fn channel(&self) -> &str;
+    /// Provides a message of `layout` (its tensor table written), lets `fill` write the
+    /// tensors and `stamp` the rest of the header, and sends it.
+    fn put(
+        &self,
+        layout: Layout,
+        fill: impl FnOnce(&mut TensorWriter<'_>),
+        stamp: impl FnOnce(&mut MsgHeader),
+    ) -> Result<(), MsgError>;
+}
+
+impl MsgOut for TensorPublisher {
+    fn channel(&self) -> &str {
+        &self.channel
+    }
+
+    fn put(
+        &self,
+        layout: Layout,
+        fill: impl FnOnce(&mut TensorWriter<'_>),
+        stamp: impl FnOnce(&mut MsgHeader),
+    ) -> Result<(), MsgError> {
+        let mut msg = self.loan(layout)?;
+        fill(&mut msg.writer());
+        stamp(msg.header_mut());
+        self.send(msg)?;
+        Ok(())
+    }
+}
+
+/// Messages encoded into memory instead of shared memory: the same bytes a subscriber
+/// would see (seed inputs of the message fuzzer, decoder tests).
+pub struct Captured {
+    pub channel: String,
+    pub messages: std::cell::RefCell<Vec<(MsgHeader, Vec<Block64>)>>,
+}
+
+impl Captured {
+    pub fn new(channel: &str) -> Self {
+        Captured {
+            channel: channel.to_string(),
+            messages: Default::default(),
+        }
+    }
+}
+
+impl MsgOut for Captured {
+    fn channel(&self) -> &str {
+        &self.channel
+    }
+
+    fn put(
+        &self,
+        layout: Layout,
+        fill: impl FnOnce(&mut TensorWriter<'_>),
+        stamp: impl FnOnce(&mut MsgHeader),
+    ) -> Result<(), MsgError> {
+        let mut header = MsgHeader::default();
+        write_table(&mut header, &layout);
+        let mut blocks = vec![Block64::default(); layout.blocks()];
+        fill(&mut TensorWriter::new(&mut blocks, &layout));
+        stamp(&mut header);
+        self.messages.borrow_mut().push((header, blocks));
+        Ok(())
+    }
+}
+
+/// Lays out `specs`, lets `fill` write the tensors in place, stamps and sends the message.
 pub fn send(
-    publisher: &TensorPublisher,
+    out: &impl MsgOut,
     env: Envelope<'_>,
     specs: &[TensorSpec],
     fill: impl FnOnce(&mut TensorWriter<'_>),
 ) -> Result<(), MsgError> {
-    let layout = Layout::new(&publisher.channel, specs)?;
-    let mut msg = publisher.loan(layout)?;
-    fill(&mut msg.writer());
-    let h = msg.header_mut();
-    h.inherit(env.base);
-    h.kind = env.kind as u32;
-    h.sender_stage = env.sender as u32;
-    if let Some(mut t) = env.time {
-        t.t_out_ns = now_ns();
-        h.push_time(t);
-    }
-    publisher.send(msg)?;
-    Ok(())
+    let layout = Layout::new(out.channel(), specs)?;
+    out.put(layout, fill, |h| {
+        h.inherit(env.base);
+        h.kind = env.kind as u32;
+        h.sender_stage = env.sender as u32;
+        if let Some(mut t) = env.time {
+            t.t_out_ns = now_ns();
+            h.push_time(t);
+        }
+    })
 }
 
 /// An error record for the ids of `base`.
 pub fn send_error(
-    publisher: &TensorPublisher,
+    publisher: &impl MsgOut,
     base: &MsgHeader,
     sender: StageId,
     time: Option<StageTime>,
@@ -77,12 +144,12 @@ pub fn send_error(
 }
 
 /// A message with no tensors (pair announcements, control).
-pub fn send_empty(publisher: &TensorPublisher, env: Envelope<'_>) -> Result<(), MsgError> {
+pub fn send_empty(publisher: &impl MsgOut, env: Envelope<'_>) -> Result<(), MsgError> {
     send(publisher, env, &[], |_| {})
 }
 
 pub fn send_cloud(
-    publisher: &TensorPublisher,
+    publisher: &impl MsgOut,
     env: Envelope<'_>,
     cloud: &PointCloud,
 ) -> Result<(), MsgError> {
@@ -101,7 +168,7 @@ pub fn decode_cloud(view: &MsgView<'_>) -> Result<PointCloud, MsgError> {
 }
 
 pub fn send_features(
-    publisher: &TensorPublisher,
+    publisher: &impl MsgOut,
     env: Envelope<'_>,
     features: &CloudFeatures,
 ) -> Result<(), MsgError> {
@@ -242,11 +309,11 @@ fn decode_neighbors(view: &MsgView<'_>, index: u16, n: usize) -> Result<Neighbor
 /// `level_points` (every pyramid level's points) is not sent: no later stage reads it, and a
 /// decoded output has it empty.
 pub fn send_backbone(
-    publisher: &TensorPublisher,
+    publisher: &impl MsgOut,
     env: Envelope<'_>,
     c: &LearnedCloud,
 ) -> Result<(), MsgError> {
-    let ch = publisher.channel.as_str();
+    let ch = publisher.channel();
     let b = &c.backbone;
     let (n_s, c_s) = dims2(&b.superpoint_feats, ch, "superpoint feats")?;
     let (n_d, c_d) = dims2(&b.dense_feats, ch, "dense feats")?;
@@ -326,12 +393,12 @@ pub fn decode_backbone(view: &MsgView<'_>) -> Result<LearnedCloud, MsgError> {
 /// FEDL's output for one pair on the `fedl` channel: `SuperFeatures[0]` `[n_s, c]` (source)
 /// and `SuperFeatures[1]` `[n_t, c]` (target), f32.
 pub fn send_fedl(
-    publisher: &TensorPublisher,
+    publisher: &impl MsgOut,
     env: Envelope<'_>,
     src: &Tensor,
     tgt: &Tensor,
 ) -> Result<(), MsgError> {
-    let ch = publisher.channel.as_str();
+    let ch = publisher.channel();
     let (n_s, c) = dims2(src, ch, "source feats")?;
     let (n_t, c_t) = dims2(tgt, ch, "target feats")?;
     let specs = [
@@ -394,7 +461,7 @@ pub fn decode_features(view: &MsgView<'_>) -> Result<CloudFeatures, MsgError> {
 }
 
 pub fn send_corr(
-    publisher: &TensorPublisher,
+    publisher: &impl MsgOut,
     env: Envelope<'_>,
     corr: &Correspondences,
 ) -> Result<(), MsgError> {
@@ -436,7 +503,7 @@ pub fn decode_corr(view: &MsgView<'_>) -> Result<Correspondences, MsgError> {
 }
 
 pub fn send_result(
-    publisher: &TensorPublisher,
+    publisher: &impl MsgOut,
     env: Envelope<'_>,
     r: &RegistrationResult,
 ) -> Result<(), MsgError> {

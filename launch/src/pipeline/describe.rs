@@ -28,6 +28,7 @@ fn run_on(ctx: StageCtx, out: &str) -> anyhow::Result<()> {
     ctx.ready()?;
     while ctx.wait(&[&clouds])? {
         while let Some(msg) = clouds.receive()? {
+            ctx.beat();
             let header = *msg.header();
             if header.cloud_id % ctx.replicas as u64 != ctx.replica as u64 {
                 continue;

@@ -147,8 +147,8 @@ pub fn run_sequential(plan: &Plan, registrar: &Registrar) -> anyhow::Result<SeqR
         };
         transforms.push(t);
         // Stream order: a cloud older than this pair's target is never used again.
-        for c in 0..pair.target.min(pair.source) {
-            cache[c] = None;
+        for c in cache.iter_mut().take(pair.target.min(pair.source)) {
+            *c = None;
         }
     }
     Ok(SeqRun {

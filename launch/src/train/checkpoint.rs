@@ -64,6 +64,7 @@ pub fn save_checkpoint(
     let part = run_dir.join("model.safetensors.part");
     candle_core::safetensors::save(model, &part)?;
     std::fs::rename(&part, &out)?;
+    crate::model::weights::write_checksum(&out)?;
     Ok(())
 }
 

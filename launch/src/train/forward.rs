@@ -7,13 +7,10 @@
 use anyhow::{Context, Result};
 use candle_core::{DType, Device, Tensor};
 use d3former_backbone::{KpConvFpn, KpConvPath, PyramidTensors};
-use d3former_common::geometry::{build_pyramid, voxel_downsample, Pyramid};
+use d3former_common::geometry::{build_pyramid, limit_points, voxel_downsample, Pyramid};
 use d3former_common::Transform;
 use d3former_fedl::{salient_masks, EmbeddingMode, FedlInput};
 use d3former_rkdl::{log_optimal_transport_t, point_to_node_partition, Patches};
-use rand::seq::index::sample;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::loss_circle::{circle_loss, CircleLossConfig};
@@ -21,7 +18,7 @@ use super::loss_fine::{fine_loss, FineLabels, PatchPoints};
 use super::targets::{node_overlaps, patch_points, sample_fine_targets};
 use crate::model::{Model, ModelConfig};
 
-/// Loss numbers (DESIGN.md §11). Defaults: 3DMatch.
+/// Loss numbers (docs/method.md §11). Defaults: 3DMatch.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LossConfig {
@@ -89,11 +86,7 @@ pub fn prepare_cloud(points: &[[f32; 3]], cfg: &ModelConfig, seed: u64) -> Resul
         .context("voxelising a training cloud")?
         .points;
     if let Some(limit) = cfg.point_limit {
-        if pts.len() > limit {
-            let mut idx = sample(&mut ChaCha8Rng::seed_from_u64(seed), pts.len(), limit).into_vec();
-            idx.sort_unstable();
-            pts = idx.into_iter().map(|i| pts[i]).collect();
-        }
+        pts = limit_points(pts, limit, seed);
     }
     let pyramid = build_pyramid(&pts, p).context("building the pyramid of a training cloud")?;
     let tensors = PyramidTensors::new(&pyramid, &Device::Cpu)?;

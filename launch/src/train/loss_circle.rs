@@ -1,4 +1,4 @@
-//! Overlap-aware circle loss on superpoints (DESIGN.md §11; GeoTransformer's
+//! Overlap-aware circle loss on superpoints (docs/method.md §11; GeoTransformer's
 //! `CoarseMatchingLoss` + `weighted_circle_loss`).
 //!
 //! With L2-normalised features, `d_ij = sqrt(2 - 2 f_i . f_j)`. A pair is positive

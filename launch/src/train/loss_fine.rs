@@ -1,4 +1,4 @@
-//! Fine-matching loss (DESIGN.md §11; GeoTransformer's `FineMatchingLoss`): the
+//! Fine-matching loss (docs/method.md §11; GeoTransformer's `FineMatchingLoss`): the
 //! negative log-likelihood of the Sinkhorn log-assignment at the labels.
 //!
 //! For each superpoint pair `p` with target patch `a = 0..k` and source patch
@@ -42,7 +42,7 @@ impl FineLabels {
         t_target_source: &Transform,
         radius_m: f64,
     ) -> Self {
-        let p = if k == 0 { 0 } else { target.points.len() / k };
+        let p = target.points.len().checked_div(k).unwrap_or(0);
         let r2 = radius_m * radius_m;
         let k1 = k + 1;
         let mut indices = Vec::new();
@@ -80,8 +80,8 @@ impl FineLabels {
                     indices.push(off + (a * k1 + k) as u32);
                 }
             }
-            for b in 0..k {
-                if source.masks[base + b] && !col_hit[b] {
+            for (b, &hit) in col_hit.iter().enumerate() {
+                if source.masks[base + b] && !hit {
                     indices.push(off + (k * k1 + b) as u32);
                 }
             }

@@ -1,4 +1,4 @@
-//! Training machinery for the learned model (DESIGN.md §11, issue 5).
+//! Training machinery for the learned model (docs/method.md §11, issue 5).
 //!
 //! - losses: [`loss_circle`] (overlap-aware circle loss on superpoints) and
 //!   [`loss_fine`] (Sinkhorn log-assignment NLL), with GT [`targets`];

@@ -15,7 +15,7 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Result, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
-/// Optimiser and schedule numbers (DESIGN.md §11). Defaults: Adam, lr 1e-4, weight
+/// Optimiser and schedule numbers (docs/method.md §11). Defaults: Adam, lr 1e-4, weight
 /// decay 1e-6 (L2, as torch's Adam), lr x 0.95 per epoch, clipping at norm 10.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -384,7 +384,6 @@ impl Trainer {
         let Some(val) = &self.val else { return Ok(()) };
         let m = validate(
             &self.model,
-            self.segmenter(),
             val,
             &self.cfg.data,
             self.cfg.val_pairs,
@@ -395,7 +394,6 @@ impl Trainer {
         if self.cfg.val_rotated {
             line["val_rotated"] = json!(validate(
                 &self.model,
-                self.segmenter(),
                 val,
                 &self.cfg.data,
                 self.cfg.val_pairs,
@@ -418,7 +416,7 @@ impl Trainer {
             let mut rec = self.step()?;
             self.state.elapsed_s += t0.elapsed().as_secs_f64();
             let done = self.state.step;
-            if done % self.cfg.log_every.max(1) == 0 || done == 1 || done == total {
+            if done.is_multiple_of(self.cfg.log_every.max(1)) || done == 1 || done == total {
                 let rate = (done - window.1) as f64 / window.0.elapsed().as_secs_f64().max(1e-9);
                 window = (Instant::now(), done);
                 rec["steps_per_s"] = json!(rate);
@@ -429,7 +427,7 @@ impl Trainer {
                 ));
             }
             bar.set_position(done);
-            if self.cfg.val_every > 0 && done % self.cfg.val_every == 0 && done < total {
+            if self.cfg.val_every > 0 && done.is_multiple_of(self.cfg.val_every) && done < total {
                 self.validate()?;
             }
             if last_ck.elapsed().as_secs_f64() >= self.cfg.checkpoint_every_s {

@@ -122,11 +122,10 @@ fn straight_run_equals_half_resume_half_and_full_phase_starts_from_baseline() {
     );
     let cfg_text = std::fs::read_to_string(b.path().join("config.toml")).unwrap();
     assert!(
-        ModelConfig::from_toml(&cfg_text, "t")
+        !ModelConfig::from_toml(&cfg_text, "t")
             .unwrap()
             .fedl
             .fedl_attention
-            == false
     );
 
     // Phase full from the baseline: FEDL's saliency layers are added, the rest copied.

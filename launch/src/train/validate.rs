@@ -8,15 +8,13 @@ use anyhow::Result;
 use d3former_common::metrics::{
     feature_match_recall, inlier_ratio, kitti_registered, FMR_INLIER_RATIO,
 };
-use d3former_common::Transform;
-use d3former_fedl::{salient_masks, FedlInput};
+use d3former_common::{PointCloud, Transform};
 use d3former_pose::{Estimator, EstimatorConfig};
-use d3former_rkdl::RkdlCloud;
 use serde::Serialize;
 
 use super::data::{load_sample, DataConfig, Layout, PairSet};
-use super::forward::{prepare_cloud, Segmenter};
 use crate::keypoint_metrics::{superpoint_pir, KeypointRadii};
+use crate::learned::{describe_learned, match_learned};
 use crate::model::Model;
 
 /// Validation metrics over the evaluated pairs.
@@ -26,7 +24,7 @@ pub struct ValMetrics {
     pub inlier_ratio: f64,
     pub feature_match_recall: f64,
     pub registration_recall: f64,
-    /// Share of superpoint matches whose patches overlap under GT (DESIGN §12): the first
+    /// Share of superpoint matches whose patches overlap under GT (docs/method.md §12): the first
     /// metric to show a feature collapse (FMR stays 0 long before and after).
     pub patch_inlier_ratio: f64,
 }
@@ -55,7 +53,6 @@ fn rmse_under(t_gt: &Transform, t_est: &Transform, pts: &[[f32; 3]]) -> f64 {
 /// them.
 pub fn validate(
     model: &Model,
-    seg: Segmenter<'_>,
     set: &PairSet,
     data: &DataConfig,
     max_pairs: usize,
@@ -88,70 +85,13 @@ pub fn validate(
             transform_points(&m, &mut s.source);
             s.t_target_source *= m.try_inverse().unwrap_or_else(Transform::identity);
         }
-        let pt = prepare_cloud(&s.target, &model.cfg, model.cfg.subsample_seed)?;
-        let ps = prepare_cloud(&s.source, &model.cfg, model.cfg.subsample_seed)?;
-        let bt = model.backbone.forward_inference(&pt.tensors)?;
-        let bs = model.backbone.forward_inference(&ps.tensors)?;
-        let (sal_t, sal_s) = match seg {
-            Segmenter::Off => (
-                vec![false; bt.superpoints.len()],
-                vec![false; bs.superpoints.len()],
-            ),
-            Segmenter::Frozen(bb) => {
-                let (ft, fs) = (
-                    bb.forward_inference(&pt.tensors)?,
-                    bb.forward_inference(&ps.tensors)?,
-                );
-                let m = salient_masks(
-                    &fs.superpoint_feats,
-                    &fs.superpoint_neighbors,
-                    &ft.superpoint_feats,
-                    &ft.superpoint_neighbors,
-                    model.cfg.fedl.salient_fraction,
-                )?;
-                (m.tgt_salient, m.src_salient)
-            }
-            Segmenter::Own => {
-                let m = salient_masks(
-                    &bs.superpoint_feats,
-                    &bs.superpoint_neighbors,
-                    &bt.superpoint_feats,
-                    &bt.superpoint_neighbors,
-                    model.cfg.fedl.salient_fraction,
-                )?;
-                (m.tgt_salient, m.src_salient)
-            }
-        };
-        let (f_s, f_t) = model.fedl.forward(
-            FedlInput {
-                points: &bs.superpoints,
-                feats: &bs.superpoint_feats,
-                salient: &sal_s,
-            },
-            FedlInput {
-                points: &bt.superpoints,
-                feats: &bt.superpoint_feats,
-                salient: &sal_t,
-            },
-        )?;
-        let dl = bt.dense_level;
-        let out = model.rkdl.forward(
-            RkdlCloud {
-                superpoints: &bs.superpoints,
-                superpoint_feats: &f_s,
-                dense_points: &bs.dense_points,
-                dense_feats: &bs.dense_feats,
-                dense_neighbors: &ps.pyramid.levels[dl].neighbors,
-            },
-            RkdlCloud {
-                superpoints: &bt.superpoints,
-                superpoint_feats: &f_t,
-                dense_points: &bt.dense_points,
-                dense_feats: &bt.dense_feats,
-                dense_neighbors: &pt.pyramid.levels[dl].neighbors,
-            },
-            model.cfg.rkdl.samples,
-        )?;
+        // The inference path itself, as `register` runs it (budget, segmentation by the
+        // model's own backbone, LGR), on the pair's points as loaded.
+        let (target, source) = (
+            describe_learned(model, &PointCloud::new(s.target.clone()), None)?,
+            describe_learned(model, &PointCloud::new(s.source.clone()), None)?,
+        );
+        let out = match_learned(model, &source, &target, model.cfg.rkdl.samples)?;
         irs.push(inlier_ratio(
             &out.correspondences,
             &s.t_target_source,
@@ -159,8 +99,8 @@ pub fn validate(
         ));
         pirs.push(superpoint_pir(
             &out,
-            &bs.dense_points,
-            &bt.dense_points,
+            &source.backbone.dense_points,
+            &target.backbone.dense_points,
             &s.t_target_source,
             overlap_radius_m,
         ));

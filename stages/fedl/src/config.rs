@@ -1,4 +1,4 @@
-//! FEDL configuration (DESIGN.md §7-§8).
+//! FEDL configuration (docs/method.md §7-§8).
 
 use serde::{Deserialize, Serialize};
 
@@ -121,13 +121,16 @@ impl FedlConfig {
     /// Checks the numbers that would otherwise fail deep inside a forward.
     pub fn validate(&self) -> Result<(), crate::FedlError> {
         let bad = |reason: String| Err(crate::FedlError::Config { reason });
-        if self.num_heads == 0 || self.hidden_dim == 0 || self.hidden_dim % self.num_heads != 0 {
+        if self.num_heads == 0
+            || self.hidden_dim == 0
+            || !self.hidden_dim.is_multiple_of(self.num_heads)
+        {
             return bad(format!(
                 "hidden_dim {} must be a positive multiple of num_heads {}",
                 self.hidden_dim, self.num_heads
             ));
         }
-        if self.hidden_dim % 2 != 0 {
+        if !self.hidden_dim.is_multiple_of(2) {
             return bad(format!(
                 "hidden_dim {} must be even (sin/cos pairs)",
                 self.hidden_dim

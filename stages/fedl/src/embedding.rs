@@ -1,5 +1,5 @@
 //! Sinusoidal embedding and GeoTransformer's geometric structure embedding
-//! (`transformer.embedding.{proj_d,proj_a}`), DESIGN.md §8.
+//! (`transformer.embedding.{proj_d,proj_a}`), docs/method.md §8.
 
 use std::sync::Arc;
 

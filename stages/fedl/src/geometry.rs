@@ -1,4 +1,4 @@
-//! Embedding indices of the geometric structure embedding (DESIGN.md §8).
+//! Embedding indices of the geometric structure embedding (docs/method.md §8).
 //!
 //! Distance index `rho_ij = |p_i - p_j| / sigma_d`; angle index
 //! `theta_ij^m = angle(x_m - p_i, p_j - p_i) / sigma_a` (degrees), `x_m` the `k`

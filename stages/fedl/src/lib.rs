@@ -1,5 +1,5 @@
 //! FEDL: saliency-guided segmentation and the geometric transformer with
-//! saliency-guided intra attention (DESIGN.md §6-§8).
+//! saliency-guided intra attention (docs/method.md §6-§8).
 //!
 //! ```text
 //! backbone superpoints + feats ──► salient_masks ──► Fedl::forward ──► L2-normalised feats

@@ -1,4 +1,4 @@
-//! FEDL's saliency-guided intra attention (DESIGN.md §8): queries from the
+//! FEDL's saliency-guided intra attention (docs/method.md §8): queries from the
 //! non-salient superpoints of a cloud, keys and values from its salient ones;
 //! `F_NS <- LN(F_NS + MLP(A_NS))`, salient features unchanged.
 //! Key paths: `attention.{proj_q,proj_k,proj_v}`, `mlp.{expand,squeeze}`, `norm`.

@@ -1,4 +1,4 @@
-//! Saliency-guided segmentation (DESIGN.md §7): the top `salient_fraction` of
+//! Saliency-guided segmentation (docs/method.md §7): the top `salient_fraction` of
 //! each cloud's superpoints by D3Feat saliency (§6) of the backbone's superpoint
 //! features, normalised over both clouds, are salient.
 

@@ -1,6 +1,6 @@
 //! The FEDL transformer (`transformer.*`): in_proj, the block sequence
 //! (geometric self-attention, saliency-guided intra attention, cross attention),
-//! out_proj and L2 normalisation (DESIGN.md §8).
+//! out_proj and L2 normalisation (docs/method.md §8).
 //!
 //! Key paths mirror GeoTransformer's `GeometricTransformer`: `in_proj`,
 //! `embedding.{proj_d,proj_a}`, `transformer.layers.{i}` (the self / cross layers
@@ -262,7 +262,8 @@ mod timing {
             .collect();
         let feats = Tensor::randn(0f32, 1.0, (n, 256), &Device::Cpu).unwrap();
         let sal = vec![false; n];
-        for mode in [EmbeddingMode::Lookup] {
+        {
+            let mode = EmbeddingMode::Lookup;
             let t = std::time::Instant::now();
             let inp = FedlInput {
                 points: &pts,

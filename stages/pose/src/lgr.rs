@@ -1,4 +1,4 @@
-//! Local-to-global registration (LGR, GeoTransformer; DESIGN.md §10).
+//! Local-to-global registration (LGR, GeoTransformer; docs/method.md §10).
 //!
 //! One weighted-SVD hypothesis per superpoint match (`Correspondences::patch`) with at
 //! least `min_patch_correspondences` correspondences (weights = confidence); each is scored

@@ -1,4 +1,4 @@
-//! d3former pose stage: weighted SVD (Kabsch), LGR and RANSAC (DESIGN.md §10).
+//! d3former pose stage: weighted SVD (Kabsch), LGR and RANSAC (docs/method.md §10).
 //!
 //! All estimators take [`d3former_common::Correspondences`] and return a
 //! [`RegistrationResult`] holding `T_target_source`; failures are typed [`PoseError`]s,

@@ -1,4 +1,4 @@
-//! RANSAC over correspondences (DESIGN.md §10): seeded, parallel, deterministic on any
+//! RANSAC over correspondences (docs/method.md §10): seeded, parallel, deterministic on any
 //! thread count.
 //!
 //! Each iteration draws `sample_size` distinct correspondences, rejects the sample unless

@@ -1,4 +1,4 @@
-//! Weighted SVD (Kabsch) in `f64`, exactly as DESIGN.md §10:
+//! Weighted SVD (Kabsch) in `f64`, exactly as docs/method.md §10:
 //! normalise weights; `H = (src - c_s)^T W (tgt - c_t)`;
 //! `R = V diag(1, 1, sign det(V U^T)) U^T`; `t = c_t - R c_s`.
 

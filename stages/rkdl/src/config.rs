@@ -1,4 +1,4 @@
-//! RKDL configuration and the paper's Table 1 sampling plans (DESIGN.md §9).
+//! RKDL configuration and the paper's Table 1 sampling plans (docs/method.md §9).
 
 use serde::{Deserialize, Serialize};
 

@@ -1,7 +1,7 @@
 //! Dense correspondences from one patch pair's matching confidences: mutual
 //! top-k with confidence above a threshold (GeoTransformer's
 //! `compute_correspondence_matrix`), and D3Former's re-filtering by confidence
-//! then point saliency (DESIGN.md §9).
+//! then point saliency (docs/method.md §9).
 
 use d3former_common::saliency::top_k_indices;
 
@@ -24,6 +24,7 @@ fn top_k_strided(values: impl Iterator<Item = f32>, k: usize) -> Vec<usize> {
 ///
 /// # Shapes
 /// `conf`: `[rows, cols]` (slack dropped, `exp` applied), masks `[rows]`, `[cols]`.
+#[allow(clippy::needless_range_loop)] // i and j index conf, both hit maps and the masks at once
 pub fn mutual_topk(
     conf: &[f32],
     rows: usize,

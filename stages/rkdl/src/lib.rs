@@ -1,4 +1,4 @@
-//! RKDL: saliency-filtered coarse-to-fine matching (DESIGN.md §9).
+//! RKDL: saliency-filtered coarse-to-fine matching (docs/method.md §9).
 //!
 //! ```text
 //! dense feats ─► dense saliency ─► patch saliency ─┐

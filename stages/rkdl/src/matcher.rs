@@ -1,5 +1,5 @@
 //! The RKDL stage: saliency, superpoint matching, patch Sinkhorn, filtering
-//! (DESIGN.md §9). Key path: `optimal_transport.alpha` (init 1.0).
+//! (docs/method.md §9). Key path: `optimal_transport.alpha` (init 1.0).
 
 use candle_core::{DType, Tensor};
 use candle_nn::VarBuilder;

@@ -1,5 +1,5 @@
 //! Patches: every dense point belongs to its nearest superpoint; a patch keeps
-//! the `K` nearest assigned points, padded with the index `n_dense` (DESIGN.md §9,
+//! the `K` nearest assigned points, padded with the index `n_dense` (docs/method.md §9,
 //! GeoTransformer's `point_to_node_partition`).
 
 use d3former_common::geometry::{nearest_batch, KdTree3};

@@ -1,4 +1,4 @@
-//! RKDL's saliency scores: D3Feat saliency of the dense features (DESIGN.md §6,
+//! RKDL's saliency scores: D3Feat saliency of the dense features (docs/method.md §6,
 //! normalised over both clouds) and superpoint saliency as the patch mean.
 
 use candle_core::{DType, Tensor};

@@ -24,73 +24,137 @@ pub struct OtProblem<'a> {
     pub col_mask: &'a [bool],
 }
 
+/// One problem in compact form, shared by inference ([`log_optimal_transport`]) and the
+/// differentiable op (`sinkhorn_candle`): the valid rows / columns with the slack last,
+/// `K = exp(z - row max)` and the marginals, in `f64`.
+pub(crate) struct Compact {
+    /// Padded row / column index of each compact row / column (slack: `rows` / `cols`).
+    pub ri: Vec<usize>,
+    pub ci: Vec<usize>,
+    /// Compact scores `[mr, nc]` (slack entries hold alpha).
+    pub z: Vec<f64>,
+    pub k: Vec<f64>,
+    pub row_max: Vec<f64>,
+    pub mu: Vec<f64>,
+    pub nu: Vec<f64>,
+    /// `ln(m + n)` (`ln 1` for an empty problem).
+    pub log_total: f64,
+}
+
+impl Compact {
+    /// `z(i, j)`: the padded `[rows + 1, cols + 1]` scores (slack last); `row_ok` /
+    /// `col_ok`: which of the `rows` / `cols` are valid.
+    pub(crate) fn new(
+        rows: usize,
+        cols: usize,
+        row_ok: impl Fn(usize) -> bool,
+        col_ok: impl Fn(usize) -> bool,
+        z: impl Fn(usize, usize) -> f64,
+    ) -> Self {
+        let mut ri: Vec<usize> = (0..rows).filter(|&i| row_ok(i)).collect();
+        let mut ci: Vec<usize> = (0..cols).filter(|&j| col_ok(j)).collect();
+        let (m, n) = (ri.len(), ci.len());
+        ri.push(rows);
+        ci.push(cols);
+        let (mr, nc) = (m + 1, n + 1);
+        let mut zc = Vec::with_capacity(mr * nc);
+        for &i in &ri {
+            zc.extend(ci.iter().map(|&j| z(i, j)));
+        }
+        let total = (m + n).max(1) as f64;
+        let mu = (0..mr)
+            .map(|a| if a < m { 1.0 } else { n as f64 } / total)
+            .collect();
+        let nu = (0..nc)
+            .map(|b| if b < n { 1.0 } else { m as f64 } / total)
+            .collect();
+        let row_max: Vec<f64> = zc
+            .chunks_exact(nc)
+            .map(|r| r.iter().fold(f64::NEG_INFINITY, |x, &y| x.max(y)))
+            .collect();
+        let k = (0..mr * nc)
+            .map(|e| (zc[e] - row_max[e / nc]).exp())
+            .collect();
+        Compact {
+            ri,
+            ci,
+            z: zc,
+            k,
+            row_max,
+            mu,
+            nu,
+            log_total: total.ln(),
+        }
+    }
+
+    /// One iteration in the scaling form: `u = mu / (K v_prev)`, then `v = nu / (K^T u)`
+    /// (`col` is scratch of `nc`).
+    pub(crate) fn step(&self, v_prev: &[f64], u: &mut [f64], v: &mut [f64], col: &mut [f64]) {
+        let nc = self.ci.len();
+        for ((ua, row), mu) in u.iter_mut().zip(self.k.chunks_exact(nc)).zip(&self.mu) {
+            let s: f64 = row.iter().zip(v_prev).map(|(x, y)| x * y).sum();
+            *ua = mu / s;
+        }
+        col.fill(0.0);
+        for (row, ua) in self.k.chunks_exact(nc).zip(u.iter()) {
+            for (c, x) in col.iter_mut().zip(row) {
+                *c += x * ua;
+            }
+        }
+        for ((vb, nu), c) in v.iter_mut().zip(&self.nu).zip(col.iter()) {
+            *vb = nu / c;
+        }
+    }
+
+    /// The log assignment at every compact entry, written through `put(i, j, value)` at
+    /// its padded place: `z + ln u - row max + ln v + ln(m + n)`.
+    pub(crate) fn write_log_assignment(
+        &self,
+        u: &[f64],
+        v: &[f64],
+        mut put: impl FnMut(usize, usize, f32),
+    ) {
+        let nc = self.ci.len();
+        for (a, &i) in self.ri.iter().enumerate() {
+            let lu = u[a].ln() - self.row_max[a];
+            for (b, &j) in self.ci.iter().enumerate() {
+                put(
+                    i,
+                    j,
+                    (self.z[a * nc + b] + lu + v[b].ln() + self.log_total) as f32,
+                );
+            }
+        }
+    }
+}
+
 /// Log assignment `[rows + 1, cols + 1]` (slack last), `-inf` at invalid entries.
 ///
 /// # Shapes
 /// `p.scores`: `[rows, cols]` -> `[(rows + 1) * (cols + 1)]`.
 pub fn log_optimal_transport(p: &OtProblem<'_>, alpha: f32, iterations: usize) -> Vec<f32> {
-    let ri: Vec<usize> = (0..p.rows).filter(|&i| p.row_mask[i]).collect();
-    let ci: Vec<usize> = (0..p.cols).filter(|&j| p.col_mask[j]).collect();
-    let (m, n) = (ri.len(), ci.len());
     let w = p.cols + 1;
     let mut out = vec![f32::NEG_INFINITY; (p.rows + 1) * w];
-    if m + n == 0 {
+    let c = Compact::new(
+        p.rows,
+        p.cols,
+        |i| p.row_mask[i],
+        |j| p.col_mask[j],
+        |i, j| match i < p.rows && j < p.cols {
+            true => p.scores[i * p.cols + j] as f64,
+            false => alpha as f64,
+        },
+    );
+    if c.ri.len() + c.ci.len() == 2 {
         return out;
     }
-    // Compact padded score matrix [m + 1, n + 1] in f64.
-    let (mr, nc) = (m + 1, n + 1);
-    let mut z = vec![alpha as f64; mr * nc];
-    for (a, &i) in ri.iter().enumerate() {
-        for (b, &j) in ci.iter().enumerate() {
-            z[a * nc + b] = p.scores[i * p.cols + j] as f64;
-        }
-    }
-    let total = (m + n) as f64;
-    let mu: Vec<f64> = (0..mr)
-        .map(|a| if a < m { 1.0 } else { n as f64 } / total)
-        .collect();
-    let nu: Vec<f64> = (0..nc)
-        .map(|b| if b < n { 1.0 } else { m as f64 } / total)
-        .collect();
-    let row_max: Vec<f64> = (0..mr)
-        .map(|a| {
-            z[a * nc..(a + 1) * nc]
-                .iter()
-                .fold(f64::NEG_INFINITY, |x, &y| x.max(y))
-        })
-        .collect();
-    let k: Vec<f64> = (0..mr * nc)
-        .map(|e| (z[e] - row_max[e / nc]).exp())
-        .collect();
-    let mut ua = vec![0.0f64; mr];
-    let mut vb = vec![1.0f64; nc];
-    let mut col_acc = vec![0.0f64; nc];
+    let (mut u, mut v) = (vec![0.0f64; c.ri.len()], vec![1.0f64; c.ci.len()]);
+    let (mut v_next, mut col) = (v.clone(), vec![0.0f64; c.ci.len()]);
     for _ in 0..iterations {
-        for a in 0..mr {
-            let row = &k[a * nc..(a + 1) * nc];
-            let s: f64 = row.iter().zip(&vb).map(|(x, y)| x * y).sum();
-            ua[a] = mu[a] / s;
-        }
-        col_acc.fill(0.0);
-        for a in 0..mr {
-            let row = &k[a * nc..(a + 1) * nc];
-            for (c, x) in col_acc.iter_mut().zip(row) {
-                *c += x * ua[a];
-            }
-        }
-        for b in 0..nc {
-            vb[b] = nu[b] / col_acc[b];
-        }
+        c.step(&v, &mut u, &mut v_next, &mut col);
+        std::mem::swap(&mut v, &mut v_next);
     }
-    let log_total = total.ln();
-    let place = |a: usize| if a < m { ri[a] } else { p.rows };
-    let place_c = |b: usize| if b < n { ci[b] } else { p.cols };
-    for a in 0..mr {
-        let lu = ua[a].ln() - row_max[a];
-        for b in 0..nc {
-            out[place(a) * w + place_c(b)] = (z[a * nc + b] + lu + vb[b].ln() + log_total) as f32;
-        }
-    }
+    c.write_log_assignment(&u, &v, |i, j, x| out[i * w + j] = x);
     out
 }
 

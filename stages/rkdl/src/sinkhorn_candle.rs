@@ -13,6 +13,8 @@
 use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Tensor, D};
 use rayon::prelude::*;
 
+use crate::sinkhorn::Compact;
+
 const INF: f64 = 1e12;
 
 /// # Shapes
@@ -86,59 +88,17 @@ pub struct SinkhornOp {
     pub iterations: usize,
 }
 
-/// One problem in compact form: valid rows/columns + slack, `K = exp(z - rowmax)`.
-struct Compact {
-    ri: Vec<usize>,
-    ci: Vec<usize>,
-    k: Vec<f64>,
-    row_max: Vec<f64>,
-    mu: Vec<f64>,
-    nu: Vec<f64>,
-}
-
 impl SinkhornOp {
     fn compact(&self, z: &[f32], b: usize) -> Compact {
         let (r1, c1) = (self.rows + 1, self.cols + 1);
-        let mut ri: Vec<usize> = (0..self.rows)
-            .filter(|&i| self.row_valid[b * self.rows + i])
-            .collect();
-        let mut ci: Vec<usize> = (0..self.cols)
-            .filter(|&j| self.col_valid[b * self.cols + j])
-            .collect();
-        let (m, n) = (ri.len(), ci.len());
-        ri.push(self.rows);
-        ci.push(self.cols);
         let zb = &z[b * r1 * c1..(b + 1) * r1 * c1];
-        let total = (m + n).max(1) as f64;
-        let mu: Vec<f64> = (0..=m)
-            .map(|a| if a < m { 1.0 } else { n as f64 } / total)
-            .collect();
-        let nu: Vec<f64> = (0..=n)
-            .map(|a| if a < n { 1.0 } else { m as f64 } / total)
-            .collect();
-        let row_max: Vec<f64> = ri
-            .iter()
-            .map(|&i| {
-                ci.iter()
-                    .map(|&j| zb[i * c1 + j] as f64)
-                    .fold(f64::NEG_INFINITY, f64::max)
-            })
-            .collect();
-        let mut k = Vec::with_capacity((m + 1) * (n + 1));
-        for (a, &i) in ri.iter().enumerate() {
-            k.extend(
-                ci.iter()
-                    .map(|&j| (zb[i * c1 + j] as f64 - row_max[a]).exp()),
-            );
-        }
-        Compact {
-            ri,
-            ci,
-            k,
-            row_max,
-            mu,
-            nu,
-        }
+        Compact::new(
+            self.rows,
+            self.cols,
+            |i| self.row_valid[b * self.rows + i],
+            |j| self.col_valid[b * self.cols + j],
+            |i, j| zb[i * c1 + j] as f64,
+        )
     }
 
     /// Scalings `ua_t` (t = 1..T) and `vb_t` (t = 0..T), flattened per iteration.
@@ -149,25 +109,12 @@ impl SinkhornOp {
         let mut col = vec![0.0f64; nc];
         for t in 0..self.iterations {
             let (v_prev, rest) = vb.split_at_mut((t + 1) * nc);
-            let v_prev = &v_prev[t * nc..];
-            let u = &mut ua[t * mr..(t + 1) * mr];
-            for a in 0..mr {
-                let s: f64 = p.k[a * nc..(a + 1) * nc]
-                    .iter()
-                    .zip(v_prev)
-                    .map(|(x, y)| x * y)
-                    .sum();
-                u[a] = p.mu[a] / s;
-            }
-            col.fill(0.0);
-            for a in 0..mr {
-                for (cb, x) in col.iter_mut().zip(&p.k[a * nc..(a + 1) * nc]) {
-                    *cb += x * u[a];
-                }
-            }
-            for b in 0..nc {
-                rest[b] = p.nu[b] / col[b];
-            }
+            p.step(
+                &v_prev[t * nc..],
+                &mut ua[t * mr..(t + 1) * mr],
+                &mut rest[..nc],
+                &mut col,
+            );
         }
         (ua, vb)
     }
@@ -196,17 +143,11 @@ impl CustomOp1 for SinkhornOp {
             let p = self.compact(z, b);
             let (ua, vb) = self.iterate(&p);
             let (mr, nc) = (p.ri.len(), p.ci.len());
-            let log_total = ((mr + nc).max(3) - 2) as f64;
             let (u, v) = (
                 &ua[(self.iterations - 1) * mr..],
                 &vb[self.iterations * nc..],
             );
-            for (a, &i) in p.ri.iter().enumerate() {
-                let lu = u[a].ln() - p.row_max[a] + log_total.ln();
-                for (bb, &j) in p.ci.iter().enumerate() {
-                    o[i * c1 + j] = (z[b * r1 * c1 + i * c1 + j] as f64 + lu + v[bb].ln()) as f32;
-                }
-            }
+            p.write_log_assignment(u, v, |i, j, x| o[i * c1 + j] = x);
         });
         Ok((CpuStorage::F32(out), Shape::from((self.batch, r1, c1))))
     }

@@ -1,4 +1,4 @@
-//! Superpoint matching (DESIGN.md §9): `S_ij = exp(-|f_i - f_j|^2)` on
+//! Superpoint matching (docs/method.md §9): `S_ij = exp(-|f_i - f_j|^2)` on
 //! L2-normalised features of the non-empty superpoints, dual normalisation
 //! `S_ij^2 / (sum_k S_ik * sum_k S_kj)`, the top `feat` entries, then the top
 //! `saliency` of those by `s_i + s_j`.

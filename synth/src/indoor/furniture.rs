@@ -1,6 +1,10 @@
 //! Furniture and clutter, built in a local frame: origin at the footprint
 //! centre on the floor, z up, front towards -y, back (the wall side) at +y.
 
+// The generator's ranges (0..3.14, 0..6.28) and angles (1.5708) are part of its versioned
+// definition: writing them as consts::PI / TAU would change every generated dataset.
+#![allow(clippy::approx_constant)]
+
 use crate::raycast::{Material, Primitive};
 use nalgebra::Rotation3;
 use rand::Rng;

@@ -7,6 +7,9 @@ use super::scene::IndoorScene;
 use crate::seed::{rng, Stream};
 use crate::sensor::{camera_pose, Pose};
 use rand::Rng;
+
+/// A way out of a room: the room it leads to, and the path's points before, in and after the door.
+type Exit = (usize, [f32; 2], [f32; 2], [f32; 2]);
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -122,7 +125,7 @@ pub fn plan(
             }
         }
         // Leave through a door of this room, if it has one.
-        let exits: Vec<(usize, [f32; 2], [f32; 2], [f32; 2])> = scene
+        let exits: Vec<Exit> = scene
             .layout
             .doors
             .iter()

@@ -1,6 +1,10 @@
 //! Street furniture: parked cars, street lights, sign poles, trees (trunk +
 //! porous crown), pedestrians, and fences / walls along open lots.
 
+// The generator's ranges (0..3.14, 0..6.28) and angles (1.5708) are part of its versioned
+// definition: writing them as consts::PI / TAU would change every generated dataset.
+#![allow(clippy::approx_constant)]
+
 use super::path::Centreline;
 use super::street::Section;
 use crate::raycast::{Material, Primitive};

@@ -1,6 +1,10 @@
 //! The street centreline: a gently curving, sloping curve parameterised by arc
 //! length, and frames along it for placing things beside the road.
 
+// The generator's ranges (0..3.14, 0..6.28) and angles (1.5708) are part of its versioned
+// definition: writing them as consts::PI / TAU would change every generated dataset.
+#![allow(clippy::approx_constant)]
+
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

@@ -97,6 +97,7 @@ pub fn build_street(seed: u64, index: u64, length_m: f32, cfg: &StreetConfig) ->
 }
 
 /// Buildings along one side (`side` = +1 left, -1 right).
+#[allow(clippy::too_many_arguments)] // the street's pieces, each read here; a struct of them would be used once
 fn facades(
     r: &mut ChaCha8Rng,
     line: &Centreline,

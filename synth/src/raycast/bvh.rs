@@ -66,9 +66,7 @@ impl Bvh {
         let inv = [1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z];
         let mut best_t = t_max;
         let mut best: Option<Hit> = None;
-        if self.nodes[0].aabb.hit(&origin, &inv, best_t).is_none() {
-            return None;
-        }
+        self.nodes[0].aabb.hit(&origin, &inv, best_t)?;
         // (node, entry distance): a node is skipped once a nearer hit is known.
         let mut stack = [(0u32, 0.0f32); 64];
         let mut sp = 1usize;

@@ -49,7 +49,7 @@ mod tests {
         let down = p.rotation * Vector3::y();
         assert!((down - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
         // Looking 30 degrees down: the optical axis has z = -sin(30).
-        let q = camera_pose([0.0; 3], 1.0, -0.5236, 0.1);
+        let q = camera_pose([0.0; 3], 1.0, -std::f64::consts::FRAC_PI_6, 0.1);
         let f = q.rotation * Vector3::z();
         assert!((f.z + 0.5).abs() < 1e-4);
     }

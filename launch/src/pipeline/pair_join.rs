@@ -1,4 +1,5 @@
-//! Joining per-cloud outputs with per-pair messages by id, and the `match` stage built on it.
+//! Joining per-cloud outputs with per-pair messages by id: what the `match`, `fedl` and
+//! `rkdl` stages are built on.
 //!
 //! [`PairJoin`] holds a pair until its message and both clouds' per-cloud outputs are in,
 //! then hands all three to the stage. A cloud's output stays cached until every pair that
@@ -21,11 +22,12 @@ use d3former_common::msg::{
     MsgHeader, MsgKind, StageTime, TensorPublisher, TensorSubscriber, ROLE_SOURCE, ROLE_TARGET,
 };
 
+use d3former_common::Correspondences;
+
 use super::codec::{decode_features, send_corr, send_error, Envelope};
-use super::dag::{CORR, FEATURES, PAIRS};
 use super::results::finished_pairs;
 use super::stage_ctx::{ids, StageCtx};
-use crate::registration::{CloudFeatures, Registrar};
+use crate::registration::{CloudFeatures, LearnedCloud};
 
 struct Cloud {
     features: Result<CloudFeatures, String>,
@@ -46,6 +48,16 @@ pub struct PairJoin<P> {
     /// Append both clouds' timing trails to the pair's (not when the pair message already
     /// carries them, as FEDL's output does).
     merge_trails: bool,
+    /// Live mode: at most this many clouds and waiting pairs are kept, the oldest (lowest
+    /// id: ids grow with the stream) evicted first. A live channel drops messages, so a cloud
+    /// whose pairs were dropped would otherwise wait for ever, and so would a pair whose
+    /// cloud was dropped (the sink records it as dropped).
+    live_cap: Option<usize>,
+}
+
+/// Live mode's cap on a join's clouds and pairs: a few channel buffers' worth.
+fn live_cap(ctx: &StageCtx) -> Option<usize> {
+    (ctx.spec.mode == super::spec::Mode::Live).then(|| 4 * ctx.spec.qos.buffer.max(1) + 4)
 }
 
 impl<P> PairJoin<P> {
@@ -74,6 +86,23 @@ impl<P> PairJoin<P> {
             my_pairs_of,
             handled: finished_pairs(&ctx.spec.results_path).into_iter().collect(),
             merge_trails,
+            live_cap: live_cap(ctx),
+        }
+    }
+
+    /// Live mode: drops the oldest clouds and pairs beyond the cap.
+    fn evict_stale(&mut self) {
+        let Some(cap) = self.live_cap else {
+            return;
+        };
+        while self.pending.len() > cap {
+            self.pending.pop_first();
+        }
+        while self.clouds.len() > cap {
+            let Some(&oldest) = self.clouds.keys().min() else {
+                break;
+            };
+            self.clouds.remove(&oldest);
         }
     }
 
@@ -87,6 +116,7 @@ impl<P> PairJoin<P> {
         self.pending
             .entry(header.pair_id)
             .or_insert((header, payload));
+        self.evict_stale();
     }
 
     /// Takes every per-cloud message waiting on `sub` (FPFH features or backbone outputs;
@@ -114,6 +144,7 @@ impl<P> PairJoin<P> {
                 },
             );
         }
+        self.evict_stale();
         Ok(())
     }
 
@@ -145,6 +176,7 @@ impl<P> PairJoin<P> {
             let Some((pair, payload)) = self.pending.remove(&pair_id) else {
                 continue;
             };
+            ctx.beat();
             let time = ctx.pair_time();
             let (tgt, src) = (
                 &self.clouds[&pair.target_cloud_id],
@@ -194,38 +226,6 @@ impl<P> PairJoin<P> {
     }
 }
 
-/// The `match` stage: `Registrar::correspond` per pair.
-pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
-    let (opts, scene) = ctx.spec.options.register_options()?;
-    let registrar = Registrar::new(&opts, scene)?;
-    let pairs = ctx.subscriber(PAIRS)?;
-    let features = ctx.subscriber(FEATURES)?;
-    let corr = ctx.publisher(CORR)?;
-    ctx.ready()?;
-    let mut join = PairJoin::<()>::new(&ctx, true);
-    while ctx.wait(&[&pairs, &features])? {
-        receive_pairs(&ctx, &pairs, &corr, &mut join)?;
-        join.receive_clouds(&ctx, &features)?;
-        join.run_ready(&ctx, &corr, |header, (), s, t, time| {
-            match registrar.correspond(s, t) {
-                Ok(c) => send_corr(
-                    &corr,
-                    Envelope {
-                        base: header,
-                        kind: MsgKind::Data,
-                        sender: ctx.stage,
-                        time: Some(time),
-                    },
-                    &c,
-                )?,
-                Err(e) => send_error(&corr, header, ctx.stage, Some(time), &format!("{e:#}"))?,
-            }
-            Ok(())
-        })?;
-    }
-    Ok(())
-}
-
 /// Takes the source's pair announcements (no tensors) into `join`; a malformed one becomes an
 /// error record on `out` at once.
 pub fn receive_pairs(
@@ -258,4 +258,39 @@ fn merge_trail(pair: &mut MsgHeader, cloud: &MsgHeader, role: u16) {
     for t in cloud.times() {
         pair.push_time(StageTime { role, ..*t });
     }
+}
+
+/// Both clouds' backbone outputs, or why not.
+pub fn learned_clouds<'a>(
+    s: &'a CloudFeatures,
+    t: &'a CloudFeatures,
+) -> anyhow::Result<(&'a LearnedCloud, &'a LearnedCloud)> {
+    match (s, t) {
+        (CloudFeatures::Learned(s), CloudFeatures::Learned(t)) => Ok((s, t)),
+        _ => anyhow::bail!("expected backbone outputs for both clouds, got FPFH features"),
+    }
+}
+
+/// A pair's correspondences on `corr`, or its error record.
+pub fn send_corr_or_error(
+    ctx: &StageCtx,
+    corr: &TensorPublisher,
+    header: &MsgHeader,
+    time: StageTime,
+    result: anyhow::Result<Correspondences>,
+) -> anyhow::Result<()> {
+    match result {
+        Ok(c) => send_corr(
+            corr,
+            Envelope {
+                base: header,
+                kind: MsgKind::Data,
+                sender: ctx.stage,
+                time: Some(time),
+            },
+            &c,
+        )?,
+        Err(e) => send_error(corr, header, ctx.stage, Some(time), &format!("{e:#}"))?,
+    }
+    Ok(())
 }
