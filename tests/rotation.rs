@@ -19,6 +19,38 @@ fn pair_args() -> (String, String, String) {
 
 /// The sweep's rows for one method, as JSON.
 fn sweep(method: &str) -> Vec<serde_json::Value> {
+    sweep_with(&["--methods", method])
+}
+
+/// `bench rotation` on the real pair with `args`, its rows as JSON.
+fn sweep_with(args: &[&str]) -> Vec<serde_json::Value> {
+    let (src, tgt, gt) = pair_args();
+    let mut all = vec!["bench", "rotation", &src, &tgt, "--gt", &gt, "--json", "-"];
+    all.extend_from_slice(args);
+    let out = run(&all);
+    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    json(&out).as_array().cloned().unwrap_or_default()
+}
+
+/// The test-time rotation search (`--rotations 48`) lets the embedded learned model, which
+/// was trained on scans turned about the vertical, register the real pair tilted by 90 deg,
+/// turned 135 deg about an oblique axis and half a turn about the vertical (the image's
+/// `y`); the model alone registers none of the three (issue 12's sweep).
+#[test]
+fn the_rotation_search_registers_the_learned_model_under_tilts_and_a_half_turn() {
+    let only = ["--methods", "learned", "--only", "x 90;(1,1,1) 135;y 180"];
+    let plain = sweep_with(&only);
+    let searched = sweep_with(&[&only[..], &["--rotations", "48"]].concat());
+    assert_eq!((plain.len(), searched.len()), (3, 3));
+    for (p, s) in plain.iter().zip(&searched) {
+        assert_eq!(p["rotation"], s["rotation"]);
+        assert_eq!(p["registered"], false, "registered without the search: {p}");
+        assert_eq!(s["registered"], true, "not registered with the search: {s}");
+    }
+}
+
+#[test]
+fn only_names_rotations_of_the_sweep() {
     let (src, tgt, gt) = pair_args();
     let out = run(&[
         "bench",
@@ -28,12 +60,16 @@ fn sweep(method: &str) -> Vec<serde_json::Value> {
         "--gt",
         &gt,
         "--methods",
-        method,
-        "--json",
-        "-",
+        "fpfh",
+        "--only",
+        "x 91",
     ]);
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
-    json(&out).as_array().cloned().unwrap_or_default()
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("no rotation \"x 91\"") && stderr(&out).contains("x 90"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 /// FPFH no longer depends on the clouds' frame: every turn of the source (yaw about the

@@ -19,7 +19,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context;
-use d3former_common::{Correspondences, PointCloud};
+use d3former_common::geometry::{centroid, search_rotations, transform_points, turn_about};
+use d3former_common::{Correspondences, PointCloud, Transform};
 use d3former_fpfh::{Described, Fpfh, FpfhConfig, NnConfig, NnMode};
 use d3former_pose::{Estimator, EstimatorConfig, RegistrationResult};
 use serde::{Deserialize, Serialize};
@@ -154,6 +155,9 @@ pub struct RegisterOptions {
     pub fpfh_nn: NnMode,
     /// Learned path: superpoint budget per cloud; `None`: the preset's `max_superpoints`.
     pub max_superpoints: Option<usize>,
+    /// Test-time rotation search: register this many turned copies of the source
+    /// ([`search_rotations`]) and keep the pose with the most inliers; 1 = off.
+    pub rotations: usize,
 }
 
 impl Default for RegisterOptions {
@@ -170,6 +174,7 @@ impl Default for RegisterOptions {
             samples: 5000,
             fpfh_nn: NnMode::Auto,
             max_superpoints: None,
+            rotations: 1,
         }
     }
 }
@@ -194,6 +199,10 @@ impl RegisterOptions {
             ..FpfhConfig::default()
         }
     }
+}
+
+fn ms_since(start: Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e3
 }
 
 /// Wall time of each stage, in order.
@@ -224,6 +233,21 @@ pub struct Registration {
     pub correspondences: Correspondences,
     pub scene: Scene,
     pub timings: Timings,
+    /// What the rotation search did; `None` when it was off.
+    pub rotation_search: Option<RotationSearch>,
+}
+
+/// The test-time rotation search of one pair (`--rotations N`, N > 1).
+#[derive(Clone, Debug, Serialize)]
+pub struct RotationSearch {
+    /// Turned copies of the source tried, the unturned source first.
+    pub copies: usize,
+    /// The copy whose pose has the most inliers (the earliest on a tie; 0: unturned).
+    pub best: usize,
+    /// That copy's turn (degrees).
+    pub best_turn_deg: f64,
+    /// Inliers of each copy's pose (0 where the pose failed).
+    pub inliers: Vec<usize>,
 }
 
 /// What the per-cloud stage produced: reusable for every pair the cloud is part of.
@@ -287,6 +311,7 @@ impl Registrar {
             opts.max_superpoints != Some(0),
             "--max-superpoints must be at least 1"
         );
+        anyhow::ensure!(opts.rotations >= 1, "--rotations must be at least 1");
         let model = match opts.method {
             Method::Learned => Some(Arc::new(load_model(opts, scene)?)),
             Method::Fpfh => None,
@@ -453,24 +478,95 @@ impl Registrar {
         } else {
             "describe"
         };
-        let src = timings.time(&format!("{per_cloud}_source"), || self.describe(source))?;
-        let tgt = timings.time(&format!("{per_cloud}_target"), || self.describe(target))?;
-        let mut correspondences = timings.time("match", || self.correspond(&src, &tgt))?;
-        if let (Some(n), Method::Fpfh) = (fpfh_samples, self.opts.method) {
-            correspondences = subsample(correspondences, n, self.opts.seed);
-        }
-        let result = timings
-            .time("pose", || self.estimate(&correspondences))
-            .map_err(|e| {
-                // Where the clouds are at hand, a "too few" failure also says how big they are.
-                if correspondences.len() < 3 {
-                    if let Some(RegistrationFailed(msg)) = e.downcast_ref::<RegistrationFailed>() {
-                        let msg = format!("{msg}{}", hints::extents_note(source, target));
-                        return anyhow::Error::new(RegistrationFailed(msg));
+        let turns = search_rotations(self.opts.rotations);
+        let search = turns.len() > 1;
+        let (mut describe_ms, mut match_ms, mut pose_ms) = (0.0, 0.0, 0.0);
+        let clock = |ms: &mut f64, start: Instant| *ms += ms_since(start);
+        let center = centroid(&source.points);
+        let mut tgt = None;
+        let mut inliers = Vec::with_capacity(turns.len());
+        // (copy, turn, result, correspondences in the turned frame); the first error kept.
+        let mut best: Option<(usize, Transform, RegistrationResult, Correspondences)> = None;
+        let mut first_err = None;
+        for (k, q) in turns.iter().enumerate() {
+            let turn = turn_about(q, &center);
+            let turned;
+            let src_cloud = if k == 0 {
+                source
+            } else {
+                let mut c = source.clone();
+                transform_points(&turn, &mut c.points);
+                turned = c;
+                &turned
+            };
+            let t0 = Instant::now();
+            let src = self.describe(src_cloud)?;
+            clock(&mut describe_ms, t0);
+            if tgt.is_none() {
+                let t0 = Instant::now();
+                tgt = Some(self.describe(target)?);
+                timings.0.push((format!("{per_cloud}_source"), describe_ms));
+                timings
+                    .0
+                    .push((format!("{per_cloud}_target"), ms_since(t0)));
+                describe_ms = 0.0;
+            }
+            let t0 = Instant::now();
+            let mut corr = self.correspond(&src, tgt.as_ref().expect("described above"))?;
+            if let (Some(n), Method::Fpfh) = (fpfh_samples, self.opts.method) {
+                corr = subsample(corr, n, self.opts.seed);
+            }
+            clock(&mut match_ms, t0);
+            let t0 = Instant::now();
+            let pose = self.estimate(&corr);
+            clock(&mut pose_ms, t0);
+            match pose {
+                Ok(result) => {
+                    inliers.push(result.num_inliers);
+                    if best
+                        .as_ref()
+                        .is_none_or(|b| result.num_inliers > b.2.num_inliers)
+                    {
+                        best = Some((k, turn, result, corr));
                     }
                 }
-                e
-            })?;
+                Err(e) => {
+                    inliers.push(0);
+                    first_err.get_or_insert((e, corr.len()));
+                }
+            }
+        }
+        if search {
+            // Every copy after the first re-describes the source.
+            timings
+                .0
+                .push(("search_describe_source".into(), describe_ms));
+        }
+        timings.0.push(("match".into(), match_ms));
+        timings.0.push(("pose".into(), pose_ms));
+        let Some((copy, turn, mut result, mut correspondences)) = best else {
+            let (e, n) = first_err.expect("at least one copy");
+            // Where the clouds are at hand, a "too few" failure also says how big they are.
+            if n < 3 {
+                if let Some(RegistrationFailed(msg)) = e.downcast_ref::<RegistrationFailed>() {
+                    let msg = format!("{msg}{}", hints::extents_note(source, target));
+                    return Err(anyhow::Error::new(RegistrationFailed(msg)));
+                }
+            }
+            return Err(e);
+        };
+        if copy > 0 {
+            // Back to the unturned source: T_target_source = T_target_turned * turn.
+            result.t_target_source *= turn;
+            let back = turn.try_inverse().expect("a rigid motion");
+            transform_points(&back, &mut correspondences.src);
+        }
+        let rotation_search = search.then(|| RotationSearch {
+            copies: turns.len(),
+            best: copy,
+            best_turn_deg: turns[copy].angle().to_degrees(),
+            inliers,
+        });
         let fit = timings.time("fitness", || {
             evaluate_clouds(
                 source,
@@ -485,6 +581,7 @@ impl Registrar {
             correspondences,
             scene,
             timings,
+            rotation_search,
         })
     }
 }

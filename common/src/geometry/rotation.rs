@@ -96,6 +96,43 @@ pub fn so3_sweep() -> Vec<SweepRotation> {
     out
 }
 
+/// The source turns of the test-time rotation search (`register --rotations N`): `N`
+/// rotations, the identity first.
+///
+/// Why this set: the learned models are trained on scans turned mostly about the vertical,
+/// so they tolerate a large turn about `z` but little tilt. Each rotation takes one
+/// direction `d` of a spherical Fibonacci lattice (both poles included, `+z` first) to `+z`
+/// and then turns by 0 or 180 deg about `z`: whatever the source's true rotation `R`, some
+/// copy leaves a residual `R R_k^-1` that tilts `z` by at most the lattice's covering
+/// radius and turns about `z` by at most 90 deg plus that radius. `N` odd: the last
+/// direction gets the 0-deg copy only.
+pub fn search_rotations(n: usize) -> Vec<UnitQuaternion<f64>> {
+    let dirs = n.div_ceil(2).max(1);
+    let z = Vector3::z();
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let mut out = Vec::with_capacity(n);
+    for i in 0..dirs {
+        let cz = if dirs == 1 {
+            1.0
+        } else {
+            1.0 - 2.0 * i as f64 / (dirs - 1) as f64
+        };
+        let r = (1.0 - cz * cz).max(0.0).sqrt();
+        let phi = golden * i as f64;
+        let d = Vector3::new(r * phi.cos(), r * phi.sin(), cz);
+        // d -> z; the south pole (no unique shortest turn) by a half turn about x.
+        let align = UnitQuaternion::rotation_between(&d, &z).unwrap_or_else(|| {
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+        });
+        for yaw in [0.0, std::f64::consts::PI] {
+            if out.len() < n {
+                out.push(UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * align);
+            }
+        }
+    }
+    out
+}
+
 /// Angle (degrees) and unit axis of the rotation part of a rigid transform.
 pub fn rotation_angle_axis(t: &Transform) -> (f64, [f64; 3]) {
     let r = Rotation3::from_matrix_unchecked(t.fixed_view::<3, 3>(0, 0).into_owned());
@@ -124,6 +161,41 @@ mod tests {
             ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
         };
         assert!((d(&pts[0], &pts[1]) - d(&turned[0], &turned[1])).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_search_set_starts_at_the_identity_and_leaves_a_small_tilt_for_any_rotation() {
+        for n in [1, 2, 7, 24, 48] {
+            let set = search_rotations(n);
+            assert_eq!(set.len(), n);
+            assert!(set[0].angle() < 1e-12, "n {n}: first is not the identity");
+            assert_eq!(set, search_rotations(n), "deterministic");
+        }
+        // Covering: for seeded uniform rotations R, the best copy's residual R R_k^-1 tilts
+        // z by at most the lattice's covering radius and turns about z by <= 90 deg + that.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for (n, cover_deg) in [(24, 47.0), (48, 33.0)] {
+            let set = search_rotations(n);
+            let mut worst: f64 = 0.0;
+            for _ in 0..2000 {
+                let r = uniform_rotation(&mut rng);
+                let best = set
+                    .iter()
+                    .map(|k| {
+                        let e = r * k.inverse();
+                        let tilt = (e * Vector3::z()).dot(&Vector3::z()).clamp(-1.0, 1.0);
+                        (tilt.acos().to_degrees(), e.angle().to_degrees())
+                    })
+                    .filter(|&(tilt, _)| tilt <= cover_deg)
+                    .map(|(_, angle)| angle)
+                    .fold(f64::INFINITY, f64::min);
+                worst = worst.max(best);
+            }
+            assert!(
+                worst <= 90.0 + cover_deg + 1.0,
+                "n {n}: some rotation leaves {worst} deg"
+            );
+        }
     }
 
     #[test]

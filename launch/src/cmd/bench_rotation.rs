@@ -58,6 +58,13 @@ pub struct RotationArgs {
     /// Learned method: preset name or config TOML.
     #[arg(long)]
     pub preset: Option<String>,
+    /// Only these rotations of the sweep, by label, separated by `;` (e.g. `identity;x 90;(1,1,1) 135`); default:
+    /// all 25.
+    #[arg(long, value_delimiter = ';')]
+    pub only: Vec<String>,
+    /// Test-time rotation search of every registration (`register --rotations`); 1 = off.
+    #[arg(long, default_value_t = 1)]
+    pub rotations: usize,
     /// Write every row as JSON to this file, or `-` for stdout.
     #[arg(long)]
     pub json: Option<String>,
@@ -87,7 +94,17 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
     let scene = args
         .scene
         .unwrap_or_else(|| Scene::detect(&source, &target));
-    let sweep = so3_sweep();
+    let mut sweep = so3_sweep();
+    if !args.only.is_empty() {
+        let labels: Vec<String> = sweep.iter().map(|r| r.label.clone()).collect();
+        if let Some(bad) = args.only.iter().find(|l| !labels.contains(l)) {
+            anyhow::bail!(
+                "--only: no rotation {bad:?} in the sweep (there are: {})",
+                labels.join(", ")
+            );
+        }
+        sweep.retain(|r| args.only.contains(&r.label));
+    }
     let center = centroid(&source.points);
     let info = information_matrix(&source.points);
     let mut rows = Vec::new();
@@ -102,6 +119,7 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
             model: args.model.clone(),
             preset: args.preset.clone(),
             samples: 5000,
+            rotations: args.rotations,
             ..RegisterOptions::default()
         };
         let registrar = Registrar::new(&opts, scene)?;
@@ -113,11 +131,17 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
             let m = turn_about(&rot.rotation, &center);
             let mut turned = source.clone();
             transform_points(&m, &mut turned.points);
-            let est: anyhow::Result<Transform> = registrar
-                .describe(&turned)
-                .and_then(|src| registrar.correspond(&src, &tgt))
-                .and_then(|corr| registrar.estimate(&corr))
-                .map(|r| r.t_target_source);
+            let est: anyhow::Result<Transform> = if args.rotations > 1 {
+                registrar
+                    .register(&turned, &target, None)
+                    .map(|r| r.result.t_target_source)
+            } else {
+                registrar
+                    .describe(&turned)
+                    .and_then(|src| registrar.correspond(&src, &tgt))
+                    .and_then(|corr| registrar.estimate(&corr))
+                    .map(|r| r.t_target_source)
+            };
             let time_ms = start.elapsed().as_secs_f64() * 1e3;
             let mut row = RotationRow {
                 rotation: rot.label.clone(),

@@ -188,6 +188,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             samples: samples.unwrap_or(5000),
             fpfh_nn: args.fpfh_nn.parse().map_err(anyhow::Error::msg)?,
             max_superpoints: args.max_superpoints,
+            // eval describes each cloud once for all its pairs: no rotation search here.
+            rotations: 1,
         };
         let registrar = Registrar::new(&opts, scene_kind)?;
         let fpfh_samples = if method == Method::Fpfh {

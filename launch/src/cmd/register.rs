@@ -67,6 +67,12 @@ pub struct RegisterArgs {
     /// seeded selection); default: the preset's `max_superpoints`.
     #[arg(long)]
     pub max_superpoints: Option<usize>,
+    /// Test-time rotation search: register N turned copies of the source (the unturned
+    /// one first; directions of a sphere lattice taken to +z, each at 0 and 180 deg about
+    /// z) and keep the pose with the most inliers. 1 = off; 48 leaves any rotation within
+    /// 33 deg of tilt and 123 deg about z of some copy. N times the matching cost.
+    #[arg(long, default_value_t = 1)]
+    pub rotations: usize,
     /// Write target (grey) and aligned source (orange) into one binary PLY (missing
     /// folders are created).
     #[arg(long)]
@@ -95,6 +101,7 @@ impl RegisterArgs {
             samples: self.samples.unwrap_or(RegisterOptions::default().samples),
             fpfh_nn: self.fpfh_nn.parse().map_err(anyhow::Error::msg)?,
             max_superpoints: self.max_superpoints,
+            rotations: self.rotations,
         })
     }
 }
@@ -139,6 +146,12 @@ pub fn run(args: RegisterArgs) -> anyhow::Result<()> {
     }
     {
         print_matrix(&reg.result.t_target_source);
+        if let Some(r) = &reg.rotation_search {
+            eprintln!(
+                "rotation search: copy {} of {} (turned {:.1} deg) had the most inliers ({})",
+                r.best, r.copies, r.best_turn_deg, r.inliers[r.best]
+            );
+        }
         if let Some(t_gt) = &t_gt {
             eprintln!(
                 "rre_deg {:.4}  rte_m {:.4}",
@@ -193,6 +206,9 @@ pub fn json_report(
     // Older name of `correspondences` (the matches the estimator saw), kept for scripts.
     out["num_correspondences"] = json!(reg.correspondences.len());
     out["timings_ms"] = json!(timings);
+    if let Some(search) = &reg.rotation_search {
+        out["rotation_search"] = json!(search);
+    }
     if let Some(t_gt) = t_gt {
         out["rre_deg"] = json!(rre_deg(t, t_gt));
         out["rte_m"] = json!(rte_m(t, t_gt));

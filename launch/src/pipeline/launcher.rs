@@ -69,6 +69,8 @@ pub fn pair_options(cfg: &PipelineConfig, plan: &super::spec::Plan) -> anyhow::R
         preset: cfg.preset.clone(),
         samples: cfg.samples,
         max_superpoints: cfg.max_superpoints,
+        // The pipeline's stages register the source as it comes: no rotation search.
+        rotations: 1,
         fpfh_nn: cfg
             .fpfh_nn
             .parse()

@@ -150,6 +150,7 @@ impl PairOptions {
             samples: self.samples,
             fpfh_nn: self.fpfh_nn,
             max_superpoints: self.max_superpoints,
+            rotations: 1,
         };
         Ok((opts, scene))
     }
