@@ -33,12 +33,12 @@ fn sweep_with(args: &[&str]) -> Vec<serde_json::Value> {
 }
 
 /// The test-time rotation search (`--rotations 48`) lets the embedded learned model, which
-/// was trained on scans turned about the vertical, register the real pair tilted by 90 deg,
-/// turned 135 deg about an oblique axis and half a turn about the vertical (the image's
-/// `y`); the model alone registers none of the three (issue 12's sweep).
+/// was trained on scans turned mostly about the vertical, register the real pair tilted by
+/// 90 deg, turned half a turn about the vertical (the image's `y`) and 90 deg about an
+/// oblique axis; the model alone registers none of the three (issue 12's sweep).
 #[test]
 fn the_rotation_search_registers_the_learned_model_under_tilts_and_a_half_turn() {
-    let only = ["--methods", "learned", "--only", "x 90;(1,1,1) 135;y 180"];
+    let only = ["--methods", "learned", "--only", "x 90;y 180;(0,1,-1) 90"];
     let plain = sweep_with(&only);
     let searched = sweep_with(&[&only[..], &["--rotations", "48"]].concat());
     assert_eq!((plain.len(), searched.len()), (3, 3));

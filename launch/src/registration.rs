@@ -120,6 +120,16 @@ impl Scene {
     /// Correspondence distance of [`crate::fitness`] (Open3D's `max_correspondence_distance`):
     /// the scene's RANSAC inlier threshold (5 cm indoors, 30 cm outdoors), the same whichever
     /// estimator ran, so `fitness` compares across estimators.
+    /// The vertical of the frames this scene kind's models were trained in: the image's
+    /// `y` of the indoor camera frames (3DMatch and the synthetic fragments), `z` of LiDAR
+    /// scans. The rotation search turns the source about it.
+    pub fn model_up(self) -> nalgebra::Unit<nalgebra::Vector3<f64>> {
+        match self {
+            Scene::Indoor => nalgebra::Vector3::y_axis(),
+            Scene::Outdoor => nalgebra::Vector3::z_axis(),
+        }
+    }
+
     pub fn fitness_threshold_m(self) -> f64 {
         self.estimator_config().ransac.inlier_threshold_m
     }
@@ -478,7 +488,7 @@ impl Registrar {
         } else {
             "describe"
         };
-        let turns = search_rotations(self.opts.rotations);
+        let turns = search_rotations(self.opts.rotations, &scene.model_up());
         let search = turns.len() > 1;
         let (mut describe_ms, mut match_ms, mut pose_ms) = (0.0, 0.0, 0.0);
         let clock = |ms: &mut f64, start: Instant| *ms += ms_since(start);

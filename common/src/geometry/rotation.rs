@@ -99,14 +99,19 @@ pub fn so3_sweep() -> Vec<SweepRotation> {
 /// The source turns of the test-time rotation search (`register --rotations N`): `N`
 /// rotations, the identity first.
 ///
-/// Why this set: the learned models are trained on scans turned mostly about the vertical,
-/// so they tolerate a large turn about `z` but little tilt. Each rotation takes one
-/// direction `d` of a spherical Fibonacci lattice (both poles included, `+z` first) to `+z`
-/// and then turns by 0 or 180 deg about `z`: whatever the source's true rotation `R`, some
-/// copy leaves a residual `R R_k^-1` that tilts `z` by at most the lattice's covering
-/// radius and turns about `z` by at most 90 deg plus that radius. `N` odd: the last
-/// direction gets the 0-deg copy only.
-pub fn search_rotations(n: usize) -> Vec<UnitQuaternion<f64>> {
+/// Why this set: the learned models are trained on scans turned mostly about their
+/// vertical `up` (the image's `y` for the indoor camera frames, `z` for LiDAR), so they
+/// tolerate a large turn about it but little tilt. Each rotation takes one direction `d` of
+/// a spherical Fibonacci lattice (both poles included, `up` first) to `up` and then turns by
+/// 0 or 180 deg about `up`: whatever the source's true rotation `R`, some copy leaves a
+/// residual `R R_k^-1` that tilts `up` by at most the lattice's covering radius (46.6 deg
+/// for N = 24, 32.1 for N = 48) and turns about it by at most 90 deg plus that radius. `N`
+/// odd: the last direction gets the 0-deg copy only.
+pub fn search_rotations(n: usize, up: &Unit<Vector3<f64>>) -> Vec<UnitQuaternion<f64>> {
+    // The lattice is built about z, then carried onto `up` (B R B^-1 with B: z -> up).
+    let b = UnitQuaternion::rotation_between(&Vector3::z(), up).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
     let dirs = n.div_ceil(2).max(1);
     let z = Vector3::z();
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
@@ -126,7 +131,8 @@ pub fn search_rotations(n: usize) -> Vec<UnitQuaternion<f64>> {
         });
         for yaw in [0.0, std::f64::consts::PI] {
             if out.len() < n {
-                out.push(UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * align);
+                let about_z = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * align;
+                out.push(b * about_z * b.inverse());
             }
         }
     }
@@ -165,17 +171,19 @@ mod tests {
 
     #[test]
     fn the_search_set_starts_at_the_identity_and_leaves_a_small_tilt_for_any_rotation() {
+        let (y, z) = (Vector3::y_axis(), Vector3::z_axis());
         for n in [1, 2, 7, 24, 48] {
-            let set = search_rotations(n);
+            let set = search_rotations(n, &y);
             assert_eq!(set.len(), n);
             assert!(set[0].angle() < 1e-12, "n {n}: first is not the identity");
-            assert_eq!(set, search_rotations(n), "deterministic");
+            assert_eq!(set, search_rotations(n, &y), "deterministic");
         }
         // Covering: for seeded uniform rotations R, the best copy's residual R R_k^-1 tilts
-        // z by at most the lattice's covering radius and turns about z by <= 90 deg + that.
+        // `up` by at most the lattice's covering radius and turns about it by <= 90 deg +
+        // that.
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        for (n, cover_deg) in [(24, 47.0), (48, 33.0)] {
-            let set = search_rotations(n);
+        for (up, n, cover_deg) in [(z, 24, 47.0), (z, 48, 33.0), (y, 48, 33.0)] {
+            let set = search_rotations(n, &up);
             let mut worst: f64 = 0.0;
             for _ in 0..2000 {
                 let r = uniform_rotation(&mut rng);
@@ -183,7 +191,7 @@ mod tests {
                     .iter()
                     .map(|k| {
                         let e = r * k.inverse();
-                        let tilt = (e * Vector3::z()).dot(&Vector3::z()).clamp(-1.0, 1.0);
+                        let tilt = (e * up.into_inner()).dot(&up).clamp(-1.0, 1.0);
                         (tilt.acos().to_degrees(), e.angle().to_degrees())
                     })
                     .filter(|&(tilt, _)| tilt <= cover_deg)
