@@ -84,6 +84,12 @@ fn the_fixed_crashes_give_typed_errors() {
         );
     }
 
+    let err = cloud("las/laz-vlr-with-no-items-panics-the-crate", "x.laz");
+    assert!(
+        matches!(err, ScanError::BadHeader { .. }) && err.to_string().contains("laszip VLR"),
+        "{err}"
+    );
+
     let mcap = |file: &str| index_mcap(&root.join(file), &[]).map(|m| m.len());
     let err = mcap("mcap/chunk-states-2-61-uncompressed-bytes").unwrap_err();
     assert!(err.to_string().contains("byte 42: chunk"), "{err}");

@@ -59,6 +59,42 @@ fn check_laz_chunk_table(path: &Path, data: &[u8], start: usize) -> Result<()> {
     Ok(())
 }
 
+/// The laszip VLR (the first VLR with its user id and record id, as the las crate takes it)
+/// must parse and list at least one item: the laz crate panics on an empty list when it
+/// opens the points (the `las` fuzz target).
+fn check_laz_vlr(path: &Path, data: &[u8], header_size: usize) -> Result<()> {
+    const VLR_HEADER: usize = 54;
+    let count = u32::from_le_bytes(data[100..104].try_into().expect("4 bytes")) as usize;
+    let bad = |at: usize, msg: String| ScanError::BadHeader {
+        path: path.to_path_buf(),
+        at: Pos::Byte(at as u64),
+        msg,
+    };
+    let mut pos = header_size;
+    for _ in 0..count {
+        if pos + VLR_HEADER > data.len() {
+            break; // the las crate reports the cut VLR
+        }
+        let user_id = &data[pos + 2..pos + 18];
+        let record_id = u16::from_le_bytes([data[pos + 18], data[pos + 19]]);
+        let len = u16::from_le_bytes([data[pos + 20], data[pos + 21]]) as usize;
+        let body = pos + VLR_HEADER;
+        let is_laszip = user_id.split(|&b| b == 0).next() == Some(laz::LazVlr::USER_ID.as_bytes())
+            && record_id == laz::LazVlr::RECORD_ID;
+        if is_laszip {
+            let end = (body + len).min(data.len());
+            let vlr = laz::LazVlr::from_buffer(&data[body..end])
+                .map_err(|e| bad(body, format!("laszip VLR: {e}")))?;
+            if vlr.items().is_empty() {
+                return Err(bad(body, "laszip VLR lists no point items".into()));
+            }
+            return Ok(());
+        }
+        pos = body + len;
+    }
+    Ok(())
+}
+
 /// Byte-count layers of one item of LAS 1.4's layered compression: every chunk starts with
 /// the raw first point, a `u32` point count and one `u32` size per layer, then the layers.
 fn layers_of(item: &laz::LazItem) -> Option<usize> {
@@ -209,6 +245,7 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
         });
     }
     if compressed {
+        check_laz_vlr(path, data, header_size as usize)?;
         check_laz_chunk_table(path, data, start)?;
     }
     let mut reader =
