@@ -685,3 +685,31 @@ fn truncated_and_lying_las_laz_and_e57_exit_2_with_file_and_byte() {
         }
     }
 }
+
+/// Every LAS / LAZ input that once crashed a reader (`fuzz/regressions/las`: lying counts,
+/// 2-45 GB allocations, a panicking decoder) gives `register` exit 2 and a one-line error
+/// naming the file, with no panic report.
+#[test]
+fn the_las_inputs_that_crashed_the_fuzzer_exit_2_without_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let regressions = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions/las");
+    let mut n = 0;
+    for entry in std::fs::read_dir(regressions).unwrap().flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let ext = if name.starts_with("laz") {
+            "laz"
+        } else {
+            "las"
+        };
+        let path = dir.path().join(format!("{name}.{ext}"));
+        std::fs::copy(entry.path(), &path).unwrap();
+        let p = path.to_str().unwrap();
+        let out = run(&["register", p, p]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(err.contains(&format!("{name}.{ext}")), "{name}: {err}");
+        n += 1;
+    }
+    assert!(n >= 7, "only {n} regression inputs");
+}

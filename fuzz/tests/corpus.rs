@@ -90,6 +90,14 @@ fn the_fixed_crashes_give_typed_errors() {
         "{err}"
     );
 
+    // Damaged compressed bytes: the laz crate's arithmetic decoder panicked on them (an
+    // index out of bounds); the panic is caught and named.
+    let err = cloud("las/laz-damaged-stream-panics-the-decoder", "x.laz");
+    assert!(
+        matches!(err, ScanError::BadData { .. }) && err.to_string().contains("decoder failed"),
+        "{err}"
+    );
+
     let mcap = |file: &str| index_mcap(&root.join(file), &[]).map(|m| m.len());
     let err = mcap("mcap/chunk-states-2-61-uncompressed-bytes").unwrap_err();
     assert!(err.to_string().contains("byte 42: chunk"), "{err}");

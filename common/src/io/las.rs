@@ -196,6 +196,36 @@ fn check_laz_layers(
     Ok(())
 }
 
+thread_local! {
+    /// Set while this thread decodes LAZ: a panic then is reported as a typed error, not
+    /// printed.
+    static QUIET_PANIC: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f`, turning a panic inside it into `Err` without a panic report.
+///
+/// Why: the laz crate's arithmetic decoder indexes its model tables with decoded values
+/// unchecked, so damaged compressed bytes can panic inside it (an index out of bounds in
+/// `ArithmeticDecoder::decode_symbol`, laz 0.13; the `las` fuzz target), and nothing short
+/// of decoding tells such bytes apart. The panic hook is wrapped once, process-wide: it
+/// stays silent on a thread inside this function and hands every other panic to the hook
+/// it replaced (the default one, or libFuzzer's).
+fn decode_quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET_PANIC.with(|q| q.get()) {
+                previous(info);
+            }
+        }));
+    });
+    QUIET_PANIC.with(|q| q.set(true));
+    let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    QUIET_PANIC.with(|q| q.set(false));
+    out
+}
+
 /// Reads the points of a `.las` / `.laz` file.
 pub fn read_las(path: &Path) -> Result<PointCloud> {
     let data = read_file(path)?;
@@ -289,13 +319,14 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let mut out = Vec::with_capacity(count.min(BATCH) as usize);
     while (out.len() as u64) < count {
         let at = out.len() as u64;
-        let batch = reader
-            .read_points(BATCH.min(count - at))
-            .map_err(|e| ScanError::BadData {
-                path: path.to_path_buf(),
-                at: Pos::Point(at),
-                msg: format!("LAS point data: {e}"),
-            })?;
+        let bad = |msg: String| ScanError::BadData {
+            path: path.to_path_buf(),
+            at: Pos::Point(at),
+            msg,
+        };
+        let batch = decode_quietly(|| reader.read_points(BATCH.min(count - at)))
+            .map_err(|_| bad("LAZ data damaged: the decoder failed".into()))?
+            .map_err(|e| bad(format!("LAS point data: {e}")))?;
         if batch.is_empty() {
             return Err(ScanError::Truncated {
                 path: path.to_path_buf(),
