@@ -76,7 +76,11 @@ fn the_fixed_crashes_give_typed_errors() {
 
     // LAS 1.4 layered LAZ: chunk layer tables claiming 2.1 / 2.7 GB in 682 / 630 bytes; the
     // layers are checked before the decompressor allocates them.
-    for file in ["las/laz-layer-sizes-2-gb", "las/laz-layer-sizes-2.7-gb"] {
+    for file in [
+        "las/laz-layer-sizes-2-gb",
+        "las/laz-layer-sizes-2.7-gb",
+        "las/laz-point14-stated-126-bytes-2-gb",
+    ] {
         let err = cloud(file, "x.laz");
         assert!(
             matches!(err, ScanError::BadData { .. }) && err.to_string().contains("layers claim"),

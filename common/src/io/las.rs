@@ -95,15 +95,19 @@ fn check_laz_vlr(path: &Path, data: &[u8], header_size: usize) -> Result<()> {
     Ok(())
 }
 
-/// Byte-count layers of one item of LAS 1.4's layered compression: every chunk starts with
-/// the raw first point, a `u32` point count and one `u32` size per layer, then the layers.
-fn layers_of(item: &laz::LazItem) -> Option<usize> {
+/// Raw first-point bytes and byte-count layers of one item of LAS 1.4's layered
+/// compression: every chunk starts with the raw first point, a `u32` point count and one
+/// `u32` size per layer, then the layers. The raw size is the decompressor's own field size
+/// (the item's stated size is not used by it: a Point14 stated as 126 bytes still reads 30,
+/// and an OOM input relied on the difference).
+fn layers_of(item: &laz::LazItem) -> Option<(usize, usize)> {
     use laz::LazItemType as T;
     match item.item_type() {
-        T::Point14 => Some(9),
-        T::RGB14 | T::WavePacket14 => Some(1),
-        T::RGBNIR14 => Some(2),
-        T::Byte14(n) => Some(n as usize),
+        T::Point14 => Some((30, 9)),
+        T::RGB14 => Some((6, 1)),
+        T::WavePacket14 => Some((29, 1)),
+        T::RGBNIR14 => Some((8, 2)),
+        T::Byte14(n) => Some((n as usize, n as usize)),
         _ => None,
     }
 }
@@ -155,10 +159,11 @@ fn check_laz_layers(
         Vec::new()
     };
     let items = vlr.items();
-    let Some(layers) = items.iter().map(layers_of).sum::<Option<usize>>() else {
+    let Some(fields) = items.iter().map(layers_of).collect::<Option<Vec<_>>>() else {
         return Ok(()); // point-wise compression: no layer table
     };
-    let raw = vlr.items_size() as usize;
+    let raw: usize = fields.iter().map(|f| f.0).sum();
+    let layers: usize = fields.iter().map(|f| f.1).sum();
     let (mut pos, mut left, mut chunk) = (start + 8, count, 0);
     while left > 0 {
         let sizes_at = pos + raw + 4;
