@@ -88,6 +88,11 @@ fn the_fixed_crashes_give_typed_errors() {
         );
     }
 
+    let err = cloud("las/evlr-length-beyond-the-file-fails-allocation", "x.las");
+    assert!(
+        matches!(err, ScanError::BadHeader { .. }) && err.to_string().contains("extended VLR"),
+        "{err}"
+    );
     let err = cloud("las/laz-vlr-with-no-items-panics-the-crate", "x.laz");
     assert!(
         matches!(err, ScanError::BadHeader { .. }) && err.to_string().contains("laszip VLR"),

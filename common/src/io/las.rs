@@ -95,6 +95,32 @@ fn check_laz_vlr(path: &Path, data: &[u8], header_size: usize) -> Result<()> {
     Ok(())
 }
 
+/// LAS 1.4's extended VLR: the las crate reads the one at `start of first EVLR` (u64 at
+/// byte 235; u32 count at 243) and allocates its stated u64 length before reading it (the
+/// `las` fuzz target: an allocation failure). It must end inside the file.
+fn check_evlr(path: &Path, data: &[u8]) -> Result<()> {
+    const EVLR_HEADER: u64 = 60;
+    let start = u64::from_le_bytes(data[235..243].try_into().expect("8 bytes"));
+    let count = u32::from_le_bytes(data[243..247].try_into().expect("4 bytes"));
+    let file = data.len() as u64;
+    if count == 0 || start.saturating_add(EVLR_HEADER) > file {
+        return Ok(()); // none, or the crate's read of its header fails
+    }
+    let at = start as usize + 20;
+    let len = u64::from_le_bytes(data[at..at + 8].try_into().expect("8 bytes"));
+    if len > file - start - EVLR_HEADER {
+        return Err(ScanError::BadHeader {
+            path: path.to_path_buf(),
+            at: Pos::Byte(at as u64),
+            msg: format!(
+                "extended VLR of {len} bytes, {} are left in the file",
+                file - start - EVLR_HEADER
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Raw first-point bytes and byte-count layers of one item of LAS 1.4's layered
 /// compression: every chunk starts with the raw first point, a `u32` point count and one
 /// `u32` size per layer, then the layers. The raw size is the decompressor's own field size
@@ -271,6 +297,7 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
         need(path, data, 0, 255)?;
         let count = u64::from_le_bytes(data[247..255].try_into().expect("8 bytes"));
         counts.push((247, count));
+        check_evlr(path, data)?;
     }
     if let Some(&(at, count)) = counts.iter().find(|(_, c)| *c > MAX_POINTS) {
         return Err(ScanError::AbsurdCount {
