@@ -93,6 +93,12 @@ fn the_fixed_crashes_give_typed_errors() {
         matches!(err, ScanError::BadHeader { .. }) && err.to_string().contains("extended VLR"),
         "{err}"
     );
+    // 65,535 stated records of 65,310 bytes: batches are bounded in bytes (4.1 GB before).
+    let err = cloud("las/laz-65535-records-of-65310-bytes-4-gb", "x.laz");
+    assert!(
+        matches!(err, ScanError::BadData { .. }) && err.to_string().contains("point 0"),
+        "{err}"
+    );
     let err = cloud("las/laz-vlr-with-no-items-panics-the-crate", "x.laz");
     assert!(
         matches!(err, ScanError::BadHeader { .. }) && err.to_string().contains("laszip VLR"),

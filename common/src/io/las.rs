@@ -20,8 +20,11 @@ const MIN_HEADER: u64 = 227;
 /// 2-4 bytes a point, identical points to a few hundredths of a byte; above this a count is
 /// a lie that would only cost memory.
 const MAX_LAZ_POINTS_PER_BYTE: u64 = 1000;
-/// Points decoded per batch.
+/// Points decoded per batch, and the batch's most bytes: the crate sizes its buffer as
+/// points x the header's record length (a 630-byte LAZ stating 65,535 points of 65,310
+/// bytes asked for 4.1 GB before the first point failed; the `las` fuzz target).
 const BATCH: u64 = 1 << 20;
+const BATCH_BYTES: u64 = 64 << 20;
 
 /// LAZ keeps a table of its compressed chunks: an `i64` offset at the start of the point
 /// data (or, when that is -1, in the file's last 8 bytes) to `u32 version, u32 count`. The
@@ -348,7 +351,8 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     if compressed {
         check_laz_layers(path, data, start, &header, count)?;
     }
-    let mut out = Vec::with_capacity(count.min(BATCH) as usize);
+    let per_batch = BATCH.min((BATCH_BYTES / record.max(1)).max(1));
+    let mut out = Vec::with_capacity(count.min(per_batch) as usize);
     while (out.len() as u64) < count {
         let at = out.len() as u64;
         let bad = |msg: String| ScanError::BadData {
@@ -356,7 +360,7 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
             at: Pos::Point(at),
             msg,
         };
-        let batch = decode_quietly(|| reader.read_points(BATCH.min(count - at)))
+        let batch = decode_quietly(|| reader.read_points(per_batch.min(count - at)))
             .map_err(|_| bad("LAZ data damaged: the decoder failed".into()))?
             .map_err(|e| bad(format!("LAS point data: {e}")))?;
         if batch.is_empty() {
