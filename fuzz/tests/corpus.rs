@@ -61,57 +61,76 @@ fn the_fixed_crashes_give_typed_errors() {
         assert!(err.to_string().contains(name), "{err}");
         err
     };
-    let err = cloud("las/lying-point-count-overflows-the-crate", "x.las");
-    assert!(matches!(err, ScanError::AbsurdCount { .. }), "{err}");
-    let err = cloud("las/header-size-2-hides-a-lying-1.4-count", "x.las");
-    assert!(matches!(err, ScanError::BadHeader { .. }), "{err}");
-    let err = cloud("las/laz-chunk-table-count-45-gb", "x.laz");
-    assert!(
-        matches!(
-            err,
-            ScanError::AbsurdCount { .. } | ScanError::BadData { .. }
+    // (input, the name it is read under, the error kind, a phrase of its message).
+    use ScanError as E;
+    let kind = |e: &ScanError| match e {
+        E::AbsurdCount { .. } => "count",
+        E::BadHeader { .. } => "header",
+        E::BadData { .. } => "data",
+        _ => "other",
+    };
+    let cases = [
+        // The crate multiplied a lying count by the record length unchecked.
+        (
+            "lying-point-count-overflows-the-crate",
+            "x.las",
+            "count",
+            "",
         ),
-        "{err}"
-    );
-
-    // LAS 1.4 layered LAZ: chunk layer tables claiming 2.1 / 2.7 GB in 682 / 630 bytes; the
-    // layers are checked before the decompressor allocates them.
-    for file in [
-        "las/laz-layer-sizes-2-gb",
-        "las/laz-layer-sizes-2.7-gb",
-        "las/laz-point14-stated-126-bytes-2-gb",
-    ] {
-        let err = cloud(file, "x.laz");
+        (
+            "header-size-2-hides-a-lying-1.4-count",
+            "x.las",
+            "header",
+            "",
+        ),
+        // A lying chunk count made the laz crate allocate 45 GB.
+        ("laz-chunk-table-count-45-gb", "x.laz", "count", "byte 621"),
+        // LAS 1.4 layered LAZ: chunk layer tables claiming 2.1 / 2.7 GB in 682 / 630 bytes,
+        // and one found by a Point14 item stated as 126 bytes (the decompressor reads 30).
+        ("laz-layer-sizes-2-gb", "x.laz", "data", "layers claim"),
+        ("laz-layer-sizes-2.7-gb", "x.laz", "data", "layers claim"),
+        (
+            "laz-point14-stated-126-bytes-2-gb",
+            "x.laz",
+            "data",
+            "layers claim",
+        ),
+        // An extended VLR of 169 TB: allocation failure.
+        (
+            "evlr-length-beyond-the-file-fails-allocation",
+            "x.las",
+            "header",
+            "extended VLR",
+        ),
+        // 65,535 stated records of 65,310 bytes: batches are bounded in bytes (4.1 GB).
+        (
+            "laz-65535-records-of-65310-bytes-4-gb",
+            "x.laz",
+            "data",
+            "point 0",
+        ),
+        // The laz crate panicked on a laszip VLR without items.
+        (
+            "laz-vlr-with-no-items-panics-the-crate",
+            "x.laz",
+            "header",
+            "laszip VLR",
+        ),
+        // Damaged compressed bytes: the arithmetic decoder panicked (index out of bounds).
+        (
+            "laz-damaged-stream-panics-the-decoder",
+            "x.laz",
+            "data",
+            "decoder failed",
+        ),
+    ];
+    for (file, name, want, phrase) in cases {
+        let err = cloud(&format!("las/{file}"), name);
         assert!(
-            matches!(err, ScanError::BadData { .. }) && err.to_string().contains("layers claim"),
+            kind(&err) == want && err.to_string().contains(phrase),
             "{file}: {err}"
         );
     }
-
-    let err = cloud("las/evlr-length-beyond-the-file-fails-allocation", "x.las");
-    assert!(
-        matches!(err, ScanError::BadHeader { .. }) && err.to_string().contains("extended VLR"),
-        "{err}"
-    );
-    // 65,535 stated records of 65,310 bytes: batches are bounded in bytes (4.1 GB before).
-    let err = cloud("las/laz-65535-records-of-65310-bytes-4-gb", "x.laz");
-    assert!(
-        matches!(err, ScanError::BadData { .. }) && err.to_string().contains("point 0"),
-        "{err}"
-    );
-    let err = cloud("las/laz-vlr-with-no-items-panics-the-crate", "x.laz");
-    assert!(
-        matches!(err, ScanError::BadHeader { .. }) && err.to_string().contains("laszip VLR"),
-        "{err}"
-    );
-
-    // Damaged compressed bytes: the laz crate's arithmetic decoder panicked on them (an
-    // index out of bounds); the panic is caught and named.
-    let err = cloud("las/laz-damaged-stream-panics-the-decoder", "x.laz");
-    assert!(
-        matches!(err, ScanError::BadData { .. }) && err.to_string().contains("decoder failed"),
-        "{err}"
-    );
 
     let mcap = |file: &str| index_mcap(&root.join(file), &[]).map(|m| m.len());
     let err = mcap("mcap/chunk-states-2-61-uncompressed-bytes").unwrap_err();
