@@ -12,8 +12,6 @@
 //! of them is kept (`geometry::limit_points` with `subsample_seed`; training uses the
 //! same function), then the pyramid is built. Inference never reads GT.
 
-use std::time::Instant;
-
 use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use d3former_backbone::{BackboneOutput, PyramidTensors};
@@ -36,9 +34,6 @@ pub struct FedlOutput {
     /// The saliency segmentation that guided the intra attention.
     pub segmentation: Segmentation,
 }
-
-/// `(stage name, milliseconds)`.
-pub type StageTimes = Vec<(String, f64)>;
 
 /// Voxelises at the preset size and enforces `point_limit` (seeded, documented above).
 ///
@@ -209,24 +204,6 @@ pub fn match_learned(
         samples,
     )
     .context("RKDL matching failed")
-}
-
-/// [`describe_learned`] on both clouds and [`match_learned`], timed (`describe`, `match`).
-pub fn learned_matching(
-    model: &Model,
-    src: &PointCloud,
-    tgt: &PointCloud,
-    samples: usize,
-) -> Result<(RkdlOutput, StageTimes)> {
-    let mut times = StageTimes::new();
-    let t = Instant::now();
-    let s = describe_learned(model, src, None).context("source")?;
-    let g = describe_learned(model, tgt, None).context("target")?;
-    times.push(("describe".into(), t.elapsed().as_secs_f64() * 1e3));
-    let t = Instant::now();
-    let out = match_learned(model, &s, &g, samples)?;
-    times.push(("match".into(), t.elapsed().as_secs_f64() * 1e3));
-    Ok((out, times))
 }
 
 mod superpoint_budget;

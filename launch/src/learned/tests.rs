@@ -1,5 +1,27 @@
 use super::*;
 use crate::model::ModelConfig;
+use std::time::Instant;
+
+/// `(stage name, milliseconds)`.
+type StageTimes = Vec<(String, f64)>;
+
+/// [`describe_learned`] on both clouds and [`match_learned`], timed (`describe`, `match`).
+fn learned_matching(
+    model: &Model,
+    src: &PointCloud,
+    tgt: &PointCloud,
+    samples: usize,
+) -> Result<(RkdlOutput, StageTimes)> {
+    let mut times = StageTimes::new();
+    let t = Instant::now();
+    let s = describe_learned(model, src, None).context("source")?;
+    let g = describe_learned(model, tgt, None).context("target")?;
+    times.push(("describe".into(), t.elapsed().as_secs_f64() * 1e3));
+    let t = Instant::now();
+    let out = match_learned(model, &s, &g, samples)?;
+    times.push(("match".into(), t.elapsed().as_secs_f64() * 1e3));
+    Ok((out, times))
+}
 
 /// A small room-like cloud: two walls and a floor with some boxes, 0.02 m spacing.
 fn room(shift: [f32; 3]) -> PointCloud {
