@@ -4,11 +4,9 @@
 //! `Registrar::correspond` chains in-process, on the same tensor values, so the pipeline's
 //! `T_target_source` equals `d3former register`'s bit for bit.
 
-use d3former_common::msg::MsgKind;
-
-use super::codec::{send_error, send_fedl, Envelope};
+use super::codec::send_fedl;
 use super::dag::{BACKBONE, FEDL, PAIRS};
-use super::pair_join::{learned_clouds, receive_pairs, PairJoin};
+use super::pair_join::{learned_clouds, receive_pairs, send_or_error, PairJoin};
 use super::stage_ctx::StageCtx;
 use crate::registration::Registrar;
 
@@ -24,19 +22,10 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
         receive_pairs(&ctx, &pairs, &out, &mut join)?;
         join.receive_clouds(&ctx, &backbone)?;
         join.run_ready(&ctx, &out, |header, (), s, t, time| {
-            match learned_clouds(s, t).and_then(|(s, t)| registrar.fedl(s, t)) {
-                Ok(f) => {
-                    let env = Envelope {
-                        base: header,
-                        kind: MsgKind::Data,
-                        sender: ctx.stage,
-                        time: Some(time),
-                    };
-                    send_fedl(&out, env, &f.src_feats, &f.tgt_feats)?
-                }
-                Err(e) => send_error(&out, header, ctx.stage, Some(time), &format!("{e:#}"))?,
-            }
-            Ok(())
+            let result = learned_clouds(s, t).and_then(|(s, t)| registrar.fedl(s, t));
+            send_or_error(&ctx, &out, header, time, result, |out, env, f| {
+                send_fedl(out, env, &f.src_feats, &f.tgt_feats)
+            })
         })?;
     }
     Ok(())

@@ -1,8 +1,9 @@
 //! The `match` stage (FPFH): a pair's announcement + both clouds' FPFH features ->
 //! `Registrar::correspond` -> correspondences on `corr`.
 
+use super::codec::send_corr;
 use super::dag::{CORR, FEATURES, PAIRS};
-use super::pair_join::{receive_pairs, send_corr_or_error, PairJoin};
+use super::pair_join::{receive_pairs, send_or_error, PairJoin};
 use super::stage_ctx::StageCtx;
 use crate::registration::Registrar;
 
@@ -19,7 +20,14 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
         receive_pairs(&ctx, &pairs, &corr, &mut join)?;
         join.receive_clouds(&ctx, &features)?;
         join.run_ready(&ctx, &corr, |header, (), s, t, time| {
-            send_corr_or_error(&ctx, &corr, header, time, registrar.correspond(s, t))
+            send_or_error(
+                &ctx,
+                &corr,
+                header,
+                time,
+                registrar.correspond(s, t),
+                send_corr,
+            )
         })?;
     }
     Ok(())

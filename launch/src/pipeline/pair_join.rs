@@ -19,12 +19,11 @@
 use std::collections::{BTreeMap, HashMap, HashSet};
 
 use d3former_common::msg::{
-    MsgHeader, MsgKind, StageTime, TensorPublisher, TensorSubscriber, ROLE_SOURCE, ROLE_TARGET,
+    MsgError, MsgHeader, MsgKind, StageTime, TensorPublisher, TensorSubscriber, ROLE_SOURCE,
+    ROLE_TARGET,
 };
 
-use d3former_common::Correspondences;
-
-use super::codec::{decode_features, send_corr, send_error, Envelope};
+use super::codec::{decode_features, send_error, Envelope};
 use super::results::finished_pairs;
 use super::stage_ctx::{ids, StageCtx};
 use crate::registration::{CloudFeatures, LearnedCloud};
@@ -271,26 +270,26 @@ pub fn learned_clouds<'a>(
     }
 }
 
-/// A pair's correspondences on `corr`, or its error record.
-pub fn send_corr_or_error(
+/// A pair's result on `out` by `send`, or its error record (the error with its causes).
+pub fn send_or_error<T>(
     ctx: &StageCtx,
-    corr: &TensorPublisher,
+    out: &TensorPublisher,
     header: &MsgHeader,
     time: StageTime,
-    result: anyhow::Result<Correspondences>,
+    result: anyhow::Result<T>,
+    send: impl FnOnce(&TensorPublisher, Envelope<'_>, &T) -> Result<(), MsgError>,
 ) -> anyhow::Result<()> {
     match result {
-        Ok(c) => send_corr(
-            corr,
-            Envelope {
+        Ok(v) => {
+            let env = Envelope {
                 base: header,
                 kind: MsgKind::Data,
                 sender: ctx.stage,
                 time: Some(time),
-            },
-            &c,
-        )?,
-        Err(e) => send_error(corr, header, ctx.stage, Some(time), &format!("{e:#}"))?,
+            };
+            send(out, env, &v)?
+        }
+        Err(e) => send_error(out, header, ctx.stage, Some(time), &format!("{e:#}"))?,
     }
     Ok(())
 }

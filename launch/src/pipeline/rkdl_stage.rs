@@ -5,9 +5,9 @@
 use candle_core::Tensor;
 use d3former_common::msg::MsgKind;
 
-use super::codec::{decode_fedl, send_error};
+use super::codec::{decode_fedl, send_corr, send_error};
 use super::dag::{BACKBONE, CORR, FEDL};
-use super::pair_join::{learned_clouds, send_corr_or_error, PairJoin};
+use super::pair_join::{learned_clouds, send_or_error, PairJoin};
 use super::stage_ctx::StageCtx;
 use crate::registration::Registrar;
 
@@ -61,7 +61,7 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
                 }
                 Ok(registrar.rkdl(&fs, &ft, s, t)?.correspondences)
             });
-            send_corr_or_error(&ctx, &corr, header, time, result)
+            send_or_error(&ctx, &corr, header, time, result, send_corr)
         })?;
     }
     Ok(())
