@@ -27,7 +27,7 @@ scene = "auto"           # auto (from the first pair) | indoor | outdoor
 window = 4               # pairs in flight (lossless)
 watchdog_ms = 60000      # re-send unfinished pairs after this long without a result
 max_resends = 3          # ... this many times in a row; then the run fails, each unfinished pair an error line
-live_idle_ms = 3000
+live_idle_ms = 3000        # live: the run ends this long after the last result (60 s before the first)
 # rate_hz = 10.0         # the source replays at most this many pairs per second (a sensor's rate)
 [qos]
 buffer = 8

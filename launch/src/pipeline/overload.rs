@@ -4,14 +4,11 @@
 //! counted; in `lossless` mode the source's window holds it back, nothing is lost, and the
 //! run takes as long as the pipeline needs. Either way memory must stay flat.
 
-use std::collections::HashSet;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::Context;
-
 use super::config::PipelineConfig;
-use super::soak::{frame_folder, run_sampled, small_clouds, Sample};
+use super::soak::{frame_folder, run_sampled, small_clouds, tally, Sample};
 use super::spec::Mode;
 
 #[derive(Clone, Debug)]
@@ -55,39 +52,18 @@ pub fn run(req: &OverloadRequest) -> anyhow::Result<OverloadReport> {
         ..req.config.clone()
     };
     let (samples, wall_s) = run_sampled(config, frames, &out, req.mode, Duration::from_secs(1))?;
-    let text =
-        std::fs::read_to_string(&results).with_context(|| format!("read {}", results.display()))?;
-    let (mut seen, mut duplicates) = (HashSet::new(), 0);
-    let (mut posed, mut dropped, mut failed) = (0, 0, 0);
-    for line in text.lines() {
-        let v: serde_json::Value = serde_json::from_str(line)
-            .with_context(|| format!("bad line in {}: {line}", results.display()))?;
-        if v.get("unplanned").is_some() {
-            continue;
-        }
-        if let Some(p) = v["pair"].as_u64() {
-            if !seen.insert(p) {
-                duplicates += 1;
-                continue;
-            }
-        }
-        match v.get("error").and_then(|e| e.as_str()) {
-            None => posed += 1,
-            Some(e) if e.starts_with("dropped") => dropped += 1,
-            Some(_) => failed += 1,
-        }
-    }
+    let t = tally(&results)?;
     Ok(OverloadReport {
         mode: req.mode.as_str().to_string(),
         rate_hz: req.rate_hz,
         pairs,
         wall_s,
         samples,
-        lines_planned: seen.len(),
-        posed,
-        dropped,
-        failed,
-        duplicates,
+        lines_planned: t.planned.len(),
+        posed: t.posed,
+        dropped: t.dropped,
+        failed: t.failed,
+        duplicates: t.duplicates,
     })
 }
 

@@ -26,6 +26,9 @@ use super::trace::write_trace;
 /// this many of a longer stream (its steady state), so the sink's memory does not grow.
 pub const PROFILE_WINDOW: usize = 1024;
 
+/// Live mode: how long the sink waits for the first result before it ends the run.
+const LIVE_FIRST_RESULT_MS: u64 = 60_000;
+
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let spec = ctx.spec.clone();
     let plan = &spec.plan;
@@ -45,6 +48,7 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let mut lines: BTreeMap<u64, serde_json::Value> = BTreeMap::new();
     let keep_lines = spec.mcap_path.is_some();
     let mut last_result = Instant::now();
+    let mut any_result = false;
     let (_, scene) = spec.options.register_options()?;
     let mut fits = FitCache::new(plan, scene.fitness_threshold_m());
     let names = (spec.options.method.as_str(), spec.options.estimator.name());
@@ -120,6 +124,7 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
                 lines.insert(pair, line.clone());
             }
             last_result = Instant::now();
+            any_result = true;
             if !planned {
                 ctx.log(format!(
                     "{}: not in the plan, recorded as an error line",
@@ -142,7 +147,16 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
                 },
             )?;
         }
-        if spec.mode == Mode::Live && last_result.elapsed().as_millis() as u64 > spec.live_idle_ms {
+        // Live: the stream is over once results stop coming. Before the first one the
+        // stages may still be starting (model loading, a loaded machine): a sink that gave
+        // up after `live_idle_ms` then wrote every pair as dropped with none posed (seen at
+        // load average 8 on 2 cores).
+        let idle_ms = if any_result {
+            spec.live_idle_ms
+        } else {
+            spec.live_idle_ms.max(LIVE_FIRST_RESULT_MS)
+        };
+        if spec.mode == Mode::Live && last_result.elapsed().as_millis() as u64 > idle_ms {
             break;
         }
     }

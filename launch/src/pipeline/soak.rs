@@ -230,32 +230,58 @@ pub fn run(req: &SoakRequest) -> anyhow::Result<SoakReport> {
         Mode::Lossless,
         req.sample_every,
     )?;
+    let t = tally(&results)?;
+    Ok(SoakReport {
+        pairs: req.pairs,
+        wall_s,
+        samples,
+        lines_planned: t.planned.len(),
+        lines_posed: t.posed,
+        lines_total: t.total,
+        duplicates: t.duplicates,
+    })
+}
+
+/// What a run's `results.jsonl` holds.
+#[derive(Debug, Default)]
+pub(super) struct Tally {
+    /// Every line.
+    pub total: usize,
+    /// The planned pairs that have a line (lines marked `unplanned` are not counted below).
+    pub planned: HashSet<u64>,
+    /// Second and later lines of a planned pair (not counted below either).
+    pub duplicates: usize,
+    /// First lines with a pose, with a "dropped ..." error (live mode's stale frames), with
+    /// any other error.
+    pub posed: usize,
+    pub dropped: usize,
+    pub failed: usize,
+}
+
+pub(super) fn tally(results: &Path) -> anyhow::Result<Tally> {
     let text =
-        std::fs::read_to_string(&results).with_context(|| format!("read {}", results.display()))?;
-    let (mut seen, mut duplicates, mut posed, mut total) = (HashSet::new(), 0, 0, 0);
+        std::fs::read_to_string(results).with_context(|| format!("read {}", results.display()))?;
+    let mut t = Tally::default();
     for line in text.lines() {
-        total += 1;
+        t.total += 1;
         let v: serde_json::Value = serde_json::from_str(line)
             .with_context(|| format!("bad line in {}: {line}", results.display()))?;
         if v.get("unplanned").is_some() {
             continue;
         }
         if let Some(p) = v["pair"].as_u64() {
-            if !seen.insert(p) {
-                duplicates += 1;
+            if !t.planned.insert(p) {
+                t.duplicates += 1;
+                continue;
             }
         }
-        posed += usize::from(v.get("T_target_source").is_some());
+        match v.get("error").and_then(|e| e.as_str()) {
+            None => t.posed += 1,
+            Some(e) if e.starts_with("dropped") => t.dropped += 1,
+            Some(_) => t.failed += 1,
+        }
     }
-    Ok(SoakReport {
-        pairs: req.pairs,
-        wall_s,
-        samples,
-        lines_planned: seen.len(),
-        lines_posed: posed,
-        lines_total: total,
-        duplicates,
-    })
+    Ok(t)
 }
 
 /// The samples taken first at or after every `every` pairs (and the last one).

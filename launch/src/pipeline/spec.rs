@@ -201,7 +201,8 @@ pub struct RunSpec {
     pub summary_path: PathBuf,
     /// The pipeline config as the launcher resolved it (MCAP metadata).
     pub config_json: String,
-    /// Live mode: the sink stops after this long without a result.
+    /// Live mode: the sink stops after this long without a result (before the first result:
+    /// at least 60 s).
     pub live_idle_ms: u64,
     /// The source announces at most this many pairs per second (a sensor's rate); `None`:
     /// as fast as the mode allows.
