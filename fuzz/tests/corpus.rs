@@ -123,6 +123,10 @@ fn the_fixed_crashes_give_typed_errors() {
             "data",
             "decoder failed",
         ),
+        // ... and on a damaged chunk table, while the reader opened: a debug assertion, so
+        // only builds with debug assertions (the fuzzer's) panic; release reads on and
+        // fails at point 0. Either way a typed error.
+        ("laz-chunk-table-panics-the-decoder", "x.laz", "data", ""),
     ];
     for (file, name, want, phrase) in cases {
         let err = cloud(&format!("las/{file}"), name);

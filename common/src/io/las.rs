@@ -173,7 +173,8 @@ fn check_laz_layers(
     let chunk_points: Vec<u64> = if vlr.uses_variable_size_chunks() {
         let mut src = Cursor::new(data);
         src.set_position(start as u64);
-        let table = laz::laszip::ChunkTable::read_from(&mut src, &vlr)
+        let table = decode_quietly(|| laz::laszip::ChunkTable::read_from(&mut src, &vlr))
+            .map_err(|_| bad(limit, "LAZ chunk table: the decoder failed".into()))?
             .map_err(|e| bad(limit, format!("LAZ chunk table: {e}")))?;
         let points: Vec<u64> = table.as_ref().iter().map(|c| c.point_count).collect();
         let covered = points.iter().fold(0u64, |a, &p| a.saturating_add(p));
@@ -313,20 +314,23 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
         check_laz_vlr(path, data, header_size as usize)?;
         check_laz_chunk_table(path, data, start)?;
     }
-    let mut reader =
-        las::Reader::new(Cursor::new(data.to_vec())).map_err(|e| match compressed {
-            // The LAZ reader reads its chunk table (at the end) when it opens.
-            true => ScanError::BadData {
-                path: path.to_path_buf(),
-                at: Pos::Byte(start as u64),
-                msg: format!("LAZ data (cut or damaged?): {e}"),
-            },
-            false => ScanError::BadHeader {
-                path: path.to_path_buf(),
-                at: Pos::Byte(0),
-                msg: e.to_string(),
-            },
-        })?;
+    // The LAZ reader decodes its chunk table (arithmetic coded, at the end) when it opens,
+    // so opening can panic in the decoder as reading points can.
+    let opened = decode_quietly(|| las::Reader::new(Cursor::new(data.to_vec())))
+        .map_err(|_| "the decoder failed on the chunk table".to_string())
+        .and_then(|r| r.map_err(|e| e.to_string()));
+    let mut reader = opened.map_err(|e| match compressed {
+        true => ScanError::BadData {
+            path: path.to_path_buf(),
+            at: Pos::Byte(start as u64),
+            msg: format!("LAZ data (cut or damaged?): {e}"),
+        },
+        false => ScanError::BadHeader {
+            path: path.to_path_buf(),
+            at: Pos::Byte(0),
+            msg: e,
+        },
+    })?;
     let header = reader.header().clone();
     let count = header.number_of_points();
     if count > MAX_POINTS {
