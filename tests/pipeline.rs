@@ -877,6 +877,40 @@ fn a_stage_that_sleeps_for_ever_ends_the_run_with_an_error_line_per_pair() {
     assert_gave_up(status, &log, &results, n, "after 1 restarts");
 }
 
+/// Live mode with a pose stage that takes 5 s to start (longer than `live_idle_ms`, 3 s):
+/// the sink waits for the first result instead of ending the run with every pair dropped
+/// (what it did before, seen under load).
+#[test]
+fn live_mode_waits_for_a_slow_stage_to_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin = d3former_bin();
+    let script = format!("sleep 5; exec {} stage pose \"$@\"", bin.to_str().unwrap());
+    let toml = format!(
+        "[stages.pose]\ncommand = [\"sh\", \"-c\", {}, \"sh\"]\n",
+        serde_json::to_string(&script).unwrap()
+    );
+    let root = synth_set(dir.path());
+    let n = synth_pair_count(&root);
+    let cfg = dir.path().join("pipeline.toml");
+    std::fs::write(&cfg, toml).unwrap();
+    let launch = Launch::start(
+        &root,
+        &dir.path().join("out"),
+        &[cfg.to_str().unwrap(), "--mode", "live"],
+    );
+    let results = launch.results();
+    let (status, log) = launch.wait();
+    assert!(status.success(), "{log}");
+    let all = lines(&results);
+    let by_pair = planned_by_pair(&all);
+    assert_eq!(by_pair.len(), n, "one line per pair:\n{}", all.join("\n"));
+    let posed = by_pair
+        .values()
+        .filter(|l| parse(l).get("T_target_source").is_some())
+        .count();
+    assert!(posed > 0, "nothing posed:\n{}", all.join("\n"));
+}
+
 #[test]
 fn re_sends_are_bounded_and_the_run_ends() {
     // The sleeping stage's hang deadline is an hour: the result watchdog gives up first.
