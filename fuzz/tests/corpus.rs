@@ -88,6 +88,13 @@ fn the_fixed_crashes_give_typed_errors() {
         // LAS 1.4 layered LAZ: chunk layer tables claiming 2.1 / 2.7 GB in 682 / 630 bytes,
         // and one found by a Point14 item stated as 126 bytes (the decompressor reads 30).
         ("laz-layer-sizes-2-gb", "x.laz", "data", "layers claim"),
+        // Extra-bytes layers read past the chunk table, up to the end of the file (2.5 GB).
+        (
+            "laz-extra-bytes-layer-past-the-chunk-table-2.5-gb",
+            "x.laz",
+            "data",
+            "layers claim",
+        ),
         ("laz-layer-sizes-2.7-gb", "x.laz", "data", "layers claim"),
         (
             "laz-point14-stated-126-bytes-2-gb",

@@ -145,7 +145,9 @@ fn layers_of(item: &laz::LazItem) -> Option<(usize, usize)> {
 /// sizes and allocates them before it reads a byte of them (a 682-byte file took 2.1 GB,
 /// and one of 630 bytes 2.7 GB; the `las` fuzz target). The chunks follow each other in the
 /// file, so their headers are walked here, as the decompressor will meet them, and each
-/// chunk's layers must fit in the bytes before the chunk table. Variable-size chunks take
+/// chunk's layers must fit in the rest of the file: the decompressor reads on past the
+/// chunk table to the end of the file (a walk that stopped at the table let a 2.5 GB
+/// extra-bytes layer through). Variable-size chunks take
 /// their point counts from the chunk table, which must then cover every point (the crate
 /// indexes it unchecked).
 fn check_laz_layers(
@@ -194,10 +196,11 @@ fn check_laz_layers(
     };
     let raw: usize = fields.iter().map(|f| f.0).sum();
     let layers: usize = fields.iter().map(|f| f.1).sum();
+    let end = data.len();
     let (mut pos, mut left, mut chunk) = (start + 8, count, 0);
     while left > 0 {
         let sizes_at = pos + raw + 4;
-        if sizes_at + 4 * layers > limit {
+        if sizes_at + 4 * layers > end {
             break; // the decompressor's reads fail here, before any large allocation
         }
         let claimed: u64 = (0..layers)
@@ -207,13 +210,13 @@ fn check_laz_layers(
             })
             .sum();
         let body = sizes_at + 4 * layers;
-        if claimed > (limit - body) as u64 {
+        if claimed > (end - body) as u64 {
             return Err(bad(
                 sizes_at,
                 format!(
-                    "LAZ chunk {chunk}: its layers claim {claimed} bytes, {} are left before \
-                     the chunk table",
-                    limit - body
+                    "LAZ chunk {chunk}: its layers claim {claimed} bytes, {} are left in the \
+                     file",
+                    end - body
                 ),
             ));
         }
