@@ -490,39 +490,33 @@ impl Registrar {
         };
         let turns = search_rotations(self.opts.rotations, &scene.model_up());
         let search = turns.len() > 1;
+        let mut unturned =
+            Some(timings.time(&format!("{per_cloud}_source"), || self.describe(source))?);
+        let tgt = timings.time(&format!("{per_cloud}_target"), || self.describe(target))?;
         let (mut describe_ms, mut match_ms, mut pose_ms) = (0.0, 0.0, 0.0);
         let clock = |ms: &mut f64, start: Instant| *ms += ms_since(start);
         let center = centroid(&source.points);
-        let mut tgt = None;
         let mut inliers = Vec::with_capacity(turns.len());
         // (copy, turn, result, correspondences in the turned frame); the first error kept.
         let mut best: Option<(usize, Transform, RegistrationResult, Correspondences)> = None;
         let mut first_err = None;
         for (k, q) in turns.iter().enumerate() {
             let turn = turn_about(q, &center);
-            let turned;
-            let src_cloud = if k == 0 {
-                source
-            } else {
-                let mut c = source.clone();
-                transform_points(&turn, &mut c.points);
-                turned = c;
-                &turned
+            // Copy 0 is the unturned source, described above; every other copy is turned
+            // and described here.
+            let src = match unturned.take() {
+                Some(src) => src,
+                None => {
+                    let mut turned = source.clone();
+                    transform_points(&turn, &mut turned.points);
+                    let t0 = Instant::now();
+                    let src = self.describe(&turned)?;
+                    clock(&mut describe_ms, t0);
+                    src
+                }
             };
             let t0 = Instant::now();
-            let src = self.describe(src_cloud)?;
-            clock(&mut describe_ms, t0);
-            if tgt.is_none() {
-                let t0 = Instant::now();
-                tgt = Some(self.describe(target)?);
-                timings.0.push((format!("{per_cloud}_source"), describe_ms));
-                timings
-                    .0
-                    .push((format!("{per_cloud}_target"), ms_since(t0)));
-                describe_ms = 0.0;
-            }
-            let t0 = Instant::now();
-            let mut corr = self.correspond(&src, tgt.as_ref().expect("described above"))?;
+            let mut corr = self.correspond(&src, &tgt)?;
             if let (Some(n), Method::Fpfh) = (fpfh_samples, self.opts.method) {
                 corr = subsample(corr, n, self.opts.seed);
             }

@@ -30,8 +30,8 @@ const BATCH_BYTES: u64 = 64 << 20;
 /// data (or, when that is -1, in the file's last 8 bytes) to `u32 version, u32 count`. The
 /// laz crate allocates the count as stated (a lying one asked for 45 GB; the `las` fuzz
 /// target), so it is checked here: the table lies inside the file after the point data,
-/// and every chunk holds at least one byte of it.
-fn check_laz_chunk_table(path: &Path, data: &[u8], start: usize) -> Result<()> {
+/// and every chunk holds at least one byte of it. Returns the table's byte offset.
+fn check_laz_chunk_table(path: &Path, data: &[u8], start: usize) -> Result<usize> {
     need(path, data, start, 8)?;
     let i64_at = |k: usize| i64::from_le_bytes(data[k..k + 8].try_into().expect("8 bytes"));
     let mut table = i64_at(start);
@@ -59,7 +59,7 @@ fn check_laz_chunk_table(path: &Path, data: &[u8], start: usize) -> Result<()> {
             count,
         });
     }
-    Ok(())
+    Ok(table)
 }
 
 /// The laszip VLR (the first VLR with its user id and record id, as the las crate takes it)
@@ -153,7 +153,7 @@ fn layers_of(item: &laz::LazItem) -> Option<(usize, usize)> {
 fn check_laz_layers(
     path: &Path,
     data: &[u8],
-    start: usize,
+    (start, table): (usize, usize),
     header: &las::Header,
     count: u64,
 ) -> Result<()> {
@@ -165,24 +165,17 @@ fn check_laz_layers(
     let vlr = header
         .laz_vlr()
         .map_err(|e| bad(start, format!("LAZ description (laszip VLR): {e}")))?;
-    let table_at = |k: usize| i64::from_le_bytes(data[k..k + 8].try_into().expect("8 bytes"));
-    // In the file after the point data: check_laz_chunk_table ran first.
-    let mut limit = table_at(start);
-    if limit == -1 {
-        limit = table_at(data.len() - 8);
-    }
-    let limit = limit as usize;
     let chunk_points: Vec<u64> = if vlr.uses_variable_size_chunks() {
         let mut src = Cursor::new(data);
         src.set_position(start as u64);
-        let table = decode_quietly(|| laz::laszip::ChunkTable::read_from(&mut src, &vlr))
-            .map_err(|_| bad(limit, "LAZ chunk table: the decoder failed".into()))?
-            .map_err(|e| bad(limit, format!("LAZ chunk table: {e}")))?;
-        let points: Vec<u64> = table.as_ref().iter().map(|c| c.point_count).collect();
+        let entries = decode_quietly(|| laz::laszip::ChunkTable::read_from(&mut src, &vlr))
+            .map_err(|_| bad(table, "LAZ chunk table: the decoder failed".into()))?
+            .map_err(|e| bad(table, format!("LAZ chunk table: {e}")))?;
+        let points: Vec<u64> = entries.as_ref().iter().map(|c| c.point_count).collect();
         let covered = points.iter().fold(0u64, |a, &p| a.saturating_add(p));
         if covered < count {
             return Err(bad(
-                limit,
+                table,
                 format!("LAZ chunk table covers {covered} points, the header says {count}"),
             ));
         }
@@ -313,10 +306,12 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
             count,
         });
     }
-    if compressed {
+    let chunk_table = if compressed {
         check_laz_vlr(path, data, header_size as usize)?;
-        check_laz_chunk_table(path, data, start)?;
-    }
+        Some(check_laz_chunk_table(path, data, start)?)
+    } else {
+        None
+    };
     // The LAZ reader decodes its chunk table (arithmetic coded, at the end) when it opens,
     // so opening can panic in the decoder as reading points can.
     let opened = decode_quietly(|| las::Reader::new(Cursor::new(data.to_vec())))
@@ -355,8 +350,8 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
             count,
         });
     }
-    if compressed {
-        check_laz_layers(path, data, start, &header, count)?;
+    if let Some(table) = chunk_table {
+        check_laz_layers(path, data, (start, table), &header, count)?;
     }
     let per_batch = BATCH.min((BATCH_BYTES / record.max(1)).max(1));
     let mut out = Vec::with_capacity(count.min(per_batch) as usize);
