@@ -18,7 +18,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use support::{d3former_bin, real, run, stderr, stdout};
+use support::{d3former_bin, real, run, stderr, stdout, synth_pair_count, synth_set};
 
 const PAIR: &str = "3dmatch-redkitchen-0-6";
 /// Few RANSAC iterations keep every run short; the comparison is exact either way.
@@ -68,26 +68,6 @@ fn planned_by_pair(lines: &[String]) -> BTreeMap<u64, String> {
         );
     }
     out
-}
-
-/// A generated 3DMatch-layout set (2 scenes x 4 fragments); returns the benchmark root.
-fn synth_set(dir: &Path) -> PathBuf {
-    let out = dir.join("synth");
-    let o = out.to_str().unwrap();
-    let r = run(&[
-        "synth",
-        "indoor",
-        "--out",
-        o,
-        "--scenes",
-        "2",
-        "--fragments-per-scene",
-        "4",
-        "--seed",
-        "3",
-    ]);
-    assert!(r.status.success(), "synth failed: {}", stderr(&r));
-    out.join("3dmatch")
 }
 
 /// `d3former launch` started in the background, in its own process group, its stderr in a file.
@@ -481,19 +461,6 @@ fn learned_pipeline_equals_register_bit_for_bit_on_the_real_pair() {
 }
 
 /// Pairs in the gt.log files of a 3DMatch-layout root (3 lines of header + 4 of matrix each).
-fn synth_pair_count(root: &Path) -> usize {
-    std::fs::read_dir(root)
-        .unwrap()
-        .flatten()
-        .map(|scene| {
-            std::fs::read_to_string(scene.path().join("gt.log"))
-                .unwrap_or_default()
-                .lines()
-                .count()
-                / 5
-        })
-        .sum()
-}
 
 #[test]
 fn sigkill_of_stages_mid_stream_still_gives_one_result_per_pair() {

@@ -34,6 +34,8 @@ pub enum Command {
     Weights(cmd::weights::WeightsArgs),
     /// Run the multi-process pipeline (stages as processes over iceoryx2).
     Launch(cmd::launch::LaunchArgs),
+    /// Run, on this host, the stages a launcher on another host places here (over Zenoh).
+    Node(cmd::node::NodeArgs),
     /// Benchmarks: the pipeline against in-process, IPC transport latency.
     Bench(cmd::bench::BenchArgs),
     /// Make a synthetic scan pair, run the full multi-process pipeline, print pose error and timings.
@@ -65,6 +67,7 @@ impl Command {
             Command::Weights(args) => cmd::weights::run(args),
             Command::Launch(args) => cmd::launch::run(args),
             Command::Stage(args) => cmd::stage::run(args),
+            Command::Node(args) => cmd::node::run(args),
             Command::Bench(args) => cmd::bench::run(args),
             Command::Demo(args) => cmd::demo::run(args),
             Command::Debug(args) => cmd::debug::run(args),

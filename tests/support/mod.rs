@@ -64,3 +64,38 @@ pub fn json(out: &Output) -> serde_json::Value {
         )
     })
 }
+
+/// A generated 3DMatch-layout set (2 scenes x 4 fragments); returns the benchmark root.
+pub fn synth_set(dir: &Path) -> PathBuf {
+    let out = dir.join("synth");
+    let o = out.to_str().unwrap();
+    let r = run(&[
+        "synth",
+        "indoor",
+        "--out",
+        o,
+        "--scenes",
+        "2",
+        "--fragments-per-scene",
+        "4",
+        "--seed",
+        "3",
+    ]);
+    assert!(r.status.success(), "synth failed: {}", stderr(&r));
+    out.join("3dmatch")
+}
+
+/// Pairs of a generated set (gt.log has 5 lines per pair).
+pub fn synth_pair_count(root: &Path) -> usize {
+    std::fs::read_dir(root)
+        .unwrap()
+        .flatten()
+        .map(|scene| {
+            std::fs::read_to_string(scene.path().join("gt.log"))
+                .unwrap_or_default()
+                .lines()
+                .count()
+                / 5
+        })
+        .sum()
+}

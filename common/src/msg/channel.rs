@@ -144,13 +144,32 @@ pub struct IpcNode {
 impl IpcNode {
     /// Creates a node named `name` that turns SIGINT/SIGTERM into a stop request.
     pub fn new(pipeline_id: &str, name: &str) -> Result<Self, MsgError> {
+        Self::create(
+            pipeline_id,
+            name,
+            SignalHandlingMode::HandleTerminationRequests,
+        )
+    }
+
+    /// A node that leaves SIGINT/SIGTERM alone. iceoryx2 keeps one "last signal" per
+    /// process and a stop check consumes it, so in a process with several nodes (the
+    /// launcher's link threads, a node's parts) only one may watch for signals.
+    pub fn without_signals(pipeline_id: &str, name: &str) -> Result<Self, MsgError> {
+        Self::create(pipeline_id, name, SignalHandlingMode::Disabled)
+    }
+
+    fn create(
+        pipeline_id: &str,
+        name: &str,
+        signals: SignalHandlingMode,
+    ) -> Result<Self, MsgError> {
         let config = pipeline_config(pipeline_id)?;
         private_root(pipeline_id)?;
         let node_name = NodeName::new(name).map_err(|e| MsgError::ipc(name, "node name", e))?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .signal_handling_mode(signals)
             .create::<Ipc>()
             .map_err(|e| MsgError::ipc(name, "node create", e))?;
         restrict_global_segment(pipeline_id);
@@ -301,6 +320,43 @@ impl TensorPublisher {
         Ok(OutMsg { sample, layout })
     }
 
+    /// The id iceoryx2 gives this publisher (what [`Received::publisher_id`] reports).
+    pub fn id(&self) -> u128 {
+        self.publisher.id().value()
+    }
+
+    /// Sends a message that came as a frame from another host ([`super::split_frame`]):
+    /// one copy into a loaned sample, then sent as [`TensorPublisher::send`] does; returns
+    /// the message's header. Only the framing is checked here; the consumer validates the
+    /// message like any other.
+    /// `edit` may change the header first (a link converts its times to this host's clock).
+    pub fn send_frame(
+        &self,
+        frame: &[u8],
+        edit: impl FnOnce(&mut MsgHeader),
+    ) -> Result<MsgHeader, MsgError> {
+        let (mut header, payload) = super::frame::split_frame(&self.channel, frame)?;
+        edit(&mut header);
+        let blocks = payload.len() / std::mem::size_of::<Block64>();
+        let mut uninit = self
+            .publisher
+            .loan_slice_uninit(blocks)
+            .map_err(|e| MsgError::ipc(&self.channel, "loan", e))?;
+        *uninit.user_header_mut() = header;
+        // SAFETY: as in `loan`, every byte of a loaned chunk is initialised (zero-filled
+        // shared memory, only ever written with initialised bytes); the copy below then
+        // overwrites the whole payload.
+        let mut sample = unsafe { uninit.assume_init() };
+        super::writer::blocks_as_bytes_mut(sample.payload_mut()).copy_from_slice(payload);
+        sample
+            .send()
+            .map_err(|e| MsgError::ipc(&self.channel, "send", e))?;
+        self.notifier
+            .notify()
+            .map_err(|e| MsgError::ipc(&self.channel, "notify", e))?;
+        Ok(header)
+    }
+
     /// Sends the message and wakes the consumers; returns how many subscribers got it.
     pub fn send(&self, msg: OutMsg) -> Result<usize, MsgError> {
         let n = msg
@@ -323,6 +379,20 @@ pub struct Received {
 impl Received {
     pub fn header(&self) -> &MsgHeader {
         self.sample.user_header()
+    }
+
+    /// The publisher that sent it ([`TensorPublisher::id`]).
+    pub fn publisher_id(&self) -> u128 {
+        self.sample.header().publisher_id().value()
+    }
+
+    /// The message as a frame for another host ([`super::encode_frame`]), into `out`.
+    pub fn to_frame(&self, out: &mut Vec<u8>) {
+        super::frame::encode_frame(
+            self.sample.user_header(),
+            blocks_as_bytes(self.sample.payload()),
+            out,
+        );
     }
 
     /// Validates the message (see [`MsgView::parse`]).

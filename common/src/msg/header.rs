@@ -54,7 +54,9 @@ impl MsgKind {
 }
 
 /// One row of the tensor table.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
 #[repr(C)]
 pub struct TensorEntry {
     /// A [`crate::msg::TensorName`] id.
@@ -74,7 +76,9 @@ pub struct TensorEntry {
 }
 
 /// When one stage received its input and when it published its output.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
 #[repr(C)]
 pub struct StageTime {
     /// A [`crate::msg::StageId`] id.
@@ -95,7 +99,9 @@ pub const ROLE_TARGET: u16 = 1;
 pub const ROLE_SOURCE: u16 = 2;
 
 /// The user header of every tensor message.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+// `Pod`: no padding anywhere (the derive checks it), so a header is sent across hosts as
+// its bytes ([`super::frame`]).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
 pub struct MsgHeader {
     pub magic: u32,

@@ -35,8 +35,19 @@ pub struct Inbox {
 
 impl Inbox {
     pub fn new() -> Result<Self, MsgError> {
+        Self::create(SignalHandlingMode::HandleTerminationRequests)
+    }
+
+    /// An inbox whose waits leave SIGINT/SIGTERM alone (see [`IpcNode::without_signals`]).
+    ///
+    /// [`IpcNode::without_signals`]: super::IpcNode::without_signals
+    pub fn without_signals() -> Result<Self, MsgError> {
+        Self::create(SignalHandlingMode::Disabled)
+    }
+
+    fn create(signals: SignalHandlingMode) -> Result<Self, MsgError> {
         let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .signal_handling_mode(signals)
             .create::<ipc::Service>()
             .map_err(|e| MsgError::ipc("inbox", "waitset create", e))?;
         Ok(Inbox { waitset })

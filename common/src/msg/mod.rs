@@ -14,6 +14,7 @@
 
 mod channel;
 mod error;
+mod frame;
 mod header;
 mod heartbeat;
 mod inbox;
@@ -30,6 +31,7 @@ pub use channel::{
     TensorSubscriber,
 };
 pub use error::MsgError;
+pub use frame::{encode_frame, split_frame, FRAME_MAGIC, HEADER_BYTES};
 pub use header::{
     now_ns, Block64, MsgHeader, MsgKind, StageTime, TensorEntry, MAX_STAGE_TIMES, MAX_TENSORS,
     MSG_MAGIC, NO_ID, ROLE_PAIR, ROLE_SOURCE, ROLE_TARGET, TENSOR_ALIGN,
@@ -37,6 +39,6 @@ pub use header::{
 pub use heartbeat::{Heartbeat, HeartbeatMonitor, MAX_HEARTBEAT_SLOT};
 pub use inbox::{Inbox, Wake};
 pub use layout::{Layout, TensorSpec};
-pub use names::{DType, StageId, TensorName};
+pub use names::{DType, StageId, TensorName, LINK_CHANNELS};
 pub use view::{MsgView, TensorRef};
 pub use writer::{blocks_as_bytes, blocks_as_bytes_mut, write_table, TensorWriter};

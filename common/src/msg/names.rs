@@ -116,10 +116,18 @@ pub enum StageId {
     Rkdl = 8,
     Bench = 9,
     Supervisor = 10,
+    /// A link between hosts (its timing entries: publish on one host to arrival on another;
+    /// their `replica` field holds the channel's index in [`LINK_CHANNELS`]).
+    Link = 11,
 }
 
+/// The channels a [`StageId::Link`] timing entry can name, by index.
+pub const LINK_CHANNELS: [&str; 7] = [
+    "clouds", "pairs", "features", "backbone", "fedl", "corr", "results",
+];
+
 impl StageId {
-    pub const ALL: [StageId; 10] = [
+    pub const ALL: [StageId; 11] = [
         StageId::Source,
         StageId::Describe,
         StageId::Match,
@@ -130,6 +138,7 @@ impl StageId {
         StageId::Rkdl,
         StageId::Bench,
         StageId::Supervisor,
+        StageId::Link,
     ];
 
     pub fn from_id(id: u32) -> Option<StageId> {
@@ -149,6 +158,7 @@ impl StageId {
             StageId::Rkdl => "rkdl",
             StageId::Bench => "bench",
             StageId::Supervisor => "supervisor",
+            StageId::Link => "link",
         }
     }
 

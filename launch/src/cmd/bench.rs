@@ -7,7 +7,7 @@ use clap::Subcommand;
 
 use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::spec::Mode;
-use crate::pipeline::{ipc_bench, overload, pipeline_bench, soak};
+use crate::pipeline::{ipc_bench, link_bench, overload, pipeline_bench, soak};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -17,11 +17,16 @@ pub struct BenchArgs {
 
 #[derive(Subcommand, Debug)]
 pub enum BenchWhat {
-    /// Round-trip latency for 4 KB, 1 MB and 16 MB through iceoryx2 (event wake-ups) and a Unix socket.
+    /// Round-trip latency for 4 KB, 1 MB and 16 MB through iceoryx2 (event wake-ups) and a
+    /// Unix socket; with `--link zenoh`, the Zenoh link between hosts beside iceoryx2.
     Ipc {
         /// Round trips per size (a tenth of it for 16 MB, at least 20).
         #[arg(long, default_value_t = 1000)]
         iters: usize,
+        /// `zenoh`: also the link that carries channels between hosts (TCP over loopback),
+        /// round trip and one-way stream, beside local iceoryx2.
+        #[arg(long, value_parser = ["zenoh"])]
+        link: Option<String>,
     },
     /// The same stream of pairs (consecutive scans) through the pipeline and in-process.
     Pipeline {
@@ -95,6 +100,14 @@ pub enum BenchWhat {
     /// One tiled registration of `bench scale` (started by it).
     #[command(hide = true)]
     ScaleRun(super::bench_scale::ScaleRunArgs),
+    /// The echo end of `bench ipc --link zenoh` (started by it).
+    #[command(hide = true)]
+    LinkEcho {
+        #[arg(long)]
+        id: String,
+        #[arg(long)]
+        connect: String,
+    },
     /// The echo end of `bench ipc` (started by it).
     #[command(hide = true)]
     IpcEcho {
@@ -148,12 +161,17 @@ impl StreamArgs {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
-        BenchWhat::Ipc { iters } => {
+        BenchWhat::Ipc { iters, link } => {
             let exe = std::env::current_exe()?;
             let rows = ipc_bench::run_bench(&exe, iters.max(1))?;
             print!("{}", ipc_bench::format_table(&rows));
+            if link.is_some() {
+                let zenoh = link_bench::run_bench(&exe, iters.max(1))?;
+                print!("\n{}", ipc_bench::format_link_table(&rows, &zenoh));
+            }
             Ok(())
         }
+        BenchWhat::LinkEcho { id, connect } => link_bench::run_echo(&id, &connect),
         BenchWhat::Pipeline {
             pairs,
             config,

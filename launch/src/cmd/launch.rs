@@ -76,6 +76,13 @@ pub struct LaunchArgs {
     /// No progress bar (it is only drawn when stderr is a terminal anyway).
     #[arg(long)]
     pub no_progress: bool,
+    /// Zenoh endpoint the launcher accepts nodes on, for stages placed on other hosts
+    /// (replaces the TOML's `[link] listen`; repeat for several).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Zenoh endpoint of a node to connect to (replaces the TOML's `[link] connect`).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
 }
 
 pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
@@ -106,6 +113,12 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     if let Some(p) = args.preset {
         config.preset = Some(p);
     }
+    if !args.listen.is_empty() {
+        config.link.listen = args.listen;
+    }
+    if !args.connect.is_empty() {
+        config.link.connect = args.connect;
+    }
     if let Some(n) = args.samples {
         // The pipeline samples inside RKDL; FPFH's subset (`register --samples`) has no stage.
         anyhow::ensure!(
@@ -133,6 +146,20 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     };
     let report = launch(&req)?;
     tracing::info!("results in {}", report.results_path.display());
+    if !report.links.is_empty() {
+        eprintln!("[launch] links of this host (Zenoh):");
+        eprintln!(
+            "  {:<28} {:>8} {:>10} {:>14}",
+            "link", "frames", "MB", "latency ms"
+        );
+        for (what, frames, bytes, latency) in &report.links {
+            let latency = latency.map_or("-".to_string(), |l| format!("{l:.2}"));
+            eprintln!(
+                "  {what:<28} {frames:>8} {:>10.2} {latency:>14}",
+                *bytes as f64 / 1e6
+            );
+        }
+    }
     match report.outcome {
         Outcome::Finished => Ok(()),
         Outcome::Interrupted => {

@@ -8,6 +8,7 @@ pub mod demo;
 pub mod eval;
 mod eval_pairs;
 pub mod launch;
+pub mod node;
 mod plot;
 pub mod register;
 mod rotation_stats;

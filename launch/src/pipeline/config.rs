@@ -9,6 +9,7 @@ use d3former_common::msg::Qos;
 use d3former_pose::Estimator;
 use serde::{Deserialize, Serialize};
 
+use super::link::Endpoints;
 use crate::registration::Method;
 
 /// Every key of the pipeline TOML with its default (commented-out keys have none). Shown
@@ -29,6 +30,11 @@ watchdog_ms = 60000      # re-send unfinished pairs after this long without a re
 max_resends = 3          # ... this many times in a row; then the run fails, each unfinished pair an error line
 live_idle_ms = 3000        # live: the run ends this long after the last result (60 s before the first)
 # rate_hz = 10.0         # the source replays at most this many pairs per second (a sensor's rate)
+host = "local"           # this (the launcher's) host's name; the source and sink run here
+node_timeout_ms = 60000  # a remote node that is gone this long ends the run (its pairs get error lines)
+[link]                   # Zenoh endpoints of the launcher, for stages placed on other hosts
+listen = []              # e.g. ["tcp/10.0.0.1:7447"]; nodes connect here
+connect = []             # or: the launcher connects to the nodes' endpoints
 [qos]
 buffer = 8
 initial_max_bytes = 65536
@@ -43,6 +49,8 @@ restart = "on-failure"   # never | on-failure | always
 max_restarts = 3
 backoff_ms = 200
 hang_ms = 120000         # no heartbeat for this long (or 4x the longest gap seen): killed, restarted
+# host = "b"             # run this stage on the `d3former node --name b` host (over Zenoh)
+# hosts = ["b", "c"]     # ... or spread its replicas: replica r on hosts[r % len]
 "#;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -71,6 +79,10 @@ pub struct StageConfig {
     /// Watchdog: a stage that sends no heartbeat for `max(hang_ms, 4 x the longest gap
     /// between its beats so far)` is taken for hung, killed and restarted by its policy.
     pub hang_ms: u64,
+    /// The host that runs this stage (a `d3former node --name HOST`); `None`: the launcher's.
+    pub host: Option<String>,
+    /// Hosts its replicas are spread over (replica `r` on `hosts[r % len]`).
+    pub hosts: Vec<String>,
 }
 
 impl Default for StageConfig {
@@ -85,6 +97,8 @@ impl Default for StageConfig {
             max_restarts: 3,
             backoff_ms: 200,
             hang_ms: 120_000,
+            host: None,
+            hosts: Vec::new(),
         }
     }
 }
@@ -116,6 +130,12 @@ pub struct PipelineConfig {
     /// Pairs per second the source replays at most (`None`: as fast as the mode allows).
     pub rate_hz: Option<f64>,
     pub qos: Qos,
+    /// This host's name in the placement (the launcher's; the source and sink run here).
+    pub host: String,
+    /// A remote node that is gone this long ends the run.
+    pub node_timeout_ms: u64,
+    /// The launcher's Zenoh endpoints (used when a stage is placed on another host).
+    pub link: Endpoints,
     pub stages: BTreeMap<String, StageConfig>,
 }
 
@@ -142,6 +162,9 @@ impl Default for PipelineConfig {
                 buffer: 8,
                 ..Qos::default()
             },
+            host: "local".into(),
+            node_timeout_ms: 60_000,
+            link: Endpoints::default(),
             stages: BTreeMap::new(),
         }
     }

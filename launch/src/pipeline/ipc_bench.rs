@@ -15,6 +15,11 @@ use d3former_common::msg::{
 
 use super::stats::Summary;
 
+/// `frame_id` of a streamed message (the echo counts it, no reply) and of the message
+/// that asks for the count (the echo replies with it in `frame_id`).
+const STREAM_ID: u64 = u64::MAX - 1;
+const FLUSH_ID: u64 = u64::MAX - 2;
+
 /// Payload sizes of the table, bytes.
 pub const SIZES: [usize; 3] = [4 << 10, 1 << 20, 16 << 20];
 const WAIT: Duration = Duration::from_secs(5);
@@ -51,14 +56,14 @@ fn send_bytes(
 }
 
 /// Blocks on the subscriber's event service until a message arrives; validates it and
-/// returns (kind, payload length).
-fn recv_bytes(sub: &TensorSubscriber) -> anyhow::Result<(MsgKind, usize)> {
+/// returns (kind, payload length, frame id).
+fn recv_bytes(sub: &TensorSubscriber) -> anyhow::Result<(MsgKind, usize, u64)> {
     let deadline = Instant::now() + WAIT;
     loop {
         if let Some(msg) = sub.receive()? {
             let view = msg.view()?;
             let len = view.u8(TensorName::Bytes, 0).map(|b| b.len()).unwrap_or(0);
-            return Ok((view.kind, len));
+            return Ok((view.kind, len, view.header.frame_id));
         }
         if Instant::now() > deadline {
             bail!("no reply on {} within {WAIT:?}", sub.channel);
@@ -74,12 +79,15 @@ pub fn run_echo(pipeline_id: &str, socket: &Path) -> anyhow::Result<()> {
     let ping = node.subscriber("bench/ping", &qos())?;
     let pong = node.publisher("bench/pong", &qos())?;
     send_bytes(&pong, 64, MsgKind::Data, 0)?; // "ready"
+    let mut counted = 0;
     loop {
-        let (kind, len) = recv_bytes_forever(&ping, &node)?;
-        if kind == MsgKind::Done {
-            break;
+        let (kind, len, frame) = recv_bytes_forever(&ping, &node)?;
+        match (kind, frame) {
+            (MsgKind::Done, _) => break,
+            (_, STREAM_ID) => counted += 1,
+            (_, FLUSH_ID) => send_bytes(&pong, 64, MsgKind::Data, std::mem::take(&mut counted))?,
+            _ => send_bytes(&pong, len, MsgKind::Data, 0)?,
         }
-        send_bytes(&pong, len, MsgKind::Data, 0)?;
     }
     let mut stream =
         UnixStream::connect(socket).with_context(|| format!("connect {}", socket.display()))?;
@@ -98,12 +106,15 @@ pub fn run_echo(pipeline_id: &str, socket: &Path) -> anyhow::Result<()> {
     }
 }
 
-fn recv_bytes_forever(sub: &TensorSubscriber, node: &IpcNode) -> anyhow::Result<(MsgKind, usize)> {
+fn recv_bytes_forever(
+    sub: &TensorSubscriber,
+    node: &IpcNode,
+) -> anyhow::Result<(MsgKind, usize, u64)> {
     loop {
         if let Some(msg) = sub.receive()? {
             let view = msg.view()?;
             let len = view.u8(TensorName::Bytes, 0).map(|b| b.len()).unwrap_or(0);
-            return Ok((view.kind, len));
+            return Ok((view.kind, len, view.header.frame_id));
         }
         if node.stop_requested() {
             bail!("stopped");
@@ -116,10 +127,12 @@ fn recv_bytes_forever(sub: &TensorSubscriber, node: &IpcNode) -> anyhow::Result<
 pub struct IpcRow {
     pub bytes: usize,
     pub iceoryx_us: Summary,
+    /// A one-way stream of messages loaned and sent (written in place, so not copied).
+    pub iceoryx_mb_per_s: f64,
     pub socket_us: Summary,
 }
 
-fn iterations(bytes: usize, base: usize) -> usize {
+pub fn iterations(bytes: usize, base: usize) -> usize {
     if bytes >= 16 << 20 {
         (base / 10).max(20)
     } else {
@@ -157,7 +170,17 @@ pub fn run_bench(exe: &Path, iters: usize) -> anyhow::Result<Vec<IpcRow>> {
                         us.push(t0.elapsed().as_secs_f64() * 1e6);
                     }
                 }
-                ice.push(Summary::of(&us));
+                let t0 = Instant::now();
+                for _ in 0..n {
+                    send_bytes(&ping, bytes, MsgKind::Data, STREAM_ID)?;
+                }
+                send_bytes(&ping, 64, MsgKind::Data, FLUSH_ID)?;
+                let (_, _, count) = recv_bytes(&pong)?;
+                let secs = t0.elapsed().as_secs_f64();
+                if count != n as u64 {
+                    bail!("the echo counted {count} of {n} streamed messages");
+                }
+                ice.push((Summary::of(&us), (n * bytes) as f64 / 1e6 / secs));
             }
             send_bytes(&ping, 64, MsgKind::Done, 0)?;
             let (mut stream, _) = listener.accept()?;
@@ -178,7 +201,8 @@ pub fn run_bench(exe: &Path, iters: usize) -> anyhow::Result<Vec<IpcRow>> {
                 }
                 rows.push(IpcRow {
                     bytes,
-                    iceoryx_us: ice[k].clone(),
+                    iceoryx_us: ice[k].0.clone(),
+                    iceoryx_mb_per_s: ice[k].1,
                     socket_us: Summary::of(&us),
                 });
             }
@@ -226,6 +250,32 @@ pub fn format_table(rows: &[IpcRow]) -> String {
             a.bytes >> 10,
             b.iceoryx_us.p50 / a.iceoryx_us.p50,
             b.socket_us.p50 / a.socket_us.p50
+        ));
+    }
+    s
+}
+
+/// The table `d3former bench ipc --link zenoh` prints: the Zenoh link beside local iceoryx2.
+pub fn format_link_table(ipc: &[IpcRow], zenoh: &[super::link_bench::LinkRow]) -> String {
+    let mut s = String::from(
+        "two processes; round trip p50 / p95 in microseconds, one-way stream in MB/s\n\
+         payload  | iceoryx2 local rtt       stream | Zenoh TCP link rtt       stream | rtt ratio\n",
+    );
+    for (i, z) in ipc.iter().zip(zenoh) {
+        let size = if i.bytes >= 1 << 20 {
+            format!("{} MB", i.bytes >> 20)
+        } else {
+            format!("{} KB", i.bytes >> 10)
+        };
+        s.push_str(&format!(
+            "{size:<8} | {:>8.1} / {:>8.1} {:>9.0} | {:>8.1} / {:>8.1} {:>9.0} | {:>6.1}x\n",
+            i.iceoryx_us.p50,
+            i.iceoryx_us.p95,
+            i.iceoryx_mb_per_s,
+            z.rtt_us.p50,
+            z.rtt_us.p95,
+            z.mb_per_s,
+            z.rtt_us.p50 / i.iceoryx_us.p50
         ));
     }
     s

@@ -10,8 +10,9 @@ use d3former_common::msg::remove_pipeline_files;
 use super::cleanup::clean_stale_pipelines;
 use super::cloud_loader::CloudLoader;
 use super::config::PipelineConfig;
-use super::dag::stages_for;
 use super::inputs::plan_for_with;
+use super::placement::Placement;
+use super::remote::RemoteParts;
 use super::spec::{InputOptions, Mode, PairOptions, RunSpec};
 
 use super::supervisor::{pids_path, Outcome, Supervisor};
@@ -48,6 +49,8 @@ pub struct LaunchReport {
     pub options: PairOptions,
     /// The KITTI and TUM pose files of a scan stream, when written.
     pub trajectory: Option<(PathBuf, PathBuf)>,
+    /// This host's link ends of a multi-host run: (end, frames, bytes, mean latency ms).
+    pub links: Vec<(String, u64, u64, Option<f64>)>,
 }
 
 static RUNS: AtomicUsize = AtomicUsize::new(0);
@@ -170,7 +173,7 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
             stale.len()
         );
     }
-    let stages = stages_for(req.config.method);
+    let placement = Placement::of(&req.config)?;
     let plan = plan_for_with(&req.input, &req.kitti_split, &req.inputs)?;
     let options = pair_options(&req.config, &plan)?;
     if options.method == Method::Learned.name() {
@@ -178,11 +181,15 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
         let (opts, scene) = options.register_options()?;
         load_model(&opts, scene).context("the learned pipeline's model")?;
     }
-    let pipeline_id = format!(
+    let mut pipeline_id = format!(
         "p{}x{}",
         std::process::id(),
         RUNS.fetch_add(1, Ordering::Relaxed)
     );
+    if !placement.is_single_host() {
+        // Process ids repeat across hosts: a random part keeps two hosts' runs apart.
+        pipeline_id.push_str(&format!("-{:08x}", rand::random::<u32>()));
+    }
     anyhow::ensure!(
         !req.inputs.mcap_clouds
             || req
@@ -217,19 +224,31 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     let spec_path = run_dir.join("run.json");
     spec.write(&spec_path)?;
     tracing::info!(
-        "pipeline {pipeline_id}: {} pairs, {} clouds, method {}, scene {}, {} stages",
+        "pipeline {pipeline_id}: {} pairs, {} clouds, method {}, scene {}, {} stage processes on {} host(s)",
         spec.plan.pairs.len(),
         spec.plan.clouds.len(),
         options.method,
         options.scene,
-        stages.len()
+        placement.procs.values().map(Vec::len).sum::<usize>(),
+        placement.procs.len()
     );
+    let mut links = Vec::new();
     let result = (|| {
-        let mut sup = Supervisor::new(spec.clone(), &spec_path, &req.config, stages)?;
+        let mut sup = Supervisor::with_procs(
+            spec.clone(),
+            &spec_path,
+            &req.config,
+            &placement.procs[&placement.home],
+            true,
+        )?;
+        if !placement.is_single_host() {
+            sup.with_remote(RemoteParts::connect(&spec, &req.config, &placement)?);
+        }
         sup.show_progress(req.progress);
         sup.start()?;
-        let outcome = sup.run()?;
-        Ok::<_, anyhow::Error>((outcome, sup.restarts))
+        let outcome = sup.run();
+        links = sup.link_stats();
+        Ok::<_, anyhow::Error>((outcome?, sup.restarts + sup.remote_restarts()))
     })();
     let summary = std::fs::read_to_string(&spec.summary_path)
         .ok()
@@ -265,5 +284,6 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
         restarts,
         options,
         trajectory,
+        links,
     })
 }

@@ -4,7 +4,9 @@
 
 use std::collections::{BTreeMap, HashSet};
 
-use d3former_common::msg::{StageId, StageTime, ROLE_PAIR, ROLE_SOURCE, ROLE_TARGET};
+use d3former_common::msg::{
+    StageId, StageTime, LINK_CHANNELS, ROLE_PAIR, ROLE_SOURCE, ROLE_TARGET,
+};
 use serde::Serialize;
 
 use super::results::PairTimings;
@@ -12,6 +14,15 @@ use super::stats::Summary;
 
 /// `describe_target`, `match`, ...: the stage name plus the cloud's role in the pair.
 pub fn label(t: &StageTime) -> String {
+    if t.stage == StageId::Link as u32 {
+        // `link_fedl`, `link_backbone_target`: the channel that crossed hosts.
+        let channel = LINK_CHANNELS.get(t.replica as usize).unwrap_or(&"unknown");
+        return match t.role {
+            ROLE_TARGET => format!("link_{channel}_target"),
+            ROLE_SOURCE => format!("link_{channel}_source"),
+            _ => format!("link_{channel}"),
+        };
+    }
     let name = StageId::from_id(t.stage).map_or("unknown", |s| s.name());
     match t.role {
         ROLE_TARGET => format!("{name}_target"),
@@ -89,8 +100,13 @@ pub fn profile(pairs: &[(Vec<StageTime>, u64, PairTimings)]) -> Profile {
             t0 = t0.min(s.t_in_ns);
             if seen.insert((s.stage, s.replica, s.t_in_ns)) && !is_announcement(s) {
                 let name = StageId::from_id(s.stage).map_or("unknown", |s| s.name());
-                *busy_ns.entry(format!("{name}.{}", s.replica)).or_default() +=
-                    s.t_out_ns.saturating_sub(s.t_in_ns);
+                let key = if s.stage == StageId::Link as u32 {
+                    let channel = LINK_CHANNELS.get(s.replica as usize).unwrap_or(&"unknown");
+                    format!("link_{channel}")
+                } else {
+                    format!("{name}.{}", s.replica)
+                };
+                *busy_ns.entry(key).or_default() += s.t_out_ns.saturating_sub(s.t_in_ns);
             }
         }
         t1 = t1.max(*sink_ns);

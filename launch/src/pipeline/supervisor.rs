@@ -34,6 +34,8 @@ use d3former_common::msg::{
 use super::codec::{send_empty, Envelope};
 use super::config::{PipelineConfig, Restart, StageConfig};
 use super::dag::{qos_for, CONTROL};
+use super::placement::ProcRef;
+use super::remote::RemoteParts;
 use super::results::{error_line, finished_pairs, LinesWriter, ResultsTail};
 use super::spec::RunSpec;
 use super::stage_ctx::{fatal_path, FATAL_EXIT, HEARTBEAT_SLOT_ENV, READY_FILE_ENV};
@@ -101,6 +103,11 @@ pub struct Supervisor {
     pids_path: PathBuf,
     /// Pairs done / total on stderr (only drawn on a terminal).
     bar: Option<PairsBar>,
+    /// How a restarted stage's lost work is asked for again (a node's part asks the
+    /// launcher over Zenoh); `None`: `Resend` on the local control channel.
+    resend_via: Option<Box<dyn Fn() -> anyhow::Result<()>>>,
+    /// The stages on other hosts ([`RemoteParts`]).
+    remote: Option<RemoteParts>,
 }
 
 /// The binary stages start from: this very build, even when the file was rebuilt or removed
@@ -142,39 +149,39 @@ pub struct PidsFile {
 }
 
 impl Supervisor {
-    pub fn new(
+    /// Supervises the stage processes `procs` (stage, replica, replica count) of this host.
+    /// `signals`: this supervisor is its process's watcher of SIGINT / SIGTERM (a node's
+    /// parts leave that to the node, [`IpcNode::without_signals`]).
+    pub fn with_procs(
         spec: RunSpec,
         spec_path: &Path,
         cfg: &PipelineConfig,
-        stages: &[StageId],
+        procs: &[ProcRef],
+        signals: bool,
     ) -> anyhow::Result<Self> {
         super::stage_ctx::quiet_iceoryx();
-        let node = IpcNode::new(&spec.pipeline_id, "supervisor")?;
+        let node = if signals {
+            IpcNode::new(&spec.pipeline_id, "supervisor")?
+        } else {
+            IpcNode::without_signals(&spec.pipeline_id, "supervisor")?
+        };
         let control = node.publisher(CONTROL, &qos_for(CONTROL, spec.qos()))?;
         let heartbeats = node.heartbeat_monitor()?;
-        let mut procs = Vec::new();
-        for &stage in stages {
-            let sc = cfg.stage(stage.name());
-            let replicable = matches!(
+        let procs = procs
+            .iter()
+            .map(|&(stage, replica, replicas)| Proc {
                 stage,
-                StageId::Describe | StageId::Backbone | StageId::Match
-            );
-            let replicas = if replicable { sc.replicas.max(1) } else { 1 };
-            for replica in 0..replicas {
-                procs.push(Proc {
-                    stage,
-                    replica,
-                    replicas,
-                    cfg: sc.clone(),
-                    child: None,
-                    restarts: 0,
-                    finished: false,
-                    last_beat: None,
-                    longest_gap: Duration::ZERO,
-                    hung: false,
-                });
-            }
-        }
+                replica,
+                replicas,
+                cfg: cfg.stage(stage.name()),
+                child: None,
+                restarts: 0,
+                finished: false,
+                last_beat: None,
+                longest_gap: Duration::ZERO,
+                hung: false,
+            })
+            .collect();
         Ok(Supervisor {
             spec_path: spec_path.to_path_buf(),
             exe: own_binary()?,
@@ -188,7 +195,31 @@ impl Supervisor {
             pids_path: pids_path(&spec.results_path),
             spec,
             bar: None,
+            resend_via: None,
+            remote: None,
         })
+    }
+
+    /// A node's part: a restarted stage's work is asked for again with `f` (over Zenoh)
+    /// instead of on the local control channel.
+    pub fn resend_with(&mut self, f: Box<dyn Fn() -> anyhow::Result<()>>) {
+        self.resend_via = Some(f);
+    }
+
+    /// The launcher of a multi-host run: [`Supervisor::start`] starts the remote parts
+    /// (after this host's consumers, before the source), [`Supervisor::run`] watches them.
+    pub fn with_remote(&mut self, remote: RemoteParts) {
+        self.remote = Some(remote);
+    }
+
+    /// Restarts of the remote parts (a node lost and back).
+    pub fn remote_restarts(&self) -> u32 {
+        self.remote.as_ref().map_or(0, |r| r.restarts())
+    }
+
+    /// What went over this host's links: (link end, frames, bytes, mean latency ms).
+    pub fn link_stats(&self) -> Vec<(String, u64, u64, Option<f64>)> {
+        self.remote.as_ref().map_or(Vec::new(), |r| r.link_stats())
     }
 
     /// Turns the progress bar on (it stays off anyway when stderr is not a terminal). Call
@@ -311,7 +342,19 @@ impl Supervisor {
         self.node.cleanup_dead_nodes();
         let (sources, others): (Vec<usize>, Vec<usize>) =
             (0..self.procs.len()).partition(|&i| self.procs[i].stage == StageId::Source);
-        for i in others.into_iter().chain(sources) {
+        for i in others {
+            if let Err(e) = self.spawn(i) {
+                self.stop();
+                return Err(e);
+            }
+        }
+        if let Some(remote) = &mut self.remote {
+            if let Err(e) = remote.start() {
+                self.stop();
+                return Err(e);
+            }
+        }
+        for i in sources {
             if let Err(e) = self.spawn(i) {
                 self.stop();
                 return Err(e);
@@ -321,6 +364,9 @@ impl Supervisor {
     }
 
     fn resend(&self) -> anyhow::Result<()> {
+        if let Some(f) = &self.resend_via {
+            return f();
+        }
         let base = MsgHeader::default();
         let env = Envelope {
             base: &base,
@@ -385,6 +431,16 @@ impl Supervisor {
                     return Ok(Outcome::Finished);
                 }
             }
+            if let Some(remote) = &mut self.remote {
+                let status = remote.poll()?;
+                if status.resend {
+                    self.resend()?;
+                }
+                if status.waiting || status.resend {
+                    // No result is due while a node is away or just back.
+                    (last_progress, resends) = (Instant::now(), 0);
+                }
+            }
             let count = tail.poll();
             if let Some(bar) = &self.bar {
                 bar.set_done(count);
@@ -406,6 +462,33 @@ impl Supervisor {
                 );
                 self.resend()?;
                 last_progress = Instant::now();
+            }
+            std::thread::sleep(TICK);
+        }
+    }
+
+    /// A node's part: supervises this host's stages (restarts, heartbeat watchdog) while
+    /// `keep_going` says so; the launcher's supervisor decides when the run is over.
+    pub fn supervise_part(
+        &mut self,
+        keep_going: &mut dyn FnMut() -> anyhow::Result<bool>,
+    ) -> anyhow::Result<Outcome> {
+        loop {
+            if !keep_going()? {
+                self.stop();
+                return Ok(Outcome::Finished);
+            }
+            self.check_heartbeats()?;
+            for i in 0..self.procs.len() {
+                let Some(status) = self.procs[i]
+                    .child
+                    .as_mut()
+                    .and_then(|c| c.try_wait().ok().flatten())
+                else {
+                    continue;
+                };
+                self.procs[i].child = None;
+                self.on_exit(i, status)?;
             }
             std::thread::sleep(TICK);
         }
@@ -546,6 +629,9 @@ impl Supervisor {
             }
         }
         self.node.cleanup_dead_nodes();
+        if let Some(remote) = &mut self.remote {
+            remote.stop();
+        }
     }
 
     /// Pid of the first live process of `stage` (for tests and tools).

@@ -5,7 +5,7 @@ use std::collections::{BTreeSet, HashSet};
 use std::path::Path;
 
 use anyhow::Context;
-use d3former_common::msg::{StageId, StageTime};
+use d3former_common::msg::{StageId, StageTime, LINK_CHANNELS};
 use serde_json::{json, Value};
 
 use super::profile::label;
@@ -40,9 +40,16 @@ pub fn trace_json(pairs: &[(u64, Vec<StageTime>)]) -> Value {
     }
     for (stage, replica) in tracks {
         let name = StageId::from_id(stage).map_or("unknown", |s| s.name());
+        let track = if stage == StageId::Link as u32 {
+            // A link's entries name their channel in the replica field.
+            let channel = LINK_CHANNELS.get(replica as usize).unwrap_or(&"unknown");
+            format!("link {channel} (between hosts)")
+        } else {
+            format!("{name} #{replica}")
+        };
         events.push(json!({
             "name": "process_name", "ph": "M", "pid": stage * 100 + replica as u32,
-            "args": {"name": format!("{name} #{replica}")},
+            "args": {"name": track},
         }));
     }
     json!({ "traceEvents": events, "displayTimeUnit": "ms" })

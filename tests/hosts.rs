@@ -1,0 +1,587 @@
+//! One pipeline over two "hosts" on this machine, linked by Zenoh over TCP.
+//!
+//! Each host is a network namespace (`ip netns`, one end of a veth pair, an address the
+//! test assigns) with its own `/dev/shm` (a private tmpfs in its own mount namespace,
+//! `unshare --mount`) and its own temp dir (`TMPDIR`, which holds the iceoryx2 root and the
+//! run files), so nothing passes between hosts except over the network. Host `a` runs
+//! `d3former launch` (source, sink and the stages not placed elsewhere); host `b` runs
+//! `d3former node --name b`.
+//!
+//! - the learned pipeline with `fedl` on b, and with `backbone` and `fedl` on b, gives
+//!   `T_target_source` bit for bit equal to `register --method learned`;
+//! - SIGKILL of the node mid-stream: the node is started again and every pair gets exactly
+//!   one result;
+//! - the link taken down for 5 s: every result after it comes back;
+//! - a malformed message sent on host b onto a channel that crosses to host a becomes an
+//!   error record there.
+//!
+//! The namespaces need root. Without it each test prints `SKIPPED (needs root ...)` and
+//! passes as skipped; under CI (`CI=true`, which runs as root) a missing capability fails.
+
+mod support;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use support::{d3former_bin, real, run, stderr, stdout, synth_pair_count, synth_set};
+
+const PAIR: &str = "3dmatch-redkitchen-0-6";
+const ADDR_A: &str = "10.77.0.1";
+const ADDR_B: &str = "10.77.0.2";
+const TIMEOUT: Duration = Duration::from_secs(300);
+
+static NETS: AtomicUsize = AtomicUsize::new(0);
+
+fn sh(args: &[&str]) -> Result<(), String> {
+    let out = Command::new(args[0])
+        .args(&args[1..])
+        .output()
+        .map_err(|e| format!("{}: {e}", args.join(" ")))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr)
+        ))
+    }
+}
+
+/// Two hosts: namespaces with a veth pair between them.
+struct Net {
+    ns: [String; 2],
+    veth: [String; 2],
+    tmp: [tempfile::TempDir; 2],
+    children: Vec<Child>,
+}
+
+impl Net {
+    /// `None` (after saying why) when this machine cannot make namespaces.
+    fn new(test: &str) -> Option<Net> {
+        // SAFETY: geteuid(2) has no preconditions and cannot fail.
+        let why = if unsafe { libc::geteuid() } != 0 {
+            Some("needs root for network namespaces".to_string())
+        } else {
+            None
+        };
+        let k = NETS.fetch_add(1, Ordering::Relaxed);
+        let tag = format!("{}{k}", std::process::id() % 100_000);
+        let net = Net {
+            ns: [format!("d3fa{tag}"), format!("d3fb{tag}")],
+            veth: [format!("d3va{tag}"), format!("d3vb{tag}")],
+            tmp: [tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap()],
+            children: Vec::new(),
+        };
+        let setup = why.map(Err).unwrap_or_else(|| net.setup());
+        match setup {
+            Ok(()) => Some(net),
+            Err(e) => {
+                assert!(
+                    std::env::var("CI").as_deref() != Ok("true"),
+                    "{test}: cannot build the hosts under CI: {e}"
+                );
+                eprintln!("{test}: SKIPPED ({e})");
+                None
+            }
+        }
+    }
+
+    fn setup(&self) -> Result<(), String> {
+        let [a, b] = &self.ns;
+        let [va, vb] = &self.veth;
+        sh(&["ip", "netns", "add", a])?;
+        sh(&["ip", "netns", "add", b])?;
+        sh(&[
+            "ip", "link", "add", va, "netns", a, "type", "veth", "peer", "name", vb, "netns", b,
+        ])?;
+        for (ns, dev, addr) in [(a, va, ADDR_A), (b, vb, ADDR_B)] {
+            sh(&[
+                "ip",
+                "-n",
+                ns,
+                "addr",
+                "add",
+                &format!("{addr}/24"),
+                "dev",
+                dev,
+            ])?;
+            sh(&["ip", "-n", ns, "link", "set", dev, "up"])?;
+            sh(&["ip", "-n", ns, "link", "set", "lo", "up"])?;
+        }
+        Ok(())
+    }
+
+    /// `d3former ARGS` on host `h` (0: a, 1: b): its namespace, a fresh `/dev/shm`, its
+    /// own TMPDIR.
+    fn cmd(&self, h: usize, args: &[&str]) -> Command {
+        let mut c = Command::new("ip");
+        c.args([
+            "netns",
+            "exec",
+            &self.ns[h],
+            "unshare",
+            "--mount",
+            "--propagation",
+            "private",
+        ])
+        .args([
+            "sh",
+            "-c",
+            "mount -t tmpfs -o mode=1777 tmpfs /dev/shm && exec \"$@\"",
+            "sh",
+        ])
+        .arg(d3former_bin())
+        .args(args)
+        .env("TMPDIR", self.tmp[h].path())
+        .stdin(Stdio::null());
+        c
+    }
+
+    /// `d3former node --name b` on host b, its log in `log`.
+    fn start_node(&mut self, log: &Path) {
+        let err = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+            .unwrap();
+        let child = self
+            .cmd(
+                1,
+                &[
+                    "node",
+                    "--name",
+                    "b",
+                    "--connect",
+                    &format!("tcp/{ADDR_A}:7447"),
+                ],
+            )
+            .stdout(Stdio::null())
+            .stderr(err)
+            .spawn()
+            .expect("spawn d3former node");
+        self.children.push(child);
+    }
+
+    /// The node's process (the `d3former` inside `ip netns exec` / `unshare` / `sh`,
+    /// which exec each other, so it is the child itself).
+    fn node_pid(&self) -> u32 {
+        self.children.last().expect("a node").id()
+    }
+
+    fn link(&self, up: bool) {
+        sh(&[
+            "ip",
+            "-n",
+            &self.ns[1],
+            "link",
+            "set",
+            &self.veth[1],
+            if up { "up" } else { "down" },
+        ])
+        .unwrap();
+    }
+}
+
+impl Drop for Net {
+    fn drop(&mut self) {
+        for c in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        for ns in &self.ns {
+            let _ = sh(&["ip", "netns", "del", ns]);
+        }
+    }
+}
+
+fn lines(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+fn parse(line: &str) -> Value {
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"))
+}
+
+/// The raw text of the `"T_target_source"` array in one JSON line.
+fn t_text(line: &str) -> String {
+    let key = "\"T_target_source\":";
+    let start = line.find(key).unwrap_or_else(|| panic!("no T in {line}")) + key.len();
+    let end = line[start..].find("]]").unwrap();
+    line[start..start + end + 2].to_string()
+}
+
+/// Planned lines by pair id; panics when a pair has two.
+fn by_pair(lines: &[String]) -> BTreeMap<u64, String> {
+    let mut out = BTreeMap::new();
+    for line in lines {
+        let v = parse(line);
+        if v.get("unplanned").is_some() {
+            continue;
+        }
+        let pair = v["pair"].as_u64().unwrap();
+        assert!(
+            out.insert(pair, line.clone()).is_none(),
+            "pair {pair} has two lines:\n{}",
+            lines.join("\n")
+        );
+    }
+    out
+}
+
+/// Random indoor-small weights (the same bits every time) in `dir`.
+fn weights(dir: &Path) -> PathBuf {
+    let w = dir.join("rand.safetensors");
+    let init = run(&[
+        "weights",
+        "init",
+        "--preset",
+        "indoor-small",
+        "--seed",
+        "1",
+        "--out",
+        w.to_str().unwrap(),
+    ]);
+    assert!(init.status.success(), "weights init: {}", stderr(&init));
+    w
+}
+
+/// The pipeline TOML: learned, `placed` stages on host b.
+fn toml(dir: &Path, w: &Path, placed: &[&str], extra: &str) -> PathBuf {
+    let mut text = format!(
+        "method = \"learned\"\nmodel = {:?}\npreset = \"indoor-small\"\nestimator = \"lgr\"\n\
+         host = \"a\"\nnode_timeout_ms = 60000\n{extra}\n[link]\nlisten = [\"tcp/{ADDR_A}:7447\"]\n",
+        w.to_str().unwrap()
+    );
+    for stage in placed {
+        text.push_str(&format!("[stages.{stage}]\nhost = \"b\"\n"));
+    }
+    let path = dir.join(format!("hosts-{}.toml", placed.join("-")));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// `d3former launch` on host a, in the background.
+fn launch(net: &Net, pipeline: &Path, input: &Path, out: &Path) -> (Child, PathBuf) {
+    let log = out.with_extension("log");
+    let child = net
+        .cmd(
+            0,
+            &[
+                "launch",
+                pipeline.to_str().unwrap(),
+                "--input",
+                input.to_str().unwrap(),
+                "--output",
+                out.to_str().unwrap(),
+                "--no-progress",
+            ],
+        )
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .expect("spawn d3former launch");
+    (child, log)
+}
+
+fn wait(mut child: Child, log: &Path) -> (ExitStatus, String) {
+    let deadline = Instant::now() + TIMEOUT;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return (status, std::fs::read_to_string(log).unwrap_or_default());
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!(
+                "launch still running after {TIMEOUT:?}:\n{}",
+                std::fs::read_to_string(log).unwrap_or_default()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// `register --method learned` on the real pair with the same weights and estimator.
+fn register_learned(w: &Path) -> String {
+    let (source, target) = (
+        real(PAIR).join("source_cloud_bin_6.npy"),
+        real(PAIR).join("target_cloud_bin_0.npy"),
+    );
+    let reg = run(&[
+        "register",
+        source.to_str().unwrap(),
+        target.to_str().unwrap(),
+        "--method",
+        "learned",
+        "--model",
+        w.to_str().unwrap(),
+        "--estimator",
+        "lgr",
+        "--json",
+    ]);
+    assert!(reg.status.success(), "register: {}", stderr(&reg));
+    t_text(&stdout(&reg))
+}
+
+#[test]
+fn a_pipeline_with_stages_on_another_host_equals_register_bit_for_bit() {
+    let Some(mut net) = Net::new("bit_for_bit") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let w = weights(dir.path());
+    let expected = register_learned(&w);
+    net.start_node(&dir.path().join("node.log"));
+    for placed in [&["fedl"][..], &["backbone", "fedl"][..]] {
+        let pipeline = toml(dir.path(), &w, placed, "");
+        let out = dir.path().join(format!("out-{}", placed.join("-")));
+        let (child, log) = launch(&net, &pipeline, &real(PAIR), &out);
+        let (status, log) = wait(child, &log);
+        let node_log = std::fs::read_to_string(dir.path().join("node.log")).unwrap_or_default();
+        assert!(
+            status.success(),
+            "{placed:?} on b: launch failed:\n{log}\nnode:\n{node_log}"
+        );
+        let results = by_pair(&lines(&out.join("results.jsonl")));
+        assert_eq!(results.len(), 1, "{placed:?}: one pair, one line");
+        let v = parse(&results[&0]);
+        assert!(v.get("error").is_none(), "{placed:?}: {v}");
+        assert_eq!(
+            t_text(&results[&0]),
+            expected,
+            "{placed:?} on host b: the pipeline and register differ"
+        );
+        // The messages did cross: the launcher's link table counts frames both ways.
+        assert!(
+            log.contains("fedl in from b") && log.contains("pairs out"),
+            "{placed:?}: no link table in the launcher's log:\n{log}"
+        );
+    }
+}
+
+/// The classical pipeline with `describe` and `match` on host b, the source replaying at
+/// `rate_hz` so that a fault lands mid-stream.
+fn fpfh_toml(dir: &Path, rate_hz: f64) -> PathBuf {
+    let path = dir.join("hosts-fpfh.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "method = \"fpfh\"\nransac_iters = 2000\nhost = \"a\"\nrate_hz = {rate_hz}\n\
+             node_timeout_ms = 60000\n[link]\nlisten = [\"tcp/{ADDR_A}:7447\"]\n\
+             [stages.describe]\nhost = \"b\"\n[stages.match]\nhost = \"b\"\n"
+        ),
+    )
+    .unwrap();
+    path
+}
+
+/// Each pair's `T_target_source` text (or error) from an undisturbed run on one host.
+fn one_host_run(dir: &Path, root: &Path) -> BTreeMap<u64, String> {
+    let out = dir.join("one-host");
+    let r = run(&[
+        "launch",
+        "--input",
+        root.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+        "--ransac-iters",
+        "2000",
+        "--no-progress",
+    ]);
+    assert!(r.status.success(), "one-host launch: {}", stderr(&r));
+    outcomes(&out.join("results.jsonl"))
+}
+
+/// Planned pair -> its `T_target_source` text or its error.
+fn outcomes(results: &Path) -> BTreeMap<u64, String> {
+    by_pair(&lines(results))
+        .into_iter()
+        .map(|(pair, line)| {
+            let v = parse(&line);
+            let what = match v.get("error").and_then(Value::as_str) {
+                Some(e) => format!("error: {e}"),
+                None => t_text(&line),
+            };
+            (pair, what)
+        })
+        .collect()
+}
+
+/// Waits until `results` has at least `n` lines (the launcher must still run).
+fn wait_lines(child: &mut Child, results: &Path, n: usize, log: &Path) {
+    let deadline = Instant::now() + TIMEOUT;
+    while lines(results).len() < n {
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!(
+                "launch exited ({status}) before {n} lines:\n{}",
+                std::fs::read_to_string(log).unwrap_or_default()
+            );
+        }
+        assert!(Instant::now() < deadline, "no {n} lines after {TIMEOUT:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Every planned pair has exactly one line, with the pose (or the registration error) of
+/// the undisturbed one-host run, bit for bit.
+fn assert_every_pair_once(results: &Path, expected: &BTreeMap<u64, String>, what: &str) {
+    let got = outcomes(results);
+    assert_eq!(
+        got.len(),
+        expected.len(),
+        "{what}: every pair one line:\n{}",
+        lines(results).join("\n")
+    );
+    for (pair, want) in expected {
+        assert_eq!(
+            &got[pair], want,
+            "{what}: pair {pair} differs from the one-host run"
+        );
+    }
+}
+
+#[test]
+fn the_remote_node_killed_mid_stream_and_started_again_leaves_one_result_per_pair() {
+    let Some(mut net) = Net::new("node_sigkill") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let root = synth_set(dir.path());
+    let expected = one_host_run(dir.path(), &root);
+    assert_eq!(expected.len(), synth_pair_count(&root));
+    let node_log = dir.path().join("node.log");
+    net.start_node(&node_log);
+    let out = dir.path().join("out");
+    let (mut child, log) = launch(&net, &fpfh_toml(dir.path(), 2.0), &root, &out);
+    let results = out.join("results.jsonl");
+    wait_lines(&mut child, &results, 1, &log);
+    let node = net.node_pid();
+    // SAFETY: kill(2) on a pid this test started.
+    unsafe { libc::kill(node as i32, libc::SIGKILL) };
+    std::thread::sleep(Duration::from_secs(2));
+    net.start_node(&node_log);
+    let (status, log) = wait(child, &log);
+    let node_text = std::fs::read_to_string(&node_log).unwrap_or_default();
+    assert!(
+        status.success(),
+        "launch failed:\n{log}\nnode:\n{node_text}"
+    );
+    assert!(
+        log.contains("node b is gone") && log.contains("node b back"),
+        "the launcher did not see the node go and come back:\n{log}"
+    );
+    assert_every_pair_once(&results, &expected, "node killed");
+}
+
+#[test]
+fn the_link_down_for_5_s_delays_the_results_and_loses_none() {
+    let Some(net) = Net::new("link_down") else {
+        return;
+    };
+    let mut net = net;
+    let dir = tempfile::tempdir().unwrap();
+    let root = synth_set(dir.path());
+    let expected = one_host_run(dir.path(), &root);
+    assert_eq!(expected.len(), synth_pair_count(&root));
+    let node_log = dir.path().join("node.log");
+    net.start_node(&node_log);
+    let out = dir.path().join("out");
+    let (mut child, log) = launch(&net, &fpfh_toml(dir.path(), 2.0), &root, &out);
+    let results = out.join("results.jsonl");
+    wait_lines(&mut child, &results, 1, &log);
+    net.link(false);
+    std::thread::sleep(Duration::from_secs(5));
+    let during = lines(&results).len();
+    net.link(true);
+    let (status, log) = wait(child, &log);
+    let node_text = std::fs::read_to_string(&node_log).unwrap_or_default();
+    assert!(
+        status.success(),
+        "launch failed:\n{log}\nnode:\n{node_text}"
+    );
+    assert!(
+        during < expected.len(),
+        "the stream was over before the link came back ({during} of {} lines)",
+        expected.len()
+    );
+    assert_every_pair_once(&results, &expected, "link down 5 s");
+}
+
+#[test]
+fn a_malformed_message_that_crosses_hosts_becomes_an_error_record() {
+    let Some(mut net) = Net::new("malformed") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let root = synth_set(dir.path());
+    let expected = one_host_run(dir.path(), &root);
+    assert_eq!(expected.len(), synth_pair_count(&root));
+    let node_log = dir.path().join("node.log");
+    net.start_node(&node_log);
+    let out = dir.path().join("out");
+    let (mut child, log) = launch(&net, &fpfh_toml(dir.path(), 2.0), &root, &out);
+    let results = out.join("results.jsonl");
+    wait_lines(&mut child, &results, 1, &log);
+    // The injector runs on host b, inside the node's namespaces (its /dev/shm), and sends a
+    // wrong-shaped `corr` message: match (b) -> pose (a) crosses the link.
+    let pids: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.pids.json")).unwrap())
+            .unwrap();
+    let pipeline = pids["pipeline"].as_str().unwrap();
+    let spec = net.tmp[1]
+        .path()
+        .join(format!("d3former-part-{pipeline}-b"))
+        .join("run.json");
+    let inject = Command::new("nsenter")
+        .args([
+            "--target",
+            &net.node_pid().to_string(),
+            "--mount",
+            "--net",
+            "--",
+        ])
+        .arg(d3former_bin())
+        .args([
+            "debug",
+            "inject",
+            "--run",
+            spec.to_str().unwrap(),
+            "--channel",
+            "corr",
+            "--defect",
+            "shape",
+            "--pair",
+            "1000000",
+        ])
+        .env("TMPDIR", net.tmp[1].path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn nsenter d3former debug inject");
+    let (status, log) = wait(child, &log);
+    let inject = inject.wait_with_output().unwrap();
+    assert!(
+        inject.status.success(),
+        "inject failed: {}",
+        String::from_utf8_lossy(&inject.stderr)
+    );
+    assert!(status.success(), "launch failed:\n{log}");
+    let all = lines(&results);
+    let bad = all
+        .iter()
+        .map(|l| parse(l))
+        .find(|v| v["pair"].as_u64() == Some(1_000_000))
+        .unwrap_or_else(|| panic!("no record for the injected pair:\n{}", all.join("\n")));
+    assert_eq!(bad["unplanned"], true);
+    let err = bad["error"].as_str().unwrap();
+    assert!(err.contains("corr") && err.contains("[7, 2]"), "{err}");
+    assert_every_pair_once(&results, &expected, "malformed message");
+}
