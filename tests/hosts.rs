@@ -264,7 +264,7 @@ fn toml(dir: &Path, w: &Path, placed: &[&str], extra: &str) -> PathBuf {
     for stage in placed {
         text.push_str(&format!("[stages.{stage}]\nhost = \"b\"\n"));
     }
-    let path = dir.join(format!("hosts-{}.toml", placed.join("-")));
+    let path = dir.join(format!("hosts-{}-{}.toml", placed.join("-"), extra.len()));
     std::fs::write(&path, text).unwrap();
     path
 }
@@ -383,19 +383,25 @@ fn fpfh_toml(dir: &Path, rate_hz: f64) -> PathBuf {
     path
 }
 
-/// Each pair's `T_target_source` text (or error) from an undisturbed run on one host.
+/// Each pair's `T_target_source` text (or error) from an undisturbed run on one host
+/// (the classical pipeline, or the one in `pipeline`).
 fn one_host_run(dir: &Path, root: &Path) -> BTreeMap<u64, String> {
+    one_host_run_with(dir, root, &["--ransac-iters", "2000"])
+}
+
+fn one_host_run_with(dir: &Path, root: &Path, extra: &[&str]) -> BTreeMap<u64, String> {
     let out = dir.join("one-host");
-    let r = run(&[
+    let mut args = vec![
         "launch",
         "--input",
         root.to_str().unwrap(),
         "--output",
         out.to_str().unwrap(),
-        "--ransac-iters",
-        "2000",
         "--no-progress",
-    ]);
+        "--force",
+    ];
+    args.extend_from_slice(extra);
+    let r = run(&args);
     assert!(r.status.success(), "one-host launch: {}", stderr(&r));
     outcomes(&out.join("results.jsonl"))
 }
@@ -584,4 +590,32 @@ fn a_malformed_message_that_crosses_hosts_becomes_an_error_record() {
     let err = bad["error"].as_str().unwrap();
     assert!(err.contains("corr") && err.contains("[7, 2]"), "{err}");
     assert_every_pair_once(&results, &expected, "malformed message");
+}
+
+/// FEDL replicas by pair id, one on each host: every pair of a generated set gets the pose
+/// of the one-host run, bit for bit.
+#[test]
+fn fedl_replicas_spread_over_two_hosts_give_the_one_host_poses() {
+    let Some(mut net) = Net::new("fedl_replicas") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let root = synth_set(dir.path());
+    let w = weights(dir.path());
+    let local = toml(dir.path(), &w, &[], "");
+    let expected = one_host_run_with(dir.path(), &root, &[local.to_str().unwrap()]);
+    assert_eq!(expected.len(), synth_pair_count(&root));
+    let spread = toml(
+        dir.path(),
+        &w,
+        &[],
+        "[stages.fedl]\nreplicas = 2\nhosts = [\"a\", \"b\"]\n",
+    );
+    net.start_node(&dir.path().join("node.log"));
+    let out = dir.path().join("out");
+    let (child, log) = launch(&net, &spread, &root, &out);
+    let (status, log) = wait(child, &log);
+    assert!(status.success(), "launch failed:\n{log}");
+    assert!(log.contains("fedl in from b"), "no fedl link:\n{log}");
+    assert_every_pair_once(&out.join("results.jsonl"), &expected, "fedl replicas a + b");
 }

@@ -39,7 +39,7 @@ connect = []             # or: the launcher connects to the nodes' endpoints
 buffer = 8
 initial_max_bytes = 65536
 [stages.describe]        # any stage: source, describe, match, pose, sink, backbone, fedl, rkdl
-replicas = 1             # describe, backbone (by cloud id) and match (by pair id) only
+replicas = 1             # describe, backbone (by cloud id), match and fedl (by pair id) only
 # command = ["/path/to/other-binary", "stage", "describe"]   # replaces the process; it gets
 #   D3FORMER_READY_FILE (write it once the ports exist) and D3FORMER_HEARTBEAT_SLOT (beat on it)
 # preset = "3dmatch"     # model stages: passed as --preset

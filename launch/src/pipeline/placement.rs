@@ -63,9 +63,10 @@ impl Placement {
         let mut hosts_of: BTreeMap<StageId, BTreeSet<String>> = BTreeMap::new();
         for &stage in stages_for(cfg.method) {
             let sc = cfg.stage(stage.name());
+            // By cloud id (describe, backbone) or by pair id (match, fedl: `PairJoin`).
             let replicable = matches!(
                 stage,
-                StageId::Describe | StageId::Backbone | StageId::Match
+                StageId::Describe | StageId::Backbone | StageId::Match | StageId::Fedl
             );
             let replicas = if replicable { sc.replicas.max(1) } else { 1 };
             let hosts: Vec<String> = match (&sc.host, sc.hosts.is_empty()) {
