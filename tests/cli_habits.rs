@@ -138,7 +138,10 @@ fn top_level_help_lists_only_user_commands() {
         .collect();
     assert_eq!(
         commands,
-        ["register", "eval", "synth", "train", "weights", "launch", "bench", "demo", "help"],
+        [
+            "register", "eval", "synth", "train", "weights", "launch", "node", "bench", "demo",
+            "help"
+        ],
         "{help}"
     );
     for flag in ["--verbose", "--quiet"] {

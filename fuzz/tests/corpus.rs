@@ -31,7 +31,12 @@ fn every_corpus_and_regression_input_returns() {
             .iter()
             .chain(&inputs(&root.join("regressions").join(target)))
         {
-            let data = std::fs::read(input).unwrap();
+            let data = match std::fs::read(input) {
+                Ok(data) => data,
+                // A fuzzer running beside the test replaces corpus files as it goes.
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+                Err(e) => panic!("{}: {e}", input.display()),
+            };
             let done = std::panic::catch_unwind(|| d3former_fuzz::run(target, &data));
             assert!(
                 matches!(done, Ok(true)),

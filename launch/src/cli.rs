@@ -121,7 +121,7 @@ mod tests {
             .collect();
         assert_eq!(
             visible,
-            ["register", "eval", "synth", "train", "weights", "launch", "bench", "demo"]
+            ["register", "eval", "synth", "train", "weights", "launch", "node", "bench", "demo"]
         );
         Cli::command().debug_assert();
     }
