@@ -8,12 +8,15 @@
 //! `d3former node --name b`.
 //!
 //! - the learned pipeline with `fedl` on b, and with `backbone` and `fedl` on b, gives
-//!   `T_target_source` bit for bit equal to `register --method learned`;
-//! - SIGKILL of the node mid-stream: the node is started again and every pair gets exactly
-//!   one result;
-//! - the link taken down for 5 s: every result after it comes back;
-//! - a malformed message sent on host b onto a channel that crosses to host a becomes an
-//!   error record there.
+//!   `T_target_source` bit for bit equal to `register --method learned`; FEDL as two
+//!   replicas, one per host, gives the one-host run's poses;
+//! - with `fedl` on b and the source at 2 pairs/s, each compared pair by pair with the
+//!   undisturbed one-host run: SIGKILL of the node mid-stream and a new node 2 s later;
+//!   SIGKILL of the remote `fedl` process (its node restarts it); the link taken down for
+//!   5 s: every pair exactly one line, the same bits;
+//! - a malformed message sent on host b onto `fedl`, which crosses to host a, becomes an
+//!   error record there;
+//! - live mode at 50 pairs/s across hosts: stale frames dropped, every pair one line.
 //!
 //! The namespaces need root. Without it each test prints `SKIPPED (needs root ...)` and
 //! passes as skipped; under CI (`CI=true`, which runs as root) a missing capability fails.
@@ -367,28 +370,8 @@ fn a_pipeline_with_stages_on_another_host_equals_register_bit_for_bit() {
     }
 }
 
-/// The classical pipeline with `describe` and `match` on host b, the source replaying at
-/// `rate_hz` so that a fault lands mid-stream.
-fn fpfh_toml(dir: &Path, rate_hz: f64) -> PathBuf {
-    let path = dir.join("hosts-fpfh.toml");
-    std::fs::write(
-        &path,
-        format!(
-            "method = \"fpfh\"\nransac_iters = 2000\nhost = \"a\"\nrate_hz = {rate_hz}\n\
-             node_timeout_ms = 60000\n[link]\nlisten = [\"tcp/{ADDR_A}:7447\"]\n\
-             [stages.describe]\nhost = \"b\"\n[stages.match]\nhost = \"b\"\n"
-        ),
-    )
-    .unwrap();
-    path
-}
-
-/// Each pair's `T_target_source` text (or error) from an undisturbed run on one host
-/// (the classical pipeline, or the one in `pipeline`).
-fn one_host_run(dir: &Path, root: &Path) -> BTreeMap<u64, String> {
-    one_host_run_with(dir, root, &["--ransac-iters", "2000"])
-}
-
+/// Each pair's `T_target_source` text (or error) from an undisturbed run of `pipeline`
+/// on one host.
 fn one_host_run_with(dir: &Path, root: &Path, extra: &[&str]) -> BTreeMap<u64, String> {
     let out = dir.join("one-host");
     let mut args = vec![
@@ -454,32 +437,98 @@ fn assert_every_pair_once(results: &Path, expected: &BTreeMap<u64, String>, what
     }
 }
 
+/// A fault test's setup: a generated 8-pair set, random weights, the one-host run's
+/// outcomes, the node up, and the learned pipeline launched with `fedl` on host b and the
+/// source at 2 pairs/s (so that a fault lands mid-stream); returns after the first line.
+struct Faulted {
+    net: Net,
+    dir: tempfile::TempDir,
+    expected: BTreeMap<u64, String>,
+    child: Child,
+    log: PathBuf,
+    out: PathBuf,
+    node_log: PathBuf,
+}
+
+impl Faulted {
+    fn start(test: &str, mode: &str) -> Option<Faulted> {
+        let mut net = Net::new(test)?;
+        let dir = tempfile::tempdir().unwrap();
+        let root = synth_set(dir.path());
+        let w = weights(dir.path());
+        let rate = "rate_hz = 2.0";
+        let local = toml(dir.path(), &w, &[], rate);
+        let expected = one_host_run_with(dir.path(), &root, &[local.to_str().unwrap()]);
+        assert_eq!(expected.len(), synth_pair_count(&root));
+        let node_log = dir.path().join("node.log");
+        net.start_node(&node_log);
+        let out = dir.path().join("out");
+        let pipeline = toml(dir.path(), &w, &["fedl"], rate);
+        let log = out.with_extension("log");
+        let mut child = net
+            .cmd(
+                0,
+                &[
+                    "launch",
+                    pipeline.to_str().unwrap(),
+                    "--input",
+                    root.to_str().unwrap(),
+                    "--output",
+                    out.to_str().unwrap(),
+                    "--no-progress",
+                    "--mode",
+                    mode,
+                ],
+            )
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .expect("spawn d3former launch");
+        wait_lines(&mut child, &out.join("results.jsonl"), 1, &log);
+        Some(Faulted {
+            net,
+            dir,
+            expected,
+            child,
+            log,
+            out,
+            node_log,
+        })
+    }
+
+    fn results(&self) -> PathBuf {
+        self.out.join("results.jsonl")
+    }
+
+    /// Waits for the launcher; panics with both logs unless it succeeded.
+    fn finish(
+        self,
+    ) -> (
+        Net,
+        String,
+        BTreeMap<u64, String>,
+        PathBuf,
+        tempfile::TempDir,
+    ) {
+        let results = self.results();
+        let (status, log) = wait(self.child, &self.log);
+        let node = std::fs::read_to_string(&self.node_log).unwrap_or_default();
+        assert!(status.success(), "launch failed:\n{log}\nnode:\n{node}");
+        (self.net, log, self.expected, results, self.dir)
+    }
+}
+
 #[test]
 fn the_remote_node_killed_mid_stream_and_started_again_leaves_one_result_per_pair() {
-    let Some(mut net) = Net::new("node_sigkill") else {
+    let Some(mut f) = Faulted::start("node_sigkill", "lossless") else {
         return;
     };
-    let dir = tempfile::tempdir().unwrap();
-    let root = synth_set(dir.path());
-    let expected = one_host_run(dir.path(), &root);
-    assert_eq!(expected.len(), synth_pair_count(&root));
-    let node_log = dir.path().join("node.log");
-    net.start_node(&node_log);
-    let out = dir.path().join("out");
-    let (mut child, log) = launch(&net, &fpfh_toml(dir.path(), 2.0), &root, &out);
-    let results = out.join("results.jsonl");
-    wait_lines(&mut child, &results, 1, &log);
-    let node = net.node_pid();
     // SAFETY: kill(2) on a pid this test started.
-    unsafe { libc::kill(node as i32, libc::SIGKILL) };
+    unsafe { libc::kill(f.net.node_pid() as i32, libc::SIGKILL) };
     std::thread::sleep(Duration::from_secs(2));
-    net.start_node(&node_log);
-    let (status, log) = wait(child, &log);
-    let node_text = std::fs::read_to_string(&node_log).unwrap_or_default();
-    assert!(
-        status.success(),
-        "launch failed:\n{log}\nnode:\n{node_text}"
-    );
+    let node_log = f.node_log.clone();
+    f.net.start_node(&node_log);
+    let (_net, log, expected, results, _dir) = f.finish();
     assert!(
         log.contains("node b is gone") && log.contains("node b back"),
         "the launcher did not see the node go and come back:\n{log}"
@@ -488,31 +537,47 @@ fn the_remote_node_killed_mid_stream_and_started_again_leaves_one_result_per_pai
 }
 
 #[test]
-fn the_link_down_for_5_s_delays_the_results_and_loses_none() {
-    let Some(net) = Net::new("link_down") else {
+fn a_remote_stage_killed_mid_stream_is_restarted_by_its_node() {
+    let Some(f) = Faulted::start("remote_stage_sigkill", "lossless") else {
         return;
     };
-    let mut net = net;
-    let dir = tempfile::tempdir().unwrap();
-    let root = synth_set(dir.path());
-    let expected = one_host_run(dir.path(), &root);
-    assert_eq!(expected.len(), synth_pair_count(&root));
-    let node_log = dir.path().join("node.log");
-    net.start_node(&node_log);
-    let out = dir.path().join("out");
-    let (mut child, log) = launch(&net, &fpfh_toml(dir.path(), 2.0), &root, &out);
-    let results = out.join("results.jsonl");
-    wait_lines(&mut child, &results, 1, &log);
-    net.link(false);
-    std::thread::sleep(Duration::from_secs(5));
-    let during = lines(&results).len();
-    net.link(true);
-    let (status, log) = wait(child, &log);
-    let node_text = std::fs::read_to_string(&node_log).unwrap_or_default();
+    let pids: Value =
+        serde_json::from_str(&std::fs::read_to_string(f.out.join("results.pids.json")).unwrap())
+            .unwrap();
+    let pipeline = pids["pipeline"].as_str().unwrap().to_string();
+    // The fedl process on host b (same pid namespace: the hosts differ in network and mounts).
+    let found = Command::new("pgrep")
+        .args(["-f", &format!("stage fedl --pipeline {pipeline}")])
+        .output()
+        .unwrap();
+    let pid: i32 = String::from_utf8_lossy(&found.stdout)
+        .split_whitespace()
+        .next()
+        .unwrap_or_else(|| panic!("no fedl process of {pipeline}"))
+        .parse()
+        .unwrap();
+    // SAFETY: kill(2) on a stage process of this test's pipeline.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let node_log = f.node_log.clone();
+    let (_net, _log, expected, results, _dir) = f.finish();
+    let node = std::fs::read_to_string(node_log).unwrap();
     assert!(
-        status.success(),
-        "launch failed:\n{log}\nnode:\n{node_text}"
+        node.contains("stage fedl #0 exited") && node.contains("restart 1"),
+        "the node did not restart its stage:\n{node}"
     );
+    assert_every_pair_once(&results, &expected, "remote stage killed");
+}
+
+#[test]
+fn the_link_down_for_5_s_delays_the_results_and_loses_none() {
+    let Some(f) = Faulted::start("link_down", "lossless") else {
+        return;
+    };
+    f.net.link(false);
+    std::thread::sleep(Duration::from_secs(5));
+    let during = lines(&f.results()).len();
+    f.net.link(true);
+    let (_net, _log, expected, results, _dir) = f.finish();
     assert!(
         during < expected.len(),
         "the stream was over before the link came back ({during} of {} lines)",
@@ -523,33 +588,24 @@ fn the_link_down_for_5_s_delays_the_results_and_loses_none() {
 
 #[test]
 fn a_malformed_message_that_crosses_hosts_becomes_an_error_record() {
-    let Some(mut net) = Net::new("malformed") else {
+    let Some(f) = Faulted::start("malformed", "lossless") else {
         return;
     };
-    let dir = tempfile::tempdir().unwrap();
-    let root = synth_set(dir.path());
-    let expected = one_host_run(dir.path(), &root);
-    assert_eq!(expected.len(), synth_pair_count(&root));
-    let node_log = dir.path().join("node.log");
-    net.start_node(&node_log);
-    let out = dir.path().join("out");
-    let (mut child, log) = launch(&net, &fpfh_toml(dir.path(), 2.0), &root, &out);
-    let results = out.join("results.jsonl");
-    wait_lines(&mut child, &results, 1, &log);
-    // The injector runs on host b, inside the node's namespaces (its /dev/shm), and sends a
-    // wrong-shaped `corr` message: match (b) -> pose (a) crosses the link.
+    // The injector runs on host b inside the node's namespaces (its /dev/shm) and sends, on
+    // `fedl` (fedl on b -> rkdl on a: it crosses the link), a message whose tensor table
+    // points past its payload.
     let pids: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("results.pids.json")).unwrap())
+        serde_json::from_str(&std::fs::read_to_string(f.out.join("results.pids.json")).unwrap())
             .unwrap();
     let pipeline = pids["pipeline"].as_str().unwrap();
-    let spec = net.tmp[1]
+    let spec = f.net.tmp[1]
         .path()
         .join(format!("d3former-part-{pipeline}-b"))
         .join("run.json");
     let inject = Command::new("nsenter")
         .args([
             "--target",
-            &net.node_pid().to_string(),
+            &f.net.node_pid().to_string(),
             "--mount",
             "--net",
             "--",
@@ -561,25 +617,24 @@ fn a_malformed_message_that_crosses_hosts_becomes_an_error_record() {
             "--run",
             spec.to_str().unwrap(),
             "--channel",
-            "corr",
+            "fedl",
             "--defect",
-            "shape",
+            "bounds",
             "--pair",
             "1000000",
         ])
-        .env("TMPDIR", net.tmp[1].path())
+        .env("TMPDIR", f.net.tmp[1].path())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn nsenter d3former debug inject");
-    let (status, log) = wait(child, &log);
+    let (_net, _log, expected, results, _dir) = f.finish();
     let inject = inject.wait_with_output().unwrap();
     assert!(
         inject.status.success(),
         "inject failed: {}",
         String::from_utf8_lossy(&inject.stderr)
     );
-    assert!(status.success(), "launch failed:\n{log}");
     let all = lines(&results);
     let bad = all
         .iter()
@@ -588,8 +643,76 @@ fn a_malformed_message_that_crosses_hosts_becomes_an_error_record() {
         .unwrap_or_else(|| panic!("no record for the injected pair:\n{}", all.join("\n")));
     assert_eq!(bad["unplanned"], true);
     let err = bad["error"].as_str().unwrap();
-    assert!(err.contains("corr") && err.contains("[7, 2]"), "{err}");
+    assert!(
+        err.contains("fedl") && err.contains("beyond payload"),
+        "{err}"
+    );
     assert_every_pair_once(&results, &expected, "malformed message");
+}
+
+/// Live mode across hosts: a source far faster than the pipeline; stale frames are dropped
+/// (at the links and the stages), every pair still gets exactly one line, the run ends.
+#[test]
+fn live_mode_across_hosts_drops_stale_frames_and_every_pair_gets_one_line() {
+    let Some(net) = Net::new("live") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let root = synth_set(dir.path());
+    let w = weights(dir.path());
+    // Two samples per channel and link: a third frame while two wait replaces the oldest.
+    let pipeline = toml(
+        dir.path(),
+        &w,
+        &["fedl"],
+        "rate_hz = 50.0\n[qos]\nbuffer = 2\n",
+    );
+    let out = dir.path().join("out");
+    let mut net = net;
+    net.start_node(&dir.path().join("node.log"));
+    let log = out.with_extension("log");
+    let child = net
+        .cmd(
+            0,
+            &[
+                "launch",
+                pipeline.to_str().unwrap(),
+                "--input",
+                root.to_str().unwrap(),
+                "--output",
+                out.to_str().unwrap(),
+                "--no-progress",
+                "--mode",
+                "live",
+            ],
+        )
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let (status, log) = wait(child, &log);
+    assert!(status.success(), "live launch failed:\n{log}");
+    let all = lines(&out.join("results.jsonl"));
+    let planned = by_pair(&all);
+    assert_eq!(planned.len(), synth_pair_count(&root), "{}", all.join("\n"));
+    let posed = planned
+        .values()
+        .filter(|l| parse(l).get("error").is_none())
+        .count();
+    let dropped = planned
+        .values()
+        .filter(|l| {
+            parse(l)["error"]
+                .as_str()
+                .is_some_and(|e| e.contains("dropped"))
+        })
+        .count();
+    assert!(posed >= 1, "nothing got through:\n{}", all.join("\n"));
+    assert!(
+        dropped >= 1,
+        "nothing was dropped at 50 pairs/s:\n{}",
+        all.join("\n")
+    );
 }
 
 /// FEDL replicas by pair id, one on each host: every pair of a generated set gets the pose

@@ -10,7 +10,7 @@ use anyhow::Context;
 use clap::Subcommand;
 use d3former_common::msg::{IpcNode, Layout, MsgKind, StageId, TensorName, TensorSpec, NO_ID};
 
-use crate::pipeline::dag::{qos_for, CLOUDS, CORR, FEATURES, PAIRS, RESULTS};
+use crate::pipeline::dag::{qos_for, CLOUDS, CORR, FEATURES, FEDL, PAIRS, RESULTS};
 use crate::pipeline::spec::RunSpec;
 use crate::pipeline::stage_ctx::quiet_iceoryx;
 
@@ -87,8 +87,11 @@ fn main_tensor(channel: &str) -> anyhow::Result<TensorName> {
         CORR => TensorName::SrcPoints,
         RESULTS => TensorName::Transform,
         PAIRS => TensorName::Points,
+        FEDL => TensorName::SuperFeatures,
         other => {
-            anyhow::bail!("unknown channel {other:?} (clouds, pairs, features, corr, results)")
+            anyhow::bail!(
+                "unknown channel {other:?} (clouds, pairs, features, fedl, corr, results)"
+            )
         }
     })
 }
