@@ -240,6 +240,20 @@ fn by_pair(lines: &[String]) -> BTreeMap<u64, String> {
     out
 }
 
+/// The pid of the `d3former stage STAGE --pipeline ID` process, from `/proc`.
+fn stage_pid(pipeline: &str, stage: &str) -> Option<i32> {
+    let want = ["stage", stage, "--pipeline", pipeline];
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+        let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+        let args: Vec<String> = cmdline
+            .split(|&b| b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        args.windows(4).any(|w| w == want).then_some(pid)
+    })
+}
+
 /// Random indoor-small weights (the same bits every time) in `dir`.
 fn weights(dir: &Path) -> PathBuf {
     let w = dir.join("rand.safetensors");
@@ -273,23 +287,30 @@ fn toml(dir: &Path, w: &Path, placed: &[&str], extra: &str) -> PathBuf {
 }
 
 /// `d3former launch` on host a, in the background.
-fn launch(net: &Net, pipeline: &Path, input: &Path, out: &Path) -> (Child, PathBuf) {
+fn launch(
+    net: &Net,
+    pipeline: &Path,
+    input: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> (Child, PathBuf) {
     let log = out.with_extension("log");
+    let mut args = vec![
+        "launch",
+        pipeline.to_str().unwrap(),
+        "--input",
+        input.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+        "--no-progress",
+    ];
+    args.extend_from_slice(extra);
+    // stdout too: the sink prints the stage table there.
+    let file = std::fs::File::create(&log).unwrap();
     let child = net
-        .cmd(
-            0,
-            &[
-                "launch",
-                pipeline.to_str().unwrap(),
-                "--input",
-                input.to_str().unwrap(),
-                "--output",
-                out.to_str().unwrap(),
-                "--no-progress",
-            ],
-        )
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log).unwrap())
+        .cmd(0, &args)
+        .stdout(file.try_clone().unwrap())
+        .stderr(file)
         .spawn()
         .expect("spawn d3former launch");
     (child, log)
@@ -346,7 +367,14 @@ fn a_pipeline_with_stages_on_another_host_equals_register_bit_for_bit() {
     for placed in [&["fedl"][..], &["backbone", "fedl"][..]] {
         let pipeline = toml(dir.path(), &w, placed, "");
         let out = dir.path().join(format!("out-{}", placed.join("-")));
-        let (child, log) = launch(&net, &pipeline, &real(PAIR), &out);
+        let trace = dir.path().join(format!("trace-{}.json", placed.join("-")));
+        let (child, log) = launch(
+            &net,
+            &pipeline,
+            &real(PAIR),
+            &out,
+            &["--trace", trace.to_str().unwrap()],
+        );
         let (status, log) = wait(child, &log);
         let node_log = std::fs::read_to_string(dir.path().join("node.log")).unwrap_or_default();
         assert!(
@@ -362,10 +390,20 @@ fn a_pipeline_with_stages_on_another_host_equals_register_bit_for_bit() {
             expected,
             "{placed:?} on host b: the pipeline and register differ"
         );
-        // The messages did cross: the launcher's link table counts frames both ways.
+        // The messages did cross: the launcher's link table counts frames both ways, the
+        // stage table has the link's timing and the trace a track for it.
         assert!(
             log.contains("fedl in from b") && log.contains("pairs out"),
             "{placed:?}: no link table in the launcher's log:\n{log}"
+        );
+        assert!(
+            log.contains("link_fedl "),
+            "{placed:?}: no link_fedl row:\n{log}"
+        );
+        let trace = std::fs::read_to_string(&trace).unwrap();
+        assert!(
+            trace.contains("link fedl (between hosts)") && trace.contains("link_fedl (pair 0)"),
+            "{placed:?}: no link track in the trace"
         );
     }
 }
@@ -546,16 +584,8 @@ fn a_remote_stage_killed_mid_stream_is_restarted_by_its_node() {
             .unwrap();
     let pipeline = pids["pipeline"].as_str().unwrap().to_string();
     // The fedl process on host b (same pid namespace: the hosts differ in network and mounts).
-    let found = Command::new("pgrep")
-        .args(["-f", &format!("stage fedl --pipeline {pipeline}")])
-        .output()
-        .unwrap();
-    let pid: i32 = String::from_utf8_lossy(&found.stdout)
-        .split_whitespace()
-        .next()
-        .unwrap_or_else(|| panic!("no fedl process of {pipeline}"))
-        .parse()
-        .unwrap();
+    let pid =
+        stage_pid(&pipeline, "fedl").unwrap_or_else(|| panic!("no fedl process of {pipeline}"));
     // SAFETY: kill(2) on a stage process of this test's pipeline.
     unsafe { libc::kill(pid, libc::SIGKILL) };
     let node_log = f.node_log.clone();
@@ -736,7 +766,7 @@ fn fedl_replicas_spread_over_two_hosts_give_the_one_host_poses() {
     );
     net.start_node(&dir.path().join("node.log"));
     let out = dir.path().join("out");
-    let (child, log) = launch(&net, &spread, &root, &out);
+    let (child, log) = launch(&net, &spread, &root, &out, &[]);
     let (status, log) = wait(child, &log);
     assert!(status.success(), "launch failed:\n{log}");
     assert!(log.contains("fedl in from b"), "no fedl link:\n{log}");
