@@ -502,26 +502,7 @@ impl Faulted {
         net.start_node(&node_log);
         let out = dir.path().join("out");
         let pipeline = toml(dir.path(), &w, &["fedl"], rate);
-        let log = out.with_extension("log");
-        let mut child = net
-            .cmd(
-                0,
-                &[
-                    "launch",
-                    pipeline.to_str().unwrap(),
-                    "--input",
-                    root.to_str().unwrap(),
-                    "--output",
-                    out.to_str().unwrap(),
-                    "--no-progress",
-                    "--mode",
-                    mode,
-                ],
-            )
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .expect("spawn d3former launch");
+        let (mut child, log) = launch(&net, &pipeline, &root, &out, &["--mode", mode]);
         wait_lines(&mut child, &out.join("results.jsonl"), 1, &log);
         Some(Faulted {
             net,
@@ -700,26 +681,7 @@ fn live_mode_across_hosts_drops_stale_frames_and_every_pair_gets_one_line() {
     let out = dir.path().join("out");
     let mut net = net;
     net.start_node(&dir.path().join("node.log"));
-    let log = out.with_extension("log");
-    let child = net
-        .cmd(
-            0,
-            &[
-                "launch",
-                pipeline.to_str().unwrap(),
-                "--input",
-                root.to_str().unwrap(),
-                "--output",
-                out.to_str().unwrap(),
-                "--no-progress",
-                "--mode",
-                "live",
-            ],
-        )
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log).unwrap())
-        .spawn()
-        .unwrap();
+    let (child, log) = launch(&net, &pipeline, &root, &out, &["--mode", "live"]);
     let (status, log) = wait(child, &log);
     assert!(status.success(), "live launch failed:\n{log}");
     let all = lines(&out.join("results.jsonl"));

@@ -416,20 +416,9 @@ impl Supervisor {
                 return Ok(Outcome::Interrupted);
             }
             self.check_heartbeats()?;
-            for i in 0..self.procs.len() {
-                let Some(status) = self.procs[i]
-                    .child
-                    .as_mut()
-                    .and_then(|c| c.try_wait().ok().flatten())
-                else {
-                    continue;
-                };
-                self.procs[i].child = None;
-                self.on_exit(i, status)?;
-                if self.procs[i].stage == StageId::Sink && self.procs[i].finished {
-                    self.stop();
-                    return Ok(Outcome::Finished);
-                }
+            if self.reap_exits()? {
+                self.stop();
+                return Ok(Outcome::Finished);
             }
             if let Some(remote) = &mut self.remote {
                 let status = remote.poll()?;
@@ -479,19 +468,29 @@ impl Supervisor {
                 return Ok(Outcome::Finished);
             }
             self.check_heartbeats()?;
-            for i in 0..self.procs.len() {
-                let Some(status) = self.procs[i]
-                    .child
-                    .as_mut()
-                    .and_then(|c| c.try_wait().ok().flatten())
-                else {
-                    continue;
-                };
-                self.procs[i].child = None;
-                self.on_exit(i, status)?;
-            }
+            self.reap_exits()?;
             std::thread::sleep(TICK);
         }
+    }
+
+    /// Handles every stage process that exited (restart by policy, or the run's end);
+    /// `true` once the sink has finished.
+    fn reap_exits(&mut self) -> anyhow::Result<bool> {
+        for i in 0..self.procs.len() {
+            let Some(status) = self.procs[i]
+                .child
+                .as_mut()
+                .and_then(|c| c.try_wait().ok().flatten())
+            else {
+                continue;
+            };
+            self.procs[i].child = None;
+            self.on_exit(i, status)?;
+            if self.procs[i].stage == StageId::Sink && self.procs[i].finished {
+                return Ok(true);
+            }
+        }
+        Ok(false)
     }
 
     /// Takes the beats that arrived and kills every stage past its deadline (its exit is
