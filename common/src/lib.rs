@@ -11,7 +11,6 @@ pub mod correspondence;
 pub mod geometry;
 pub mod io;
 pub mod metrics;
-pub mod msg;
 pub mod saliency;
 
 pub use cloud::{PointCloud, Transform};

@@ -18,7 +18,7 @@ use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 
 use d3former_common::io::{self, parse_cloud, CloudReadOptions};
-use d3former_common::msg::{blocks_as_bytes, Block64, MsgHeader, MsgView};
+use d3former_msg::{blocks_as_bytes, Block64, MsgHeader, MsgView};
 
 /// Every target, as `run` and the corpus folders name them.
 pub const TARGETS: [&str; 14] = [
@@ -268,7 +268,7 @@ fn msg(data: &[u8]) {
         Ok(v) => v,
         Err(e) => return names(e, "fuzz-channel"),
     };
-    let check = |r: Result<(), d3former_common::msg::MsgError>| {
+    let check = |r: Result<(), d3former_msg::MsgError>| {
         if let Err(e) = r {
             names(e, "fuzz-channel");
         }

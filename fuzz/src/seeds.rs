@@ -12,9 +12,9 @@ use d3former::pipeline::codec::{self, Captured, Envelope};
 use d3former_common::io::{
     write_npy_cloud, write_npy_f64, write_ply, write_ply_rgb, write_velodyne,
 };
-use d3former_common::msg::{MsgHeader, MsgKind, StageId};
 use d3former_common::{Correspondences, PointCloud, Transform};
 use d3former_fpfh::{Described, FPFH_BINS};
+use d3former_msg::{MsgHeader, MsgKind, StageId};
 use d3former_pose::RegistrationResult;
 
 use crate::message_bytes;

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Subcommand;
-use d3former_common::msg::{IpcNode, Layout, MsgKind, StageId, TensorName, TensorSpec, NO_ID};
+use d3former_msg::{IpcNode, Layout, MsgKind, StageId, TensorName, TensorSpec, NO_ID};
 
 use crate::pipeline::dag::{qos_for, CLOUDS, CORR, FEATURES, FEDL, PAIRS, RESULTS};
 use crate::pipeline::spec::RunSpec;

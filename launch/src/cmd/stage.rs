@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use d3former_common::msg::StageId;
+use d3former_msg::StageId;
 
 use crate::pipeline::stage_ctx::{fatal_path, Fatal, StageCtx, FATAL_EXIT};
 use crate::pipeline::{describe, fedl_stage, match_stage, pose_stage, rkdl_stage, sink, source};

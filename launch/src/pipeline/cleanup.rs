@@ -2,7 +2,7 @@
 //! launcher process is gone. Pipeline ids end in the launcher's pid (`p<pid>x<n>`,
 //! `bench<pid>`, `t<pid>`), so a dead pid means nobody uses those files any more.
 
-use d3former_common::msg::{pipeline_config, remove_pipeline_files};
+use d3former_msg::{pipeline_config, remove_pipeline_files};
 
 /// The pid a pipeline id was made from.
 pub fn pid_of(pipeline_id: &str) -> Option<i32> {

@@ -7,12 +7,12 @@
 use candle_core::{Device, Tensor};
 use d3former_backbone::BackboneOutput;
 use d3former_common::geometry::NeighborTable;
-use d3former_common::msg::{
+use d3former_common::{Correspondences, PointCloud, Transform};
+use d3former_fpfh::{Described, FPFH_BINS};
+use d3former_msg::{
     now_ns, write_table, Block64, Layout, MsgError, MsgHeader, MsgKind, MsgView, StageId,
     StageTime, TensorName, TensorPublisher, TensorSpec, TensorWriter,
 };
-use d3former_common::{Correspondences, PointCloud, Transform};
-use d3former_fpfh::{Described, FPFH_BINS};
 use d3former_pose::RegistrationResult;
 
 use crate::registration::{CloudFeatures, LearnedCloud};

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::Context;
-use d3former_common::msg::Qos;
+use d3former_msg::Qos;
 use d3former_pose::Estimator;
 use serde::{Deserialize, Serialize};
 

@@ -13,7 +13,7 @@
 //! dense half (points, features, neighbours) of the same zero-copy samples.
 //! Control: the supervisor publishes `Resend` on `control` (read by the source).
 
-use d3former_common::msg::{Qos, StageId};
+use d3former_msg::{Qos, StageId};
 
 use crate::registration::Method;
 

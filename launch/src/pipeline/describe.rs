@@ -3,7 +3,7 @@
 //! KPConv-FPN) publishes the backbone output on `backbone` (see `codec::send_backbone`).
 //! Replica `r` of `n` takes the clouds with `cloud_id % n == r`.
 
-use d3former_common::msg::{MsgKind, ROLE_PAIR};
+use d3former_msg::{MsgKind, ROLE_PAIR};
 
 use super::codec::{decode_cloud, send_error, send_features, Envelope};
 use super::dag::{BACKBONE, CLOUDS, FEATURES};

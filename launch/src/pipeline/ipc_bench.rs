@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use d3former_common::msg::{
+use d3former_msg::{
     IpcNode, Layout, MsgKind, Qos, StageId, TensorName, TensorPublisher, TensorSpec,
     TensorSubscriber,
 };
@@ -217,7 +217,7 @@ pub fn run_bench(exe: &Path, iters: usize) -> anyhow::Result<Vec<IpcRow>> {
         Ok(rows)
     })();
     let _ = std::fs::remove_file(&socket);
-    d3former_common::msg::remove_pipeline_files(&pipeline_id);
+    d3former_msg::remove_pipeline_files(&pipeline_id);
     result
 }
 

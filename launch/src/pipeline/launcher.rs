@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::Context;
-use d3former_common::msg::remove_pipeline_files;
+use d3former_msg::remove_pipeline_files;
 
 use super::cleanup::clean_stale_pipelines;
 use super::cloud_loader::CloudLoader;

@@ -3,7 +3,7 @@
 //! iceoryx2 shared memory.
 //!
 //! On the producing host a *link-out* thread subscribes to the local channel like any
-//! consumer and puts each message as a frame ([`d3former_common::msg::encode_frame`]: the
+//! consumer and puts each message as a frame ([`d3former_msg::encode_frame`]: the
 //! same header, tensor table and ids) on `d3former/run/<pipeline>/ch/<channel>/<host>`. On a
 //! consuming host a *link-in* thread subscribes to that key and publishes each frame into
 //! its local channel, where the consumer validates it like a local message (a malformed one
@@ -23,7 +23,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use anyhow::Context;
-use d3former_common::msg::{now_ns, Inbox, IpcNode, MsgError, StageId, StageTime, LINK_CHANNELS};
+use d3former_msg::{now_ns, Inbox, IpcNode, MsgError, StageId, StageTime, LINK_CHANNELS};
 use serde::{Deserialize, Serialize};
 use zenoh::handlers::{FifoChannel, RingChannel};
 use zenoh::qos::CongestionControl;

@@ -18,7 +18,7 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 
-use d3former_common::msg::{
+use d3former_msg::{
     MsgError, MsgHeader, MsgKind, StageTime, TensorPublisher, TensorSubscriber, ROLE_SOURCE,
     ROLE_TARGET,
 };

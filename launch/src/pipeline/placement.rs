@@ -9,7 +9,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use d3former_common::msg::StageId;
+use d3former_msg::StageId;
 
 use super::config::PipelineConfig;
 use super::dag::{self, stages_for};

@@ -1,6 +1,6 @@
 //! The pose stage: `Registrar::estimate` per pair's correspondences.
 
-use d3former_common::msg::MsgKind;
+use d3former_msg::MsgKind;
 
 use super::codec::{decode_corr, send_error, send_result, Envelope};
 use super::dag::{CORR, RESULTS};

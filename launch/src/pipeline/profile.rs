@@ -4,9 +4,7 @@
 
 use std::collections::{BTreeMap, HashSet};
 
-use d3former_common::msg::{
-    StageId, StageTime, LINK_CHANNELS, ROLE_PAIR, ROLE_SOURCE, ROLE_TARGET,
-};
+use d3former_msg::{StageId, StageTime, LINK_CHANNELS, ROLE_PAIR, ROLE_SOURCE, ROLE_TARGET};
 use serde::Serialize;
 
 use super::results::PairTimings;

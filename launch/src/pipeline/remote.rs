@@ -35,7 +35,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use d3former_common::msg::{now_ns, remove_pipeline_files, IpcNode, StageId};
+use d3former_msg::{now_ns, remove_pipeline_files, IpcNode, StageId};
 use serde::{Deserialize, Serialize};
 use zenoh::handlers::FifoChannel;
 use zenoh::sample::SampleKind;

@@ -3,7 +3,7 @@
 //! `Registrar::rkdl` -> correspondences on `corr`; bit for bit `d3former register`'s.
 
 use candle_core::Tensor;
-use d3former_common::msg::MsgKind;
+use d3former_msg::MsgKind;
 
 use super::codec::{decode_fedl, send_corr, send_error};
 use super::dag::{BACKBONE, CORR, FEDL};

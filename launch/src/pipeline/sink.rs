@@ -9,8 +9,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::Context;
-use d3former_common::msg::{now_ns, MsgHeader, MsgKind, StageId, StageTime};
 use d3former_common::Transform;
+use d3former_msg::{now_ns, MsgHeader, MsgKind, StageId, StageTime};
 
 use super::codec::{decode_result, send_empty, Envelope};
 use super::dag::{DONE, RESULTS};

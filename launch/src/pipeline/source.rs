@@ -8,8 +8,8 @@
 
 use std::collections::{BTreeSet, HashSet};
 
-use d3former_common::msg::{MsgHeader, MsgKind, StageId, ROLE_PAIR};
 use d3former_common::PointCloud;
+use d3former_msg::{MsgHeader, MsgKind, StageId, ROLE_PAIR};
 
 use super::cloud_loader::CloudLoader;
 use super::codec::{send_cloud, send_empty, send_error, Envelope};
@@ -155,7 +155,7 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
 
 /// Takes every `done` the sink sent: those pairs are finished and no longer in flight.
 fn drain_done(
-    done_sub: &d3former_common::msg::TensorSubscriber,
+    done_sub: &d3former_msg::TensorSubscriber,
     done: &mut [bool],
     in_flight: &mut BTreeSet<usize>,
 ) -> anyhow::Result<()> {
@@ -172,9 +172,9 @@ fn drain_done(
 }
 
 fn send_cloud_msg(
-    publisher: &d3former_common::msg::TensorPublisher,
+    publisher: &d3former_msg::TensorPublisher,
     base: &MsgHeader,
-    time: d3former_common::msg::StageTime,
+    time: d3former_msg::StageTime,
     cloud: &PointCloud,
 ) -> anyhow::Result<()> {
     let env = Envelope {

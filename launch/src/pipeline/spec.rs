@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use d3former_common::msg::Qos;
+use d3former_msg::Qos;
 use d3former_pose::Estimator;
 use serde::{Deserialize, Serialize};
 

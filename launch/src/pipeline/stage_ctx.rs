@@ -4,7 +4,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use anyhow::Context;
-use d3former_common::msg::{
+use d3former_msg::{
     now_ns, Heartbeat, Inbox, IpcNode, MsgHeader, StageId, StageTime, TensorPublisher,
     TensorSubscriber, Wake, ROLE_PAIR,
 };

@@ -27,9 +27,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use d3former_common::msg::{
-    HeartbeatMonitor, IpcNode, MsgHeader, MsgKind, StageId, TensorPublisher,
-};
+use d3former_msg::{HeartbeatMonitor, IpcNode, MsgHeader, MsgKind, StageId, TensorPublisher};
 
 use super::codec::{send_empty, Envelope};
 use super::config::{PipelineConfig, Restart, StageConfig};

@@ -5,7 +5,7 @@ use std::collections::{BTreeSet, HashSet};
 use std::path::Path;
 
 use anyhow::Context;
-use d3former_common::msg::{StageId, StageTime, LINK_CHANNELS};
+use d3former_msg::{StageId, StageTime, LINK_CHANNELS};
 use serde_json::{json, Value};
 
 use super::profile::label;

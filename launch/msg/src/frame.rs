@@ -60,7 +60,7 @@ pub fn split_frame<'a>(channel: &str, frame: &'a [u8]) -> Result<(MsgHeader, &'a
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::{Layout, MsgView, TensorName, TensorSpec, TensorWriter};
+    use crate::{Layout, MsgView, TensorName, TensorSpec, TensorWriter};
 
     /// A message with one points tensor, as header + 64-byte aligned blocks.
     fn message() -> (MsgHeader, Vec<Block64>) {
@@ -68,10 +68,10 @@ mod tests {
         let mut blocks = vec![Block64::default(); layout.blocks()];
         let mut header = MsgHeader {
             pair_id: 7,
-            sender_stage: crate::msg::StageId::Fedl as u32,
+            sender_stage: crate::StageId::Fedl as u32,
             ..MsgHeader::default()
         };
-        crate::msg::write_table(&mut header, &layout);
+        crate::write_table(&mut header, &layout);
         TensorWriter::new(&mut blocks, &layout).write(0, &[1.0f32, 2., 3., 4., 5., 6., 7., 8., 9.]);
         (header, blocks)
     }
@@ -80,12 +80,12 @@ mod tests {
     fn a_frame_round_trips_to_the_same_message() {
         let (header, blocks) = message();
         let mut frame = Vec::new();
-        encode_frame(&header, crate::msg::blocks_as_bytes(&blocks), &mut frame);
+        encode_frame(&header, crate::blocks_as_bytes(&blocks), &mut frame);
         let (h, payload) = split_frame("t", &frame).unwrap();
         assert_eq!(h, header);
         let mut copy = vec![Block64::default(); payload.len() / 64];
-        crate::msg::blocks_as_bytes_mut(&mut copy).copy_from_slice(payload);
-        let view = MsgView::parse("t", &h, crate::msg::blocks_as_bytes(&copy)).unwrap();
+        crate::blocks_as_bytes_mut(&mut copy).copy_from_slice(payload);
+        let view = MsgView::parse("t", &h, crate::blocks_as_bytes(&copy)).unwrap();
         assert_eq!(
             view.f32(TensorName::Points, 0, &[Some(3), Some(3)])
                 .unwrap()
@@ -98,7 +98,7 @@ mod tests {
     fn broken_framing_is_a_typed_error_naming_the_channel() {
         let (header, blocks) = message();
         let mut frame = Vec::new();
-        encode_frame(&header, crate::msg::blocks_as_bytes(&blocks), &mut frame);
+        encode_frame(&header, crate::blocks_as_bytes(&blocks), &mut frame);
         let short = split_frame("fedl", &frame[..100]).unwrap_err().to_string();
         assert!(
             short.contains("fedl") && short.contains("shorter"),

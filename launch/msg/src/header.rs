@@ -59,11 +59,11 @@ impl MsgKind {
 )]
 #[repr(C)]
 pub struct TensorEntry {
-    /// A [`crate::msg::TensorName`] id.
+    /// A [`crate::TensorName`] id.
     pub name: u16,
     /// Which one of several tensors with the same name (e.g. pyramid level).
     pub index: u16,
-    /// A [`crate::msg::DType`] id.
+    /// A [`crate::DType`] id.
     pub dtype: u8,
     /// Number of used entries of `shape` (1..=4).
     pub ndim: u8,
@@ -81,7 +81,7 @@ pub struct TensorEntry {
 )]
 #[repr(C)]
 pub struct StageTime {
-    /// A [`crate::msg::StageId`] id.
+    /// A [`crate::StageId`] id.
     pub stage: u32,
     /// 0: per-pair work; 1: the target cloud; 2: the source cloud.
     pub role: u16,
@@ -115,7 +115,7 @@ pub struct MsgHeader {
     pub cloud_id: u64,
     pub target_cloud_id: u64,
     pub source_cloud_id: u64,
-    /// A [`crate::msg::StageId`] id.
+    /// A [`crate::StageId`] id.
     pub sender_stage: u32,
     /// How many pairs will use this cloud (per-cloud messages), else 0.
     pub uses: u32,
