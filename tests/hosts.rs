@@ -18,8 +18,9 @@
 //!   error record there;
 //! - live mode at 50 pairs/s across hosts: stale frames dropped, every pair one line.
 //!
-//! The namespaces need root. Without it each test prints `SKIPPED (needs root ...)` and
-//! passes as skipped; under CI (`CI=true`, which runs as root) a missing capability fails.
+//! The namespaces need root. Without it (or where the kernel refuses namespaces) each test
+//! prints `SKIPPED (...)` and passes as skipped; under CI (`CI=true`, which runs as root) a
+//! missing tool (`ip`) fails.
 
 mod support;
 
@@ -84,8 +85,13 @@ impl Net {
         match setup {
             Ok(()) => Some(net),
             Err(e) => {
+                // Not root, or a container that may not make namespaces: skipped, loudly.
+                // Root with the tools missing (no `ip`) is a broken machine under CI.
+                let not_permitted = e.contains("needs root")
+                    || e.contains("Operation not permitted")
+                    || e.contains("Permission denied");
                 assert!(
-                    std::env::var("CI").as_deref() != Ok("true"),
+                    not_permitted || std::env::var("CI").as_deref() != Ok("true"),
                     "{test}: cannot build the hosts under CI: {e}"
                 );
                 eprintln!("{test}: SKIPPED ({e})");
