@@ -740,3 +740,26 @@ fn fedl_replicas_spread_over_two_hosts_give_the_one_host_poses() {
     assert!(log.contains("fedl in from b"), "no fedl link:\n{log}");
     assert_every_pair_once(&out.join("results.jsonl"), &expected, "fedl replicas a + b");
 }
+
+/// A node runs only its own stages: a request naming a `command` for a stage placed there
+/// is refused, and the launch fails saying so.
+#[test]
+fn a_node_refuses_to_run_a_stage_command_it_was_not_allowed() {
+    let Some(mut net) = Net::new("command_refused") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let w = weights(dir.path());
+    let pipeline = toml(
+        dir.path(),
+        &w,
+        &[],
+        "[stages.fedl]\nhost = \"b\"\ncommand = [\"/bin/sh\", \"-c\", \"exit 0\"]\n",
+    );
+    net.start_node(&dir.path().join("node.log"));
+    let out = dir.path().join("out");
+    let (child, log) = launch(&net, &pipeline, &real(PAIR), &out, &[]);
+    let (status, log) = wait(child, &log);
+    assert!(!status.success(), "the launch went on:\n{log}");
+    assert!(log.contains("--allow-commands"), "{log}");
+}

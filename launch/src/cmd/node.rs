@@ -16,6 +16,11 @@ pub struct NodeArgs {
     /// scouting.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
+    /// Also run a stage's `command` from the pipeline TOML (any program the launcher names);
+    /// without it such a request is refused. A node starts what whoever reaches its endpoint
+    /// asks for: keep it on a private network.
+    #[arg(long)]
+    pub allow_commands: bool,
 }
 
 pub fn run(args: NodeArgs) -> anyhow::Result<()> {
@@ -25,5 +30,6 @@ pub fn run(args: NodeArgs) -> anyhow::Result<()> {
             listen: args.listen,
             connect: args.connect,
         },
+        args.allow_commands,
     )
 }

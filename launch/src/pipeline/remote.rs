@@ -402,7 +402,10 @@ fn start_part(session: &zenoh::Session, node: &RemoteNode) -> anyhow::Result<()>
 }
 
 /// `d3former node`: serves parts until SIGINT / SIGTERM.
-pub fn run_node(name: &str, endpoints: &Endpoints) -> anyhow::Result<()> {
+/// `allow_commands`: also run a stage's `command` (a program the request names) instead
+/// of refusing such a request; a node trusts whoever reaches its endpoint with what to
+/// start, so by default it starts only its own `d3former stage` processes.
+pub fn run_node(name: &str, endpoints: &Endpoints, allow_commands: bool) -> anyhow::Result<()> {
     anyhow::ensure!(
         !name.is_empty()
             && name
@@ -438,8 +441,10 @@ pub fn run_node(name: &str, endpoints: &Endpoints) -> anyhow::Result<()> {
     let mut parts: BTreeMap<String, std::thread::JoinHandle<()>> = BTreeMap::new();
     while !signals.stop_requested() {
         parts.retain(|_, h| !h.is_finished());
-        let Ok(Some(query)) = starts.recv_timeout(Duration::from_millis(200)) else {
-            continue;
+        let query = match starts.recv_timeout(Duration::from_millis(200)) {
+            Ok(Some(query)) => query,
+            Ok(None) => continue,
+            Err(e) => anyhow::bail!("node {name}: the start queryable closed: {e}"),
         };
         let request = query
             .payload()
@@ -455,6 +460,16 @@ pub fn run_node(name: &str, endpoints: &Endpoints) -> anyhow::Result<()> {
             }
         };
         let pid = request.spec.pipeline_id.clone();
+        if let Some((stage, _, _)) = request.procs.iter().find(|(stage, _, _)| {
+            !allow_commands && !request.config.stage(stage).command.is_empty()
+        }) {
+            let _ = query
+                .reply_err(format!(
+                    "node {name}: stage {stage} has a `command`; this node runs only its own stages (start it with --allow-commands)"
+                ))
+                .wait();
+            continue;
+        }
         if parts.contains_key(&pid) {
             // Still running it (the launcher lost sight of this node for a moment).
             let _ = query.reply(query.key_expr().clone(), "running").wait();
