@@ -31,7 +31,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use support::{d3former_bin, real, run, stderr, stdout, synth_pair_count, synth_set};
+use support::{
+    d3former_bin, random_weights, real, register_learned_real, run, stderr, stdout,
+    synth_pair_count, synth_set,
+};
 
 const PAIR: &str = "3dmatch-redkitchen-0-6";
 const ADDR_A: &str = "10.77.0.1";
@@ -260,23 +263,6 @@ fn stage_pid(pipeline: &str, stage: &str) -> Option<i32> {
     })
 }
 
-/// Random indoor-small weights (the same bits every time) in `dir`.
-fn weights(dir: &Path) -> PathBuf {
-    let w = dir.join("rand.safetensors");
-    let init = run(&[
-        "weights",
-        "init",
-        "--preset",
-        "indoor-small",
-        "--seed",
-        "1",
-        "--out",
-        w.to_str().unwrap(),
-    ]);
-    assert!(init.status.success(), "weights init: {}", stderr(&init));
-    w
-}
-
 /// The pipeline TOML: learned, `placed` stages on host b.
 fn toml(dir: &Path, w: &Path, placed: &[&str], extra: &str) -> PathBuf {
     let mut text = format!(
@@ -339,36 +325,16 @@ fn wait(mut child: Child, log: &Path) -> (ExitStatus, String) {
     }
 }
 
-/// `register --method learned` on the real pair with the same weights and estimator.
-fn register_learned(w: &Path) -> String {
-    let (source, target) = (
-        real(PAIR).join("source_cloud_bin_6.npy"),
-        real(PAIR).join("target_cloud_bin_0.npy"),
-    );
-    let reg = run(&[
-        "register",
-        source.to_str().unwrap(),
-        target.to_str().unwrap(),
-        "--method",
-        "learned",
-        "--model",
-        w.to_str().unwrap(),
-        "--estimator",
-        "lgr",
-        "--json",
-    ]);
-    assert!(reg.status.success(), "register: {}", stderr(&reg));
-    t_text(&stdout(&reg))
-}
-
 #[test]
 fn a_pipeline_with_stages_on_another_host_equals_register_bit_for_bit() {
     let Some(mut net) = Net::new("bit_for_bit") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let w = weights(dir.path());
-    let expected = register_learned(&w);
+    let w = random_weights(dir.path());
+    let reg = register_learned_real(&w);
+    assert!(reg.status.success(), "register: {}", stderr(&reg));
+    let expected = t_text(&stdout(&reg));
     net.start_node(&dir.path().join("node.log"));
     for placed in [&["fedl"][..], &["backbone", "fedl"][..]] {
         let pipeline = toml(dir.path(), &w, placed, "");
@@ -499,7 +465,7 @@ impl Faulted {
         let mut net = Net::new(test)?;
         let dir = tempfile::tempdir().unwrap();
         let root = synth_set(dir.path());
-        let w = weights(dir.path());
+        let w = random_weights(dir.path());
         let rate = "rate_hz = 2.0";
         let local = toml(dir.path(), &w, &[], rate);
         let expected = one_host_run_with(dir.path(), &root, &[local.to_str().unwrap()]);
@@ -676,7 +642,7 @@ fn live_mode_across_hosts_drops_stale_frames_and_every_pair_gets_one_line() {
     };
     let dir = tempfile::tempdir().unwrap();
     let root = synth_set(dir.path());
-    let w = weights(dir.path());
+    let w = random_weights(dir.path());
     // Two samples per channel and link: a third frame while two wait replaces the oldest.
     let pipeline = toml(
         dir.path(),
@@ -722,7 +688,7 @@ fn fedl_replicas_spread_over_two_hosts_give_the_one_host_poses() {
     };
     let dir = tempfile::tempdir().unwrap();
     let root = synth_set(dir.path());
-    let w = weights(dir.path());
+    let w = random_weights(dir.path());
     let local = toml(dir.path(), &w, &[], "");
     let expected = one_host_run_with(dir.path(), &root, &[local.to_str().unwrap()]);
     assert_eq!(expected.len(), synth_pair_count(&root));
@@ -749,7 +715,7 @@ fn a_node_refuses_to_run_a_stage_command_it_was_not_allowed() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let w = weights(dir.path());
+    let w = random_weights(dir.path());
     let pipeline = toml(
         dir.path(),
         &w,

@@ -18,7 +18,10 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use support::{d3former_bin, real, run, stderr, stdout, synth_pair_count, synth_set};
+use support::{
+    d3former_bin, random_weights, real, register_learned_real, run, stderr, stdout,
+    synth_pair_count, synth_set,
+};
 
 const PAIR: &str = "3dmatch-redkitchen-0-6";
 /// Few RANSAC iterations keep every run short; the comparison is exact either way.
@@ -368,39 +371,9 @@ fn pipeline_equals_register_bit_for_bit_on_a_synthetic_set() {
 #[test]
 fn learned_pipeline_equals_register_bit_for_bit_on_the_real_pair() {
     let dir = tempfile::tempdir().unwrap();
-    let weights = dir.path().join("rand.safetensors");
+    let weights = random_weights(dir.path());
     let w = weights.to_str().unwrap();
-    let init = run(&[
-        "weights",
-        "init",
-        "--preset",
-        "indoor-small",
-        "--seed",
-        "1",
-        "--out",
-        w,
-    ]);
-    assert!(
-        init.status.success(),
-        "weights init failed: {}",
-        stderr(&init)
-    );
-    let (source, target) = (
-        real(PAIR).join("source_cloud_bin_6.npy"),
-        real(PAIR).join("target_cloud_bin_0.npy"),
-    );
-    let reg = run(&[
-        "register",
-        source.to_str().unwrap(),
-        target.to_str().unwrap(),
-        "--method",
-        "learned",
-        "--model",
-        w,
-        "--estimator",
-        "lgr",
-        "--json",
-    ]);
+    let reg = register_learned_real(&weights);
     assert!(
         reg.status.success(),
         "register --method learned failed: {}",

@@ -99,3 +99,44 @@ pub fn synth_pair_count(root: &Path) -> usize {
         })
         .sum()
 }
+
+/// The real 3DMatch pair the end-to-end tests register.
+pub const REAL_PAIR: &str = "3dmatch-redkitchen-0-6";
+
+/// Random indoor-small weights (seed 1: the same bits every time) in `dir`.
+pub fn random_weights(dir: &Path) -> PathBuf {
+    let w = dir.join("rand.safetensors");
+    let init = run(&[
+        "weights",
+        "init",
+        "--preset",
+        "indoor-small",
+        "--seed",
+        "1",
+        "--out",
+        w.to_str().unwrap(),
+    ]);
+    assert!(init.status.success(), "weights init: {}", stderr(&init));
+    w
+}
+
+/// `register --method learned --model W --estimator lgr --json` on [`REAL_PAIR`].
+pub fn register_learned_real(w: &Path) -> Output {
+    let pair = real(REAL_PAIR);
+    let (source, target) = (
+        pair.join("source_cloud_bin_6.npy"),
+        pair.join("target_cloud_bin_0.npy"),
+    );
+    run(&[
+        "register",
+        source.to_str().unwrap(),
+        target.to_str().unwrap(),
+        "--method",
+        "learned",
+        "--model",
+        w.to_str().unwrap(),
+        "--estimator",
+        "lgr",
+        "--json",
+    ])
+}
