@@ -374,7 +374,9 @@ fn a_pipeline_with_stages_on_another_host_equals_register_bit_for_bit() {
         );
         let trace = std::fs::read_to_string(&trace).unwrap();
         assert!(
-            trace.contains("link fedl (between hosts)") && trace.contains("link_fedl (pair 0)"),
+            trace.contains("link fedl (between hosts)")
+                && trace.contains("link_fedl (pair 0)")
+                && trace.contains("fedl in from b: 1 frames,"),
             "{placed:?}: no link track in the trace"
         );
     }

@@ -152,11 +152,13 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
             "  {:<28} {:>8} {:>10} {:>14}",
             "link", "frames", "MB", "latency ms"
         );
-        for (what, frames, bytes, latency) in &report.links {
-            let latency = latency.map_or("-".to_string(), |l| format!("{l:.2}"));
+        for l in &report.links {
+            let latency = l.latency_ms.map_or("-".to_string(), |l| format!("{l:.2}"));
             eprintln!(
-                "  {what:<28} {frames:>8} {:>10.2} {latency:>14}",
-                *bytes as f64 / 1e6
+                "  {:<28} {:>8} {:>10.2} {latency:>14}",
+                l.what,
+                l.frames,
+                l.bytes as f64 / 1e6
             );
         }
     }

@@ -16,6 +16,7 @@ use super::remote::RemoteParts;
 use super::spec::{InputOptions, Mode, PairOptions, RunSpec};
 
 use super::supervisor::{pids_path, Outcome, Supervisor};
+use super::trace::label_link_tracks;
 use super::trajectory::write_trajectory;
 use crate::registration::{load_model, Method, RegisterOptions, Scene};
 
@@ -49,8 +50,8 @@ pub struct LaunchReport {
     pub options: PairOptions,
     /// The KITTI and TUM pose files of a scan stream, when written.
     pub trajectory: Option<(PathBuf, PathBuf)>,
-    /// This host's link ends of a multi-host run: (end, frames, bytes, mean latency ms).
-    pub links: Vec<(String, u64, u64, Option<f64>)>,
+    /// This host's link ends of a multi-host run.
+    pub links: Vec<super::link::LinkReport>,
 }
 
 static RUNS: AtomicUsize = AtomicUsize::new(0);
@@ -257,6 +258,9 @@ pub fn launch(req: &LaunchRequest) -> anyhow::Result<LaunchReport> {
     let _ = std::fs::remove_file(pids_path(&results_path));
     remove_pipeline_files(&pipeline_id);
     let (outcome, restarts) = result?;
+    if let (Some(trace), false) = (&req.trace, links.is_empty()) {
+        label_link_tracks(trace, &links)?;
+    }
     let mut trajectory = None;
     if spec.plan.stream && outcome == Outcome::Finished {
         let (kitti, tum) = trajectory_paths(&req.output, mcap_path.is_some());

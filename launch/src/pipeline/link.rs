@@ -124,6 +124,19 @@ pub struct LinkStat {
     pub counters: Arc<LinkCounters>,
 }
 
+/// What one link end of a host carried in a run (the launcher prints these and labels the
+/// trace's link tracks with them).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkReport {
+    pub channel: String,
+    /// `fedl in from b`, `pairs out`.
+    pub what: String,
+    pub frames: u64,
+    pub bytes: u64,
+    /// Link-ins: mean publish-to-arrival time, in this host's clock.
+    pub latency_ms: Option<f64>,
+}
+
 /// The link ends of this host, each in its own thread.
 pub struct Links {
     stop: Arc<AtomicBool>,

@@ -42,7 +42,7 @@ use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
 use super::config::PipelineConfig;
-use super::link::{open_session, Endpoints, LinkEnd, LinkStat, Links};
+use super::link::{open_session, Endpoints, LinkEnd, LinkReport, LinkStat, Links};
 use super::placement::Placement;
 use super::spec::RunSpec;
 use super::supervisor::Supervisor;
@@ -339,8 +339,8 @@ impl RemoteParts {
         self.nodes.iter().map(|n| n.restarts).sum()
     }
 
-    /// Per link end of this host: (what, frames, bytes, mean latency ms).
-    pub fn link_stats(&self) -> Vec<(String, u64, u64, Option<f64>)> {
+    /// What went through each link end of this host.
+    pub fn link_stats(&self) -> Vec<LinkReport> {
         use std::sync::atomic::Ordering::Relaxed;
         self.link_stats
             .iter()
@@ -353,7 +353,16 @@ impl RemoteParts {
                 let latency = matches!(s.end, LinkEnd::In { .. }).then(|| {
                     s.counters.latency_ns_sum.load(Relaxed) as f64 / frames.max(1) as f64 / 1e6
                 });
-                (what, frames, s.counters.bytes.load(Relaxed), latency)
+                let channel = match &s.end {
+                    LinkEnd::Out { channel } | LinkEnd::In { channel, .. } => channel.clone(),
+                };
+                LinkReport {
+                    channel,
+                    what,
+                    frames,
+                    bytes: s.counters.bytes.load(Relaxed),
+                    latency_ms: latency,
+                }
             })
             .collect()
     }

@@ -215,8 +215,8 @@ impl Supervisor {
         self.remote.as_ref().map_or(0, |r| r.restarts())
     }
 
-    /// What went over this host's links: (link end, frames, bytes, mean latency ms).
-    pub fn link_stats(&self) -> Vec<(String, u64, u64, Option<f64>)> {
+    /// What went over this host's links.
+    pub fn link_stats(&self) -> Vec<super::link::LinkReport> {
         self.remote.as_ref().map_or(Vec::new(), |r| r.link_stats())
     }
 

@@ -1,13 +1,14 @@
 //! Chrome trace events (open in Perfetto / chrome://tracing): one track per stage process,
 //! one slice per frame per stage.
 
-use std::collections::{BTreeSet, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::path::Path;
 
 use anyhow::Context;
 use d3former_msg::{StageId, StageTime, LINK_CHANNELS};
 use serde_json::{json, Value};
 
+use super::link::LinkReport;
 use super::profile::label;
 
 /// Trace JSON for the trails of finished pairs (`(pair id, trail)`).
@@ -58,6 +59,41 @@ pub fn trace_json(pairs: &[(u64, Vec<StageTime>)]) -> Value {
 pub fn write_trace(path: &Path, pairs: &[(u64, Vec<StageTime>)]) -> anyhow::Result<()> {
     let text = serde_json::to_string(&trace_json(pairs))?;
     std::fs::write(path, text).with_context(|| format!("write trace {}", path.display()))
+}
+
+/// Labels each link's track in the trace at `path` with what the launcher's link ends
+/// counted (`fedl in from b: 8 frames, 3.86 MB`): the sink writes the trace from the
+/// messages' timing trails, which carry no byte counts.
+pub fn label_link_tracks(path: &Path, links: &[LinkReport]) -> anyhow::Result<()> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("read trace {}", path.display()))?;
+    let mut trace: Value =
+        serde_json::from_str(&text).with_context(|| format!("parse trace {}", path.display()))?;
+    let mut labels: BTreeMap<u32, Vec<String>> = BTreeMap::new();
+    for l in links {
+        let Some(c) = LINK_CHANNELS.iter().position(|c| *c == l.channel) else {
+            continue;
+        };
+        labels
+            .entry(StageId::Link as u32 * 100 + c as u32)
+            .or_default()
+            .push(format!(
+                "{}: {} frames, {:.2} MB",
+                l.what,
+                l.frames,
+                l.bytes as f64 / 1e6
+            ));
+    }
+    if let Some(events) = trace["traceEvents"].as_array_mut() {
+        for (pid, l) in labels {
+            events.push(json!({
+                "name": "process_labels", "ph": "M", "pid": pid,
+                "args": {"labels": l.join("; ")},
+            }));
+        }
+    }
+    std::fs::write(path, serde_json::to_string(&trace)?)
+        .with_context(|| format!("write trace {}", path.display()))
 }
 
 #[cfg(test)]
