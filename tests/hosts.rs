@@ -32,11 +32,11 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use support::{
-    d3former_bin, random_weights, real, register_learned_real, run, stderr, stdout,
-    synth_pair_count, synth_set,
+    d3former_bin, lines, parse, planned_by_pair, random_weights, real, register_learned_real, run,
+    stderr, stdout, synth_pair_count, synth_set, t_text,
 };
 
-const PAIR: &str = "3dmatch-redkitchen-0-6";
+const PAIR: &str = support::REAL_PAIR;
 const ADDR_A: &str = "10.77.0.1";
 const ADDR_B: &str = "10.77.0.2";
 const TIMEOUT: Duration = Duration::from_secs(300);
@@ -211,44 +211,6 @@ impl Drop for Net {
     }
 }
 
-fn lines(path: &Path) -> Vec<String> {
-    std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .lines()
-        .map(str::to_string)
-        .collect()
-}
-
-fn parse(line: &str) -> Value {
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"))
-}
-
-/// The raw text of the `"T_target_source"` array in one JSON line.
-fn t_text(line: &str) -> String {
-    let key = "\"T_target_source\":";
-    let start = line.find(key).unwrap_or_else(|| panic!("no T in {line}")) + key.len();
-    let end = line[start..].find("]]").unwrap();
-    line[start..start + end + 2].to_string()
-}
-
-/// Planned lines by pair id; panics when a pair has two.
-fn by_pair(lines: &[String]) -> BTreeMap<u64, String> {
-    let mut out = BTreeMap::new();
-    for line in lines {
-        let v = parse(line);
-        if v.get("unplanned").is_some() {
-            continue;
-        }
-        let pair = v["pair"].as_u64().unwrap();
-        assert!(
-            out.insert(pair, line.clone()).is_none(),
-            "pair {pair} has two lines:\n{}",
-            lines.join("\n")
-        );
-    }
-    out
-}
-
 /// The pid of the `d3former stage STAGE --pipeline ID` process, from `/proc`.
 fn stage_pid(pipeline: &str, stage: &str) -> Option<i32> {
     let want = ["stage", stage, "--pipeline", pipeline];
@@ -353,7 +315,7 @@ fn a_pipeline_with_stages_on_another_host_equals_register_bit_for_bit() {
             status.success(),
             "{placed:?} on b: launch failed:\n{log}\nnode:\n{node_log}"
         );
-        let results = by_pair(&lines(&out.join("results.jsonl")));
+        let results = planned_by_pair(&lines(&out.join("results.jsonl")));
         assert_eq!(results.len(), 1, "{placed:?}: one pair, one line");
         let v = parse(&results[&0]);
         assert!(v.get("error").is_none(), "{placed:?}: {v}");
@@ -403,7 +365,7 @@ fn one_host_run_with(dir: &Path, root: &Path, extra: &[&str]) -> BTreeMap<u64, S
 
 /// Planned pair -> its `T_target_source` text or its error.
 fn outcomes(results: &Path) -> BTreeMap<u64, String> {
-    by_pair(&lines(results))
+    planned_by_pair(&lines(results))
         .into_iter()
         .map(|(pair, line)| {
             let v = parse(&line);
@@ -659,7 +621,7 @@ fn live_mode_across_hosts_drops_stale_frames_and_every_pair_gets_one_line() {
     let (status, log) = wait(child, &log);
     assert!(status.success(), "live launch failed:\n{log}");
     let all = lines(&out.join("results.jsonl"));
-    let planned = by_pair(&all);
+    let planned = planned_by_pair(&all);
     assert_eq!(planned.len(), synth_pair_count(&root), "{}", all.join("\n"));
     let posed = planned
         .values()

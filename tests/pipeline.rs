@@ -19,59 +19,14 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use support::{
-    d3former_bin, random_weights, real, register_learned_real, run, stderr, stdout,
-    synth_pair_count, synth_set,
+    d3former_bin, lines, parse, planned_by_pair, random_weights, real, register_learned_real, run,
+    stderr, stdout, synth_pair_count, synth_set, t_text,
 };
 
-const PAIR: &str = "3dmatch-redkitchen-0-6";
+const PAIR: &str = support::REAL_PAIR;
 /// Few RANSAC iterations keep every run short; the comparison is exact either way.
 const ITERS: &str = "2000";
 const TIMEOUT: Duration = Duration::from_secs(90);
-
-/// The raw text of the `"T_target_source"` array in one JSON line (the numbers as printed).
-fn t_text(line: &str) -> String {
-    let key = "\"T_target_source\":";
-    let start = line
-        .find(key)
-        .unwrap_or_else(|| panic!("no T_target_source in {line}"))
-        + key.len();
-    let end = line[start..]
-        .find("]]")
-        .unwrap_or_else(|| panic!("unterminated T_target_source in {line}"));
-    line[start..start + end + 2].to_string()
-}
-
-fn lines(path: &Path) -> Vec<String> {
-    std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .lines()
-        .map(str::to_string)
-        .collect()
-}
-
-fn parse(line: &str) -> Value {
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"))
-}
-
-/// Planned lines by pair id; panics when a pair has more than one.
-fn planned_by_pair(lines: &[String]) -> BTreeMap<u64, String> {
-    let mut out = BTreeMap::new();
-    for line in lines {
-        let v = parse(line);
-        if v.get("unplanned").is_some() {
-            continue;
-        }
-        let pair = v["pair"]
-            .as_u64()
-            .unwrap_or_else(|| panic!("line without pair id: {line}"));
-        assert!(
-            out.insert(pair, line.clone()).is_none(),
-            "pair {pair} has two lines:\n{}",
-            lines.join("\n")
-        );
-    }
-    out
-}
 
 /// `d3former launch` started in the background, in its own process group, its stderr in a file.
 struct Launch {

@@ -140,3 +140,48 @@ pub fn register_learned_real(w: &Path) -> Output {
         "--json",
     ])
 }
+
+/// The raw text of the `"T_target_source"` array in one JSON line (the numbers as printed).
+pub fn t_text(line: &str) -> String {
+    let key = "\"T_target_source\":";
+    let start = line
+        .find(key)
+        .unwrap_or_else(|| panic!("no T_target_source in {line}"))
+        + key.len();
+    let end = line[start..]
+        .find("]]")
+        .unwrap_or_else(|| panic!("unterminated T_target_source in {line}"));
+    line[start..start + end + 2].to_string()
+}
+
+pub fn lines(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+pub fn parse(line: &str) -> serde_json::Value {
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"))
+}
+
+/// Planned lines by pair id; panics when a pair has more than one.
+pub fn planned_by_pair(lines: &[String]) -> std::collections::BTreeMap<u64, String> {
+    let mut out = std::collections::BTreeMap::new();
+    for line in lines {
+        let v = parse(line);
+        if v.get("unplanned").is_some() {
+            continue;
+        }
+        let pair = v["pair"]
+            .as_u64()
+            .unwrap_or_else(|| panic!("line without pair id: {line}"));
+        assert!(
+            out.insert(pair, line.clone()).is_none(),
+            "pair {pair} has two lines:\n{}",
+            lines.join("\n")
+        );
+    }
+    out
+}
