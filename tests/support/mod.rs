@@ -185,3 +185,44 @@ pub fn planned_by_pair(lines: &[String]) -> std::collections::BTreeMap<u64, Stri
     }
     out
 }
+
+/// Copies the `i j n` block (header + `rows` lines) of a gt file.
+fn block(path: &Path, header: &str, rows: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let at = lines
+        .iter()
+        .position(|l| {
+            l.split_whitespace().take(2).collect::<Vec<_>>()
+                == header.split(' ').collect::<Vec<_>>()
+        })
+        .unwrap_or_else(|| panic!("no block {header} in {}", path.display()));
+    lines[at..=at + rows].join("\n") + "\n"
+}
+
+/// A 3DMatch-layout benchmark of the real pair in `root` (the official layout: fragments in
+/// `<scene>/`, gt files in `<scene>-evaluation/`, the pair's gt.log / gt.info blocks).
+pub fn assemble_real_benchmark(root: &Path) {
+    let scene = root.join("7-scenes-redkitchen");
+    let eval = root.join("7-scenes-redkitchen-evaluation");
+    std::fs::create_dir_all(&scene).unwrap();
+    std::fs::create_dir_all(&eval).unwrap();
+    let pair = real("3dmatch-redkitchen-0-6");
+    std::os::unix::fs::symlink(
+        pair.join("target_cloud_bin_0.npy"),
+        scene.join("cloud_bin_0.npy"),
+    )
+    .unwrap();
+    std::os::unix::fs::symlink(
+        pair.join("source_cloud_bin_6.npy"),
+        scene.join("cloud_bin_6.npy"),
+    )
+    .unwrap();
+    let bench = real("3dmatch-benchmark-redkitchen");
+    std::fs::write(eval.join("gt.log"), block(&bench.join("gt.log"), "0 6", 4)).unwrap();
+    std::fs::write(
+        eval.join("gt.info"),
+        block(&bench.join("gt.info"), "0 6", 6),
+    )
+    .unwrap();
+}
