@@ -101,9 +101,7 @@ fn register_gives_the_recorded_poses_on_the_real_pairs() {
     for (pair, name) in [(REAL_PAIR, "3dmatch"), ("lidar-urban-pair", "lidar")] {
         let (source, target) = pair_files(pair);
         for method in ["fpfh", "learned"] {
-            let v = json_of(&[
-                "register", &source, &target, "--method", method, "--json",
-            ]);
+            let v = json_of(&["register", &source, &target, "--method", method, "--json"]);
             check(&format!("register-{method}-{name}"), &v);
         }
     }
