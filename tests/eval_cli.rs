@@ -2,8 +2,6 @@
 
 mod support;
 
-use std::path::Path;
-
 use support::{assemble_real_benchmark as assemble, json, run, stderr};
 
 #[test]

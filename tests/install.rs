@@ -1,4 +1,4 @@
-//! `cargo install --path launch` (the README's install command) gives a binary that runs
+//! `cargo install --path launch/cli` (the README's install command) gives a binary that runs
 //! `demo` and `launch` from wherever it is installed: the stage processes re-exec the
 //! running binary itself (`/proc/self/exe`), not `target/release/d3former`.
 //!
@@ -21,7 +21,7 @@ fn the_installed_binary_runs_demo_and_launch_from_elsewhere() {
         .args([
             "install",
             "--path",
-            "launch",
+            "launch/cli",
             "--locked",
             "--offline",
             "--quiet",

@@ -1063,7 +1063,9 @@ fn memory_files_and_shared_memory_stay_flat_over_a_long_stream_and_under_overloa
     assert!(r["dropped"].as_u64().unwrap() > 0, "nothing dropped at 10x");
     assert!(r["posed"].as_u64().unwrap() + r["failed"].as_u64().unwrap() > 0);
     let samples = r["samples"].as_array().unwrap();
-    assert!(samples.len() >= 6, "{} samples", samples.len());
+    // Sampling starts once the stages' pids are known: on a loaded machine the start takes
+    // a few of the 8 seconds (5 samples were seen at load average 8).
+    assert!(samples.len() >= 4, "{} samples", samples.len());
     // The first seconds fill the channels' buffers and grow their segments: compare the
     // second half of the run.
     assert_rss_flat(&samples[samples.len() / 2], samples.last().unwrap(), 2048.0);

@@ -126,7 +126,7 @@ fn file_name(path: &Path) -> String {
 
 /// The MCAP input: index, then decode every point-cloud message, lenient and strict.
 fn mcap(data: &[u8]) {
-    use d3former::pipeline::mcap_io::{decode_message, index_mcap};
+    use d3former_pipeline::mcap_io::{decode_message, index_mcap};
     let path = scratch("input.mcap", data);
     let name = file_name(&path);
     match index_mcap(&path, &[]) {
@@ -202,11 +202,11 @@ fn transform(data: &[u8]) {
 
 /// The configs: pipeline, model, training (TOML) and the generators' (TOML and JSON).
 fn configs(data: &[u8]) {
-    use d3former::model::ModelConfig;
-    use d3former::pipeline::config::PipelineConfig;
-    use d3former::train::trainer::TrainConfig;
+    use d3former_model::ModelConfig;
+    use d3former_pipeline::config::PipelineConfig;
     use d3former_synth::indoor::IndoorConfig;
     use d3former_synth::outdoor::dataset::OutdoorConfig;
+    use d3former_train::trainer::TrainConfig;
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
@@ -223,7 +223,7 @@ fn configs(data: &[u8]) {
 
 /// A safetensors weights file for the `indoor-small` preset.
 fn weights(data: &[u8]) {
-    use d3former::model::{weights::read_checked_bytes, ModelConfig};
+    use d3former_model::{weights::read_checked_bytes, ModelConfig};
     use std::sync::OnceLock;
     static CFG: OnceLock<ModelConfig> = OnceLock::new();
     let cfg = CFG.get_or_init(|| ModelConfig::preset("indoor-small").expect("the preset"));
@@ -251,7 +251,7 @@ pub fn message_bytes(header: &MsgHeader, payload: &[Block64]) -> Vec<u8> {
 /// The tensor-message decoder: header, then the payload (copied to 64-byte alignment, as
 /// a shared-memory payload is); every decoder runs on a message that validates.
 fn msg(data: &[u8]) {
-    use d3former::pipeline::codec;
+    use d3former_pipeline::codec;
     if data.len() < HEADER_BYTES {
         return;
     }

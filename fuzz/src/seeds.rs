@@ -8,13 +8,13 @@ use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 use candle_core::{Device, Tensor};
-use d3former::pipeline::codec::{self, Captured, Envelope};
 use d3former_common::io::{
     write_npy_cloud, write_npy_f64, write_ply, write_ply_rgb, write_velodyne,
 };
 use d3former_common::{Correspondences, PointCloud, Transform};
 use d3former_fpfh::{Described, FPFH_BINS};
 use d3former_msg::{MsgHeader, MsgKind, StageId};
+use d3former_pipeline::codec::{self, Captured, Envelope};
 use d3former_pose::RegistrationResult;
 
 use crate::message_bytes;
@@ -176,14 +176,14 @@ pub fn write_seeds(corpus: &Path, shared: &Path, fixtures: &Path) -> Result<usiz
     put(
         "configs",
         "pipeline-example",
-        d3former::pipeline::config::EXAMPLE_TOML.as_bytes(),
+        d3former_pipeline::config::EXAMPLE_TOML.as_bytes(),
     )?;
 
     // Weights: safetensors files with the preset's names at wrong and right shapes.
     let w1 = Tensor::zeros((2, 3), candle_core::DType::F32, &Device::Cpu)?;
     let w2 = Tensor::ones(4, candle_core::DType::F32, &Device::Cpu)?;
     let mut names: Vec<String> =
-        d3former::model::expected_shapes(&d3former::model::ModelConfig::preset("indoor-small")?)?
+        d3former_model::expected_shapes(&d3former_model::ModelConfig::preset("indoor-small")?)?
             .into_keys()
             .collect();
     names.sort();
@@ -218,7 +218,7 @@ pub fn write_seeds(corpus: &Path, shared: &Path, fixtures: &Path) -> Result<usiz
     codec::send_features(
         &out,
         env(MsgKind::Data),
-        &d3former::registration::CloudFeatures::Fpfh(described),
+        &d3former_model::registration::CloudFeatures::Fpfh(described),
     )?;
     let feats = Tensor::ones((3, 4), candle_core::DType::F32, &Device::Cpu)?;
     codec::send_fedl(&out, env(MsgKind::Data), &feats, &feats)?;

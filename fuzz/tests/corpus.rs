@@ -57,8 +57,8 @@ fn an_unknown_target_is_refused() {
 /// LAS overflows, which wrap there).
 #[test]
 fn the_fixed_crashes_give_typed_errors() {
-    use d3former::pipeline::mcap_io::index_mcap;
     use d3former_common::io::{parse_cloud, CloudReadOptions, ScanError};
+    use d3former_pipeline::mcap_io::index_mcap;
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("regressions");
     let cloud = |file: &str, name: &str| {
         let data = std::fs::read(root.join(file)).unwrap();
@@ -159,6 +159,6 @@ fn the_fixed_crashes_give_typed_errors() {
 
     let cfg =
         std::fs::read_to_string(root.join("configs/invalid-model-config-error-names-no-file"));
-    let err = d3former::model::ModelConfig::from_toml(&cfg.unwrap(), "cfg.toml").unwrap_err();
+    let err = d3former_model::ModelConfig::from_toml(&cfg.unwrap(), "cfg.toml").unwrap_err();
     assert!(err.to_string().starts_with("cfg.toml: "), "{err}");
 }

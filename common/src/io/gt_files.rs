@@ -33,14 +33,6 @@ pub struct GtPair {
     pub overlap: Option<f64>,
 }
 
-impl GtPair {
-    /// Whether registration recall counts this pair (`j > i + 1`; neighbouring
-    /// fragments are excluded by the benchmark).
-    pub fn counts_for_recall(&self) -> bool {
-        self.source > self.target + 1
-    }
-}
-
 /// One `gt.info` block.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GtInfo {

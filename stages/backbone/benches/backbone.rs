@@ -75,25 +75,22 @@ fn matmul_peak(c: &mut Criterion) {
     g.finish();
 }
 
+/// A named preset's backbone from its model config TOML in `configs/`.
+fn preset(name: &str) -> BackboneConfig {
+    let path = format!("{}/../../configs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&path).unwrap();
+    BackboneConfig::from_model_toml(&text, &path).unwrap()
+}
+
 fn forward(c: &mut Criterion) {
     let target = cloud("real/3dmatch-redkitchen-0-6/target_cloud_bin_0.npy");
     let source = cloud("real/3dmatch-redkitchen-0-6/source_cloud_bin_6.npy");
     let lidar = cloud("real/lidar-urban-pair/target.pcd");
     let lidar_src = cloud("real/lidar-urban-pair/source.pcd");
     for (name, cfg, pts, pts2) in [
-        ("3dmatch", BackboneConfig::threedmatch(), &target, &source),
-        (
-            "indoor-small",
-            BackboneConfig::indoor_small(),
-            &target,
-            &source,
-        ),
-        (
-            "outdoor-small",
-            BackboneConfig::outdoor_small(),
-            &lidar,
-            &lidar_src,
-        ),
+        ("3dmatch", BackboneConfig::default(), &target, &source),
+        ("indoor-small", preset("indoor-small"), &target, &source),
+        ("outdoor-small", preset("outdoor-small"), &lidar, &lidar_src),
     ] {
         let limits = calibrate_neighbor_limits(&[pts, pts2], &cfg.pyramid, 0.8).unwrap_or_default();
         let pyr = pyramid(&cfg, pts);

@@ -51,10 +51,10 @@ fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
 #[test]
 fn parameter_counts_of_the_presets() {
     let count = |cfg: BackboneConfig| parameter_count(&model(&cfg, 0).0);
-    let c3 = count(BackboneConfig::threedmatch());
-    let ck = count(BackboneConfig::kitti());
-    let ci = count(BackboneConfig::indoor_small());
-    let co = count(BackboneConfig::outdoor_small());
+    let c3 = count(BackboneConfig::default());
+    let ck = count(crate::test_preset("kitti"));
+    let ci = count(crate::test_preset("indoor-small"));
+    let co = count(crate::test_preset("outdoor-small"));
     println!(
         "backbone parameters: 3dmatch {c3}, kitti {ck}, indoor-small {ci}, outdoor-small {co}"
     );
@@ -73,7 +73,7 @@ fn parameter_counts_of_the_presets() {
 
 #[test]
 fn key_paths_mirror_geotransformer() {
-    let (map, m) = model(&BackboneConfig::threedmatch(), 0);
+    let (map, m) = model(&BackboneConfig::default(), 0);
     let data = map.data().lock().unwrap();
     let shape = |k: &str| {
         data.get(k)
@@ -113,8 +113,8 @@ fn local(mut cfg: BackboneConfig) -> BackboneConfig {
 #[test]
 fn fused_inference_equals_the_generic_path() {
     for cfg in [
-        BackboneConfig::indoor_small(),
-        local(BackboneConfig::indoor_small()),
+        crate::test_preset("indoor-small"),
+        local(crate::test_preset("indoor-small")),
     ] {
         fused_equals_generic(&cfg);
     }
@@ -145,7 +145,7 @@ fn fused_equals_generic(cfg: &BackboneConfig) {
 
 #[test]
 fn deterministic_for_a_seed_and_any_thread_count() {
-    let cfg = BackboneConfig::indoor_small();
+    let cfg = crate::test_preset("indoor-small");
     let pyr = inputs(&cfg, &room(2000, 2));
     let run = |threads: usize| {
         let (_, m) = model(&cfg, 11);
@@ -173,7 +173,7 @@ fn deterministic_for_a_seed_and_any_thread_count() {
 
 #[test]
 fn gradients_reach_every_trainable_tensor() {
-    let cfg = BackboneConfig::indoor_small();
+    let cfg = crate::test_preset("indoor-small");
     let (map, m) = model(&cfg, 5);
     let pyr = inputs(&cfg, &room(1000, 3));
     let out = m.forward(&pyr).unwrap();
@@ -202,10 +202,10 @@ fn gradients_reach_every_trainable_tensor() {
 
 #[test]
 fn pyramid_of_the_wrong_depth_is_an_error() {
-    let cfg = BackboneConfig::indoor_small();
+    let cfg = crate::test_preset("indoor-small");
     let (_, m) = model(&cfg, 0);
     let pyr = inputs(
-        &BackboneConfig::outdoor_small(),
+        &crate::test_preset("outdoor-small"),
         &room(500, 4)
             .iter()
             .map(|p| [p[0] * 20.0, p[1] * 20.0, p[2] * 20.0])
@@ -217,8 +217,8 @@ fn pyramid_of_the_wrong_depth_is_an_error() {
 #[test]
 fn fused_gradients_equal_the_generic_gradients() {
     for cfg in [
-        BackboneConfig::indoor_small(),
-        local(BackboneConfig::indoor_small()),
+        crate::test_preset("indoor-small"),
+        local(crate::test_preset("indoor-small")),
     ] {
         fused_gradients_equal_generic(&cfg);
     }
@@ -302,11 +302,11 @@ fn local_kernel_frames_make_the_features_independent_of_a_rotation() {
     let about_x: fn([f32; 3]) -> [f32; 3] = |p| [p[0], -p[2], p[1]];
     let about_y: fn([f32; 3]) -> [f32; 3] = |p| [p[2], p[1], -p[0]];
     let about_z: fn([f32; 3]) -> [f32; 3] = |p| [-p[1], p[0], p[2]];
-    let cfg = local(BackboneConfig::indoor_small());
+    let cfg = local(crate::test_preset("indoor-small"));
     for turn in [about_x, about_y, about_z] {
         let change = feature_change_under(&cfg, &pts, turn);
         assert!(change < 1e-3, "local frames: features changed by {change}");
-        let global = feature_change_under(&BackboneConfig::indoor_small(), &pts, turn);
+        let global = feature_change_under(&crate::test_preset("indoor-small"), &pts, turn);
         assert!(
             global > 0.05,
             "global frame: features changed only by {global}"

@@ -1,4 +1,5 @@
-//! Backbone configuration and named presets.
+//! Backbone configuration: GeoTransformer's 3DMatch numbers as the default, the named
+//! presets read from the model config TOMLs in `configs/`.
 
 use d3former_common::geometry::pyramid::PyramidConfig;
 use serde::{Deserialize, Serialize};
@@ -45,16 +46,12 @@ pub enum KernelFrame {
     Local,
 }
 
+/// GeoTransformer's 3DMatch backbone: 4 stages, 0.025 m, 64 -> 1024, dense 256-d at
+/// 0.05 m, about 6.0 M parameters. The named presets (this one included, as
+/// `configs/3dmatch.toml`) are the model config TOMLs in `configs/`, read by
+/// [`BackboneConfig::from_model_toml`]; no preset is written in Rust.
 impl Default for BackboneConfig {
     fn default() -> Self {
-        Self::threedmatch()
-    }
-}
-
-impl BackboneConfig {
-    /// GeoTransformer's 3DMatch backbone: 4 stages, 0.025 m, 64 -> 1024, dense 256-d at
-    /// 0.05 m. About 6.0 M parameters.
-    pub fn threedmatch() -> Self {
         Self {
             input_dim: 1,
             init_dim: 64,
@@ -66,67 +63,22 @@ impl BackboneConfig {
             kernel_frame: KernelFrame::Global,
         }
     }
+}
 
-    /// GeoTransformer's KITTI backbone: 5 stages, 0.3 m, radius 4.25 v, sigma 2 v,
-    /// 64 -> 2048, dense 256-d at 0.6 m; neighbour limits from `PyramidConfig::kitti()`.
-    pub fn kitti() -> Self {
-        Self {
-            pyramid: PyramidConfig::kitti(),
-            ..Self::threedmatch()
+impl BackboneConfig {
+    /// The `[backbone]` table of a model config TOML (`configs/<preset>.toml`), validated;
+    /// `origin` names the text in errors.
+    pub fn from_model_toml(text: &str, origin: &str) -> Result<Self> {
+        #[derive(Deserialize)]
+        struct Model {
+            backbone: BackboneConfig,
         }
-    }
-
-    /// The project's indoor CPU preset: 3 stages at 0.05 / 0.1 / 0.2 m, widths 32 -> 256
-    /// superpoint features, 128-d dense features on the finest level (0.05 m).
-    pub fn indoor_small() -> Self {
-        Self {
-            input_dim: 1,
-            init_dim: 32,
-            output_dim: 128,
-            kernel_size: 15,
-            group_norm: 16,
-            dense_level: 0,
-            pyramid: PyramidConfig {
-                num_stages: 3,
-                init_voxel_size: 0.05,
-                init_radius: 0.05 * 2.5,
-                init_sigma: 0.05 * 2.0,
-                neighbor_limits: vec![24, 24, 24],
-            },
-            kernel_frame: KernelFrame::Global,
-        }
-    }
-
-    /// The project's outdoor CPU preset: 4 stages at 0.6 / 1.2 / 2.4 / 4.8 m, widths
-    /// 32 -> 512 superpoint features, 128-d dense features at 0.6 m.
-    pub fn outdoor_small() -> Self {
-        Self {
-            input_dim: 1,
-            init_dim: 32,
-            output_dim: 128,
-            kernel_size: 15,
-            group_norm: 16,
-            dense_level: 0,
-            pyramid: PyramidConfig {
-                num_stages: 4,
-                init_voxel_size: 0.6,
-                init_radius: 0.6 * 4.25,
-                init_sigma: 0.6 * 2.0,
-                neighbor_limits: vec![24, 24, 24, 24],
-            },
-            kernel_frame: KernelFrame::Global,
-        }
-    }
-
-    /// A preset by name: `3dmatch`, `kitti`, `indoor-small`, `outdoor-small`.
-    pub fn preset(name: &str) -> Option<Self> {
-        match name {
-            "3dmatch" => Some(Self::threedmatch()),
-            "kitti" => Some(Self::kitti()),
-            "indoor-small" => Some(Self::indoor_small()),
-            "outdoor-small" => Some(Self::outdoor_small()),
-            _ => None,
-        }
+        // The model's other tables (`fedl`, `rkdl`, ...) are not this crate's to check.
+        let cfg = toml::from_str::<Model>(text)
+            .map_err(|e| BackboneError::Config(format!("{origin}: {e}")))?
+            .backbone;
+        cfg.validate()?;
+        Ok(cfg)
     }
 
     pub fn num_stages(&self) -> usize {
@@ -206,12 +158,19 @@ mod tests {
     #[test]
     fn presets_validate_and_widths_follow_geotransformer() {
         for name in ["3dmatch", "kitti", "indoor-small", "outdoor-small"] {
-            BackboneConfig::preset(name).unwrap().validate().unwrap();
+            crate::test_preset(name).validate().unwrap();
         }
-        assert_eq!(BackboneConfig::threedmatch().superpoint_dim(), 1024);
-        assert_eq!(BackboneConfig::kitti().superpoint_dim(), 2048);
-        assert_eq!(BackboneConfig::indoor_small().superpoint_dim(), 256);
-        assert!((BackboneConfig::kitti().radius_m(1) - 2.55).abs() < 1e-6);
+        assert_eq!(crate::test_preset("3dmatch"), BackboneConfig::default());
+        assert_eq!(BackboneConfig::default().superpoint_dim(), 1024);
+        assert_eq!(crate::test_preset("kitti").superpoint_dim(), 2048);
+        assert_eq!(crate::test_preset("indoor-small").superpoint_dim(), 256);
+        assert!((crate::test_preset("kitti").radius_m(1) - 2.55).abs() < 1e-6);
+        let err = BackboneConfig::from_model_toml("[backbone]\ngroup_norm = 7\n", "x.toml");
+        assert!(err.is_err());
+        let err = BackboneConfig::from_model_toml("[backbone]\nnope = 1\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("x.toml") && err.contains("nope"), "{err}");
     }
 
     #[test]
@@ -219,13 +178,13 @@ mod tests {
         let cfg: BackboneConfig = toml::from_str("init_dim = 32\ngroup_norm = 16").unwrap();
         assert_eq!(cfg.init_dim, 32);
         assert_eq!(cfg.pyramid, PyramidConfig::threedmatch());
-        let text = toml::to_string(&BackboneConfig::kitti()).unwrap();
-        assert_eq!(
-            toml::from_str::<BackboneConfig>(&text).unwrap(),
-            BackboneConfig::kitti()
-        );
-        let mut bad = BackboneConfig::threedmatch();
-        bad.group_norm = 7;
+        let kitti = crate::test_preset("kitti");
+        let text = toml::to_string(&kitti).unwrap();
+        assert_eq!(toml::from_str::<BackboneConfig>(&text).unwrap(), kitti);
+        let bad = BackboneConfig {
+            group_norm: 7,
+            ..BackboneConfig::default()
+        };
         assert!(bad.validate().is_err());
     }
 }

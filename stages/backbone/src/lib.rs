@@ -6,8 +6,9 @@
 //!
 //! ```no_run
 //! # use d3former_backbone::*;
-//! # fn demo(pyramid: &d3former_common::geometry::pyramid::Pyramid) -> Result<()> {
-//! let cfg = BackboneConfig::indoor_small();
+//! # fn demo(pyramid: &d3former_common::geometry::pyramid::Pyramid, toml_text: &str) -> Result<()> {
+//! // toml_text: the text of configs/indoor-small.toml
+//! let cfg = BackboneConfig::from_model_toml(toml_text, "configs/indoor-small.toml")?;
 //! let varmap = candle_nn::VarMap::new();
 //! let vb = seeded_var_builder(&varmap, 42, Default::default(), candle_core::DType::F32, &candle_core::Device::Cpu);
 //! let model = KpConvFpn::new(vb.pp("backbone"), &cfg)?;
@@ -43,3 +44,11 @@ pub use output::BackboneOutput;
 pub use pyramid_tensors::PyramidTensors;
 #[cfg(test)]
 mod backbone_tests;
+
+/// A named preset's backbone, read from `configs/<name>.toml` (tests and benches).
+#[cfg(test)]
+pub(crate) fn test_preset(name: &str) -> BackboneConfig {
+    let path = format!("{}/../../configs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    BackboneConfig::from_model_toml(&text, &path).unwrap()
+}

@@ -23,14 +23,14 @@ fn bench(c: &mut Criterion) {
     let dev = Device::Cpu;
     let n = 300;
     for (name, cfg) in [
-        ("3dmatch", FedlConfig::threedmatch()),
+        ("3dmatch", FedlConfig::default()),
         (
             "small",
             FedlConfig {
                 input_dim: 256,
                 hidden_dim: 128,
                 output_dim: 128,
-                ..FedlConfig::threedmatch()
+                ..FedlConfig::default()
             },
         ),
     ] {

@@ -76,20 +76,10 @@ pub struct FedlConfig {
     pub layer_norm_eps: f64,
 }
 
+/// GeoTransformer's 3DMatch numbers (`configs/3dmatch.toml` writes the same); the named
+/// presets are the model config TOMLs in `configs/`.
 impl Default for FedlConfig {
     fn default() -> Self {
-        Self::threedmatch()
-    }
-}
-
-impl FedlConfig {
-    /// The default `self, sal, cross` x 3 block list.
-    pub fn default_blocks() -> Vec<BlockKind> {
-        [BlockKind::SelfAttn, BlockKind::Sal, BlockKind::Cross].repeat(3)
-    }
-
-    /// GeoTransformer's 3DMatch transformer plus the FEDL layers.
-    pub fn threedmatch() -> Self {
         Self {
             input_dim: 1024,
             hidden_dim: 256,
@@ -107,15 +97,12 @@ impl FedlConfig {
             layer_norm_eps: 1e-5,
         }
     }
+}
 
-    /// GeoTransformer's KITTI transformer plus the FEDL layers.
-    pub fn kitti() -> Self {
-        Self {
-            input_dim: 2048,
-            hidden_dim: 128,
-            sigma_d: 4.8,
-            ..Self::threedmatch()
-        }
+impl FedlConfig {
+    /// The default `self, sal, cross` x 3 block list.
+    pub fn default_blocks() -> Vec<BlockKind> {
+        [BlockKind::SelfAttn, BlockKind::Sal, BlockKind::Cross].repeat(3)
     }
 
     /// Checks the numbers that would otherwise fail deep inside a forward.

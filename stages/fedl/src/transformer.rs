@@ -244,10 +244,12 @@ mod timing {
             .ok()
             .and_then(|s| s.parse().ok())
             .unwrap_or(600);
-        let mut cfg = FedlConfig::threedmatch();
-        cfg.input_dim = 256;
-        cfg.hidden_dim = 128;
-        cfg.output_dim = 128;
+        let cfg = FedlConfig {
+            input_dim: 256,
+            hidden_dim: 128,
+            output_dim: 128,
+            ..FedlConfig::default()
+        };
         let vm = VarMap::new();
         let fedl = Fedl::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), &cfg).unwrap();
         let pts: Vec<[f32; 3]> = (0..n)

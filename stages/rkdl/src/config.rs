@@ -98,14 +98,10 @@ pub struct RkdlConfig {
     pub dual_normalization: bool,
 }
 
+/// GeoTransformer's 3DMatch numbers (`configs/3dmatch.toml` writes the same); the named
+/// presets are the model config TOMLs in `configs/`.
 impl Default for RkdlConfig {
     fn default() -> Self {
-        Self::threedmatch()
-    }
-}
-
-impl RkdlConfig {
-    pub fn threedmatch() -> Self {
         Self {
             samples: 5000,
             saliency_filter: true,
@@ -116,14 +112,9 @@ impl RkdlConfig {
             dual_normalization: true,
         }
     }
+}
 
-    pub fn kitti() -> Self {
-        Self {
-            num_points_in_patch: 128,
-            ..Self::threedmatch()
-        }
-    }
-
+impl RkdlConfig {
     pub fn validate(&self) -> Result<(), RkdlError> {
         SamplingPlan::for_samples(self.samples)?;
         if self.num_points_in_patch == 0 {

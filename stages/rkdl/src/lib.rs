@@ -15,6 +15,7 @@ pub mod saliency;
 pub mod sinkhorn;
 pub mod sinkhorn_candle;
 pub mod superpoint_matching;
+mod train;
 
 pub use config::{RkdlConfig, SamplingPlan};
 pub use error::RkdlError;
@@ -23,3 +24,4 @@ pub use patches::{point_to_node_partition, Patches};
 pub use sinkhorn::{log_optimal_transport, log_optimal_transport_batch, OtProblem};
 pub use sinkhorn_candle::log_optimal_transport_t;
 pub use superpoint_matching::{match_superpoints, matching_scores, SuperpointMatch};
+pub use train::PatchSide;

@@ -22,7 +22,6 @@ fn reads_real_gt_files() {
     let t =
         read_transform(data_dir().join("real/3dmatch-redkitchen-0-6/T_target_source.txt")).unwrap();
     assert!((p06.t_target_source - t).abs().max() < 1e-8);
-    assert!(!log[0].counts_for_recall() && p06.counts_for_recall());
     let info = read_gt_info(bench_dir().join("gt.info")).unwrap();
     assert_eq!(info.len(), 506);
     assert_eq!(

@@ -1,0 +1,155 @@
+//! `d3former train`: trains a preset on a dataset folder (docs/method.md §11).
+//!
+//! ```text
+//! d3former train --preset indoor-small --data DIR --out RUN_DIR [--phase baseline|full]
+//!                [--init FILE] [--steps N] [--seed S] [--resume]
+//! ```
+//!
+//! Ctrl-C (SIGINT) or SIGTERM finishes the current step, writes a checkpoint and
+//! exits; `--resume` continues from it bit for bit.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::{bail, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use d3former_model::ModelConfig;
+use d3former_train::data::DataConfig;
+use d3former_train::forward::LossConfig;
+use d3former_train::trainer::{Phase, TrainConfig, Trainer};
+
+#[derive(clap::Args, Debug)]
+pub struct TrainArgs {
+    /// Model preset (`indoor-small`, `outdoor-small`, `3dmatch`, `kitti`) or a config TOML.
+    #[arg(long, default_value = "indoor-small")]
+    pub preset: String,
+    /// Dataset root (3DMatch-like layout with splits/, or KITTI-like with pairs_<split>.txt).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Run folder: config.toml, model.safetensors, train_log.jsonl, checkpoint/.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// `baseline` = model [A] (phase 1); `full` = model [D] from the baseline (phase 2).
+    #[arg(long, value_enum, default_value = "baseline")]
+    pub phase: Phase,
+    /// Initial weights (phase full: the baseline's model.safetensors).
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Total steps of the run (one pair each). Default: the training config's 20000.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Seed of the initialisation, the pair order and the augmentations.
+    #[arg(long, default_value_t = 7351)]
+    pub seed: u64,
+    /// Continue the run in --out from its last checkpoint (other flags but --steps ignored).
+    #[arg(long)]
+    pub resume: bool,
+    /// A TOML with TrainConfig overrides (optimiser, loss, data, intervals).
+    #[arg(long)]
+    pub train_config: Option<PathBuf>,
+    /// Checkpoint interval in seconds.
+    #[arg(long)]
+    pub checkpoint_every_s: Option<f64>,
+    /// Validate every N steps (0 = only at the end).
+    #[arg(long)]
+    pub val_every: Option<u64>,
+}
+
+/// A flag that SIGINT and SIGTERM set (signal-hook's handler only stores to the atomic).
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+    }
+    Ok(stop)
+}
+
+fn train_config(args: &TrainArgs, preset: &ModelConfig) -> Result<TrainConfig> {
+    let outdoor = preset.name.contains("kitti") || preset.name.contains("outdoor");
+    let mut cfg = match &args.train_config {
+        Some(p) => toml::from_str(&std::fs::read_to_string(p)?)?,
+        None => {
+            let mut c = TrainConfig::default();
+            if outdoor {
+                c.loss = LossConfig::kitti();
+                c.data = DataConfig::kitti();
+            }
+            c
+        }
+    };
+    cfg.phase = args.phase;
+    cfg.seed = args.seed;
+    if let Some(s) = args.steps {
+        cfg.steps = s;
+    }
+    if let Some(s) = args.checkpoint_every_s {
+        cfg.checkpoint_every_s = s;
+    }
+    if let Some(v) = args.val_every {
+        cfg.val_every = v;
+    }
+    Ok(cfg)
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    let mut trainer = if args.resume {
+        let mut t = Trainer::resume(&args.out, &args.data)?;
+        if let Some(s) = args.steps {
+            t.cfg.steps = s;
+        }
+        t
+    } else {
+        let preset = ModelConfig::load(&args.preset)?;
+        let cfg = train_config(&args, &preset)?;
+        if cfg.phase == Phase::Full && args.init.is_none() {
+            bail!("--phase full needs --init BASELINE_RUN/model.safetensors (the phase-1 result)");
+        }
+        Trainer::create(&args.out, &args.data, cfg, &preset, args.init.as_deref())?
+    };
+    let stop = stop_flag()?;
+    let bar = ProgressBar::new(trainer.cfg.steps);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps (eta {eta}) {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    tracing::info!(
+        "training {} phase {:?} from step {} to {} ({} parameters) -> {}",
+        trainer.model.cfg.name,
+        trainer.cfg.phase,
+        trainer.state.step,
+        trainer.cfg.steps,
+        trainer.model.parameter_count(),
+        args.out.display()
+    );
+    trainer.run(&stop, &bar)?;
+    bar.finish();
+    let how = if stop.load(Ordering::SeqCst) {
+        "stopped (checkpoint written; continue with --resume)"
+    } else {
+        "done"
+    };
+    tracing::info!(
+        "{how} at step {} after {:.0} s of training",
+        trainer.state.step,
+        trainer.state.elapsed_s
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A real SIGTERM to this process sets the flag (and, through signal-hook, does not kill it).
+    #[test]
+    fn sigterm_sets_the_stop_flag() {
+        let stop = stop_flag().unwrap();
+        assert!(!stop.load(Ordering::SeqCst));
+        signal_hook::low_level::raise(signal_hook::consts::SIGTERM).unwrap();
+        assert!(stop.load(Ordering::SeqCst));
+    }
+}

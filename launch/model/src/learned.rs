@@ -1,0 +1,213 @@
+//! The learned (D3Former) registration path, stage by stage: the same stage
+//! functions the multi-process pipeline calls, plus an in-process convenience.
+//!
+//! ```text
+//! PointCloud ─► backbone_stage ─► BackboneOutput ─┐ (per cloud)
+//!                                                 ├─► fedl_stage ─► FedlOutput ─► rkdl_stage ─► Correspondences
+//! PointCloud ─► backbone_stage ─► BackboneOutput ─┘
+//! ```
+//!
+//! Preprocessing: each cloud is voxelised at the preset's `init_voxel_size`; when
+//! more than `point_limit` voxels remain, a seeded random subset of `point_limit`
+//! of them is kept (`geometry::limit_points` with `subsample_seed`; training uses the
+//! same function), then the pyramid is built. Inference never reads GT.
+
+use anyhow::{Context, Result};
+use candle_core::{Device, Tensor};
+use d3former_backbone::{BackboneOutput, PyramidTensors};
+use d3former_common::geometry::pyramid::build_pyramid;
+use d3former_common::geometry::{
+    limit_points, radius_neighbors, voxel_downsample, NeighborTable, Pyramid,
+};
+use d3former_common::PointCloud;
+use d3former_fedl::{salient_masks, FedlInput, Segmentation};
+use d3former_rkdl::{RkdlCloud, RkdlOutput};
+
+use crate::Model;
+
+/// FEDL's output for one pair.
+#[derive(Clone, Debug)]
+pub struct FedlOutput {
+    /// `[n_s, c]` / `[n_t, c]` L2-normalised superpoint features.
+    pub src_feats: Tensor,
+    pub tgt_feats: Tensor,
+    /// The saliency segmentation that guided the intra attention.
+    pub segmentation: Segmentation,
+}
+
+/// Voxelises at the preset size and enforces `point_limit` (seeded, documented above).
+///
+/// # Shapes
+/// `[n, 3]` -> `[min(n_voxels, point_limit), 3]`.
+pub fn preprocess(model: &Model, cloud: &PointCloud) -> Result<Vec<[f32; 3]>> {
+    let voxel = model.cfg.pyramid().init_voxel_size;
+    let pts = voxel_downsample(&cloud.points, voxel)
+        .context("voxelising the input")?
+        .points;
+    Ok(match model.cfg.point_limit {
+        Some(limit) => limit_points(pts, limit, model.cfg.subsample_seed),
+        None => pts,
+    })
+}
+
+/// Preprocessing + pyramid of one cloud.
+pub fn cloud_pyramid(model: &Model, cloud: &PointCloud) -> Result<Pyramid> {
+    let pts = preprocess(model, cloud)?;
+    build_pyramid(&pts, model.cfg.pyramid()).context("building the pyramid")
+}
+
+/// The backbone on a built pyramid.
+pub fn backbone_on_pyramid(model: &Model, pyramid: &Pyramid) -> Result<BackboneOutput> {
+    let input = PyramidTensors::new(pyramid, &Device::Cpu)?;
+    Ok(model.backbone.forward_inference(&input)?)
+}
+
+/// One cloud through preprocessing, the pyramid and the backbone.
+pub fn backbone_stage(model: &Model, cloud: &PointCloud) -> Result<BackboneOutput> {
+    backbone_on_pyramid(model, &cloud_pyramid(model, cloud)?)
+}
+
+/// Saliency segmentation + the FEDL transformer for one pair.
+///
+/// # Shapes
+/// superpoint feats `[n_s, c_s]`, `[n_t, c_s]` -> `[n_s, c]`, `[n_t, c]`.
+pub fn fedl_stage(model: &Model, src: &BackboneOutput, tgt: &BackboneOutput) -> Result<FedlOutput> {
+    let seg = salient_masks(
+        &src.superpoint_feats,
+        &src.superpoint_neighbors,
+        &tgt.superpoint_feats,
+        &tgt.superpoint_neighbors,
+        model.cfg.fedl.salient_fraction,
+    )?;
+    let (src_feats, tgt_feats) = model.fedl.forward(
+        FedlInput {
+            points: &src.superpoints,
+            feats: &src.superpoint_feats,
+            salient: &seg.src_salient,
+        },
+        FedlInput {
+            points: &tgt.superpoints,
+            feats: &tgt.superpoint_feats,
+            salient: &seg.tgt_salient,
+        },
+    )?;
+    Ok(FedlOutput {
+        src_feats,
+        tgt_feats,
+        segmentation: seg,
+    })
+}
+
+/// The dense level's radius neighbours, recomputed from the dense points exactly
+/// as the pyramid builds them (same radius, limit and kd-tree search).
+pub fn dense_neighbors(model: &Model, out: &BackboneOutput) -> Result<NeighborTable> {
+    let b = &model.cfg.backbone;
+    let radius = b.radius_m(out.dense_level) as f32;
+    let limit = b.pyramid.neighbor_limits[out.dense_level];
+    Ok(radius_neighbors(
+        &out.dense_points,
+        &out.dense_points,
+        radius,
+        limit,
+    )?)
+}
+
+/// RKDL for one pair with the Table 1 plan of `samples`.
+pub fn rkdl_stage(
+    model: &Model,
+    fedl: &FedlOutput,
+    src: &BackboneOutput,
+    tgt: &BackboneOutput,
+    samples: usize,
+) -> Result<RkdlOutput> {
+    let (ns, nt) = (dense_neighbors(model, src)?, dense_neighbors(model, tgt)?);
+    rkdl_with_neighbors(model, fedl, (src, &ns), (tgt, &nt), samples)
+}
+
+pub fn rkdl_with_neighbors(
+    model: &Model,
+    fedl: &FedlOutput,
+    src: (&BackboneOutput, &NeighborTable),
+    tgt: (&BackboneOutput, &NeighborTable),
+    samples: usize,
+) -> Result<RkdlOutput> {
+    rkdl_on_feats(model, (&fedl.src_feats, &fedl.tgt_feats), src, tgt, samples)
+}
+
+/// [`rkdl_with_neighbors`] on FEDL's two feature tensors alone (what the pipeline's `fedl`
+/// process publishes; the segmentation is not needed here).
+pub fn rkdl_on_feats(
+    model: &Model,
+    (src_feats, tgt_feats): (&Tensor, &Tensor),
+    src: (&BackboneOutput, &NeighborTable),
+    tgt: (&BackboneOutput, &NeighborTable),
+    samples: usize,
+) -> Result<RkdlOutput> {
+    fn cloud<'a>(b: &'a BackboneOutput, f: &'a Tensor, nb: &'a NeighborTable) -> RkdlCloud<'a> {
+        RkdlCloud {
+            superpoints: &b.superpoints,
+            superpoint_feats: f,
+            dense_points: &b.dense_points,
+            dense_feats: &b.dense_feats,
+            dense_neighbors: nb,
+        }
+    }
+    Ok(model.rkdl.forward(
+        cloud(src.0, src_feats, src.1),
+        cloud(tgt.0, tgt_feats, tgt.1),
+        samples,
+    )?)
+}
+
+/// One cloud as the learned path's per-pair stages take it: the backbone's output (after
+/// the superpoint budget) and its dense level's radius neighbours.
+#[derive(Clone, Debug)]
+pub struct LearnedCloud {
+    pub backbone: BackboneOutput,
+    pub dense_neighbors: NeighborTable,
+}
+
+/// The per-cloud half of inference: preprocessing, pyramid, backbone, then the superpoint
+/// budget (`max_superpoints`, else the preset's). `register`, `eval`, the pipeline's
+/// `backbone` process and training's validation all describe a cloud with this.
+pub fn describe_learned(
+    model: &Model,
+    cloud: &PointCloud,
+    max_superpoints: Option<usize>,
+) -> Result<LearnedCloud> {
+    let pyramid = cloud_pyramid(model, cloud)?;
+    let backbone = backbone_on_pyramid(model, &pyramid).context("backbone failed")?;
+    let cap = max_superpoints.or(model.cfg.max_superpoints);
+    let backbone = apply_superpoint_budget(backbone, cap, model.cfg.subsample_seed)
+        .context("superpoint budget")?;
+    let dense_neighbors = pyramid.levels[backbone.dense_level].neighbors.clone();
+    Ok(LearnedCloud {
+        backbone,
+        dense_neighbors,
+    })
+}
+
+/// The per-pair half of inference: FEDL, then RKDL with the Table 1 plan of `samples`;
+/// everything RKDL produced (superpoint matches, patches, dense saliency).
+pub fn match_learned(
+    model: &Model,
+    source: &LearnedCloud,
+    target: &LearnedCloud,
+    samples: usize,
+) -> Result<RkdlOutput> {
+    let fedl = fedl_stage(model, &source.backbone, &target.backbone).context("FEDL failed")?;
+    rkdl_on_feats(
+        model,
+        (&fedl.src_feats, &fedl.tgt_feats),
+        (&source.backbone, &source.dense_neighbors),
+        (&target.backbone, &target.dense_neighbors),
+        samples,
+    )
+    .context("RKDL matching failed")
+}
+
+mod superpoint_budget;
+pub use superpoint_budget::{apply_superpoint_budget, farthest_point_subset};
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,107 @@
+use super::*;
+use crate::ModelConfig;
+use std::time::Instant;
+
+/// `(stage name, milliseconds)`.
+type StageTimes = Vec<(String, f64)>;
+
+/// [`describe_learned`] on both clouds and [`match_learned`], timed (`describe`, `match`).
+fn learned_matching(
+    model: &Model,
+    src: &PointCloud,
+    tgt: &PointCloud,
+    samples: usize,
+) -> Result<(RkdlOutput, StageTimes)> {
+    let mut times = StageTimes::new();
+    let t = Instant::now();
+    let s = describe_learned(model, src, None).context("source")?;
+    let g = describe_learned(model, tgt, None).context("target")?;
+    times.push(("describe".into(), t.elapsed().as_secs_f64() * 1e3));
+    let t = Instant::now();
+    let out = match_learned(model, &s, &g, samples)?;
+    times.push(("match".into(), t.elapsed().as_secs_f64() * 1e3));
+    Ok((out, times))
+}
+
+/// A small room-like cloud: two walls and a floor with some boxes, 0.02 m spacing.
+fn room(shift: [f32; 3]) -> PointCloud {
+    let mut pts = Vec::new();
+    for i in 0..60 {
+        for j in 0..40 {
+            let (u, v) = (i as f32 * 0.03, j as f32 * 0.03);
+            pts.push([u, v, 0.0]);
+            pts.push([u, 0.0, v]);
+            pts.push([0.0, u * 0.8, v]);
+            if i < 15 && j < 15 {
+                pts.push([0.6 + u * 0.5, 0.5 + v * 0.5, 0.3]);
+            }
+        }
+    }
+    PointCloud::new(
+        pts.into_iter()
+            .map(|p| [p[0] + shift[0], p[1] + shift[1], p[2] + shift[2]])
+            .collect(),
+    )
+}
+
+#[test]
+fn point_limit_subsample_is_seeded_and_ordered() {
+    let mut cfg = ModelConfig::preset("indoor-small").unwrap();
+    cfg.point_limit = Some(500);
+    let model = Model::random(&cfg, 3).unwrap();
+    let c = room([0.0; 3]);
+    let a = preprocess(&model, &c).unwrap();
+    assert_eq!(a.len(), 500);
+    assert_eq!(a, preprocess(&model, &c).unwrap());
+    let all = voxel_downsample(&c.points, cfg.pyramid().init_voxel_size)
+        .unwrap()
+        .points;
+    // A subsequence of the voxelised cloud, in order.
+    let mut it = all.iter();
+    assert!(a.iter().all(|p| it.any(|q| q == p)));
+}
+
+#[test]
+fn end_to_end_random_weights_is_deterministic() {
+    let cfg = ModelConfig::preset("indoor-small").unwrap();
+    let model = Model::random(&cfg, 11).unwrap();
+    let (src, tgt) = (room([0.05, -0.02, 0.01]), room([0.0; 3]));
+    let (a, times) = learned_matching(&model, &src, &tgt, 250).unwrap();
+    let (b, _) = learned_matching(&model, &src, &tgt, 250).unwrap();
+    assert_eq!(a.correspondences, b.correspondences);
+    let c = &a.correspondences;
+    assert!(
+        c.is_consistent() && !c.is_empty() && c.len() <= 250,
+        "{} correspondences",
+        c.len()
+    );
+    assert!(c
+        .patch
+        .iter()
+        .all(|&p| (p as usize) < a.superpoint_matches.len()));
+    assert!(c.weights.iter().all(|&w| w > cfg.rkdl.confidence_threshold));
+    assert_eq!(
+        times.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(),
+        ["describe", "match"]
+    );
+    // The stage functions give the same as the convenience path.
+    let (bs, bt) = (
+        backbone_stage(&model, &src).unwrap(),
+        backbone_stage(&model, &tgt).unwrap(),
+    );
+    let f = fedl_stage(&model, &bs, &bt).unwrap();
+    let r = rkdl_stage(&model, &f, &bs, &bt, 250).unwrap();
+    assert_eq!(r.correspondences, a.correspondences);
+}
+
+#[test]
+fn recomputed_dense_neighbors_equal_the_pyramid() {
+    let cfg = ModelConfig::preset("indoor-small").unwrap();
+    let model = Model::random(&cfg, 1).unwrap();
+    let p = cloud_pyramid(&model, &room([0.0; 3])).unwrap();
+    let out = backbone_on_pyramid(&model, &p).unwrap();
+    assert_eq!(
+        dense_neighbors(&model, &out).unwrap(),
+        p.levels[out.dense_level].neighbors
+    );
+}

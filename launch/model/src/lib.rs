@@ -1,0 +1,166 @@
+//! The learned model and the in-process registration: the KPConv-FPN backbone + FEDL
+//! transformer + RKDL matcher built from a [`ModelConfig`] with GeoTransformer's key paths
+//! (`backbone.*`, `transformer.*`, `optimal_transport.alpha`), the presets, the weights
+//! shipped in the binary, and the [`registration::Registrar`] that `register`, `eval`, the
+//! trainer's validation and the pipeline's stage processes all call.
+
+mod config;
+mod error;
+pub mod exit;
+pub mod fitness;
+pub mod hints;
+pub mod keypoint_metrics;
+pub mod learned;
+pub mod registration;
+pub mod weights;
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use d3former_backbone::{frozen_var_builder, is_buffer, KpConvFpn};
+use d3former_fedl::Fedl;
+use d3former_rkdl::Rkdl;
+
+pub use config::{ModelConfig, Preset, PRESETS};
+pub use error::ModelError;
+pub use weights::{expected_shapes, read_checked};
+
+/// The three learned stages of one preset.
+#[derive(Clone)]
+pub struct Model {
+    pub cfg: ModelConfig,
+    pub backbone: KpConvFpn,
+    pub fedl: Fedl,
+    pub rkdl: Rkdl,
+    /// The trainable variables when built by [`Model::random`] / [`Model::load`]
+    /// (empty after [`Model::new`] with a foreign `VarBuilder`).
+    pub varmap: VarMap,
+}
+
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Model")
+            .field("cfg", &self.cfg)
+            .field("parameters", &self.parameter_count())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Model {
+    /// Builds the stages from `vb` (the model root).
+    pub fn new(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self, ModelError> {
+        cfg.validate()?;
+        Ok(Self {
+            cfg: cfg.clone(),
+            backbone: KpConvFpn::new(vb.pp("backbone"), &cfg.backbone)?,
+            fedl: Fedl::new(vb.pp("transformer"), &cfg.fedl)?,
+            rkdl: Rkdl::new(vb.clone(), &cfg.rkdl)?,
+            varmap: VarMap::new(),
+        })
+    }
+
+    /// Random weights, deterministic in `seed` (each tensor drawn from a
+    /// ChaCha8 stream seeded by the seed and its name; GeoTransformer's init
+    /// kinds: Kaiming for weights, uniform biases, LayerNorm 1 / 0, alpha 1).
+    pub fn random(cfg: &ModelConfig, seed: u64) -> Result<Self, ModelError> {
+        let varmap = VarMap::new();
+        let vb = frozen_var_builder(&varmap, seed, HashMap::new(), DType::F32, &Device::Cpu);
+        Ok(Self {
+            varmap,
+            ..Self::new(vb, cfg)?
+        })
+    }
+
+    /// Weights from a safetensors file, checked tensor by tensor against `cfg`.
+    pub fn load(cfg: &ModelConfig, path: &Path) -> Result<Self, ModelError> {
+        let tensors = read_checked(cfg, path)?;
+        let varmap = VarMap::new();
+        let vb = frozen_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
+        Ok(Self {
+            varmap,
+            ..Self::new(vb, cfg)?
+        })
+    }
+
+    /// Every tensor to save: variables plus buffers (KPConv kernel points).
+    pub fn tensors(&self) -> HashMap<String, Tensor> {
+        d3former_backbone::weights_io::model_tensors(&self.varmap, &self.backbone.named_buffers())
+    }
+
+    /// Writes [`Self::tensors`] as safetensors.
+    pub fn save(&self, path: &Path) -> Result<(), ModelError> {
+        candle_core::safetensors::save(&self.tensors(), path).map_err(|e| ModelError::WeightsFile {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })
+    }
+
+    /// Trainable parameters by top-level part (`backbone`, `transformer`, ...),
+    /// sorted by name; buffers excluded.
+    pub fn parameter_breakdown(&self) -> Vec<(String, usize)> {
+        let mut parts: std::collections::BTreeMap<String, usize> = Default::default();
+        if let Ok(data) = self.varmap.data().lock() {
+            for (name, var) in data.iter().filter(|(n, _)| !is_buffer(n)) {
+                let top = name.split('.').next().unwrap_or("").to_string();
+                *parts.entry(top).or_default() += var.elem_count();
+            }
+        }
+        parts.into_iter().collect()
+    }
+
+    /// Trainable parameters, FEDL's saliency layers included.
+    pub fn parameter_count(&self) -> usize {
+        self.parameter_breakdown().iter().map(|(_, n)| n).sum()
+    }
+
+    /// Parameters of FEDL's saliency-guided layers (absent from GeoTransformer).
+    pub fn fedl_extra_parameter_count(&self) -> usize {
+        self.varmap
+            .data()
+            .lock()
+            .map(|d| {
+                d.iter()
+                    .filter(|(n, _)| n.contains(".saliency_layers."))
+                    .map(|(_, v)| v.elem_count())
+                    .sum()
+            })
+            .unwrap_or(0)
+    }
+}
+
+/// The weights shipped inside the binary (`models/<preset>/model.safetensors`,
+/// trained by `d3former train`), by preset name.
+pub fn embedded(preset: &str) -> anyhow::Result<Model> {
+    let cfg = ModelConfig::preset(preset)?;
+    // The bytes and the sha256 their MODEL_CARD records (build.rs reads it from the card).
+    let Some((bytes, sha256)) = Preset::named(preset).and_then(Preset::embedded_weights) else {
+        anyhow::bail!("this build embeds no model for preset {preset}");
+    };
+    let name = Path::new("<embedded>")
+        .join(preset)
+        .join("model.safetensors");
+    let card = format!("models/{preset}/MODEL_CARD.md");
+    weights::verify_checksum(&name, bytes, sha256, &card)?;
+    Model::from_safetensors_bytes(&cfg, bytes)
+}
+
+impl Model {
+    /// Weights from safetensors bytes (see [`Model::load`]).
+    pub fn from_safetensors_bytes(cfg: &ModelConfig, bytes: &[u8]) -> anyhow::Result<Self> {
+        let name = Path::new("<embedded>")
+            .join(&cfg.name)
+            .join("model.safetensors");
+        let tensors = weights::read_checked_bytes(cfg, &name, bytes)?;
+        let varmap = VarMap::new();
+        let vb = frozen_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
+        Ok(Self {
+            varmap,
+            ..Self::new(vb, cfg)?
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

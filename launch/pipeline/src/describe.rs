@@ -1,0 +1,49 @@
+//! The per-cloud stages: `Registrar::describe` once per cloud. `describe` (FPFH: voxel grid,
+//! normals, descriptors) publishes on `features`; `backbone` (learned: voxel grid, pyramid,
+//! KPConv-FPN) publishes the backbone output on `backbone` (see `codec::send_backbone`).
+//! Replica `r` of `n` takes the clouds with `cloud_id % n == r`.
+
+use d3former_common::PointCloud;
+use d3former_model::registration::{CloudFeatures, Registrar};
+use d3former_msg::{MsgError, MsgView, TensorPublisher};
+
+use super::codec::{decode_cloud, send_features, Envelope};
+use super::dag::{BACKBONE, CLOUDS, FEATURES};
+use super::node::{self, Clouds, Key, Node};
+use super::stage_ctx::StageCtx;
+
+/// The FPFH `describe` stage.
+pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
+    let registrar = ctx.registrar()?;
+    node::run(ctx, Describe::<false>(registrar))
+}
+
+/// The learned `backbone` stage.
+pub fn run_backbone(ctx: StageCtx) -> anyhow::Result<()> {
+    let registrar = ctx.registrar()?;
+    node::run(ctx, Describe::<true>(registrar))
+}
+
+/// `describe` (`LEARNED = false`) or `backbone`: one cloud in, its features out.
+struct Describe<const LEARNED: bool>(Registrar);
+
+impl<const LEARNED: bool> Node for Describe<LEARNED> {
+    type Input = PointCloud;
+    type Output = CloudFeatures;
+    const INPUT: &'static str = CLOUDS;
+    const JOIN: Option<&'static str> = None;
+    const OUTPUT: &'static str = if LEARNED { BACKBONE } else { FEATURES };
+    const KEY: Key = Key::Cloud;
+
+    fn decode(view: &MsgView<'_>) -> Result<PointCloud, MsgError> {
+        decode_cloud(view)
+    }
+
+    fn process(&self, cloud: PointCloud, _: Option<Clouds<'_>>) -> anyhow::Result<CloudFeatures> {
+        self.0.describe(&cloud)
+    }
+
+    fn send(out: &TensorPublisher, env: Envelope<'_>, f: &CloudFeatures) -> Result<(), MsgError> {
+        send_features(out, env, f)
+    }
+}

@@ -1,0 +1,45 @@
+//! The `fedl` stage: a pair's announcement + both clouds' backbone outputs ->
+//! `Registrar::fedl` (saliency segmentation + FEDL transformer) -> `SuperFeatures[0]`
+//! `[n_s, c]`, `SuperFeatures[1]` `[n_t, c]` on `fedl`. It calls the function
+//! `Registrar::correspond` chains in-process, on the same tensor values, so the pipeline's
+//! `T_target_source` equals `d3former register`'s bit for bit.
+
+use d3former_model::learned::FedlOutput;
+use d3former_model::registration::Registrar;
+use d3former_msg::{MsgError, MsgView, TensorPublisher};
+
+use super::codec::{send_fedl, Envelope};
+use super::dag::{BACKBONE, FEDL, PAIRS};
+use super::node::{self, Clouds, Node};
+use super::pair_join::learned_clouds;
+use super::stage_ctx::StageCtx;
+
+pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
+    let registrar = ctx.registrar()?;
+    node::run(ctx, Fedl(registrar))
+}
+
+struct Fedl(Registrar);
+
+impl Node for Fedl {
+    /// A pair announcement carries no tensors.
+    type Input = ();
+    type Output = FedlOutput;
+    const INPUT: &'static str = PAIRS;
+    const JOIN: Option<&'static str> = Some(BACKBONE);
+    const OUTPUT: &'static str = FEDL;
+
+    fn decode(_: &MsgView<'_>) -> Result<(), MsgError> {
+        Ok(())
+    }
+
+    fn process(&self, (): (), clouds: Option<Clouds<'_>>) -> anyhow::Result<FedlOutput> {
+        let c = node::joined(clouds)?;
+        let (s, t) = learned_clouds(c.source, c.target)?;
+        self.0.fedl(s, t)
+    }
+
+    fn send(out: &TensorPublisher, env: Envelope<'_>, f: &FedlOutput) -> Result<(), MsgError> {
+        send_fedl(out, env, &f.src_feats, &f.tgt_feats)
+    }
+}

@@ -1,0 +1,311 @@
+//! The training forward of the real model on one pair and its losses
+//! (GeoTransformer's training branch): each stage's own training forward (the backbone's
+//! differentiable fused KPConv, FEDL with the differentiable lookup embedding, RKDL's
+//! `Rkdl::forward_train` on at most 128 GT superpoint pairs), the circle loss on FEDL's
+//! superpoint features and the fine NLL on RKDL's log assignment.
+
+use anyhow::{Context, Result};
+use candle_core::{DType, Device, Tensor};
+use d3former_backbone::{KpConvFpn, KpConvPath, PyramidTensors};
+use d3former_common::geometry::{build_pyramid, limit_points, voxel_downsample, Pyramid};
+use d3former_common::Transform;
+use d3former_fedl::{salient_masks, EmbeddingMode, FedlInput};
+use d3former_rkdl::{point_to_node_partition, PatchSide, Patches};
+use serde::{Deserialize, Serialize};
+
+use super::loss_circle::{circle_loss, CircleLossConfig};
+use super::loss_fine::{fine_loss, FineLabels, PatchPoints};
+use super::targets::{node_overlaps, patch_points, sample_fine_targets};
+use d3former_model::{Model, ModelConfig};
+
+/// Loss numbers (docs/method.md §11). Defaults: 3DMatch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LossConfig {
+    pub circle: CircleLossConfig,
+    /// GT matching radius for patch overlaps and fine labels: 0.05 m (KITTI 0.6 m).
+    pub matching_radius_m: f32,
+    /// GT superpoint pairs for the fine stage: at most 128 with overlap > 0.1.
+    pub fine_max_pairs: usize,
+    pub fine_min_overlap: f32,
+    pub weight_coarse: f64,
+    pub weight_fine: f64,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        Self::threedmatch()
+    }
+}
+
+impl LossConfig {
+    pub fn threedmatch() -> Self {
+        Self {
+            circle: CircleLossConfig::threedmatch(),
+            matching_radius_m: 0.05,
+            fine_max_pairs: 128,
+            fine_min_overlap: 0.1,
+            weight_coarse: 1.0,
+            weight_fine: 1.0,
+        }
+    }
+
+    pub fn kitti() -> Self {
+        Self {
+            circle: CircleLossConfig::kitti(),
+            matching_radius_m: 0.6,
+            ..Self::threedmatch()
+        }
+    }
+}
+
+/// Where the saliency segmentation of FEDL's intra attention comes from.
+#[derive(Clone, Copy)]
+pub enum Segmenter<'a> {
+    /// FEDL attention off (models [A]/[C]): no segmentation.
+    Off,
+    /// A frozen (pretrained baseline) backbone, as D3Former's recipe.
+    Frozen(&'a KpConvFpn),
+    /// The trained model's own backbone (its values only: the masks carry no gradient),
+    /// as `register` / `eval` segment. Needed once the backbone learns rotations: a frozen
+    /// rotation-naive backbone segments a turned cloud differently from an upright one.
+    Own,
+}
+
+/// One cloud ready for the backbone.
+pub struct PreparedCloud {
+    pub pyramid: Pyramid,
+    pub tensors: PyramidTensors,
+}
+
+/// Voxelises at the preset's size, applies its point limit (seeded subsample) and
+/// builds the pyramid.
+pub fn prepare_cloud(points: &[[f32; 3]], cfg: &ModelConfig, seed: u64) -> Result<PreparedCloud> {
+    let p = cfg.pyramid();
+    let mut pts = voxel_downsample(points, p.init_voxel_size)
+        .context("voxelising a training cloud")?
+        .points;
+    if let Some(limit) = cfg.point_limit {
+        pts = limit_points(pts, limit, seed);
+    }
+    let pyramid = build_pyramid(&pts, p).context("building the pyramid of a training cloud")?;
+    let tensors = PyramidTensors::new(&pyramid, &Device::Cpu)?;
+    Ok(PreparedCloud { pyramid, tensors })
+}
+
+/// Losses of one step; `total` carries the graph.
+pub struct StepLosses {
+    pub total: Tensor,
+    pub coarse: Option<f64>,
+    pub fine: Option<f64>,
+    /// GT superpoint pairs with overlap > 0, and those used by the fine stage.
+    pub gt_pairs: usize,
+    pub fine_pairs: usize,
+    /// Superpoints of target and source.
+    pub superpoints: [usize; 2],
+    /// Wall time of the forward parts: `backbone`, `fedl`, `coarse`, `fine` (ms).
+    pub forward_ms: Vec<(&'static str, f64)>,
+    /// How spread FEDL's output features are (the collapse diagnostic).
+    pub spread: FeatureSpread,
+}
+
+/// Distances between FEDL's L2-normalised superpoint features of one pair: the mean over
+/// GT-overlapping pairs (positives), over all pairs, and the standard deviation over all
+/// pairs. A collapse to equidistant features shows as `all_std -> 0` with
+/// `positive_mean ~ all_mean` (all distances near sqrt(2)).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct FeatureSpread {
+    pub positive_mean: f64,
+    pub all_mean: f64,
+    pub all_std: f64,
+}
+
+impl FeatureSpread {
+    /// # Shapes
+    /// `target_feats`: `[m, c]`, `source_feats`: `[n, c]`, unit rows.
+    pub fn measure(
+        target_feats: &Tensor,
+        source_feats: &Tensor,
+        overlaps: &[(u32, u32, f32)],
+    ) -> Result<Self> {
+        let d: Vec<Vec<f32>> =
+            super::loss_circle::feature_distances(&target_feats.detach(), &source_feats.detach())?
+                .to_vec2()?;
+        let all: Vec<f64> = d.iter().flatten().map(|&x| x as f64).collect();
+        let n = all.len().max(1) as f64;
+        let all_mean = all.iter().sum::<f64>() / n;
+        let all_std = (all.iter().map(|x| (x - all_mean).powi(2)).sum::<f64>() / n).sqrt();
+        let pos: Vec<f64> = overlaps
+            .iter()
+            .filter_map(|&(i, j, _)| {
+                d.get(i as usize)
+                    .and_then(|r| r.get(j as usize))
+                    .map(|&x| x as f64)
+            })
+            .collect();
+        let positive_mean = if pos.is_empty() {
+            f64::NAN
+        } else {
+            pos.iter().sum::<f64>() / pos.len() as f64
+        };
+        Ok(Self {
+            positive_mean,
+            all_mean,
+            all_std,
+        })
+    }
+}
+
+fn scalar(t: &Option<Tensor>) -> Result<Option<f64>> {
+    Ok(match t {
+        Some(t) => Some(t.to_dtype(DType::F64)?.to_scalar::<f64>()?),
+        None => None,
+    })
+}
+
+/// The training forward of `model` on one pair; `None` when the pair gives no
+/// loss (no GT superpoint overlap).
+pub fn train_losses(
+    model: &Model,
+    seg: Segmenter<'_>,
+    target: &PreparedCloud,
+    source: &PreparedCloud,
+    t_target_source: &Transform,
+    cfg: &LossConfig,
+    seed: u64,
+) -> Result<Option<StepLosses>> {
+    let mut forward_ms = Vec::with_capacity(4);
+    let mut clock = std::time::Instant::now();
+    let mut lap = |name: &'static str| {
+        forward_ms.push((name, clock.elapsed().as_secs_f64() * 1e3));
+        clock = std::time::Instant::now();
+    };
+    // The fused KPConv kernel is differentiable (its own backward) and much faster
+    // than the generic gather path.
+    let bt = model
+        .backbone
+        .forward_with(&target.tensors, KpConvPath::Fused)?;
+    let bs = model
+        .backbone
+        .forward_with(&source.tensors, KpConvPath::Fused)?;
+    lap("backbone");
+    let (sal_t, sal_s) = match seg {
+        Segmenter::Off => (
+            vec![false; bt.superpoints.len()],
+            vec![false; bs.superpoints.len()],
+        ),
+        Segmenter::Frozen(bb) => {
+            let ft = bb.forward_inference(&target.tensors)?;
+            let fs = bb.forward_inference(&source.tensors)?;
+            let s = salient_masks(
+                &fs.superpoint_feats,
+                &fs.superpoint_neighbors,
+                &ft.superpoint_feats,
+                &ft.superpoint_neighbors,
+                model.cfg.fedl.salient_fraction,
+            )?;
+            (s.tgt_salient, s.src_salient)
+        }
+        Segmenter::Own => {
+            let s = salient_masks(
+                &bs.superpoint_feats,
+                &bs.superpoint_neighbors,
+                &bt.superpoint_feats,
+                &bt.superpoint_neighbors,
+                model.cfg.fedl.salient_fraction,
+            )?;
+            (s.tgt_salient, s.src_salient)
+        }
+    };
+    let (f_s, f_t) = model.fedl.forward_mode(
+        FedlInput {
+            points: &bs.superpoints,
+            feats: &bs.superpoint_feats,
+            salient: &sal_s,
+        },
+        FedlInput {
+            points: &bt.superpoints,
+            feats: &bt.superpoint_feats,
+            salient: &sal_t,
+        },
+        EmbeddingMode::Lookup,
+    )?;
+    lap("fedl");
+    let k = model.cfg.rkdl.num_points_in_patch;
+    let pt = point_to_node_partition(&bt.superpoints, &bt.dense_points, k)?;
+    let ps = point_to_node_partition(&bs.superpoints, &bs.dense_points, k)?;
+    let r = cfg.matching_radius_m;
+    let overlaps = node_overlaps(
+        &bt.superpoints,
+        &bt.dense_points,
+        &pt,
+        &bs.superpoints,
+        &bs.dense_points,
+        &ps,
+        t_target_source,
+        r,
+    );
+    let coarse = circle_loss(&f_t, &f_s, &overlaps, &cfg.circle)?;
+    let spread = FeatureSpread::measure(&f_t, &f_s, &overlaps)?;
+    let pairs = sample_fine_targets(&overlaps, cfg.fine_min_overlap, cfg.fine_max_pairs, seed);
+    lap("coarse");
+    let mut fine = None;
+    if !pairs.is_empty() {
+        let (ti, si): (Vec<u32>, Vec<u32>) = pairs.iter().map(|p| (p.0, p.1)).unzip();
+        let side_t = PatchSide {
+            dense_feats: &bt.dense_feats,
+            patches: &pt,
+            nodes: &ti,
+        };
+        let side_s = PatchSide {
+            dense_feats: &bs.dense_feats,
+            patches: &ps,
+            nodes: &si,
+        };
+        let log_assign = model.rkdl.forward_train(&side_t, &side_s)?;
+        let (mt, ms) = (side_t.masks(), side_s.masks());
+        let pts = |p: &Patches, dense: &[[f32; 3]], nodes: &[u32]| -> Vec<[f32; 3]> {
+            let all = patch_points(p, dense);
+            nodes
+                .iter()
+                .flat_map(|&j| all[j as usize * k..(j as usize + 1) * k].to_vec())
+                .collect()
+        };
+        let (xt, xs) = (
+            pts(&pt, &bt.dense_points, &ti),
+            pts(&ps, &bs.dense_points, &si),
+        );
+        let labels = FineLabels::new(
+            PatchPoints {
+                points: &xt,
+                masks: &mt,
+            },
+            PatchPoints {
+                points: &xs,
+                masks: &ms,
+            },
+            k,
+            t_target_source,
+            r as f64,
+        );
+        fine = fine_loss(&log_assign, &labels)?;
+    }
+    lap("fine");
+    let (c_val, f_val) = (scalar(&coarse)?, scalar(&fine)?);
+    let total = match (coarse, fine) {
+        (Some(c), Some(f)) => ((c * cfg.weight_coarse)? + (f * cfg.weight_fine)?)?,
+        (Some(c), None) => (c * cfg.weight_coarse)?,
+        (None, Some(f)) => (f * cfg.weight_fine)?,
+        (None, None) => return Ok(None),
+    };
+    Ok(Some(StepLosses {
+        total,
+        coarse: c_val,
+        fine: f_val,
+        gt_pairs: overlaps.len(),
+        fine_pairs: pairs.len(),
+        superpoints: [bt.superpoints.len(), bs.superpoints.len()],
+        forward_ms,
+        spread,
+    }))
+}
