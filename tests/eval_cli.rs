@@ -2,7 +2,7 @@
 
 mod support;
 
-use support::{assemble_real_benchmark as assemble, json, run, stderr};
+use support::{assemble_real_benchmark as assemble, eval_json, json, run, stderr};
 
 #[test]
 fn fpfh_eval_on_the_real_pair_reports_rr_and_per_pair_records() {
@@ -69,34 +69,9 @@ fn eval_on_a_broken_layout_exits_2() {
 fn fpfh_samples_keep_a_seeded_subset_of_the_correspondences() {
     let dir = tempfile::tempdir().unwrap();
     assemble(dir.path());
-    let root = dir.path().to_str().unwrap();
-    let all = json(&run(&[
-        "eval",
-        "--benchmark",
-        "3dmatch",
-        "--root",
-        root,
-        "--method",
-        "fpfh",
-        "--json",
-        "-",
-    ]));
+    let all = eval_json(dir.path(), "fpfh", &[]);
     let n_all = all["per_pair"][0]["correspondences"].as_u64().unwrap();
-    let out = run(&[
-        "eval",
-        "--benchmark",
-        "3dmatch",
-        "--root",
-        root,
-        "--method",
-        "fpfh",
-        "--samples",
-        "100,250",
-        "--json",
-        "-",
-    ]);
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
-    let v = json(&out);
+    let v = eval_json(dir.path(), "fpfh", &["--samples", "100,250"]);
     let runs = v["runs"].as_array().unwrap();
     assert!(n_all > 250, "{all}");
     for (run, n) in runs.iter().zip([100u64, 250]) {
@@ -174,23 +149,8 @@ fn learned_eval_reports_pir_and_the_repeatability_curve() {
 fn the_embedded_indoor_model_registers_the_real_pair_with_lgr_and_ransac() {
     let dir = tempfile::tempdir().unwrap();
     assemble(dir.path());
-    let root = dir.path().to_str().unwrap();
     for estimator in ["lgr", "ransac"] {
-        let out = run(&[
-            "eval",
-            "--benchmark",
-            "3dmatch",
-            "--root",
-            root,
-            "--method",
-            "learned",
-            "--estimator",
-            estimator,
-            "--json",
-            "-",
-        ]);
-        assert!(out.status.success(), "stderr: {}", stderr(&out));
-        let v = json(&out);
+        let v = eval_json(dir.path(), "learned", &["--estimator", estimator]);
         assert_eq!(v["registered"], 1, "{estimator}: {}", v["per_pair"][0]);
     }
 }

@@ -14,7 +14,7 @@ mod support;
 use std::path::{Path, PathBuf};
 
 use serde_json::Value;
-use support::{assemble_real_benchmark, real, run, stderr, REAL_PAIR};
+use support::{assemble_real_benchmark, eval_json, real, run, stderr, REAL_PAIR};
 
 /// Keys whose values depend on the run, not on the input: wall-clock times, paths of
 /// temporary folders, process ids.
@@ -111,19 +111,8 @@ fn register_gives_the_recorded_poses_on_the_real_pairs() {
 fn eval_gives_the_recorded_summary_on_the_real_benchmark_pair() {
     let dir = tempfile::tempdir().unwrap();
     assemble_real_benchmark(dir.path());
-    let root = dir.path().to_str().unwrap();
     for method in ["fpfh", "learned"] {
-        let v = json_of(&[
-            "eval",
-            "--benchmark",
-            "3dmatch",
-            "--root",
-            root,
-            "--method",
-            method,
-            "--json",
-            "-",
-        ]);
+        let v = eval_json(dir.path(), method, &[]);
         check(&format!("eval-{method}-3dmatch"), &v);
     }
 }

@@ -3,9 +3,7 @@
 
 mod support;
 
-use std::path::Path;
-
-use support::{json, real, run, stderr};
+use support::{assemble_real_benchmark, json, real, run, stderr};
 
 fn pair_args() -> (String, String, String) {
     let p = real("3dmatch-redkitchen-0-6");
@@ -94,43 +92,12 @@ fn fpfh_registers_the_real_pair_under_every_rotation_of_the_sweep() {
     assert!(failed.is_empty(), "not registered: {failed:?}");
 }
 
-/// `assemble` of tests/eval_cli.rs: the real pair in the official 3DMatch layout.
-fn assemble(root: &Path) {
-    let text =
-        |f: &str| std::fs::read_to_string(real("3dmatch-benchmark-redkitchen").join(f)).unwrap();
-    let block = |t: String, rows: usize| {
-        let lines: Vec<String> = t.lines().map(str::to_string).collect();
-        let at = lines
-            .iter()
-            .position(|l| l.split_whitespace().take(2).collect::<Vec<_>>() == ["0", "6"])
-            .unwrap();
-        lines[at..=at + rows].join("\n") + "\n"
-    };
-    let scene = root.join("7-scenes-redkitchen");
-    let eval = root.join("7-scenes-redkitchen-evaluation");
-    std::fs::create_dir_all(&scene).unwrap();
-    std::fs::create_dir_all(&eval).unwrap();
-    let pair = real("3dmatch-redkitchen-0-6");
-    std::os::unix::fs::symlink(
-        pair.join("target_cloud_bin_0.npy"),
-        scene.join("cloud_bin_0.npy"),
-    )
-    .unwrap();
-    std::os::unix::fs::symlink(
-        pair.join("source_cloud_bin_6.npy"),
-        scene.join("cloud_bin_6.npy"),
-    )
-    .unwrap();
-    std::fs::write(eval.join("gt.log"), block(text("gt.log"), 4)).unwrap();
-    std::fs::write(eval.join("gt.info"), block(text("gt.info"), 6)).unwrap();
-}
-
 /// RotatedMatch: the same seed gives the same bits, another seed another turn; the turned
 /// pair still registers (FPFH is frame-independent) under the turned ground truth.
 #[test]
 fn rotate_source_is_seeded_and_registers_under_the_turned_gt() {
     let dir = tempfile::tempdir().unwrap();
-    assemble(dir.path());
+    assemble_real_benchmark(dir.path());
     let root = dir.path().to_str().unwrap();
     let eval = |seed: &str| {
         let out = run(&[

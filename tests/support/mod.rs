@@ -226,3 +226,23 @@ pub fn assemble_real_benchmark(root: &Path) {
     )
     .unwrap();
 }
+
+/// `eval --benchmark 3dmatch --root ROOT --method METHOD [extra..] --json -`, checked to exit 0,
+/// its JSON summary.
+pub fn eval_json(root: &Path, method: &str, extra: &[&str]) -> serde_json::Value {
+    let root = root.to_str().unwrap();
+    let mut args = vec![
+        "eval",
+        "--benchmark",
+        "3dmatch",
+        "--root",
+        root,
+        "--method",
+        method,
+    ];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--json", "-"]);
+    let out = run(&args);
+    assert!(out.status.success(), "{args:?}: {}", stderr(&out));
+    json(&out)
+}
