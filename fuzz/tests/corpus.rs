@@ -101,6 +101,14 @@ fn the_fixed_crashes_give_typed_errors() {
             "layers claim",
         ),
         ("laz-layer-sizes-2.7-gb", "x.laz", "data", "layers claim"),
+        // A point-wise stream (compressor 1) has no chunk-table offset: its layer sizes
+        // were looked for 8 bytes too far on and a 630-byte file took 1.8 GB.
+        (
+            "laz-point-wise-layers-1.8-gb",
+            "x.laz",
+            "data",
+            "byte 503: LAZ chunk 0: its layers claim",
+        ),
         (
             "laz-point14-stated-126-bytes-2-gb",
             "x.laz",

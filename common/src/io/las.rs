@@ -62,10 +62,15 @@ fn check_laz_chunk_table(path: &Path, data: &[u8], start: usize) -> Result<usize
     Ok(table)
 }
 
+/// LAZ compressor of the laszip VLR (its first `u16`): 1 is one point-wise stream with no
+/// chunk table, 2 and 3 (point-wise / layered chunks) start with the table's offset.
+const POINT_WISE: u16 = 1;
+
 /// The laszip VLR (the first VLR with its user id and record id, as the las crate takes it)
 /// must parse and list at least one item: the laz crate panics on an empty list when it
-/// opens the points (the `las` fuzz target).
-fn check_laz_vlr(path: &Path, data: &[u8], header_size: usize) -> Result<()> {
+/// opens the points (the `las` fuzz target). Returns its compressor (`None`: no laszip VLR,
+/// the las crate reports that).
+fn check_laz_vlr(path: &Path, data: &[u8], header_size: usize) -> Result<Option<u16>> {
     const VLR_HEADER: usize = 54;
     let count = u32::from_le_bytes(data[100..104].try_into().expect("4 bytes")) as usize;
     let bad = |at: usize, msg: String| ScanError::BadHeader {
@@ -91,11 +96,11 @@ fn check_laz_vlr(path: &Path, data: &[u8], header_size: usize) -> Result<()> {
             if vlr.items().is_empty() {
                 return Err(bad(body, "laszip VLR lists no point items".into()));
             }
-            return Ok(());
+            return Ok(Some(u16::from_le_bytes([data[body], data[body + 1]])));
         }
         pos = body + len;
     }
-    Ok(())
+    Ok(None)
 }
 
 /// LAS 1.4's extended VLR: the las crate reads the one at `start of first EVLR` (u64 at
@@ -149,11 +154,13 @@ fn layers_of(item: &laz::LazItem) -> Option<(usize, usize)> {
 /// chunk table to the end of the file (a walk that stopped at the table let a 2.5 GB
 /// extra-bytes layer through). Variable-size chunks take
 /// their point counts from the chunk table, which must then cover every point (the crate
-/// indexes it unchecked).
+/// indexes it unchecked). A point-wise stream (`table` is `None`) is one chunk that starts
+/// right at the point data, with no table offset before it (a 630-byte file took 1.8 GB
+/// while its first layers were looked for 8 bytes too far on).
 fn check_laz_layers(
     path: &Path,
     data: &[u8],
-    (start, table): (usize, usize),
+    (start, table): (usize, Option<usize>),
     header: &las::Header,
     count: u64,
 ) -> Result<()> {
@@ -165,24 +172,25 @@ fn check_laz_layers(
     let vlr = header
         .laz_vlr()
         .map_err(|e| bad(start, format!("LAZ description (laszip VLR): {e}")))?;
-    let chunk_points: Vec<u64> = if vlr.uses_variable_size_chunks() {
-        let mut src = Cursor::new(data);
-        src.set_position(start as u64);
-        let entries = decode_quietly(|| laz::laszip::ChunkTable::read_from(&mut src, &vlr))
-            .map_err(|_| bad(table, "LAZ chunk table: the decoder failed".into()))?
-            .map_err(|e| bad(table, format!("LAZ chunk table: {e}")))?;
-        let points: Vec<u64> = entries.as_ref().iter().map(|c| c.point_count).collect();
-        let covered = points.iter().fold(0u64, |a, &p| a.saturating_add(p));
-        if covered < count {
-            return Err(bad(
-                table,
-                format!("LAZ chunk table covers {covered} points, the header says {count}"),
-            ));
-        }
-        points
-    } else {
-        Vec::new()
-    };
+    let chunk_points: Vec<u64> =
+        if let (Some(table), true) = (table, vlr.uses_variable_size_chunks()) {
+            let mut src = Cursor::new(data);
+            src.set_position(start as u64);
+            let entries = decode_quietly(|| laz::laszip::ChunkTable::read_from(&mut src, &vlr))
+                .map_err(|_| bad(table, "LAZ chunk table: the decoder failed".into()))?
+                .map_err(|e| bad(table, format!("LAZ chunk table: {e}")))?;
+            let points: Vec<u64> = entries.as_ref().iter().map(|c| c.point_count).collect();
+            let covered = points.iter().fold(0u64, |a, &p| a.saturating_add(p));
+            if covered < count {
+                return Err(bad(
+                    table,
+                    format!("LAZ chunk table covers {covered} points, the header says {count}"),
+                ));
+            }
+            points
+        } else {
+            Vec::new()
+        };
     let items = vlr.items();
     let Some(fields) = items.iter().map(layers_of).collect::<Option<Vec<_>>>() else {
         return Ok(()); // point-wise compression: no layer table
@@ -190,7 +198,11 @@ fn check_laz_layers(
     let raw: usize = fields.iter().map(|f| f.0).sum();
     let layers: usize = fields.iter().map(|f| f.1).sum();
     let end = data.len();
-    let (mut pos, mut left, mut chunk) = (start + 8, count, 0);
+    let first = match table {
+        Some(_) => start + 8,
+        None => start,
+    };
+    let (mut pos, mut left, mut chunk) = (first, count, 0);
     while left > 0 {
         let sizes_at = pos + raw + 4;
         if sizes_at + 4 * layers > end {
@@ -214,9 +226,10 @@ fn check_laz_layers(
             ));
         }
         pos = body + claimed as usize;
-        let n = match chunk_points.get(chunk) {
-            Some(&n) => n,
-            None => vlr.chunk_size() as u64,
+        let n = match (table, chunk_points.get(chunk)) {
+            (None, _) => count,
+            (_, Some(&n)) => n,
+            (_, None) => vlr.chunk_size() as u64,
         };
         if n == 0 {
             break; // one chunk holds the rest
@@ -306,11 +319,13 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
             count,
         });
     }
-    let chunk_table = if compressed {
-        check_laz_vlr(path, data, header_size as usize)?;
-        Some(check_laz_chunk_table(path, data, start)?)
-    } else {
-        None
+    // (Some(table offset) for chunked LAZ, None for a point-wise stream) of a LAZ file.
+    let laz_layout = match compressed {
+        true => match check_laz_vlr(path, data, header_size as usize)? {
+            Some(POINT_WISE) => Some(None),
+            _ => Some(Some(check_laz_chunk_table(path, data, start)?)),
+        },
+        false => None,
     };
     // The LAZ reader decodes its chunk table (arithmetic coded, at the end) when it opens,
     // so opening can panic in the decoder as reading points can.
@@ -350,7 +365,7 @@ pub fn las_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
             count,
         });
     }
-    if let Some(table) = chunk_table {
+    if let Some(table) = laz_layout {
         check_laz_layers(path, data, (start, table), &header, count)?;
     }
     let per_batch = BATCH.min((BATCH_BYTES / record.max(1)).max(1));

@@ -101,3 +101,48 @@ fn a_lying_layer_size_in_any_chunk_is_a_typed_error_naming_the_chunk() {
         }
     }
 }
+
+/// The same points as one point-wise stream (laszip compressor 1): no chunk-table offset
+/// before the data, the compressor field of the laszip VLR set to 1.
+fn point_wise(layered: &[u8]) -> Vec<u8> {
+    let start = u32_at(layered, 96) as usize;
+    let header_size = u16::from_le_bytes([layered[94], layered[95]]) as usize;
+    // The las crate writes the laszip VLR first: 54 bytes of VLR header, then its body.
+    assert_eq!(
+        &layered[header_size + 2..header_size + 16],
+        b"laszip encoded"
+    );
+    let mut out = layered[..start].to_vec();
+    out[header_size + 54..header_size + 56].copy_from_slice(&1u16.to_le_bytes());
+    out.extend_from_slice(&layered[start + 8..]);
+    out
+}
+
+#[test]
+fn a_point_wise_layered_stream_reads_back_and_its_layer_sizes_are_checked_where_they_are() {
+    let (layered, points) = layered_laz(1234);
+    let data = point_wise(&layered);
+    let got = las_points(Path::new("x.laz"), &data).unwrap();
+    assert_eq!(got.len(), points.len());
+    for (g, p) in got.iter().zip(&points) {
+        for d in 0..3 {
+            assert!((g[d] - p[d]).abs() < 1e-9, "{g:?} vs {p:?}");
+        }
+    }
+    // The layer sizes follow the raw first point and the point count at the very start of
+    // the point data (the fuzz find `laz-point-wise-layers-1.8-gb`: looked for 8 bytes on,
+    // they were not checked and the decompressor allocated 1.8 GB).
+    let at = u32_at(&data, 96) as usize + 30 + 4;
+    for layer in [0, 8] {
+        let mut bad = data.clone();
+        let k = at + 4 * layer;
+        bad[k..k + 4].copy_from_slice(&0x7fff_ffffu32.to_le_bytes());
+        let err = las_points(Path::new("x.laz"), &bad).unwrap_err();
+        assert!(
+            matches!(err, ScanError::BadData { .. })
+                && err.to_string().contains("LAZ chunk 0: its layers claim")
+                && err.to_string().contains(&format!("byte {at}")),
+            "layer {layer}: {err}"
+        );
+    }
+}
