@@ -82,3 +82,69 @@ fn the_installed_binary_runs_demo_and_launch_from_elsewhere() {
         "{line}"
     );
 }
+
+/// The features of every dependency of `d3former` (the package alone, as `cargo install`
+/// resolves it) against the same dependency in the workspace build: equal sets, so that the
+/// install above reuses what `cargo build --workspace` compiled instead of rebuilding candle
+/// and every crate of ours (launch/cli/Cargo.toml lists the features other members add).
+#[test]
+fn the_package_alone_resolves_the_features_of_the_workspace_build() {
+    use std::collections::{BTreeMap, BTreeSet};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let features = |select: &[&str]| -> BTreeMap<String, BTreeSet<String>> {
+        let out = Command::new(&cargo)
+            .arg("tree")
+            .args(select)
+            .args([
+                "--offline",
+                "--locked",
+                "-e",
+                "normal,build",
+                "--prefix",
+                "none",
+            ])
+            .args(["-f", "{p}|{f}"])
+            .current_dir(root)
+            .output()
+            .expect("run cargo tree");
+        assert!(out.status.success(), "cargo tree failed:\n{}", stderr(&out));
+        let mut map = BTreeMap::<String, BTreeSet<String>>::new();
+        for line in stdout(&out).lines() {
+            let Some((package, list)) = line.split_once('|') else {
+                continue;
+            };
+            // "name v1.2.3 (path)" -> "name v1.2.3"; "(*)" marks a repeated subtree.
+            let id: String = package
+                .split_whitespace()
+                .take(2)
+                .collect::<Vec<_>>()
+                .join(" ");
+            let list = list.trim_end_matches(" (*)");
+            map.entry(id)
+                .or_default()
+                .extend(list.split(',').filter(|f| !f.is_empty()).map(str::to_owned));
+        }
+        map
+    };
+    let alone = features(&["-p", "d3former"]);
+    let workspace = features(&["--workspace"]);
+    assert!(
+        alone.len() > 100,
+        "{} packages: cargo tree output changed?",
+        alone.len()
+    );
+    let differ: Vec<String> = alone
+        .iter()
+        .filter_map(|(id, f)| {
+            let w = workspace.get(id)?;
+            (w != f).then(|| {
+                format!(
+                    "{id}: workspace adds {:?}",
+                    w.difference(f).collect::<Vec<_>>()
+                )
+            })
+        })
+        .collect();
+    assert!(differ.is_empty(), "features differ:\n{}", differ.join("\n"));
+}
