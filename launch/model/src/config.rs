@@ -22,28 +22,23 @@ pub struct Preset {
     pub toml: &'static str,
 }
 
+/// A registry row for the preset `configs/<name>.toml`: the path is written once.
+macro_rules! preset {
+    ($name:literal) => {
+        Preset {
+            name: $name,
+            file: concat!("configs/", $name, ".toml"),
+            toml: include_str!(concat!("../../../configs/", $name, ".toml")),
+        }
+    };
+}
+
 /// The registry of presets: every lookup by name goes through this table.
 pub const PRESETS: &[Preset] = &[
-    Preset {
-        name: "3dmatch",
-        file: "configs/3dmatch.toml",
-        toml: include_str!("../../../configs/3dmatch.toml"),
-    },
-    Preset {
-        name: "kitti",
-        file: "configs/kitti.toml",
-        toml: include_str!("../../../configs/kitti.toml"),
-    },
-    Preset {
-        name: "indoor-small",
-        file: "configs/indoor-small.toml",
-        toml: include_str!("../../../configs/indoor-small.toml"),
-    },
-    Preset {
-        name: "outdoor-small",
-        file: "configs/outdoor-small.toml",
-        toml: include_str!("../../../configs/outdoor-small.toml"),
-    },
+    preset!("3dmatch"),
+    preset!("kitti"),
+    preset!("indoor-small"),
+    preset!("outdoor-small"),
 ];
 
 /// Weights embedded by `build.rs`: `(preset name, safetensors bytes, sha256 from the MODEL_CARD)`

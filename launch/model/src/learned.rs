@@ -20,8 +20,8 @@ use d3former_common::geometry::{
     limit_points, radius_neighbors, voxel_downsample, NeighborTable, Pyramid,
 };
 use d3former_common::PointCloud;
-use d3former_fedl::{salient_masks, FedlInput, Segmentation};
-use d3former_rkdl::{RkdlCloud, RkdlOutput};
+use d3former_fedl::{salient_masks, Fedl, FedlInput, Segmentation};
+use d3former_rkdl::{Rkdl, RkdlCloud, RkdlOutput};
 
 use crate::Model;
 
@@ -71,15 +71,15 @@ pub fn backbone_stage(model: &Model, cloud: &PointCloud) -> Result<BackboneOutpu
 ///
 /// # Shapes
 /// superpoint feats `[n_s, c_s]`, `[n_t, c_s]` -> `[n_s, c]`, `[n_t, c]`.
-pub fn fedl_stage(model: &Model, src: &BackboneOutput, tgt: &BackboneOutput) -> Result<FedlOutput> {
+pub fn fedl_stage(fedl: &Fedl, src: &BackboneOutput, tgt: &BackboneOutput) -> Result<FedlOutput> {
     let seg = salient_masks(
         &src.superpoint_feats,
         &src.superpoint_neighbors,
         &tgt.superpoint_feats,
         &tgt.superpoint_neighbors,
-        model.cfg.fedl.salient_fraction,
+        fedl.config().salient_fraction,
     )?;
-    let (src_feats, tgt_feats) = model.fedl.forward(
+    let (src_feats, tgt_feats) = fedl.forward(
         FedlInput {
             points: &src.superpoints,
             feats: &src.superpoint_feats,
@@ -131,13 +131,19 @@ pub fn rkdl_with_neighbors(
     tgt: (&BackboneOutput, &NeighborTable),
     samples: usize,
 ) -> Result<RkdlOutput> {
-    rkdl_on_feats(model, (&fedl.src_feats, &fedl.tgt_feats), src, tgt, samples)
+    rkdl_on_feats(
+        &model.rkdl,
+        (&fedl.src_feats, &fedl.tgt_feats),
+        src,
+        tgt,
+        samples,
+    )
 }
 
 /// [`rkdl_with_neighbors`] on FEDL's two feature tensors alone (what the pipeline's `fedl`
 /// process publishes; the segmentation is not needed here).
 pub fn rkdl_on_feats(
-    model: &Model,
+    rkdl: &Rkdl,
     (src_feats, tgt_feats): (&Tensor, &Tensor),
     src: (&BackboneOutput, &NeighborTable),
     tgt: (&BackboneOutput, &NeighborTable),
@@ -152,7 +158,7 @@ pub fn rkdl_on_feats(
             dense_neighbors: nb,
         }
     }
-    Ok(model.rkdl.forward(
+    Ok(rkdl.forward(
         cloud(src.0, src_feats, src.1),
         cloud(tgt.0, tgt_feats, tgt.1),
         samples,
@@ -195,9 +201,10 @@ pub fn match_learned(
     target: &LearnedCloud,
     samples: usize,
 ) -> Result<RkdlOutput> {
-    let fedl = fedl_stage(model, &source.backbone, &target.backbone).context("FEDL failed")?;
+    let fedl =
+        fedl_stage(&model.fedl, &source.backbone, &target.backbone).context("FEDL failed")?;
     rkdl_on_feats(
-        model,
+        &model.rkdl,
         (&fedl.src_feats, &fedl.tgt_feats),
         (&source.backbone, &source.dense_neighbors),
         (&target.backbone, &target.dense_neighbors),

@@ -48,14 +48,19 @@ impl std::fmt::Debug for Model {
     }
 }
 
+/// Key-path prefixes of the stages (GeoTransformer's); RKDL's one tensor,
+/// `optimal_transport.alpha`, sits at the root.
+const BACKBONE: &str = "backbone";
+const FEDL: &str = "transformer";
+
 impl Model {
     /// Builds the stages from `vb` (the model root).
     pub fn new(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self, ModelError> {
         cfg.validate()?;
         Ok(Self {
             cfg: cfg.clone(),
-            backbone: KpConvFpn::new(vb.pp("backbone"), &cfg.backbone)?,
-            fedl: Fedl::new(vb.pp("transformer"), &cfg.fedl)?,
+            backbone: KpConvFpn::new(vb.pp(BACKBONE), &cfg.backbone)?,
+            fedl: Fedl::new(vb.pp(FEDL), &cfg.fedl)?,
             rkdl: Rkdl::new(vb.clone(), &cfg.rkdl)?,
             varmap: VarMap::new(),
         })
@@ -75,13 +80,7 @@ impl Model {
 
     /// Weights from a safetensors file, checked tensor by tensor against `cfg`.
     pub fn load(cfg: &ModelConfig, path: &Path) -> Result<Self, ModelError> {
-        let tensors = read_checked(cfg, path)?;
-        let varmap = VarMap::new();
-        let vb = frozen_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
-        Ok(Self {
-            varmap,
-            ..Self::new(vb, cfg)?
-        })
+        ModelWeights::read(cfg, path)?.model()
     }
 
     /// Every tensor to save: variables plus buffers (KPConv kernel points).
@@ -130,9 +129,86 @@ impl Model {
     }
 }
 
+/// A model's configuration and its checked tensors, before any stage is built: the whole
+/// model for `register` / `eval`, or one stage for the pipeline process that runs it (the
+/// `fedl` process holds FEDL's weights only, `rkdl` RKDL's).
+pub struct ModelWeights {
+    pub cfg: ModelConfig,
+    tensors: HashMap<String, Tensor>,
+}
+
+impl ModelWeights {
+    /// A safetensors file, checked tensor by tensor against `cfg` (and against the sha256
+    /// beside it, where there is one).
+    pub fn read(cfg: &ModelConfig, path: &Path) -> Result<Self, ModelError> {
+        Ok(Self {
+            cfg: cfg.clone(),
+            tensors: read_checked(cfg, path)?,
+        })
+    }
+
+    /// Safetensors bytes (see [`ModelWeights::read`]); `name` names them in errors.
+    pub fn from_bytes(cfg: &ModelConfig, name: &Path, bytes: &[u8]) -> Result<Self, ModelError> {
+        Ok(Self {
+            cfg: cfg.clone(),
+            tensors: weights::read_checked_bytes(cfg, name, bytes)?,
+        })
+    }
+
+    /// The tensors whose key path `keep` accepts, as a frozen var builder at the root.
+    fn var_builder(self, keep: impl Fn(&str) -> bool) -> (VarMap, VarBuilder<'static>) {
+        let tensors = self.tensors.into_iter().filter(|(k, _)| keep(k)).collect();
+        let varmap = VarMap::new();
+        let vb = frozen_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
+        (varmap, vb)
+    }
+
+    /// The whole model.
+    pub fn model(self) -> Result<Model, ModelError> {
+        let cfg = self.cfg.clone();
+        let (varmap, vb) = self.var_builder(|_| true);
+        Ok(Model {
+            varmap,
+            ..Model::new(vb, &cfg)?
+        })
+    }
+
+    /// FEDL alone, from the `transformer.*` tensors only.
+    pub fn fedl(self) -> Result<Fedl, ModelError> {
+        let cfg = self.cfg.clone();
+        cfg.validate()?;
+        let prefix = format!("{FEDL}.");
+        let (_, vb) = self.var_builder(|k| k.starts_with(&prefix));
+        Ok(Fedl::new(vb.pp(FEDL), &cfg.fedl)?)
+    }
+
+    /// RKDL alone, from the tensors that are neither the backbone's nor FEDL's.
+    pub fn rkdl(self) -> Result<Rkdl, ModelError> {
+        let cfg = self.cfg.clone();
+        cfg.validate()?;
+        let (b, f) = (format!("{BACKBONE}."), format!("{FEDL}."));
+        let (_, vb) = self.var_builder(|k| !k.starts_with(&b) && !k.starts_with(&f));
+        Ok(Rkdl::new(vb, &cfg.rkdl)?)
+    }
+
+    /// How many tensors are held (all of the model's until a stage is built).
+    pub fn len(&self) -> usize {
+        self.tensors.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.tensors.is_empty()
+    }
+}
+
 /// The weights shipped inside the binary (`models/<preset>/model.safetensors`,
 /// trained by `d3former train`), by preset name.
 pub fn embedded(preset: &str) -> anyhow::Result<Model> {
+    Ok(embedded_weights(preset)?.model()?)
+}
+
+/// [`embedded`]'s checked tensors, before any stage is built.
+pub fn embedded_weights(preset: &str) -> anyhow::Result<ModelWeights> {
     let cfg = ModelConfig::preset(preset)?;
     // The bytes and the sha256 their MODEL_CARD records (build.rs reads it from the card).
     let Some((bytes, sha256)) = Preset::named(preset).and_then(Preset::embedded_weights) else {
@@ -143,23 +219,7 @@ pub fn embedded(preset: &str) -> anyhow::Result<Model> {
         .join("model.safetensors");
     let card = format!("models/{preset}/MODEL_CARD.md");
     weights::verify_checksum(&name, bytes, sha256, &card)?;
-    Model::from_safetensors_bytes(&cfg, bytes)
-}
-
-impl Model {
-    /// Weights from safetensors bytes (see [`Model::load`]).
-    pub fn from_safetensors_bytes(cfg: &ModelConfig, bytes: &[u8]) -> anyhow::Result<Self> {
-        let name = Path::new("<embedded>")
-            .join(&cfg.name)
-            .join("model.safetensors");
-        let tensors = weights::read_checked_bytes(cfg, &name, bytes)?;
-        let varmap = VarMap::new();
-        let vb = frozen_var_builder(&varmap, 0, tensors, DType::F32, &Device::Cpu);
-        Ok(Self {
-            varmap,
-            ..Self::new(vb, cfg)?
-        })
-    }
+    Ok(ModelWeights::from_bytes(&cfg, &name, bytes)?)
 }
 
 #[cfg(test)]

@@ -29,7 +29,9 @@ use crate::exit::RegistrationFailed;
 use crate::fitness::{evaluate_clouds, Fitness};
 use crate::hints;
 use crate::learned::{describe_learned, fedl_stage, match_learned, rkdl_on_feats, FedlOutput};
-use crate::{Model, ModelConfig};
+use crate::{Model, ModelConfig, ModelWeights};
+use d3former_fedl::Fedl;
+use d3former_rkdl::Rkdl;
 
 /// Which correspondence front end runs before the pose estimator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -282,6 +284,11 @@ pub fn default_preset(scene: Scene) -> &'static str {
 
 /// Loads the learned model of `opts` for `scene` (see [`RegisterOptions::model`]).
 pub fn load_model(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Model> {
+    Ok(load_weights(opts, scene)?.model()?)
+}
+
+/// [`load_model`]'s configuration and checked tensors, before any stage is built.
+pub fn load_weights(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<ModelWeights> {
     let beside = opts
         .model
         .as_ref()
@@ -294,10 +301,9 @@ pub fn load_model(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Model>
         (None, None) => ModelConfig::load(default_preset(scene))?,
     };
     match &opts.model {
-        Some(path) => {
-            Model::load(&cfg, path).with_context(|| format!("loading the model {}", path.display()))
-        }
-        None => crate::embedded(&cfg.name).with_context(|| {
+        Some(path) => ModelWeights::read(&cfg, path)
+            .with_context(|| format!("loading the model {}", path.display())),
+        None => crate::embedded_weights(&cfg.name).with_context(|| {
             format!(
                 "no model embedded for preset {}: pass --model FILE.safetensors",
                 cfg.name
@@ -445,7 +451,12 @@ impl Registrar {
     /// Learned path, per pair: saliency segmentation + the FEDL transformer on both clouds'
     /// superpoint outputs (the first half of [`Registrar::correspond`]).
     pub fn fedl(&self, source: &LearnedCloud, target: &LearnedCloud) -> anyhow::Result<FedlOutput> {
-        fedl_stage(self.learned_model()?, &source.backbone, &target.backbone).context("FEDL failed")
+        fedl_stage(
+            &self.learned_model()?.fedl,
+            &source.backbone,
+            &target.backbone,
+        )
+        .context("FEDL failed")
     }
 
     /// Learned path, per pair: RKDL on FEDL's superpoint features `[n_s, c]` / `[n_t, c]` and
@@ -458,7 +469,7 @@ impl Registrar {
         target: &LearnedCloud,
     ) -> anyhow::Result<d3former_rkdl::RkdlOutput> {
         rkdl_on_feats(
-            self.learned_model()?,
+            &self.learned_model()?.rkdl,
             (src_feats, tgt_feats),
             (&source.backbone, &source.dense_neighbors),
             (&target.backbone, &target.dense_neighbors),
@@ -470,6 +481,54 @@ impl Registrar {
     /// Pose stage: [`PoseEstimator::estimate`].
     pub fn estimate(&self, corr: &Correspondences) -> anyhow::Result<RegistrationResult> {
         self.pose.estimate(corr)
+    }
+}
+
+/// The pipeline's `fedl` process: FEDL's weights only, [`Registrar::fedl`]'s computation.
+pub struct FedlStage(Fedl);
+
+impl FedlStage {
+    /// FEDL of the model `opts` chooses for `scene` (the other stages' tensors are checked
+    /// with the file, then dropped).
+    pub fn load(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Self> {
+        Ok(Self(load_weights(opts, scene)?.fedl()?))
+    }
+
+    pub fn run(&self, source: &LearnedCloud, target: &LearnedCloud) -> anyhow::Result<FedlOutput> {
+        fedl_stage(&self.0, &source.backbone, &target.backbone).context("FEDL failed")
+    }
+}
+
+/// The pipeline's `rkdl` process: RKDL's weights only, [`Registrar::rkdl`]'s computation.
+pub struct RkdlStage {
+    rkdl: Rkdl,
+    samples: usize,
+}
+
+impl RkdlStage {
+    /// RKDL of the model `opts` chooses for `scene`, with its sampling plan `opts.samples`.
+    pub fn load(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Self> {
+        Ok(Self {
+            rkdl: load_weights(opts, scene)?.rkdl()?,
+            samples: opts.samples,
+        })
+    }
+
+    /// See [`Registrar::rkdl`].
+    pub fn run(
+        &self,
+        (src_feats, tgt_feats): (&candle_core::Tensor, &candle_core::Tensor),
+        source: &LearnedCloud,
+        target: &LearnedCloud,
+    ) -> anyhow::Result<d3former_rkdl::RkdlOutput> {
+        rkdl_on_feats(
+            &self.rkdl,
+            (src_feats, tgt_feats),
+            (&source.backbone, &source.dense_neighbors),
+            (&target.backbone, &target.dense_neighbors),
+            self.samples,
+        )
+        .context("RKDL matching failed")
     }
 }
 

@@ -1,11 +1,12 @@
 //! The `fedl` stage: a pair's announcement + both clouds' backbone outputs ->
-//! `Registrar::fedl` (saliency segmentation + FEDL transformer) -> `SuperFeatures[0]`
+//! `FedlStage::run` (saliency segmentation + FEDL transformer; the process holds FEDL's
+//! weights only) -> `SuperFeatures[0]`
 //! `[n_s, c]`, `SuperFeatures[1]` `[n_t, c]` on `fedl`. It calls the function
 //! `Registrar::correspond` chains in-process, on the same tensor values, so the pipeline's
 //! `T_target_source` equals `d3former register`'s bit for bit.
 
 use d3former_model::learned::FedlOutput;
-use d3former_model::registration::Registrar;
+use d3former_model::registration::FedlStage;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
 use super::codec::{send_fedl, Envelope};
@@ -15,11 +16,12 @@ use super::pair_join::learned_clouds;
 use super::stage_ctx::StageCtx;
 
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
-    let registrar = ctx.registrar()?;
-    node::run(ctx, Fedl(registrar))
+    let (opts, scene) = ctx.spec.register_options()?;
+    let fedl = FedlStage::load(&opts, scene)?;
+    node::run(ctx, Fedl(fedl))
 }
 
-struct Fedl(Registrar);
+struct Fedl(FedlStage);
 
 impl Node for Fedl {
     /// A pair announcement carries no tensors.
@@ -36,7 +38,7 @@ impl Node for Fedl {
     fn process(&self, (): (), clouds: Option<Clouds<'_>>) -> anyhow::Result<FedlOutput> {
         let c = node::joined(clouds)?;
         let (s, t) = learned_clouds(c.source, c.target)?;
-        self.0.fedl(s, t)
+        self.0.run(s, t)
     }
 
     fn send(out: &TensorPublisher, env: Envelope<'_>, f: &FedlOutput) -> Result<(), MsgError> {

@@ -84,11 +84,11 @@ pub fn run<N: Node>(ctx: StageCtx, node: N) -> anyhow::Result<()> {
         while let Some(msg) = input.receive()? {
             ctx.beat();
             let header = *msg.header();
-            let mine = match (N::JOIN, N::KEY) {
-                (None, Key::Cloud) => header.cloud_id % ctx.replicas as u64 == ctx.replica as u64,
-                _ => header.pair_id % ctx.replicas as u64 == ctx.replica as u64,
+            let key = match (N::JOIN, N::KEY) {
+                (None, Key::Cloud) => header.cloud_id,
+                _ => header.pair_id,
             };
-            if !mine {
+            if !join.mine(key) {
                 continue;
             }
             let input = match msg.view() {

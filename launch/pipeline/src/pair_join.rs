@@ -105,9 +105,10 @@ impl<P> PairJoin<P> {
         }
     }
 
-    /// Whether this replica handles `pair`.
-    pub fn mine(&self, pair: u64) -> bool {
-        pair % self.replicas == self.replica
+    /// Whether this replica handles the item keyed `id` (a pair id, or a cloud id for
+    /// per-cloud nodes): replica `r` of `n` takes the ids that are `r` modulo `n`.
+    pub fn mine(&self, id: u64) -> bool {
+        id % self.replicas == self.replica
     }
 
     /// A pair message (the first one of a pair id wins until the pair is handled).

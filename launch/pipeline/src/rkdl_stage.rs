@@ -1,10 +1,11 @@
 //! The `rkdl` stage: FEDL's output (the pair message) + both clouds' backbone outputs
 //! (dense points, features and neighbours, straight from the backbone) ->
-//! `Registrar::rkdl` -> correspondences on `corr`; bit for bit `d3former register`'s.
+//! `RkdlStage::run` -> correspondences on `corr`; bit for bit `d3former register`'s. The
+//! process holds RKDL's weights only.
 
 use candle_core::Tensor;
 use d3former_common::Correspondences;
-use d3former_model::registration::Registrar;
+use d3former_model::registration::RkdlStage;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
 use super::codec::{decode_fedl, send_corr, Envelope};
@@ -14,11 +15,12 @@ use super::pair_join::learned_clouds;
 use super::stage_ctx::StageCtx;
 
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
-    let registrar = ctx.registrar()?;
-    node::run(ctx, Rkdl(registrar))
+    let (opts, scene) = ctx.spec.register_options()?;
+    let rkdl = RkdlStage::load(&opts, scene)?;
+    node::run(ctx, Rkdl(rkdl))
 }
 
-struct Rkdl(Registrar);
+struct Rkdl(RkdlStage);
 
 impl Node for Rkdl {
     /// FEDL's superpoint features of source and target.
@@ -49,7 +51,7 @@ impl Node for Rkdl {
                 t.backbone.superpoints.len()
             );
         }
-        Ok(self.0.rkdl(&fs, &ft, s, t)?.correspondences)
+        Ok(self.0.run((&fs, &ft), s, t)?.correspondences)
     }
 
     fn send(out: &TensorPublisher, env: Envelope<'_>, c: &Correspondences) -> Result<(), MsgError> {

@@ -188,19 +188,21 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
 }
 
 /// The model a run used, for the output MCAP's metadata.
-fn model_id(spec: &super::spec::RunSpec) -> String {
-    let o = &spec.options;
-    if o.method != d3former_model::registration::Method::Learned {
-        return format!("{} (no learned model)", o.method);
+fn model_id(spec: &super::spec::RunSpec) -> anyhow::Result<String> {
+    use d3former_model::registration::{default_preset, Method};
+    let (o, scene) = spec.register_options()?;
+    if o.method != Method::Learned {
+        return Ok(format!("{} (no learned model)", o.method));
     }
-    match (&o.model, &o.preset) {
+    Ok(match (&o.model, &o.preset) {
         (Some(m), _) => m.display().to_string(),
         (None, Some(p)) => format!("embedded, preset {p}"),
         (None, None) => format!(
-            "embedded, default preset for {}",
-            o.scene.map_or("an unknown scene", |s| s.name())
+            "embedded, preset {} (the default for {})",
+            default_preset(scene),
+            scene.name()
         ),
-    }
+    })
 }
 
 /// Writes the output MCAP; with `--clouds` the pair's clouds are read again.
@@ -241,7 +243,7 @@ fn write_mcap(
         .collect();
     let mut metadata = BTreeMap::new();
     metadata.insert("config".to_string(), spec.config_json.clone());
-    metadata.insert("model".to_string(), model_id(spec));
+    metadata.insert("model".to_string(), model_id(spec)?);
     metadata.insert("options".to_string(), serde_json::to_string(&spec.options)?);
     metadata.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
     let out = McapOutput {

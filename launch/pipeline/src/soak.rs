@@ -199,11 +199,16 @@ pub(super) fn run_sampled(
     let start = Instant::now();
     let worker = std::thread::spawn(move || launch(&launch_req).map(|_| ()));
     let mut samples = Vec::new();
+    // Ticks, not samples, set the next wake-up: until the stages' pids are known there is
+    // no sample, and counting samples would poll without sleeping through the start (CPU
+    // the starting stages need).
+    let mut tick = 0u32;
     while !worker.is_finished() {
         if let Some(s) = sample(&results, start) {
             samples.push(s);
         }
-        let next = start + every * (samples.len() as u32 + 1);
+        tick += 1;
+        let next = start + every * tick;
         while Instant::now() < next && !worker.is_finished() {
             std::thread::sleep(Duration::from_millis(20));
         }

@@ -262,8 +262,8 @@ pub fn train_losses(
             patches: &ps,
             nodes: &si,
         };
-        let log_assign = model.rkdl.forward_train(&side_t, &side_s)?;
-        let (mt, ms) = (side_t.masks(), side_s.masks());
+        let assigned = model.rkdl.forward_train(&side_t, &side_s)?;
+        let (mt, ms) = (&assigned.target_masks, &assigned.source_masks);
         let pts = |p: &Patches, dense: &[[f32; 3]], nodes: &[u32]| -> Vec<[f32; 3]> {
             let all = patch_points(p, dense);
             nodes
@@ -278,17 +278,17 @@ pub fn train_losses(
         let labels = FineLabels::new(
             PatchPoints {
                 points: &xt,
-                masks: &mt,
+                masks: mt,
             },
             PatchPoints {
                 points: &xs,
-                masks: &ms,
+                masks: ms,
             },
             k,
             t_target_source,
             r as f64,
         );
-        fine = fine_loss(&log_assign, &labels)?;
+        fine = fine_loss(&assigned.log_assign, &labels)?;
     }
     lap("fine");
     let (c_val, f_val) = (scalar(&coarse)?, scalar(&fine)?);

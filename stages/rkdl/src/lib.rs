@@ -24,4 +24,4 @@ pub use patches::{point_to_node_partition, Patches};
 pub use sinkhorn::{log_optimal_transport, log_optimal_transport_batch, OtProblem};
 pub use sinkhorn_candle::log_optimal_transport_t;
 pub use superpoint_matching::{match_superpoints, matching_scores, SuperpointMatch};
-pub use train::PatchSide;
+pub use train::{PatchAssignment, PatchSide};

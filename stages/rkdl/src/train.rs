@@ -23,7 +23,7 @@ pub struct PatchSide<'a> {
 
 impl PatchSide<'_> {
     /// The `[p, k]` validity masks of the side's patches, row-major.
-    pub fn masks(&self) -> Vec<bool> {
+    fn masks(&self) -> Vec<bool> {
         self.nodes
             .iter()
             .flat_map(|&j| self.patches.row(j as usize).1.iter().copied())
@@ -47,17 +47,28 @@ impl PatchSide<'_> {
     }
 }
 
+/// What [`Rkdl::forward_train`] gives for a batch of patch pairs.
+///
+/// # Shapes
+/// `log_assign`: `[p, k + 1, k + 1]`; `target_masks`, `source_masks`: `[p * k]` (the
+/// patches' validity masks, row-major, as the fine loss's labels need them).
+pub struct PatchAssignment {
+    pub log_assign: Tensor,
+    pub target_masks: Vec<bool>,
+    pub source_masks: Vec<bool>,
+}
+
 impl Rkdl {
     /// The log assignment of each pair `(target.nodes[i], source.nodes[i])`'s patches, rows =
-    /// target patch points, with the learnable slack row and column.
+    /// target patch points, with the learnable slack row and column, and the masks it used.
     ///
     /// # Shapes
-    /// `target.nodes`, `source.nodes`: `[p]` -> `[p, k + 1, k + 1]`.
+    /// `target.nodes`, `source.nodes`: `[p]` -> `log_assign`: `[p, k + 1, k + 1]`.
     pub fn forward_train(
         &self,
         target: &PatchSide<'_>,
         source: &PatchSide<'_>,
-    ) -> Result<Tensor, RkdlError> {
+    ) -> Result<PatchAssignment, RkdlError> {
         let (p, k) = (target.nodes.len(), self.config().num_points_in_patch);
         if source.nodes.len() != p || target.patches.k != k || source.patches.k != k {
             return Err(RkdlError::Config {
@@ -73,19 +84,25 @@ impl Rkdl {
         let c = target.dense_feats.dim(1)?;
         let (ft, fs) = (target.feats()?, source.feats()?); // [p, k, c]
         let scores = (ft.matmul(&fs.transpose(1, 2)?.contiguous()?)? / (c as f64).sqrt())?; // [p, k, k]
-        let as_u8 = |m: Vec<bool>| {
+        let as_u8 = |m: &[bool]| {
             Tensor::from_vec(
-                m.into_iter().map(u8::from).collect::<Vec<u8>>(),
+                m.iter().map(|&b| u8::from(b)).collect::<Vec<u8>>(),
                 (p, k),
                 &Device::Cpu,
             )
         };
-        Ok(log_optimal_transport_t(
+        let (target_masks, source_masks) = (target.masks(), source.masks());
+        let log_assign = log_optimal_transport_t(
             &scores,
-            &as_u8(target.masks())?,
-            &as_u8(source.masks())?,
+            &as_u8(&target_masks)?,
+            &as_u8(&source_masks)?,
             self.alpha(),
             self.config().num_sinkhorn_iterations,
-        )?)
+        )?;
+        Ok(PatchAssignment {
+            log_assign,
+            target_masks,
+            source_masks,
+        })
     }
 }

@@ -89,7 +89,7 @@ fn end_to_end_random_weights_is_deterministic() {
         backbone_stage(&model, &src).unwrap(),
         backbone_stage(&model, &tgt).unwrap(),
     );
-    let f = fedl_stage(&model, &bs, &bt).unwrap();
+    let f = fedl_stage(&model.fedl, &bs, &bt).unwrap();
     let r = rkdl_stage(&model, &f, &bs, &bt, 250).unwrap();
     assert_eq!(r.correspondences, a.correspondences);
 }
@@ -104,4 +104,38 @@ fn recomputed_dense_neighbors_equal_the_pyramid() {
         dense_neighbors(&model, &out).unwrap(),
         p.levels[out.dense_level].neighbors
     );
+}
+
+/// The pipeline's `fedl` and `rkdl` processes build their stage alone from the weights
+/// (`ModelWeights::fedl` / `rkdl`: the other stages' tensors are dropped), and compute what
+/// the whole model computes, bit for bit. A tensor the filter dropped by mistake would be
+/// drawn at random by the frozen var builder and change the numbers.
+#[test]
+fn a_stage_built_alone_from_the_weights_computes_what_the_whole_model_does() {
+    let model = crate::embedded("indoor-small").unwrap();
+    let weights = || crate::embedded_weights("indoor-small").unwrap();
+    let (fedl, rkdl) = (weights().fedl().unwrap(), weights().rkdl().unwrap());
+    let (src, tgt) = (room([0.0; 3]), room([0.05, -0.03, 0.02]));
+    let s = describe_learned(&model, &src, None).unwrap();
+    let t = describe_learned(&model, &tgt, None).unwrap();
+    let whole = fedl_stage(&model.fedl, &s.backbone, &t.backbone).unwrap();
+    let alone = fedl_stage(&fedl, &s.backbone, &t.backbone).unwrap();
+    let bits = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    assert_eq!(bits(&whole.src_feats), bits(&alone.src_feats));
+    assert_eq!(bits(&whole.tgt_feats), bits(&alone.tgt_feats));
+    let feats = (&whole.src_feats, &whole.tgt_feats);
+    let on = |r: &Rkdl| {
+        rkdl_on_feats(
+            r,
+            feats,
+            (&s.backbone, &s.dense_neighbors),
+            (&t.backbone, &t.dense_neighbors),
+            1000,
+        )
+        .unwrap()
+        .correspondences
+    };
+    let c = on(&model.rkdl);
+    assert!(c.len() > 10, "{} correspondences", c.len());
+    assert_eq!(c, on(&rkdl));
 }
