@@ -84,11 +84,12 @@ fn the_installed_binary_runs_demo_and_launch_from_elsewhere() {
 }
 
 /// The features of every dependency of `d3former` (the package alone, as `cargo install`
-/// resolves it) against the same dependency in the workspace build: equal sets, so that the
-/// install above reuses what `cargo build --workspace` compiled instead of rebuilding candle
-/// and every crate of ours (launch/cli/Cargo.toml lists the features other members add).
+/// resolves it) and of `d3former-python` (alone, as maturin's `pip install .` builds it)
+/// against the same dependency in the workspace build: equal sets, so that both reuse what
+/// `cargo build --workspace` compiled instead of rebuilding candle and every crate of ours
+/// (launch/cli/Cargo.toml and python/Cargo.toml say what they list for it).
 #[test]
-fn the_package_alone_resolves_the_features_of_the_workspace_build() {
+fn the_packages_built_alone_resolve_the_features_of_the_workspace_build() {
     use std::collections::{BTreeMap, BTreeSet};
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
@@ -127,24 +128,18 @@ fn the_package_alone_resolves_the_features_of_the_workspace_build() {
         }
         map
     };
-    let alone = features(&["-p", "d3former"]);
     let workspace = features(&["--workspace"]);
-    assert!(
-        alone.len() > 100,
-        "{} packages: cargo tree output changed?",
-        alone.len()
-    );
-    let differ: Vec<String> = alone
-        .iter()
-        .filter_map(|(id, f)| {
-            let w = workspace.get(id)?;
-            (w != f).then(|| {
-                format!(
-                    "{id}: workspace adds {:?}",
-                    w.difference(f).collect::<Vec<_>>()
-                )
+    for package in ["d3former", "d3former-python"] {
+        let alone = features(&["-p", package]);
+        assert!(alone.len() > 100, "{package}: {} packages", alone.len());
+        let differ: Vec<String> = alone
+            .iter()
+            .filter_map(|(id, f)| {
+                let w = workspace.get(id)?;
+                let more: Vec<_> = w.difference(f).collect();
+                (w != f).then(|| format!("{id}: workspace adds {more:?}"))
             })
-        })
-        .collect();
-    assert!(differ.is_empty(), "features differ:\n{}", differ.join("\n"));
+            .collect();
+        assert!(differ.is_empty(), "{package} alone:\n{}", differ.join("\n"));
+    }
 }
