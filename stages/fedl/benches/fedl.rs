@@ -4,7 +4,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use criterion::{criterion_group, criterion_main, Criterion};
-use d3former_fedl::{geo_indices, Fedl, FedlConfig, FedlInput, GeoEmbedding};
+use d3former_fedl::{geo_indices, Fedl, FedlConfig, FedlInput, GeoEmbedding, TableSteps};
 
 fn cloud(n: usize, seed: f32) -> Vec<[f32; 3]> {
     (0..n)
@@ -66,8 +66,11 @@ fn bench(c: &mut Criterion) {
         c.bench_function(&format!("geo_indices_and_tables_{name}_n300"), |b| {
             b.iter(|| {
                 let g = geo_indices(&ps, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
-                emb.tables(g.rho_max(), 12.0, cfg.table_tolerance, 0.05)
-                    .unwrap()
+                let steps = TableSteps {
+                    tolerance: cfg.table_tolerance,
+                    ..TableSteps::INFERENCE
+                };
+                emb.lookup_tables(&g, 12.0, steps).unwrap()
             })
         });
     }

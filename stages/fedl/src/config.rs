@@ -7,15 +7,15 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "kebab-case")]
 pub enum EmbeddingMode {
     /// Inference: interpolation tables of `W_D emb(rho)` and `W_A emb(theta)`
-    /// (error bounded by `table_tolerance`), fused with the attention scores;
-    /// never builds `[N, N, k, d]`; not differentiable.
+    /// (error bounded by `table_tolerance`), fused with the attention scores by
+    /// `lookup_op::GeoScores` run without its backward; never builds `[N, N, k, d]`.
     #[default]
     Tabulated,
     /// Reference: the direct formula with candle ops (differentiable, `O(N^2 k d^2)`
     /// work and `[N, N, k, d]` memory).
     Direct,
-    /// Training: differentiable sample tables + an interpolating custom op
-    /// (`[N, N, d]` memory, `O(N^2 k d)` work), within `table_tolerance` of `Direct`.
+    /// Training: the same tables and kernel with the graph kept (steps at least 1/256),
+    /// `O(H N^2)` memory, within `table_tolerance` of `Direct`.
     Lookup,
 }
 

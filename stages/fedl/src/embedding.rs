@@ -9,7 +9,7 @@ use candle_nn::{Linear, VarBuilder};
 use crate::attention::torch_linear;
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
-use crate::lerp_table::{second_derivative_bound, step_for_tolerance, LerpTable};
+use crate::lerp_table::{second_derivative_bound, step_for_tolerance};
 use crate::lookup_op::GeoLookup;
 
 /// `omega_t = exp(-2t ln(10000) / d)`, `t = 0 .. d/2`.
@@ -40,6 +40,33 @@ pub struct LookupTables {
     pub op: GeoLookup,
 }
 
+/// How finely [`GeoEmbedding::lookup_tables`] samples: the largest step within
+/// `tolerance`, clamped to `[min, max]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TableSteps {
+    /// Largest interpolation error per embedding component.
+    pub tolerance: f32,
+    pub min: f32,
+    pub max: f32,
+}
+
+impl TableSteps {
+    /// Inference: the config's tolerance (2.5e-5) met down to `1/1024` (the bound
+    /// [`step_for_tolerance`] keeps).
+    pub const INFERENCE: TableSteps = TableSteps {
+        tolerance: 2.5e-5,
+        min: 0.0,
+        max: 0.05,
+    };
+    /// Training: at least `1/256`, so the tables' backward (one row per sample) stays
+    /// small.
+    pub const TRAINING: TableSteps = TableSteps {
+        tolerance: 2.5e-5,
+        min: 1.0 / 256.0,
+        max: 0.05,
+    };
+}
+
 /// `r_ij = W_D emb(rho_ij) + reduce_m W_A emb(theta_ij^m)`.
 #[derive(Clone, Debug)]
 pub struct GeoEmbedding {
@@ -47,14 +74,6 @@ pub struct GeoEmbedding {
     proj_a: Linear,
     d: usize,
     reduction: AngleReduction,
-}
-
-/// The two scalar-to-vector maps of one cloud, tabulated for inference.
-#[derive(Clone, Debug)]
-pub struct GeoTables {
-    pub dist: LerpTable,
-    pub angle: LerpTable,
-    pub reduction: AngleReduction,
 }
 
 impl GeoEmbedding {
@@ -84,9 +103,8 @@ impl GeoEmbedding {
         d_emb + a_red
     }
 
-    /// The differentiable interpolated embedding used for training (see
-    /// [`crate::lookup_op`]): sample tables as candle tensors + one custom op.
-    /// Steps as [`Self::tables`] (tolerance `tol`), but at least `1/256`.
+    /// The interpolated embedding (see [`crate::lookup_op`]): sample tables as candle
+    /// tensors + one custom op, differentiable.
     ///
     /// # Shapes
     /// returns `[n, n, d]`.
@@ -94,89 +112,63 @@ impl GeoEmbedding {
         &self,
         g: &GeoIndices,
         angle_max: f32,
-        tol: f32,
-        max_step: f32,
+        steps: TableSteps,
     ) -> candle_core::Result<Tensor> {
-        let t = self.lookup_tables(g, angle_max, tol, max_step)?;
+        let t = self.lookup_tables(g, angle_max, steps)?;
         t.dist.apply_op2(&t.angle, t.op)
     }
 
-    /// The differentiable sample tables of [`Self::forward_lookup`], for
-    /// [`crate::lookup_op::GeoScores`].
+    /// The sample tables of `W_D emb(x) + b_D` on `[0, rho_max]` and of `W_A emb(x) + b_A`
+    /// on `[0, angle_max]` for [`crate::lookup_op::GeoScores`], the one position-score
+    /// kernel of inference and training. Each step is the largest whose interpolation
+    /// error is at most `steps.tolerance` per component, within `steps`' bounds.
     pub fn lookup_tables(
         &self,
         g: &GeoIndices,
         angle_max: f32,
-        tol: f32,
-        max_step: f32,
+        steps: TableSteps,
     ) -> candle_core::Result<LookupTables> {
+        let mut one = self.shared_lookup_tables(&[g], angle_max, steps)?;
+        Ok(one.remove(0))
+    }
+
+    /// [`Self::lookup_tables`] of several clouds from one pair of tables (sampled once,
+    /// up to the largest distance of them all).
+    pub fn shared_lookup_tables(
+        &self,
+        clouds: &[&GeoIndices],
+        angle_max: f32,
+        steps: TableSteps,
+    ) -> candle_core::Result<Vec<LookupTables>> {
         let sample = |proj: &Linear, x_max: f32| -> candle_core::Result<(Tensor, f32)> {
             let w = proj
                 .weight()
                 .to_dtype(DType::F32)?
                 .flatten_all()?
                 .to_vec1::<f32>()?;
-            let step = step_for_tolerance(second_derivative_bound(&w, self.d), tol, max_step)
-                .max(1.0 / 256.0);
+            let bound = second_derivative_bound(&w, self.d);
+            let step = step_for_tolerance(bound, steps.tolerance, steps.max).max(steps.min);
             let rows = (x_max.max(0.0) / step).ceil() as usize + 2;
             let xs: Vec<f32> = (0..rows).map(|r| r as f32 * step).collect();
             let x = Tensor::from_slice(&xs, rows, proj.weight().device())?;
             Ok((proj.forward(&sinusoidal(&x, self.d)?)?, step)) // [rows, d]
         };
-        let (td, step_d) = sample(&self.proj_d, g.rho_max())?;
+        let rho_max = clouds.iter().map(|g| g.rho_max()).fold(0.0, f32::max);
+        let (td, step_d) = sample(&self.proj_d, rho_max)?;
         let (ta, step_a) = sample(&self.proj_a, angle_max)?;
-        let op = GeoLookup {
-            geo: Arc::new(g.clone()),
-            step_d,
-            step_a,
-            reduction: self.reduction,
-        };
-        Ok(LookupTables {
-            dist: td,
-            angle: ta,
-            op,
-        })
-    }
-
-    /// Interpolation tables of `W_D emb(x) + b_D` on `[0, rho_max]` and of
-    /// `W_A emb(x) + b_A` on `[0, angle_max]`, each with a step chosen so the
-    /// interpolation error is at most `tol` per component (at most `max_step`).
-    pub fn tables(
-        &self,
-        rho_max: f32,
-        angle_max: f32,
-        tol: f32,
-        max_step: f32,
-    ) -> candle_core::Result<GeoTables> {
-        Ok(GeoTables {
-            dist: self.table(&self.proj_d, rho_max, tol, max_step)?,
-            angle: self.table(&self.proj_a, angle_max, tol, max_step)?,
-            reduction: self.reduction,
-        })
-    }
-
-    fn table(
-        &self,
-        proj: &Linear,
-        x_max: f32,
-        tol: f32,
-        max_step: f32,
-    ) -> candle_core::Result<LerpTable> {
-        let w = proj
-            .weight()
-            .to_dtype(DType::F32)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        let step = step_for_tolerance(second_derivative_bound(&w, self.d), tol, max_step);
-        let rows = (x_max.max(0.0) / step).ceil() as usize + 2;
-        let xs: Vec<f32> = (0..rows).map(|g| g as f32 * step).collect();
-        let x = Tensor::from_slice(&xs, rows, proj.weight().device())?;
-        let value = proj.forward(&sinusoidal(&x, self.d)?)?; // [rows, d]
-        let value = value
-            .to_dtype(DType::F32)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        Ok(LerpTable::from_samples(step, self.d, &value))
+        Ok(clouds
+            .iter()
+            .map(|g| LookupTables {
+                dist: td.clone(),
+                angle: ta.clone(),
+                op: GeoLookup {
+                    geo: Arc::new((*g).clone()),
+                    step_d,
+                    step_a,
+                    reduction: self.reduction,
+                },
+            })
+            .collect())
     }
 }
 
@@ -221,15 +213,18 @@ mod tests {
             .unwrap()
             .to_vec1::<f32>()
             .unwrap();
-        let tabs = emb.tables(g.rho_max(), 12.0, 2.5e-5, 0.05).unwrap();
-        let mut r = vec![0.0; d];
-        let mut worst = 0.0f32;
-        for p in 0..g.n * g.n {
-            tabs.embed_into(g.rho[p], &g.theta[p * 3..p * 3 + 3], &mut r);
-            for c in 0..d {
-                worst = worst.max((r[c] - direct[p * d + c]).abs());
-            }
-        }
+        let r = emb
+            .forward_lookup(&g, 12.0, TableSteps::INFERENCE)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let worst = r
+            .iter()
+            .zip(&direct)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
         assert!(worst < 1e-4, "max |tabulated - direct| = {worst}");
     }
 
@@ -266,7 +261,11 @@ mod tests {
         let wts = Tensor::from_vec(wv, (n, n, d), &Device::Cpu).unwrap();
         let run = |lookup: bool| {
             let r = if lookup {
-                emb.forward_lookup(&g, 12.0, 1e-6, 0.05).unwrap()
+                let steps = TableSteps {
+                    tolerance: 1e-6,
+                    ..TableSteps::TRAINING
+                };
+                emb.forward_lookup(&g, 12.0, steps).unwrap()
             } else {
                 emb.forward_direct(&g, &Device::Cpu).unwrap()
             };

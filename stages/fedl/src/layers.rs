@@ -7,19 +7,16 @@ use candle_core::{Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
 use crate::attention::{merge_heads, softmax, torch_linear, Ffn, Norm, QkvProj};
-use crate::embedding::{GeoTables, LookupTables};
-use crate::geo_scores::fused_position_scores;
-use crate::geometry::GeoIndices;
+use crate::embedding::LookupTables;
 use crate::lookup_op::GeoScores;
 
 /// The geometric structure embedding of one cloud, in the form a mode needs.
 #[derive(Clone, Copy, Debug)]
 pub enum Position<'a> {
-    /// `r` `[n, n, d]` from the direct formula (training).
+    /// `r` `[n, n, d]` from the direct formula (the reference).
     Direct(&'a Tensor),
-    /// Indices + tables, fused into the scores (inference).
-    Tabulated(&'a GeoIndices, &'a GeoTables),
-    /// Differentiable sample tables, fused into the scores by a custom op (training).
+    /// Sample tables, fused into the scores by one custom op ([`GeoScores`]): inference,
+    /// and training with its backward.
     Lookup(&'a LookupTables),
 }
 
@@ -50,7 +47,7 @@ impl GeoSelfLayer {
     /// # Shapes
     /// `x`: `[n, d]` -> `[n, d]`.
     pub fn forward(&self, x: &Tensor, pos: Position<'_>, diff: bool) -> Result<Tensor> {
-        let (n, d) = x.dims2()?;
+        let d = x.dim(1)?;
         let heads = self.qkv.heads;
         let c = d / heads;
         let (q, v, e) = self.qkv.project(x, x)?; // q [H, n, c], e [H, n, n]
@@ -72,26 +69,14 @@ impl GeoSelfLayer {
                 }
             }
             Position::Lookup(lt) => {
-                let w = self.proj_p.weight().reshape((heads, c, d))?;
-                let qt = q.matmul(&w)?.contiguous()?; // [H, n, d]
-                let s = qt.apply_op3(&lt.dist, &lt.angle, GeoScores(lt.op.clone()))?; // [H, n, n]
-                let b = self
-                    .proj_p
-                    .bias()
-                    .map(|b| b.reshape((heads, c, 1)))
-                    .transpose()?;
-                match b {
-                    Some(b) => s.broadcast_add(&q.matmul(&b)?)?,
-                    None => s,
-                }
-            }
-            Position::Tabulated(g, tables) => {
                 // qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].
                 let w = self.proj_p.weight().reshape((heads, c, d))?;
-                let qt = q.matmul(&w)?;
-                let qt_flat = qt.flatten_all()?.to_vec1::<f32>()?;
-                let s = fused_position_scores(&qt_flat, heads, g, tables);
-                let s = Tensor::from_vec(s, (heads, n, n), x.device())?;
+                let qt = q.matmul(&w)?.contiguous()?;
+                let op = GeoScores(lt.op.clone());
+                let s = match diff {
+                    true => qt.apply_op3(&lt.dist, &lt.angle, op)?,
+                    false => qt.apply_op3_no_bwd(&lt.dist, &lt.angle, &op)?,
+                }; // [H, n, n]
                 let b = self
                     .proj_p
                     .bias()
@@ -162,11 +147,12 @@ mod tests {
         let g = geo_indices(&pts, 0.2, 15.0, 3);
         let x = Tensor::randn(0f32, 1.0, (7, d), &dev).unwrap();
         let r = emb.forward_direct(&g, &dev).unwrap();
-        let tabs = emb.tables(g.rho_max(), 12.0, 2.5e-5, 0.05).unwrap();
-        let a = layer.forward(&x, Position::Direct(&r), true).unwrap();
-        let b = layer
-            .forward(&x, Position::Tabulated(&g, &tabs), false)
+        let tabs = emb
+            .lookup_tables(&g, 12.0, crate::embedding::TableSteps::INFERENCE)
             .unwrap();
+        let a = layer.forward(&x, Position::Direct(&r), true).unwrap();
+        // Inference: the scores op without its backward.
+        let b = layer.forward(&x, Position::Lookup(&tabs), false).unwrap();
         let diff = (a - b)
             .unwrap()
             .abs()

@@ -1,5 +1,5 @@
-//! The geometric structure embedding for training, differentiable and without
-//! the `[N, N, k, d]` tensor.
+//! The geometric structure embedding without the `[N, N, k, d]` tensor: one position-score
+//! kernel ([`GeoScores`]) for inference (called without its backward) and training.
 //!
 //! `W_D emb(rho) + b_D` and `W_A emb(theta) + b_A` are sampled on uniform grids as
 //! candle tensors (so gradients reach `W` and `b`), and one custom op interpolates
@@ -18,8 +18,8 @@ use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 use crate::config::AngleReduction;
-use crate::geo_scores::{dot8, heads_major};
 use crate::geometry::GeoIndices;
+use crate::simd::{dot8, heads_major};
 
 /// Row chunks of the backward's partial sums (fixed: thread-count independent).
 const CHUNKS: usize = 16;
@@ -174,9 +174,12 @@ impl candle_core::CustomOp3 for GeoScores {
             slice(s2, l2, "distance")?,
             slice(s3, l3, "angle")?,
         );
+        // Each table as (value, forward difference) blocks, so that one lookup reads one
+        // contiguous `2 d` block and interpolates with one multiply-add per component.
+        let (bd, ba) = (Blocks::new(td, d, lk.step_d), Blocks::new(ta, d, lk.step_a));
         let rows: Vec<Vec<f32>> = (0..n)
             .into_par_iter()
-            .map(|i| scores_row(lk, qt, td, ta, heads, d, i))
+            .map(|i| scores_row(lk, qt, &bd, &ba, heads, i))
             .collect();
         Ok((
             CpuStorage::F32(heads_major(&rows, heads, n)),
@@ -316,28 +319,94 @@ impl CustomOp2 for GeoLookup {
 // The per-row kernels, each compiled for AVX2 and for the baseline (see
 // `avx2_dispatch!`): same operations in the same order, bit-identical results.
 
-crate::avx2_dispatch! {
-    /// Row `i` of the scores, `[H, n]` (head-major).
-    fn scores_row => scores_row_impl(lk: &GeoLookup, qt: &[f32], td: &[f32], ta: &[f32], heads: usize, d: usize, i: usize) -> Vec<f32>
+/// A sample table `[rows, d]` as `rows - 1` blocks `[value_g, value_{g+1} - value_g]`.
+struct Blocks {
+    data: Vec<f32>,
+    d: usize,
+    segments: usize,
+    inv_step: f32,
 }
 
+impl Blocks {
+    fn new(table: &[f32], d: usize, step: f32) -> Self {
+        let segments = (table.len() / d.max(1)).saturating_sub(1).max(1);
+        let mut data = Vec::with_capacity(segments * 2 * d);
+        for g in 0..segments {
+            let (a, b) = (&table[g * d..(g + 1) * d], &table[(g + 1) * d..(g + 2) * d]);
+            data.extend_from_slice(a);
+            data.extend(a.iter().zip(b).map(|(x, y)| y - x));
+        }
+        Self {
+            data,
+            d,
+            segments,
+            inv_step: 1.0 / step,
+        }
+    }
+
+    /// The block of `x` (clamped to the table, as [`cell`]) and the weight `t`.
+    #[inline(always)]
+    fn lookup(&self, x: f32) -> (&[f32], &[f32], f32) {
+        let u = (x * self.inv_step).clamp(0.0, self.segments as f32);
+        let g = (u as usize).min(self.segments - 1);
+        let blk = &self.data[g * 2 * self.d..(g + 1) * 2 * self.d];
+        let (v, dv) = blk.split_at(self.d);
+        (v, dv, u - g as f32)
+    }
+}
+
+crate::avx2_dispatch! {
+    /// Row `i` of the scores, `[H, n]` (head-major).
+    fn scores_row => scores_row_impl(lk: &GeoLookup, qt: &[f32], bd: &Blocks, ba: &Blocks, heads: usize, i: usize) -> Vec<f32>
+}
+
+/// Per pair: the angle reduction over `k` lerps, then `r`, then one dot product per head,
+/// each a straight loop over `d` (zipped slices, 8-lane accumulators) that the compiler
+/// vectorises without bounds checks.
 #[inline(always)]
 fn scores_row_impl(
     lk: &GeoLookup,
     qt: &[f32],
-    td: &[f32],
-    ta: &[f32],
+    bd: &Blocks,
+    ba: &Blocks,
     heads: usize,
-    d: usize,
     i: usize,
 ) -> Vec<f32> {
-    let n = lk.geo.n;
-    let (mut r, mut acc, mut win) = (vec![0.0f32; d], vec![0.0f32; d], vec![0u8; d]);
+    let (n, k, d) = (lk.geo.n, lk.geo.k, bd.d);
+    let is_max = lk.reduction == AngleReduction::Max;
+    let scale = if is_max { 1.0 } else { 1.0 / k.max(1) as f32 };
+    let q: Vec<&[f32]> = (0..heads)
+        .map(|h| &qt[(h * n + i) * d..(h * n + i + 1) * d])
+        .collect();
     let mut out = vec![0.0f32; heads * n];
+    let (mut reduced, mut r) = (vec![0.0f32; d], vec![0.0f32; d]);
     for j in 0..n {
-        lk.eval_with(td, ta, d, i * n + j, &mut r, &mut acc, &mut win);
-        for h in 0..heads {
-            out[h * n + j] = dot8(&qt[(h * n + i) * d..(h * n + i + 1) * d], &r);
+        let p = i * n + j;
+        reduced.fill(if is_max { f32::NEG_INFINITY } else { 0.0 });
+        for &theta in &lk.geo.theta[p * k..(p + 1) * k] {
+            let (v, dv, t) = ba.lookup(theta);
+            if is_max {
+                reduced
+                    .iter_mut()
+                    .zip(v)
+                    .zip(dv)
+                    .for_each(|((a, v), dv)| *a = a.max(v + t * dv));
+            } else {
+                reduced
+                    .iter_mut()
+                    .zip(v)
+                    .zip(dv)
+                    .for_each(|((a, v), dv)| *a += v + t * dv);
+            }
+        }
+        let (v, dv, td) = bd.lookup(lk.geo.rho[p]);
+        r.iter_mut()
+            .zip(v)
+            .zip(dv)
+            .zip(&reduced)
+            .for_each(|(((r, v), dv), a)| *r = v + td * dv + a * scale);
+        for (h, qh) in q.iter().enumerate() {
+            out[h * n + j] = dot8(qh, &r);
         }
     }
     out

@@ -12,8 +12,8 @@ use candle_nn::{Linear, VarBuilder};
 
 use crate::attention::torch_linear;
 use crate::config::{BlockKind, EmbeddingMode, FedlConfig};
-use crate::embedding::{GeoEmbedding, GeoTables, LookupTables};
-use crate::geometry::{geo_indices, GeoIndices};
+use crate::embedding::{GeoEmbedding, LookupTables, TableSteps};
+use crate::geometry::geo_indices;
 use crate::layers::{CrossLayer, GeoSelfLayer, Position};
 use crate::sal::SalLayer;
 use crate::FedlError;
@@ -146,33 +146,28 @@ impl Fedl {
             })
         };
         let (r_s, r_t) = (direct(&g_s)?, direct(&g_t)?);
-        let lookup = |g| -> Result<Option<LookupTables>, FedlError> {
-            Ok(match mode {
-                EmbeddingMode::Lookup => {
-                    Some(
-                        self.embedding
-                            .lookup_tables(g, angle_max, cfg.table_tolerance, 0.05)?,
-                    )
-                }
-                _ => None,
-            })
+        // Inference and training evaluate the embedding with the same tables and kernel
+        // (`GeoScores`); training samples no finer than 1/256 and keeps the graph.
+        let steps = match mode {
+            EmbeddingMode::Lookup => TableSteps::TRAINING,
+            _ => TableSteps::INFERENCE,
         };
-        let (l_s, l_t) = (lookup(&g_s)?, lookup(&g_t)?);
+        let steps = TableSteps {
+            tolerance: cfg.table_tolerance,
+            ..steps
+        };
         // One pair of tables serves both clouds (distance range = the larger one).
-        let tabs = if diff {
-            None
-        } else {
-            Some(self.embedding.tables(
-                g_s.rho_max().max(g_t.rho_max()),
-                angle_max,
-                cfg.table_tolerance,
-                0.05,
-            )?)
+        let (l_s, l_t) = match mode {
+            EmbeddingMode::Direct => (None, None),
+            _ => {
+                let mut t = self
+                    .embedding
+                    .shared_lookup_tables(&[&g_s, &g_t], angle_max, steps)?;
+                let l_t = t.pop();
+                (t.pop(), l_t)
+            }
         };
-        let (pos_s, pos_t) = (
-            position(&r_s, &l_s, &g_s, &tabs)?,
-            position(&r_t, &l_t, &g_t, &tabs)?,
-        );
+        let (pos_s, pos_t) = (position(&r_s, &l_s)?, position(&r_t, &l_t)?);
         let mut f_s = self.in_proj.forward(src.feats)?; // [n_s, d]
         let mut f_t = self.in_proj.forward(tgt.feats)?; // [n_t, d]
         for block in &self.blocks {
@@ -207,14 +202,11 @@ impl Fedl {
 fn position<'a>(
     r: &'a Option<Tensor>,
     l: &'a Option<LookupTables>,
-    g: &'a GeoIndices,
-    tab: &'a Option<GeoTables>,
 ) -> Result<Position<'a>, FedlError> {
-    match (r, l, tab) {
-        (Some(r), _, _) => Ok(Position::Direct(r)),
-        (None, Some(l), _) => Ok(Position::Lookup(l)),
-        (None, None, Some(t)) => Ok(Position::Tabulated(g, t)),
-        (None, None, None) => Err(FedlError::Config {
+    match (r, l) {
+        (Some(r), _) => Ok(Position::Direct(r)),
+        (None, Some(l)) => Ok(Position::Lookup(l)),
+        (None, None) => Err(FedlError::Config {
             reason: "no geometric embedding was built".into(),
         }),
     }
