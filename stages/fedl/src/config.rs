@@ -68,7 +68,6 @@ pub struct FedlConfig {
     /// The FEDL saliency-guided intra attention; off gives GeoTransformer's
     /// transformer (the paper's models [A] / [C]).
     pub fedl_attention: bool,
-    pub embedding_mode: EmbeddingMode,
     /// Largest interpolation error of the inference tables per embedding
     /// component (2.5e-5; the step follows from the weights, at most 0.05).
     pub table_tolerance: f32,
@@ -92,7 +91,6 @@ impl Default for FedlConfig {
             reduction_a: AngleReduction::Max,
             salient_fraction: 0.35,
             fedl_attention: true,
-            embedding_mode: EmbeddingMode::Tabulated,
             table_tolerance: 2.5e-5,
             layer_norm_eps: 1e-5,
         }

@@ -91,7 +91,9 @@ impl Fedl {
         &self.cfg
     }
 
-    /// Runs the transformer with the configured [`EmbeddingMode`].
+    /// Inference: the transformer with the tabulated embedding ([`EmbeddingMode::Tabulated`];
+    /// how to evaluate the embedding is the caller's choice, [`Self::forward_mode`], not a
+    /// model setting).
     ///
     /// # Shapes
     /// `src.feats`: `[n_s, input_dim]`, `tgt.feats`: `[n_t, input_dim]` ->
@@ -101,7 +103,7 @@ impl Fedl {
         src: FedlInput<'_>,
         tgt: FedlInput<'_>,
     ) -> Result<(Tensor, Tensor), FedlError> {
-        self.forward_mode(src, tgt, self.cfg.embedding_mode)
+        self.forward_mode(src, tgt, EmbeddingMode::Tabulated)
     }
 
     /// [`Self::forward`] with an explicit mode (`Direct` is differentiable).
