@@ -14,7 +14,7 @@
 
 use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
-use d3former_backbone::{BackboneOutput, PyramidTensors};
+use d3former_backbone::{BackboneOutput, KpConvFpn, PyramidTensors};
 use d3former_common::geometry::pyramid::build_pyramid;
 use d3former_common::geometry::{
     limit_points, radius_neighbors, voxel_downsample, NeighborTable, Pyramid,
@@ -23,7 +23,24 @@ use d3former_common::PointCloud;
 use d3former_fedl::{salient_masks, Fedl, FedlInput, Segmentation};
 use d3former_rkdl::{Rkdl, RkdlCloud, RkdlOutput};
 
-use crate::Model;
+use crate::{Model, ModelConfig};
+
+/// What describing a cloud needs of a model: its configuration (preprocessing, pyramid,
+/// superpoint budget) and the backbone. The whole [`Model`] is one; the pipeline's
+/// `backbone` process holds a [`crate::registration::BackboneStage`], the backbone alone.
+pub trait CloudModel {
+    fn config(&self) -> &ModelConfig;
+    fn backbone(&self) -> &KpConvFpn;
+}
+
+impl CloudModel for Model {
+    fn config(&self) -> &ModelConfig {
+        &self.cfg
+    }
+    fn backbone(&self) -> &KpConvFpn {
+        &self.backbone
+    }
+}
 
 /// FEDL's output for one pair.
 #[derive(Clone, Debug)]
@@ -39,31 +56,31 @@ pub struct FedlOutput {
 ///
 /// # Shapes
 /// `[n, 3]` -> `[min(n_voxels, point_limit), 3]`.
-pub fn preprocess(model: &Model, cloud: &PointCloud) -> Result<Vec<[f32; 3]>> {
-    let voxel = model.cfg.pyramid().init_voxel_size;
+pub fn preprocess(model: &impl CloudModel, cloud: &PointCloud) -> Result<Vec<[f32; 3]>> {
+    let voxel = model.config().pyramid().init_voxel_size;
     let pts = voxel_downsample(&cloud.points, voxel)
         .context("voxelising the input")?
         .points;
-    Ok(match model.cfg.point_limit {
-        Some(limit) => limit_points(pts, limit, model.cfg.subsample_seed),
+    Ok(match model.config().point_limit {
+        Some(limit) => limit_points(pts, limit, model.config().subsample_seed),
         None => pts,
     })
 }
 
 /// Preprocessing + pyramid of one cloud.
-pub fn cloud_pyramid(model: &Model, cloud: &PointCloud) -> Result<Pyramid> {
+pub fn cloud_pyramid(model: &impl CloudModel, cloud: &PointCloud) -> Result<Pyramid> {
     let pts = preprocess(model, cloud)?;
-    build_pyramid(&pts, model.cfg.pyramid()).context("building the pyramid")
+    build_pyramid(&pts, model.config().pyramid()).context("building the pyramid")
 }
 
 /// The backbone on a built pyramid.
-pub fn backbone_on_pyramid(model: &Model, pyramid: &Pyramid) -> Result<BackboneOutput> {
+pub fn backbone_on_pyramid(model: &impl CloudModel, pyramid: &Pyramid) -> Result<BackboneOutput> {
     let input = PyramidTensors::new(pyramid, &Device::Cpu)?;
-    Ok(model.backbone.forward_inference(&input)?)
+    Ok(model.backbone().forward_inference(&input)?)
 }
 
 /// One cloud through preprocessing, the pyramid and the backbone.
-pub fn backbone_stage(model: &Model, cloud: &PointCloud) -> Result<BackboneOutput> {
+pub fn backbone_stage(model: &impl CloudModel, cloud: &PointCloud) -> Result<BackboneOutput> {
     backbone_on_pyramid(model, &cloud_pyramid(model, cloud)?)
 }
 
@@ -100,8 +117,8 @@ pub fn fedl_stage(fedl: &Fedl, src: &BackboneOutput, tgt: &BackboneOutput) -> Re
 
 /// The dense level's radius neighbours, recomputed from the dense points exactly
 /// as the pyramid builds them (same radius, limit and kd-tree search).
-pub fn dense_neighbors(model: &Model, out: &BackboneOutput) -> Result<NeighborTable> {
-    let b = &model.cfg.backbone;
+pub fn dense_neighbors(model: &impl CloudModel, out: &BackboneOutput) -> Result<NeighborTable> {
+    let b = &model.config().backbone;
     let radius = b.radius_m(out.dense_level) as f32;
     let limit = b.pyramid.neighbor_limits[out.dense_level];
     Ok(radius_neighbors(
@@ -177,14 +194,14 @@ pub struct LearnedCloud {
 /// budget (`max_superpoints`, else the preset's). `register`, `eval`, the pipeline's
 /// `backbone` process and training's validation all describe a cloud with this.
 pub fn describe_learned(
-    model: &Model,
+    model: &impl CloudModel,
     cloud: &PointCloud,
     max_superpoints: Option<usize>,
 ) -> Result<LearnedCloud> {
     let pyramid = cloud_pyramid(model, cloud)?;
     let backbone = backbone_on_pyramid(model, &pyramid).context("backbone failed")?;
-    let cap = max_superpoints.or(model.cfg.max_superpoints);
-    let backbone = apply_superpoint_budget(backbone, cap, model.cfg.subsample_seed)
+    let cap = max_superpoints.or(model.config().max_superpoints);
+    let backbone = apply_superpoint_budget(backbone, cap, model.config().subsample_seed)
         .context("superpoint budget")?;
     let dense_neighbors = pyramid.levels[backbone.dense_level].neighbors.clone();
     Ok(LearnedCloud {

@@ -173,6 +173,15 @@ impl ModelWeights {
         })
     }
 
+    /// The backbone alone, from the `backbone.*` tensors only.
+    pub fn backbone(self) -> Result<KpConvFpn, ModelError> {
+        let cfg = self.cfg.clone();
+        cfg.validate()?;
+        let prefix = format!("{BACKBONE}.");
+        let (_, vb) = self.var_builder(|k| k.starts_with(&prefix));
+        Ok(KpConvFpn::new(vb.pp(BACKBONE), &cfg.backbone)?)
+    }
+
     /// FEDL alone, from the `transformer.*` tensors only.
     pub fn fedl(self) -> Result<Fedl, ModelError> {
         let cfg = self.cfg.clone();

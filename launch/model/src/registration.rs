@@ -28,8 +28,11 @@ use serde::{Deserialize, Serialize};
 use crate::exit::RegistrationFailed;
 use crate::fitness::{evaluate_clouds, Fitness};
 use crate::hints;
-use crate::learned::{describe_learned, fedl_stage, match_learned, rkdl_on_feats, FedlOutput};
+use crate::learned::{
+    describe_learned, fedl_stage, match_learned, rkdl_on_feats, CloudModel, FedlOutput,
+};
 use crate::{Model, ModelConfig, ModelWeights};
+use d3former_backbone::KpConvFpn;
 use d3former_fedl::Fedl;
 use d3former_rkdl::Rkdl;
 
@@ -408,7 +411,7 @@ impl Registrar {
                     .context("FPFH description failed")?,
             )),
             Some(model) => Ok(CloudFeatures::Learned(Box::new(describe_learned(
-                model,
+                model.as_ref(),
                 cloud,
                 self.opts.max_superpoints,
             )?))),
@@ -481,6 +484,40 @@ impl Registrar {
     /// Pose stage: [`PoseEstimator::estimate`].
     pub fn estimate(&self, corr: &Correspondences) -> anyhow::Result<RegistrationResult> {
         self.pose.estimate(corr)
+    }
+}
+
+/// The pipeline's `backbone` process: the model's configuration and the backbone's weights
+/// only, [`Registrar::describe`]'s computation for the learned method.
+pub struct BackboneStage {
+    cfg: ModelConfig,
+    backbone: KpConvFpn,
+    max_superpoints: Option<usize>,
+}
+
+impl BackboneStage {
+    /// The backbone of the model `opts` chooses for `scene`, with its superpoint budget.
+    pub fn load(opts: &RegisterOptions, scene: Scene) -> anyhow::Result<Self> {
+        let weights = load_weights(opts, scene)?;
+        Ok(Self {
+            cfg: weights.cfg.clone(),
+            backbone: weights.backbone()?,
+            max_superpoints: opts.max_superpoints,
+        })
+    }
+
+    pub fn describe(&self, cloud: &PointCloud) -> anyhow::Result<CloudFeatures> {
+        let described = describe_learned(self, cloud, self.max_superpoints)?;
+        Ok(CloudFeatures::Learned(Box::new(described)))
+    }
+}
+
+impl CloudModel for BackboneStage {
+    fn config(&self) -> &ModelConfig {
+        &self.cfg
+    }
+    fn backbone(&self) -> &KpConvFpn {
+        &self.backbone
     }
 }
 

@@ -1,10 +1,11 @@
-//! The per-cloud stages: `Registrar::describe` once per cloud. `describe` (FPFH: voxel grid,
-//! normals, descriptors) publishes on `features`; `backbone` (learned: voxel grid, pyramid,
-//! KPConv-FPN) publishes the backbone output on `backbone` (see `codec::send_backbone`).
+//! The per-cloud stages, once per cloud. `describe` (FPFH, `Registrar::describe`: voxel
+//! grid, normals, descriptors) publishes on `features`; `backbone` (learned,
+//! `BackboneStage::describe`: voxel grid, pyramid, KPConv-FPN; the backbone's weights only)
+//! publishes the backbone output on `backbone` (see `codec::send_backbone`).
 //! Replica `r` of `n` takes the clouds with `cloud_id % n == r`.
 
 use d3former_common::PointCloud;
-use d3former_model::registration::{CloudFeatures, Registrar};
+use d3former_model::registration::{BackboneStage, CloudFeatures, Registrar};
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
 use super::codec::{decode_cloud, send_features, Envelope};
@@ -15,19 +16,37 @@ use super::stage_ctx::StageCtx;
 /// The FPFH `describe` stage.
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let registrar = ctx.registrar()?;
-    node::run(ctx, Describe::<false>(registrar))
+    node::run(ctx, Describe::<false, _>(registrar))
 }
 
-/// The learned `backbone` stage.
+/// The learned `backbone` stage: the backbone's weights only.
 pub fn run_backbone(ctx: StageCtx) -> anyhow::Result<()> {
-    let registrar = ctx.registrar()?;
-    node::run(ctx, Describe::<true>(registrar))
+    let (opts, scene) = ctx.spec.register_options()?;
+    let stage = BackboneStage::load(&opts, scene)?;
+    node::run(ctx, Describe::<true, _>(stage))
+}
+
+/// One cloud's description, by either method.
+trait Describer {
+    fn describe(&self, cloud: &PointCloud) -> anyhow::Result<CloudFeatures>;
+}
+
+impl Describer for Registrar {
+    fn describe(&self, cloud: &PointCloud) -> anyhow::Result<CloudFeatures> {
+        Registrar::describe(self, cloud)
+    }
+}
+
+impl Describer for BackboneStage {
+    fn describe(&self, cloud: &PointCloud) -> anyhow::Result<CloudFeatures> {
+        BackboneStage::describe(self, cloud)
+    }
 }
 
 /// `describe` (`LEARNED = false`) or `backbone`: one cloud in, its features out.
-struct Describe<const LEARNED: bool>(Registrar);
+struct Describe<const LEARNED: bool, D>(D);
 
-impl<const LEARNED: bool> Node for Describe<LEARNED> {
+impl<const LEARNED: bool, D: Describer> Node for Describe<LEARNED, D> {
     type Input = PointCloud;
     type Output = CloudFeatures;
     const INPUT: &'static str = CLOUDS;

@@ -106,21 +106,41 @@ fn recomputed_dense_neighbors_equal_the_pyramid() {
     );
 }
 
-/// The pipeline's `fedl` and `rkdl` processes build their stage alone from the weights
-/// (`ModelWeights::fedl` / `rkdl`: the other stages' tensors are dropped), and compute what
+/// The pipeline's `backbone`, `fedl` and `rkdl` processes build their stage alone from the
+/// weights (`ModelWeights::backbone` / `fedl` / `rkdl`: the other stages' tensors are
+/// dropped), and compute what
 /// the whole model computes, bit for bit. A tensor the filter dropped by mistake would be
 /// drawn at random by the frozen var builder and change the numbers.
 #[test]
 fn a_stage_built_alone_from_the_weights_computes_what_the_whole_model_does() {
+    let bits = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     let model = crate::embedded("indoor-small").unwrap();
     let weights = || crate::embedded_weights("indoor-small").unwrap();
     let (fedl, rkdl) = (weights().fedl().unwrap(), weights().rkdl().unwrap());
     let (src, tgt) = (room([0.0; 3]), room([0.05, -0.03, 0.02]));
     let s = describe_learned(&model, &src, None).unwrap();
     let t = describe_learned(&model, &tgt, None).unwrap();
+    // The backbone process's stage: the model's config and the backbone's tensors.
+    let opts = crate::registration::RegisterOptions {
+        method: crate::registration::Method::Learned,
+        ..Default::default()
+    };
+    let stage = crate::registration::BackboneStage::load(&opts, crate::registration::Scene::Indoor)
+        .unwrap();
+    let crate::registration::CloudFeatures::Learned(alone) = stage.describe(&src).unwrap() else {
+        panic!("the backbone stage described by FPFH");
+    };
+    assert_eq!(
+        bits(&alone.backbone.dense_feats),
+        bits(&s.backbone.dense_feats)
+    );
+    assert_eq!(
+        bits(&alone.backbone.superpoint_feats),
+        bits(&s.backbone.superpoint_feats)
+    );
+    assert_eq!(alone.backbone.superpoints, s.backbone.superpoints);
     let whole = fedl_stage(&model.fedl, &s.backbone, &t.backbone).unwrap();
     let alone = fedl_stage(&fedl, &s.backbone, &t.backbone).unwrap();
-    let bits = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     assert_eq!(bits(&whole.src_feats), bits(&alone.src_feats));
     assert_eq!(bits(&whole.tgt_feats), bits(&alone.tgt_feats));
     let feats = (&whole.src_feats, &whole.tgt_feats);
