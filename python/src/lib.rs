@@ -42,7 +42,7 @@ fn register(
     scene: Option<String>,
     ransac_iters: usize,
 ) -> PyResult<Registration> {
-    let registrar = Registrar::new(
+    let opts = options::options(
         method,
         estimator,
         voxel_size,
@@ -53,7 +53,7 @@ fn register(
         scene,
         ransac_iters,
     )?;
-    registrar.register(py, source, target)
+    Registrar::new(opts).register(py, source, target)
 }
 
 /// Reads a scan file (.ply, .pcd, .bin KITTI velodyne, .npy) as an `(N, 3)` float32 array.

@@ -26,33 +26,12 @@ pub struct Registrar {
 }
 
 impl Registrar {
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        method: &str,
-        estimator: &str,
-        voxel_size: Option<f32>,
-        samples: Option<usize>,
-        model: Option<PathBuf>,
-        seed: u64,
-        preset: Option<String>,
-        scene: Option<String>,
-        ransac_iters: usize,
-    ) -> PyResult<Self> {
-        let opts = options(
-            method,
-            estimator,
-            voxel_size,
-            samples,
-            model,
-            seed,
-            preset,
-            scene,
-            ransac_iters,
-        )?;
-        Ok(Registrar {
+    /// A registrar for checked options ([`crate::options::options`]); nothing is loaded yet.
+    pub fn new(opts: PyOptions) -> Self {
+        Registrar {
             opts,
             by_scene: Mutex::new(HashMap::new()),
-        })
+        }
     }
 
     /// The Rust registrar for `scene`, made (model loaded) on first use.
@@ -110,7 +89,7 @@ impl Registrar {
         scene: Option<String>,
         ransac_iters: usize,
     ) -> PyResult<Self> {
-        let r = Self::new(
+        let r = Self::new(options(
             method,
             estimator,
             voxel_size,
@@ -120,7 +99,7 @@ impl Registrar {
             preset,
             scene,
             ransac_iters,
-        )?;
+        )?);
         // A model that cannot be loaded fails here, not at the first pair.
         if let Some(scene) = r.opts.opts.scene {
             r.for_scene(scene).map_err(|e| to_py_err(&e))?;
