@@ -15,7 +15,7 @@ mod rmse;
 pub use correspondence::{feature_match_recall, inlier_ratio, FMR_INLIER_RATIO};
 pub use keypoint::{keypoint_repeatability, patch_inlier_ratio, patch_overlap};
 pub use pose_error::{kitti_registered, rre_deg, rte_m, KITTI_MAX_RRE_DEG, KITTI_MAX_RTE_M};
-pub use recall::{registration_recall, PairOutcome, RecallSummary, SceneRecall};
+pub use recall::{counts_for_recall, registration_recall, PairOutcome, RecallSummary, SceneRecall};
 pub use rmse::{
     information_matrix, relative_quaternion_wxyz, rmse2, rmse2_registered, transform_information,
     RMSE2_THRESHOLD,

@@ -14,6 +14,12 @@ pub struct PairOutcome {
     pub registered: bool,
 }
 
+/// Whether gt.log pair `i j` (target `i`, source `j`) counts for registration recall: the
+/// benchmark leaves out neighbouring fragments, `j > i + 1`.
+pub fn counts_for_recall(target: usize, source: usize) -> bool {
+    source > target + 1
+}
+
 /// Recall of one scene over its pairs with `j > i + 1`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SceneRecall {
@@ -41,7 +47,10 @@ pub struct RecallSummary {
 /// over scenes (`rr`), and pooled (`rr_pairs`). All zero for no counting pair.
 pub fn registration_recall(outcomes: &[PairOutcome]) -> RecallSummary {
     let mut per_scene: Vec<SceneRecall> = Vec::new();
-    for o in outcomes.iter().filter(|o| o.source > o.target + 1) {
+    for o in outcomes
+        .iter()
+        .filter(|o| counts_for_recall(o.target, o.source))
+    {
         let idx = match per_scene.iter().position(|s| s.scene == o.scene) {
             Some(i) => i,
             None => {

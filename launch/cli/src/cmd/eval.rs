@@ -564,8 +564,9 @@ fn summarize(
 
 /// Whether a pair counts for RR: all KITTI pairs; 3DMatch pairs with `j > i + 1`.
 fn counts_for_rr(r: &PairRecord, kitti: bool) -> bool {
+    use d3former_common::metrics::counts_for_recall;
     kitti
-        || matches!((r.target.parse::<usize>(), r.source.parse::<usize>()), (Ok(i), Ok(j)) if j > i + 1)
+        || matches!((r.target.parse::<usize>(), r.source.parse::<usize>()), (Ok(i), Ok(j)) if counts_for_recall(i, j))
 }
 
 fn print_table(summary: &EvalSummary, kitti: bool) {
