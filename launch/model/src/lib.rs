@@ -199,15 +199,6 @@ impl ModelWeights {
         let (_, vb) = self.var_builder(|k| !k.starts_with(&b) && !k.starts_with(&f));
         Ok(Rkdl::new(vb, &cfg.rkdl)?)
     }
-
-    /// How many tensors are held (all of the model's until a stage is built).
-    pub fn len(&self) -> usize {
-        self.tensors.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.tensors.is_empty()
-    }
 }
 
 /// The weights shipped inside the binary (`models/<preset>/model.safetensors`,
