@@ -71,34 +71,44 @@ fn layer_tables(data: &[u8], chunks: usize) -> Vec<usize> {
 #[test]
 fn a_layered_laz_of_three_chunks_reads_back_exactly() {
     let (data, points) = layered_laz(2 * CHUNK + 123);
-    let got = las_points(Path::new("x.laz"), &data).unwrap();
+    assert_reads_back(&data, &points);
+}
+
+/// The file's points are `points`, to 1e-9 m.
+fn assert_reads_back(data: &[u8], points: &[[f64; 3]]) {
+    let got = las_points(Path::new("x.laz"), data).unwrap();
     assert_eq!(got.len(), points.len());
-    for (g, p) in got.iter().zip(&points) {
+    for (g, p) in got.iter().zip(points) {
         for d in 0..3 {
             assert!((g[d] - p[d]).abs() < 1e-9, "{g:?} vs {p:?}");
         }
     }
 }
 
+/// A 2 GB lie in the first and the last layer size of the table at byte `at` (chunk
+/// `chunk`) is refused with a typed error naming the chunk and the byte.
+fn assert_lying_layers_refused(data: &[u8], chunk: usize, at: usize) {
+    for layer in [0, 8] {
+        let mut bad = data.to_vec();
+        let k = at + 4 * layer;
+        bad[k..k + 4].copy_from_slice(&0x7fff_ffffu32.to_le_bytes());
+        let err = las_points(Path::new("x.laz"), &bad).unwrap_err();
+        assert!(
+            matches!(err, ScanError::BadData { .. })
+                && err
+                    .to_string()
+                    .contains(&format!("LAZ chunk {chunk}: its layers claim"))
+                && err.to_string().contains(&format!("byte {at}")),
+            "chunk {chunk} layer {layer}: {err}"
+        );
+    }
+}
+
 #[test]
 fn a_lying_layer_size_in_any_chunk_is_a_typed_error_naming_the_chunk() {
     let (data, _) = layered_laz(2 * CHUNK + 123);
-    let tables = layer_tables(&data, 3);
-    for (chunk, &at) in tables.iter().enumerate() {
-        for layer in [0, 8] {
-            let mut bad = data.clone();
-            let k = at + 4 * layer;
-            bad[k..k + 4].copy_from_slice(&0x7fff_ffffu32.to_le_bytes());
-            let err = las_points(Path::new("x.laz"), &bad).unwrap_err();
-            assert!(
-                matches!(err, ScanError::BadData { .. })
-                    && err
-                        .to_string()
-                        .contains(&format!("LAZ chunk {chunk}: its layers claim"))
-                    && err.to_string().contains(&format!("byte {at}")),
-                "chunk {chunk} layer {layer}: {err}"
-            );
-        }
+    for (chunk, &at) in layer_tables(&data, 3).iter().enumerate() {
+        assert_lying_layers_refused(&data, chunk, at);
     }
 }
 
@@ -122,27 +132,9 @@ fn point_wise(layered: &[u8]) -> Vec<u8> {
 fn a_point_wise_layered_stream_reads_back_and_its_layer_sizes_are_checked_where_they_are() {
     let (layered, points) = layered_laz(1234);
     let data = point_wise(&layered);
-    let got = las_points(Path::new("x.laz"), &data).unwrap();
-    assert_eq!(got.len(), points.len());
-    for (g, p) in got.iter().zip(&points) {
-        for d in 0..3 {
-            assert!((g[d] - p[d]).abs() < 1e-9, "{g:?} vs {p:?}");
-        }
-    }
+    assert_reads_back(&data, &points);
     // The layer sizes follow the raw first point and the point count at the very start of
     // the point data (the fuzz find `laz-point-wise-layers-1.8-gb`: looked for 8 bytes on,
     // they were not checked and the decompressor allocated 1.8 GB).
-    let at = u32_at(&data, 96) as usize + 30 + 4;
-    for layer in [0, 8] {
-        let mut bad = data.clone();
-        let k = at + 4 * layer;
-        bad[k..k + 4].copy_from_slice(&0x7fff_ffffu32.to_le_bytes());
-        let err = las_points(Path::new("x.laz"), &bad).unwrap_err();
-        assert!(
-            matches!(err, ScanError::BadData { .. })
-                && err.to_string().contains("LAZ chunk 0: its layers claim")
-                && err.to_string().contains(&format!("byte {at}")),
-            "layer {layer}: {err}"
-        );
-    }
+    assert_lying_layers_refused(&data, 0, u32_at(&data, 96) as usize + 30 + 4);
 }
