@@ -6,13 +6,13 @@
 //! ```
 
 mod attention;
-pub mod config;
+mod config;
 mod embedding;
 mod error;
 mod geometry;
 mod layers;
 mod lerp_table;
-pub mod lookup_op;
+mod lookup_op;
 mod sal;
 mod segmentation;
 mod simd;

@@ -11,14 +11,14 @@
 //! "lgr".parse::<Estimator>()?.estimate(&correspondences, &EstimatorConfig::indoor())?
 //! ```
 
-pub mod error;
-pub mod estimator;
+mod error;
+mod estimator;
 mod input;
-pub mod lgr;
-pub mod ransac;
+mod lgr;
+mod ransac;
 mod residual;
-pub mod result;
-pub mod svd;
+mod result;
+mod svd;
 #[cfg(test)]
 mod testutil;
 

@@ -6,15 +6,15 @@
 //!            ─► patch Sinkhorn (learnable slack) ─► mutual top-k ─► top feat ─► top saliency
 //! ```
 
-pub mod config;
+mod config;
 mod error;
-pub mod fine_matching;
+mod fine_matching;
 mod matcher;
-pub mod patches;
-pub mod saliency;
-pub mod sinkhorn;
-pub mod sinkhorn_candle;
-pub mod superpoint_matching;
+mod patches;
+mod saliency;
+mod sinkhorn;
+mod sinkhorn_candle;
+mod superpoint_matching;
 mod train;
 
 pub use config::{RkdlConfig, SamplingPlan};

@@ -10,7 +10,7 @@
 //! scalings of each iteration, then walks back through them. Masked rows and
 //! columns are left out (their outputs are `-1e12`, their gradients 0).
 
-use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Tensor, D};
+use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 use crate::sinkhorn::Compact;
@@ -215,6 +215,7 @@ impl CustomOp1 for SinkhornOp {
 }
 
 /// The same computation as plain candle ops, unrolled (reference for tests).
+#[cfg(test)]
 pub fn log_optimal_transport_unrolled(
     scores: &Tensor,
     row_mask: &Tensor,
@@ -242,7 +243,9 @@ pub fn log_optimal_transport_unrolled(
     let mut u = log_mu.zeros_like()?;
     let mut v = log_nu.zeros_like()?;
     for _ in 0..iterations {
-        u = (&log_mu - z.broadcast_add(&v.unsqueeze(1)?)?.log_sum_exp(D::Minus1)?)?;
+        u = (&log_mu
+            - z.broadcast_add(&v.unsqueeze(1)?)?
+                .log_sum_exp(candle_core::D::Minus1)?)?;
         v = (&log_nu - z.broadcast_add(&u.unsqueeze(2)?)?.log_sum_exp(1)?)?;
     }
     z.broadcast_add(&u.unsqueeze(2)?)?
