@@ -173,22 +173,25 @@ impl ModelWeights {
         })
     }
 
-    /// The backbone alone, from the `backbone.*` tensors only.
-    pub fn backbone(self) -> Result<KpConvFpn, ModelError> {
+    /// The validated config and a var builder at `prefix` over that stage's tensors only.
+    fn stage(self, prefix: &str) -> Result<(ModelConfig, VarBuilder<'static>), ModelError> {
         let cfg = self.cfg.clone();
         cfg.validate()?;
-        let prefix = format!("{BACKBONE}.");
-        let (_, vb) = self.var_builder(|k| k.starts_with(&prefix));
-        Ok(KpConvFpn::new(vb.pp(BACKBONE), &cfg.backbone)?)
+        let dotted = format!("{prefix}.");
+        let (_, vb) = self.var_builder(|k| k.starts_with(&dotted));
+        Ok((cfg, vb.pp(prefix)))
+    }
+
+    /// The backbone alone, from the `backbone.*` tensors only.
+    pub fn backbone(self) -> Result<KpConvFpn, ModelError> {
+        let (cfg, vb) = self.stage(BACKBONE)?;
+        Ok(KpConvFpn::new(vb, &cfg.backbone)?)
     }
 
     /// FEDL alone, from the `transformer.*` tensors only.
     pub fn fedl(self) -> Result<Fedl, ModelError> {
-        let cfg = self.cfg.clone();
-        cfg.validate()?;
-        let prefix = format!("{FEDL}.");
-        let (_, vb) = self.var_builder(|k| k.starts_with(&prefix));
-        Ok(Fedl::new(vb.pp(FEDL), &cfg.fedl)?)
+        let (cfg, vb) = self.stage(FEDL)?;
+        Ok(Fedl::new(vb, &cfg.fedl)?)
     }
 
     /// RKDL alone, from the tensors that are neither the backbone's nor FEDL's.

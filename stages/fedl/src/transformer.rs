@@ -164,9 +164,9 @@ impl Fedl {
             _ => {
                 let mut t = self
                     .embedding
-                    .shared_lookup_tables(&[&g_s, &g_t], angle_max, steps)?;
-                let l_t = t.pop();
-                (t.pop(), l_t)
+                    .shared_lookup_tables(&[&g_s, &g_t], angle_max, steps)?
+                    .into_iter();
+                (t.next(), t.next())
             }
         };
         let (pos_s, pos_t) = (position(&r_s, &l_s)?, position(&r_t, &l_t)?);
