@@ -1,8 +1,9 @@
-//! `d3former bench scale` and the superpoint budget end to end, on the real 3DMatch pair.
+//! `d3former bench scale`, `bench model` and the superpoint budget end to end, on the real
+//! 3DMatch pair.
 
 mod support;
 
-use support::{real, run, stderr, stdout};
+use support::{json, real, run, stderr, stdout};
 
 fn pair() -> [String; 3] {
     let p = |f: &str| {
@@ -115,4 +116,84 @@ fn the_superpoint_budget_is_honoured_end_to_end() {
         "{}",
         stderr(&out)
     );
+}
+
+#[test]
+fn model_profile_names_every_stage_and_its_flops_add_up() {
+    let [s, t, _] = pair();
+    let out = run(&[
+        "bench",
+        "model",
+        &s,
+        &t,
+        "--repeat",
+        "2",
+        "--estimator",
+        "lgr",
+        "--json",
+        "-",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = json(&out);
+    assert_eq!(r["preset"], "indoor-small");
+    let rows = r["rows"].as_array().unwrap();
+    let row = |step: &str| {
+        rows.iter()
+            .find(|x| x["step"] == step)
+            .unwrap_or_else(|| panic!("no row {step} in {rows:?}"))
+    };
+    let f = |step: &str, key: &str| row(step)[key].as_f64().unwrap();
+    // indoor-small: 3 stages (2 + 3 + 3 encoder blocks and a decoder) per cloud, and
+    // 3 x (self, sal, cross) on each cloud.
+    for step in [
+        "pyramid",
+        "backbone.encoder1_1",
+        "backbone.encoder3_3",
+        "fedl.segmentation",
+        "fedl.geometry",
+        "rkdl.superpoint_matching",
+        "rkdl.sinkhorn",
+        "pose",
+    ] {
+        assert!(f(step, "ms") > 0.0, "{step}");
+    }
+    assert_eq!(f("backbone.encoder2_1", "calls"), 2.0);
+    assert_eq!(f("fedl.self", "calls"), 6.0);
+    assert_eq!(f("fedl.self.geo_scores", "calls"), 6.0);
+    assert_eq!(f("fedl.cross", "calls"), 6.0);
+    // A parent without its own count is the sum of its direct children.
+    let kids: f64 = rows
+        .iter()
+        .filter(|x| {
+            let s = x["step"].as_str().unwrap();
+            s.starts_with("backbone.") && s.matches('.').count() == 1
+        })
+        .map(|x| x["gflop"].as_f64().unwrap())
+        .sum();
+    assert!(kids > 0.5, "backbone {kids} GFLOP");
+    assert!((f("backbone", "gflop") - kids).abs() < 1e-9);
+    assert!(f("fedl.self.geo_scores", "gflop") < f("fedl.self", "gflop"));
+    for x in rows {
+        let (gf, ms, rate) = (
+            x["gflop"].as_f64().unwrap(),
+            x["ms"].as_f64().unwrap(),
+            x["gflops_per_s"].as_f64().unwrap(),
+        );
+        if gf > 0.0 {
+            assert!((rate - gf / (ms / 1e3)).abs() <= 1e-6 * rate, "{x}");
+        }
+    }
+    // The top-level steps happen one after another inside the end-to-end time.
+    let top: f64 = rows
+        .iter()
+        .filter(|x| !x["step"].as_str().unwrap().contains('.'))
+        .map(|x| x["ms"].as_f64().unwrap())
+        .sum();
+    let e2e = r["end_to_end_ms"].as_f64().unwrap();
+    assert!(
+        top > 0.5 * e2e && top <= e2e * 1.05,
+        "top {top} ms, end to end {e2e} ms"
+    );
+    assert!(r["matmul_peak_gflops"].as_f64().unwrap() > 1.0);
+    assert!(r["peak_rss_mb"].as_f64().unwrap() > 10.0);
 }

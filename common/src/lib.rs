@@ -11,6 +11,7 @@ pub mod correspondence;
 pub mod geometry;
 pub mod io;
 pub mod metrics;
+pub mod profile;
 pub mod saliency;
 
 pub use cloud::{PointCloud, Transform};

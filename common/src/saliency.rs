@@ -106,37 +106,41 @@ pub fn joint_saliency(
 }
 
 /// Saliency of one cloud given the joint normalisation `(F - lo) * scale`.
+///
+/// The neighbour means are summed row by row (contiguous, vectorised) in neighbour order:
+/// per channel the same additions in the same order as a channel-by-channel loop, so the
+/// same bits.
 fn cloud_saliency(inp: &SaliencyInput<'_>, c: usize, lo: f32, scale: f32) -> Vec<f32> {
     let rows = inp.feats.len() / c;
-    let norm = |row: usize, k: usize| (inp.feats[row * c + k] - lo) * scale;
+    let norm: Vec<f32> = inp.feats.iter().map(|&x| (x - lo) * scale).collect();
     (0..rows)
         .into_par_iter()
-        .map(|i| {
-            let nbrs: Vec<usize> = inp
-                .neighbors
-                .row(i)
-                .iter()
-                .map(|&j| j as usize)
-                .filter(|&j| j < rows)
-                .collect();
-            let mut row_max = 0.0f32;
-            for k in 0..c {
-                row_max = row_max.max(norm(i, k));
-            }
-            let mut best = 0.0f32;
-            for k in 0..c {
-                let f = norm(i, k);
-                let mean = if nbrs.is_empty() {
-                    f
-                } else {
-                    nbrs.iter().map(|&j| norm(j, k)).sum::<f32>() / nbrs.len() as f32
-                };
-                let alpha = softplus(f - mean);
-                let beta = f / (row_max + 1e-6);
-                best = best.max(alpha * beta);
-            }
-            best
-        })
+        .map_init(
+            || vec![0.0f32; c],
+            |sum, i| {
+                let f = &norm[i * c..(i + 1) * c];
+                sum.fill(0.0);
+                let mut count = 0usize;
+                for &j in inp.neighbors.row(i) {
+                    let j = j as usize;
+                    if j < rows {
+                        count += 1;
+                        sum.iter_mut()
+                            .zip(&norm[j * c..(j + 1) * c])
+                            .for_each(|(s, x)| *s += x);
+                    }
+                }
+                let row_max = f.iter().fold(0.0f32, |m, &x| m.max(x));
+                let mut best = 0.0f32;
+                for (&f, &s) in f.iter().zip(sum.iter()) {
+                    let mean = if count == 0 { f } else { s / count as f32 };
+                    let alpha = softplus(f - mean);
+                    let beta = f / (row_max + 1e-6);
+                    best = best.max(alpha * beta);
+                }
+                best
+            },
+        )
         .collect()
 }
 
@@ -228,6 +232,65 @@ mod tests {
         assert!((s[0][0] - s0).abs() < 1e-6, "{} vs {}", s[0][0], s0);
         assert!((s[0][1] - s1).abs() < 1e-6, "{} vs {}", s[0][1], s1);
         assert!((softplus(0.5) - 0.974_077_3).abs() < 1e-6);
+    }
+
+    /// The channel-by-channel loop the row-wise sum replaced (the formula as written).
+    fn channel_loop(inp: &SaliencyInput<'_>, c: usize, lo: f32, scale: f32) -> Vec<f32> {
+        let rows = inp.feats.len() / c;
+        let norm = |row: usize, k: usize| (inp.feats[row * c + k] - lo) * scale;
+        (0..rows)
+            .map(|i| {
+                let nbrs: Vec<usize> = inp
+                    .neighbors
+                    .row(i)
+                    .iter()
+                    .map(|&j| j as usize)
+                    .filter(|&j| j < rows)
+                    .collect();
+                let row_max = (0..c).fold(0.0f32, |m, k| m.max(norm(i, k)));
+                (0..c).fold(0.0f32, |best, k| {
+                    let f = norm(i, k);
+                    let mean = match nbrs.is_empty() {
+                        true => f,
+                        false => nbrs.iter().map(|&j| norm(j, k)).sum::<f32>() / nbrs.len() as f32,
+                    };
+                    best.max(softplus(f - mean) * (f / (row_max + 1e-6)))
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn row_wise_sums_give_the_bits_of_the_channel_loop() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (n, c, k) = (300, 37, 9);
+        let feats: Vec<f32> = (0..n * c).map(|_| rng.random_range(-3.0f32..2.0)).collect();
+        // Random neighbours, some rows padded, one row all padding.
+        let rows: Vec<Vec<u32>> = (0..n)
+            .map(|i| match i {
+                7 => vec![],
+                _ => (0..rng.random_range(1..=k))
+                    .map(|_| rng.random_range(0..n as u32))
+                    .collect(),
+            })
+            .collect();
+        let refs: Vec<&[u32]> = rows.iter().map(Vec::as_slice).collect();
+        let t = table(&refs, k, n);
+        let inp = SaliencyInput {
+            feats: &feats,
+            neighbors: &t,
+        };
+        let (lo, hi) = feats
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        let scale = 1.0 / (hi - lo + 1e-6);
+        let got = cloud_saliency(&inp, c, lo, scale);
+        let want = channel_loop(&inp, c, lo, scale);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&got), bits(&want));
     }
 
     #[test]

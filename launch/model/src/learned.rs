@@ -19,7 +19,7 @@ use d3former_common::geometry::pyramid::build_pyramid;
 use d3former_common::geometry::{
     limit_points, radius_neighbors, voxel_downsample, NeighborTable, Pyramid,
 };
-use d3former_common::PointCloud;
+use d3former_common::{profile, PointCloud};
 use d3former_fedl::{salient_masks, Fedl, FedlInput, Segmentation};
 use d3former_rkdl::{Rkdl, RkdlCloud, RkdlOutput};
 
@@ -69,12 +69,14 @@ pub fn preprocess(model: &impl CloudModel, cloud: &PointCloud) -> Result<Vec<[f3
 
 /// Preprocessing + pyramid of one cloud.
 pub fn cloud_pyramid(model: &impl CloudModel, cloud: &PointCloud) -> Result<Pyramid> {
+    let _span = profile::span("pyramid");
     let pts = preprocess(model, cloud)?;
     build_pyramid(&pts, model.config().pyramid()).context("building the pyramid")
 }
 
 /// The backbone on a built pyramid.
 pub fn backbone_on_pyramid(model: &impl CloudModel, pyramid: &Pyramid) -> Result<BackboneOutput> {
+    let _span = profile::span("backbone");
     let input = PyramidTensors::new(pyramid, &Device::Cpu)?;
     Ok(model.backbone().forward_inference(&input)?)
 }
@@ -89,6 +91,8 @@ pub fn backbone_stage(model: &impl CloudModel, cloud: &PointCloud) -> Result<Bac
 /// # Shapes
 /// superpoint feats `[n_s, c_s]`, `[n_t, c_s]` -> `[n_s, c]`, `[n_t, c]`.
 pub fn fedl_stage(fedl: &Fedl, src: &BackboneOutput, tgt: &BackboneOutput) -> Result<FedlOutput> {
+    let _span = profile::span("fedl");
+    let segmentation = profile::span("fedl.segmentation");
     let seg = salient_masks(
         &src.superpoint_feats,
         &src.superpoint_neighbors,
@@ -96,6 +100,7 @@ pub fn fedl_stage(fedl: &Fedl, src: &BackboneOutput, tgt: &BackboneOutput) -> Re
         &tgt.superpoint_neighbors,
         fedl.config().salient_fraction,
     )?;
+    drop(segmentation);
     let (src_feats, tgt_feats) = fedl.forward(
         FedlInput {
             points: &src.superpoints,
@@ -175,6 +180,7 @@ pub fn rkdl_on_feats(
             dense_neighbors: nb,
         }
     }
+    let _span = profile::span("rkdl");
     Ok(rkdl.forward(
         cloud(src.0, src_feats, src.1),
         cloud(tgt.0, tgt_feats, tgt.1),
@@ -201,6 +207,7 @@ pub fn describe_learned(
     let pyramid = cloud_pyramid(model, cloud)?;
     let backbone = backbone_on_pyramid(model, &pyramid).context("backbone failed")?;
     let cap = max_superpoints.or(model.config().max_superpoints);
+    let _span = profile::span("superpoint_budget");
     let backbone = apply_superpoint_budget(backbone, cap, model.config().subsample_seed)
         .context("superpoint budget")?;
     let dense_neighbors = pyramid.levels[backbone.dense_level].neighbors.clone();

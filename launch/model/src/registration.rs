@@ -360,6 +360,7 @@ impl PoseEstimator {
             );
             return Err(anyhow::Error::new(RegistrationFailed(msg)));
         }
+        let _span = d3former_common::profile::span("pose");
         self.estimator.estimate(corr, &self.config).map_err(|e| {
             anyhow::Error::new(RegistrationFailed(hints::pose_failure(
                 self.estimator.name(),

@@ -5,10 +5,12 @@ use std::sync::Arc;
 use candle_core::{DType, Result as CResult, Tensor};
 use candle_nn::VarBuilder;
 use d3former_common::geometry::local_frame::{local_frames, LocalFrame};
+use d3former_common::profile;
 
 use crate::blocks::{ConvBlock, ConvGeometry, LastUnaryBlock, UnaryBlock};
 use crate::config::{BackboneConfig, KernelFrame};
 use crate::error::{BackboneError, Result};
+use crate::flops::block_flops;
 use crate::kpconv::{KpConv, KpConvPath};
 use crate::ops::nearest_upsample;
 use crate::output::BackboneOutput;
@@ -179,6 +181,7 @@ impl KpConvFpn {
             )));
         }
         let feats = self.encode(pyr, path)?;
+        let _span = profile::span("backbone.decoder").flops(|| block_flops(&self.cfg, pyr).1);
         let dl = self.cfg.dense_level;
         let mut latent = feats[s - 1].clone(); // [n_s, c_s]
         let mut decoders = self.decoders.iter();
@@ -227,6 +230,8 @@ impl KpConvFpn {
                         frames.as_ref().map(|f| &f.same[l]),
                     )
                 };
+                let _span = profile::span_with(|| format!("backbone.encoder{}_{}", l + 1, i + 1))
+                    .flops(|| block_flops(&self.cfg, pyr).0[l][i]);
                 x = match block {
                     EncoderBlock::Conv(b) => b.forward(&x, &lv[l], support, nbrs, fr, path)?,
                     EncoderBlock::Res(b) => b.forward(&x, &lv[l], support, nbrs, fr, path)?,

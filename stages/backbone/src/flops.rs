@@ -32,19 +32,31 @@ fn residual_flops(
 
 /// FLOPs of `KpConvFpn::forward` with `cfg` on `pyr` (same for both KPConv paths).
 pub fn backbone_flops(cfg: &BackboneConfig, pyr: &PyramidTensors) -> u64 {
+    let (encoders, decoder) = block_flops(cfg, pyr);
+    encoders.iter().flatten().sum::<u64>() + decoder
+}
+
+/// FLOPs of every encoder block, `[level][block]` in the order the forward runs them
+/// (`encoder{level+1}_{block+1}`), and of the whole decoder.
+pub fn block_flops(cfg: &BackboneConfig, pyr: &PyramidTensors) -> (Vec<Vec<u64>>, u64) {
     let k = cfg.kernel_size;
     let n = |l: usize| pyr.levels[l].points.len();
     let h = |l: usize| pyr.levels[l].neighbors.k();
-    let mut f = kpconv_flops(n(0), h(0), k, cfg.input_dim, cfg.init_dim);
-    f += residual_flops(n(0), n(0), h(0), k, cfg.init_dim, cfg.level_dim(0));
+    let mut encoders = vec![vec![
+        kpconv_flops(n(0), h(0), k, cfg.input_dim, cfg.init_dim),
+        residual_flops(n(0), n(0), h(0), k, cfg.init_dim, cfg.level_dim(0)),
+    ]];
     for l in 1..pyr.num_levels() {
         let (prev, w) = (cfg.level_dim(l - 1), cfg.level_dim(l));
-        f += residual_flops(n(l - 1), n(l), pyr.subsampling[l - 1].k(), k, prev, prev);
-        f += residual_flops(n(l), n(l), h(l), k, prev, w);
-        f += residual_flops(n(l), n(l), h(l), k, w, w);
+        encoders.push(vec![
+            residual_flops(n(l - 1), n(l), pyr.subsampling[l - 1].k(), k, prev, prev),
+            residual_flops(n(l), n(l), h(l), k, prev, w),
+            residual_flops(n(l), n(l), h(l), k, w, w),
+        ]);
     }
     let s = pyr.num_levels();
     let mut latent = cfg.level_dim(s - 1);
+    let mut decoder = 0;
     for l in (cfg.dense_level..s - 1).rev() {
         let w = cfg.level_dim(l);
         let out = if l == cfg.dense_level {
@@ -52,10 +64,10 @@ pub fn backbone_flops(cfg: &BackboneConfig, pyr: &PyramidTensors) -> u64 {
         } else {
             w
         };
-        f += 2 * (n(l) * (latent + w) * out) as u64;
+        decoder += 2 * (n(l) * (latent + w) * out) as u64;
         latent = w;
     }
-    f
+    (encoders, decoder)
 }
 
 #[cfg(test)]

@@ -7,7 +7,10 @@ use candle_core::{Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
 use crate::attention::{merge_heads, softmax, torch_linear, Ffn, Norm, QkvProj};
+use d3former_common::profile;
+
 use crate::embedding::LookupTables;
+use crate::flops;
 use crate::lookup_op::GeoScores;
 
 /// The geometric structure embedding of one cloud, in the form a mode needs.
@@ -47,9 +50,14 @@ impl GeoSelfLayer {
     /// # Shapes
     /// `x`: `[n, d]` -> `[n, d]`.
     pub fn forward(&self, x: &Tensor, pos: Position<'_>, diff: bool) -> Result<Tensor> {
-        let d = x.dim(1)?;
+        let (n, d) = x.dims2()?;
         let heads = self.qkv.heads;
         let c = d / heads;
+        let k = match pos {
+            Position::Direct(r) => r.dim(2)? / d.max(1),
+            Position::Lookup(lt) => lt.op.geo.k,
+        };
+        let _span = profile::span("fedl.self").flops(|| flops::self_layer(n, d, heads, k));
         let (q, v, e) = self.qkv.project(x, x)?; // q [H, n, c], e [H, n, n]
         let p_scores = match pos {
             Position::Direct(r) => {
@@ -72,6 +80,8 @@ impl GeoSelfLayer {
                 // qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].
                 let w = self.proj_p.weight().reshape((heads, c, d))?;
                 let qt = q.matmul(&w)?.contiguous()?;
+                let _span = profile::span("fedl.self.geo_scores")
+                    .flops(|| flops::geo_scores(n, d, heads, k));
                 let op = GeoScores(lt.op.clone());
                 let s = match diff {
                     true => qt.apply_op3(&lt.dist, &lt.angle, op)?,
@@ -118,6 +128,9 @@ impl CrossLayer {
     /// # Shapes
     /// `x`: `[n, d]`, `mem`: `[m, d]` -> `[n, d]`.
     pub fn forward(&self, x: &Tensor, mem: &Tensor, diff: bool) -> Result<Tensor> {
+        let (n, d) = x.dims2()?;
+        let m = mem.dim(0)?;
+        let _span = profile::span("fedl.cross").flops(|| flops::cross_layer(n, m, d));
         let h = self.linear.forward(&self.qkv.attend(x, mem, diff)?)?;
         let x = self.norm.forward(&(h + x)?, diff)?;
         self.output.forward(&x, diff)

@@ -9,6 +9,7 @@ mod attention;
 mod config;
 mod embedding;
 mod error;
+pub mod flops;
 mod geometry;
 mod layers;
 mod lerp_table;

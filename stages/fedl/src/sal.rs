@@ -6,7 +6,10 @@
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
+use d3former_common::profile;
+
 use crate::attention::{Ffn, Norm, QkvProj};
+use crate::flops;
 
 #[derive(Clone, Debug)]
 pub struct SalLayer {
@@ -42,6 +45,8 @@ impl SalLayer {
         if s_idx.is_empty() || ns_idx.is_empty() {
             return Ok(x.clone());
         }
+        let _span = profile::span("fedl.sal")
+            .flops(|| flops::sal_layer(ns_idx.len(), s_idx.len(), x.dims2().map_or(0, |d| d.1)));
         let dev = x.device();
         let f_s = x.index_select(&Tensor::new(s_idx.as_slice(), dev)?, 0)?; // [n_s, d]
         let f_ns = x.index_select(&Tensor::new(ns_idx.as_slice(), dev)?, 0)?; // [n_ns, d]

@@ -9,10 +9,12 @@
 
 use candle_core::{Device, Module, Tensor};
 use candle_nn::{Linear, VarBuilder};
+use d3former_common::profile;
 
 use crate::attention::torch_linear;
 use crate::config::{BlockKind, EmbeddingMode, FedlConfig};
 use crate::embedding::{GeoEmbedding, LookupTables, TableSteps};
+use crate::flops;
 use crate::geometry::geo_indices;
 use crate::layers::{CrossLayer, GeoSelfLayer, Position};
 use crate::sal::SalLayer;
@@ -138,8 +140,10 @@ impl Fedl {
         let cfg = &self.cfg;
         let diff = mode != EmbeddingMode::Tabulated;
         let dev = src.feats.device().clone();
+        let geometry = profile::span("fedl.geometry");
         let g_s = geo_indices(src.points, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
         let g_t = geo_indices(tgt.points, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
+        drop(geometry);
         let angle_max = 180.0 / cfg.sigma_a_deg;
         let direct = |g| -> Result<Option<Tensor>, FedlError> {
             Ok(match mode {
@@ -159,6 +163,7 @@ impl Fedl {
             ..steps
         };
         // One pair of tables serves both clouds (distance range = the larger one).
+        let tables = profile::span("fedl.tables");
         let (l_s, l_t) = match mode {
             EmbeddingMode::Direct => (None, None),
             _ => {
@@ -169,9 +174,14 @@ impl Fedl {
                 (t.next(), t.next())
             }
         };
+        drop(tables);
         let (pos_s, pos_t) = (position(&r_s, &l_s)?, position(&r_t, &l_t)?);
+        let (n_s, n_t) = (src.points.len(), tgt.points.len());
+        let (c_in, d, c_out) = (cfg.input_dim, cfg.hidden_dim, cfg.output_dim);
+        let in_proj = profile::span("fedl.in_proj").flops(|| flops::linear(n_s + n_t, c_in, d));
         let mut f_s = self.in_proj.forward(src.feats)?; // [n_s, d]
         let mut f_t = self.in_proj.forward(tgt.feats)?; // [n_t, d]
+        drop(in_proj);
         for block in &self.blocks {
             match block {
                 Block::SelfAttn(l) => {
@@ -188,6 +198,7 @@ impl Fedl {
                 }
             }
         }
+        let _span = profile::span("fedl.out_proj").flops(|| flops::linear(n_s + n_t, d, c_out));
         Ok((
             l2_normalize(&self.out_proj.forward(&f_s)?)?,
             l2_normalize(&self.out_proj.forward(&f_t)?)?,

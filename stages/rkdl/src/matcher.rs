@@ -4,7 +4,7 @@
 use candle_core::{DType, Tensor};
 use candle_nn::VarBuilder;
 use d3former_common::geometry::NeighborTable;
-use d3former_common::Correspondences;
+use d3former_common::{profile, Correspondences};
 use rayon::prelude::*;
 
 use crate::config::{RkdlConfig, SamplingPlan};
@@ -101,10 +101,13 @@ impl Rkdl {
         }
         let c_d = src.dense_feats.dim(1)?;
         let k = cfg.num_points_in_patch;
+        let span = profile::span("rkdl.patches");
         let (p_src, p_tgt) = (
             point_to_node_partition(src.superpoints, src.dense_points, k)?,
             point_to_node_partition(tgt.superpoints, tgt.dense_points, k)?,
         );
+        drop(span);
+        let span = profile::span("rkdl.saliency");
         let (ds_src, ds_tgt) = dense_saliency(
             src.dense_feats,
             src.dense_neighbors,
@@ -116,6 +119,9 @@ impl Rkdl {
             patch_saliency(&p_src, &ds_src),
             patch_saliency(&p_tgt, &ds_tgt),
         );
+        drop(span);
+        let (n_s, n_t) = (src.superpoints.len(), tgt.superpoints.len());
+        let span = profile::span("rkdl.superpoint_matching").flops(|| 2 * (n_s * n_t * c_s) as u64);
         let matches = match_superpoints(
             &rows_f32(src.superpoint_feats)?,
             &p_src.node_mask,
@@ -130,13 +136,36 @@ impl Rkdl {
                 sp_tgt.as_slice(),
             )),
         );
+        drop(span);
         let (f_src, f_tgt) = (rows_f32(src.dense_feats)?, rows_f32(tgt.dense_feats)?);
         let alpha = self.alpha.to_dtype(DType::F32)?.to_scalar::<f32>()?;
+        let span = profile::span("rkdl.patch_scores").flops(|| {
+            let valid = |p: &Patches, i: u32| p.row(i as usize).1.iter().filter(|&&v| v).count();
+            let pairs: usize = matches
+                .iter()
+                .map(|m| valid(&p_tgt, m.tgt) * valid(&p_src, m.src))
+                .sum();
+            2 * (pairs * c_d) as u64
+        });
+        let patches = (&p_src, &p_tgt);
+        let scores: Vec<Vec<f32>> = matches
+            .par_iter()
+            .map(|m| Self::patch_scores(m, patches, (&f_src, &f_tgt), c_d))
+            .collect();
+        drop(span);
+        // Scaling-form Sinkhorn: two matrix-vector products of the (k + 1)^2 kernel per
+        // iteration.
+        let iterations = cfg.num_sinkhorn_iterations;
+        let span = profile::span("rkdl.sinkhorn")
+            .flops(|| (matches.len() * 4 * (k + 1) * (k + 1) * iterations) as u64);
         let per_match: Vec<Vec<PatchCorr>> = matches
             .par_iter()
-            .map(|m| self.match_patch(m, &p_src, &p_tgt, &f_src, &f_tgt, c_d, alpha, plan.dense_k))
+            .zip(&scores)
+            .map(|(m, sc)| self.match_patch(m, sc, patches, alpha, plan.dense_k))
             .collect();
+        drop(span);
         // Flatten in match order, rows (target) then columns (source).
+        let _span = profile::span("rkdl.filter");
         let mut all = Correspondences::default();
         let mut point_sal = Vec::new();
         for (mi, (m, corrs)) in matches.iter().zip(&per_match).enumerate() {
@@ -179,19 +208,14 @@ impl Rkdl {
         })
     }
 
-    /// Sinkhorn + mutual top-k of one superpoint match (rows = target patch).
-    #[allow(clippy::too_many_arguments)]
-    fn match_patch(
-        &self,
+    /// The scaled dense-feature scores `[k, k]` of one superpoint match's two patches
+    /// (rows = target patch; masked-out slots stay 0).
+    fn patch_scores(
         m: &SuperpointMatch,
-        p_src: &Patches,
-        p_tgt: &Patches,
-        f_src: &[f32],
-        f_tgt: &[f32],
+        (p_src, p_tgt): (&Patches, &Patches),
+        (f_src, f_tgt): (&[f32], &[f32]),
         c: usize,
-        alpha: f32,
-        dense_k: usize,
-    ) -> Vec<PatchCorr> {
+    ) -> Vec<f32> {
         let (t_idx, t_mask) = p_tgt.row(m.tgt as usize);
         let (s_idx, s_mask) = p_src.row(m.src as usize);
         let (r, cols) = (t_idx.len(), s_idx.len());
@@ -209,8 +233,23 @@ impl Rkdl {
                 }
             }
         }
+        scores
+    }
+
+    /// Sinkhorn + mutual top-k of one superpoint match on its patch scores.
+    fn match_patch(
+        &self,
+        m: &SuperpointMatch,
+        scores: &[f32],
+        (p_src, p_tgt): (&Patches, &Patches),
+        alpha: f32,
+        dense_k: usize,
+    ) -> Vec<PatchCorr> {
+        let (_, t_mask) = p_tgt.row(m.tgt as usize);
+        let (_, s_mask) = p_src.row(m.src as usize);
+        let (r, cols) = (t_mask.len(), s_mask.len());
         let p = OtProblem {
-            scores: &scores,
+            scores,
             rows: r,
             cols,
             row_mask: t_mask,

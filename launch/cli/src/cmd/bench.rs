@@ -1,5 +1,6 @@
 //! `d3former bench`: transport latency (`ipc`), pipeline vs in-process throughput
-//! (`pipeline`), growth with the scan size (`scale`), resources over a long stream (`soak`).
+//! (`pipeline`), growth with the scan size (`scale`), resources over a long stream (`soak`),
+//! the learned path's time and FLOPs per step (`model`).
 
 use std::path::PathBuf;
 
@@ -97,6 +98,10 @@ pub enum BenchWhat {
     Rotation(super::bench_rotation::RotationArgs),
     /// Per-stage time, fitted growth exponent and peak RSS of one pair tiled k = 1, 2, 4, 8 times.
     Scale(super::bench_scale::ScaleArgs),
+    /// Where the learned path's time goes: per stage and sub-step (pyramid, each KPConv
+    /// block, FEDL's layers and position scores, RKDL's matching and Sinkhorn, pose) the
+    /// time, the FLOPs counted, GFLOP/s and the share of the matmul peak of the same run.
+    Model(super::bench_model::ModelArgs),
     /// One tiled registration of `bench scale` (started by it).
     #[command(hide = true)]
     ScaleRun(super::bench_scale::ScaleRunArgs),
@@ -274,6 +279,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         }
         BenchWhat::Rotation(r) => super::bench_rotation::run(r),
         BenchWhat::Scale(a) => super::bench_scale::run(a),
+        BenchWhat::Model(a) => super::bench_model::run(a),
         BenchWhat::ScaleRun(a) => super::bench_scale::run_one(a),
         BenchWhat::IpcEcho { pipeline, socket } => ipc_bench::run_echo(&pipeline, &socket),
     }

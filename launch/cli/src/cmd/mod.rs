@@ -1,6 +1,7 @@
 //! One module per `d3former` subcommand; each owns its `Args` (clap) and `run`.
 
 pub mod bench;
+mod bench_model;
 mod bench_rotation;
 mod bench_scale;
 pub mod debug;
