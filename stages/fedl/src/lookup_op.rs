@@ -19,7 +19,7 @@ use rayon::prelude::*;
 
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
-use crate::simd::{dot8, heads_major};
+use crate::simd::{dot8, heads_major, LANES};
 
 /// Row chunks of the backward's partial sums (fixed: thread-count independent).
 const CHUNKS: usize = 16;
@@ -203,6 +203,10 @@ impl candle_core::CustomOp3 for GeoScores {
         let ta = table_a.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let g = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?; // [H, n, n]
         let per_chunk = n.div_ceil(CHUNKS).max(1);
+        let (bd, ba) = (
+            Blocks::new(&td, d, lk.step_d),
+            Blocks::new(&ta, d, lk.step_a),
+        );
         // Per chunk of rows: dqt rows [rows, H, d] and table gradients.
         let parts: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = (0..CHUNKS)
             .into_par_iter()
@@ -210,8 +214,8 @@ impl candle_core::CustomOp3 for GeoScores {
                 scores_grad_rows(
                     lk,
                     &q,
-                    &td,
-                    &ta,
+                    (&td, &ta),
+                    (&bd, &ba),
                     &g,
                     heads,
                     d,
@@ -344,14 +348,26 @@ impl Blocks {
         }
     }
 
-    /// The block of `x` (clamped to the table, as [`cell`]) and the weight `t`.
+    /// The block index of `x` (clamped to the table, as [`cell`]) and the weight `t`.
     #[inline(always)]
-    fn lookup(&self, x: f32) -> (&[f32], &[f32], f32) {
+    fn cell(&self, x: f32) -> (usize, f32) {
         let u = (x * self.inv_step).clamp(0.0, self.segments as f32);
         let g = (u as usize).min(self.segments - 1);
-        let blk = &self.data[g * 2 * self.d..(g + 1) * 2 * self.d];
-        let (v, dv) = blk.split_at(self.d);
-        (v, dv, u - g as f32)
+        (g, u - g as f32)
+    }
+
+    /// Block `g`: the table's row `g` and the difference to row `g + 1`.
+    #[inline(always)]
+    fn block(&self, g: usize) -> (&[f32], &[f32]) {
+        self.data[g * 2 * self.d..(g + 1) * 2 * self.d].split_at(self.d)
+    }
+
+    /// The block of `x` and the weight `t`.
+    #[inline(always)]
+    fn lookup(&self, x: f32) -> (&[f32], &[f32], f32) {
+        let (g, t) = self.cell(x);
+        let (v, dv) = self.block(g);
+        (v, dv, t)
     }
 }
 
@@ -360,11 +376,103 @@ crate::avx2_dispatch! {
     fn scores_row => scores_row_impl(lk: &GeoLookup, qt: &[f32], bd: &Blocks, ba: &Blocks, heads: usize, i: usize) -> Vec<f32>
 }
 
-/// Per pair: the angle reduction over `k` lerps, then `r`, then one dot product per head,
-/// each a straight loop over `d` (zipped slices, 8-lane accumulators) that the compiler
-/// vectorises without bounds checks.
+/// Heads the register-blocked kernel keeps accumulators for.
+const MAX_HEADS: usize = 8;
+
+/// `v + t dv` on 8 lanes.
+#[inline(always)]
+fn lerp8(v: &[f32; LANES], dv: &[f32; LANES], t: f32) -> [f32; LANES] {
+    std::array::from_fn(|l| v[l] + t * dv[l])
+}
+
+/// The 8 lanes of `s` from `c` (callers step `c` over whole chunks of `s`).
+#[inline(always)]
+fn lanes(s: &[f32], c: usize) -> &[f32; LANES] {
+    s[c..c + LANES].try_into().expect("a whole chunk of lanes")
+}
+
+/// [`scores_row_by_pass`] with every pass over `d` fused into one, 8 lanes at a time: the
+/// angle reduction, `r` and the head products of a chunk stay in registers instead of
+/// going through two `[d]` buffers (about half the loads and stores). Per component it
+/// performs the same operations in the same order, and each head's 8 lane accumulators
+/// are those of [`dot8`], so the scores are bit-identical
+/// (`tests::the_fused_row_gives_the_bits_of_the_pass_by_pass_row`).
 #[inline(always)]
 fn scores_row_impl(
+    lk: &GeoLookup,
+    qt: &[f32],
+    bd: &Blocks,
+    ba: &Blocks,
+    heads: usize,
+    i: usize,
+) -> Vec<f32> {
+    if !bd.d.is_multiple_of(LANES) || heads > MAX_HEADS {
+        return scores_row_by_pass(lk, qt, bd, ba, heads, i);
+    }
+    match lk.reduction {
+        AngleReduction::Max => fused_row::<true>(lk, qt, bd, ba, heads, i),
+        AngleReduction::Mean => fused_row::<false>(lk, qt, bd, ba, heads, i),
+    }
+}
+
+/// [`scores_row_impl`] for one angle reduction (`IS_MAX`), fixed at compile time so that
+/// the chunk loop has no branch.
+#[inline(always)]
+fn fused_row<const IS_MAX: bool>(
+    lk: &GeoLookup,
+    qt: &[f32],
+    bd: &Blocks,
+    ba: &Blocks,
+    heads: usize,
+    i: usize,
+) -> Vec<f32> {
+    let (n, k, d) = (lk.geo.n, lk.geo.k, bd.d);
+    let scale = if IS_MAX { 1.0 } else { 1.0 / k.max(1) as f32 };
+    let init = if IS_MAX { f32::NEG_INFINITY } else { 0.0 };
+    let q: Vec<&[f32]> = (0..heads)
+        .map(|h| &qt[(h * n + i) * d..(h * n + i + 1) * d])
+        .collect();
+    let mut out = vec![0.0f32; heads * n];
+    let mut angles: Vec<(&[f32], &[f32], f32)> = Vec::with_capacity(k);
+    for j in 0..n {
+        let p = i * n + j;
+        angles.clear();
+        angles.extend(
+            lk.geo.theta[p * k..(p + 1) * k]
+                .iter()
+                .map(|&x| ba.lookup(x)),
+        );
+        let (vd, dvd, td) = bd.lookup(lk.geo.rho[p]);
+        let mut acc = [[0.0f32; LANES]; MAX_HEADS];
+        for chunk in 0..d / LANES {
+            let c = chunk * LANES;
+            let mut reduced = [init; LANES];
+            for &(v, dv, t) in &angles {
+                let f = lerp8(lanes(v, c), lanes(dv, c), t);
+                reduced = match IS_MAX {
+                    true => std::array::from_fn(|l| reduced[l].max(f[l])),
+                    false => std::array::from_fn(|l| reduced[l] + f[l]),
+                };
+            }
+            let f = lerp8(lanes(vd, c), lanes(dvd, c), td);
+            let r: [f32; LANES] = std::array::from_fn(|l| f[l] + reduced[l] * scale);
+            for (acc, qh) in acc.iter_mut().zip(&q) {
+                let qh = lanes(qh, c);
+                *acc = std::array::from_fn(|l| acc[l] + qh[l] * r[l]);
+            }
+        }
+        for (h, acc) in acc.iter().take(heads).enumerate() {
+            out[h * n + j] = acc.iter().sum();
+        }
+    }
+    out
+}
+
+/// Per pair: the angle reduction over `k` lerps, then `r`, then one dot product per head,
+/// each a straight loop over `d` (zipped slices, 8-lane accumulators). The reference of
+/// the fused row, and the path for widths that are not whole chunks of 8.
+#[inline(always)]
+fn scores_row_by_pass(
     lk: &GeoLookup,
     qt: &[f32],
     bd: &Blocks,
@@ -414,7 +522,7 @@ fn scores_row_impl(
 
 crate::avx2_dispatch! {
     /// Gradients from rows `lo..hi`: `dqt` rows `[hi - lo, H, d]` and both tables' partial sums.
-    fn scores_grad_rows => scores_grad_rows_impl(lk: &GeoLookup, q: &[f32], td: &[f32], ta: &[f32], g: &[f32], heads: usize, d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>)
+    fn scores_grad_rows => scores_grad_rows_impl(lk: &GeoLookup, q: &[f32], tables: (&[f32], &[f32]), blocks: (&Blocks, &Blocks), g: &[f32], heads: usize, d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -422,8 +530,132 @@ crate::avx2_dispatch! {
 fn scores_grad_rows_impl(
     lk: &GeoLookup,
     q: &[f32],
-    td: &[f32],
-    ta: &[f32],
+    tables: (&[f32], &[f32]),
+    blocks: (&Blocks, &Blocks),
+    g: &[f32],
+    heads: usize,
+    d: usize,
+    lo: usize,
+    hi: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    if !d.is_multiple_of(LANES) || heads > MAX_HEADS {
+        return scores_grad_rows_by_pass(lk, q, tables, g, heads, d, lo, hi);
+    }
+    match lk.reduction {
+        AngleReduction::Max => fused_grad_rows::<true>(lk, q, blocks, g, heads, lo, hi),
+        AngleReduction::Mean => fused_grad_rows::<false>(lk, q, blocks, g, heads, lo, hi),
+    }
+}
+
+/// [`scores_grad_rows_by_pass`] fused per chunk of 8 lanes, as [`fused_row`]: `r` and the
+/// winners of a chunk, then `dq += g r` per head, `dr = sum_h g q` in registers, and the
+/// chunk's share of the table scatters. Every memory location gets the same updates in
+/// the same order, so the gradients are bit-identical
+/// (`tests::the_fused_gradient_gives_the_bits_of_the_pass_by_pass_gradient`).
+#[inline(always)]
+fn fused_grad_rows<const IS_MAX: bool>(
+    lk: &GeoLookup,
+    q: &[f32],
+    (bd, ba): (&Blocks, &Blocks),
+    g: &[f32],
+    heads: usize,
+    lo: usize,
+    hi: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let (n, k, d) = (lk.geo.n, lk.geo.k, bd.d);
+    let scale = if IS_MAX { 1.0 } else { 1.0 / k.max(1) as f32 };
+    let init = if IS_MAX { f32::NEG_INFINITY } else { 0.0 };
+    // Table gradients: row `g` of a table is block `g`'s value half, as `cell` indexes.
+    let (mut gd, mut ga) = (
+        vec![0.0f32; (bd.segments + 1) * d],
+        vec![0.0f32; (ba.segments + 1) * d],
+    );
+    let mut dq = vec![0.0f32; (hi - lo) * heads * d];
+    let mut angles: Vec<(usize, f32)> = Vec::with_capacity(k);
+    let mut gh = [0.0f32; MAX_HEADS];
+    for i in lo..hi {
+        let qi: Vec<&[f32]> = (0..heads)
+            .map(|h| &q[(h * n + i) * d..(h * n + i + 1) * d])
+            .collect();
+        for j in 0..n {
+            let p = i * n + j;
+            for (h, gh) in gh.iter_mut().enumerate().take(heads) {
+                *gh = g[(h * n + i) * n + j];
+            }
+            angles.clear();
+            angles.extend(lk.geo.theta[p * k..(p + 1) * k].iter().map(|&x| ba.cell(x)));
+            let (cd, td) = bd.cell(lk.geo.rho[p]);
+            let dq_row = &mut dq[(i - lo) * heads * d..(i - lo + 1) * heads * d];
+            for chunk in 0..d / LANES {
+                let c = chunk * LANES;
+                let mut reduced = [init; LANES];
+                let mut win = [0u8; LANES];
+                for (m, &(ga_, t)) in angles.iter().enumerate() {
+                    let (v, dv) = ba.block(ga_);
+                    let f = lerp8(lanes(v, c), lanes(dv, c), t);
+                    if IS_MAX {
+                        let m = m as u8;
+                        for l in 0..LANES {
+                            let better = f[l] > reduced[l];
+                            reduced[l] = if better { f[l] } else { reduced[l] };
+                            win[l] = if better { m } else { win[l] };
+                        }
+                    } else {
+                        reduced = std::array::from_fn(|l| reduced[l] + f[l]);
+                    }
+                }
+                let (v, dv) = bd.block(cd);
+                let f = lerp8(lanes(v, c), lanes(dv, c), td);
+                let r: [f32; LANES] = std::array::from_fn(|l| f[l] + reduced[l] * scale);
+                let mut gr = [0.0f32; LANES];
+                for h in 0..heads {
+                    let gh = gh[h];
+                    if gh == 0.0 {
+                        continue;
+                    }
+                    let dqh = &mut dq_row[h * d + c..h * d + c + LANES];
+                    for l in 0..LANES {
+                        dqh[l] += gh * r[l];
+                    }
+                    let qh = lanes(qi[h], c);
+                    gr = std::array::from_fn(|l| gr[l] + gh * qh[l]);
+                }
+                scatter8(&mut gd, cd * d + c, d, td, &gr);
+                for (m, &(ga_, t)) in angles.iter().enumerate() {
+                    let v: [f32; LANES] = match IS_MAX {
+                        true => {
+                            std::array::from_fn(|l| if win[l] == m as u8 { gr[l] } else { 0.0 })
+                        }
+                        false => std::array::from_fn(|l| gr[l] * scale),
+                    };
+                    scatter8(&mut ga, ga_ * d + c, d, t, &v);
+                }
+            }
+        }
+    }
+    (dq, gd, ga)
+}
+
+/// `lo += (1 - t) g`, `hi += t g` on the 8 lanes at `at` of a table row and the row
+/// `d` after it.
+#[inline(always)]
+fn scatter8(table: &mut [f32], at: usize, d: usize, t: f32, g: &[f32; LANES]) {
+    let (lo, hi) = table[at..at + d + LANES].split_at_mut(d);
+    for l in 0..LANES {
+        lo[l] += (1.0 - t) * g[l];
+        hi[l] += t * g[l];
+    }
+}
+
+/// Per pair: `r` (and the max's winners) into `[d]` buffers, the head products, then
+/// [`GeoLookup::scatter`]. The reference of the fused gradient, and the path for widths
+/// that are not whole chunks of 8.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn scores_grad_rows_by_pass(
+    lk: &GeoLookup,
+    q: &[f32],
+    (td, ta): (&[f32], &[f32]),
     g: &[f32],
     heads: usize,
     d: usize,
@@ -620,6 +852,108 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn the_fused_row_gives_the_bits_of_the_pass_by_pass_row() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (n, k, d, heads) = (23, 3, 32, 4);
+        let geo = GeoIndices {
+            n,
+            k,
+            rho: (0..n * n).map(|_| rng.random_range(0.0f32..2.6)).collect(),
+            theta: (0..n * n * k)
+                .map(|_| rng.random_range(0.0f32..12.0))
+                .collect(),
+        };
+        let mut vals = |len: usize| {
+            (0..len)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect::<Vec<f32>>()
+        };
+        let (td, ta, qt) = (vals(60 * d), vals(30 * d), vals(heads * n * d));
+        for reduction in [AngleReduction::Max, AngleReduction::Mean] {
+            let lk = GeoLookup {
+                geo: Arc::new(geo.clone()),
+                step_d: 0.05,
+                step_a: 0.5,
+                reduction,
+            };
+            let (bd, ba) = (
+                Blocks::new(&td, d, lk.step_d),
+                Blocks::new(&ta, d, lk.step_a),
+            );
+            for i in 0..n {
+                let fused = scores_row(&lk, &qt, &bd, &ba, heads, i);
+                let by_pass = scores_row_by_pass(&lk, &qt, &bd, &ba, heads, i);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&fused), bits(&by_pass), "{reduction:?}, row {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_fused_gradient_gives_the_bits_of_the_pass_by_pass_gradient() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let (n, k, d, heads) = (19, 3, 24, 4);
+        let geo = GeoIndices {
+            n,
+            k,
+            rho: (0..n * n).map(|_| rng.random_range(0.0f32..2.6)).collect(),
+            // Some angles share a cell, so that two scatters of one pair meet.
+            theta: (0..n * n * k)
+                .map(|e| match e % 7 {
+                    0 => 3.3,
+                    _ => rng.random_range(0.0f32..12.0),
+                })
+                .collect(),
+        };
+        let mut vals = |len: usize| {
+            (0..len)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect::<Vec<f32>>()
+        };
+        let (td, ta, q) = (vals(60 * d), vals(30 * d), vals(heads * n * d));
+        let mut g = vals(heads * n * n);
+        g[5] = 0.0; // a skipped head
+        for reduction in [AngleReduction::Max, AngleReduction::Mean] {
+            let lk = GeoLookup {
+                geo: Arc::new(geo.clone()),
+                step_d: 0.05,
+                step_a: 0.5,
+                reduction,
+            };
+            let blocks = (
+                Blocks::new(&td, d, lk.step_d),
+                Blocks::new(&ta, d, lk.step_a),
+            );
+            let fused = scores_grad_rows(
+                &lk,
+                &q,
+                (&td, &ta),
+                (&blocks.0, &blocks.1),
+                &g,
+                heads,
+                d,
+                2,
+                17,
+            );
+            let by_pass = scores_grad_rows_by_pass(&lk, &q, (&td, &ta), &g, heads, d, 2, 17);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fused.0), bits(&by_pass.0), "{reduction:?}: dq");
+            assert_eq!(
+                bits(&fused.1),
+                bits(&by_pass.1),
+                "{reduction:?}: distance table"
+            );
+            assert_eq!(
+                bits(&fused.2),
+                bits(&by_pass.2),
+                "{reduction:?}: angle table"
+            );
         }
     }
 
