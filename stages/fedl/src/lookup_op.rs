@@ -202,6 +202,8 @@ impl candle_core::CustomOp3 for GeoScores {
         let td = table_d.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let ta = table_a.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let g = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?; // [H, n, n]
+        let _span = d3former_common::profile::span("fedl.geo_scores.backward")
+            .flops(|| 2 * crate::flops::geo_scores(n, d, heads, lk.geo.k));
         let per_chunk = n.div_ceil(CHUNKS).max(1);
         let (bd, ba) = (
             Blocks::new(&td, d, lk.step_d),
@@ -955,6 +957,104 @@ mod tests {
                 "{reduction:?}: angle table"
             );
         }
+    }
+
+    /// `cargo test --release -p d3former-fedl kernel_timing -- --ignored --nocapture`: the
+    /// fused and the pass-by-pass kernels on one thread, interleaved, best of 15 each
+    /// (`FEDL_N` superpoints, d = 128, 4 heads, k = 3, tables of the sizes training samples
+    /// for the timing test's cloud: 1501 and 577 rows). Distances and angles are uniform
+    /// random here, so consecutive pairs hit unrelated table rows. On the smooth cloud of
+    /// `transformer::timing` the two backward kernels take about the same time; what bounds
+    /// them there is not measured yet.
+    #[test]
+    #[ignore]
+    fn kernel_timing() {
+        use rand::{Rng, SeedableRng};
+        use std::time::Instant;
+        let n: usize = std::env::var("FEDL_N")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(400);
+        let (k, d, heads) = (3, 128, 4);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let geo = GeoIndices {
+            n,
+            k,
+            rho: (0..n * n).map(|_| rng.random_range(0.0f32..20.0)).collect(),
+            theta: (0..n * n * k)
+                .map(|_| rng.random_range(0.0f32..12.0))
+                .collect(),
+        };
+        let mut vals = |len: usize| {
+            (0..len)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect::<Vec<f32>>()
+        };
+        let (td, ta, q, g) = (
+            vals(1501 * d),
+            vals(577 * d),
+            vals(heads * n * d),
+            vals(heads * n * n),
+        );
+        let lk = GeoLookup {
+            geo: Arc::new(geo),
+            step_d: 20.0 / 1500.0,
+            step_a: 12.0 / 576.0,
+            reduction: AngleReduction::Max,
+        };
+        let (bd, ba) = (
+            Blocks::new(&td, d, lk.step_d),
+            Blocks::new(&ta, d, lk.step_a),
+        );
+        let best = |f: &dyn Fn()| {
+            (0..15)
+                .map(|_| {
+                    let t = Instant::now();
+                    f();
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+                .fold(f64::MAX, f64::min)
+        };
+        let (mut fwd, mut bwd) = ([f64::MAX; 2], [f64::MAX; 2]);
+        for _ in 0..3 {
+            fwd[0] = fwd[0].min(best(&|| {
+                for i in 0..n {
+                    std::hint::black_box(scores_row(&lk, &q, &bd, &ba, heads, i));
+                }
+            }));
+            fwd[1] = fwd[1].min(best(&|| {
+                for i in 0..n {
+                    std::hint::black_box(scores_row_by_pass(&lk, &q, &bd, &ba, heads, i));
+                }
+            }));
+            bwd[0] = bwd[0].min(best(&|| {
+                std::hint::black_box(scores_grad_rows(
+                    &lk,
+                    &q,
+                    (&td, &ta),
+                    (&bd, &ba),
+                    &g,
+                    heads,
+                    d,
+                    0,
+                    n,
+                ));
+            }));
+            bwd[1] = bwd[1].min(best(&|| {
+                std::hint::black_box(scores_grad_rows_by_pass(
+                    &lk,
+                    &q,
+                    (&td, &ta),
+                    &g,
+                    heads,
+                    d,
+                    0,
+                    n,
+                ));
+            }));
+        }
+        eprintln!("n {n}, one thread, best ms: forward fused {:.1} / by pass {:.1} ({:.2}x); backward fused {:.1} / by pass {:.1} ({:.2}x)",
+            fwd[0], fwd[1], fwd[1] / fwd[0], bwd[0], bwd[1], bwd[1] / bwd[0]);
     }
 
     /// The fused scores op against the lookup op + a batched matmul: values and

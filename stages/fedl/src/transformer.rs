@@ -291,11 +291,13 @@ mod timing {
             let loss = (a.sum_all().unwrap() + b.sqr().unwrap().sum_all().unwrap()).unwrap();
             let fwd = t.elapsed().as_secs_f64();
             let t = std::time::Instant::now();
-            let _g = loss.backward().unwrap();
+            let (_g, spans) = d3former_common::profile::record(|| loss.backward().unwrap());
+            let kernel: f64 = spans.iter().map(|s| s.seconds).sum();
             eprintln!(
-                "n {n} {mode:?}: forward {:.0} ms, backward {:.0} ms",
+                "n {n} {mode:?}: forward {:.0} ms, backward {:.0} ms (position scores {:.0} ms)",
                 fwd * 1e3,
-                t.elapsed().as_secs_f64() * 1e3
+                t.elapsed().as_secs_f64() * 1e3,
+                kernel * 1e3
             );
         }
     }
