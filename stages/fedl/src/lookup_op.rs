@@ -19,7 +19,7 @@ use rayon::prelude::*;
 
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
-use crate::simd::{dot8, heads_major, LANES};
+use crate::simd::{dot8, heads_major};
 
 /// Row chunks of the backward's partial sums (fixed: thread-count independent).
 const CHUNKS: usize = 16;
@@ -205,10 +205,6 @@ impl candle_core::CustomOp3 for GeoScores {
         let _span = d3former_common::profile::span("fedl.geo_scores.backward")
             .flops(|| 2 * crate::flops::geo_scores(n, d, heads, lk.geo.k));
         let per_chunk = n.div_ceil(CHUNKS).max(1);
-        let (bd, ba) = (
-            Blocks::new(&td, d, lk.step_d),
-            Blocks::new(&ta, d, lk.step_a),
-        );
         // Per chunk of rows: dqt rows [rows, H, d] and table gradients.
         let parts: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = (0..CHUNKS)
             .into_par_iter()
@@ -216,8 +212,8 @@ impl candle_core::CustomOp3 for GeoScores {
                 scores_grad_rows(
                     lk,
                     &q,
-                    (&td, &ta),
-                    (&bd, &ba),
+                    &td,
+                    &ta,
                     &g,
                     heads,
                     d,
@@ -350,26 +346,14 @@ impl Blocks {
         }
     }
 
-    /// The block index of `x` (clamped to the table, as [`cell`]) and the weight `t`.
-    #[inline(always)]
-    fn cell(&self, x: f32) -> (usize, f32) {
-        let u = (x * self.inv_step).clamp(0.0, self.segments as f32);
-        let g = (u as usize).min(self.segments - 1);
-        (g, u - g as f32)
-    }
-
-    /// Block `g`: the table's row `g` and the difference to row `g + 1`.
-    #[inline(always)]
-    fn block(&self, g: usize) -> (&[f32], &[f32]) {
-        self.data[g * 2 * self.d..(g + 1) * 2 * self.d].split_at(self.d)
-    }
-
-    /// The block of `x` and the weight `t`.
+    /// The block of `x` (clamped to the table, as [`cell`]) and the weight `t`.
     #[inline(always)]
     fn lookup(&self, x: f32) -> (&[f32], &[f32], f32) {
-        let (g, t) = self.cell(x);
-        let (v, dv) = self.block(g);
-        (v, dv, t)
+        let u = (x * self.inv_step).clamp(0.0, self.segments as f32);
+        let g = (u as usize).min(self.segments - 1);
+        let blk = &self.data[g * 2 * self.d..(g + 1) * 2 * self.d];
+        let (v, dv) = blk.split_at(self.d);
+        (v, dv, u - g as f32)
     }
 }
 
@@ -378,103 +362,11 @@ crate::avx2_dispatch! {
     fn scores_row => scores_row_impl(lk: &GeoLookup, qt: &[f32], bd: &Blocks, ba: &Blocks, heads: usize, i: usize) -> Vec<f32>
 }
 
-/// Heads the register-blocked kernel keeps accumulators for.
-const MAX_HEADS: usize = 8;
-
-/// `v + t dv` on 8 lanes.
-#[inline(always)]
-fn lerp8(v: &[f32; LANES], dv: &[f32; LANES], t: f32) -> [f32; LANES] {
-    std::array::from_fn(|l| v[l] + t * dv[l])
-}
-
-/// The 8 lanes of `s` from `c` (callers step `c` over whole chunks of `s`).
-#[inline(always)]
-fn lanes(s: &[f32], c: usize) -> &[f32; LANES] {
-    s[c..c + LANES].try_into().expect("a whole chunk of lanes")
-}
-
-/// [`scores_row_by_pass`] with every pass over `d` fused into one, 8 lanes at a time: the
-/// angle reduction, `r` and the head products of a chunk stay in registers instead of
-/// going through two `[d]` buffers (about half the loads and stores). Per component it
-/// performs the same operations in the same order, and each head's 8 lane accumulators
-/// are those of [`dot8`], so the scores are bit-identical
-/// (`tests::the_fused_row_gives_the_bits_of_the_pass_by_pass_row`).
+/// Per pair: the angle reduction over `k` lerps, then `r`, then one dot product per head,
+/// each a straight loop over `d` (zipped slices, 8-lane accumulators) that the compiler
+/// vectorises without bounds checks.
 #[inline(always)]
 fn scores_row_impl(
-    lk: &GeoLookup,
-    qt: &[f32],
-    bd: &Blocks,
-    ba: &Blocks,
-    heads: usize,
-    i: usize,
-) -> Vec<f32> {
-    if !bd.d.is_multiple_of(LANES) || heads > MAX_HEADS {
-        return scores_row_by_pass(lk, qt, bd, ba, heads, i);
-    }
-    match lk.reduction {
-        AngleReduction::Max => fused_row::<true>(lk, qt, bd, ba, heads, i),
-        AngleReduction::Mean => fused_row::<false>(lk, qt, bd, ba, heads, i),
-    }
-}
-
-/// [`scores_row_impl`] for one angle reduction (`IS_MAX`), fixed at compile time so that
-/// the chunk loop has no branch.
-#[inline(always)]
-fn fused_row<const IS_MAX: bool>(
-    lk: &GeoLookup,
-    qt: &[f32],
-    bd: &Blocks,
-    ba: &Blocks,
-    heads: usize,
-    i: usize,
-) -> Vec<f32> {
-    let (n, k, d) = (lk.geo.n, lk.geo.k, bd.d);
-    let scale = if IS_MAX { 1.0 } else { 1.0 / k.max(1) as f32 };
-    let init = if IS_MAX { f32::NEG_INFINITY } else { 0.0 };
-    let q: Vec<&[f32]> = (0..heads)
-        .map(|h| &qt[(h * n + i) * d..(h * n + i + 1) * d])
-        .collect();
-    let mut out = vec![0.0f32; heads * n];
-    let mut angles: Vec<(&[f32], &[f32], f32)> = Vec::with_capacity(k);
-    for j in 0..n {
-        let p = i * n + j;
-        angles.clear();
-        angles.extend(
-            lk.geo.theta[p * k..(p + 1) * k]
-                .iter()
-                .map(|&x| ba.lookup(x)),
-        );
-        let (vd, dvd, td) = bd.lookup(lk.geo.rho[p]);
-        let mut acc = [[0.0f32; LANES]; MAX_HEADS];
-        for chunk in 0..d / LANES {
-            let c = chunk * LANES;
-            let mut reduced = [init; LANES];
-            for &(v, dv, t) in &angles {
-                let f = lerp8(lanes(v, c), lanes(dv, c), t);
-                reduced = match IS_MAX {
-                    true => std::array::from_fn(|l| reduced[l].max(f[l])),
-                    false => std::array::from_fn(|l| reduced[l] + f[l]),
-                };
-            }
-            let f = lerp8(lanes(vd, c), lanes(dvd, c), td);
-            let r: [f32; LANES] = std::array::from_fn(|l| f[l] + reduced[l] * scale);
-            for (acc, qh) in acc.iter_mut().zip(&q) {
-                let qh = lanes(qh, c);
-                *acc = std::array::from_fn(|l| acc[l] + qh[l] * r[l]);
-            }
-        }
-        for (h, acc) in acc.iter().take(heads).enumerate() {
-            out[h * n + j] = acc.iter().sum();
-        }
-    }
-    out
-}
-
-/// Per pair: the angle reduction over `k` lerps, then `r`, then one dot product per head,
-/// each a straight loop over `d` (zipped slices, 8-lane accumulators). The reference of
-/// the fused row, and the path for widths that are not whole chunks of 8.
-#[inline(always)]
-fn scores_row_by_pass(
     lk: &GeoLookup,
     qt: &[f32],
     bd: &Blocks,
@@ -524,7 +416,7 @@ fn scores_row_by_pass(
 
 crate::avx2_dispatch! {
     /// Gradients from rows `lo..hi`: `dqt` rows `[hi - lo, H, d]` and both tables' partial sums.
-    fn scores_grad_rows => scores_grad_rows_impl(lk: &GeoLookup, q: &[f32], tables: (&[f32], &[f32]), blocks: (&Blocks, &Blocks), g: &[f32], heads: usize, d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>)
+    fn scores_grad_rows => scores_grad_rows_impl(lk: &GeoLookup, q: &[f32], td: &[f32], ta: &[f32], g: &[f32], heads: usize, d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -532,132 +424,8 @@ crate::avx2_dispatch! {
 fn scores_grad_rows_impl(
     lk: &GeoLookup,
     q: &[f32],
-    tables: (&[f32], &[f32]),
-    blocks: (&Blocks, &Blocks),
-    g: &[f32],
-    heads: usize,
-    d: usize,
-    lo: usize,
-    hi: usize,
-) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    if !d.is_multiple_of(LANES) || heads > MAX_HEADS {
-        return scores_grad_rows_by_pass(lk, q, tables, g, heads, d, lo, hi);
-    }
-    match lk.reduction {
-        AngleReduction::Max => fused_grad_rows::<true>(lk, q, blocks, g, heads, lo, hi),
-        AngleReduction::Mean => fused_grad_rows::<false>(lk, q, blocks, g, heads, lo, hi),
-    }
-}
-
-/// [`scores_grad_rows_by_pass`] fused per chunk of 8 lanes, as [`fused_row`]: `r` and the
-/// winners of a chunk, then `dq += g r` per head, `dr = sum_h g q` in registers, and the
-/// chunk's share of the table scatters. Every memory location gets the same updates in
-/// the same order, so the gradients are bit-identical
-/// (`tests::the_fused_gradient_gives_the_bits_of_the_pass_by_pass_gradient`).
-#[inline(always)]
-fn fused_grad_rows<const IS_MAX: bool>(
-    lk: &GeoLookup,
-    q: &[f32],
-    (bd, ba): (&Blocks, &Blocks),
-    g: &[f32],
-    heads: usize,
-    lo: usize,
-    hi: usize,
-) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let (n, k, d) = (lk.geo.n, lk.geo.k, bd.d);
-    let scale = if IS_MAX { 1.0 } else { 1.0 / k.max(1) as f32 };
-    let init = if IS_MAX { f32::NEG_INFINITY } else { 0.0 };
-    // Table gradients: row `g` of a table is block `g`'s value half, as `cell` indexes.
-    let (mut gd, mut ga) = (
-        vec![0.0f32; (bd.segments + 1) * d],
-        vec![0.0f32; (ba.segments + 1) * d],
-    );
-    let mut dq = vec![0.0f32; (hi - lo) * heads * d];
-    let mut angles: Vec<(usize, f32)> = Vec::with_capacity(k);
-    let mut gh = [0.0f32; MAX_HEADS];
-    for i in lo..hi {
-        let qi: Vec<&[f32]> = (0..heads)
-            .map(|h| &q[(h * n + i) * d..(h * n + i + 1) * d])
-            .collect();
-        for j in 0..n {
-            let p = i * n + j;
-            for (h, gh) in gh.iter_mut().enumerate().take(heads) {
-                *gh = g[(h * n + i) * n + j];
-            }
-            angles.clear();
-            angles.extend(lk.geo.theta[p * k..(p + 1) * k].iter().map(|&x| ba.cell(x)));
-            let (cd, td) = bd.cell(lk.geo.rho[p]);
-            let dq_row = &mut dq[(i - lo) * heads * d..(i - lo + 1) * heads * d];
-            for chunk in 0..d / LANES {
-                let c = chunk * LANES;
-                let mut reduced = [init; LANES];
-                let mut win = [0u8; LANES];
-                for (m, &(ga_, t)) in angles.iter().enumerate() {
-                    let (v, dv) = ba.block(ga_);
-                    let f = lerp8(lanes(v, c), lanes(dv, c), t);
-                    if IS_MAX {
-                        let m = m as u8;
-                        for l in 0..LANES {
-                            let better = f[l] > reduced[l];
-                            reduced[l] = if better { f[l] } else { reduced[l] };
-                            win[l] = if better { m } else { win[l] };
-                        }
-                    } else {
-                        reduced = std::array::from_fn(|l| reduced[l] + f[l]);
-                    }
-                }
-                let (v, dv) = bd.block(cd);
-                let f = lerp8(lanes(v, c), lanes(dv, c), td);
-                let r: [f32; LANES] = std::array::from_fn(|l| f[l] + reduced[l] * scale);
-                let mut gr = [0.0f32; LANES];
-                for h in 0..heads {
-                    let gh = gh[h];
-                    if gh == 0.0 {
-                        continue;
-                    }
-                    let dqh = &mut dq_row[h * d + c..h * d + c + LANES];
-                    for l in 0..LANES {
-                        dqh[l] += gh * r[l];
-                    }
-                    let qh = lanes(qi[h], c);
-                    gr = std::array::from_fn(|l| gr[l] + gh * qh[l]);
-                }
-                scatter8(&mut gd, cd * d + c, d, td, &gr);
-                for (m, &(ga_, t)) in angles.iter().enumerate() {
-                    let v: [f32; LANES] = match IS_MAX {
-                        true => {
-                            std::array::from_fn(|l| if win[l] == m as u8 { gr[l] } else { 0.0 })
-                        }
-                        false => std::array::from_fn(|l| gr[l] * scale),
-                    };
-                    scatter8(&mut ga, ga_ * d + c, d, t, &v);
-                }
-            }
-        }
-    }
-    (dq, gd, ga)
-}
-
-/// `lo += (1 - t) g`, `hi += t g` on the 8 lanes at `at` of a table row and the row
-/// `d` after it.
-#[inline(always)]
-fn scatter8(table: &mut [f32], at: usize, d: usize, t: f32, g: &[f32; LANES]) {
-    let (lo, hi) = table[at..at + d + LANES].split_at_mut(d);
-    for l in 0..LANES {
-        lo[l] += (1.0 - t) * g[l];
-        hi[l] += t * g[l];
-    }
-}
-
-/// Per pair: `r` (and the max's winners) into `[d]` buffers, the head products, then
-/// [`GeoLookup::scatter`]. The reference of the fused gradient, and the path for widths
-/// that are not whole chunks of 8.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn scores_grad_rows_by_pass(
-    lk: &GeoLookup,
-    q: &[f32],
-    (td, ta): (&[f32], &[f32]),
+    td: &[f32],
+    ta: &[f32],
     g: &[f32],
     heads: usize,
     d: usize,
@@ -855,206 +623,6 @@ mod tests {
                 }
             }
         }
-    }
-
-    #[test]
-    fn the_fused_row_gives_the_bits_of_the_pass_by_pass_row() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let (n, k, d, heads) = (23, 3, 32, 4);
-        let geo = GeoIndices {
-            n,
-            k,
-            rho: (0..n * n).map(|_| rng.random_range(0.0f32..2.6)).collect(),
-            theta: (0..n * n * k)
-                .map(|_| rng.random_range(0.0f32..12.0))
-                .collect(),
-        };
-        let mut vals = |len: usize| {
-            (0..len)
-                .map(|_| rng.random_range(-1.0f32..1.0))
-                .collect::<Vec<f32>>()
-        };
-        let (td, ta, qt) = (vals(60 * d), vals(30 * d), vals(heads * n * d));
-        for reduction in [AngleReduction::Max, AngleReduction::Mean] {
-            let lk = GeoLookup {
-                geo: Arc::new(geo.clone()),
-                step_d: 0.05,
-                step_a: 0.5,
-                reduction,
-            };
-            let (bd, ba) = (
-                Blocks::new(&td, d, lk.step_d),
-                Blocks::new(&ta, d, lk.step_a),
-            );
-            for i in 0..n {
-                let fused = scores_row(&lk, &qt, &bd, &ba, heads, i);
-                let by_pass = scores_row_by_pass(&lk, &qt, &bd, &ba, heads, i);
-                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&fused), bits(&by_pass), "{reduction:?}, row {i}");
-            }
-        }
-    }
-
-    #[test]
-    fn the_fused_gradient_gives_the_bits_of_the_pass_by_pass_gradient() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-        let (n, k, d, heads) = (19, 3, 24, 4);
-        let geo = GeoIndices {
-            n,
-            k,
-            rho: (0..n * n).map(|_| rng.random_range(0.0f32..2.6)).collect(),
-            // Some angles share a cell, so that two scatters of one pair meet.
-            theta: (0..n * n * k)
-                .map(|e| match e % 7 {
-                    0 => 3.3,
-                    _ => rng.random_range(0.0f32..12.0),
-                })
-                .collect(),
-        };
-        let mut vals = |len: usize| {
-            (0..len)
-                .map(|_| rng.random_range(-1.0f32..1.0))
-                .collect::<Vec<f32>>()
-        };
-        let (td, ta, q) = (vals(60 * d), vals(30 * d), vals(heads * n * d));
-        let mut g = vals(heads * n * n);
-        g[5] = 0.0; // a skipped head
-        for reduction in [AngleReduction::Max, AngleReduction::Mean] {
-            let lk = GeoLookup {
-                geo: Arc::new(geo.clone()),
-                step_d: 0.05,
-                step_a: 0.5,
-                reduction,
-            };
-            let blocks = (
-                Blocks::new(&td, d, lk.step_d),
-                Blocks::new(&ta, d, lk.step_a),
-            );
-            let fused = scores_grad_rows(
-                &lk,
-                &q,
-                (&td, &ta),
-                (&blocks.0, &blocks.1),
-                &g,
-                heads,
-                d,
-                2,
-                17,
-            );
-            let by_pass = scores_grad_rows_by_pass(&lk, &q, (&td, &ta), &g, heads, d, 2, 17);
-            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&fused.0), bits(&by_pass.0), "{reduction:?}: dq");
-            assert_eq!(
-                bits(&fused.1),
-                bits(&by_pass.1),
-                "{reduction:?}: distance table"
-            );
-            assert_eq!(
-                bits(&fused.2),
-                bits(&by_pass.2),
-                "{reduction:?}: angle table"
-            );
-        }
-    }
-
-    /// `cargo test --release -p d3former-fedl kernel_timing -- --ignored --nocapture`: the
-    /// fused and the pass-by-pass kernels on one thread, interleaved, best of 15 each
-    /// (`FEDL_N` superpoints, d = 128, 4 heads, k = 3, tables of the sizes training samples
-    /// for the timing test's cloud: 1501 and 577 rows). Distances and angles are uniform
-    /// random here, so consecutive pairs hit unrelated table rows. On the smooth cloud of
-    /// `transformer::timing` the two backward kernels take about the same time; what bounds
-    /// them there is not measured yet.
-    #[test]
-    #[ignore]
-    fn kernel_timing() {
-        use rand::{Rng, SeedableRng};
-        use std::time::Instant;
-        let n: usize = std::env::var("FEDL_N")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(400);
-        let (k, d, heads) = (3, 128, 4);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let geo = GeoIndices {
-            n,
-            k,
-            rho: (0..n * n).map(|_| rng.random_range(0.0f32..20.0)).collect(),
-            theta: (0..n * n * k)
-                .map(|_| rng.random_range(0.0f32..12.0))
-                .collect(),
-        };
-        let mut vals = |len: usize| {
-            (0..len)
-                .map(|_| rng.random_range(-1.0f32..1.0))
-                .collect::<Vec<f32>>()
-        };
-        let (td, ta, q, g) = (
-            vals(1501 * d),
-            vals(577 * d),
-            vals(heads * n * d),
-            vals(heads * n * n),
-        );
-        let lk = GeoLookup {
-            geo: Arc::new(geo),
-            step_d: 20.0 / 1500.0,
-            step_a: 12.0 / 576.0,
-            reduction: AngleReduction::Max,
-        };
-        let (bd, ba) = (
-            Blocks::new(&td, d, lk.step_d),
-            Blocks::new(&ta, d, lk.step_a),
-        );
-        let best = |f: &dyn Fn()| {
-            (0..15)
-                .map(|_| {
-                    let t = Instant::now();
-                    f();
-                    t.elapsed().as_secs_f64() * 1e3
-                })
-                .fold(f64::MAX, f64::min)
-        };
-        let (mut fwd, mut bwd) = ([f64::MAX; 2], [f64::MAX; 2]);
-        for _ in 0..3 {
-            fwd[0] = fwd[0].min(best(&|| {
-                for i in 0..n {
-                    std::hint::black_box(scores_row(&lk, &q, &bd, &ba, heads, i));
-                }
-            }));
-            fwd[1] = fwd[1].min(best(&|| {
-                for i in 0..n {
-                    std::hint::black_box(scores_row_by_pass(&lk, &q, &bd, &ba, heads, i));
-                }
-            }));
-            bwd[0] = bwd[0].min(best(&|| {
-                std::hint::black_box(scores_grad_rows(
-                    &lk,
-                    &q,
-                    (&td, &ta),
-                    (&bd, &ba),
-                    &g,
-                    heads,
-                    d,
-                    0,
-                    n,
-                ));
-            }));
-            bwd[1] = bwd[1].min(best(&|| {
-                std::hint::black_box(scores_grad_rows_by_pass(
-                    &lk,
-                    &q,
-                    (&td, &ta),
-                    &g,
-                    heads,
-                    d,
-                    0,
-                    n,
-                ));
-            }));
-        }
-        eprintln!("n {n}, one thread, best ms: forward fused {:.1} / by pass {:.1} ({:.2}x); backward fused {:.1} / by pass {:.1} ({:.2}x)",
-            fwd[0], fwd[1], fwd[1] / fwd[0], bwd[0], bwd[1], bwd[1] / bwd[0]);
     }
 
     /// The fused scores op against the lookup op + a batched matmul: values and

@@ -1,7 +1,7 @@
 //! The CPU kernels' shared pieces: AVX2 dispatch with a bit-identical baseline, an
 //! 8-lane dot product, and the head-major layout of per-row score blocks.
 
-pub(crate) const LANES: usize = 8;
+const LANES: usize = 8;
 
 /// Per-row `[H, n]` score blocks -> one `[H, n, n]` row-major buffer.
 pub(crate) fn heads_major(rows: &[Vec<f32>], heads: usize, n: usize) -> Vec<f32> {

@@ -292,7 +292,14 @@ mod timing {
             let fwd = t.elapsed().as_secs_f64();
             let t = std::time::Instant::now();
             let (_g, spans) = d3former_common::profile::record(|| loss.backward().unwrap());
-            let kernel: f64 = spans.iter().map(|s| s.seconds).sum();
+            for t in d3former_common::profile::totals(&spans) {
+                eprintln!("  {} x{}: {:.0} ms", t.name, t.calls, t.seconds * 1e3);
+            }
+            let kernel: f64 = spans
+                .iter()
+                .filter(|s| s.name == "fedl.geo_scores.backward")
+                .map(|s| s.seconds)
+                .sum();
             eprintln!(
                 "n {n} {mode:?}: forward {:.0} ms, backward {:.0} ms (position scores {:.0} ms)",
                 fwd * 1e3,
