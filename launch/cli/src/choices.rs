@@ -105,3 +105,16 @@ mod tests {
         }
     }
 }
+
+/// Which learned model a command runs: weights and preset (flattened into every command
+/// that has a learned path and resolves the model as `register` does).
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct LearnedModelArgs {
+    /// Learned method: weights (.safetensors); default: the model embedded in the binary.
+    #[arg(long)]
+    pub model: Option<std::path::PathBuf>,
+    /// Learned method: preset name or config TOML (default: config.toml beside --model,
+    /// else indoor-small / outdoor-small by scene).
+    #[arg(long)]
+    pub preset: Option<String>,
+}

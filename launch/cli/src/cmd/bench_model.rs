@@ -17,7 +17,7 @@ use d3former_common::profile::{self, SpanTotal};
 use d3former_common::PointCloud;
 use serde::Serialize;
 
-use crate::choices::EstimatorArg;
+use crate::choices::{EstimatorArg, LearnedModelArgs};
 use d3former_model::registration::{Method, RegisterOptions, Registrar};
 
 #[derive(clap::Args, Debug)]
@@ -30,12 +30,8 @@ pub struct ModelArgs {
     /// Seed of the generated pair (without SOURCE TARGET).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Weights (.safetensors); default: the model embedded in the binary.
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Preset name or config TOML (default: `config.toml` beside --model, else by scene).
-    #[arg(long)]
-    pub preset: Option<String>,
+    #[command(flatten)]
+    pub learned: LearnedModelArgs,
     /// Pose estimator (as `register`).
     #[arg(long, value_enum, default_value_t = EstimatorArg::Ransac)]
     pub estimator: EstimatorArg,
@@ -261,8 +257,8 @@ pub fn run(args: ModelArgs) -> anyhow::Result<()> {
         method: Method::Learned,
         estimator: args.estimator.into(),
         ransac_iters: args.ransac_iters,
-        model: args.model.clone(),
-        preset: args.preset.clone(),
+        model: args.learned.model.clone(),
+        preset: args.learned.preset.clone(),
         ..RegisterOptions::default()
     };
     let scene = opts.scene_for(&source, &target);

@@ -20,7 +20,7 @@ use d3former_common::metrics::{
 use d3former_common::Transform;
 use serde::Serialize;
 
-use crate::choices::EstimatorArg;
+use crate::choices::{EstimatorArg, LearnedModelArgs};
 use d3former_model::registration::{Method, RegisterOptions, Registrar, Scene};
 
 #[derive(clap::Args, Debug)]
@@ -52,12 +52,8 @@ pub struct RotationArgs {
     /// Seed of every random choice (RANSAC sampling).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Learned method: weights (.safetensors); default: the model embedded in the binary.
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Learned method: preset name or config TOML.
-    #[arg(long)]
-    pub preset: Option<String>,
+    #[command(flatten)]
+    pub learned: LearnedModelArgs,
     /// Only these rotations of the sweep, by label, separated by `;` (e.g. `identity;x 90;(1,1,1) 135`); default:
     /// all 25.
     #[arg(long, value_delimiter = ';')]
@@ -116,8 +112,8 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
             voxel_size_m: None,
             ransac_iters: args.ransac_iters,
             seed: args.seed,
-            model: args.model.clone(),
-            preset: args.preset.clone(),
+            model: args.learned.model.clone(),
+            preset: args.learned.preset.clone(),
             samples: 5000,
             rotations: args.rotations,
             ..RegisterOptions::default()

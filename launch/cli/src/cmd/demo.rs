@@ -7,6 +7,7 @@ use anyhow::Context;
 use d3former_common::io::write_npy_cloud;
 use d3former_common::metrics::{rre_deg, rte_m};
 
+use crate::choices::LearnedModelArgs;
 use d3former_model::registration::Method;
 use d3former_pipeline::config::PipelineConfig;
 use d3former_pipeline::launcher::{launch, LaunchRequest};
@@ -31,12 +32,8 @@ pub struct DemoArgs {
     /// Correspondence front end (learned: backbone -> fedl -> rkdl processes).
     #[arg(long, value_enum, default_value_t = Method::Fpfh)]
     pub method: Method,
-    /// Learned path: weights (default: the embedded model).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Learned path: preset name or config TOML.
-    #[arg(long)]
-    pub preset: Option<String>,
+    #[command(flatten)]
+    pub learned: LearnedModelArgs,
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<()> {
@@ -72,10 +69,11 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         method: args.method,
         ransac_iters: args.ransac_iters,
         model: args
+            .learned
             .model
             .as_ref()
             .map(|m| m.to_string_lossy().into_owned()),
-        preset: args.preset.clone(),
+        preset: args.learned.preset.clone(),
         ..PipelineConfig::default()
     };
     let chain = if args.method == Method::Learned {

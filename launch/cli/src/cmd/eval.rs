@@ -25,7 +25,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::eval_pairs::{load_pairs, EvalPair};
-use crate::choices::{Benchmark, EstimatorArg, FpfhNnArg};
+use crate::choices::{Benchmark, EstimatorArg, FpfhNnArg, LearnedModelArgs};
 use d3former_model::keypoint_metrics::{
     mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS,
 };
@@ -71,12 +71,8 @@ pub struct EvalArgs {
     /// (e.g. a synthetic dataset's `splits/test.txt`).
     #[arg(long)]
     pub scenes: Option<PathBuf>,
-    /// Learned method: weights (.safetensors); default: the model embedded in the binary.
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Learned method: preset name or config TOML (default: config.toml beside --model).
-    #[arg(long)]
-    pub preset: Option<String>,
+    #[command(flatten)]
+    pub learned: LearnedModelArgs,
     /// Learned: superpoint budget per cloud (default: the preset's `max_superpoints`).
     #[arg(long)]
     pub max_superpoints: Option<usize>,
@@ -221,8 +217,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             voxel_size_m: args.voxel_size,
             ransac_iters: args.ransac_iters,
             seed: args.seed,
-            model: args.model.clone(),
-            preset: args.preset.clone(),
+            model: args.learned.model.clone(),
+            preset: args.learned.preset.clone(),
             samples: samples.unwrap_or(5000),
             fpfh_nn: args.fpfh_nn.into(),
             max_superpoints: args.max_superpoints,

@@ -9,7 +9,7 @@ use d3former_common::metrics::{rre_deg, rte_m};
 use d3former_common::{PointCloud, Transform};
 use serde_json::json;
 
-use crate::choices::{EstimatorArg, FpfhNnArg};
+use crate::choices::{EstimatorArg, FpfhNnArg, LearnedModelArgs};
 use d3former_model::registration::{Method, RegisterOptions, Registrar, Registration, Scene};
 use d3former_pipeline::results::result_fields;
 
@@ -49,13 +49,8 @@ pub struct RegisterArgs {
     /// Print one JSON object instead of the matrix.
     #[arg(long)]
     pub json: bool,
-    /// Learned method: weights (.safetensors); default: the model embedded in the binary.
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Learned method: preset name or config TOML (default: config.toml beside --model,
-    /// else indoor-small / outdoor-small by scene).
-    #[arg(long)]
-    pub preset: Option<String>,
+    #[command(flatten)]
+    pub learned: LearnedModelArgs,
     /// A NaN / infinite point is an error (exit 2) instead of being dropped and counted.
     #[arg(long)]
     pub strict: bool,
@@ -96,8 +91,8 @@ impl RegisterArgs {
             voxel_size_m: self.voxel_size,
             ransac_iters: self.ransac_iters,
             seed: self.seed,
-            model: self.model.clone(),
-            preset: self.preset.clone(),
+            model: self.learned.model.clone(),
+            preset: self.learned.preset.clone(),
             samples: self.samples.unwrap_or(RegisterOptions::default().samples),
             fpfh_nn: self.fpfh_nn.into(),
             max_superpoints: self.max_superpoints,

@@ -18,7 +18,7 @@ use anyhow::Context;
 use d3former_common::io::{read_cloud, read_transform};
 use d3former_pose::Estimator;
 
-use crate::choices::FpfhNnArg;
+use crate::choices::{FpfhNnArg, LearnedModelArgs};
 
 pub use child::ScaleSample;
 pub use fit::growth_exponent;
@@ -48,12 +48,8 @@ pub struct ScaleOptions {
     /// Learned: Table 1 sample count.
     #[arg(long, default_value_t = 5000)]
     pub samples: usize,
-    /// Learned: weights (default: the embedded model).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Learned: preset name or config TOML.
-    #[arg(long)]
-    pub preset: Option<String>,
+    #[command(flatten)]
+    pub learned: LearnedModelArgs,
     /// Learned: superpoint budget per cloud (default: the preset's `max_superpoints`).
     #[arg(long)]
     pub max_superpoints: Option<usize>,
@@ -75,10 +71,10 @@ impl ScaleOptions {
         if let Some(g) = &self.gt {
             a.push(format!("--gt={}", path(g)));
         }
-        if let Some(m) = &self.model {
+        if let Some(m) = &self.learned.model {
             a.push(format!("--model={}", path(m)));
         }
-        if let Some(p) = &self.preset {
+        if let Some(p) = &self.learned.preset {
             a.push(format!("--preset={p}"));
         }
         if let Some(n) = self.max_superpoints {
@@ -101,8 +97,8 @@ impl ScaleOptions {
             scene: Some(scene),
             ransac_iters: self.ransac_iters,
             seed: self.seed,
-            model: self.model.clone(),
-            preset: self.preset.clone(),
+            model: self.learned.model.clone(),
+            preset: self.learned.preset.clone(),
             samples: self.samples,
             max_superpoints: self.max_superpoints,
             fpfh_nn: self.fpfh_nn.into(),
