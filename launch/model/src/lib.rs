@@ -12,6 +12,7 @@ pub mod hints;
 pub mod keypoint_metrics;
 pub mod learned;
 pub mod registration;
+pub mod train_forward;
 pub mod weights;
 
 use std::collections::HashMap;

@@ -28,9 +28,7 @@ use serde::{Deserialize, Serialize};
 use crate::exit::RegistrationFailed;
 use crate::fitness::{evaluate_clouds, Fitness};
 use crate::hints;
-use crate::learned::{
-    describe_learned, fedl_stage, match_learned, rkdl_on_feats, CloudModel, FedlOutput,
-};
+use crate::learned::{describe_learned, fedl_stage, rkdl_on_feats, CloudModel, FedlOutput};
 use crate::{Model, ModelConfig, ModelWeights};
 use d3former_backbone::KpConvFpn;
 use d3former_fedl::Fedl;
@@ -411,11 +409,9 @@ impl Registrar {
                     .describe(cloud)
                     .context("FPFH description failed")?,
             )),
-            Some(model) => Ok(CloudFeatures::Learned(Box::new(describe_learned(
-                model.as_ref(),
-                cloud,
-                self.opts.max_superpoints,
-            )?))),
+            Some(model) => Ok(CloudFeatures::Learned(Box::new(
+                model.prepare(cloud, self.opts.max_superpoints)?,
+            ))),
         }
     }
 
@@ -443,7 +439,8 @@ impl Registrar {
         source: &LearnedCloud,
         target: &LearnedCloud,
     ) -> anyhow::Result<d3former_rkdl::RkdlOutput> {
-        match_learned(self.learned_model()?, source, target, self.opts.samples)
+        self.learned_model()?
+            .infer(source, target, self.opts.samples)
     }
 
     fn learned_model(&self) -> anyhow::Result<&Model> {

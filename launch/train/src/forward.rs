@@ -1,22 +1,19 @@
-//! The training forward of the real model on one pair and its losses
-//! (GeoTransformer's training branch): each stage's own training forward (the backbone's
-//! differentiable fused KPConv, FEDL with the differentiable lookup embedding, RKDL's
-//! `Rkdl::forward_train` on at most 128 GT superpoint pairs), the circle loss on FEDL's
-//! superpoint features and the fine NLL on RKDL's log assignment.
+//! The losses of one training pair around the model's training forward
+//! ([`Model::forward_coarse`], then [`Model::forward_fine`] on at most 128 GT superpoint
+//! pairs): the circle loss on FEDL's superpoint features and the fine NLL on RKDL's log
+//! assignment.
 
-use anyhow::{Context, Result};
-use candle_core::{DType, Device, Tensor};
-use d3former_backbone::{KpConvFpn, KpConvPath, PyramidTensors};
-use d3former_common::geometry::{build_pyramid, limit_points, voxel_downsample, Pyramid};
+use anyhow::Result;
+use candle_core::{DType, Tensor};
 use d3former_common::Transform;
-use d3former_fedl::{salient_masks, EmbeddingMode, FedlInput};
-use d3former_rkdl::{point_to_node_partition, PatchSide, Patches};
+use d3former_rkdl::Patches;
 use serde::{Deserialize, Serialize};
 
 use super::loss_circle::{circle_loss, CircleLossConfig};
 use super::loss_fine::{fine_loss, FineLabels, PatchPoints};
 use super::targets::{node_overlaps, patch_points, sample_fine_targets};
-use d3former_model::{Model, ModelConfig};
+pub use d3former_model::train_forward::{PreparedCloud, Segmenter};
+use d3former_model::Model;
 
 /// Loss numbers (docs/method.md §11). Defaults: 3DMatch.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -57,40 +54,6 @@ impl LossConfig {
             ..Self::threedmatch()
         }
     }
-}
-
-/// Where the saliency segmentation of FEDL's intra attention comes from.
-#[derive(Clone, Copy)]
-pub enum Segmenter<'a> {
-    /// FEDL attention off (models [A]/[C]): no segmentation.
-    Off,
-    /// A frozen (pretrained baseline) backbone, as D3Former's recipe.
-    Frozen(&'a KpConvFpn),
-    /// The trained model's own backbone (its values only: the masks carry no gradient),
-    /// as `register` / `eval` segment. Needed once the backbone learns rotations: a frozen
-    /// rotation-naive backbone segments a turned cloud differently from an upright one.
-    Own,
-}
-
-/// One cloud ready for the backbone.
-pub struct PreparedCloud {
-    pub pyramid: Pyramid,
-    pub tensors: PyramidTensors,
-}
-
-/// Voxelises at the preset's size, applies its point limit (seeded subsample) and
-/// builds the pyramid.
-pub fn prepare_cloud(points: &[[f32; 3]], cfg: &ModelConfig, seed: u64) -> Result<PreparedCloud> {
-    let p = cfg.pyramid();
-    let mut pts = voxel_downsample(points, p.init_voxel_size)
-        .context("voxelising a training cloud")?
-        .points;
-    if let Some(limit) = cfg.point_limit {
-        pts = limit_points(pts, limit, seed);
-    }
-    let pyramid = build_pyramid(&pts, p).context("building the pyramid of a training cloud")?;
-    let tensors = PyramidTensors::new(&pyramid, &Device::Cpu)?;
-    Ok(PreparedCloud { pyramid, tensors })
 }
 
 /// Losses of one step; `total` carries the graph.
@@ -174,95 +137,36 @@ pub fn train_losses(
     cfg: &LossConfig,
     seed: u64,
 ) -> Result<Option<StepLosses>> {
-    let mut forward_ms = Vec::with_capacity(4);
+    let coarse = model.forward_coarse(target, source, seg)?;
+    let mut forward_ms = coarse.forward_ms.clone();
     let mut clock = std::time::Instant::now();
     let mut lap = |name: &'static str| {
         forward_ms.push((name, clock.elapsed().as_secs_f64() * 1e3));
         clock = std::time::Instant::now();
     };
-    // The fused KPConv kernel is differentiable (its own backward) and much faster
-    // than the generic gather path.
-    let bt = model
-        .backbone
-        .forward_with(&target.tensors, KpConvPath::Fused)?;
-    let bs = model
-        .backbone
-        .forward_with(&source.tensors, KpConvPath::Fused)?;
-    lap("backbone");
-    let (sal_t, sal_s) = match seg {
-        Segmenter::Off => (
-            vec![false; bt.superpoints.len()],
-            vec![false; bs.superpoints.len()],
-        ),
-        Segmenter::Frozen(bb) => {
-            let ft = bb.forward_inference(&target.tensors)?;
-            let fs = bb.forward_inference(&source.tensors)?;
-            let s = salient_masks(
-                &fs.superpoint_feats,
-                &fs.superpoint_neighbors,
-                &ft.superpoint_feats,
-                &ft.superpoint_neighbors,
-                model.cfg.fedl.salient_fraction,
-            )?;
-            (s.tgt_salient, s.src_salient)
-        }
-        Segmenter::Own => {
-            let s = salient_masks(
-                &bs.superpoint_feats,
-                &bs.superpoint_neighbors,
-                &bt.superpoint_feats,
-                &bt.superpoint_neighbors,
-                model.cfg.fedl.salient_fraction,
-            )?;
-            (s.tgt_salient, s.src_salient)
-        }
-    };
-    let (f_s, f_t) = model.fedl.forward_mode(
-        FedlInput {
-            points: &bs.superpoints,
-            feats: &bs.superpoint_feats,
-            salient: &sal_s,
-        },
-        FedlInput {
-            points: &bt.superpoints,
-            feats: &bt.superpoint_feats,
-            salient: &sal_t,
-        },
-        EmbeddingMode::Lookup,
-    )?;
-    lap("fedl");
+    let (bt, bs) = (&coarse.target, &coarse.source);
+    let (f_t, f_s) = (&coarse.target_feats, &coarse.source_feats);
+    let (pt, ps) = (&coarse.target_patches, &coarse.source_patches);
     let k = model.cfg.rkdl.num_points_in_patch;
-    let pt = point_to_node_partition(&bt.superpoints, &bt.dense_points, k)?;
-    let ps = point_to_node_partition(&bs.superpoints, &bs.dense_points, k)?;
     let r = cfg.matching_radius_m;
     let overlaps = node_overlaps(
         &bt.superpoints,
         &bt.dense_points,
-        &pt,
+        pt,
         &bs.superpoints,
         &bs.dense_points,
-        &ps,
+        ps,
         t_target_source,
         r,
     );
-    let coarse = circle_loss(&f_t, &f_s, &overlaps, &cfg.circle)?;
-    let spread = FeatureSpread::measure(&f_t, &f_s, &overlaps)?;
+    let coarse_loss = circle_loss(f_t, f_s, &overlaps, &cfg.circle)?;
+    let spread = FeatureSpread::measure(f_t, f_s, &overlaps)?;
     let pairs = sample_fine_targets(&overlaps, cfg.fine_min_overlap, cfg.fine_max_pairs, seed);
     lap("coarse");
     let mut fine = None;
     if !pairs.is_empty() {
         let (ti, si): (Vec<u32>, Vec<u32>) = pairs.iter().map(|p| (p.0, p.1)).unzip();
-        let side_t = PatchSide {
-            dense_feats: &bt.dense_feats,
-            patches: &pt,
-            nodes: &ti,
-        };
-        let side_s = PatchSide {
-            dense_feats: &bs.dense_feats,
-            patches: &ps,
-            nodes: &si,
-        };
-        let assigned = model.rkdl.forward_train(&side_t, &side_s)?;
+        let assigned = model.forward_fine(&coarse, &ti, &si)?;
         let (mt, ms) = (&assigned.target_masks, &assigned.source_masks);
         let pts = |p: &Patches, dense: &[[f32; 3]], nodes: &[u32]| -> Vec<[f32; 3]> {
             let all = patch_points(p, dense);
@@ -272,8 +176,8 @@ pub fn train_losses(
                 .collect()
         };
         let (xt, xs) = (
-            pts(&pt, &bt.dense_points, &ti),
-            pts(&ps, &bs.dense_points, &si),
+            pts(pt, &bt.dense_points, &ti),
+            pts(ps, &bs.dense_points, &si),
         );
         let labels = FineLabels::new(
             PatchPoints {
@@ -291,8 +195,8 @@ pub fn train_losses(
         fine = fine_loss(&assigned.log_assign, &labels)?;
     }
     lap("fine");
-    let (c_val, f_val) = (scalar(&coarse)?, scalar(&fine)?);
-    let total = match (coarse, fine) {
+    let (c_val, f_val) = (scalar(&coarse_loss)?, scalar(&fine)?);
+    let total = match (coarse_loss, fine) {
         (Some(c), Some(f)) => ((c * cfg.weight_coarse)? + (f * cfg.weight_fine)?)?,
         (Some(c), None) => (c * cfg.weight_coarse)?,
         (None, Some(f)) => (f * cfg.weight_fine)?,

@@ -22,7 +22,7 @@ use serde_json::json;
 
 use super::checkpoint::{load_checkpoint, save_checkpoint, TrainState};
 use super::data::{epoch_order, load_sample, mix_seed, DataConfig, PairSet};
-use super::forward::{prepare_cloud, train_losses, LossConfig, Segmenter};
+use super::forward::{train_losses, LossConfig, Segmenter};
 use super::optim::{clip_grad_norm, Adam, OptimConfig};
 use super::validate::validate;
 use d3former_model::{Model, ModelConfig};
@@ -119,6 +119,9 @@ fn frozen_backbone(cfg: &ModelConfig, tensors: HashMap<String, Tensor>) -> Resul
     Ok(KpConvFpn::new(vb.pp("backbone"), &cfg.backbone)?)
 }
 
+/// The model's trainable variables by name, sorted: the varmap is a `HashMap`, whose order
+/// changes from process to process, and every sum over variables (the per-module gradient
+/// norms of the log) must add in one order to give the same bits in every run.
 fn named_vars(model: &Model) -> Vec<(String, Var)> {
     let data = model
         .varmap
@@ -126,7 +129,9 @@ fn named_vars(model: &Model) -> Vec<(String, Var)> {
         .lock()
         .map(|d| d.clone())
         .unwrap_or_default();
-    data.into_iter().filter(|(n, _)| !is_buffer(n)).collect()
+    let mut vars: Vec<(String, Var)> = data.into_iter().filter(|(n, _)| !is_buffer(n)).collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    vars
 }
 
 /// A training run in `run_dir`.
@@ -323,8 +328,8 @@ impl Trainer {
         let pair = &self.train.pairs[epoch_order(seed, epoch, n as usize)[index as usize]];
         let s = load_sample(pair, &self.cfg.data, seed, (epoch, index, step), true)?;
         let sub = mix_seed(&[seed, 3, step]);
-        let pt = prepare_cloud(&s.target, &self.model.cfg, sub)?;
-        let ps = prepare_cloud(&s.source, &self.model.cfg, sub ^ 1)?;
+        let pt = self.model.prepare_training(&s.target, sub)?;
+        let ps = self.model.prepare_training(&s.source, sub ^ 1)?;
         let lr = self.cfg.optim.lr_at(step, epoch);
         let out = train_losses(
             &self.model,

@@ -184,3 +184,23 @@ fn a_stop_request_checkpoints_before_the_end() {
     )
     .is_err());
 }
+
+#[test]
+fn variables_come_in_one_order_whatever_the_varmap_s_hash_order() {
+    // Every VarMap hashes with its own random keys, so two builds of one model iterate
+    // their variables in different orders; the sums over variables must not.
+    let preset = tiny_preset();
+    let names = |m: &Model| -> Vec<String> { named_vars(m).into_iter().map(|(n, _)| n).collect() };
+    let first = names(&Model::random(&preset, 1).unwrap());
+    let mut sorted = first.clone();
+    sorted.sort();
+    assert_eq!(first, sorted);
+    for seed in 2..6 {
+        assert_eq!(names(&Model::random(&preset, seed).unwrap()), first);
+    }
+    let modules: Vec<String> = group_by_module(&named_vars(&Model::random(&preset, 7).unwrap()))
+        .into_iter()
+        .map(|(m, _)| m)
+        .collect();
+    assert_eq!(modules, ["backbone", "optimal_transport", "transformer"]);
+}

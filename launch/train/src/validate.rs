@@ -14,7 +14,6 @@ use serde::Serialize;
 
 use super::data::{load_sample, DataConfig, Layout, PairSet};
 use d3former_model::keypoint_metrics::{superpoint_pir, KeypointRadii};
-use d3former_model::learned::{describe_learned, match_learned};
 use d3former_model::Model;
 
 /// Validation metrics over the evaluated pairs.
@@ -88,10 +87,10 @@ pub fn validate(
         // The inference path itself, as `register` runs it (budget, segmentation by the
         // model's own backbone, LGR), on the pair's points as loaded.
         let (target, source) = (
-            describe_learned(model, &PointCloud::new(s.target.clone()), None)?,
-            describe_learned(model, &PointCloud::new(s.source.clone()), None)?,
+            model.prepare(&PointCloud::new(s.target.clone()), None)?,
+            model.prepare(&PointCloud::new(s.source.clone()), None)?,
         );
-        let out = match_learned(model, &source, &target, model.cfg.rkdl.samples)?;
+        let out = model.infer(&source, &target, model.cfg.rkdl.samples)?;
         irs.push(inlier_ratio(
             &out.correspondences,
             &s.t_target_source,
