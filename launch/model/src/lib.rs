@@ -86,7 +86,7 @@ impl Model {
 
     /// Every tensor to save: variables plus buffers (KPConv kernel points).
     pub fn tensors(&self) -> HashMap<String, Tensor> {
-        d3former_backbone::weights_io::model_tensors(&self.varmap, &self.backbone.named_buffers())
+        d3former_backbone::model_tensors(&self.varmap, &self.backbone.named_buffers())
     }
 
     /// Writes [`Self::tensors`] as safetensors.

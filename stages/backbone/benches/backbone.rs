@@ -11,9 +11,9 @@ use std::path::PathBuf;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use d3former_backbone::flops::backbone_flops;
 use d3former_backbone::{
-    frozen_var_builder, seeded_var_builder, BackboneConfig, KpConvFpn, KpConvPath, PyramidTensors,
+    backbone_flops, frozen_var_builder, seeded_var_builder, BackboneConfig, KpConvFpn, KpConvPath,
+    PyramidTensors,
 };
 use d3former_common::geometry::calibrate_neighbor_limits;
 use d3former_common::geometry::pyramid::build_pyramid;
@@ -141,7 +141,7 @@ fn ops(c: &mut Criterion) {
     let dev = Device::Cpu;
     let vb = frozen_var_builder(&VarMap::new(), 0, Default::default(), DType::F32, &dev);
     let x = Tensor::randn(0f32, 1., (5105, 64), &dev).expect("x");
-    let gn = d3former_backbone::group_norm::GroupNorm::new(vb.pp("gn"), 16, 64).expect("gn");
+    let gn = d3former_backbone::GroupNorm::new(vb.pp("gn"), 16, 64).expect("gn");
     let lin = candle_nn::linear(64, 128, vb.pp("lin")).expect("lin");
     let idx = Tensor::from_vec(
         (0..5105u32 * 24)
@@ -155,7 +155,7 @@ fn ops(c: &mut Criterion) {
     g.sample_size(30);
     g.bench_function("group_norm", |b| b.iter(|| gn.forward(&x).expect("gn")));
     g.bench_function("leaky_relu", |b| {
-        b.iter(|| d3former_backbone::ops::leaky_relu(&x).expect("lr"))
+        b.iter(|| d3former_backbone::leaky_relu(&x).expect("lr"))
     });
     g.bench_function("linear_64_128", |b| {
         b.iter(|| lin.forward(&x).expect("lin"))

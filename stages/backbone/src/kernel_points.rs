@@ -9,6 +9,7 @@
 //! the model is created; here initialisation is deterministic (no rotation) and an
 //! imported checkpoint brings its own (rotated) `kernel_points`.
 
+#[cfg(test)]
 use std::path::Path;
 
 use crate::error::{BackboneError, Result};
@@ -87,7 +88,8 @@ pub fn disposition(kernel_size: usize, radius: f64) -> Result<Vec<[f32; 3]>> {
 }
 
 /// Reads a binary little-endian PLY of `float64` (or `float32`) x, y, z vertices, as
-/// KPConv writes its disposition files.
+/// KPConv writes its disposition files (the tests compare our dispositions with them).
+#[cfg(test)]
 pub fn read_kernel_ply(path: &Path) -> Result<Vec<[f64; 3]>> {
     let err = |msg: String| BackboneError::File {
         path: path.to_path_buf(),

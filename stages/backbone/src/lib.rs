@@ -17,31 +17,37 @@
 //! # Ok(()) }
 //! ```
 
-pub mod backbone;
-pub mod blocks;
-pub mod checkpoint;
-pub mod config;
-pub mod error;
-pub mod flops;
-pub mod group_norm;
-pub mod init;
-pub mod kernel_points;
-pub mod kpconv;
-pub mod kpconv_fused;
-pub mod ops;
-pub mod output;
-pub mod pyramid_tensors;
-pub mod residual;
-pub mod torch_zip;
-pub mod weights_io;
+mod backbone;
+mod blocks;
+mod checkpoint;
+mod config;
+mod error;
+mod flops;
+mod group_norm;
+mod init;
+mod kernel_points;
+mod kpconv;
+mod kpconv_fused;
+mod ops;
+mod output;
+mod pyramid_tensors;
+mod residual;
+mod torch_zip;
+mod weights_io;
 
 pub use backbone::KpConvFpn;
+pub use checkpoint::{map_state_dict, read_torch_checkpoint, to_f32, ImportReport};
 pub use config::{BackboneConfig, KernelFrame};
 pub use error::{BackboneError, Result};
+pub use flops::{backbone_flops, block_flops, kpconv_flops};
+pub use group_norm::GroupNorm;
 pub use init::{frozen_var_builder, is_buffer, parameter_count, seeded_var_builder};
 pub use kpconv::KpConvPath;
+pub use ops::leaky_relu;
 pub use output::BackboneOutput;
 pub use pyramid_tensors::PyramidTensors;
+pub use torch_zip::write_torch_zip;
+pub use weights_io::{model_tensors, save_safetensors};
 #[cfg(test)]
 mod backbone_tests;
 

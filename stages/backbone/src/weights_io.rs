@@ -3,7 +3,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use candle_nn::VarMap;
 
 use crate::error::{BackboneError, Result};
@@ -33,10 +33,3 @@ pub fn save_safetensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Resul
     })
 }
 
-/// Reads every tensor of a safetensors file onto the CPU.
-pub fn load_safetensors(path: &Path) -> Result<HashMap<String, Tensor>> {
-    candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| BackboneError::File {
-        path: path.to_path_buf(),
-        msg: e.to_string(),
-    })
-}

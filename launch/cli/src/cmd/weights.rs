@@ -13,9 +13,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use candle_core::Tensor;
-use d3former_backbone::checkpoint::{map_state_dict, read_torch_checkpoint, to_f32, ImportReport};
-use d3former_backbone::is_buffer;
-use d3former_backbone::weights_io::save_safetensors;
+use d3former_backbone::{
+    is_buffer, map_state_dict, read_torch_checkpoint, save_safetensors, to_f32, ImportReport,
+};
 use d3former_model::{Model, ModelConfig};
 
 #[derive(clap::Args, Debug)]
@@ -168,7 +168,7 @@ fn print_report(r: &ImportReport, out: &Path) {
 mod tests {
     use super::*;
     use candle_core::{DType, Device};
-    use d3former_backbone::torch_zip::write_torch_zip;
+    use d3former_backbone::write_torch_zip;
 
     /// A fresh scratch directory (no tempfile dependency in this crate).
     fn scratch(name: &str) -> PathBuf {
