@@ -177,14 +177,14 @@ fn gt_files(data: &[u8]) {
 
 /// KITTI's text files: poses, calib, the pair list.
 fn kitti_text(data: &[u8]) {
-    use d3former_common::io::kitti;
+    use d3former_common::io::{read_calib_tr, read_pairs, read_poses};
     text_readers(
         "poses.txt",
         data,
         &[
-            |p| error_of(kitti::read_poses(p)),
-            |p| error_of(kitti::read_calib_tr(p)),
-            |p| error_of(kitti::read_pairs(p)),
+            |p| error_of(read_poses(p)),
+            |p| error_of(read_calib_tr(p)),
+            |p| error_of(read_pairs(p)),
         ],
     );
 }

@@ -8,18 +8,18 @@
 mod calibrate;
 mod eigen3;
 mod error;
-pub mod knn;
-pub mod local_frame;
-pub mod normals;
-pub mod pyramid;
-pub mod rotation;
-pub mod subset;
-pub mod voxel;
+mod knn;
+mod local_frame;
+mod normals;
+mod pyramid;
+mod rotation;
+mod subset;
+mod voxel;
 
 pub use calibrate::{calibrate_neighbor_limits, neighbor_count_limit};
 pub use error::GeometryError;
 pub use knn::{knn_batch, nearest_batch, radius_neighbors, radius_neighbors_with_tree, KdTree3};
-pub use local_frame::{local_frames, LocalFrame};
+pub use local_frame::{local_frames, to_frame, LocalFrame};
 pub use normals::{
     estimate_normals, estimate_normals_with_tree, normal_of_neighbourhood, NormalConfig,
     NormalOrientation,

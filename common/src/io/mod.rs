@@ -20,22 +20,22 @@
 //! [`KittiBenchmark`]. [`read_cloud`] picks the reader by extension.
 
 mod bytes;
-pub mod e57_scan;
+mod e57_scan;
 mod error;
-pub mod gt_files;
-pub mod kitti;
-pub mod las;
-pub mod npy;
-pub mod pcd;
-pub mod pcd_lzf;
-pub mod ply;
-pub mod ply_header;
-pub mod ply_write;
-pub mod text;
-pub mod threedmatch;
-pub mod transform;
-pub mod velodyne;
-pub mod xyz_text;
+mod gt_files;
+mod kitti;
+mod las;
+mod npy;
+mod pcd;
+mod pcd_lzf;
+mod ply;
+mod ply_header;
+mod ply_write;
+mod text;
+mod threedmatch;
+mod transform;
+mod velodyne;
+mod xyz_text;
 
 #[cfg(test)]
 mod tests;
@@ -47,7 +47,10 @@ pub use gt_files::{
     read_gt_info, read_gt_log, read_gt_overlap, write_gt_info, write_gt_log, write_gt_overlap,
     GtInfo, GtOverlap, GtPair,
 };
-pub use kitti::{KittiBenchmark, KittiPair, KittiPairId};
+pub use kitti::{
+    read_calib_tr, read_pairs, read_poses, write_pairs, write_poses, KittiBenchmark, KittiPair,
+    KittiPairId,
+};
 pub use las::read_las;
 pub use npy::{read_npy, read_npy_cloud, write_npy_cloud, write_npy_f64, NpyArray};
 pub use pcd::read_pcd;

@@ -15,7 +15,7 @@
 use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use d3former_backbone::{BackboneOutput, KpConvFpn, PyramidTensors};
-use d3former_common::geometry::pyramid::build_pyramid;
+use d3former_common::geometry::build_pyramid;
 use d3former_common::geometry::{
     limit_points, radius_neighbors, voxel_downsample, NeighborTable, Pyramid,
 };

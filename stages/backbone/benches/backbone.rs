@@ -15,8 +15,8 @@ use d3former_backbone::{
     backbone_flops, frozen_var_builder, seeded_var_builder, BackboneConfig, KpConvFpn, KpConvPath,
     PyramidTensors,
 };
+use d3former_common::geometry::build_pyramid;
 use d3former_common::geometry::calibrate_neighbor_limits;
-use d3former_common::geometry::pyramid::build_pyramid;
 
 fn shared_data() -> PathBuf {
     let mut dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use candle_core::{DType, Result as CResult, Tensor};
 use candle_nn::VarBuilder;
-use d3former_common::geometry::local_frame::{local_frames, LocalFrame};
+use d3former_common::geometry::{local_frames, LocalFrame};
 use d3former_common::profile;
 
 use crate::blocks::{ConvBlock, ConvGeometry, LastUnaryBlock, UnaryBlock};

@@ -3,7 +3,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
-use d3former_common::geometry::pyramid::build_pyramid;
+use d3former_common::geometry::build_pyramid;
 use rand::{Rng, SeedableRng};
 
 use crate::*;

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use candle_core::{Result, Tensor};
 use candle_nn::{linear, Linear, Module, VarBuilder};
 
-use d3former_common::geometry::local_frame::LocalFrame;
+use d3former_common::geometry::LocalFrame;
 
 use crate::group_norm::GroupNorm;
 use crate::kpconv::{KpConv, KpConvPath};

@@ -1,7 +1,7 @@
 //! Backbone configuration: GeoTransformer's 3DMatch numbers as the default, the named
 //! presets read from the model config TOMLs in `configs/`.
 
-use d3former_common::geometry::pyramid::PyramidConfig;
+use d3former_common::geometry::PyramidConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{BackboneError, Result};

@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use candle_core::{DType, Result, Tensor, D};
 use candle_nn::{Init, VarBuilder};
-use d3former_common::geometry::local_frame::LocalFrame;
+use d3former_common::geometry::LocalFrame;
 
 use crate::kernel_points::disposition;
 use crate::kpconv_fused;
@@ -217,7 +217,7 @@ mod tests {
     use super::*;
     use crate::pyramid_tensors::{LevelTensors, NeighborIndex, SHADOW_COORD};
     use candle_core::Device;
-    use d3former_common::geometry::pyramid::NeighborTable;
+    use d3former_common::geometry::NeighborTable;
     use std::collections::HashMap;
 
     fn level(points: Vec<[f32; 3]>, table: NeighborTable) -> LevelTensors {

@@ -11,8 +11,8 @@
 use std::sync::Arc;
 
 use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Storage, Tensor};
-use d3former_common::geometry::local_frame::{to_frame, LocalFrame};
-use d3former_common::geometry::pyramid::NeighborTable;
+use d3former_common::geometry::NeighborTable;
+use d3former_common::geometry::{to_frame, LocalFrame};
 use rayon::prelude::*;
 
 /// Runs `f` on the contiguous f32 CPU data of `t`.

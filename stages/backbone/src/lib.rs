@@ -6,7 +6,7 @@
 //!
 //! ```no_run
 //! # use d3former_backbone::*;
-//! # fn demo(pyramid: &d3former_common::geometry::pyramid::Pyramid, toml_text: &str) -> Result<()> {
+//! # fn demo(pyramid: &d3former_common::geometry::Pyramid, toml_text: &str) -> Result<()> {
 //! // toml_text: the text of configs/indoor-small.toml
 //! let cfg = BackboneConfig::from_model_toml(toml_text, "configs/indoor-small.toml")?;
 //! let varmap = candle_nn::VarMap::new();

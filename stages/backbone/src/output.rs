@@ -1,7 +1,7 @@
 //! What the backbone hands to the next stages.
 
 use candle_core::Tensor;
-use d3former_common::geometry::pyramid::NeighborTable;
+use d3former_common::geometry::NeighborTable;
 
 /// One cloud's backbone output.
 ///

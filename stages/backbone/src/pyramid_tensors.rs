@@ -1,10 +1,10 @@
-//! A cloud's pyramid (`d3former_common::geometry::pyramid::Pyramid`) as the tensors the
+//! A cloud's pyramid (`d3former_common::geometry::Pyramid`) as the tensors the
 //! backbone consumes, validated once.
 
 use std::sync::Arc;
 
 use candle_core::{DType, Device, Tensor};
-use d3former_common::geometry::pyramid::{NeighborTable, Pyramid, PyramidLevel};
+use d3former_common::geometry::{NeighborTable, Pyramid, PyramidLevel};
 
 use crate::error::{BackboneError, Result};
 

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-use d3former_common::geometry::local_frame::LocalFrame;
+use d3former_common::geometry::LocalFrame;
 
 use crate::blocks::{ConvGeometry, UnaryBlock};
 use crate::group_norm::GroupNorm;
@@ -119,7 +119,7 @@ mod tests {
     use crate::pyramid_tensors::PyramidTensors;
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
-    use d3former_common::geometry::pyramid::{build_pyramid, PyramidConfig};
+    use d3former_common::geometry::{build_pyramid, PyramidConfig};
 
     #[test]
     fn strided_and_plain_block_shapes() {

@@ -32,4 +32,3 @@ pub fn save_safetensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Resul
         msg: e.to_string(),
     })
 }
-

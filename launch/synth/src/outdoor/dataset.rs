@@ -16,7 +16,7 @@ use crate::error::{Result, SynthError};
 use crate::sensor::{Lidar, LidarConfig};
 use crate::split::{assign, Split, SplitConfig};
 use crate::write::{create_dir, scan, write_text};
-use d3former_common::io::kitti::{write_pairs, write_poses};
+use d3former_common::io::{write_pairs, write_poses};
 use d3former_common::io::{write_velodyne, KittiPairId};
 use d3former_common::{PointCloud, Transform};
 use rayon::prelude::*;
