@@ -223,7 +223,7 @@ fn configs(data: &[u8]) {
 
 /// A safetensors weights file for the `indoor-small` preset.
 fn weights(data: &[u8]) {
-    use d3former_model::{weights::read_checked_bytes, ModelConfig};
+    use d3former_model::{read_checked_bytes, ModelConfig};
     use std::sync::OnceLock;
     static CFG: OnceLock<ModelConfig> = OnceLock::new();
     let cfg = CFG.get_or_init(|| ModelConfig::preset("indoor-small").expect("the preset"));

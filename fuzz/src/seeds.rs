@@ -218,7 +218,7 @@ pub fn write_seeds(corpus: &Path, shared: &Path, fixtures: &Path) -> Result<usiz
     codec::send_features(
         &out,
         env(MsgKind::Data),
-        &d3former_model::registration::CloudFeatures::Fpfh(described),
+        &d3former_model::CloudFeatures::Fpfh(described),
     )?;
     let feats = Tensor::ones((3, 4), candle_core::DType::F32, &Device::Cpu)?;
     codec::send_fedl(&out, env(MsgKind::Data), &feats, &feats)?;

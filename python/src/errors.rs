@@ -1,5 +1,5 @@
 //! Rust errors as Python exceptions, with the command line's messages
-//! (`d3former_model::exit::one_line`): a failed registration (the CLI's exit 1) is a
+//! (`d3former_model::one_line`): a failed registration (the CLI's exit 1) is a
 //! [`RegistrationError`]; a missing file an `OSError` (`FileNotFoundError`, ...); any other
 //! bad input (the CLI's exit 2) a `ValueError`.
 
@@ -14,8 +14,8 @@ pyo3::create_exception!(
 );
 
 pub fn to_py_err(err: &anyhow::Error) -> PyErr {
-    let msg = d3former_model::exit::one_line(err);
-    if d3former_model::exit::exit_code(err) == 1 {
+    let msg = d3former_model::one_line(err);
+    if d3former_model::exit_code(err) == 1 {
         return RegistrationError::new_err(msg);
     }
     if let Some(io) = err.chain().find_map(|e| e.downcast_ref::<std::io::Error>()) {

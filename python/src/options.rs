@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::str::FromStr;
 
-use d3former_model::registration::{Method, RegisterOptions, Scene};
+use d3former_model::{Method, RegisterOptions, Scene};
 use d3former_pose::Estimator;
 use pyo3::exceptions::PyValueError;
 use pyo3::PyResult;

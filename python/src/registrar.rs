@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use d3former_model::registration::{Registrar as RustRegistrar, Scene};
+use d3former_model::{Registrar as RustRegistrar, Scene};
 use pyo3::prelude::*;
 
 use crate::arrays::cloud_from_numpy;

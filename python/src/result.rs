@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use d3former_model::registration::Registration as RustRegistration;
+use d3former_model::Registration as RustRegistration;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2};
 use pyo3::prelude::*;

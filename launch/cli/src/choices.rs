@@ -1,7 +1,7 @@
 //! Closed sets of command-line values as `clap::ValueEnum`s, so that a wrong value is
 //! refused while parsing, with the valid ones listed (`--estimator icp` -> "possible
-//! values: svd, lgr, ransac"). [`d3former_model::registration::Method`] and
-//! [`d3former_model::registration::Scene`] are value enums themselves.
+//! values: svd, lgr, ransac"). [`d3former_model::Method`] and
+//! [`d3former_model::Scene`] are value enums themselves.
 
 use d3former_fpfh::NnMode;
 use d3former_pose::Estimator;

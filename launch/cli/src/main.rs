@@ -4,7 +4,7 @@
 
 use clap::Parser;
 use d3former::cli::{Cli, Command};
-use d3former_model::exit::{error_json, exit_code, report};
+use d3former_model::{error_json, exit_code, report};
 use d3former_pipeline::logging::{self, LogFormat};
 
 fn main() {

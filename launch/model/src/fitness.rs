@@ -26,7 +26,12 @@ pub struct Fitness {
 ///
 /// # Shapes
 /// `source`: `[n, 3]`; `target`: the tree of `[m, 3]` target points.
-pub fn evaluate(source: &PointCloud, target: &KdTree3, t: &Transform, threshold_m: f64) -> Fitness {
+pub fn evaluate_fitness(
+    source: &PointCloud,
+    target: &KdTree3,
+    t: &Transform,
+    threshold_m: f64,
+) -> Fitness {
     let moved = source.transformed(t);
     let nearest = nearest_batch(target, &moved.points);
     let thr2 = threshold_m * threshold_m;
@@ -51,7 +56,7 @@ pub fn evaluate(source: &PointCloud, target: &KdTree3, t: &Transform, threshold_
     }
 }
 
-/// [`evaluate`] building the target's kd-tree first.
+/// [`evaluate_fitness`] building the target's kd-tree first.
 pub fn evaluate_clouds(
     source: &PointCloud,
     target: &PointCloud,
@@ -59,7 +64,7 @@ pub fn evaluate_clouds(
     threshold_m: f64,
 ) -> anyhow::Result<Fitness> {
     let tree = KdTree3::new(&target.points).map_err(|e| anyhow::anyhow!("target kd-tree: {e}"))?;
-    Ok(evaluate(source, &tree, t, threshold_m))
+    Ok(evaluate_fitness(source, &tree, t, threshold_m))
 }
 
 #[cfg(test)]

@@ -16,9 +16,7 @@ use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use d3former_backbone::{BackboneOutput, KpConvFpn, PyramidTensors};
 use d3former_common::geometry::build_pyramid;
-use d3former_common::geometry::{
-    limit_points, radius_neighbors, voxel_downsample, NeighborTable, Pyramid,
-};
+use d3former_common::geometry::{limit_points, voxel_downsample, NeighborTable, Pyramid};
 use d3former_common::{profile, PointCloud};
 use d3former_fedl::{salient_masks, Fedl, FedlInput, Segmentation};
 use d3former_rkdl::{Rkdl, RkdlCloud, RkdlOutput};
@@ -81,11 +79,6 @@ pub fn backbone_on_pyramid(model: &impl CloudModel, pyramid: &Pyramid) -> Result
     Ok(model.backbone().forward_inference(&input)?)
 }
 
-/// One cloud through preprocessing, the pyramid and the backbone.
-pub fn backbone_stage(model: &impl CloudModel, cloud: &PointCloud) -> Result<BackboneOutput> {
-    backbone_on_pyramid(model, &cloud_pyramid(model, cloud)?)
-}
-
 /// Saliency segmentation + the FEDL transformer for one pair.
 ///
 /// # Shapes
@@ -118,48 +111,6 @@ pub fn fedl_stage(fedl: &Fedl, src: &BackboneOutput, tgt: &BackboneOutput) -> Re
         tgt_feats,
         segmentation: seg,
     })
-}
-
-/// The dense level's radius neighbours, recomputed from the dense points exactly
-/// as the pyramid builds them (same radius, limit and kd-tree search).
-pub fn dense_neighbors(model: &impl CloudModel, out: &BackboneOutput) -> Result<NeighborTable> {
-    let b = &model.config().backbone;
-    let radius = b.radius_m(out.dense_level) as f32;
-    let limit = b.pyramid.neighbor_limits[out.dense_level];
-    Ok(radius_neighbors(
-        &out.dense_points,
-        &out.dense_points,
-        radius,
-        limit,
-    )?)
-}
-
-/// RKDL for one pair with the Table 1 plan of `samples`.
-pub fn rkdl_stage(
-    model: &Model,
-    fedl: &FedlOutput,
-    src: &BackboneOutput,
-    tgt: &BackboneOutput,
-    samples: usize,
-) -> Result<RkdlOutput> {
-    let (ns, nt) = (dense_neighbors(model, src)?, dense_neighbors(model, tgt)?);
-    rkdl_with_neighbors(model, fedl, (src, &ns), (tgt, &nt), samples)
-}
-
-pub fn rkdl_with_neighbors(
-    model: &Model,
-    fedl: &FedlOutput,
-    src: (&BackboneOutput, &NeighborTable),
-    tgt: (&BackboneOutput, &NeighborTable),
-    samples: usize,
-) -> Result<RkdlOutput> {
-    rkdl_on_feats(
-        &model.rkdl,
-        (&fedl.src_feats, &fedl.tgt_feats),
-        src,
-        tgt,
-        samples,
-    )
 }
 
 /// [`rkdl_with_neighbors`] on FEDL's two feature tensors alone (what the pipeline's `fedl`
@@ -238,7 +189,7 @@ pub fn match_learned(
 }
 
 mod superpoint_budget;
-pub use superpoint_budget::{apply_superpoint_budget, farthest_point_subset};
+pub use superpoint_budget::apply_superpoint_budget;
 
 #[cfg(test)]
 mod tests;

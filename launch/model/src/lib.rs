@@ -6,14 +6,14 @@
 
 mod config;
 mod error;
-pub mod exit;
-pub mod fitness;
-pub mod hints;
-pub mod keypoint_metrics;
-pub mod learned;
-pub mod registration;
-pub mod train_forward;
-pub mod weights;
+mod exit;
+mod fitness;
+mod hints;
+mod keypoint_metrics;
+mod learned;
+mod registration;
+mod train_forward;
+mod weights;
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -26,7 +26,18 @@ use d3former_rkdl::Rkdl;
 
 pub use config::{ModelConfig, Preset, PRESETS};
 pub use error::ModelError;
-pub use weights::{expected_shapes, read_checked};
+pub use exit::{error_json, exit_code, one_line, report, RegistrationFailed};
+pub use fitness::{evaluate_fitness, Fitness};
+pub use keypoint_metrics::{
+    mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS,
+};
+pub use learned::{FedlOutput, LearnedCloud};
+pub use registration::{
+    default_preset, load_model, subsample, BackboneStage, CloudFeatures, FedlStage, Method,
+    PoseEstimator, RegisterOptions, Registrar, Registration, RkdlStage, Scene, Timings,
+};
+pub use train_forward::{CoarseForward, PreparedCloud, Segmenter};
+pub use weights::{expected_shapes, read_checked, read_checked_bytes, write_checksum};
 
 /// The three learned stages of one preset.
 #[derive(Clone)]

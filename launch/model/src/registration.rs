@@ -584,17 +584,6 @@ pub fn subsample(corr: Correspondences, n: usize, seed: u64) -> Correspondences 
     out
 }
 
-/// Registers `source` onto `target` in this process.
-pub fn register(
-    source: &PointCloud,
-    target: &PointCloud,
-    opts: &RegisterOptions,
-) -> anyhow::Result<Registration> {
-    let scene = opts.scene_for(source, target);
-    let registrar = Registrar::new(opts, scene)?;
-    registrar.register(source, target, None)
-}
-
 impl Registrar {
     /// One pair, every stage in this process. `fpfh_samples`: FPFH only, keep a seeded
     /// random subset of this many correspondences ([`subsample`] with the run's seed; the

@@ -15,7 +15,7 @@ use d3former_msg::{
 };
 use d3former_pose::RegistrationResult;
 
-use d3former_model::registration::{CloudFeatures, LearnedCloud};
+use d3former_model::{CloudFeatures, LearnedCloud};
 
 /// The ids, trail and timing of the message about to be sent.
 pub struct Envelope<'a> {

@@ -11,7 +11,7 @@ use d3former_pose::Estimator;
 use serde::{Deserialize, Serialize};
 
 use super::link::Endpoints;
-use d3former_model::registration::Method;
+use d3former_model::Method;
 
 /// Every key of the pipeline TOML with its default (commented-out keys have none). Shown
 /// by `d3former launch --help`; a unit test parses it, so it cannot go stale.

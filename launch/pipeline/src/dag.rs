@@ -15,7 +15,7 @@
 
 use d3former_msg::{Qos, StageId};
 
-use d3former_model::registration::Method;
+use d3former_model::Method;
 
 pub const CLOUDS: &str = "clouds";
 pub const PAIRS: &str = "pairs";

@@ -5,7 +5,7 @@
 //! Replica `r` of `n` takes the clouds with `cloud_id % n == r`.
 
 use d3former_common::PointCloud;
-use d3former_model::registration::{BackboneStage, CloudFeatures, Registrar};
+use d3former_model::{BackboneStage, CloudFeatures, Registrar};
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
 use super::codec::{decode_cloud, send_features, Envelope};

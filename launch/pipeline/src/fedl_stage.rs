@@ -5,8 +5,8 @@
 //! `Registrar::correspond` chains in-process, on the same tensor values, so the pipeline's
 //! `T_target_source` equals `d3former register`'s bit for bit.
 
-use d3former_model::learned::FedlOutput;
-use d3former_model::registration::FedlStage;
+use d3former_model::FedlOutput;
+use d3former_model::FedlStage;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
 use super::codec::{send_fedl, Envelope};

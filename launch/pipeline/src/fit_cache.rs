@@ -10,7 +10,7 @@ use d3former_common::{PointCloud, Transform};
 
 use super::cloud_loader::CloudLoader;
 use super::spec::Plan;
-use d3former_model::fitness::{evaluate, Fitness};
+use d3former_model::{evaluate_fitness, Fitness};
 
 /// Clouds kept: a stream's pair `i` needs clouds `i` and `i + 1`, the next pair `i + 1`, `i + 2`.
 const KEEP: usize = 3;
@@ -71,6 +71,6 @@ impl FitCache {
         let tree = self.kept[ti].tree.clone().expect("built above");
         let si = self.slot(source_id)?;
         let source = self.kept[si].cloud.clone();
-        Ok(evaluate(&source, &tree, t, self.threshold_m))
+        Ok(evaluate_fitness(&source, &tree, t, self.threshold_m))
     }
 }

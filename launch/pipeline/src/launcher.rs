@@ -18,7 +18,7 @@ use super::spec::{InputOptions, Mode, RunSpec};
 use super::supervisor::{pids_path, Outcome, Supervisor};
 use super::trace::label_link_tracks;
 use super::trajectory::write_trajectory;
-use d3former_model::registration::{load_model, Method, RegisterOptions, Scene};
+use d3former_model::{load_model, Method, RegisterOptions, Scene};
 
 /// What to run.
 #[derive(Clone, Debug)]

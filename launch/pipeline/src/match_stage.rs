@@ -2,7 +2,7 @@
 //! `Registrar::correspond` -> correspondences on `corr`.
 
 use d3former_common::Correspondences;
-use d3former_model::registration::Registrar;
+use d3former_model::Registrar;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
 use super::codec::{send_corr, Envelope};

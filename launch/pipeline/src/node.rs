@@ -22,7 +22,7 @@ use d3former_msg::{MsgError, MsgHeader, MsgKind, MsgView, TensorPublisher};
 use super::codec::{send_error, Envelope};
 use super::pair_join::{send_or_error, PairJoin};
 use super::stage_ctx::StageCtx;
-use d3former_model::registration::CloudFeatures;
+use d3former_model::CloudFeatures;
 
 /// Which id of a per-message item picks its replica.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

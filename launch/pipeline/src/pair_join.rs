@@ -26,7 +26,7 @@ use d3former_msg::{
 use super::codec::{decode_features, send_error, Envelope};
 use super::results::finished_pairs;
 use super::stage_ctx::{ids, StageCtx};
-use d3former_model::registration::{CloudFeatures, LearnedCloud};
+use d3former_model::{CloudFeatures, LearnedCloud};
 
 struct Cloud {
     features: Result<CloudFeatures, String>,

@@ -22,7 +22,7 @@ use super::launcher::{launch, pair_options, LaunchRequest};
 use super::results::transform_rows;
 use super::spec::{Mode, Plan};
 use super::supervisor::Outcome;
-use d3former_model::registration::{CloudFeatures, Registrar};
+use d3former_model::{CloudFeatures, Registrar};
 
 /// What to measure.
 #[derive(Clone, Debug)]

@@ -21,9 +21,9 @@ pub type ProcRef = (StageId, usize, usize);
 /// Producers and consumers of every data channel of a method (the control channels, the
 /// sink's `done` and the supervisor's `control`, never leave the launcher's host).
 pub fn channels(
-    method: d3former_model::registration::Method,
+    method: d3former_model::Method,
 ) -> &'static [(&'static str, &'static [StageId], &'static [StageId])] {
-    use d3former_model::registration::Method;
+    use d3former_model::Method;
     use StageId::*;
     match method {
         Method::Fpfh => &[
@@ -131,7 +131,7 @@ impl Placement {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use d3former_model::registration::Method;
+    use d3former_model::Method;
 
     fn cfg(toml: &str) -> PipelineConfig {
         toml::from_str(toml).unwrap()

@@ -2,7 +2,7 @@
 //! correspondences.
 
 use d3former_common::Correspondences;
-use d3former_model::registration::PoseEstimator;
+use d3former_model::PoseEstimator;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 use d3former_pose::RegistrationResult;
 

@@ -16,7 +16,7 @@ use d3former_common::Transform;
 use d3former_pose::RegistrationResult;
 use serde_json::{json, Map, Value};
 
-use d3former_model::fitness::Fitness;
+use d3former_model::Fitness;
 
 use super::spec::Plan;
 

@@ -5,7 +5,7 @@
 
 use candle_core::Tensor;
 use d3former_common::Correspondences;
-use d3former_model::registration::RkdlStage;
+use d3former_model::RkdlStage;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
 use super::codec::{decode_fedl, send_corr, Envelope};

@@ -189,7 +189,7 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
 
 /// The model a run used, for the output MCAP's metadata.
 fn model_id(spec: &super::spec::RunSpec) -> anyhow::Result<String> {
-    use d3former_model::registration::{default_preset, Method};
+    use d3former_model::{default_preset, Method};
     let (o, scene) = spec.register_options()?;
     if o.method != Method::Learned {
         return Ok(format!("{} (no learned model)", o.method));

@@ -8,7 +8,7 @@ use anyhow::Context;
 use d3former_msg::Qos;
 use serde::{Deserialize, Serialize};
 
-use d3former_model::registration::{RegisterOptions, Scene};
+use d3former_model::{RegisterOptions, Scene};
 
 /// Where one cloud comes from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -9,7 +9,7 @@ use d3former_msg::{
     TensorSubscriber, Wake, ROLE_PAIR,
 };
 
-use d3former_model::registration::Registrar;
+use d3former_model::Registrar;
 
 use super::dag::qos_for;
 use super::spec::RunSpec;

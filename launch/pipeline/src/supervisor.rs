@@ -38,7 +38,7 @@ use super::results::{error_line, finished_pairs, LinesWriter, ResultsTail};
 use super::spec::RunSpec;
 use super::stage_ctx::{fatal_path, FATAL_EXIT, HEARTBEAT_SLOT_ENV, READY_FILE_ENV};
 use crate::progress::PairsBar;
-use d3former_model::exit::RegistrationFailed;
+use d3former_model::RegistrationFailed;
 
 const READY_TIMEOUT: Duration = Duration::from_secs(60);
 const STOP_GRACE: Duration = Duration::from_secs(3);

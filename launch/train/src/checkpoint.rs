@@ -64,7 +64,7 @@ pub fn save_checkpoint(
     let part = run_dir.join("model.safetensors.part");
     candle_core::safetensors::save(model, &part)?;
     std::fs::rename(&part, &out)?;
-    d3former_model::weights::write_checksum(&out)?;
+    d3former_model::write_checksum(&out)?;
     Ok(())
 }
 

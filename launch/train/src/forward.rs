@@ -12,8 +12,8 @@ use serde::{Deserialize, Serialize};
 use super::loss_circle::{circle_loss, CircleLossConfig};
 use super::loss_fine::{fine_loss, FineLabels, PatchPoints};
 use super::targets::{node_overlaps, patch_points, sample_fine_targets};
-pub use d3former_model::train_forward::{PreparedCloud, Segmenter};
 use d3former_model::Model;
+pub use d3former_model::{PreparedCloud, Segmenter};
 
 /// Loss numbers (docs/method.md §11). Defaults: 3DMatch.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -13,8 +13,8 @@ use d3former_pose::{Estimator, EstimatorConfig};
 use serde::Serialize;
 
 use super::data::{load_sample, DataConfig, Layout, PairSet};
-use d3former_model::keypoint_metrics::{superpoint_pir, KeypointRadii};
 use d3former_model::Model;
+use d3former_model::{superpoint_pir, KeypointRadii};
 
 /// Validation metrics over the evaluated pairs.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]

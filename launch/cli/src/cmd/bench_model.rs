@@ -18,7 +18,7 @@ use d3former_common::PointCloud;
 use serde::Serialize;
 
 use crate::choices::{EstimatorArg, LearnedModelArgs};
-use d3former_model::registration::{Method, RegisterOptions, Registrar};
+use d3former_model::{Method, RegisterOptions, Registrar};
 
 #[derive(clap::Args, Debug)]
 pub struct ModelArgs {

@@ -21,7 +21,7 @@ use d3former_common::Transform;
 use serde::Serialize;
 
 use crate::choices::{EstimatorArg, LearnedModelArgs};
-use d3former_model::registration::{Method, RegisterOptions, Registrar, Scene};
+use d3former_model::{Method, RegisterOptions, Registrar, Scene};
 
 #[derive(clap::Args, Debug)]
 pub struct RotationArgs {

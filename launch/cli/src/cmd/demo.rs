@@ -8,7 +8,7 @@ use d3former_common::io::write_npy_cloud;
 use d3former_common::metrics::{rre_deg, rte_m};
 
 use crate::choices::LearnedModelArgs;
-use d3former_model::registration::Method;
+use d3former_model::Method;
 use d3former_pipeline::config::PipelineConfig;
 use d3former_pipeline::launcher::{launch, LaunchRequest};
 use d3former_pipeline::results::parse_transform;

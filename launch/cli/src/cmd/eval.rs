@@ -26,12 +26,10 @@ use rand_chacha::ChaCha8Rng;
 
 use super::eval_pairs::{load_pairs, EvalPair};
 use crate::choices::{Benchmark, EstimatorArg, FpfhNnArg, LearnedModelArgs};
-use d3former_model::keypoint_metrics::{
+use d3former_model::{
     mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS,
 };
-use d3former_model::registration::{
-    CloudFeatures, LearnedCloud, Method, RegisterOptions, Registrar, Scene,
-};
+use d3former_model::{CloudFeatures, LearnedCloud, Method, RegisterOptions, Registrar, Scene};
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
@@ -400,7 +398,7 @@ fn evaluate(
             (s, t) => {
                 let c = registrar.correspond(s, t)?;
                 let c = match fpfh_samples {
-                    Some(n) => d3former_model::registration::subsample(c, n, seed),
+                    Some(n) => d3former_model::subsample(c, n, seed),
                     None => c,
                 };
                 (c, None)

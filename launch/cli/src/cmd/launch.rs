@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use crate::choices::EstimatorArg;
-use d3former_model::registration::Method;
+use d3former_model::Method;
 use d3former_pipeline::config::{PipelineConfig, EXAMPLE_TOML};
 use d3former_pipeline::launcher::{launch, LaunchRequest};
 use d3former_pipeline::spec::{InputOptions, Mode};

@@ -10,7 +10,7 @@ use d3former_common::{PointCloud, Transform};
 use serde_json::json;
 
 use crate::choices::{EstimatorArg, FpfhNnArg, LearnedModelArgs};
-use d3former_model::registration::{Method, RegisterOptions, Registrar, Registration, Scene};
+use d3former_model::{Method, RegisterOptions, Registrar, Registration, Scene};
 use d3former_pipeline::results::result_fields;
 
 #[derive(clap::Args, Debug)]

@@ -47,12 +47,12 @@ pub fn run(args: StageArgs) -> anyhow::Result<()> {
             elapsed_ms = started.elapsed().as_millis() as u64,
             "finished"
         ),
-        Err(e) => tracing::error!("{}", d3former_model::exit::one_line(e)),
+        Err(e) => tracing::error!("{}", d3former_model::one_line(e)),
     }
     // The node is gone by now (run_stage dropped it), so exiting here leaves nothing behind.
     if let Err(e) = &result {
         if e.chain().any(|c| c.is::<Fatal>()) {
-            let _ = std::fs::write(&fatal_file, d3former_model::exit::one_line(e));
+            let _ = std::fs::write(&fatal_file, d3former_model::one_line(e));
             std::process::exit(FATAL_EXIT);
         }
     }

@@ -1,6 +1,56 @@
 use super::*;
 use crate::ModelConfig;
+use d3former_common::geometry::radius_neighbors;
 use std::time::Instant;
+
+// The stage functions before the pipeline's (per-cloud pyramid neighbours reused), kept as
+// the references the tests compare with.
+/// One cloud through preprocessing, the pyramid and the backbone.
+fn backbone_stage(model: &impl CloudModel, cloud: &PointCloud) -> Result<BackboneOutput> {
+    backbone_on_pyramid(model, &cloud_pyramid(model, cloud)?)
+}
+
+/// The dense level's radius neighbours, recomputed from the dense points exactly
+/// as the pyramid builds them (same radius, limit and kd-tree search).
+fn dense_neighbors(model: &impl CloudModel, out: &BackboneOutput) -> Result<NeighborTable> {
+    let b = &model.config().backbone;
+    let radius = b.radius_m(out.dense_level) as f32;
+    let limit = b.pyramid.neighbor_limits[out.dense_level];
+    Ok(radius_neighbors(
+        &out.dense_points,
+        &out.dense_points,
+        radius,
+        limit,
+    )?)
+}
+
+/// RKDL for one pair with the Table 1 plan of `samples`.
+fn rkdl_stage(
+    model: &Model,
+    fedl: &FedlOutput,
+    src: &BackboneOutput,
+    tgt: &BackboneOutput,
+    samples: usize,
+) -> Result<RkdlOutput> {
+    let (ns, nt) = (dense_neighbors(model, src)?, dense_neighbors(model, tgt)?);
+    rkdl_with_neighbors(model, fedl, (src, &ns), (tgt, &nt), samples)
+}
+
+fn rkdl_with_neighbors(
+    model: &Model,
+    fedl: &FedlOutput,
+    src: (&BackboneOutput, &NeighborTable),
+    tgt: (&BackboneOutput, &NeighborTable),
+    samples: usize,
+) -> Result<RkdlOutput> {
+    rkdl_on_feats(
+        &model.rkdl,
+        (&fedl.src_feats, &fedl.tgt_feats),
+        src,
+        tgt,
+        samples,
+    )
+}
 
 /// `(stage name, milliseconds)`.
 type StageTimes = Vec<(String, f64)>;

@@ -8,7 +8,7 @@ use d3former_common::metrics::{rre_deg, rte_m};
 use d3former_common::PointCloud;
 use serde::{Deserialize, Serialize};
 
-use d3former_model::registration::{CloudFeatures, RegisterOptions, Registrar, Scene, Timings};
+use d3former_model::{CloudFeatures, RegisterOptions, Registrar, Scene, Timings};
 
 /// What one run measured (one JSON line on the child's stdout).
 #[derive(Clone, Debug, Serialize, Deserialize)]

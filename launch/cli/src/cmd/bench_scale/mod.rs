@@ -24,7 +24,7 @@ pub use child::ScaleSample;
 pub use fit::growth_exponent;
 pub use tile::{tile_pair, tile_to_points};
 
-use d3former_model::registration::{Method, RegisterOptions, Scene};
+use d3former_model::{Method, RegisterOptions, Scene};
 
 /// Registration options shared by `bench scale` and its child runs.
 #[derive(clap::Args, Debug, Clone)]
