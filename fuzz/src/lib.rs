@@ -206,7 +206,7 @@ fn configs(data: &[u8]) {
     use d3former_pipeline::config::PipelineConfig;
     use d3former_synth::indoor::IndoorConfig;
     use d3former_synth::outdoor::dataset::OutdoorConfig;
-    use d3former_train::trainer::TrainConfig;
+    use d3former_train::TrainConfig;
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };

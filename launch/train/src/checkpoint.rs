@@ -4,7 +4,7 @@
 //! the swap). `RUN_DIR/model.safetensors` is refreshed at every checkpoint.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use candle_core::{Device, Tensor};
@@ -70,7 +70,6 @@ pub fn save_checkpoint(
 
 /// A loaded checkpoint.
 pub struct Checkpoint {
-    pub dir: PathBuf,
     pub model: HashMap<String, Tensor>,
     pub optim: HashMap<String, Tensor>,
     pub state: TrainState,
@@ -94,7 +93,6 @@ pub fn load_checkpoint(run_dir: &Path) -> Result<Checkpoint> {
             model: load("model.safetensors")?,
             optim: load("optimizer.safetensors")?,
             state,
-            dir,
         });
     }
     bail!("no checkpoint in {} (nothing to resume)", run_dir.display())

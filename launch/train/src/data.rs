@@ -177,10 +177,6 @@ impl PairSet {
     pub fn len(&self) -> usize {
         self.pairs.len()
     }
-
-    pub fn is_empty(&self) -> bool {
-        self.pairs.is_empty()
-    }
 }
 
 /// SplitMix64 of a word sequence: the seed of one RNG stream.

@@ -1,18 +1,24 @@
-//! Training machinery for the learned model (docs/method.md §11, issue 5).
+//! Training machinery for the learned model (docs/method.md §11): the [`Trainer`] (data
+//! order, augmentation, checkpoints that resume bit for bit, validation through the model's
+//! inference path) around the model's training forward, with
 //!
-//! - losses: [`loss_circle`] (overlap-aware circle loss on superpoints) and
-//!   [`loss_fine`] (Sinkhorn log-assignment NLL), with GT [`targets`];
-//! - [`optim`]: Adam / AdamW with serialisable state, LR schedule, gradient clipping.
+//! - the losses: the overlap-aware circle loss on superpoints and the Sinkhorn
+//!   log-assignment NLL, with their GT targets;
+//! - Adam / AdamW with serialisable state, the LR schedule, gradient clipping.
 
-pub mod checkpoint;
-pub mod data;
-pub mod forward;
-pub mod loss_circle;
-pub mod loss_fine;
-pub mod optim;
-pub mod targets;
-pub mod trainer;
-pub mod validate;
+mod checkpoint;
+mod data;
+mod forward;
+mod loss_circle;
+mod loss_fine;
+mod optim;
+mod targets;
+mod trainer;
+mod validate;
+
+pub use data::DataConfig;
+pub use forward::LossConfig;
+pub use trainer::{Phase, TrainConfig, Trainer};
 
 #[cfg(test)]
 pub(crate) mod gradcheck;

@@ -143,11 +143,6 @@ impl CircleWeights {
                 .collect(),
         })
     }
-
-    /// True when no row and no column has both a positive and a negative.
-    pub fn is_empty(&self) -> bool {
-        self.rows.is_empty() && self.cols.is_empty()
-    }
 }
 
 /// The differentiable part: the loss from distances and fixed weights. Returns

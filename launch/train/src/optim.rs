@@ -113,10 +113,6 @@ impl Adam {
         })
     }
 
-    pub fn config(&self) -> &OptimConfig {
-        &self.cfg
-    }
-
     pub fn vars(&self) -> Vec<&Var> {
         self.slots.iter().map(|s| &s.var).collect()
     }

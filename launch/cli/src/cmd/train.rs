@@ -16,9 +16,9 @@ use anyhow::{bail, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use d3former_model::ModelConfig;
-use d3former_train::data::DataConfig;
-use d3former_train::forward::LossConfig;
-use d3former_train::trainer::{Phase, TrainConfig, Trainer};
+use d3former_train::DataConfig;
+use d3former_train::LossConfig;
+use d3former_train::{Phase, TrainConfig, Trainer};
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
