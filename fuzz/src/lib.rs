@@ -204,8 +204,8 @@ fn transform(data: &[u8]) {
 fn configs(data: &[u8]) {
     use d3former_model::ModelConfig;
     use d3former_pipeline::config::PipelineConfig;
-    use d3former_synth::indoor::IndoorConfig;
-    use d3former_synth::outdoor::dataset::OutdoorConfig;
+    use d3former_synth::IndoorConfig;
+    use d3former_synth::OutdoorConfig;
     use d3former_train::TrainConfig;
     let Ok(text) = std::str::from_utf8(data) else {
         return;

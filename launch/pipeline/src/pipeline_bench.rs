@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use d3former_common::Transform;
-use d3former_synth::indoor::{generate_indoor, IndoorConfig};
+use d3former_synth::{generate_indoor, IndoorConfig};
 
 use super::cloud_loader::CloudLoader;
 use super::config::PipelineConfig;
@@ -80,9 +80,7 @@ pub fn synthetic_scans(dir: &Path, n: usize, seed: u64) -> anyhow::Result<PathBu
         raw.display()
     );
     generate_indoor(&raw, &cfg, &|_| {}).context("generate the synthetic scans")?;
-    let fragments = raw
-        .join("fragments")
-        .join(d3former_synth::indoor::dataset::scene_name(0));
+    let fragments = raw.join("fragments").join(d3former_synth::scene_name(0));
     std::fs::create_dir_all(&scans).with_context(|| format!("create {}", scans.display()))?;
     for i in 0..cfg.fragments_per_scene {
         let from = fragments.join(format!("cloud_bin_{i}.ply"));

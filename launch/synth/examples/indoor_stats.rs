@@ -1,7 +1,7 @@
 //! Quick statistics of a small indoor dataset against the real 3DMatch pair:
 //! `cargo run --release -p d3former-synth --example indoor_stats -- SCENES FRAGMENTS`.
 
-use d3former_synth::indoor::{generate_indoor, IndoorConfig};
+use d3former_synth::{generate_indoor, IndoorConfig};
 use std::time::Instant;
 
 fn pct(v: &mut [f32], q: f32) -> f32 {

@@ -10,17 +10,19 @@
 //! `(seed, index)` alone ([`seed`]), so the output is byte-identical on any
 //! thread count.
 
-pub mod error;
-pub mod indoor;
-pub mod outdoor;
-pub mod overlap;
-pub mod preview;
-pub mod raycast;
-pub mod seed;
-pub mod sensor;
-pub mod split;
-pub mod write;
+mod error;
+mod indoor;
+mod outdoor;
+mod overlap;
+mod preview;
+mod raycast;
+mod seed;
+mod sensor;
+mod split;
+mod write;
 
 pub use error::{Result, SynthError};
-pub use indoor::{generate_indoor, generate_pair, IndoorConfig, SynthPair};
+pub use indoor::{generate_indoor, generate_pair, scene_name, IndoorConfig, SynthPair};
 pub use outdoor::{generate_outdoor, generate_sweep_pair, OutdoorConfig, SweepPair};
+pub use overlap::{info_matrix, overlap_ratio, overlapping_points, OVERLAP_RADIUS_M};
+pub use preview::top_view_png;

@@ -6,9 +6,9 @@ use d3former_common::cloud::transform_point;
 use d3former_common::geometry::KdTree3;
 use d3former_common::io::{read_cloud, read_velodyne, KittiBenchmark, ThreeDMatchBenchmark};
 use d3former_common::Transform;
-use d3former_synth::indoor::{generate_indoor, IndoorConfig};
-use d3former_synth::outdoor::{generate_outdoor, OutdoorConfig};
-use d3former_synth::overlap::{info_matrix, overlap_ratio, overlapping_points, OVERLAP_RADIUS_M};
+use d3former_synth::{generate_indoor, IndoorConfig};
+use d3former_synth::{generate_outdoor, OutdoorConfig};
+use d3former_synth::{info_matrix, overlap_ratio, overlapping_points, OVERLAP_RADIUS_M};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

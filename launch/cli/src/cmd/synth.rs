@@ -16,9 +16,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use d3former_synth::indoor::{generate_indoor, IndoorConfig};
-use d3former_synth::outdoor::{generate_outdoor, OutdoorConfig};
-use d3former_synth::preview::top_view_png;
+use d3former_synth::top_view_png;
+use d3former_synth::{generate_indoor, IndoorConfig};
+use d3former_synth::{generate_outdoor, OutdoorConfig};
 use d3former_synth::{generate_pair, generate_sweep_pair};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]

@@ -8,8 +8,5 @@ pub mod pair;
 pub mod scene;
 pub mod trajectory;
 
-pub use dataset::{generate_indoor, IndoorConfig, IndoorSummary};
-pub use fragment::{render_fragment, Fragment, FragmentConfig};
+pub use dataset::{generate_indoor, scene_name, IndoorConfig};
 pub use pair::{generate_pair, SynthPair};
-pub use scene::{build_scene, IndoorScene, IndoorSceneConfig};
-pub use trajectory::{plan, Trajectory, TrajectoryConfig};

@@ -64,6 +64,7 @@ pub struct Trajectory {
 
 impl Trajectory {
     /// Length of the path (m).
+    #[cfg(test)]
     pub fn length_m(&self) -> f32 {
         (self.points.len().saturating_sub(1)) as f32 * STEP_M
     }

@@ -6,6 +6,5 @@ pub mod path;
 pub mod street;
 pub mod vehicle;
 
-pub use dataset::{generate_outdoor, OutdoorConfig, OutdoorSummary};
-pub use street::{build_street, Street, StreetConfig};
-pub use vehicle::{generate_sweep_pair, sweep, vehicle_pose, SweepPair};
+pub use dataset::{generate_outdoor, OutdoorConfig};
+pub use vehicle::{generate_sweep_pair, SweepPair};

@@ -48,13 +48,9 @@ impl Bvh {
         Self { prims, nodes }
     }
 
+    #[cfg(test)]
     pub fn primitives(&self) -> &[Primitive] {
         &self.prims
-    }
-
-    /// Bounds of the whole scene (`Aabb::EMPTY` when empty).
-    pub fn bounds(&self) -> Aabb {
-        self.nodes.first().map_or(Aabb::EMPTY, |n| n.aabb)
     }
 
     /// The nearest hit with `t < t_max`.

@@ -4,8 +4,8 @@
 pub mod bvh;
 pub mod primitive;
 
-pub use bvh::{Bvh, Hit};
-pub use primitive::{Material, Primitive, Shape};
+pub use bvh::Bvh;
+pub use primitive::{Material, Primitive};
 
 use nalgebra::Vector3;
 
@@ -16,16 +16,13 @@ pub struct Ray {
     pub dir: Vector3<f32>,
 }
 
+#[cfg(test)]
 impl Ray {
     pub fn new(origin: Vector3<f32>, dir: Vector3<f32>) -> Self {
         Self {
             origin,
             dir: dir.normalize(),
         }
-    }
-
-    pub fn at(&self, t: f32) -> Vector3<f32> {
-        self.origin + self.dir * t
     }
 }
 

@@ -4,7 +4,7 @@
 use super::{smoothstep, Pose};
 use crate::raycast::{Bvh, Ray};
 use crate::seed::NoiseRng;
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 /// Depth camera model. Defaults: a 320 x 240 Kinect-like sensor.
@@ -86,10 +86,6 @@ impl DepthCamera {
         Self { cfg, fx, fy }
     }
 
-    pub fn config(&self) -> &DepthCameraConfig {
-        &self.cfg
-    }
-
     /// Axial noise sigma (m) at depth `z_m`.
     pub fn axial_sigma_m(&self, z_m: f32) -> f32 {
         let dz = z_m - self.cfg.axial_noise_z0_m;
@@ -168,11 +164,6 @@ impl DepthCamera {
                 emit([p.x, p.y, p.z]);
             }
         }
-    }
-
-    /// World position of camera-frame point `p` under `pose`.
-    pub fn to_world(pose: &Pose, p: [f32; 3]) -> Point3<f64> {
-        pose * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)
     }
 }
 

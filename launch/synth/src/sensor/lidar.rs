@@ -66,10 +66,6 @@ impl Lidar {
         Self { cfg }
     }
 
-    pub fn config(&self) -> &LidarConfig {
-        &self.cfg
-    }
-
     /// One full sweep from `pose` (sensor -> world), azimuth-major order.
     ///
     /// # Shapes
