@@ -120,7 +120,7 @@ fn the_superpoint_budget_is_honoured_end_to_end() {
 
 #[test]
 fn model_profile_names_every_stage_and_its_flops_add_up() {
-    let [s, t, _] = pair();
+    let [s, t, g] = pair();
     let out = run(&[
         "bench",
         "model",
@@ -130,6 +130,8 @@ fn model_profile_names_every_stage_and_its_flops_add_up() {
         "2",
         "--estimator",
         "lgr",
+        "--train-gt",
+        &g,
         "--json",
         "-",
     ]);
@@ -195,5 +197,28 @@ fn model_profile_names_every_stage_and_its_flops_add_up() {
         "top {top} ms, end to end {e2e} ms"
     );
     assert!(r["matmul_peak_gflops"].as_f64().unwrap() > 1.0);
+    // The training step: the same forward with its graph, the losses, and a backward that
+    // really runs (trainable variables) and holds the position scores' own backward.
+    let train = r["train"]["rows"].as_array().unwrap();
+    let trow = |step: &str| {
+        train
+            .iter()
+            .find(|x| x["step"] == step)
+            .unwrap_or_else(|| panic!("no training row {step} in {train:?}"))
+    };
+    assert_eq!(trow("fedl.self")["calls"], 6);
+    assert_eq!(trow("backward.geo_scores")["calls"], 6);
+    for step in ["backbone", "loss_coarse", "rkdl", "loss_fine"] {
+        assert!(trow(step)["ms"].as_f64().unwrap() > 0.0, "{step}");
+    }
+    let (bwd, kernel) = (
+        trow("backward")["ms"].as_f64().unwrap(),
+        trow("backward.geo_scores")["ms"].as_f64().unwrap(),
+    );
+    assert!(
+        kernel > 0.0 && bwd >= kernel,
+        "backward {bwd} ms, position scores {kernel} ms"
+    );
+    assert!(r["train"]["step_ms"].as_f64().unwrap() >= bwd);
     assert!(r["peak_rss_mb"].as_f64().unwrap() > 10.0);
 }

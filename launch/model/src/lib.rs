@@ -33,8 +33,8 @@ pub use keypoint_metrics::{
 };
 pub use learned::{FedlOutput, LearnedCloud};
 pub use registration::{
-    default_preset, load_model, subsample, BackboneStage, CloudFeatures, FedlStage, Method,
-    PoseEstimator, RegisterOptions, Registrar, Registration, RkdlStage, Scene, Timings,
+    default_preset, load_model, load_weights, subsample, BackboneStage, CloudFeatures, FedlStage,
+    Method, PoseEstimator, RegisterOptions, Registrar, Registration, RkdlStage, Scene, Timings,
 };
 pub use train_forward::{CoarseForward, PreparedCloud, Segmenter};
 pub use weights::{expected_shapes, read_checked, read_checked_bytes, write_checksum};
@@ -165,6 +165,11 @@ impl ModelWeights {
             cfg: cfg.clone(),
             tensors: weights::read_checked_bytes(cfg, name, bytes)?,
         })
+    }
+
+    /// The validated config and every checked tensor (to build a trainable model from).
+    pub fn into_parts(self) -> (ModelConfig, HashMap<String, Tensor>) {
+        (self.cfg, self.tensors)
     }
 
     /// The tensors whose key path `keep` accepts, as a frozen var builder at the root.

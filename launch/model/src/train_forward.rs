@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use d3former_backbone::{BackboneOutput, KpConvFpn, KpConvPath, PyramidTensors};
 use d3former_common::geometry::{build_pyramid, limit_points, voxel_downsample, Pyramid};
-use d3former_common::PointCloud;
+use d3former_common::{profile, PointCloud};
 use d3former_fedl::{salient_masks, EmbeddingMode, FedlInput};
 use d3former_rkdl::{point_to_node_partition, PatchAssignment, PatchSide, Patches, RkdlOutput};
 
@@ -103,13 +103,17 @@ impl Model {
         };
         // The fused KPConv kernel is differentiable (its own backward) and much faster
         // than the generic gather path.
+        let span = profile::span("backbone");
         let bt = self
             .backbone
             .forward_with(&target.tensors, KpConvPath::Fused)?;
         let bs = self
             .backbone
             .forward_with(&source.tensors, KpConvPath::Fused)?;
+        drop(span);
         lap("backbone");
+        let fedl_span = profile::span("fedl");
+        let segmentation = profile::span("fedl.segmentation");
         let fraction = self.cfg.fedl.salient_fraction;
         let (sal_t, sal_s) = match seg {
             Segmenter::Off => (
@@ -139,6 +143,7 @@ impl Model {
                 (s.tgt_salient, s.src_salient)
             }
         };
+        drop(segmentation);
         let (f_s, f_t) = self.fedl.forward_mode(
             FedlInput {
                 points: &bs.superpoints,
@@ -152,6 +157,7 @@ impl Model {
             },
             EmbeddingMode::Lookup,
         )?;
+        drop(fedl_span);
         lap("fedl");
         let k = self.cfg.rkdl.num_points_in_patch;
         let target_patches = point_to_node_partition(&bt.superpoints, &bt.dense_points, k)?;
@@ -175,6 +181,7 @@ impl Model {
         target_nodes: &[u32],
         source_nodes: &[u32],
     ) -> Result<PatchAssignment> {
+        let _span = profile::span("rkdl");
         let side_t = PatchSide {
             dense_feats: &coarse.target.dense_feats,
             patches: &coarse.target_patches,

@@ -5,7 +5,7 @@
 
 use anyhow::Result;
 use candle_core::{DType, Tensor};
-use d3former_common::Transform;
+use d3former_common::{profile, Transform};
 use d3former_rkdl::Patches;
 use serde::{Deserialize, Serialize};
 
@@ -149,6 +149,7 @@ pub fn train_losses(
     let (pt, ps) = (&coarse.target_patches, &coarse.source_patches);
     let k = model.cfg.rkdl.num_points_in_patch;
     let r = cfg.matching_radius_m;
+    let span = profile::span("loss_coarse");
     let overlaps = node_overlaps(
         &bt.superpoints,
         &bt.dense_points,
@@ -162,11 +163,13 @@ pub fn train_losses(
     let coarse_loss = circle_loss(f_t, f_s, &overlaps, &cfg.circle)?;
     let spread = FeatureSpread::measure(f_t, f_s, &overlaps)?;
     let pairs = sample_fine_targets(&overlaps, cfg.fine_min_overlap, cfg.fine_max_pairs, seed);
+    drop(span);
     lap("coarse");
     let mut fine = None;
     if !pairs.is_empty() {
         let (ti, si): (Vec<u32>, Vec<u32>) = pairs.iter().map(|p| (p.0, p.1)).unzip();
         let assigned = model.forward_fine(&coarse, &ti, &si)?;
+        let _span = profile::span("loss_fine");
         let (mt, ms) = (&assigned.target_masks, &assigned.source_masks);
         let pts = |p: &Patches, dense: &[[f32; 3]], nodes: &[u32]| -> Vec<[f32; 3]> {
             let all = patch_points(p, dense);

@@ -17,8 +17,8 @@ mod trainer;
 mod validate;
 
 pub use data::DataConfig;
-pub use forward::LossConfig;
-pub use trainer::{Phase, TrainConfig, Trainer};
+pub use forward::{train_losses, LossConfig, Segmenter, StepLosses};
+pub use trainer::{build_model, Phase, TrainConfig, Trainer};
 
 #[cfg(test)]
 pub(crate) mod gradcheck;

@@ -202,7 +202,7 @@ impl candle_core::CustomOp3 for GeoScores {
         let td = table_d.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let ta = table_a.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let g = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?; // [H, n, n]
-        let _span = d3former_common::profile::span("fedl.geo_scores.backward")
+        let _span = d3former_common::profile::span("backward.geo_scores")
             .flops(|| 2 * crate::flops::geo_scores(n, d, heads, lk.geo.k));
         let per_chunk = n.div_ceil(CHUNKS).max(1);
         // Per chunk of rows: dqt rows [rows, H, d] and table gradients.

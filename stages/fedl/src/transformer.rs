@@ -297,7 +297,7 @@ mod timing {
             }
             let kernel: f64 = spans
                 .iter()
-                .filter(|s| s.name == "fedl.geo_scores.backward")
+                .filter(|s| s.name == "backward.geo_scores")
                 .map(|s| s.seconds)
                 .sum();
             eprintln!(

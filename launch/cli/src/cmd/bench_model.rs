@@ -12,13 +12,14 @@ use std::time::Instant;
 
 use anyhow::Context;
 use candle_core::{Device, Tensor};
-use d3former_common::io::read_cloud;
+use d3former_common::io::{read_cloud, read_transform};
 use d3former_common::profile::{self, SpanTotal};
 use d3former_common::PointCloud;
 use serde::Serialize;
 
 use crate::choices::{EstimatorArg, LearnedModelArgs};
-use d3former_model::{Method, RegisterOptions, Registrar};
+use d3former_model::{load_weights, Method, RegisterOptions, Registrar, Scene};
+use d3former_train::{build_model, train_losses, LossConfig, Segmenter, TrainConfig};
 
 #[derive(clap::Args, Debug)]
 pub struct ModelArgs {
@@ -38,6 +39,11 @@ pub struct ModelArgs {
     /// RANSAC iterations.
     #[arg(long, default_value_t = 50_000)]
     pub ransac_iters: usize,
+    /// Also profile one training step on the pair (forward, losses, backward; `indoor-small`
+    /// recipe: the model's own segmentation, 3DMatch or KITTI losses by scene), with this
+    /// ground-truth T_target_source (4x4 text or .npy).
+    #[arg(long)]
+    pub train_gt: Option<PathBuf>,
     /// Timed runs after the warm-up (the table shows medians).
     #[arg(long, default_value_t = 5)]
     pub repeat: usize,
@@ -70,6 +76,15 @@ pub struct ModelReport {
     pub end_to_end_ms: f64,
     pub peak_rss_mb: f64,
     pub threads: usize,
+    pub rows: Vec<ModelRow>,
+    /// With `--train-gt`: one training step, the same way.
+    pub train: Option<TrainReport>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct TrainReport {
+    /// Median wall time of a whole step (forward, losses, backward; no optimiser update).
+    pub step_ms: f64,
     pub rows: Vec<ModelRow>,
 }
 
@@ -211,11 +226,27 @@ pub fn format_report(r: &ModelReport) -> String {
          matmul peak (1024^3 f32, candle, same run): {:.1} GFLOP/s\n\n",
         r.preset, r.points[0], r.points[1], r.threads, r.matmul_peak_gflops
     );
+    s += &format_rows(&r.rows);
     s += &format!(
+        "\nend to end (median of the runs' wall time): {:.1} ms; peak RSS {:.0} MB\n",
+        r.end_to_end_ms, r.peak_rss_mb
+    );
+    if let Some(t) = &r.train {
+        s += &format!(
+            "\ntraining step (forward, losses, backward; no optimiser update): {:.1} ms\n\n",
+            t.step_ms
+        );
+        s += &format_rows(&t.rows);
+    }
+    s
+}
+
+fn format_rows(rows: &[ModelRow]) -> String {
+    let mut s = format!(
         "{:<34} {:>5} {:>9} {:>8} {:>9} {:>7}\n",
         "step", "calls", "ms", "GFLOP", "GFLOP/s", "peak"
     );
-    for row in &r.rows {
+    for row in rows {
         let depth = row.step.matches('.').count();
         let label = row.step.rsplit('.').next().unwrap_or(&row.step);
         let name = format!("{}{}", "  ".repeat(depth), label);
@@ -232,11 +263,57 @@ pub fn format_report(r: &ModelReport) -> String {
             row.calls, row.ms
         );
     }
-    s += &format!(
-        "\nend to end (median of the runs' wall time): {:.1} ms; peak RSS {:.0} MB\n",
-        r.end_to_end_ms, r.peak_rss_mb
-    );
     s
+}
+
+/// One training step on the pair, `repeat` times after a warm-up: the model's training
+/// forward, both losses and the backward (spans `backward` and, inside it, the kernels that
+/// open their own), without the optimiser update.
+fn train_step(
+    registrar: &Registrar,
+    (source, target): (&PointCloud, &PointCloud),
+    t_target_source: &d3former_common::Transform,
+    repeat: usize,
+    peak: f64,
+) -> anyhow::Result<TrainReport> {
+    // The same weights as trainable variables (the inference model holds constants).
+    let (model_cfg, tensors) = load_weights(&registrar.opts, registrar.scene)?.into_parts();
+    let model = &build_model(&model_cfg, tensors, 0)?;
+    let mut cfg = TrainConfig::default();
+    if registrar.scene == Scene::Outdoor {
+        cfg.loss = LossConfig::kitti();
+    }
+    let seed = cfg.seed;
+    let pt = model.prepare_training(&target.points, seed)?;
+    let ps = model.prepare_training(&source.points, seed ^ 1)?;
+    let step = || -> anyhow::Result<()> {
+        let losses = train_losses(
+            model,
+            Segmenter::Own,
+            &pt,
+            &ps,
+            t_target_source,
+            &cfg.loss,
+            seed,
+        )?
+        .context("the pair has no GT superpoint overlap: nothing to train on")?;
+        let _span = profile::span("backward");
+        losses.total.backward()?;
+        Ok(())
+    };
+    step()?;
+    let (mut runs, mut walls) = (Vec::with_capacity(repeat), Vec::with_capacity(repeat));
+    for _ in 0..repeat {
+        let t = Instant::now();
+        let (out, records) = profile::record(step);
+        walls.push(t.elapsed().as_secs_f64() * 1e3);
+        out?;
+        runs.push(profile::totals(&records));
+    }
+    Ok(TrainReport {
+        step_ms: median(walls),
+        rows: rows_from_runs(&runs, peak),
+    })
 }
 
 fn load_pair(args: &ModelArgs) -> anyhow::Result<(PointCloud, PointCloud)> {
@@ -279,6 +356,16 @@ pub fn run(args: ModelArgs) -> anyhow::Result<()> {
         out?;
         runs.push(profile::totals(&records));
     }
+    let train = match &args.train_gt {
+        Some(gt) => Some(train_step(
+            &registrar,
+            (&source, &target),
+            &read_transform(gt)?,
+            args.repeat,
+            peak,
+        )?),
+        None => None,
+    };
     let report = ModelReport {
         preset,
         points: [source.len(), target.len()],
@@ -287,6 +374,7 @@ pub fn run(args: ModelArgs) -> anyhow::Result<()> {
         peak_rss_mb: peak_rss_mb(),
         threads: rayon::current_num_threads(),
         rows: rows_from_runs(&runs, peak),
+        train,
     };
     let table = format_report(&report);
     match args.json.as_deref() {
