@@ -53,11 +53,12 @@ impl GeoSelfLayer {
         let (n, d) = x.dims2()?;
         let heads = self.qkv.heads;
         let c = d / heads;
-        let k = match pos {
-            Position::Direct(r) => r.dim(2)? / d.max(1),
-            Position::Lookup(lt) => lt.op.geo.k,
-        };
-        let _span = profile::span("fedl.self").flops(|| flops::self_layer(n, d, heads, k));
+        // FLOPs are counted for the kernel inference and training run; the direct
+        // reference (tests only) is not profiled.
+        let _span = profile::span("fedl.self").flops(|| match pos {
+            Position::Lookup(lt) => flops::self_layer(n, d, heads, lt.op.geo.k),
+            Position::Direct(_) => 0,
+        });
         let (q, v, e) = self.qkv.project(x, x)?; // q [H, n, c], e [H, n, n]
         let p_scores = match pos {
             Position::Direct(r) => {
@@ -81,7 +82,7 @@ impl GeoSelfLayer {
                 let w = self.proj_p.weight().reshape((heads, c, d))?;
                 let qt = q.matmul(&w)?.contiguous()?;
                 let _span = profile::span("fedl.self.geo_scores")
-                    .flops(|| flops::geo_scores(n, d, heads, k));
+                    .flops(|| flops::geo_scores(n, d, heads, lt.op.geo.k));
                 let op = GeoScores(lt.op.clone());
                 let s = match diff {
                     true => qt.apply_op3(&lt.dist, &lt.angle, op)?,
