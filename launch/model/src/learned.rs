@@ -79,32 +79,42 @@ pub fn backbone_on_pyramid(model: &impl CloudModel, pyramid: &Pyramid) -> Result
     Ok(model.backbone().forward_inference(&input)?)
 }
 
+/// The saliency segmentation of a pair from its two backbone outputs (one `fedl.segmentation`
+/// span): what inference, and training with either segmenting backbone, give FEDL.
+pub(crate) fn segment_pair(
+    src: &BackboneOutput,
+    tgt: &BackboneOutput,
+    salient_fraction: f32,
+) -> Result<Segmentation> {
+    let _span = profile::span("fedl.segmentation");
+    Ok(salient_masks(
+        &src.superpoint_feats,
+        &src.superpoint_neighbors,
+        &tgt.superpoint_feats,
+        &tgt.superpoint_neighbors,
+        salient_fraction,
+    )?)
+}
+
+/// FEDL's input for one cloud: its backbone superpoints and features with their saliency.
+pub(crate) fn fedl_input<'a>(b: &'a BackboneOutput, salient: &'a [bool]) -> FedlInput<'a> {
+    FedlInput {
+        points: &b.superpoints,
+        feats: &b.superpoint_feats,
+        salient,
+    }
+}
+
 /// Saliency segmentation + the FEDL transformer for one pair.
 ///
 /// # Shapes
 /// superpoint feats `[n_s, c_s]`, `[n_t, c_s]` -> `[n_s, c]`, `[n_t, c]`.
 pub fn fedl_stage(fedl: &Fedl, src: &BackboneOutput, tgt: &BackboneOutput) -> Result<FedlOutput> {
     let _span = profile::span("fedl");
-    let segmentation = profile::span("fedl.segmentation");
-    let seg = salient_masks(
-        &src.superpoint_feats,
-        &src.superpoint_neighbors,
-        &tgt.superpoint_feats,
-        &tgt.superpoint_neighbors,
-        fedl.config().salient_fraction,
-    )?;
-    drop(segmentation);
+    let seg = segment_pair(src, tgt, fedl.config().salient_fraction)?;
     let (src_feats, tgt_feats) = fedl.forward(
-        FedlInput {
-            points: &src.superpoints,
-            feats: &src.superpoint_feats,
-            salient: &seg.src_salient,
-        },
-        FedlInput {
-            points: &tgt.superpoints,
-            feats: &tgt.superpoint_feats,
-            salient: &seg.tgt_salient,
-        },
+        fedl_input(src, &seg.src_salient),
+        fedl_input(tgt, &seg.tgt_salient),
     )?;
     Ok(FedlOutput {
         src_feats,

@@ -11,10 +11,10 @@ use candle_core::{Device, Tensor};
 use d3former_backbone::{BackboneOutput, KpConvFpn, KpConvPath, PyramidTensors};
 use d3former_common::geometry::{build_pyramid, limit_points, voxel_downsample, Pyramid};
 use d3former_common::{profile, PointCloud};
-use d3former_fedl::{salient_masks, EmbeddingMode, FedlInput};
+use d3former_fedl::EmbeddingMode;
 use d3former_rkdl::{point_to_node_partition, PatchAssignment, PatchSide, Patches, RkdlOutput};
 
-use crate::learned::{describe_learned, match_learned, LearnedCloud};
+use crate::learned::{describe_learned, fedl_input, match_learned, segment_pair, LearnedCloud};
 use crate::Model;
 
 /// Where the saliency segmentation of FEDL's intra attention comes from in training.
@@ -113,7 +113,6 @@ impl Model {
         drop(span);
         lap("backbone");
         let fedl_span = profile::span("fedl");
-        let segmentation = profile::span("fedl.segmentation");
         let fraction = self.cfg.fedl.salient_fraction;
         let (sal_t, sal_s) = match seg {
             Segmenter::Off => (
@@ -123,38 +122,17 @@ impl Model {
             Segmenter::Frozen(bb) => {
                 let ft = bb.forward_inference(&target.tensors)?;
                 let fs = bb.forward_inference(&source.tensors)?;
-                let s = salient_masks(
-                    &fs.superpoint_feats,
-                    &fs.superpoint_neighbors,
-                    &ft.superpoint_feats,
-                    &ft.superpoint_neighbors,
-                    fraction,
-                )?;
+                let s = segment_pair(&fs, &ft, fraction)?;
                 (s.tgt_salient, s.src_salient)
             }
             Segmenter::Own => {
-                let s = salient_masks(
-                    &bs.superpoint_feats,
-                    &bs.superpoint_neighbors,
-                    &bt.superpoint_feats,
-                    &bt.superpoint_neighbors,
-                    fraction,
-                )?;
+                let s = segment_pair(&bs, &bt, fraction)?;
                 (s.tgt_salient, s.src_salient)
             }
         };
-        drop(segmentation);
         let (f_s, f_t) = self.fedl.forward_mode(
-            FedlInput {
-                points: &bs.superpoints,
-                feats: &bs.superpoint_feats,
-                salient: &sal_s,
-            },
-            FedlInput {
-                points: &bt.superpoints,
-                feats: &bt.superpoint_feats,
-                salient: &sal_t,
-            },
+            fedl_input(&bs, &sal_s),
+            fedl_input(&bt, &sal_t),
             EmbeddingMode::Lookup,
         )?;
         drop(fedl_span);
