@@ -228,13 +228,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             }
             if ratios.len() > 1 {
                 let shown: Vec<String> = ratios.iter().map(|r| format!("{r:.2}")).collect();
-                ratios.sort_by(f64::total_cmp);
-                let k = ratios.len();
-                let median = if k % 2 == 1 {
-                    ratios[k / 2]
-                } else {
-                    (ratios[k / 2 - 1] + ratios[k / 2]) / 2.0
-                };
+                let median = super::bench_model::median(ratios);
                 println!(
                     "ratio pipeline / sequential per round: {}; median {median:.2}",
                     shown.join(", ")

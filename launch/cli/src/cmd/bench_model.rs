@@ -116,13 +116,31 @@ fn peak_rss_mb() -> f64 {
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// The median (the mean of the middle two for an even count; NaN when empty).
+pub(super) fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     match v.len() {
         0 => f64::NAN,
         n if n % 2 == 1 => v[n / 2],
         n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
     }
+}
+
+/// Runs `f` `repeat` times with the spans recorded: the median wall time (ms) and the rows.
+fn profiled_runs<T>(
+    repeat: usize,
+    peak_gflops: f64,
+    f: impl Fn() -> anyhow::Result<T>,
+) -> anyhow::Result<(f64, Vec<ModelRow>)> {
+    let (mut runs, mut walls) = (Vec::with_capacity(repeat), Vec::with_capacity(repeat));
+    for _ in 0..repeat {
+        let t = Instant::now();
+        let (out, records) = profile::record(&f);
+        walls.push(t.elapsed().as_secs_f64() * 1e3);
+        out?;
+        runs.push(profile::totals(&records));
+    }
+    Ok((median(walls), rows_from_runs(&runs, peak_gflops)))
 }
 
 /// The rows from every run's span totals: steps in first-seen order, median times, and a
@@ -302,18 +320,8 @@ fn train_step(
         Ok(())
     };
     step()?;
-    let (mut runs, mut walls) = (Vec::with_capacity(repeat), Vec::with_capacity(repeat));
-    for _ in 0..repeat {
-        let t = Instant::now();
-        let (out, records) = profile::record(step);
-        walls.push(t.elapsed().as_secs_f64() * 1e3);
-        out?;
-        runs.push(profile::totals(&records));
-    }
-    Ok(TrainReport {
-        step_ms: median(walls),
-        rows: rows_from_runs(&runs, peak),
-    })
+    let (step_ms, rows) = profiled_runs(repeat, peak, step)?;
+    Ok(TrainReport { step_ms, rows })
 }
 
 fn load_pair(args: &ModelArgs) -> anyhow::Result<(PointCloud, PointCloud)> {
@@ -347,15 +355,9 @@ pub fn run(args: ModelArgs) -> anyhow::Result<()> {
     let peak = matmul_peak_gflops()?;
     // Warm-up: first-touch pages, thread pool, lazily built tables.
     registrar.register(&source, &target, None)?;
-    let mut runs = Vec::with_capacity(args.repeat);
-    let mut walls = Vec::with_capacity(args.repeat);
-    for _ in 0..args.repeat {
-        let t = Instant::now();
-        let (out, records) = profile::record(|| registrar.register(&source, &target, None));
-        walls.push(t.elapsed().as_secs_f64() * 1e3);
-        out?;
-        runs.push(profile::totals(&records));
-    }
+    let (end_to_end_ms, rows) = profiled_runs(args.repeat, peak, || {
+        registrar.register(&source, &target, None)
+    })?;
     let train = match &args.train_gt {
         Some(gt) => Some(train_step(
             &registrar,
@@ -370,10 +372,10 @@ pub fn run(args: ModelArgs) -> anyhow::Result<()> {
         preset,
         points: [source.len(), target.len()],
         matmul_peak_gflops: peak,
-        end_to_end_ms: median(walls),
+        end_to_end_ms,
         peak_rss_mb: peak_rss_mb(),
         threads: rayon::current_num_threads(),
-        rows: rows_from_runs(&runs, peak),
+        rows,
         train,
     };
     let table = format_report(&report);
