@@ -203,7 +203,7 @@ fn transform(data: &[u8]) {
 /// The configs: pipeline, model, training (TOML) and the generators' (TOML and JSON).
 fn configs(data: &[u8]) {
     use d3former_model::ModelConfig;
-    use d3former_pipeline::config::PipelineConfig;
+    use d3former_pipeline::PipelineConfig;
     use d3former_synth::IndoorConfig;
     use d3former_synth::OutdoorConfig;
     use d3former_train::TrainConfig;

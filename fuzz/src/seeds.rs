@@ -176,7 +176,7 @@ pub fn write_seeds(corpus: &Path, shared: &Path, fixtures: &Path) -> Result<usiz
     put(
         "configs",
         "pipeline-example",
-        d3former_pipeline::config::EXAMPLE_TOML.as_bytes(),
+        d3former_pipeline::EXAMPLE_TOML.as_bytes(),
     )?;
 
     // Weights: safetensors files with the preset's names at wrong and right shapes.

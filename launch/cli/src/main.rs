@@ -5,7 +5,7 @@
 use clap::Parser;
 use d3former::cli::{Cli, Command};
 use d3former_model::{error_json, exit_code, report};
-use d3former_pipeline::logging::{self, LogFormat};
+use d3former_pipeline::{init_logging, LogFormat};
 
 fn main() {
     d3former_common::alloc::tune_allocator();
@@ -18,7 +18,7 @@ fn main() {
     } else {
         LogFormat::Human
     };
-    logging::init(cli.verbose, cli.quiet, format);
+    init_logging(cli.verbose, cli.quiet, format);
     let wants_json = cli.command.wants_json();
     if let Err(err) = cli.command.run() {
         if wants_json {

@@ -1,40 +1,45 @@
 //! The multi-process pipeline: stage processes over iceoryx2 tensor messages (each one a
-//! [`node::Node`] run by one loop), the launcher and its supervisor, links to other hosts,
+//! `Node` run by one loop, `nodes/`), the launcher and its supervisor, links to other hosts,
 //! the inputs and the sink, profiling and benchmarks. See [`dag`] for the graph.
+//!
+//! The public surface is this file's re-exports plus four namespaces: [`dag`] (channel and
+//! stage names), [`codec`] (the messages on each channel), [`mcap_io`] (MCAP in and out) and
+//! [`bench`].
 
-pub mod cleanup;
-pub mod cloud_loader;
+pub mod bench;
+mod cleanup;
+mod cloud_loader;
 pub mod codec;
-pub mod config;
+mod config;
 pub mod dag;
-pub mod describe;
-pub mod fedl_stage;
-pub mod fit_cache;
-pub mod inputs;
-pub mod ipc_bench;
-pub mod launcher;
-pub mod link;
-pub mod link_bench;
-pub mod logging;
-pub mod match_stage;
+mod fit_cache;
+mod inputs;
+mod launcher;
+mod link;
+mod logging;
 pub mod mcap_io;
-pub mod node;
-pub mod overload;
-pub mod pair_join;
-pub mod pipeline_bench;
-pub mod placement;
-pub mod pose_stage;
-pub mod profile;
-pub mod progress;
-pub mod remote;
-pub mod results;
-pub mod rkdl_stage;
-pub mod sink;
-pub mod soak;
-pub mod source;
-pub mod spec;
-pub mod stage_ctx;
-pub mod stats;
-pub mod supervisor;
-pub mod trace;
-pub mod trajectory;
+mod node;
+mod nodes;
+mod pair_join;
+mod placement;
+mod profile;
+mod progress;
+mod remote;
+mod results;
+mod spec;
+mod stage_ctx;
+mod stats;
+mod supervisor;
+mod trace;
+mod trajectory;
+
+pub use config::{PipelineConfig, EXAMPLE_TOML};
+pub use launcher::{launch, LaunchReport, LaunchRequest};
+pub use link::Endpoints;
+pub use logging::{init as init_logging, quiet as logging_is_quiet, LogFormat};
+pub use nodes::run as run_stage;
+pub use remote::run_node;
+pub use results::{parse_transform, result_fields};
+pub use spec::{InputOptions, Mode, RunSpec};
+pub use stage_ctx::{fatal_path, quiet_iceoryx, Fatal, StageCtx, FATAL_EXIT};
+pub use supervisor::Outcome;

@@ -174,10 +174,6 @@ impl ResultsTail {
         self.offset += whole as u64;
         self.done.len()
     }
-
-    pub fn contains(&self, pair: u64) -> bool {
-        self.done.contains(&pair)
-    }
 }
 
 /// Parses a `T_target_source` value back into a transform.

@@ -630,14 +630,6 @@ impl Supervisor {
             remote.stop();
         }
     }
-
-    /// Pid of the first live process of `stage` (for tests and tools).
-    pub fn pid_of(&self, stage: StageId) -> Option<u32> {
-        self.procs
-            .iter()
-            .find(|p| p.stage == stage)
-            .and_then(|p| p.child.as_ref().map(|c| c.id()))
-    }
 }
 
 /// Copies a stage's stderr line by line to ours, around the progress bar (one thread per

@@ -6,9 +6,8 @@ use std::path::PathBuf;
 
 use clap::Subcommand;
 
-use d3former_pipeline::config::PipelineConfig;
-use d3former_pipeline::spec::Mode;
-use d3former_pipeline::{ipc_bench, link_bench, overload, pipeline_bench, soak};
+use d3former_pipeline::bench::{ipc, link, overload, pipeline, soak};
+use d3former_pipeline::{Mode, PipelineConfig};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -168,15 +167,15 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
         BenchWhat::Ipc { iters, link } => {
             let exe = std::env::current_exe()?;
-            let rows = ipc_bench::run_bench(&exe, iters.max(1))?;
-            print!("{}", ipc_bench::format_table(&rows));
+            let rows = ipc::run_bench(&exe, iters.max(1))?;
+            print!("{}", ipc::format_table(&rows));
             if link.is_some() {
-                let zenoh = link_bench::run_bench(&exe, iters.max(1))?;
-                print!("\n{}", ipc_bench::format_link_table(&rows, &zenoh));
+                let zenoh = link::run_bench(&exe, iters.max(1))?;
+                print!("\n{}", ipc::format_link_table(&rows, &zenoh));
             }
             Ok(())
         }
-        BenchWhat::LinkEcho { id, connect } => link_bench::run_echo(&id, &connect),
+        BenchWhat::LinkEcho { id, connect } => link::run_echo(&id, &connect),
         BenchWhat::Pipeline {
             pairs,
             config,
@@ -207,10 +206,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 None => {
                     let cache = std::env::temp_dir()
                         .join(format!("d3former-bench-scans-s{seed}-n{}", pairs + 1));
-                    pipeline_bench::synthetic_scans(&cache, pairs + 1, seed)?
+                    pipeline::synthetic_scans(&cache, pairs + 1, seed)?
                 }
             };
-            let mut req = pipeline_bench::BenchRequest {
+            let mut req = pipeline::BenchRequest {
                 scans,
                 config,
                 out,
@@ -221,9 +220,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             for round in 1..=rounds.max(1) {
                 // Even rounds run the pipeline first (ABAB.. order against drifting load).
                 req.pipeline_first = round % 2 == 0;
-                let report = pipeline_bench::run(&req, pairs)?;
+                let report = pipeline::run(&req, pairs)?;
                 println!("== round {round} of {}", rounds.max(1));
-                print!("{}", pipeline_bench::format_report(&report));
+                print!("{}", pipeline::format_report(&report));
                 ratios.push(report.sequential.wall_s / report.pipeline_wall_s.max(1e-9));
             }
             if ratios.len() > 1 {
@@ -275,6 +274,6 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         BenchWhat::Scale(a) => super::bench_scale::run(a),
         BenchWhat::Model(a) => super::bench_model::run(a),
         BenchWhat::ScaleRun(a) => super::bench_scale::run_one(a),
-        BenchWhat::IpcEcho { pipeline, socket } => ipc_bench::run_echo(&pipeline, &socket),
+        BenchWhat::IpcEcho { pipeline, socket } => ipc::run_echo(&pipeline, &socket),
     }
 }

@@ -11,8 +11,7 @@ use clap::Subcommand;
 use d3former_msg::{IpcNode, Layout, MsgKind, StageId, TensorName, TensorSpec, NO_ID};
 
 use d3former_pipeline::dag::{qos_for, CLOUDS, CORR, FEATURES, FEDL, PAIRS, RESULTS};
-use d3former_pipeline::spec::RunSpec;
-use d3former_pipeline::stage_ctx::quiet_iceoryx;
+use d3former_pipeline::{quiet_iceoryx, RunSpec};
 
 #[derive(clap::Args, Debug)]
 pub struct DebugArgs {

@@ -9,10 +9,9 @@ use d3former_common::metrics::{rre_deg, rte_m};
 
 use crate::choices::LearnedModelArgs;
 use d3former_model::Method;
-use d3former_pipeline::config::PipelineConfig;
-use d3former_pipeline::launcher::{launch, LaunchRequest};
-use d3former_pipeline::results::parse_transform;
-use d3former_pipeline::spec::Mode;
+use d3former_pipeline::{
+    launch, logging_is_quiet, parse_transform, LaunchRequest, Mode, PipelineConfig,
+};
 
 #[derive(clap::Args, Debug)]
 pub struct DemoArgs {
@@ -90,7 +89,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         kitti_split: "test".into(),
         inputs: Default::default(),
         force: args.force,
-        progress: !d3former_pipeline::logging::quiet(),
+        progress: !logging_is_quiet(),
     };
     println!("running the pipeline: source -> {chain} -> pose -> sink, one process each");
     let report = launch(&req)?;

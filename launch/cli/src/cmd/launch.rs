@@ -4,10 +4,10 @@ use std::path::PathBuf;
 
 use crate::choices::EstimatorArg;
 use d3former_model::Method;
-use d3former_pipeline::config::{PipelineConfig, EXAMPLE_TOML};
-use d3former_pipeline::launcher::{launch, LaunchRequest};
-use d3former_pipeline::spec::{InputOptions, Mode};
-use d3former_pipeline::supervisor::Outcome;
+use d3former_pipeline::{
+    launch, logging_is_quiet, InputOptions, LaunchRequest, Mode, Outcome, PipelineConfig,
+    EXAMPLE_TOML,
+};
 
 const AFTER_HELP: &str = "The pipeline TOML (every key optional; these are the defaults):";
 
@@ -142,7 +142,7 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
             mcap_clouds: args.clouds,
         },
         force: args.force,
-        progress: !args.no_progress && !d3former_pipeline::logging::quiet(),
+        progress: !args.no_progress && !logging_is_quiet(),
     };
     let report = launch(&req)?;
     tracing::info!("results in {}", report.results_path.display());

@@ -1,7 +1,6 @@
 //! `d3former node`: runs, on one host, the stages a launcher elsewhere placed there.
 
-use d3former_pipeline::link::Endpoints;
-use d3former_pipeline::remote::run_node;
+use d3former_pipeline::{run_node, Endpoints};
 
 #[derive(clap::Args, Debug)]
 pub struct NodeArgs {

@@ -11,7 +11,7 @@ use serde_json::json;
 
 use crate::choices::{EstimatorArg, FpfhNnArg, LearnedModelArgs};
 use d3former_model::{Method, RegisterOptions, Registrar, Registration, Scene};
-use d3former_pipeline::results::result_fields;
+use d3former_pipeline::result_fields;
 
 #[derive(clap::Args, Debug)]
 pub struct RegisterArgs {

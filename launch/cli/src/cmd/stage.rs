@@ -5,8 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use d3former_msg::StageId;
 
-use d3former_pipeline::stage_ctx::{fatal_path, Fatal, StageCtx, FATAL_EXIT};
-use d3former_pipeline::{describe, fedl_stage, match_stage, pose_stage, rkdl_stage, sink, source};
+use d3former_pipeline::{fatal_path, Fatal, StageCtx, FATAL_EXIT};
 
 #[derive(clap::Args, Debug)]
 pub struct StageArgs {
@@ -77,15 +76,5 @@ fn run_stage(args: StageArgs, stage: StageId) -> anyhow::Result<()> {
     if let Some(preset) = args.preset {
         ctx.spec.options.preset = Some(preset);
     }
-    match stage {
-        StageId::Source => source::run(ctx),
-        StageId::Describe => describe::run(ctx),
-        StageId::Match => match_stage::run(ctx),
-        StageId::Pose => pose_stage::run(ctx),
-        StageId::Sink => sink::run(ctx),
-        StageId::Backbone => describe::run_backbone(ctx),
-        StageId::Fedl => fedl_stage::run(ctx),
-        StageId::Rkdl => rkdl_stage::run(ctx),
-        other => anyhow::bail!("stage {} is not wired into the pipeline yet", other.name()),
-    }
+    d3former_pipeline::run_stage(stage, ctx)
 }

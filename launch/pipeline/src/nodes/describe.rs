@@ -8,10 +8,10 @@ use d3former_common::PointCloud;
 use d3former_model::{BackboneStage, CloudFeatures, Registrar};
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
-use super::codec::{decode_cloud, send_features, Envelope};
-use super::dag::{BACKBONE, CLOUDS, FEATURES};
-use super::node::{self, Clouds, Key, Node};
-use super::stage_ctx::StageCtx;
+use crate::codec::{decode_cloud, send_features, Envelope};
+use crate::dag::{BACKBONE, CLOUDS, FEATURES};
+use crate::node::{self, Clouds, Key, Node};
+use crate::stage_ctx::StageCtx;
 
 /// The FPFH `describe` stage.
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {

@@ -6,10 +6,10 @@ use d3former_model::PoseEstimator;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 use d3former_pose::RegistrationResult;
 
-use super::codec::{decode_corr, send_result, Envelope};
-use super::dag::{CORR, RESULTS};
-use super::node::{self, Clouds, Node};
-use super::stage_ctx::StageCtx;
+use crate::codec::{decode_corr, send_result, Envelope};
+use crate::dag::{CORR, RESULTS};
+use crate::node::{self, Clouds, Node};
+use crate::stage_ctx::StageCtx;
 
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let (opts, scene) = ctx.spec.register_options()?;

@@ -15,11 +15,11 @@ use anyhow::Context;
 use d3former_common::geometry::voxel_downsample;
 use d3former_common::PointCloud;
 
-use super::config::PipelineConfig;
-use super::launcher::{launch, LaunchRequest};
-use super::pipeline_bench::synthetic_scans;
-use super::spec::Mode;
-use super::supervisor::{pids_path, PidsFile};
+use super::pipeline::synthetic_scans;
+use crate::config::PipelineConfig;
+use crate::launcher::{launch, LaunchRequest};
+use crate::spec::Mode;
+use crate::supervisor::{pids_path, PidsFile};
 
 /// What to run.
 #[derive(Clone, Debug)]

@@ -9,11 +9,11 @@ use d3former_model::FedlOutput;
 use d3former_model::FedlStage;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
-use super::codec::{send_fedl, Envelope};
-use super::dag::{BACKBONE, FEDL, PAIRS};
-use super::node::{self, Clouds, Node};
-use super::pair_join::learned_clouds;
-use super::stage_ctx::StageCtx;
+use crate::codec::{send_fedl, Envelope};
+use crate::dag::{BACKBONE, FEDL, PAIRS};
+use crate::node::{self, Clouds, Node};
+use crate::pair_join::learned_clouds;
+use crate::stage_ctx::StageCtx;
 
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let (opts, scene) = ctx.spec.register_options()?;

@@ -13,7 +13,7 @@ use d3former_msg::{
     TensorSubscriber,
 };
 
-use super::stats::Summary;
+use crate::stats::Summary;
 
 /// `frame_id` of a streamed message (the echo counts it, no reply) and of the message
 /// that asks for the count (the echo replies with it in `frame_id`).
@@ -256,7 +256,7 @@ pub fn format_table(rows: &[IpcRow]) -> String {
 }
 
 /// The table `d3former bench ipc --link zenoh` prints: the Zenoh link beside local iceoryx2.
-pub fn format_link_table(ipc: &[IpcRow], zenoh: &[super::link_bench::LinkRow]) -> String {
+pub fn format_link_table(ipc: &[IpcRow], zenoh: &[super::link::LinkRow]) -> String {
     let mut s = String::from(
         "two processes; round trip p50 / p95 in microseconds, one-way stream in MB/s\n\
          payload  | iceoryx2 local rtt       stream | Zenoh TCP link rtt       stream | rtt ratio\n",

@@ -11,12 +11,12 @@ use std::collections::{BTreeSet, HashSet};
 use d3former_common::PointCloud;
 use d3former_msg::{MsgHeader, MsgKind, StageId, ROLE_PAIR};
 
-use super::cloud_loader::CloudLoader;
-use super::codec::{send_cloud, send_empty, send_error, Envelope};
-use super::dag::{CLOUDS, CONTROL, DONE, PAIRS};
-use super::results::finished_pairs;
-use super::spec::Mode;
-use super::stage_ctx::StageCtx;
+use crate::cloud_loader::CloudLoader;
+use crate::codec::{send_cloud, send_empty, send_error, Envelope};
+use crate::dag::{CLOUDS, CONTROL, DONE, PAIRS};
+use crate::results::finished_pairs;
+use crate::spec::Mode;
+use crate::stage_ctx::StageCtx;
 
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let plan = ctx.spec.plan.clone();

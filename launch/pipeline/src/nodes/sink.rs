@@ -12,19 +12,19 @@ use anyhow::Context;
 use d3former_common::Transform;
 use d3former_msg::{now_ns, MsgHeader, MsgKind, StageId, StageTime};
 
-use super::codec::{decode_result, send_empty, Envelope};
-use super::dag::{DONE, RESULTS};
-use super::fit_cache::FitCache;
-use super::mcap_io::{write_results_mcap, McapOutput, McapPair};
-use super::profile::{format_profile, pair_timings, profile};
-use super::results::{error_line, finished_pairs, ok_line, LinesWriter, PairTimings};
-use super::spec::Mode;
-use super::stage_ctx::{fatal, ids, StageCtx};
-use super::trace::write_trace;
+use crate::codec::{decode_result, send_empty, Envelope};
+use crate::dag::{DONE, RESULTS};
+use crate::fit_cache::FitCache;
+use crate::mcap_io::{write_results_mcap, McapOutput, McapPair};
+use crate::profile::{format_profile, pair_timings, profile};
+use crate::results::{error_line, finished_pairs, ok_line, LinesWriter, PairTimings};
+use crate::spec::Mode;
+use crate::stage_ctx::{fatal, ids, StageCtx};
+use crate::trace::write_trace;
 
 /// Pairs whose timings the printed profile covers: all of a run up to this many, the last
 /// this many of a longer stream (its steady state), so the sink's memory does not grow.
-pub const PROFILE_WINDOW: usize = 1024;
+const PROFILE_WINDOW: usize = 1024;
 
 /// Live mode: how long the sink waits for the first result before it ends the run.
 const LIVE_FIRST_RESULT_MS: u64 = 60_000;
@@ -188,7 +188,7 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
 }
 
 /// The model a run used, for the output MCAP's metadata.
-fn model_id(spec: &super::spec::RunSpec) -> anyhow::Result<String> {
+fn model_id(spec: &crate::spec::RunSpec) -> anyhow::Result<String> {
     use d3former_model::{default_preset, Method};
     let (o, scene) = spec.register_options()?;
     if o.method != Method::Learned {
@@ -208,13 +208,13 @@ fn model_id(spec: &super::spec::RunSpec) -> anyhow::Result<String> {
 /// Writes the output MCAP; with `--clouds` the pair's clouds are read again.
 fn write_mcap(
     path: &Path,
-    spec: &super::spec::RunSpec,
+    spec: &crate::spec::RunSpec,
     lines: &BTreeMap<u64, serde_json::Value>,
     transforms: &[(u64, Transform)],
 ) -> anyhow::Result<()> {
     let plan = &spec.plan;
     let by_pair: BTreeMap<u64, Transform> = transforms.iter().copied().collect();
-    let mut loader = super::cloud_loader::CloudLoader::new(plan);
+    let mut loader = crate::cloud_loader::CloudLoader::new(plan);
     let mut loaded = Vec::new();
     for (&pair, _) in lines.iter() {
         let p = &plan.pairs[pair as usize];

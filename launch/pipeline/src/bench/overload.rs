@@ -7,9 +7,9 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use super::config::PipelineConfig;
 use super::soak::{frame_folder, run_sampled, small_clouds, tally, Sample};
-use super::spec::Mode;
+use crate::config::PipelineConfig;
+use crate::spec::Mode;
 
 #[derive(Clone, Debug)]
 pub struct OverloadRequest {

@@ -15,13 +15,13 @@ use anyhow::Context;
 use d3former_common::Transform;
 use d3former_synth::{generate_indoor, IndoorConfig};
 
-use super::cloud_loader::CloudLoader;
-use super::config::PipelineConfig;
-use super::inputs::plan_for;
-use super::launcher::{launch, pair_options, LaunchRequest};
-use super::results::transform_rows;
-use super::spec::{Mode, Plan};
-use super::supervisor::Outcome;
+use crate::cloud_loader::CloudLoader;
+use crate::config::PipelineConfig;
+use crate::inputs::plan_for;
+use crate::launcher::{launch, pair_options, LaunchRequest};
+use crate::results::transform_rows;
+use crate::spec::{Mode, Plan};
+use crate::supervisor::Outcome;
 use d3former_model::{CloudFeatures, Registrar};
 
 /// What to measure.
@@ -247,7 +247,7 @@ pub fn run(req: &BenchRequest, pairs: usize) -> anyhow::Result<BenchReport> {
     let _ = std::fs::remove_dir_all(&input);
     std::fs::create_dir_all(&input).with_context(|| format!("create {}", input.display()))?;
     for (i, c) in plan.clouds.iter().enumerate().take(pairs + 1) {
-        let super::spec::CloudSource::File(path) = &c.source else {
+        let crate::spec::CloudSource::File(path) = &c.source else {
             anyhow::bail!("scan {i} is not a file")
         };
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("ply");

@@ -13,9 +13,9 @@ use zenoh::handlers::FifoChannel;
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
-use super::ipc_bench::{iterations, SIZES};
-use super::link::{open_session, Endpoints};
-use super::stats::Summary;
+use super::ipc::{iterations, SIZES};
+use crate::link::{open_session, Endpoints};
+use crate::stats::Summary;
 
 const WAIT: Duration = Duration::from_secs(10);
 /// Frame tags: echo this back; count it; reply with the count; end.

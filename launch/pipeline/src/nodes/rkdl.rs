@@ -8,11 +8,11 @@ use d3former_common::Correspondences;
 use d3former_model::RkdlStage;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
-use super::codec::{decode_fedl, send_corr, Envelope};
-use super::dag::{BACKBONE, CORR, FEDL};
-use super::node::{self, Clouds, Node};
-use super::pair_join::learned_clouds;
-use super::stage_ctx::StageCtx;
+use crate::codec::{decode_fedl, send_corr, Envelope};
+use crate::dag::{BACKBONE, CORR, FEDL};
+use crate::node::{self, Clouds, Node};
+use crate::pair_join::learned_clouds;
+use crate::stage_ctx::StageCtx;
 
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
     let (opts, scene) = ctx.spec.register_options()?;

@@ -5,10 +5,10 @@ use d3former_common::Correspondences;
 use d3former_model::Registrar;
 use d3former_msg::{MsgError, MsgView, TensorPublisher};
 
-use super::codec::{send_corr, Envelope};
-use super::dag::{CORR, FEATURES, PAIRS};
-use super::node::{self, Clouds, Node};
-use super::stage_ctx::StageCtx;
+use crate::codec::{send_corr, Envelope};
+use crate::dag::{CORR, FEATURES, PAIRS};
+use crate::node::{self, Clouds, Node};
+use crate::stage_ctx::StageCtx;
 
 /// The `match` stage: `Registrar::correspond` per pair.
 pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
