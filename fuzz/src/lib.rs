@@ -9,7 +9,7 @@
 //!   strict), and strict reading drops nothing;
 //! - an error names the file (or the channel) it is about.
 //!
-//! libFuzzer drives [`run`] from `fuzz/libfuzzer` (`fuzz/run.sh`); `tests/corpus.rs` replays
+//! libFuzzer drives [`run`] from `fuzz/libfuzzer` (`fuzz/run.sh`); `tests/fuzz_corpus.rs` (workspace root) replays
 //! the committed corpus and the regression inputs in `cargo test`.
 
 pub mod seeds;

@@ -122,5 +122,4 @@ pub fn transform_information(info: &Matrix6<f64>, m: &Transform) -> Matrix6<f64>
 }
 
 #[cfg(test)]
-#[path = "rmse_tests.rs"]
 mod tests;

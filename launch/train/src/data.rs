@@ -346,5 +346,4 @@ pub fn load_sample(
 }
 
 #[cfg(test)]
-#[path = "data_tests.rs"]
 mod tests;

@@ -448,5 +448,4 @@ impl Trainer {
 }
 
 #[cfg(test)]
-#[path = "trainer_tests.rs"]
 mod tests;

@@ -49,7 +49,7 @@ pub use pyramid_tensors::PyramidTensors;
 pub use torch_zip::write_torch_zip;
 pub use weights_io::{model_tensors, save_safetensors};
 #[cfg(test)]
-mod backbone_tests;
+mod tests;
 
 /// A named preset's backbone, read from `configs/<name>.toml` (tests and benches).
 #[cfg(test)]

@@ -176,5 +176,4 @@ fn group_by_patch(patch: &[u32], min_len: usize) -> Vec<Vec<usize>> {
 }
 
 #[cfg(test)]
-#[path = "lgr_tests.rs"]
 mod tests;

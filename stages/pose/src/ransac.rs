@@ -277,5 +277,4 @@ fn edges_consistent(src: &[[f32; 3]], tgt: &[[f32; 3]], ratio: f32) -> bool {
 }
 
 #[cfg(test)]
-#[path = "ransac_tests.rs"]
 mod tests;

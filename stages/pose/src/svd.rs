@@ -159,5 +159,4 @@ pub fn to_transform(r: &Matrix3<f64>, t: &Vector3<f64>) -> Transform {
 }
 
 #[cfg(test)]
-#[path = "svd_tests.rs"]
 mod tests;

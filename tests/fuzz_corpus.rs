@@ -18,7 +18,7 @@ fn inputs(dir: &Path) -> Vec<PathBuf> {
 
 #[test]
 fn every_corpus_and_regression_input_returns() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz");
     for target in d3former_fuzz::TARGETS {
         let corpus = inputs(&root.join("corpus").join(target));
         assert!(
@@ -59,7 +59,7 @@ fn an_unknown_target_is_refused() {
 fn the_fixed_crashes_give_typed_errors() {
     use d3former_common::io::{parse_cloud, CloudReadOptions, ScanError};
     use d3former_pipeline::mcap_io::index_mcap;
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("regressions");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions");
     let cloud = |file: &str, name: &str| {
         let data = std::fs::read(root.join(file)).unwrap();
         let err = parse_cloud(Path::new(name), &data, CloudReadOptions::default()).unwrap_err();

@@ -1,23 +1,12 @@
 //! FPFH on the real 3DMatch pair (redkitchen fragments 6 -> 0): the share of
 //! mutual matches that are true (|tgt - T_gt src| < 0.1 m).
 
-use std::path::PathBuf;
+mod support;
 
 use d3former_common::cloud::transform_point;
 use d3former_common::io::{read_cloud, read_transform};
 use d3former_common::Correspondences;
 use d3former_fpfh::{Fpfh, FpfhConfig};
-
-fn pair_dir() -> PathBuf {
-    let mut dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    loop {
-        let cand = dir.join("shared/data/real/3dmatch-redkitchen-0-6");
-        if cand.is_dir() {
-            return cand;
-        }
-        assert!(dir.pop(), "shared/data not found above the crate");
-    }
-}
 
 fn inlier_ratio(c: &Correspondences, t: &d3former_common::Transform, thr_m: f32) -> f32 {
     let good = c
@@ -34,7 +23,7 @@ fn inlier_ratio(c: &Correspondences, t: &d3former_common::Transform, thr_m: f32)
 
 #[test]
 fn real_pair_has_a_usable_inlier_ratio() {
-    let dir = pair_dir();
+    let dir = support::real("3dmatch-redkitchen-0-6");
     let src = read_cloud(dir.join("source_cloud_bin_6.npy")).unwrap();
     let tgt = read_cloud(dir.join("target_cloud_bin_0.npy")).unwrap();
     let t = read_transform(dir.join("T_target_source.txt")).unwrap();
