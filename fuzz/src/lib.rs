@@ -206,7 +206,7 @@ fn configs(data: &[u8]) {
     use d3former_pipeline::PipelineConfig;
     use d3former_synth::IndoorConfig;
     use d3former_synth::OutdoorConfig;
-    use d3former_train::TrainConfig;
+    use d3former_train::{Layout, TrainConfig};
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
@@ -214,7 +214,7 @@ fn configs(data: &[u8]) {
     if let Err(e) = ModelConfig::from_toml(text, "fuzz-config") {
         names(e, "fuzz-config");
     }
-    let _ = toml::from_str::<TrainConfig>(text);
+    let _ = TrainConfig::from_toml(text, Layout::ThreeDMatch, Path::new("fuzz-train"));
     let _ = toml::from_str::<IndoorConfig>(text);
     let _ = toml::from_str::<OutdoorConfig>(text);
     let _ = serde_json::from_str::<IndoorConfig>(text);

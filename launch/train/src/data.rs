@@ -27,18 +27,18 @@ pub enum Layout {
     Kitti,
 }
 
-/// Augmentation and loading numbers. Defaults: GeoTransformer's 3DMatch values.
+/// Augmentation and loading numbers (defaults: `configs/train/<family>.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct DataConfig {
     pub layout: Layout,
-    /// Random subset of at most this many points per cloud (0 = all). Default 30000.
+    /// Random subset of at most this many points per cloud (0 = all).
     pub point_limit: usize,
     /// Per-coordinate noise: U(-noise/2, noise/2) as GeoTransformer's code does (its
-    /// comment says "gaussian"), or N(0, noise^2) with `gaussian_noise`. Default 0.005.
+    /// comment says "gaussian"), or N(0, noise^2) with `gaussian_noise`.
     pub noise_m: f64,
     pub gaussian_noise: bool,
-    /// A uniform random rotation of one cloud (chosen by a coin). Default true.
+    /// A uniform random rotation of one cloud (chosen by a coin).
     pub rotate: bool,
     /// Rotation curriculum: the random rotation's angle is scaled by `cap / 180` (same
     /// axis), where the cap grows linearly from `rotation_start_deg` to 180 over the first
@@ -46,48 +46,30 @@ pub struct DataConfig {
     /// end of the ramp the rotations are exactly uniform over SO(3) (Haar).
     pub rotation_start_deg: f64,
     pub rotation_ramp_steps: u64,
-    /// Both clouds scaled by U(min, max) (KITTI 0.8 / 1.2). Default 1 / 1.
+    /// Both clouds scaled by U(min, max) .
     pub scale_min: f64,
     pub scale_max: f64,
-    /// Each cloud shifted by U(-shift, shift)^3 (KITTI 2.0). Default 0.
+    /// Each cloud shifted by U(-shift, shift)^3 .
     pub shift_m: f64,
 }
 
-impl Default for DataConfig {
-    fn default() -> Self {
-        Self::threedmatch()
-    }
-}
-
-impl DataConfig {
-    pub fn threedmatch() -> Self {
-        Self {
-            layout: Layout::ThreeDMatch,
-            point_limit: 30000,
-            noise_m: 0.005,
-            gaussian_noise: false,
-            rotate: true,
-            rotation_start_deg: 180.0,
-            rotation_ramp_steps: 0,
-            scale_min: 1.0,
-            scale_max: 1.0,
-            shift_m: 0.0,
-        }
-    }
-
-    pub fn kitti() -> Self {
-        Self {
-            layout: Layout::Kitti,
-            noise_m: 0.01,
-            scale_min: 0.8,
-            scale_max: 1.2,
-            shift_m: 2.0,
-            ..Self::threedmatch()
+impl Layout {
+    /// The layout of a dataset folder: `splits/` (3DMatch-like) or `pairs_train.txt`
+    /// (KITTI-like).
+    pub fn detect(root: &Path) -> Result<Self> {
+        if root.join("splits").is_dir() {
+            Ok(Self::ThreeDMatch)
+        } else if root.join("pairs_train.txt").is_file() {
+            Ok(Self::Kitti)
+        } else {
+            bail!(
+                "{} is no dataset: neither splits/ (3DMatch-like) nor pairs_train.txt (KITTI-like)",
+                root.display()
+            )
         }
     }
 }
 
-/// One pair on disk.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PairRef {
     /// `scene/target-source` (or `seq/target-source`).

@@ -15,45 +15,19 @@ use super::targets::{node_overlaps, patch_points, sample_fine_targets};
 use d3former_model::Model;
 pub use d3former_model::{PreparedCloud, Segmenter};
 
-/// Loss numbers (docs/method.md §11). Defaults: 3DMatch.
+/// Loss numbers (docs/method.md §11; defaults: `configs/train/<family>.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct LossConfig {
     pub circle: CircleLossConfig,
-    /// GT matching radius for patch overlaps and fine labels: 0.05 m (KITTI 0.6 m).
+    /// GT matching radius for patch overlaps and fine labels.
     pub matching_radius_m: f32,
-    /// GT superpoint pairs for the fine stage: at most 128 with overlap > 0.1.
+    /// GT superpoint pairs for the fine stage: at most `fine_max_pairs`
+    /// with overlap > `fine_min_overlap`.
     pub fine_max_pairs: usize,
     pub fine_min_overlap: f32,
     pub weight_coarse: f64,
     pub weight_fine: f64,
-}
-
-impl Default for LossConfig {
-    fn default() -> Self {
-        Self::threedmatch()
-    }
-}
-
-impl LossConfig {
-    pub fn threedmatch() -> Self {
-        Self {
-            circle: CircleLossConfig::threedmatch(),
-            matching_radius_m: 0.05,
-            fine_max_pairs: 128,
-            fine_min_overlap: 0.1,
-            weight_coarse: 1.0,
-            weight_fine: 1.0,
-        }
-    }
-
-    pub fn kitti() -> Self {
-        Self {
-            circle: CircleLossConfig::kitti(),
-            matching_radius_m: 0.6,
-            ..Self::threedmatch()
-        }
-    }
 }
 
 /// Losses of one step; `total` carries the graph.

@@ -7,6 +7,7 @@
 //! - Adam / AdamW with serialisable state, the LR schedule, gradient clipping.
 
 mod checkpoint;
+mod config;
 mod data;
 mod forward;
 mod loss_circle;
@@ -16,9 +17,10 @@ mod targets;
 mod trainer;
 mod validate;
 
-pub use data::DataConfig;
+pub use config::{Phase, SegmentWith, TrainConfig};
+pub use data::{DataConfig, Layout};
 pub use forward::{train_losses, LossConfig, Segmenter, StepLosses};
-pub use trainer::{build_model, Phase, TrainConfig, Trainer};
+pub use trainer::{build_model, Trainer};
 
 #[cfg(test)]
 pub(crate) mod gradcheck;

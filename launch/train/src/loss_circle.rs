@@ -16,48 +16,22 @@
 use candle_core::{DType, Result, Tensor};
 use serde::{Deserialize, Serialize};
 
-/// Circle-loss numbers. Defaults are GeoTransformer's 3DMatch values.
+/// Circle-loss numbers (GeoTransformer's; defaults: `configs/train/<family>.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct CircleLossConfig {
-    /// `m_p`. Default 0.1.
+    /// `m_p`.
     pub positive_margin: f64,
-    /// `m_n`. Default 1.4.
+    /// `m_n`.
     pub negative_margin: f64,
-    /// Distance below which a positive carries no weight. Default 0.1.
+    /// Distance below which a positive carries no weight.
     pub positive_optimal: f64,
-    /// Distance above which a negative carries no weight. Default 1.4.
+    /// Distance above which a negative carries no weight.
     pub negative_optimal: f64,
-    /// `s`: 24 for 3DMatch, 40 for KITTI. Default 24.
+    /// `s` (GeoTransformer: 24 for 3DMatch, 40 for KITTI).
     pub log_scale: f64,
-    /// Overlap above which a superpoint pair is positive. Default 0.1.
+    /// Overlap above which a superpoint pair is positive.
     pub positive_overlap: f64,
-}
-
-impl Default for CircleLossConfig {
-    fn default() -> Self {
-        Self::threedmatch()
-    }
-}
-
-impl CircleLossConfig {
-    pub fn threedmatch() -> Self {
-        Self {
-            positive_margin: 0.1,
-            negative_margin: 1.4,
-            positive_optimal: 0.1,
-            negative_optimal: 1.4,
-            log_scale: 24.0,
-            positive_overlap: 0.1,
-        }
-    }
-
-    pub fn kitti() -> Self {
-        Self {
-            log_scale: 40.0,
-            ..Self::threedmatch()
-        }
-    }
 }
 
 /// Numerically stable `softplus(x) = max(x, 0) + ln(1 + exp(-|x|))`.
@@ -197,6 +171,13 @@ mod tests {
     use crate::gradcheck::{check_gradient, var_f64};
     use candle_core::Device;
 
+    fn defaults() -> CircleLossConfig {
+        crate::TrainConfig::defaults(crate::Layout::ThreeDMatch)
+            .unwrap()
+            .loss
+            .circle
+    }
+
     fn normalised(v: &[f64], rows: usize, cols: usize) -> Tensor {
         let t = Tensor::from_vec(v.to_vec(), (rows, cols), &Device::Cpu).unwrap();
         let norm = t.sqr().unwrap().sum_keepdim(1).unwrap().sqrt().unwrap();
@@ -210,7 +191,7 @@ mod tests {
         let s = normalised(&[0.0, 1.0, 1.0, 0.0], 2, 2);
         // (0,0) positive with overlap 0.25, (1,1) positive 1.0, the rest negative.
         let ov = [(0, 0, 0.25f32), (1, 1, 1.0)];
-        let cfg = CircleLossConfig::threedmatch();
+        let cfg = defaults();
         let loss: f64 = circle_loss(&t, &s, &ov, &cfg)
             .unwrap()
             .unwrap()
@@ -234,7 +215,7 @@ mod tests {
     fn rows_without_positives_and_middle_overlaps_are_excluded() {
         let t = normalised(&[1.0, 0.2, 0.3, 1.0, -1.0, 0.5], 3, 2);
         let s = normalised(&[0.9, 0.1, 0.2, 1.0], 2, 2);
-        let cfg = CircleLossConfig::threedmatch();
+        let cfg = defaults();
         let dist = feature_distances(&t, &s).unwrap();
         // (2,1) has overlap 0.05: neither positive nor negative, so row 2 has no positive.
         let w = CircleWeights::new(&dist, &[(0, 0, 0.8), (1, 1, 0.6), (2, 1, 0.05)], &cfg).unwrap();
@@ -265,7 +246,7 @@ mod tests {
         let ov = [(0u32, 0u32, 0.7f32), (1, 1, 0.3), (2, 2, 0.5), (0, 3, 0.05)];
         let cfg = CircleLossConfig {
             log_scale: 4.0,
-            ..CircleLossConfig::threedmatch()
+            ..defaults()
         };
         let norm = |x: &Tensor| x.broadcast_div(&x.sqr()?.sum_keepdim(1)?.sqrt()?);
         let dist = |v: &[&Tensor]| feature_distances(&norm(v[0])?, &norm(v[1])?);

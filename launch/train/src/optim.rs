@@ -15,46 +15,30 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Result, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
-/// Optimiser and schedule numbers (docs/method.md §11). Defaults: Adam, lr 1e-4, weight
-/// decay 1e-6 (L2, as torch's Adam), lr x 0.95 per epoch, clipping at norm 10.
+/// Optimiser and schedule numbers (docs/method.md §11; defaults: Adam, lr 1e-4, weight
+/// decay 1e-6 (L2, as torch's Adam), lr x 0.95 per epoch, clipping at norm 10, in
+/// `configs/train/<family>.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct OptimConfig {
     pub lr: f64,
     pub beta1: f64,
     pub beta2: f64,
     pub eps: f64,
     pub weight_decay: f64,
-    /// AdamW's decoupled decay instead of Adam's L2 term. Default false.
+    /// AdamW's decoupled decay instead of Adam's L2 term.
     pub decoupled_weight_decay: bool,
-    /// Multiply the LR by this every `lr_decay_epochs` epochs. Default 0.95.
+    /// Multiply the LR by this every `lr_decay_epochs` epochs.
     pub lr_decay: f64,
     pub lr_decay_epochs: u64,
     /// Clip the global gradient norm to this (`<= 0` = off). GeoTransformer does not
-    /// clip; the project does, as a guard on small CPU batches. Default 10.
+    /// clip; the project does, as a guard on small CPU batches.
     pub grad_clip_norm: f64,
-    /// Linear LR warm-up over the first this many steps of a run (0 = off, the default).
+    /// Linear LR warm-up over the first this many steps of a run (0 = off).
     /// Adam's first updates move every weight by about the LR whatever its gradient's
     /// size, which is what knocked FEDL's features into the equidistant collapse within
     /// 10 steps of full-SO(3) training (models/indoor-small/MODEL_CARD.md).
     pub warmup_steps: u64,
-}
-
-impl Default for OptimConfig {
-    fn default() -> Self {
-        Self {
-            lr: 1e-4,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay: 1e-6,
-            decoupled_weight_decay: false,
-            lr_decay: 0.95,
-            lr_decay_epochs: 1,
-            grad_clip_norm: 10.0,
-            warmup_steps: 0,
-        }
-    }
 }
 
 impl OptimConfig {
@@ -233,6 +217,12 @@ mod tests {
     use super::*;
     use candle_core::Device;
 
+    fn defaults() -> OptimConfig {
+        crate::TrainConfig::defaults(crate::Layout::ThreeDMatch)
+            .unwrap()
+            .optim
+    }
+
     fn var(v: &[f32]) -> Var {
         Var::from_tensor(&Tensor::new(v, &Device::Cpu).unwrap()).unwrap()
     }
@@ -243,7 +233,7 @@ mod tests {
         let w = var(&[1.0, -2.0]);
         let cfg = OptimConfig {
             weight_decay: 0.0,
-            ..Default::default()
+            ..defaults()
         };
         let mut opt = Adam::new(vec![("w".into(), w.clone())], &cfg).unwrap();
         let loss = (w.as_tensor() * &Tensor::new(&[3.0f32, -0.5], &Device::Cpu).unwrap())
@@ -267,7 +257,7 @@ mod tests {
         let cfg = OptimConfig {
             weight_decay: 1e-2,
             decoupled_weight_decay: false,
-            ..Default::default()
+            ..defaults()
         };
         let mut opt = Adam::new(vec![("w".into(), w.clone())], &cfg).unwrap();
         for _ in 0..3 {
@@ -285,7 +275,7 @@ mod tests {
 
     #[test]
     fn state_round_trip_continues_identically() {
-        let cfg = OptimConfig::default();
+        let cfg = defaults();
         let steps = |w: &Var, opt: &mut Adam, n: usize| {
             for _ in 0..n {
                 let l = (w.as_tensor().sqr().unwrap().sum_all().unwrap() * 100.0).unwrap();
@@ -330,7 +320,7 @@ mod tests {
         let norm = clip_grad_norm(&mut g, &[&a, &b], 1.0).unwrap();
         assert!((norm - 5.0).abs() < 1e-9);
         assert!((grad_norm(&g, &[&a, &b]).unwrap() - 1.0).abs() < 1e-5);
-        let cfg = OptimConfig::default();
+        let cfg = defaults();
         assert_eq!(cfg.lr_at_epoch(0), 1e-4);
         assert!((cfg.lr_at_epoch(2) - 1e-4 * 0.9025).abs() < 1e-15);
         assert_eq!(cfg.lr_at(0, 0), 1e-4);

@@ -17,81 +17,15 @@ use anyhow::{bail, Context, Result};
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::VarMap;
 use d3former_backbone::{frozen_var_builder, is_buffer, seeded_var_builder, KpConvFpn};
-use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use super::checkpoint::{load_checkpoint, save_checkpoint, TrainState};
-use super::data::{epoch_order, load_sample, mix_seed, DataConfig, PairSet};
-use super::forward::{train_losses, LossConfig, Segmenter};
-use super::optim::{clip_grad_norm, Adam, OptimConfig};
+use super::config::{Phase, SegmentWith, TrainConfig};
+use super::data::{epoch_order, load_sample, mix_seed, Layout, PairSet};
+use super::forward::{train_losses, Segmenter};
+use super::optim::{clip_grad_norm, Adam};
 use super::validate::validate;
 use d3former_model::{Model, ModelConfig};
-
-/// The D3Former recipe's two phases.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Phase {
-    /// Model [A]: FEDL attention and saliency filtering off.
-    Baseline,
-    /// Model [D]: both on, segmentation by the baseline's frozen backbone.
-    Full,
-}
-
-/// Which backbone's saliency drives FEDL's segmentation in phase `full`.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SegmentWith {
-    /// The frozen phase-1 backbone (`init.safetensors`), D3Former's recipe.
-    #[default]
-    Frozen,
-    /// The model's own backbone, as inference does (see [`Segmenter::Own`]).
-    Own,
-}
-
-/// Everything a run needs besides the model config (saved as `train_config.toml`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TrainConfig {
-    pub phase: Phase,
-    pub seed: u64,
-    /// Total steps of the run (one pair each).
-    pub steps: u64,
-    /// Log a line every this many steps. Default 10.
-    pub log_every: u64,
-    /// Validate every this many steps (0 = only at the end). Default 2000.
-    pub val_every: u64,
-    /// Validation pairs (the first of the val split). Default 24.
-    pub val_pairs: usize,
-    /// Checkpoint interval in seconds. Default 300.
-    pub checkpoint_every_s: f64,
-    /// Phase `full`: where the segmentation comes from. Default frozen.
-    pub segment_with: SegmentWith,
-    /// Also validate with every val pair's source turned by a seeded uniform rotation
-    /// (RotatedMatch), logged as `val_rotated`. Default false.
-    pub val_rotated: bool,
-    pub optim: OptimConfig,
-    pub loss: LossConfig,
-    pub data: DataConfig,
-}
-
-impl Default for TrainConfig {
-    fn default() -> Self {
-        Self {
-            phase: Phase::Baseline,
-            seed: 7351,
-            steps: 20_000,
-            log_every: 10,
-            val_every: 2000,
-            val_pairs: 24,
-            checkpoint_every_s: 300.0,
-            segment_with: SegmentWith::Frozen,
-            val_rotated: false,
-            optim: OptimConfig::default(),
-            loss: LossConfig::default(),
-            data: DataConfig::default(),
-        }
-    }
-}
 
 /// The model config of a phase: baseline turns FEDL attention and saliency filtering off.
 pub fn phase_model_config(base: &ModelConfig, phase: Phase) -> ModelConfig {
@@ -174,12 +108,6 @@ fn group_by_module(vars: &[(String, Var)]) -> Vec<(String, Vec<Var>)> {
     out
 }
 
-fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
-}
-
 impl Trainer {
     /// Starts a fresh run: writes the configs, builds the model (from `init` where
     /// given; phase `full` needs it: the baseline weights).
@@ -225,7 +153,12 @@ impl Trainer {
 
     /// Continues the run in `run_dir` from its newest checkpoint.
     pub fn resume(run_dir: &Path, data_dir: &Path) -> Result<Self> {
-        let cfg: TrainConfig = load_toml(&run_dir.join("train_config.toml"))?;
+        // Read over the defaults: a run saved before a key existed resumes with the key's
+        // default (its `data.layout` names the family).
+        let cfg = TrainConfig::load(
+            &run_dir.join("train_config.toml"),
+            Layout::detect(data_dir)?,
+        )?;
         let mcfg = ModelConfig::from_toml(
             &std::fs::read_to_string(run_dir.join("config.toml"))?,
             "config.toml",

@@ -19,7 +19,7 @@ use serde::Serialize;
 
 use crate::choices::{EstimatorArg, LearnedModelArgs};
 use d3former_model::{load_weights, Method, RegisterOptions, Registrar, Scene};
-use d3former_train::{build_model, train_losses, LossConfig, Segmenter, TrainConfig};
+use d3former_train::{build_model, train_losses, Layout, Segmenter, TrainConfig};
 
 #[derive(clap::Args, Debug)]
 pub struct ModelArgs {
@@ -297,10 +297,10 @@ fn train_step(
     // The same weights as trainable variables (the inference model holds constants).
     let (model_cfg, tensors) = load_weights(&registrar.opts, registrar.scene)?.into_parts();
     let model = &build_model(&model_cfg, tensors, 0)?;
-    let mut cfg = TrainConfig::default();
-    if registrar.scene == Scene::Outdoor {
-        cfg.loss = LossConfig::kitti();
-    }
+    let cfg = TrainConfig::defaults(match registrar.scene {
+        Scene::Outdoor => Layout::Kitti,
+        Scene::Indoor => Layout::ThreeDMatch,
+    })?;
     let seed = cfg.seed;
     let pt = model.prepare_training(&target.points, seed)?;
     let ps = model.prepare_training(&source.points, seed ^ 1)?;

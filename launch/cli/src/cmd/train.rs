@@ -16,9 +16,7 @@ use anyhow::{bail, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use d3former_model::ModelConfig;
-use d3former_train::DataConfig;
-use d3former_train::LossConfig;
-use d3former_train::{Phase, TrainConfig, Trainer};
+use d3former_train::{Layout, Phase, TrainConfig, Trainer};
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
@@ -37,7 +35,7 @@ pub struct TrainArgs {
     /// Initial weights (phase full: the baseline's model.safetensors).
     #[arg(long)]
     pub init: Option<PathBuf>,
-    /// Total steps of the run (one pair each). Default: the training config's 20000.
+    /// Total steps of the run (one pair each). Default: the training config's.
     #[arg(long)]
     pub steps: Option<u64>,
     /// Seed of the initialisation, the pair order and the augmentations.
@@ -46,7 +44,8 @@ pub struct TrainArgs {
     /// Continue the run in --out from its last checkpoint (other flags but --steps ignored).
     #[arg(long)]
     pub resume: bool,
-    /// A TOML with TrainConfig overrides (optimiser, loss, data, intervals).
+    /// A TOML with training-config overrides (optimiser, loss, data, intervals), read over
+    /// `configs/train/threedmatch.toml` or `kitti.toml` (the data folder's family).
     #[arg(long)]
     pub train_config: Option<PathBuf>,
     /// Checkpoint interval in seconds.
@@ -66,18 +65,14 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
-fn train_config(args: &TrainArgs, preset: &ModelConfig) -> Result<TrainConfig> {
-    let outdoor = preset.name.contains("kitti") || preset.name.contains("outdoor");
+/// The training config: `--train-config` read over the defaults of the dataset's family
+/// (`configs/train/threedmatch.toml` or `kitti.toml`, by the `--data` folder's layout), then
+/// the flags.
+fn train_config(args: &TrainArgs) -> Result<TrainConfig> {
+    let layout = Layout::detect(&args.data)?;
     let mut cfg = match &args.train_config {
-        Some(p) => toml::from_str(&std::fs::read_to_string(p)?)?,
-        None => {
-            let mut c = TrainConfig::default();
-            if outdoor {
-                c.loss = LossConfig::kitti();
-                c.data = DataConfig::kitti();
-            }
-            c
-        }
+        Some(p) => TrainConfig::load(p, layout)?,
+        None => TrainConfig::defaults(layout)?,
     };
     cfg.phase = args.phase;
     cfg.seed = args.seed;
@@ -102,7 +97,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         t
     } else {
         let preset = ModelConfig::load(&args.preset)?;
-        let cfg = train_config(&args, &preset)?;
+        let cfg = train_config(&args)?;
         if cfg.phase == Phase::Full && args.init.is_none() {
             bail!("--phase full needs --init BASELINE_RUN/model.safetensors (the phase-1 result)");
         }

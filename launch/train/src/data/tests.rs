@@ -44,11 +44,11 @@ fn augmentation_keeps_the_ground_truth_consistent() {
     for cfg in [
         DataConfig {
             noise_m: 0.0,
-            ..DataConfig::threedmatch()
+            ..defaults(Layout::ThreeDMatch)
         },
         DataConfig {
             noise_m: 0.0,
-            ..DataConfig::kitti()
+            ..defaults(Layout::Kitti)
         },
     ] {
         for k in 0..8u64 {
@@ -73,7 +73,7 @@ fn augmentation_keeps_the_ground_truth_consistent() {
     // Noise moves points by at most noise / 2 per coordinate (uniform, GeoTransformer's code).
     let cfg = DataConfig {
         rotate: false,
-        ..DataConfig::threedmatch()
+        ..defaults(Layout::ThreeDMatch)
     };
     let s = Sample {
         name: "x".into(),
@@ -103,7 +103,7 @@ fn reads_the_split_and_loads_reproducible_samples() {
     assert!(PairSet::open(dir.path(), Layout::ThreeDMatch, "test").is_err());
     let cfg = DataConfig {
         point_limit: 1000,
-        ..DataConfig::threedmatch()
+        ..defaults(Layout::ThreeDMatch)
     };
     let a = load_sample(&train.pairs[1], &cfg, 5, (2, 7, 0), true).unwrap();
     let b = load_sample(&train.pairs[1], &cfg, 5, (2, 7, 0), true).unwrap();
@@ -126,4 +126,8 @@ fn reads_the_split_and_loads_reproducible_samples() {
     )
     .unwrap();
     assert_eq!(plain.t_target_source, train.pairs[1].t_target_source);
+}
+
+fn defaults(layout: Layout) -> DataConfig {
+    crate::TrainConfig::defaults(layout).unwrap().data
 }

@@ -31,7 +31,7 @@ fn tiny_cfg(phase: Phase, steps: u64) -> TrainConfig {
         val_every: 0,
         val_pairs: 1,
         checkpoint_every_s: 1e9,
-        ..Default::default()
+        ..TrainConfig::defaults(crate::Layout::ThreeDMatch).unwrap()
     };
     cfg.loss.matching_radius_m = 0.1;
     cfg.loss.fine_max_pairs = 4;
