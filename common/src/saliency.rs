@@ -55,6 +55,25 @@ fn softplus(x: f32) -> f32 {
     x.max(0.0) + (-x.abs()).exp().ln_1p()
 }
 
+/// [`joint_saliency`] of a pair: the source's and the target's scores, each cloud given as
+/// its `[n, channels]` features and neighbour table.
+pub fn pair_saliency(
+    (source_feats, source_nbrs): (&[f32], &NeighborTable),
+    (target_feats, target_nbrs): (&[f32], &NeighborTable),
+    channels: usize,
+) -> Result<(Vec<f32>, Vec<f32>), SaliencyError> {
+    let input = |feats, neighbors| SaliencyInput { feats, neighbors };
+    let mut scores = joint_saliency(
+        &[
+            input(source_feats, source_nbrs),
+            input(target_feats, target_nbrs),
+        ],
+        channels,
+    )?;
+    let target = scores.pop().unwrap_or_default();
+    Ok((scores.pop().unwrap_or_default(), target))
+}
+
 /// Joint saliency of several clouds' features (normalised over all of them).
 ///
 /// # Shapes

@@ -189,87 +189,77 @@ fn has_scene_subfolder(dir: &Path) -> bool {
         .unwrap_or(false)
 }
 
-/// Adds a cloud once per key; returns its index.
-fn intern(
-    clouds: &mut Vec<CloudRef>,
-    index: &mut BTreeMap<PathBuf, usize>,
-    path: PathBuf,
-    name: String,
-) -> usize {
-    *index.entry(path.clone()).or_insert_with(|| {
-        clouds.push(CloudRef {
-            name,
-            source: CloudSource::File(path),
-            stamp_ns: None,
+/// A plan of file pairs, each file listed once however many pairs use it.
+#[derive(Default)]
+struct FilePlan {
+    clouds: Vec<CloudRef>,
+    index: BTreeMap<PathBuf, usize>,
+    pairs: Vec<PairRef>,
+}
+
+impl FilePlan {
+    /// Adds a cloud once per path; returns its index.
+    fn cloud(&mut self, path: PathBuf, name: String) -> usize {
+        *self.index.entry(path.clone()).or_insert_with(|| {
+            self.clouds.push(CloudRef {
+                name,
+                source: CloudSource::File(path),
+                stamp_ns: None,
+            });
+            self.clouds.len() - 1
+        })
+    }
+
+    /// Adds the pair of two files, each given as (path, name).
+    fn pair(&mut self, scene: String, target: (PathBuf, String), source: (PathBuf, String)) {
+        let target = self.cloud(target.0, target.1);
+        let source = self.cloud(source.0, source.1);
+        self.pairs.push(PairRef {
+            scene,
+            target,
+            source,
         });
-        clouds.len() - 1
-    })
+    }
+
+    fn finish(self) -> Plan {
+        Plan {
+            clouds: self.clouds,
+            pairs: self.pairs,
+            stream: false,
+            strict: false,
+        }
+    }
 }
 
 fn threedmatch_plan(root: &Path) -> anyhow::Result<Plan> {
     let bench = ThreeDMatchBenchmark::open(root)
         .with_context(|| format!("open 3DMatch layout {}", root.display()))?;
-    let (mut clouds, mut index, mut pairs) = (Vec::new(), BTreeMap::new(), Vec::new());
+    let mut plan = FilePlan::default();
     for scene in &bench.scenes {
         for p in &scene.pairs {
-            let t = scene.fragment_path(p.target)?;
-            let s = scene.fragment_path(p.source)?;
-            let target = intern(
-                &mut clouds,
-                &mut index,
-                t,
-                format!("cloud_bin_{}", p.target),
+            let name = |i: usize| format!("cloud_bin_{i}");
+            plan.pair(
+                scene.name.clone(),
+                (scene.fragment_path(p.target)?, name(p.target)),
+                (scene.fragment_path(p.source)?, name(p.source)),
             );
-            let source = intern(
-                &mut clouds,
-                &mut index,
-                s,
-                format!("cloud_bin_{}", p.source),
-            );
-            pairs.push(PairRef {
-                scene: scene.name.clone(),
-                target,
-                source,
-            });
         }
     }
-    Ok(Plan {
-        clouds,
-        pairs,
-        stream: false,
-        strict: false,
-    })
+    Ok(plan.finish())
 }
 
 fn kitti_plan(root: &Path, split: &str) -> anyhow::Result<Plan> {
     let bench = KittiBenchmark::open(root, split)
         .with_context(|| format!("open KITTI layout {} (split {split})", root.display()))?;
-    let (mut clouds, mut index, mut pairs) = (Vec::new(), BTreeMap::new(), Vec::new());
+    let mut plan = FilePlan::default();
     for p in &bench.pairs {
-        let target = intern(
-            &mut clouds,
-            &mut index,
-            bench.velodyne_path(p.seq, p.target),
-            format!("{:02}/{:06}", p.seq, p.target),
-        );
-        let source = intern(
-            &mut clouds,
-            &mut index,
-            bench.velodyne_path(p.seq, p.source),
-            format!("{:02}/{:06}", p.seq, p.source),
-        );
-        pairs.push(PairRef {
-            scene: format!("{:02}", p.seq),
-            target,
-            source,
-        });
+        let file = |frame: usize| {
+            let name = format!("{:02}/{:06}", p.seq, frame);
+            (bench.velodyne_path(p.seq, frame), name)
+        };
+        plan.pair(format!("{:02}", p.seq), file(p.target), file(p.source));
     }
-    Ok(Plan {
-        clouds,
-        pairs,
-        stream: false,
-        strict: false,
-    })
+    Ok(plan.finish())
 }
 
 /// Consecutive pairs of each topic's clouds (a scan stream per topic, in log-time order).

@@ -11,7 +11,7 @@ use crate::blocks::{ConvBlock, ConvGeometry, LastUnaryBlock, UnaryBlock};
 use crate::config::{BackboneConfig, KernelFrame};
 use crate::error::{BackboneError, Result};
 use crate::flops::block_flops;
-use crate::kpconv::{KpConv, KpConvPath};
+use crate::kpconv::{KpConv, KpConvPath, Neighborhood};
 use crate::ops::nearest_upsample;
 use crate::output::BackboneOutput;
 use crate::pyramid_tensors::PyramidTensors;
@@ -220,21 +220,26 @@ impl KpConvFpn {
         for (l, blocks) in self.encoders.iter().enumerate() {
             for (i, block) in blocks.iter().enumerate() {
                 let strided = l > 0 && i == 0;
-                let (support, nbrs, fr) = if strided {
-                    let fr = frames.as_ref().map(|f| &f.subsampling[l - 1]);
-                    (&lv[l - 1], &pyr.subsampling[l - 1], fr)
+                let at = if strided {
+                    Neighborhood {
+                        query: &lv[l],
+                        support: &lv[l - 1],
+                        neighbors: &pyr.subsampling[l - 1],
+                        frames: frames.as_ref().map(|f| &f.subsampling[l - 1]),
+                    }
                 } else {
-                    (
-                        &lv[l],
-                        &lv[l].neighbors,
-                        frames.as_ref().map(|f| &f.same[l]),
-                    )
+                    Neighborhood {
+                        query: &lv[l],
+                        support: &lv[l],
+                        neighbors: &lv[l].neighbors,
+                        frames: frames.as_ref().map(|f| &f.same[l]),
+                    }
                 };
                 let _span = profile::span_with(|| format!("backbone.encoder{}_{}", l + 1, i + 1))
                     .flops(|| block_flops(&self.cfg, pyr).0[l][i]);
                 x = match block {
-                    EncoderBlock::Conv(b) => b.forward(&x, &lv[l], support, nbrs, fr, path)?,
-                    EncoderBlock::Res(b) => b.forward(&x, &lv[l], support, nbrs, fr, path)?,
+                    EncoderBlock::Conv(b) => b.forward(&x, at, path)?,
+                    EncoderBlock::Res(b) => b.forward(&x, at, path)?,
                 };
             }
             feats.push(x.clone());

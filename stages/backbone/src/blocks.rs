@@ -1,16 +1,11 @@
 //! Unary (Linear + GroupNorm [+ LeakyReLU]), last unary (Linear) and KPConv blocks.
 
-use std::sync::Arc;
-
 use candle_core::{Result, Tensor};
 use candle_nn::{linear, Linear, Module, VarBuilder};
 
-use d3former_common::geometry::LocalFrame;
-
 use crate::group_norm::GroupNorm;
-use crate::kpconv::{KpConv, KpConvPath};
+use crate::kpconv::{KpConv, KpConvPath, Neighborhood};
 use crate::ops::leaky_relu;
-use crate::pyramid_tensors::{LevelTensors, NeighborIndex};
 
 /// Weights: `<prefix>.mlp.{weight [out, in], bias [out]}`, `<prefix>.norm.norm.{weight, bias}`.
 #[derive(Clone, Debug)]
@@ -104,15 +99,10 @@ impl ConvBlock {
     pub fn forward(
         &self,
         s_feats: &Tensor,
-        query: &LevelTensors,
-        support: &LevelTensors,
-        neighbors: &NeighborIndex,
-        frames: Option<&Arc<Vec<LocalFrame>>>,
+        at: Neighborhood<'_>,
         path: KpConvPath,
     ) -> Result<Tensor> {
-        let x = self
-            .kpconv
-            .forward(s_feats, query, support, neighbors, frames, path)?;
+        let x = self.kpconv.forward(s_feats, at, path)?;
         leaky_relu(&self.norm.forward(&x)?)
     }
 }

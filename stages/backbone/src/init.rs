@@ -202,13 +202,7 @@ pub fn seeded_var_builder(
     dtype: DType,
     device: &Device,
 ) -> VarBuilder<'static> {
-    let backend = SeededVarMap {
-        varmap: varmap.clone(),
-        seed,
-        initial,
-        frozen: false,
-    };
-    VarBuilder::from_backend(Box::new(backend), dtype, device.clone())
+    var_builder(varmap, seed, initial, false, dtype, device)
 }
 
 /// [`seeded_var_builder`] for inference: same variables in `varmap`, but the modules
@@ -220,11 +214,22 @@ pub fn frozen_var_builder(
     dtype: DType,
     device: &Device,
 ) -> VarBuilder<'static> {
+    var_builder(varmap, seed, initial, true, dtype, device)
+}
+
+fn var_builder(
+    varmap: &VarMap,
+    seed: u64,
+    initial: HashMap<String, Tensor>,
+    frozen: bool,
+    dtype: DType,
+    device: &Device,
+) -> VarBuilder<'static> {
     let backend = SeededVarMap {
         varmap: varmap.clone(),
         seed,
         initial,
-        frozen: true,
+        frozen,
     };
     VarBuilder::from_backend(Box::new(backend), dtype, device.clone())
 }

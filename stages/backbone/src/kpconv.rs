@@ -14,6 +14,17 @@ use crate::kernel_points::disposition;
 use crate::kpconv_fused;
 use crate::pyramid_tensors::{LevelTensors, NeighborIndex};
 
+/// Where a KPConv layer runs: the queries' level, the support level (whose points carry
+/// the input features), the neighbour table from queries into the support, and with the
+/// local kernel frame each query's frame.
+#[derive(Clone, Copy)]
+pub struct Neighborhood<'a> {
+    pub query: &'a LevelTensors,
+    pub support: &'a LevelTensors,
+    pub neighbors: &'a NeighborIndex,
+    pub frames: Option<&'a Arc<Vec<LocalFrame>>>,
+}
+
 /// Which implementation runs the gather + kernel correlation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum KpConvPath {
@@ -112,10 +123,7 @@ impl KpConv {
     pub fn forward(
         &self,
         s_feats: &Tensor,
-        query: &LevelTensors,
-        support: &LevelTensors,
-        neighbors: &NeighborIndex,
-        frames: Option<&Arc<Vec<LocalFrame>>>,
+        at: Neighborhood<'_>,
         path: KpConvPath,
     ) -> Result<Tensor> {
         let (_, c) = s_feats.dims2()?;
@@ -128,18 +136,16 @@ impl KpConv {
         }
         let kk = self.kernel_size();
         let (weighted, count) = match path {
-            KpConvPath::Generic => {
-                self.correlate_generic(s_feats, query, support, neighbors, frames)?
-            }
+            KpConvPath::Generic => self.correlate_generic(s_feats, at)?,
             KpConvPath::Fused => kpconv_fused::correlate(
                 s_feats,
                 kpconv_fused::Correlate {
-                    query: query.points.clone(),
-                    support: support.points.clone(),
-                    table: neighbors.table.clone(),
+                    query: at.query.points.clone(),
+                    support: at.support.points.clone(),
+                    table: at.neighbors.table.clone(),
                     kernel_points: self.kernel_points_v.clone(),
                     sigma: self.sigma as f32,
-                    frames: frames.cloned(),
+                    frames: at.frames.cloned(),
                 },
             )?,
         };
@@ -156,11 +162,14 @@ impl KpConv {
     fn correlate_generic(
         &self,
         s_feats: &Tensor,
-        query: &LevelTensors,
-        support: &LevelTensors,
-        neighbors: &NeighborIndex,
-        frames: Option<&Arc<Vec<LocalFrame>>>,
+        at: Neighborhood<'_>,
     ) -> Result<(Tensor, Tensor)> {
+        let Neighborhood {
+            query,
+            support,
+            neighbors,
+            frames,
+        } = at;
         let (m, h) = (neighbors.num_queries(), neighbors.k());
         let (n, c) = s_feats.dims2()?;
         let kk = self.kernel_size();
@@ -220,6 +229,30 @@ mod tests {
     use d3former_common::geometry::NeighborTable;
     use std::collections::HashMap;
 
+    fn at<'a>(
+        query: &'a LevelTensors,
+        support: &'a LevelTensors,
+        neighbors: &'a NeighborIndex,
+    ) -> Neighborhood<'a> {
+        Neighborhood {
+            query,
+            support,
+            neighbors,
+            frames: None,
+        }
+    }
+
+    /// The neighbour table of one query: its `k` neighbours among `num_support` points
+    /// (`num_support` is the shadow).
+    fn one_query<const K: usize>(indices: [u32; K], num_support: usize) -> NeighborTable {
+        NeighborTable {
+            indices: indices.to_vec(),
+            num_queries: 1,
+            k: K,
+            num_support,
+        }
+    }
+
     fn level(points: Vec<[f32; 3]>, table: NeighborTable) -> LevelTensors {
         let dev = Device::Cpu;
         let n = points.len();
@@ -271,22 +304,9 @@ mod tests {
             &Device::Cpu,
         )
         .unwrap();
-        let full = NeighborTable {
-            indices: vec![0, 1, 2, 3, 4, 4],
-            num_queries: 1,
-            k: 6,
-            num_support: 4,
-        };
+        let full = one_query([0, 1, 2, 3, 4, 4], 4);
         let support = level(support_pts, full.clone());
-        let query = level(
-            vec![[0.0, 0.0, 0.0]],
-            NeighborTable {
-                indices: vec![0],
-                num_queries: 1,
-                k: 1,
-                num_support: 1,
-            },
-        );
+        let query = level(vec![[0.0, 0.0, 0.0]], one_query([0], 1));
         let nbrs = NeighborIndex::new(&full, &Device::Cpu).unwrap();
         let conv = one_point_kpconv(2);
         // Influences 1, 0.5, 0, 0.25; three neighbours with a positive sum (the shadow
@@ -297,7 +317,7 @@ mod tests {
         ];
         for path in [KpConvPath::Generic, KpConvPath::Fused] {
             let out = conv
-                .forward(&feats, &query, &support, &nbrs, None, path)
+                .forward(&feats, at(&query, &support, &nbrs), path)
                 .unwrap()
                 .to_vec2::<f32>()
                 .unwrap();
@@ -306,52 +326,31 @@ mod tests {
             }
         }
         // The shadow contributes nothing: dropping the padding gives the same output.
-        let short = NeighborTable {
-            indices: vec![0, 1, 2, 3],
-            num_queries: 1,
-            k: 4,
-            num_support: 4,
-        };
+        let short = one_query([0, 1, 2, 3], 4);
         let nbrs_short = NeighborIndex::new(&short, &Device::Cpu).unwrap();
         let a = conv
             .forward(
                 &feats,
-                &query,
-                &support,
-                &nbrs_short,
-                None,
+                at(&query, &support, &nbrs_short),
                 KpConvPath::Generic,
             )
             .unwrap();
         let b = conv
-            .forward(&feats, &query, &support, &nbrs, None, KpConvPath::Generic)
+            .forward(&feats, at(&query, &support, &nbrs), KpConvPath::Generic)
             .unwrap();
         assert_eq!(a.to_vec2::<f32>().unwrap(), b.to_vec2::<f32>().unwrap());
     }
 
     #[test]
     fn all_shadow_neighbourhood_gives_the_bias() {
-        let support = level(
-            vec![[0.0, 0.0, 0.0]],
-            NeighborTable {
-                indices: vec![0],
-                num_queries: 1,
-                k: 1,
-                num_support: 1,
-            },
-        );
-        let table = NeighborTable {
-            indices: vec![1, 1],
-            num_queries: 1,
-            k: 2,
-            num_support: 1,
-        };
+        let support = level(vec![[0.0, 0.0, 0.0]], one_query([0], 1));
+        let table = one_query([1, 1], 1);
         let nbrs = NeighborIndex::new(&table, &Device::Cpu).unwrap();
         let feats = Tensor::new(&[[3f32, 5.]], &Device::Cpu).unwrap();
         let conv = one_point_kpconv(2);
         for path in [KpConvPath::Generic, KpConvPath::Fused] {
             let out = conv
-                .forward(&feats, &support, &support, &nbrs, None, path)
+                .forward(&feats, at(&support, &support, &nbrs), path)
                 .unwrap();
             assert_eq!(out.to_vec2::<f32>().unwrap(), vec![vec![0.0, 0.0]]);
         }

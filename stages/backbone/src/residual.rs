@@ -1,17 +1,12 @@
 //! KPConv bottleneck residual block (GeoTransformer's `ResidualBlock`).
 
-use std::sync::Arc;
-
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-use d3former_common::geometry::LocalFrame;
-
 use crate::blocks::{ConvGeometry, UnaryBlock};
 use crate::group_norm::GroupNorm;
-use crate::kpconv::{KpConv, KpConvPath};
+use crate::kpconv::{KpConv, KpConvPath, Neighborhood};
 use crate::ops::{leaky_relu, maxpool};
-use crate::pyramid_tensors::{LevelTensors, NeighborIndex};
 
 /// `mid = out / 4`; `unary1` (only when `in != mid`) -> KPConv(mid -> mid) -> GN ->
 /// LeakyReLU -> `unary2` (Linear + GN); shortcut = max-pool over the subsampling
@@ -85,23 +80,18 @@ impl ResidualBlock {
     pub fn forward(
         &self,
         s_feats: &Tensor,
-        query: &LevelTensors,
-        support: &LevelTensors,
-        neighbors: &NeighborIndex,
-        frames: Option<&Arc<Vec<LocalFrame>>>,
+        at: Neighborhood<'_>,
         path: KpConvPath,
     ) -> Result<Tensor> {
         let x = match &self.unary1 {
             Some(u) => u.forward(s_feats)?,
             None => s_feats.clone(),
         }; // [n, mid]
-        let x = self
-            .kpconv
-            .forward(&x, query, support, neighbors, frames, path)?; // [m, mid]
+        let x = self.kpconv.forward(&x, at, path)?; // [m, mid]
         let x = leaky_relu(&self.norm_conv.forward(&x)?)?;
         let x = self.unary2.forward(&x)?; // [m, out]
         let shortcut = if self.strided {
-            maxpool(s_feats, neighbors)?
+            maxpool(s_feats, at.neighbors)?
         } else {
             s_feats.clone()
         }; // [m, in]
@@ -156,11 +146,29 @@ mod tests {
         for path in [KpConvPath::Generic, KpConvPath::Fused] {
             let l0 = &pyr.levels[0];
             let y = plain
-                .forward(&x, l0, l0, &l0.neighbors, None, path)
+                .forward(
+                    &x,
+                    Neighborhood {
+                        query: l0,
+                        support: l0,
+                        neighbors: &l0.neighbors,
+                        frames: None,
+                    },
+                    path,
+                )
                 .unwrap();
             assert_eq!(y.dims(), &[512, 32]);
             let z = strided
-                .forward(&x, &pyr.levels[1], l0, &pyr.subsampling[0], None, path)
+                .forward(
+                    &x,
+                    Neighborhood {
+                        query: &pyr.levels[1],
+                        support: l0,
+                        neighbors: &pyr.subsampling[0],
+                        frames: None,
+                    },
+                    path,
+                )
                 .unwrap();
             assert_eq!(z.dims(), &[64, 16]);
         }

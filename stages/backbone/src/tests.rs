@@ -105,19 +105,17 @@ fn key_paths_mirror_geotransformer() {
     assert_eq!(buffers[0].1.dims(), &[15, 3]);
 }
 
-fn local(mut cfg: BackboneConfig) -> BackboneConfig {
-    cfg.kernel_frame = KernelFrame::Local;
-    cfg
+/// indoor-small with both kernel frames (global and local).
+fn both_kernel_frames() -> [BackboneConfig; 2] {
+    let global = crate::test_preset("indoor-small");
+    let mut local = global.clone();
+    local.kernel_frame = KernelFrame::Local;
+    [global, local]
 }
 
 #[test]
 fn fused_inference_equals_the_generic_path() {
-    for cfg in [
-        crate::test_preset("indoor-small"),
-        local(crate::test_preset("indoor-small")),
-    ] {
-        fused_equals_generic(&cfg);
-    }
+    both_kernel_frames().iter().for_each(fused_equals_generic);
 }
 
 fn fused_equals_generic(cfg: &BackboneConfig) {
@@ -216,12 +214,9 @@ fn pyramid_of_the_wrong_depth_is_an_error() {
 
 #[test]
 fn fused_gradients_equal_the_generic_gradients() {
-    for cfg in [
-        crate::test_preset("indoor-small"),
-        local(crate::test_preset("indoor-small")),
-    ] {
-        fused_gradients_equal_generic(&cfg);
-    }
+    both_kernel_frames()
+        .iter()
+        .for_each(fused_gradients_equal_generic);
 }
 
 fn fused_gradients_equal_generic(cfg: &BackboneConfig) {
@@ -302,7 +297,7 @@ fn local_kernel_frames_make_the_features_independent_of_a_rotation() {
     let about_x: fn([f32; 3]) -> [f32; 3] = |p| [p[0], -p[2], p[1]];
     let about_y: fn([f32; 3]) -> [f32; 3] = |p| [p[2], p[1], -p[0]];
     let about_z: fn([f32; 3]) -> [f32; 3] = |p| [-p[1], p[0], p[2]];
-    let cfg = local(crate::test_preset("indoor-small"));
+    let [_, cfg] = both_kernel_frames();
     for turn in [about_x, about_y, about_z] {
         let change = feature_change_under(&cfg, &pts, turn);
         assert!(change < 1e-3, "local frames: features changed by {change}");

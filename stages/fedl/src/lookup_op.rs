@@ -590,20 +590,11 @@ mod tests {
                 .sum_all()
                 .unwrap();
             let grads = l.backward().unwrap();
-            let gd = grads
-                .get(vd.as_tensor())
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap();
-            let ga = grads
-                .get(va.as_tensor())
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap();
+            let grad = |v: &Var| {
+                let g = grads.get(v.as_tensor()).unwrap();
+                g.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+            };
+            let (gd, ga) = (grad(&vd), grad(&va));
             let h = 1e-2;
             for (which, base, g) in [(0, &td0, &gd), (1, &ta0, &ga)] {
                 for e in 0..base.len() {

@@ -4,7 +4,7 @@
 
 use candle_core::{DType, Tensor};
 use d3former_common::geometry::NeighborTable;
-use d3former_common::saliency::{joint_saliency, top_fraction_mask, SaliencyInput};
+use d3former_common::saliency::{pair_saliency, top_fraction_mask};
 
 use crate::FedlError;
 
@@ -32,21 +32,7 @@ pub fn salient_masks(
     let c = src_feats.dim(1)?;
     let flat = |t: &Tensor| t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>();
     let (fs, ft) = (flat(src_feats)?, flat(tgt_feats)?);
-    let mut scores = joint_saliency(
-        &[
-            SaliencyInput {
-                feats: &fs,
-                neighbors: src_nbrs,
-            },
-            SaliencyInput {
-                feats: &ft,
-                neighbors: tgt_nbrs,
-            },
-        ],
-        c,
-    )?;
-    let tgt_scores = scores.pop().unwrap_or_default();
-    let src_scores = scores.pop().unwrap_or_default();
+    let (src_scores, tgt_scores) = pair_saliency((&fs, src_nbrs), (&ft, tgt_nbrs), c)?;
     Ok(Segmentation {
         src_salient: top_fraction_mask(&src_scores, fraction),
         tgt_salient: top_fraction_mask(&tgt_scores, fraction),

@@ -3,7 +3,7 @@
 
 use candle_core::{DType, Tensor};
 use d3former_common::geometry::NeighborTable;
-use d3former_common::saliency::{joint_saliency, SaliencyInput};
+use d3former_common::saliency::pair_saliency;
 
 use crate::patches::Patches;
 use crate::RkdlError;
@@ -21,21 +21,7 @@ pub fn dense_saliency(
     let c = src_feats.dim(1)?;
     let flat = |t: &Tensor| t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>();
     let (fs, ft) = (flat(src_feats)?, flat(tgt_feats)?);
-    let mut s = joint_saliency(
-        &[
-            SaliencyInput {
-                feats: &fs,
-                neighbors: src_nbrs,
-            },
-            SaliencyInput {
-                feats: &ft,
-                neighbors: tgt_nbrs,
-            },
-        ],
-        c,
-    )?;
-    let t = s.pop().unwrap_or_default();
-    Ok((s.pop().unwrap_or_default(), t))
+    Ok(pair_saliency((&fs, src_nbrs), (&ft, tgt_nbrs), c)?)
 }
 
 /// Mean dense saliency of each patch's valid points (0 for empty patches).

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use d3former_common::Transform;
-use d3former_msg::{now_ns, MsgHeader, MsgKind, StageId, StageTime};
+use d3former_msg::{now_ns, MsgError, MsgHeader, MsgKind, StageId, StageTime, TensorPublisher};
 
 use crate::codec::{decode_result, send_empty, Envelope};
 use crate::dag::{DONE, RESULTS};
@@ -67,19 +67,7 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
             if planned && done.contains(&pair) {
                 // A re-sent pair that already has its line (or one a restarted sink found in
                 // the file): tell the source again, its first `done` may have been lost.
-                let base = MsgHeader {
-                    pair_id: pair,
-                    ..Default::default()
-                };
-                send_empty(
-                    &done_pub,
-                    Envelope {
-                        base: &base,
-                        kind: MsgKind::Done,
-                        sender: StageId::Sink,
-                        time: None,
-                    },
-                )?;
+                send_done(&done_pub, pair)?;
                 continue;
             }
             let line = match msg.view() {
@@ -133,19 +121,7 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
                 continue;
             }
             done.insert(pair);
-            let base = MsgHeader {
-                pair_id: pair,
-                ..Default::default()
-            };
-            send_empty(
-                &done_pub,
-                Envelope {
-                    base: &base,
-                    kind: MsgKind::Done,
-                    sender: StageId::Sink,
-                    time: None,
-                },
-            )?;
+            send_done(&done_pub, pair)?;
         }
         // Live: the stream is over once results stop coming. Before the first one the
         // stages may still be starting (model loading, a loaded machine): a sink that gave
@@ -185,6 +161,21 @@ pub fn run(ctx: StageCtx) -> anyhow::Result<()> {
         write_mcap(path, &spec, &lines, &transforms).map_err(fatal)?;
     }
     Ok(())
+}
+
+/// Tells the source that `pair` has its line (an empty `Done` message with its id).
+fn send_done(done_pub: &TensorPublisher, pair: u64) -> Result<(), MsgError> {
+    let base = MsgHeader {
+        pair_id: pair,
+        ..Default::default()
+    };
+    let env = Envelope {
+        base: &base,
+        kind: MsgKind::Done,
+        sender: StageId::Sink,
+        time: None,
+    };
+    send_empty(done_pub, env)
 }
 
 /// The model a run used, for the output MCAP's metadata.
