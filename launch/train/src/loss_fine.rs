@@ -126,36 +126,23 @@ mod tests {
         let src = [[0.01, 0.0, 0.0], [4.0, 0.0, 0.0]];
         let mut t = Transform::identity();
         t[(0, 3)] = 1.0;
-        let l = FineLabels::new(
-            PatchPoints {
+        let labels = |t: &Transform| {
+            let target = PatchPoints {
                 points: &tgt,
                 masks: &[true, true],
-            },
-            PatchPoints {
+            };
+            let source = PatchPoints {
                 points: &src,
                 masks: &[true, false],
-            },
-            2,
-            &t,
-            0.05,
-        );
+            };
+            FineLabels::new(target, source, 2, t, 0.05)
+        };
+        let l = labels(&t);
         // Entries of the 3x3 matrix: (0,0) match, (1,2) target 1 -> slack; source 0 matched.
         assert_eq!(l.indices, vec![0, 5]);
         assert_eq!(l.num_matches, 1);
         // Without the shift nothing matches: both targets and source 0 go to slack.
-        let l0 = FineLabels::new(
-            PatchPoints {
-                points: &tgt,
-                masks: &[true, true],
-            },
-            PatchPoints {
-                points: &src,
-                masks: &[true, false],
-            },
-            2,
-            &Transform::identity(),
-            0.05,
-        );
+        let l0 = labels(&Transform::identity());
         assert_eq!(l0.indices, vec![2, 5, 6]);
         assert_eq!(l0.num_matches, 0);
     }

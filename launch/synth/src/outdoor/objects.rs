@@ -29,16 +29,26 @@ fn wheel_rot() -> Matrix3<f32> {
     *Rotation3::from_axis_angle(&Vector3::x_axis(), std::f32::consts::FRAC_PI_2).matrix()
 }
 
-/// Cars, poles, trees, signs and pedestrians along one side of `[s0, s1]`.
-pub fn street_furniture(
-    r: &mut ChaCha8Rng,
-    line: &Centreline,
-    sec: &Section,
-    side: f32,
-    s0: f32,
-    s1: f32,
-    out: &mut Vec<Primitive>,
-) {
+/// One side of a stretch of street: arc lengths `[s0, s1]` along `line`, on side `side`
+/// (+1 left, -1 right) of a street with cross-section `sec`.
+#[derive(Clone, Copy)]
+pub struct Frontage<'a> {
+    pub line: &'a Centreline,
+    pub sec: &'a Section,
+    pub side: f32,
+    pub s0: f32,
+    pub s1: f32,
+}
+
+/// Cars, poles, trees, signs and pedestrians along one frontage.
+pub fn street_furniture(r: &mut ChaCha8Rng, f: Frontage<'_>, out: &mut Vec<Primitive>) {
+    let Frontage {
+        line,
+        sec,
+        side,
+        s0,
+        s1,
+    } = f;
     // Parked cars along the curb.
     let mut s = s0 + r.random_range(0.0f32..10.0);
     while s < s1 {
@@ -228,16 +238,15 @@ fn tree(
     }
 }
 
-/// A fence (posts + rails + mesh) or a wall along an open lot `[s0, s1]`.
-pub fn boundary(
-    r: &mut ChaCha8Rng,
-    line: &Centreline,
-    sec: &Section,
-    side: f32,
-    s0: f32,
-    s1: f32,
-    out: &mut Vec<Primitive>,
-) {
+/// A fence (posts + rails + mesh) or a wall along an open lot (the frontage).
+pub fn boundary(r: &mut ChaCha8Rng, f: Frontage<'_>, out: &mut Vec<Primitive>) {
+    let Frontage {
+        line,
+        sec,
+        side,
+        s0,
+        s1,
+    } = f;
     let lat = side * (sec.road_half + sec.walk);
     let c = 0.5 * (s0 + s1);
     let half = 0.5 * (s1 - s0);

@@ -2,7 +2,7 @@
 //! sidewalks, building facades with recessed windows, gaps and alleys; street
 //! furniture comes from [`super::objects`].
 
-use super::objects;
+use super::objects::{self, Frontage};
 use super::path::Centreline;
 use crate::raycast::{Bvh, Material, Primitive};
 use crate::seed::{rng, Stream};
@@ -86,8 +86,15 @@ pub fn build_street(seed: u64, index: u64, length_m: f32, cfg: &StreetConfig) ->
         s += step;
     }
     for side in [-1.0f32, 1.0] {
-        facades(&mut r, &line, &sec, side, s0, s1, cfg, &mut prims);
-        objects::street_furniture(&mut r, &line, &sec, side, s0, s1, &mut prims);
+        let f = Frontage {
+            line: &line,
+            sec: &sec,
+            side,
+            s0,
+            s1,
+        };
+        facades(&mut r, f, cfg, &mut prims);
+        objects::street_furniture(&mut r, f, &mut prims);
     }
     Street {
         bvh: Bvh::build(prims),
@@ -96,25 +103,27 @@ pub fn build_street(seed: u64, index: u64, length_m: f32, cfg: &StreetConfig) ->
     }
 }
 
-/// Buildings along one side (`side` = +1 left, -1 right).
-#[allow(clippy::too_many_arguments)] // the street's pieces, each read here; a struct of them would be used once
-fn facades(
-    r: &mut ChaCha8Rng,
-    line: &Centreline,
-    sec: &Section,
-    side: f32,
-    s0: f32,
-    s1: f32,
-    cfg: &StreetConfig,
-    out: &mut Vec<Primitive>,
-) {
+/// Buildings along one frontage.
+fn facades(r: &mut ChaCha8Rng, f: Frontage<'_>, cfg: &StreetConfig, out: &mut Vec<Primitive>) {
+    let Frontage {
+        line,
+        sec,
+        side,
+        s0,
+        s1,
+    } = f;
     let mut s = s0;
     while s < s1 {
         let width = r.random_range(8.0f32..30.0);
         if !r.random_bool(cfg.building_density as f64) {
             let gap = r.random_range(4.0f32..15.0);
             if r.random_bool(0.5) {
-                objects::boundary(r, line, sec, side, s, s + gap, out);
+                let lot = Frontage {
+                    s0: s,
+                    s1: s + gap,
+                    ..f
+                };
+                objects::boundary(r, lot, out);
             }
             s += gap;
             continue;
