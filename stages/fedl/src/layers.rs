@@ -23,25 +23,49 @@ pub enum Position<'a> {
     Lookup(&'a LookupTables),
 }
 
-/// Geometric self-attention + FFN.
+/// What follows the attention in both layer kinds: the output projection
+/// `attention.linear`, the residual into `attention.norm`, then the FFN `output`.
 #[derive(Clone, Debug)]
-pub struct GeoSelfLayer {
-    qkv: QkvProj,
-    proj_p: Linear,
+struct Tail {
     linear: Linear,
     norm: Norm,
     output: Ffn,
 }
 
-impl GeoSelfLayer {
-    pub fn new(vb: VarBuilder, d: usize, heads: usize, eps: f64) -> Result<Self> {
+impl Tail {
+    fn new(vb: &VarBuilder, d: usize, eps: f64) -> Result<Self> {
         let att = vb.pp("attention");
         Ok(Self {
-            qkv: QkvProj::new(att.pp("attention"), d, heads)?,
-            proj_p: torch_linear(d, d, att.pp("attention").pp("proj_p"))?,
             linear: torch_linear(d, d, att.pp("linear"))?,
             norm: Norm::new(att.pp("norm"), d, eps)?,
             output: Ffn::new(vb.pp("output"), d, eps)?,
+        })
+    }
+
+    /// # Shapes
+    /// `attended`: `[n, d]` (heads merged), `x`: `[n, d]` (the layer's input) -> `[n, d]`.
+    fn forward(&self, attended: &Tensor, x: &Tensor, diff: bool) -> Result<Tensor> {
+        let h = self.linear.forward(attended)?;
+        let x = self.norm.forward(&(h + x)?, diff)?;
+        self.output.forward(&x, diff)
+    }
+}
+
+/// Geometric self-attention + FFN.
+#[derive(Clone, Debug)]
+pub struct GeoSelfLayer {
+    qkv: QkvProj,
+    proj_p: Linear,
+    tail: Tail,
+}
+
+impl GeoSelfLayer {
+    pub fn new(vb: VarBuilder, d: usize, heads: usize, eps: f64) -> Result<Self> {
+        let att = vb.pp("attention").pp("attention");
+        Ok(Self {
+            qkv: QkvProj::new(att.clone(), d, heads)?,
+            proj_p: torch_linear(d, d, att.pp("proj_p"))?,
+            tail: Tail::new(&vb, d, eps)?,
         })
     }
 
@@ -60,49 +84,32 @@ impl GeoSelfLayer {
             Position::Direct(_) => 0,
         });
         let (q, v, e) = self.qkv.project(x, x)?; // q [H, n, c], e [H, n, n]
-        let p_scores = match pos {
+                                                 // q^h . (W_P r_ij + b_P)^h = ((W_P^h)^T q^h) . r_ij + q^h . b_P^h: never builds
+                                                 // W_P r ([n, n, d]) per layer. qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].
+        let w = self.proj_p.weight().reshape((heads, c, d))?;
+        let s = match pos {
             Position::Direct(r) => {
-                // q^h . (W_P r_ij + b_P)^h = ((W_P^h)^T q^h) . r_ij + q^h . b_P^h:
-                // never builds W_P r ([n, n, d]) per layer.
-                let w = self.proj_p.weight().reshape((heads, c, d))?;
                 let qt = q.matmul(&w)?.permute((1, 2, 0))?.contiguous()?; // [n, d, H]
-                let s = r.matmul(&qt)?.permute((2, 0, 1))?; // [n, n, H] -> [H, n, n]
-                let b = self
-                    .proj_p
-                    .bias()
-                    .map(|b| b.reshape((heads, c, 1)))
-                    .transpose()?;
-                match b {
-                    Some(b) => s.broadcast_add(&q.matmul(&b)?)?,
-                    None => s,
-                }
+                r.matmul(&qt)?.permute((2, 0, 1))? // [n, n, H] -> [H, n, n]
             }
             Position::Lookup(lt) => {
-                // qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].
-                let w = self.proj_p.weight().reshape((heads, c, d))?;
                 let qt = q.matmul(&w)?.contiguous()?;
                 let _span = profile::span("fedl.self.geo_scores")
                     .flops(|| flops::geo_scores(n, d, heads, lt.op.geo.k));
                 let op = GeoScores(lt.op.clone());
-                let s = match diff {
+                match diff {
                     true => qt.apply_op3(&lt.dist, &lt.angle, op)?,
                     false => qt.apply_op3_no_bwd(&lt.dist, &lt.angle, &op)?,
-                }; // [H, n, n]
-                let b = self
-                    .proj_p
-                    .bias()
-                    .map(|b| b.reshape((heads, c, 1)))
-                    .transpose()?;
-                match b {
-                    Some(b) => s.broadcast_add(&q.matmul(&b)?)?, // + q^h . b_P^h, [H, n, 1]
-                    None => s,
-                }
+                } // [H, n, n]
             }
         };
+        let p_scores = match self.proj_p.bias() {
+            // + q^h . b_P^h, [H, n, 1]
+            Some(b) => s.broadcast_add(&q.matmul(&b.reshape((heads, c, 1))?)?)?,
+            None => s,
+        };
         let a = softmax(&((e + p_scores)? / (c as f64).sqrt())?, diff)?; // [H, n, n]
-        let h = self.linear.forward(&merge_heads(&a.matmul(&v)?)?)?; // [n, d]
-        let x = self.norm.forward(&(h + x)?, diff)?;
-        self.output.forward(&x, diff)
+        self.tail.forward(&merge_heads(&a.matmul(&v)?)?, x, diff)
     }
 }
 
@@ -110,19 +117,14 @@ impl GeoSelfLayer {
 #[derive(Clone, Debug)]
 pub struct CrossLayer {
     qkv: QkvProj,
-    linear: Linear,
-    norm: Norm,
-    output: Ffn,
+    tail: Tail,
 }
 
 impl CrossLayer {
     pub fn new(vb: VarBuilder, d: usize, heads: usize, eps: f64) -> Result<Self> {
-        let att = vb.pp("attention");
         Ok(Self {
-            qkv: QkvProj::new(att.pp("attention"), d, heads)?,
-            linear: torch_linear(d, d, att.pp("linear"))?,
-            norm: Norm::new(att.pp("norm"), d, eps)?,
-            output: Ffn::new(vb.pp("output"), d, eps)?,
+            qkv: QkvProj::new(vb.pp("attention").pp("attention"), d, heads)?,
+            tail: Tail::new(&vb, d, eps)?,
         })
     }
 
@@ -132,9 +134,7 @@ impl CrossLayer {
         let (n, d) = x.dims2()?;
         let m = mem.dim(0)?;
         let _span = profile::span("fedl.cross").flops(|| flops::cross_layer(n, m, d));
-        let h = self.linear.forward(&self.qkv.attend(x, mem, diff)?)?;
-        let x = self.norm.forward(&(h + x)?, diff)?;
-        self.output.forward(&x, diff)
+        self.tail.forward(&self.qkv.attend(x, mem, diff)?, x, diff)
     }
 }
 
