@@ -41,16 +41,9 @@ fn save_load_round_trip_and_typed_errors() {
     let l = Model::load(&cfg, &path).unwrap();
     let (a, b) = (m.tensors(), l.tensors());
     assert_eq!(a.len(), b.len());
+    let values = |t: &Tensor| t.flatten_all().and_then(|f| f.to_vec1::<f32>()).unwrap();
     for (k, t) in &a {
-        let d = (t - &b[k])
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        assert_eq!(d, 0.0, "{k}");
+        assert_eq!(values(t), values(&b[k]), "{k}");
     }
     // Same seed, same weights; another seed, other weights.
     let again = Model::random(&cfg, 5).unwrap().tensors();

@@ -95,14 +95,9 @@ impl ConvBlock {
     }
 
     /// # Shapes
-    /// `s_feats: [n, in]` -> `[m, out]` (`m` queries of `neighbors`).
-    pub fn forward(
-        &self,
-        s_feats: &Tensor,
-        at: Neighborhood<'_>,
-        path: KpConvPath,
-    ) -> Result<Tensor> {
-        let x = self.kpconv.forward(s_feats, at, path)?;
+    /// `feats: [n, in]` -> `[m, out]` (`m` queries of `neighbors`).
+    pub fn forward(&self, feats: &Tensor, at: Neighborhood, path: KpConvPath) -> Result<Tensor> {
+        let x = self.kpconv.forward(feats, at, path)?;
         leaky_relu(&self.norm.forward(&x)?)
     }
 }

@@ -118,15 +118,10 @@ impl KpConv {
     /// local frame before it meets the kernel points (`KernelFrame::Local`).
     ///
     /// # Shapes
-    /// `s_feats: [n, in]` on `support` (n points), queries `[m, 3]`, `neighbors: [m, k]`
+    /// `feats: [n, in]` on `support` (n points), queries `[m, 3]`, `neighbors: [m, k]`
     /// into `support`, `frames: [m]` -> `[m, out]`.
-    pub fn forward(
-        &self,
-        s_feats: &Tensor,
-        at: Neighborhood<'_>,
-        path: KpConvPath,
-    ) -> Result<Tensor> {
-        let (_, c) = s_feats.dims2()?;
+    pub fn forward(&self, feats: &Tensor, at: Neighborhood, path: KpConvPath) -> Result<Tensor> {
+        let (_, c) = feats.dims2()?;
         if c != self.in_dim {
             candle_core::bail!(
                 "KPConv {}: {c} input channels, expected {}",
@@ -136,9 +131,9 @@ impl KpConv {
         }
         let kk = self.kernel_size();
         let (weighted, count) = match path {
-            KpConvPath::Generic => self.correlate_generic(s_feats, at)?,
+            KpConvPath::Generic => self.correlate_generic(feats, at)?,
             KpConvPath::Fused => kpconv_fused::correlate(
-                s_feats,
+                feats,
                 kpconv_fused::Correlate {
                     query: at.query.points.clone(),
                     support: at.support.points.clone(),
@@ -159,11 +154,7 @@ impl KpConv {
 
     /// Returns the kernel-weighted neighbour sums `[m, K*in]` and the neighbour
     /// counts `[m]` (at least 1), with candle ops only.
-    fn correlate_generic(
-        &self,
-        s_feats: &Tensor,
-        at: Neighborhood<'_>,
-    ) -> Result<(Tensor, Tensor)> {
+    fn correlate_generic(&self, feats: &Tensor, at: Neighborhood<'_>) -> Result<(Tensor, Tensor)> {
         let Neighborhood {
             query,
             support,
@@ -171,7 +162,7 @@ impl KpConv {
             frames,
         } = at;
         let (m, h) = (neighbors.num_queries(), neighbors.k());
-        let (n, c) = s_feats.dims2()?;
+        let (n, c) = feats.dims2()?;
         let kk = self.kernel_size();
         let nbr = support
             .padded_points
@@ -203,8 +194,8 @@ impl KpConv {
         let sq = sq.ok_or_else(|| candle_core::Error::Msg("no coordinates".into()))?;
         let influence = sq.sqrt()?.affine(-1.0 / self.sigma, 1.0)?.relu()?; // [m, h, K]
         let influence = influence.transpose(1, 2)?.contiguous()?; // [m, K, h]
-        let zero = Tensor::zeros((1, c), s_feats.dtype(), s_feats.device())?;
-        let padded = Tensor::cat(&[s_feats, &zero], 0)?; // [n + 1, c]
+        let zero = Tensor::zeros((1, c), feats.dtype(), feats.device())?;
+        let padded = Tensor::cat(&[feats, &zero], 0)?; // [n + 1, c]
         debug_assert_eq!(padded.dim(0)?, n + 1);
         let nbr_feats = padded
             .index_select(&neighbors.flat, 0)?

@@ -75,25 +75,20 @@ impl ResidualBlock {
     }
 
     /// # Shapes
-    /// `s_feats: [n, in]` on `support` -> `[m, out]` on `query`; strided blocks use the
+    /// `feats: [n, in]` on `support` -> `[m, out]` on `query`; strided blocks use the
     /// subsampling table (queries = next level), others the same-level table.
-    pub fn forward(
-        &self,
-        s_feats: &Tensor,
-        at: Neighborhood<'_>,
-        path: KpConvPath,
-    ) -> Result<Tensor> {
+    pub fn forward(&self, feats: &Tensor, at: Neighborhood, path: KpConvPath) -> Result<Tensor> {
         let x = match &self.unary1 {
-            Some(u) => u.forward(s_feats)?,
-            None => s_feats.clone(),
+            Some(u) => u.forward(feats)?,
+            None => feats.clone(),
         }; // [n, mid]
         let x = self.kpconv.forward(&x, at, path)?; // [m, mid]
         let x = leaky_relu(&self.norm_conv.forward(&x)?)?;
         let x = self.unary2.forward(&x)?; // [m, out]
         let shortcut = if self.strided {
-            maxpool(s_feats, at.neighbors)?
+            maxpool(feats, at.neighbors)?
         } else {
-            s_feats.clone()
+            feats.clone()
         }; // [m, in]
         let shortcut = match &self.unary_shortcut {
             Some(u) => u.forward(&shortcut)?,

@@ -37,15 +37,13 @@ fn inputs(cfg: &BackboneConfig, pts: &[[f32; 3]]) -> PyramidTensors {
     PyramidTensors::new(&build_pyramid(pts, &cfg.pyramid).unwrap(), &Device::Cpu).unwrap()
 }
 
+fn max_abs(t: &Tensor) -> f32 {
+    let m = t.abs().and_then(|a| a.max_all());
+    m.and_then(|m| m.to_scalar::<f32>()).unwrap()
+}
+
 fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    max_abs(&(a - b).unwrap())
 }
 
 #[test]
@@ -128,15 +126,7 @@ fn fused_equals_generic(cfg: &BackboneConfig) {
         a.superpoint_feats.dims(),
         &[pyr.levels[2].points.len(), 256]
     );
-    let scale = a
-        .dense_feats
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
-        .max(1.0);
+    let scale = max_abs(&a.dense_feats).max(1.0);
     assert!(max_abs_diff(&a.dense_feats, &b.dense_feats) / scale < 1e-4);
     assert!(max_abs_diff(&a.superpoint_feats, &b.superpoint_feats) / scale < 1e-4);
 }

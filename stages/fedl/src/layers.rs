@@ -167,14 +167,8 @@ mod tests {
         let a = layer.forward(&x, Position::Direct(&r), true).unwrap();
         // Inference: the scores op without its backward.
         let b = layer.forward(&x, Position::Lookup(&tabs), false).unwrap();
-        let diff = (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let diff = (a - b).and_then(|d| d.abs()?.max_all()?.to_scalar::<f32>());
+        let diff = diff.unwrap();
         assert!(diff < 1e-4, "max diff {diff}");
     }
 }

@@ -42,13 +42,7 @@ pub struct Frontage<'a> {
 
 /// Cars, poles, trees, signs and pedestrians along one frontage.
 pub fn street_furniture(r: &mut ChaCha8Rng, f: Frontage<'_>, out: &mut Vec<Primitive>) {
-    let Frontage {
-        line,
-        sec,
-        side,
-        s0,
-        s1,
-    } = f;
+    let (line, sec, side, s0, s1) = (f.line, f.sec, f.side, f.s0, f.s1);
     // Parked cars along the curb.
     let mut s = s0 + r.random_range(0.0f32..10.0);
     while s < s1 {
@@ -240,13 +234,7 @@ fn tree(
 
 /// A fence (posts + rails + mesh) or a wall along an open lot (the frontage).
 pub fn boundary(r: &mut ChaCha8Rng, f: Frontage<'_>, out: &mut Vec<Primitive>) {
-    let Frontage {
-        line,
-        sec,
-        side,
-        s0,
-        s1,
-    } = f;
+    let (line, sec, side, s0, s1) = (f.line, f.sec, f.side, f.s0, f.s1);
     let lat = side * (sec.road_half + sec.walk);
     let c = 0.5 * (s0 + s1);
     let half = 0.5 * (s1 - s0);

@@ -105,13 +105,7 @@ pub fn build_street(seed: u64, index: u64, length_m: f32, cfg: &StreetConfig) ->
 
 /// Buildings along one frontage.
 fn facades(r: &mut ChaCha8Rng, f: Frontage<'_>, cfg: &StreetConfig, out: &mut Vec<Primitive>) {
-    let Frontage {
-        line,
-        sec,
-        side,
-        s0,
-        s1,
-    } = f;
+    let (line, sec, side, s0, s1) = (f.line, f.sec, f.side, f.s0, f.s1);
     let mut s = s0;
     while s < s1 {
         let width = r.random_range(8.0f32..30.0);
