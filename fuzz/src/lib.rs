@@ -95,8 +95,9 @@ fn cloud(extensions: &[&str], data: &[u8]) {
 }
 
 thread_local! {
-    /// A folder of this thread's own for the readers that take a path.
-    static SCRATCH: RefCell<Option<PathBuf>> = const { RefCell::new(None) };
+    /// A folder of this thread's own for the readers that take a path; removed when the
+    /// thread ends (the test harness runs each test on a thread of its own).
+    static SCRATCH: RefCell<Option<tempfile::TempDir>> = const { RefCell::new(None) };
 }
 
 /// Writes `data` to this thread's scratch file `name`; its path.
@@ -104,15 +105,12 @@ fn scratch(name: &str, data: &[u8]) -> PathBuf {
     SCRATCH.with(|s| {
         let mut s = s.borrow_mut();
         let dir = s.get_or_insert_with(|| {
-            let dir = std::env::temp_dir().join(format!(
-                "d3former-fuzz-{}-{:?}",
-                std::process::id(),
-                std::thread::current().id()
-            ));
-            std::fs::create_dir_all(&dir).expect("create the fuzz scratch folder");
-            dir
+            tempfile::Builder::new()
+                .prefix("d3former-fuzz-")
+                .tempdir()
+                .expect("create the fuzz scratch folder")
         });
-        let path = dir.join(name);
+        let path = dir.path().join(name);
         std::fs::write(&path, data).expect("write the fuzz input");
         path
     })
