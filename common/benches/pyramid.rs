@@ -10,18 +10,8 @@ use d3former_common::geometry::{
     build_pyramid, radius_neighbors_with_tree, voxel_downsample, KdTree3, PyramidConfig,
 };
 
-fn shared_data() -> PathBuf {
-    let mut dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    loop {
-        let cand = dir.join("shared/data");
-        if cand.is_dir() {
-            return cand;
-        }
-        if !dir.pop() {
-            return PathBuf::from("../shared/data");
-        }
-    }
-}
+mod support;
+use support::shared_data;
 
 /// A minimal reader for the `(N, 3)` little-endian float64 NPY test fragment.
 fn read_npy_f64_n3(path: &PathBuf) -> Vec<[f32; 3]> {

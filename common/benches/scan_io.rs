@@ -6,20 +6,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use d3former_common::io::{read_cloud, read_gt_log, write_ply};
-use std::path::PathBuf;
 
-fn shared_data() -> PathBuf {
-    let mut dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    loop {
-        let cand = dir.join("shared/data");
-        if cand.is_dir() {
-            return cand;
-        }
-        if !dir.pop() {
-            return PathBuf::from("../shared/data");
-        }
-    }
-}
+mod support;
+use support::shared_data;
 
 fn bench(c: &mut Criterion) {
     let data = shared_data();

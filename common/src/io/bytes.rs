@@ -256,6 +256,16 @@ pub fn finish_lenient(
     Ok((PointCloud::new(points), dropped))
 }
 
+/// Reads `path` and decodes it with `points` (a format's `*_points`), then [`finish`]es the
+/// cloud: the one body of every `read_*` of a cloud format, so that all reject alike.
+pub fn read_points(
+    path: &Path,
+    points: impl FnOnce(&Path, &[u8]) -> Result<Vec<[f64; 3]>>,
+) -> Result<PointCloud> {
+    let data = read_file(path)?;
+    finish(path, points(path, &data)?)
+}
+
 /// Turns decoded `f64` points into a cloud, rejecting empty and non-finite input.
 pub fn finish(path: &Path, xyz: Vec<[f64; 3]>) -> Result<PointCloud> {
     if xyz.is_empty() {

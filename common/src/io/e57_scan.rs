@@ -10,7 +10,7 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use super::bytes::{finish, need, read_file, MAX_POINTS};
+use super::bytes::{need, read_points, MAX_POINTS};
 use super::error::{Pos, Result, ScanError};
 use crate::PointCloud;
 
@@ -22,8 +22,7 @@ fn u64_at(data: &[u8], at: usize) -> u64 {
 
 /// Reads the points of an `.e57` file.
 pub fn read_e57(path: &Path) -> Result<PointCloud> {
-    let data = read_file(path)?;
-    finish(path, e57_points(path, &data)?)
+    read_points(path, e57_points)
 }
 
 /// The `x y z` of every point of every scan (invalid ones as NaN), before the finite checks.

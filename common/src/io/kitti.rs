@@ -131,23 +131,34 @@ pub fn rigid_inverse(t: &Transform) -> Transform {
     out
 }
 
+/// The rigid motion of the 12 row-major 3x4 numbers `v` of line `line`, as poses and calib
+/// files hold them; `msg` words the error for any other count (given that count).
+fn rigid_3x4(
+    path: &Path,
+    line: usize,
+    v: &[f64],
+    msg: impl FnOnce(usize) -> String,
+) -> Result<Transform> {
+    let t = transform_from_rows(v)
+        .filter(|_| v.len() == 12)
+        .ok_or_else(|| ScanError::BadTransform {
+            path: path.to_path_buf(),
+            at: Pos::Line(line),
+            msg: msg(v.len()),
+        })?;
+    check_rigid(path, Pos::Line(line), &t)?;
+    Ok(t)
+}
+
 /// Reads a poses file: one 3x4 row-major pose (12 numbers) a line.
 pub fn read_poses(path: impl AsRef<Path>) -> Result<Vec<Transform>> {
     let path = path.as_ref();
     let mut out = Vec::new();
     for (line, text) in text_lines(path)? {
         let v = numbers(path, line, &text)?;
-        let t = match v.len() {
-            12 => transform_from_rows(&v),
-            _ => None,
-        }
-        .ok_or_else(|| ScanError::BadTransform {
-            path: path.to_path_buf(),
-            at: Pos::Line(line),
-            msg: format!("{} numbers, expected 12 (a 3x4 pose)", v.len()),
-        })?;
-        check_rigid(path, Pos::Line(line), &t)?;
-        out.push(t);
+        out.push(rigid_3x4(path, line, &v, |k| {
+            format!("{k} numbers, expected 12 (a 3x4 pose)")
+        })?);
     }
     Ok(out)
 }
@@ -162,14 +173,9 @@ pub fn read_calib_tr(path: &Path) -> Result<Option<Transform>> {
             continue;
         }
         let v = numbers(path, line, rest)?;
-        let t = transform_from_rows(&v)
-            .filter(|_| v.len() == 12)
-            .ok_or_else(|| ScanError::BadTransform {
-                path: path.to_path_buf(),
-                at: Pos::Line(line),
-                msg: format!("{key}: {} numbers, expected 12", v.len()),
-            })?;
-        check_rigid(path, Pos::Line(line), &t)?;
+        let t = rigid_3x4(path, line, &v, |k| {
+            format!("{key}: {k} numbers, expected 12")
+        })?;
         return Ok(Some(t));
     }
     Ok(None)

@@ -10,7 +10,7 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use super::bytes::{finish, need, read_file, MAX_POINTS};
+use super::bytes::{need, read_points, MAX_POINTS};
 use super::error::{Pos, Result, ScanError};
 use crate::PointCloud;
 
@@ -272,8 +272,7 @@ fn decode_quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
 
 /// Reads the points of a `.las` / `.laz` file.
 pub fn read_las(path: &Path) -> Result<PointCloud> {
-    let data = read_file(path)?;
-    finish(path, las_points(path, &data)?)
+    read_points(path, las_points)
 }
 
 /// The world `x y z` of every point, before the finite-value checks.

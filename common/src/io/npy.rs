@@ -5,7 +5,7 @@
 //! (`f2`, `f4`, `f8`) and integer (`i1`..`i8`, `u1`..`u8`) in either byte order
 //! (`<`, `>`, `|`, `=`); C order only. A cloud is the first three columns.
 
-use super::bytes::{finish, need, read_file, write_file, Scalar, HEADER_LIMIT, MAX_POINTS};
+use super::bytes::{need, read_file, read_points, write_file, Scalar, HEADER_LIMIT, MAX_POINTS};
 use super::error::{Pos, Result, ScanError};
 use crate::PointCloud;
 use std::path::Path;
@@ -21,8 +21,7 @@ pub struct NpyArray {
 
 /// Reads a `(N, >= 3)` array of any float or integer dtype as a cloud (columns x y z first).
 pub fn read_npy_cloud(path: &Path) -> Result<PointCloud> {
-    let data = read_file(path)?;
-    finish(path, npy_points(path, &data)?)
+    read_points(path, npy_points)
 }
 
 /// The first three columns of a `(N, >= 3)` array, before the finite-value checks.

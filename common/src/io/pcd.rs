@@ -9,13 +9,13 @@
 //! header is validated and the binary size checked against the file first.
 
 use super::bytes::{
-    finish, need, parse_count, parse_num, read_file, scan_header, Scalar, Tokens, MAX_POINTS,
+    need, parse_count, parse_num, read_points, scan_header, Scalar, Tokens, MAX_POINTS,
 };
 use super::error::{Pos, Result, ScanError};
 use crate::PointCloud;
 use std::path::Path;
 
-use super::pcd_lzf::{read_compressed, FieldLayout as Field};
+use super::pcd_lzf::{read_compressed, BodyLayout, FieldLayout as Field};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Data {
@@ -26,16 +26,10 @@ enum Data {
 
 /// Reads the x y z of a PCD file.
 pub fn read_pcd(path: &Path) -> Result<PointCloud> {
-    let data = read_file(path)?;
-    parse_pcd(path, &data)
+    read_points(path, pcd_points)
 }
 
-/// Parses the bytes of a PCD file (see [`read_pcd`]).
-pub fn parse_pcd(path: &Path, data: &[u8]) -> Result<PointCloud> {
-    finish(path, pcd_points(path, data)?)
-}
-
-/// The decoded `x y z` of every point, before the finite-value checks of [`parse_pcd`].
+/// The decoded `x y z` of every point, before the finite-value checks of [`read_pcd`].
 pub fn pcd_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let bad = |line: usize, msg: String| ScanError::BadHeader {
         path: path.to_path_buf(),
@@ -141,11 +135,16 @@ pub fn pcd_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let [Some(x), Some(y), Some(z)] = xyz else {
         return Err(bad(lines, "FIELDS lack one of x y z".into()));
     };
-    let xyz = [x, y, z];
+    let body = BodyLayout {
+        path,
+        fields: &fields,
+        n,
+        xyz: [x, y, z],
+    };
     let pts = match kind {
-        Data::Binary => binary(path, data, start, &fields, n, xyz)?,
-        Data::Compressed => read_compressed(path, data, start, &fields, n, xyz)?,
-        Data::Ascii => ascii(path, &data[start..], lines + 1, &fields, n, xyz)?,
+        Data::Binary => binary(&body, data, start)?,
+        Data::Compressed => read_compressed(&body, data, start)?,
+        Data::Ascii => ascii(&body, &data[start..], lines + 1)?,
     };
     Ok(pts)
 }
@@ -167,14 +166,9 @@ fn field_type(ty: &str, size: usize) -> Option<Scalar> {
     })
 }
 
-fn binary(
-    path: &Path,
-    data: &[u8],
-    start: usize,
-    fields: &[Field],
-    n: u64,
-    xyz: [usize; 3],
-) -> Result<Vec<[f64; 3]>> {
+/// `DATA binary`: the points one after another, each its fields in order.
+fn binary(layout: &BodyLayout, data: &[u8], start: usize) -> Result<Vec<[f64; 3]>> {
+    let (path, fields, n) = (layout.path, layout.fields, layout.n);
     let mut offs = Vec::with_capacity(fields.len());
     let mut stride = 0u64;
     for f in fields {
@@ -191,25 +185,20 @@ fn binary(
     need(path, data, start, total)?;
     let (stride, n) = (stride as usize, n as usize);
     let body = &data[start..start + n * stride];
-    let at = xyz.map(|i| (offs[i], fields[i].scalar));
+    let at = layout.xyz.map(|i| (offs[i], fields[i].scalar));
     Ok(body
         .chunks_exact(stride.max(1))
         .map(|row| at.map(|(o, s)| s.get(row, o, false)))
         .collect())
 }
 
-fn ascii(
-    path: &Path,
-    body: &[u8],
-    line: usize,
-    fields: &[Field],
-    n: u64,
-    xyz: [usize; 3],
-) -> Result<Vec<[f64; 3]>> {
-    let mut tok = Tokens::new(body, line);
+/// `DATA ascii`: `text` (from header line `line` on) holds a point a row.
+fn ascii(layout: &BodyLayout, text: &[u8], line: usize) -> Result<Vec<[f64; 3]>> {
+    let (path, fields, n) = (layout.path, layout.fields, layout.n);
+    let mut tok = Tokens::new(text, line);
     let per_row: usize = fields.iter().map(|f| f.count).sum();
     // A row takes at least two bytes a value ("0 "): never reserve more than that allows.
-    let cap = n.min((body.len() / (2 * per_row).max(1)) as u64);
+    let cap = n.min((text.len() / (2 * per_row).max(1)) as u64);
     let mut out = Vec::with_capacity(cap as usize);
     for row in 0..n {
         let mut p = [0f64; 3];
@@ -222,7 +211,7 @@ fn ascii(
                     found: row,
                 })?;
                 if k == 0 {
-                    if let Some(a) = xyz.iter().position(|&j| j == i) {
+                    if let Some(a) = layout.xyz.iter().position(|&j| j == i) {
                         p[a] = parse_num(path, line, t, "a number")?;
                     }
                 }

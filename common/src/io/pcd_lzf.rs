@@ -24,15 +24,25 @@ pub struct FieldLayout {
     pub count: usize,
 }
 
-/// Decodes the x y z (`xyz` = field indices) of `n` points from the body at `start`.
-pub fn read_compressed(
-    path: &Path,
-    data: &[u8],
-    start: usize,
-    fields: &[FieldLayout],
-    n: u64,
-    xyz: [usize; 3],
-) -> Result<Vec<[f64; 3]>> {
+/// A PCD body as its header describes it: the file it is in, the fields of a point in
+/// order, how many points, and which fields (indices) hold x, y and z. The body readers of
+/// every DATA kind take this one value.
+#[derive(Clone, Copy)]
+pub struct BodyLayout<'a> {
+    pub path: &'a Path,
+    pub fields: &'a [FieldLayout],
+    pub n: u64,
+    pub xyz: [usize; 3],
+}
+
+/// Decodes the x y z of the points `layout` describes from the compressed body at `start`.
+pub fn read_compressed(layout: &BodyLayout, data: &[u8], start: usize) -> Result<Vec<[f64; 3]>> {
+    let BodyLayout {
+        path,
+        fields,
+        n,
+        xyz,
+    } = *layout;
     let corrupt = |offset: usize, msg: String| ScanError::CorruptData {
         path: path.to_path_buf(),
         offset: offset as u64,

@@ -9,7 +9,7 @@
 //! length before anything is allocated, and ASCII capacity is bounded by the
 //! bytes that remain.
 
-use super::bytes::{finish, need, parse_num, read_file, Scalar, Tokens};
+use super::bytes::{need, parse_num, read_points, Scalar, Tokens};
 use super::error::{Pos, Result, ScanError};
 use super::ply_header::{parse_header, Element, PlyFormat, PropKind};
 use crate::PointCloud;
@@ -17,16 +17,10 @@ use std::path::Path;
 
 /// Reads the vertices of a PLY file.
 pub fn read_ply(path: &Path) -> Result<PointCloud> {
-    let data = read_file(path)?;
-    parse_ply(path, &data)
+    read_points(path, ply_points)
 }
 
-/// Parses the bytes of a PLY file (see [`read_ply`]).
-pub fn parse_ply(path: &Path, data: &[u8]) -> Result<PointCloud> {
-    finish(path, ply_points(path, data)?)
-}
-
-/// The decoded `x y z` of every point, before the finite-value checks of [`parse_ply`].
+/// The decoded `x y z` of every point, before the finite-value checks of [`read_ply`].
 pub fn ply_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let h = parse_header(path, data)?;
     let vi = h

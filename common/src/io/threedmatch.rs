@@ -31,29 +31,38 @@ pub struct Scene {
     pub pairs: Vec<GtPair>,
 }
 
+/// The entries of the optional gt file `path` (read by `read`) keyed by `(target, source)`,
+/// with `entry` giving each one's key and value; empty when the file is absent.
+fn by_pair<T, V>(
+    path: &Path,
+    read: impl FnOnce(&Path) -> Result<Vec<T>>,
+    entry: impl FnMut(T) -> ((usize, usize), V),
+) -> Result<BTreeMap<(usize, usize), V>> {
+    if !path.is_file() {
+        return Ok(BTreeMap::new());
+    }
+    Ok(read(path)?.into_iter().map(entry).collect())
+}
+
 impl Scene {
     /// Reads the gt files of one scene.
     pub fn open(name: &str, fragment_dir: &Path, gt_dir: &Path) -> Result<Scene> {
         let mut pairs = read_gt_log(gt_dir.join("gt.log"))?;
-        let info_path = gt_dir.join("gt.info");
-        if info_path.is_file() {
-            let info: BTreeMap<_, _> = read_gt_info(&info_path)?
-                .into_iter()
-                .map(|g| ((g.target, g.source), g.info))
-                .collect();
-            for p in &mut pairs {
-                p.info = info.get(&(p.target, p.source)).copied();
-            }
-        }
-        let overlap_path = gt_dir.join("gt_overlap.log");
-        if overlap_path.is_file() {
-            let ov: BTreeMap<_, _> = read_gt_overlap(&overlap_path)?
-                .into_iter()
-                .map(|g| ((g.target, g.source), g.overlap))
-                .collect();
-            for p in &mut pairs {
-                p.overlap = ov.get(&(p.target, p.source)).copied();
-            }
+        let info = by_pair(
+            &gt_dir.join("gt.info"),
+            |p| read_gt_info(p),
+            |g| ((g.target, g.source), g.info),
+        )?;
+        let overlap = by_pair(
+            &gt_dir.join("gt_overlap.log"),
+            |p| read_gt_overlap(p),
+            |g| ((g.target, g.source), g.overlap),
+        )?;
+        // gt.log pairs start without either; a pair the other files lack stays so.
+        for p in &mut pairs {
+            let key = (p.target, p.source);
+            p.info = info.get(&key).copied();
+            p.overlap = overlap.get(&key).copied();
         }
         Ok(Scene {
             name: name.to_string(),

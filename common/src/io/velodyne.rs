@@ -1,7 +1,7 @@
 //! KITTI velodyne scans: a flat array of `x y z intensity` float32
 //! little-endian records (16 bytes each), no header.
 
-use super::bytes::{finish, need, read_file, write_file};
+use super::bytes::{need, read_points, write_file};
 use super::error::Result;
 use crate::PointCloud;
 use std::path::Path;
@@ -10,16 +10,10 @@ const RECORD: usize = 16;
 
 /// Reads the x y z of a velodyne `.bin` (intensity dropped).
 pub fn read_velodyne(path: &Path) -> Result<PointCloud> {
-    let data = read_file(path)?;
-    parse_velodyne(path, &data)
+    read_points(path, velodyne_points)
 }
 
-/// Parses the bytes of a velodyne `.bin` (see [`read_velodyne`]).
-pub fn parse_velodyne(path: &Path, data: &[u8]) -> Result<PointCloud> {
-    finish(path, velodyne_points(path, data)?)
-}
-
-/// The decoded `x y z` of every point, before the finite-value checks of [`parse_velodyne`].
+/// The decoded `x y z` of every point, before the finite-value checks of [`read_velodyne`].
 pub fn velodyne_points(path: &Path, data: &[u8]) -> Result<Vec<[f64; 3]>> {
     let tail = data.len() % RECORD;
     if tail != 0 {

@@ -6,15 +6,14 @@
 //! Stricter than Open3D, which skips a line it cannot parse: here that line is a
 //! [`ScanError::BadNumber`] naming it, so a damaged file does not pass for a smaller cloud.
 
-use super::bytes::{parse_count, parse_num, read_file};
+use super::bytes::{parse_count, parse_num, read_points};
 use super::error::{Pos, Result, ScanError};
 use crate::PointCloud;
 use std::path::Path;
 
 /// Reads a `.xyz` / `.xyzn` / `.txt` / `.pts` cloud (`pts`: whether a count line comes first).
 pub fn read_xyz_text(path: &Path, pts: bool) -> Result<PointCloud> {
-    let data = read_file(path)?;
-    super::bytes::finish(path, xyz_text_points(path, &data, pts)?)
+    read_points(path, |p, d| xyz_text_points(p, d, pts))
 }
 
 /// The `x y z` of every line, before the finite-value checks.

@@ -66,17 +66,12 @@ pub fn patch_inlier_ratio(overlaps: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     #[test]
     fn kr_counts_keypoints_with_a_close_partner() {
-        let mut t_gt = Transform::identity();
-        t_gt[(2, 3)] = 1.0; // src z + 1 = tgt
-        let src = [
-            [0.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [2.0, 0.0, 0.0],
-            [3.0, 0.0, 0.0],
-        ];
+        let t_gt = Transform::new_translation(&Vector3::new(0.0, 0.0, 1.0)); // src z + 1 = tgt
+        let src = [0.0, 1.0, 2.0, 3.0].map(|x| [x, 0.0, 0.0]);
         let tgt = [
             [0.05, 0.0, 1.0],
             [1.0, 0.15, 1.0],

@@ -11,6 +11,8 @@ mod keypoint;
 mod pose_error;
 mod recall;
 mod rmse;
+#[cfg(test)]
+mod testutil;
 
 pub use correspondence::{feature_match_recall, inlier_ratio, FMR_INLIER_RATIO};
 pub use keypoint::{keypoint_repeatability, patch_inlier_ratio, patch_overlap};

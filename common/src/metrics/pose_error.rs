@@ -28,14 +28,8 @@ pub fn kitti_registered(t_est: &Transform, t_gt: &Transform) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Rotation3, Unit, Vector3};
-
-    fn pose(axis: Vector3<f64>, angle_deg: f64, t: Vector3<f64>) -> Transform {
-        let r = Rotation3::from_axis_angle(&Unit::new_normalize(axis), angle_deg.to_radians());
-        let mut m = r.to_homogeneous();
-        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
-        m
-    }
+    use crate::metrics::testutil::pose;
+    use nalgebra::Vector3;
 
     #[test]
     fn rre_of_ten_degrees_is_ten() {

@@ -62,6 +62,22 @@ fn synthetic(patches: u32, per_patch: usize, inliers: f64, by_patch: bool) -> Co
     c
 }
 
+/// Times one run of `ransac` (50k iterations, the indoor preset's) on `corr` and prints it
+/// as iterations a second with what it scored: the speed of a single run, which criterion's
+/// statistics over many runs do not show.
+fn report_one_run(name: &str, ransac: &Ransac, corr: &Correspondences) {
+    let start = Instant::now();
+    let res = ransac.forward(corr).expect("ransac");
+    let secs = start.elapsed().as_secs_f64();
+    eprintln!(
+        "{name}: one run {:.1} ms = {:.0} iterations/s, {} hypotheses scored, {} inliers",
+        secs * 1e3,
+        50_000.0 / secs,
+        res.num_hypotheses_scored,
+        res.num_inliers
+    );
+}
+
 fn bench(c: &mut Criterion) {
     let clean = synthetic(1, 5000, 1.0, false);
     c.bench_function("svd_5000", |b| {
@@ -74,16 +90,7 @@ fn bench(c: &mut Criterion) {
 
     let noisy = synthetic(1, 5000, 0.3, false);
     let ransac = Ransac::new(RansacConfig::indoor()).expect("config");
-    let start = Instant::now();
-    let res = ransac.forward(&noisy).expect("ransac");
-    let secs = start.elapsed().as_secs_f64();
-    eprintln!(
-        "ransac_50k_5000: one run {:.1} ms = {:.0} iterations/s, {} hypotheses scored, {} inliers",
-        secs * 1e3,
-        50_000.0 / secs,
-        res.num_hypotheses_scored,
-        res.num_inliers
-    );
+    report_one_run("ransac_50k_5000", &ransac, &noisy);
     let mut group = c.benchmark_group("ransac");
     group.sample_size(10);
     group.bench_function("ransac_50k_5000_70pct_outliers", |b| {
@@ -96,15 +103,7 @@ fn bench(c: &mut Criterion) {
         ..RansacConfig::indoor()
     })
     .expect("config");
-    let start = Instant::now();
-    let res = unchecked.forward(&noisy).expect("ransac");
-    let secs = start.elapsed().as_secs_f64();
-    eprintln!(
-        "ransac_50k_5000_no_edge_check: one run {:.1} ms = {:.0} iterations/s, {} hypotheses scored",
-        secs * 1e3,
-        50_000.0 / secs,
-        res.num_hypotheses_scored
-    );
+    report_one_run("ransac_50k_5000_no_edge_check", &unchecked, &noisy);
     group.bench_function("ransac_50k_5000_no_edge_check", |b| {
         b.iter(|| unchecked.forward(black_box(&noisy)))
     });

@@ -131,19 +131,10 @@ mod tests {
 
     #[test]
     fn counts_match_f64_residuals() {
-        let src = [
-            [0.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [0.0, 2.0, 0.0],
-            [0.0, 0.0, 3.0],
-        ];
+        let src = [[0.0; 3], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]];
         // Identity rotation, translation (0.1, 0, 0): residuals 0.1, 0.1, 0.1, then 1.0 off.
-        let tgt = [
-            [0.1, 0.0, 0.0],
-            [1.1, 0.0, 0.0],
-            [0.1, 2.0, 0.0],
-            [0.1, 1.0, 3.0],
-        ];
+        let mut tgt = src.map(|[x, y, z]| [x + 0.1, y, z]);
+        tgt[3][1] += 1.0;
         let soa = Soa::new(&src, &tgt);
         let m = Motion32::new(&Matrix3::identity(), &Vector3::zeros());
         assert_eq!(soa.count_range(&m, 0.2 * 0.2, 0, 4), 3);

@@ -1,6 +1,7 @@
 //! Test helpers: random poses, point sets and synthetic correspondences.
 
 use d3former_common::cloud::transform_point;
+use d3former_common::metrics::{rre_deg, rte_m};
 use d3former_common::{Correspondences, Transform};
 use nalgebra::{Rotation3, Unit, Vector3};
 use rand::{Rng, SeedableRng};
@@ -81,13 +82,7 @@ pub fn synthetic_scaled(
     c
 }
 
-pub fn rotation_error_deg(a: &Transform, b: &Transform) -> f64 {
-    let ra = a.fixed_view::<3, 3>(0, 0);
-    let rb = b.fixed_view::<3, 3>(0, 0);
-    let c = (((ra.transpose() * rb).trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
-    c.acos().to_degrees()
-}
-
-pub fn translation_error_m(a: &Transform, b: &Transform) -> f64 {
-    (a.fixed_view::<3, 1>(0, 3) - b.fixed_view::<3, 1>(0, 3)).norm()
+/// RRE (degrees) and RTE (metres) of `t_est` against `t_gt`, as the benchmarks measure them.
+pub fn pose_errors(t_est: &Transform, t_gt: &Transform) -> (f64, f64) {
+    (rre_deg(t_est, t_gt), rte_m(t_est, t_gt))
 }

@@ -1,4 +1,4 @@
-use super::{data_dir, put, tmp};
+use super::{data_dir, read_err, tmp};
 use crate::io::*;
 
 fn bench_dir() -> std::path::PathBuf {
@@ -74,92 +74,31 @@ const BLOCK: &str = "0 1 3\n1 0 0 0.5\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
 #[test]
 fn cut_short_and_garbage_gt_files() {
     let d = tmp();
+    let log = |name: &str, text: &str| read_err(&d, name, text.as_bytes(), |p| read_gt_log(p));
     let cut = format!("{BLOCK}2 1 3\n1 0 0 0\n0 1 0 0\n");
-    let p = put(&d, "cut.log", cut.as_bytes());
-    match read_gt_log(&p).unwrap_err() {
-        ScanError::BlockCutShort {
-            line,
-            header,
-            expected,
-            found,
-            ..
-        } => {
-            assert_eq!((line, header.as_str(), expected, found), (6, "2 1 3", 4, 2))
-        }
-        e => panic!("{e}"),
-    }
+    assert_err!(
+        log("cut.log", &cut),
+        BlockCutShort, line: 6, header: "2 1 3", expected: 4, found: 2
+    );
     // Cut short by the next block's header.
-    let p = put(
-        &d,
-        "cut2.log",
-        format!("0 1 3\n1 0 0 0\n{BLOCK}").as_bytes(),
-    );
-    assert!(matches!(
-        read_gt_log(&p).unwrap_err(),
-        ScanError::BlockCutShort {
-            line: 1,
-            found: 1,
-            ..
-        }
-    ));
-    let p = put(&d, "g.log", BLOCK.replace("0 1 0 0", "0 x 0 0").as_bytes());
-    assert!(matches!(
-        read_gt_log(&p).unwrap_err(),
-        ScanError::BadNumber { line: 3, .. }
-    ));
-    let p = put(
-        &d,
-        "w.log",
-        BLOCK.replace("0 1 0 0", "0 1 0 0 0").as_bytes(),
-    );
-    assert!(matches!(
-        read_gt_log(&p).unwrap_err(),
-        ScanError::BadNumber { line: 3, .. }
-    ));
-    let p = put(&d, "h.log", BLOCK.replace("0 1 3", "0 1").as_bytes());
-    assert!(matches!(
-        read_gt_log(&p).unwrap_err(),
-        ScanError::BadHeader {
-            at: Pos::Line(1),
-            ..
-        }
-    ));
-    let p = put(
-        &d,
-        "r.log",
-        format!("{BLOCK}{}", BLOCK.replace("1 0 0 0.5", "3 0 0 0.5")).as_bytes(),
-    );
-    assert!(matches!(
-        read_gt_log(&p).unwrap_err(),
-        ScanError::BadTransform {
-            at: Pos::Line(6),
-            ..
-        }
-    ));
-    let p = put(&d, "n.log", BLOCK.replace("0.5", "inf").as_bytes());
-    assert!(matches!(
-        read_gt_log(&p).unwrap_err(),
-        ScanError::BadNumber { line: 2, .. }
-    ));
+    let cut2 = format!("0 1 3\n1 0 0 0\n{BLOCK}");
+    assert_err!(log("cut2.log", &cut2), BlockCutShort, line: 1, found: 1);
+    let garbage = BLOCK.replace("0 1 0 0", "0 x 0 0");
+    assert_err!(log("g.log", &garbage), BadNumber, line: 3);
+    let wide = BLOCK.replace("0 1 0 0", "0 1 0 0 0");
+    assert_err!(log("w.log", &wide), BadNumber, line: 3);
+    let header = BLOCK.replace("0 1 3", "0 1");
+    assert_err!(log("h.log", &header), BadHeader, at: Pos::Line(1));
+    let not_rigid = format!("{BLOCK}{}", BLOCK.replace("1 0 0 0.5", "3 0 0 0.5"));
+    assert_err!(log("r.log", &not_rigid), BadTransform, at: Pos::Line(6));
+    let inf = BLOCK.replace("0.5", "inf");
+    assert_err!(log("n.log", &inf), BadNumber, line: 2);
     let info = "0 1 3\n1 0 0 0 0 0\n0 1 0 0 0 0\n0 0 1 0 0 0\n0 0 0 1 0 0\n0 0 0 0 1 0\n";
-    let p = put(&d, "gt.info", info.as_bytes());
-    assert!(matches!(
-        read_gt_info(&p).unwrap_err(),
-        ScanError::BlockCutShort {
-            line: 1,
-            expected: 6,
-            found: 5,
-            ..
-        }
-    ));
-    let p = put(&d, "o.log", b"0,1,0.5\n0,2\n");
-    assert!(matches!(
-        read_gt_overlap(&p).unwrap_err(),
-        ScanError::BadNumber { line: 2, .. }
-    ));
-    let p = put(&d, "o2.log", b"0 1 1.5\n");
-    assert!(matches!(
-        read_gt_overlap(&p).unwrap_err(),
-        ScanError::BadNumber { line: 1, .. }
-    ));
+    assert_err!(
+        read_err(&d, "gt.info", info.as_bytes(), |p| read_gt_info(p)),
+        BlockCutShort, line: 1, expected: 6, found: 5
+    );
+    let overlap = |name: &str, text: &[u8]| read_err(&d, name, text, |p| read_gt_overlap(p));
+    assert_err!(overlap("o.log", b"0,1,0.5\n0,2\n"), BadNumber, line: 2);
+    assert_err!(overlap("o2.log", b"0 1 1.5\n"), BadNumber, line: 1);
 }

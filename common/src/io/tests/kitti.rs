@@ -1,4 +1,4 @@
-use super::{put, tmp};
+use super::{read_err, tmp};
 use crate::io::kitti::{
     read_pairs, read_poses, rigid_inverse, velodyne_path, write_pairs, write_poses,
 };
@@ -117,38 +117,16 @@ fn broken_kitti_roots() {
         }
         e => panic!("{e}"),
     }
-    assert!(matches!(
-        KittiBenchmark::open(d.path(), "val").unwrap_err(),
-        ScanError::Io { .. }
-    ));
-    let p = put(&d, "pairs_bad.txt", b"8 0 1\n8 0\n");
-    assert!(matches!(
-        KittiBenchmark::open(d.path(), "bad").unwrap_err(),
-        ScanError::BadNumber { line: 2, .. }
-    ));
-    fs::write(&p, b"8 0 x\n").unwrap();
-    assert!(matches!(
-        KittiBenchmark::open(d.path(), "bad").unwrap_err(),
-        ScanError::BadNumber { line: 1, .. }
-    ));
-    let q = put(
-        &d,
-        "poses.txt",
-        b"1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1\n",
-    );
-    assert!(matches!(
-        read_poses(&q).unwrap_err(),
-        ScanError::BadTransform {
-            at: Pos::Line(2),
-            ..
-        }
-    ));
-    fs::write(&q, b"1 0 0 0 0 1 0 0 0 0 2 0\n").unwrap();
-    assert!(matches!(
-        read_poses(&q).unwrap_err(),
-        ScanError::BadTransform {
-            at: Pos::Line(1),
-            ..
-        }
-    ));
+    assert_err!(KittiBenchmark::open(d.path(), "val").unwrap_err(), Io);
+    let bad = |text: &[u8]| {
+        read_err(&d, "pairs_bad.txt", text, |_| {
+            KittiBenchmark::open(d.path(), "bad")
+        })
+    };
+    assert_err!(bad(b"8 0 1\n8 0\n"), BadNumber, line: 2);
+    assert_err!(bad(b"8 0 x\n"), BadNumber, line: 1);
+    let poses = |text: &[u8]| read_err(&d, "poses.txt", text, |p| read_poses(p));
+    let short = b"1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1\n";
+    assert_err!(poses(short), BadTransform, at: Pos::Line(2));
+    assert_err!(poses(b"1 0 0 0 0 1 0 0 0 0 2 0\n"), BadTransform, at: Pos::Line(1));
 }

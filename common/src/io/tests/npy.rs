@@ -1,4 +1,4 @@
-use super::{data_dir, put, tmp};
+use super::{cloud_err, data_dir, put, tmp};
 use crate::io::*;
 use crate::PointCloud;
 
@@ -53,19 +53,7 @@ fn truncated_body_names_offset() {
     let mut b = header("<f8", "False", "(2, 3)");
     let start = b.len() as u64;
     b.extend(f64_body(&[1.0; 5])); // one value short
-    let p = put(&d, "t.npy", &b);
-    match read_cloud(&p).unwrap_err() {
-        ScanError::Truncated {
-            path,
-            offset,
-            needed,
-            available,
-        } => {
-            assert_eq!(path, p);
-            assert_eq!((offset, needed, available), (start, 48, 40));
-        }
-        e => panic!("{e}"),
-    }
+    assert_err!(cloud_err(&d, "t.npy", &b), Truncated, offset: start, needed: 48, available: 40);
 }
 
 #[test]
@@ -73,27 +61,14 @@ fn absurd_shape_is_refused_before_allocating() {
     let d = tmp();
     let mut b = header("<f8", "False", "(1000000000000000000, 3)");
     b.extend(f64_body(&[1.0; 3]));
-    let p = put(&d, "a.npy", &b);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::AbsurdCount {
-            count: 3_000_000_000_000_000_000,
-            at: Pos::Byte(10),
-            ..
-        }
-    ));
+    assert_err!(
+        cloud_err(&d, "a.npy", &b),
+        AbsurdCount, count: 3_000_000_000_000_000_000, at: Pos::Byte(10)
+    );
     // Large but not absurd: checked against the file length.
     let mut b = header("<f4", "False", "(100000000, 3)");
     b.extend(f64_body(&[1.0; 3]));
-    let p = put(&d, "big.npy", &b);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::Truncated {
-            needed: 1_200_000_000,
-            available: 24,
-            ..
-        }
-    ));
+    assert_err!(cloud_err(&d, "big.npy", &b), Truncated, needed: 1_200_000_000, available: 24);
 }
 
 #[test]
@@ -109,8 +84,7 @@ fn rejects_other_dtypes_shapes_and_orders() {
     for (i, (descr, fo, shape, word)) in cases.iter().enumerate() {
         let mut b = header(descr, fo, shape);
         b.extend(f64_body(&[1.0; 3]));
-        let p = put(&d, &format!("{i}.npy"), &b);
-        match read_cloud(&p).unwrap_err() {
+        match cloud_err(&d, &format!("{i}.npy"), &b) {
             ScanError::Unsupported { what, .. } => assert!(what.contains(word), "{what}"),
             e => panic!("{e}"),
         }
@@ -122,40 +96,15 @@ fn nan_zero_points_and_garbage() {
     let d = tmp();
     let mut b = header("<f8", "False", "(2, 3)");
     b.extend(f64_body(&[0.0, 1.0, 2.0, 3.0, f64::NAN, 5.0]));
-    let p = put(&d, "nan.npy", &b);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NonFinite { index: 1, .. }
-    ));
-    let p = put(&d, "zero.npy", &header("<f8", "False", "(0, 3)"));
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NoPoints { .. }
-    ));
-    let p = put(&d, "junk.npy", b"hello world, not numpy");
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadHeader {
-            at: Pos::Byte(0),
-            ..
-        }
-    ));
-    let p = put(&d, "short.npy", b"\x93NU");
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::Truncated { offset: 0, .. }
-    ));
+    assert_err!(cloud_err(&d, "nan.npy", &b), NonFinite, index: 1);
+    let zero = header("<f8", "False", "(0, 3)");
+    assert_err!(cloud_err(&d, "zero.npy", &zero), NoPoints);
+    let junk = b"hello world, not numpy";
+    assert_err!(cloud_err(&d, "junk.npy", junk), BadHeader, at: Pos::Byte(0));
+    assert_err!(cloud_err(&d, "short.npy", b"\x93NU"), Truncated, offset: 0);
     let mut b = b"\x93NUMPY\x01\x00".to_vec();
     b.extend_from_slice(&60000u16.to_le_bytes());
-    let p = put(&d, "hdr.npy", &b);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::Truncated {
-            offset: 10,
-            needed: 60000,
-            ..
-        }
-    ));
+    assert_err!(cloud_err(&d, "hdr.npy", &b), Truncated, offset: 10, needed: 60000);
 }
 
 #[test]
@@ -172,10 +121,7 @@ fn f64_array_round_trip() {
             data: vals
         }
     );
-    assert!(matches!(
-        write_npy_f64(&p, &[3], &[1.0]).unwrap_err(),
-        ScanError::BadInput { .. }
-    ));
+    assert_err!(write_npy_f64(&p, &[3], &[1.0]).unwrap_err(), BadInput);
 }
 
 #[test]
@@ -248,17 +194,13 @@ fn nan_rows_are_dropped_and_counted_unless_strict() {
         (l.cloud.points.clone(), l.dropped_non_finite),
         (vec![[1.0, 2.0, 3.0]], 2)
     );
-    assert!(matches!(
-        read_cloud_with(&p, CloudReadOptions { strict: true }).unwrap_err(),
-        ScanError::NonFinite { index: 1, .. }
-    ));
+    let strict = CloudReadOptions { strict: true };
+    assert_err!(read_cloud_with(&p, strict).unwrap_err(), NonFinite, index: 1);
     let mut b = header("<f8", "False", "(1, 3)");
     b.extend(f64_body(&[f64::NAN, 0.0, 0.0]));
     let p = put(&d, "allnan.npy", &b);
-    assert!(matches!(
-        read_cloud_with(&p, CloudReadOptions::default()).unwrap_err(),
-        ScanError::NoPoints { .. }
-    ));
+    let lenient = CloudReadOptions::default();
+    assert_err!(read_cloud_with(&p, lenient).unwrap_err(), NoPoints);
 }
 
 #[test]
@@ -278,36 +220,11 @@ fn text_clouds_read_like_open3d_and_name_the_bad_line() {
         read_cloud(&p).unwrap().points,
         vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
     );
-    let p = put(&d, "short.pts", b"3\n1 2 3\n4 5 6\n");
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::TooFewRows {
-            expected: 3,
-            found: 2,
-            ..
-        }
-    ));
-    let p = put(&d, "long.pts", b"1\n1 2 3\n4 5 6\n");
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadHeader {
-            at: Pos::Line(1),
-            ..
-        }
-    ));
-    let p = put(&d, "bad.xyz", b"1 2 3\n4 five 6\n");
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadNumber { line: 2, .. }
-    ));
-    let p = put(&d, "two.xyz", b"1 2\n");
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadNumber { line: 1, .. }
-    ));
-    let p = put(&d, "empty.xyz", b"# nothing\n");
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NoPoints { .. }
-    ));
+    let short = b"3\n1 2 3\n4 5 6\n";
+    assert_err!(cloud_err(&d, "short.pts", short), TooFewRows, expected: 3, found: 2);
+    let long = b"1\n1 2 3\n4 5 6\n";
+    assert_err!(cloud_err(&d, "long.pts", long), BadHeader, at: Pos::Line(1));
+    assert_err!(cloud_err(&d, "bad.xyz", b"1 2 3\n4 five 6\n"), BadNumber, line: 2);
+    assert_err!(cloud_err(&d, "two.xyz", b"1 2\n"), BadNumber, line: 1);
+    assert_err!(cloud_err(&d, "empty.xyz", b"# nothing\n"), NoPoints);
 }

@@ -1,4 +1,4 @@
-use super::{data_dir, put, tmp};
+use super::{cloud_err, data_dir, put, tmp};
 use crate::io::*;
 use crate::PointCloud;
 
@@ -51,27 +51,15 @@ fn binary_mixed_fields_and_ascii_with_counts() {
         read_cloud(&p).unwrap().points,
         vec![[1.0, 2.0, 3.0], [-0.1, 0.0, 5.0]]
     );
-    let p = put(
-        &d,
-        "few.pcd",
-        a.replace("POINTS 2", "POINTS 3")
-            .replace("WIDTH 2", "WIDTH 3")
-            .as_bytes(),
+    let few = a
+        .replace("POINTS 2", "POINTS 3")
+        .replace("WIDTH 2", "WIDTH 3");
+    assert_err!(
+        cloud_err(&d, "few.pcd", few.as_bytes()),
+        TooFewRows, line: 9, expected: 3, found: 2
     );
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::TooFewRows {
-            line: 9,
-            expected: 3,
-            found: 2,
-            ..
-        }
-    ));
-    let p = put(&d, "nan.pcd", a.replace("-1e-1", "nan").as_bytes());
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NonFinite { index: 1, .. }
-    ));
+    let nan = a.replace("-1e-1", "nan");
+    assert_err!(cloud_err(&d, "nan.pcd", nan.as_bytes()), NonFinite, index: 1);
 }
 
 #[test]
@@ -80,115 +68,51 @@ fn truncated_lying_and_absurd() {
     let full = pcd(HDR, &[1.0; 12]);
     let start = HDR.len() as u64;
     assert_eq!(read_cloud(put(&d, "ok.pcd", &full)).unwrap().len(), 3);
-    let p = put(&d, "t.pcd", &full[..full.len() - 1]);
-    match read_cloud(&p).unwrap_err() {
-        ScanError::Truncated {
-            offset,
-            needed,
-            available,
-            ..
-        } => assert_eq!((offset, needed, available), (start, 48, 47)),
-        e => panic!("{e}"),
-    }
+    let cut = &full[..full.len() - 1];
+    assert_err!(
+        cloud_err(&d, "t.pcd", cut),
+        Truncated, offset: start, needed: 48, available: 47
+    );
     let lie = HDR
         .replace("WIDTH 3", "WIDTH 300000")
         .replace("POINTS 3", "POINTS 300000");
-    let p = put(&d, "lie.pcd", &pcd(&lie, &[1.0; 12]));
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::Truncated {
-            needed: 4_800_000,
-            available: 48,
-            ..
-        }
-    ));
-    let absurd = HDR.replace("POINTS 3", "POINTS 1000000000000000000");
-    let p = put(&d, "abs.pcd", &pcd(&absurd, &[1.0; 12]));
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::AbsurdCount {
-            at: Pos::Line(10),
-            ..
-        }
-    ));
-    let mism = HDR.replace("POINTS 3", "POINTS 4");
-    let p = put(&d, "mism.pcd", &pcd(&mism, &[1.0; 16]));
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadHeader { .. }
-    ));
+    let lie = pcd(&lie, &[1.0; 12]);
+    assert_err!(cloud_err(&d, "lie.pcd", &lie), Truncated, needed: 4_800_000, available: 48);
+    let absurd = pcd(
+        &HDR.replace("POINTS 3", "POINTS 1000000000000000000"),
+        &[1.0; 12],
+    );
+    assert_err!(cloud_err(&d, "abs.pcd", &absurd), AbsurdCount, at: Pos::Line(10));
+    let mism = pcd(&HDR.replace("POINTS 3", "POINTS 4"), &[1.0; 16]);
+    assert_err!(cloud_err(&d, "mism.pcd", &mism), BadHeader);
     let zero = HDR
         .replace("POINTS 3", "POINTS 0")
         .replace("WIDTH 3", "WIDTH 0");
-    let p = put(&d, "zero.pcd", &pcd(&zero, &[]));
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NoPoints { .. }
-    ));
+    assert_err!(cloud_err(&d, "zero.pcd", &pcd(&zero, &[])), NoPoints);
     let mut v = [1.0f32; 12];
     v[9] = f32::NAN; // point 2, x
-    let p = put(&d, "nan.pcd", &pcd(HDR, &v));
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NonFinite { index: 2, .. }
-    ));
+    assert_err!(cloud_err(&d, "nan.pcd", &pcd(HDR, &v)), NonFinite, index: 2);
 }
 
 #[test]
 fn refused_headers() {
     let d = tmp();
-    let p = put(
-        &d,
-        "ty.pcd",
-        &pcd(&HDR.replace("TYPE F F F F", "TYPE F F F Q"), &[0.0; 12]),
+    // HDR with one header line changed, over three zero points.
+    let edit = |from: &str, to: &str| pcd(&HDR.replace(from, to), &[0.0; 12]);
+    assert_err!(
+        cloud_err(&d, "ty.pcd", &edit("TYPE F F F F", "TYPE F F F Q")),
+        UnknownType, at: Pos::Line(5), ty: "Q with SIZE 4"
     );
-    match read_cloud(&p).unwrap_err() {
-        ScanError::UnknownType { at, ty, .. } => {
-            assert_eq!((at, ty.as_str()), (Pos::Line(5), "Q with SIZE 4"))
-        }
-        e => panic!("{e}"),
-    }
-    let p = put(&d, "h.pcd", HDR.replace("DATA binary\n", "").as_bytes());
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::HeaderUnterminated {
-            at: Pos::Line(11),
-            ..
-        }
-    ));
-    let p = put(
-        &d,
-        "noz.pcd",
-        &pcd(&HDR.replace("x y z", "x y w"), &[0.0; 12]),
+    let no_data = HDR.replace("DATA binary\n", "");
+    assert_err!(
+        cloud_err(&d, "h.pcd", no_data.as_bytes()),
+        HeaderUnterminated, at: Pos::Line(11)
     );
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadHeader { .. }
-    ));
-    let p = put(
-        &d,
-        "len.pcd",
-        &pcd(&HDR.replace("SIZE 4 4 4 4", "SIZE 4 4 4"), &[0.0; 12]),
-    );
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadHeader {
-            at: Pos::Line(11),
-            ..
-        }
-    ));
-    let p = put(
-        &d,
-        "key.pcd",
-        &pcd(&HDR.replace("VERSION", "VERSON"), &[0.0; 12]),
-    );
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadHeader {
-            at: Pos::Line(2),
-            ..
-        }
-    ));
+    assert_err!(cloud_err(&d, "noz.pcd", &edit("x y z", "x y w")), BadHeader);
+    let len = edit("SIZE 4 4 4 4", "SIZE 4 4 4");
+    assert_err!(cloud_err(&d, "len.pcd", &len), BadHeader, at: Pos::Line(11));
+    let key = edit("VERSION", "VERSON");
+    assert_err!(cloud_err(&d, "key.pcd", &key), BadHeader, at: Pos::Line(2));
 }
 
 #[test]
@@ -201,26 +125,12 @@ fn velodyne_round_trip_and_broken() {
     assert_eq!(bytes.len(), 32);
     assert_eq!(&bytes[28..32], &0.25f32.to_le_bytes());
     assert_eq!(read_cloud(&p).unwrap(), cloud);
-    let p = put(&d, "cut.bin", &bytes[..21]);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::Truncated {
-            offset: 16,
-            needed: 16,
-            available: 5,
-            ..
-        }
-    ));
-    let p = put(&d, "empty.bin", &[]);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NoPoints { .. }
-    ));
+    assert_err!(
+        cloud_err(&d, "cut.bin", &bytes[..21]),
+        Truncated, offset: 16, needed: 16, available: 5
+    );
+    assert_err!(cloud_err(&d, "empty.bin", &[]), NoPoints);
     let mut nan = bytes.clone();
     nan[20..24].copy_from_slice(&f32::NAN.to_le_bytes());
-    let p = put(&d, "nan.bin", &nan);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NonFinite { index: 1, .. }
-    ));
+    assert_err!(cloud_err(&d, "nan.bin", &nan), NonFinite, index: 1);
 }

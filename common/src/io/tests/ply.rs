@@ -1,4 +1,4 @@
-use super::{data_dir, put, tmp};
+use super::{cloud_err, data_dir, put, tmp};
 use crate::io::*;
 use crate::PointCloud;
 
@@ -40,10 +40,7 @@ fn writes_and_reads_back_plain_and_coloured() {
     assert_eq!(read_cloud(&q).unwrap(), cloud);
     let len = std::fs::metadata(&q).unwrap().len() as usize;
     assert!(std::fs::read(&q).unwrap()[len - 3..] == [0, 255, 7]);
-    assert!(matches!(
-        write_ply_rgb(&q, &cloud, &[[0; 3]]).unwrap_err(),
-        ScanError::BadInput { .. }
-    ));
+    assert_err!(write_ply_rgb(&q, &cloud, &[[0; 3]]).unwrap_err(), BadInput);
 }
 
 #[test]
@@ -81,15 +78,8 @@ fn binary_big_endian_with_lists_and_leading_element() {
     );
     // Cut inside the second vertex's list-walked row.
     let full = ply(h, &data);
-    let p = put(&d, "cut.ply", &full[..full.len() - 2]);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::Truncated {
-            needed: 4,
-            available: 2,
-            ..
-        }
-    ));
+    let cut = &full[..full.len() - 2];
+    assert_err!(cloud_err(&d, "cut.ply", cut), Truncated, needed: 4, available: 2);
 }
 
 #[test]
@@ -97,165 +87,75 @@ fn truncated_and_lying_counts() {
     let d = tmp();
     let full = ply(XYZ_LE, &le(&[0.0; 9]));
     let start = (full.len() - 36) as u64;
-    let p = put(&d, "t.ply", &full[..full.len() - 6]);
-    match read_cloud(&p).unwrap_err() {
-        ScanError::Truncated {
-            offset,
-            needed,
-            available,
-            ..
-        } => {
-            assert_eq!((offset, needed, available), (start, 36, 30))
-        }
-        e => panic!("{e}"),
-    }
-    let lie = ply(
-        &XYZ_LE.replace("vertex 3", "vertex 4000000000"),
-        &le(&[0.0; 9]),
+    let cut = &full[..full.len() - 6];
+    assert_err!(
+        cloud_err(&d, "t.ply", cut),
+        Truncated, offset: start, needed: 36, available: 30
     );
-    let p = put(&d, "lie.ply", &lie);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::Truncated {
-            needed: 48_000_000_000,
-            available: 36,
-            ..
-        }
-    ));
-    let absurd = ply(
-        &XYZ_LE.replace("vertex 3", "vertex 1000000000000000000"),
-        &le(&[0.0; 9]),
+    // A header count the bytes cannot hold, then one no file can hold.
+    let with_count = |n: &str| ply(&XYZ_LE.replace("vertex 3", n), &le(&[0.0; 9]));
+    assert_err!(
+        cloud_err(&d, "lie.ply", &with_count("vertex 4000000000")),
+        Truncated, needed: 48_000_000_000, available: 36
     );
-    let p = put(&d, "absurd.ply", &absurd);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::AbsurdCount {
-            at: Pos::Line(3),
-            count: 1_000_000_000_000_000_000,
-            ..
-        }
-    ));
+    assert_err!(
+        cloud_err(&d, "absurd.ply", &with_count("vertex 1000000000000000000")),
+        AbsurdCount, at: Pos::Line(3), count: 1_000_000_000_000_000_000
+    );
     let ascii = "ply\nformat ascii 1.0\nelement vertex 1000000000\nproperty float x\n\
         property float y\nproperty float z\nend_header\n1 2 3\n4 5\n";
-    let p = put(&d, "a.ply", ascii.as_bytes());
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::TooFewRows {
-            line: 9,
-            expected: 1_000_000_000,
-            found: 1,
-            ..
-        }
-    ));
+    assert_err!(
+        cloud_err(&d, "a.ply", ascii.as_bytes()),
+        TooFewRows, line: 9, expected: 1_000_000_000, found: 1
+    );
 }
 
 #[test]
 fn broken_headers() {
     let d = tmp();
-    let p = put(
-        &d,
-        "noend.ply",
-        b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n",
-    );
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::HeaderUnterminated {
-            at: Pos::Line(5),
-            ..
-        }
-    ));
+    let noend = b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n";
+    assert_err!(cloud_err(&d, "noend.ply", noend), HeaderUnterminated, at: Pos::Line(5));
     let mut huge = b"ply\nformat ascii 1.0\n".to_vec();
     huge.extend(
         std::iter::repeat_n(b"comment padding padding padding\n".iter().copied(), 3000).flatten(),
     );
-    let p = put(&d, "huge.ply", &huge);
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::HeaderTooLarge { limit: 65536, .. }
-    ));
-    let p = put(
-        &d,
-        "ty.ply",
-        &ply(&XYZ_LE.replace("float y", "float128 y"), &le(&[0.0; 9])),
+    assert_err!(cloud_err(&d, "huge.ply", &huge), HeaderTooLarge, limit: 65536);
+    // XYZ_LE with one property line changed.
+    let edit = |from: &str, to: &str| ply(&XYZ_LE.replace(from, to), &le(&[0.0; 9]));
+    assert_err!(
+        cloud_err(&d, "ty.ply", &edit("float y", "float128 y")),
+        UnknownType, at: Pos::Line(5), ty: "float128"
     );
-    match read_cloud(&p).unwrap_err() {
-        ScanError::UnknownType { at, ty, .. } => {
-            assert_eq!((at, ty.as_str()), (Pos::Line(5), "float128"))
-        }
-        e => panic!("{e}"),
-    }
-    let p = put(
-        &d,
-        "noz.ply",
-        &ply(&XYZ_LE.replace("float z", "float w"), &le(&[0.0; 9])),
+    let noz = edit("float z", "float w");
+    assert_err!(cloud_err(&d, "noz.ply", &noz), BadHeader, at: Pos::Line(3));
+    let listx = ply(
+        &XYZ_LE.replace("property float x", "property list uchar float x"),
+        &[],
     );
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadHeader {
-            at: Pos::Line(3),
-            ..
-        }
-    ));
-    let listx = XYZ_LE.replace("property float x", "property list uchar float x");
-    let p = put(&d, "lx.ply", &ply(&listx, &[]));
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::Unsupported {
-            at: Pos::Line(4),
-            ..
-        }
-    ));
-    let p = put(&d, "magic.ply", b"plx\nformat ascii 1.0\nend_header\n");
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::BadHeader {
-            at: Pos::Line(1),
-            ..
-        }
-    ));
-    let p = put(&d, "x.obj", b"v 1 2 3\n");
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::UnknownExtension { .. }
-    ));
+    assert_err!(cloud_err(&d, "lx.ply", &listx), Unsupported, at: Pos::Line(4));
+    let magic = b"plx\nformat ascii 1.0\nend_header\n";
+    assert_err!(cloud_err(&d, "magic.ply", magic), BadHeader, at: Pos::Line(1));
+    assert_err!(cloud_err(&d, "x.obj", b"v 1 2 3\n"), UnknownExtension);
     let p = d.path().join("missing.ply");
-    assert!(matches!(read_cloud(&p).unwrap_err(), ScanError::Io { .. }));
+    assert_err!(read_cloud(&p).unwrap_err(), Io);
 }
 
 #[test]
 fn nan_zero_points_bad_tokens() {
     let d = tmp();
-    let p = put(
-        &d,
-        "nan.ply",
-        &ply(
-            XYZ_LE,
-            &le(&[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, f32::INFINITY, 2.0]),
-        ),
+    let nan = ply(
+        XYZ_LE,
+        &le(&[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, f32::INFINITY, 2.0]),
     );
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NonFinite { index: 2, .. }
-    ));
-    let p = put(
-        &d,
-        "zero.ply",
-        &ply(&XYZ_LE.replace("vertex 3", "vertex 0"), &[]),
-    );
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NoPoints { .. }
-    ));
+    assert_err!(cloud_err(&d, "nan.ply", &nan), NonFinite, index: 2);
+    let zero = ply(&XYZ_LE.replace("vertex 3", "vertex 0"), &[]);
+    assert_err!(cloud_err(&d, "zero.ply", &zero), NoPoints);
     let ascii = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n\
         property float z\nend_header\n1 2 3\n4 five 6\n";
-    let p = put(&d, "tok.ply", ascii.as_bytes());
-    match read_cloud(&p).unwrap_err() {
-        ScanError::BadNumber { line, token, .. } => assert_eq!((line, token.as_str()), (9, "five")),
-        e => panic!("{e}"),
-    }
-    let p = put(&d, "nan.ply", ascii.replace("five", "nan").as_bytes());
-    assert!(matches!(
-        read_cloud(&p).unwrap_err(),
-        ScanError::NonFinite { index: 1, .. }
-    ));
+    assert_err!(
+        cloud_err(&d, "tok.ply", ascii.as_bytes()),
+        BadNumber, line: 9, token: "five"
+    );
+    let nan = ascii.replace("five", "nan");
+    assert_err!(cloud_err(&d, "nan.ply", nan.as_bytes()), NonFinite, index: 1);
 }

@@ -2,17 +2,18 @@
 //! `Ok` or a typed error, never a panic.
 
 use super::{data_dir, put, tmp};
-use crate::io::npy::parse_npy;
-use crate::io::pcd::parse_pcd;
-use crate::io::ply::parse_ply;
-use crate::io::velodyne::parse_velodyne;
 use crate::io::*;
 use crate::PointCloud;
 use std::path::Path;
 
-type Parser = fn(&Path, &[u8]) -> Result<PointCloud>;
+/// The bytes as [`read_cloud`] parses a file called `name`: its extension picks the reader.
+fn parse(name: &str, bytes: &[u8]) -> Result<PointCloud> {
+    let strict = CloudReadOptions { strict: true };
+    parse_cloud(Path::new(name), bytes, strict).map(|l| l.cloud)
+}
 
-fn samples() -> Vec<(&'static str, Parser, Vec<u8>)> {
+/// Valid files of every format, named so that [`parse`] picks their reader.
+fn samples() -> Vec<(&'static str, Vec<u8>)> {
     let d = tmp();
     let cloud = PointCloud::new(vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
     write_ply(&d.path().join("a.ply"), &cloud).unwrap();
@@ -79,70 +80,41 @@ fn samples() -> Vec<(&'static str, Parser, Vec<u8>)> {
         w.into_inner().unwrap().into_inner()
     };
     vec![
-        ("a.las", parse_las as Parser, las),
-        ("a.xyz", parse_xyz, b"1 2 3\n4 5 6\n".to_vec()),
-        ("a.pts", parse_pts, b"2\n1 2 3 7\n4 5 6 8\n".to_vec()),
+        ("a.las", las),
+        ("a.xyz", b"1 2 3\n4 5 6\n".to_vec()),
+        ("a.pts", b"2\n1 2 3 7\n4 5 6 8\n".to_vec()),
         (
             "kpconv.ply",
-            parse_ply as Parser,
             std::fs::read(data_dir().join("kpconv/k_015_center_3D.ply")).unwrap(),
         ),
-        ("a.ply", parse_ply, rd("a.ply")),
-        ("ascii.ply", parse_ply, ascii_ply),
-        ("a.npy", parse_npy_cloud, rd("a.npy")),
-        ("a.bin", parse_velodyne, rd("a.bin")),
-        ("bin.pcd", parse_pcd, pcd_bin),
-        ("ascii.pcd", parse_pcd, pcd_ascii),
-        ("lzf.pcd", parse_pcd, pcd_lzf),
+        ("a.ply", rd("a.ply")),
+        ("ascii.ply", ascii_ply),
+        ("a.npy", rd("a.npy")),
+        ("a.bin", rd("a.bin")),
+        ("bin.pcd", pcd_bin),
+        ("ascii.pcd", pcd_ascii),
+        ("lzf.pcd", pcd_lzf),
     ]
 }
 
-fn parse_las(path: &Path, data: &[u8]) -> Result<PointCloud> {
-    crate::io::bytes::finish(path, crate::io::las::las_points(path, data)?)
-}
-
-fn parse_xyz(path: &Path, data: &[u8]) -> Result<PointCloud> {
-    crate::io::bytes::finish(
-        path,
-        crate::io::xyz_text::xyz_text_points(path, data, false)?,
-    )
-}
-
-fn parse_pts(path: &Path, data: &[u8]) -> Result<PointCloud> {
-    crate::io::bytes::finish(
-        path,
-        crate::io::xyz_text::xyz_text_points(path, data, true)?,
-    )
-}
-
-fn parse_npy_cloud(path: &Path, data: &[u8]) -> Result<PointCloud> {
-    let a = parse_npy(path, data)?;
-    Ok(PointCloud::new(
-        a.data
-            .chunks_exact(3)
-            .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32])
-            .collect(),
-    ))
-}
-
-fn no_panic(name: &str, what: &str, parse: Parser, bytes: &[u8]) {
-    let r = std::panic::catch_unwind(|| parse(Path::new(name), bytes).map(|c| c.len()));
+fn no_panic(name: &str, what: &str, bytes: &[u8]) {
+    let r = std::panic::catch_unwind(|| parse(name, bytes).map(|c| c.len()));
     assert!(r.is_ok(), "{name}: {what} panicked");
 }
 
 #[test]
 fn valid_samples_parse() {
-    for (name, parse, bytes) in samples() {
-        let c = parse(Path::new(name), &bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
+    for (name, bytes) in samples() {
+        let c = parse(name, &bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(c.len() >= 2, "{name}");
     }
 }
 
 #[test]
 fn every_prefix_is_an_error_not_a_panic() {
-    for (name, parse, bytes) in samples() {
+    for (name, bytes) in samples() {
         for len in 0..bytes.len() {
-            no_panic(name, &format!("prefix {len}"), parse, &bytes[..len]);
+            no_panic(name, &format!("prefix {len}"), &bytes[..len]);
             let must_fail = match name {
                 "a.bin" => len % 16 != 0, // whole records are a valid shorter scan
                 "a.npy" | "a.ply" | "kpconv.ply" | "bin.pcd" | "lzf.pcd" | "a.las" => true,
@@ -150,7 +122,7 @@ fn every_prefix_is_an_error_not_a_panic() {
             };
             if must_fail {
                 assert!(
-                    parse(Path::new(name), &bytes[..len]).is_err(),
+                    parse(name, &bytes[..len]).is_err(),
                     "{name}: prefix {len} accepted"
                 );
             }
@@ -160,12 +132,12 @@ fn every_prefix_is_an_error_not_a_panic() {
 
 #[test]
 fn byte_corruptions_never_panic() {
-    for (name, parse, bytes) in samples() {
+    for (name, bytes) in samples() {
         for i in 0..bytes.len() {
             for v in [0u8, b'0', b'9', b' ', b'\n', b'-', b'x', 0x7f, 0xff] {
                 let mut b = bytes.clone();
                 b[i] = v;
-                no_panic(name, &format!("byte {i} = {v}"), parse, &b);
+                no_panic(name, &format!("byte {i} = {v}"), &b);
             }
         }
     }

@@ -1,12 +1,5 @@
 use super::*;
-use nalgebra::{Unit, Vector3};
-
-fn pose(axis: Vector3<f64>, angle_deg: f64, t: Vector3<f64>) -> Transform {
-    let r = Rotation3::from_axis_angle(&Unit::new_normalize(axis), angle_deg.to_radians());
-    let mut m = r.to_homogeneous();
-    m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
-    m
-}
+use crate::metrics::testutil::pose;
 
 #[test]
 fn pure_translation_error_of_10_cm_gives_001() {

@@ -1,5 +1,5 @@
 use super::*;
-use crate::testutil::{random_points, random_pose, rotation_error_deg, translation_error_m};
+use crate::testutil::{pose_errors, random_points, random_pose};
 use d3former_common::cloud::transform_point;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -44,8 +44,7 @@ fn recovers_pose_when_most_patches_are_outliers() {
         .unwrap()
         .forward(&corr)
         .unwrap();
-    let rre = rotation_error_deg(&res.t_target_source, &t_gt);
-    let rte = translation_error_m(&res.t_target_source, &t_gt);
+    let (rre, rte) = pose_errors(&res.t_target_source, &t_gt);
     assert!(rre < 1.0 && rte < 0.05, "rre {rre} rte {rte}");
     assert_eq!(res.num_hypotheses, 256);
     assert_eq!(res.num_hypotheses_scored, 256);

@@ -1,7 +1,6 @@
 use super::*;
-use crate::testutil::{
-    random_pose, rotation_error_deg, synthetic, synthetic_scaled, translation_error_m,
-};
+use crate::testutil::{pose_errors, random_pose, synthetic, synthetic_scaled};
+use d3former_common::metrics::rre_deg;
 
 #[test]
 fn ransac_50k_recovers_pose_with_70_percent_outliers() {
@@ -9,8 +8,7 @@ fn ransac_50k_recovers_pose_with_70_percent_outliers() {
     let corr = synthetic(11, &t_gt, 5000, 0.3, 0.01);
     let ransac = Ransac::new(RansacConfig::indoor()).unwrap();
     let res = ransac.forward(&corr).unwrap();
-    let rre = rotation_error_deg(&res.t_target_source, &t_gt);
-    let rte = translation_error_m(&res.t_target_source, &t_gt);
+    let (rre, rte) = pose_errors(&res.t_target_source, &t_gt);
     assert!(rre < 1.0, "rre {rre}");
     assert!(rte < 0.05, "rte {rte}");
     // About 30% of 5000 are inliers (noise 1 cm per axis < 5 cm threshold).
@@ -49,7 +47,7 @@ fn same_seed_same_result_on_1_and_2_threads() {
         ..cfg.clone()
     };
     let c = Ransac::new(other).unwrap().forward(&corr).unwrap();
-    assert!(rotation_error_deg(&c.t_target_source, &t_gt) < 2.0);
+    assert!(rre_deg(&c.t_target_source, &t_gt) < 2.0);
 }
 
 #[test]
@@ -111,12 +109,9 @@ fn outdoor_preset_recovers_lidar_scale_pose_with_80_percent_outliers() {
     let t_gt = random_pose(9, 5.0);
     // +-30 m scene, 5 cm noise per axis, 0.3 m threshold, 4-point samples.
     let corr = synthetic_scaled(13, &t_gt, 3000, 0.2, 0.05, 30.0);
-    let res = Ransac::new(RansacConfig::outdoor())
-        .unwrap()
-        .forward(&corr)
-        .unwrap();
-    let rre = rotation_error_deg(&res.t_target_source, &t_gt);
-    let rte = translation_error_m(&res.t_target_source, &t_gt);
+    let ransac = Ransac::new(RansacConfig::outdoor()).unwrap();
+    let res = ransac.forward(&corr).unwrap();
+    let (rre, rte) = pose_errors(&res.t_target_source, &t_gt);
     assert!(rre < 0.5 && rte < 0.3, "rre {rre} rte {rte}");
     assert!(
         (520..=680).contains(&res.num_inliers),

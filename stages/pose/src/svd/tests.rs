@@ -1,6 +1,7 @@
 use super::*;
-use crate::testutil::{random_points, random_pose, rotation_error_deg};
+use crate::testutil::{random_points, random_pose};
 use d3former_common::cloud::transform_point;
+use d3former_common::metrics::rre_deg;
 
 #[test]
 fn recovers_exact_pose_from_clean_points() {
@@ -30,24 +31,15 @@ fn weights_select_the_consistent_subset() {
     let est = weighted_svd(&src, &tgt, Some(&w)).unwrap();
     assert!((est - t_gt).abs().max() < 1e-6);
     let unweighted = weighted_svd(&src, &tgt, None).unwrap();
-    assert!(rotation_error_deg(&unweighted, &t_gt) > 1.0);
+    assert!(rre_deg(&unweighted, &t_gt) > 1.0);
 }
 
 #[test]
 fn reflection_is_never_returned() {
-    // Planar points: H has rank 2, det(V U^T) may be -1 without the correction.
-    let src = [
-        [0.0, 0.0, 0.0],
-        [1.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0],
-        [1.0, 1.0, 0.0],
-    ];
-    let tgt = [
-        [0.0, 0.0, 0.0],
-        [-1.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0],
-        [-1.0, 1.0, 0.0],
-    ];
+    // Planar points: H has rank 2, det(V U^T) may be -1 without the correction. The
+    // targets are the unit square in z = 0 mirrored in x, which a half turn about y fits too.
+    let src = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]].map(|[x, y]| [x, y, 0.0]);
+    let tgt = src.map(|[x, y, z]| [-x, y, z]);
     let est = weighted_svd(&src, &tgt, None).unwrap();
     let det = est.fixed_view::<3, 3>(0, 0).determinant();
     assert!((det - 1.0).abs() < 1e-9);
@@ -108,12 +100,7 @@ fn degenerate_inputs_are_errors() {
         })
     ));
     // Two non-zero weights leave only a segment: degenerate.
-    let q = [
-        [0.0, 0.0, 0.0],
-        [1.0, 1.0, 1.0],
-        [2.0, 0.0, 1.0],
-        [0.0, 3.0, 1.0],
-    ];
+    let q = [p[0], p[1], p[2], [0.0, 3.0, 1.0]];
     assert!(matches!(
         weighted_svd(&q, &q, Some(&[1.0, 1.0, 0.0, 0.0])),
         Err(PoseError::Degenerate { .. })
