@@ -4,6 +4,7 @@
 //! [`d3former_model::Scene`] are value enums themselves.
 
 use d3former_fpfh::NnMode;
+use d3former_model::RegisterOptions;
 use d3former_pose::Estimator;
 
 /// The pose estimator (the `d3former-pose` crate's [`Estimator`], which knows no clap).
@@ -117,4 +118,65 @@ pub struct LearnedModelArgs {
     /// else indoor-small / outdoor-small by scene).
     #[arg(long)]
     pub preset: Option<String>,
+}
+
+impl LearnedModelArgs {
+    /// The default registration options with this model and preset, for a command to
+    /// complete as `RegisterOptions { method, .., ..learned.options() }`.
+    pub fn options(&self) -> RegisterOptions {
+        RegisterOptions {
+            model: self.model.clone(),
+            preset: self.preset.clone(),
+            ..RegisterOptions::default()
+        }
+    }
+}
+
+/// The learned model and both front ends' knobs (flattened into the commands that let the
+/// user tune either path: `register`, `eval`, `bench scale`), so that the flags read and
+/// mean the same in each.
+#[derive(clap::Args, Clone, Debug)]
+pub struct FrontEndArgs {
+    #[command(flatten)]
+    pub learned: LearnedModelArgs,
+    /// Learned: at most this many superpoints per cloud go to FEDL / RKDL (spatially even,
+    /// seeded selection); default: the preset's `max_superpoints`.
+    #[arg(long)]
+    pub max_superpoints: Option<usize>,
+    /// FPFH: feature-space nearest neighbours: auto (brute force up to 32M descriptor pairs,
+    /// the kd-forest above), exact (brute force) or approx (the kd-forest).
+    #[arg(long, value_enum, default_value_t = FpfhNnArg::Auto)]
+    pub fpfh_nn: FpfhNnArg,
+}
+
+impl FrontEndArgs {
+    /// [`LearnedModelArgs::options`] with the superpoint budget and FPFH's neighbour search
+    /// set as well.
+    pub fn options(&self) -> RegisterOptions {
+        RegisterOptions {
+            max_superpoints: self.max_superpoints,
+            fpfh_nn: self.fpfh_nn.into(),
+            ..self.learned.options()
+        }
+    }
+}
+
+/// RANSAC's budget and seed, flattened into `register`, `bench rotation` and `bench scale`
+/// (`eval` keeps its own pair: its help names the other draws its seed makes).
+#[derive(clap::Args, Clone, Debug)]
+pub struct RansacArgs {
+    /// RANSAC iterations.
+    #[arg(long, default_value_t = 50_000)]
+    pub ransac_iters: usize,
+    /// Seed of every random choice (RANSAC sampling).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+impl RansacArgs {
+    /// `--ransac-iters`, refused at 0 before any work (no hypothesis could ever be drawn).
+    pub fn iters(&self) -> anyhow::Result<usize> {
+        anyhow::ensure!(self.ransac_iters > 0, "--ransac-iters must be at least 1");
+        Ok(self.ransac_iters)
+    }
 }

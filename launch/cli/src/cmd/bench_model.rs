@@ -17,6 +17,7 @@ use d3former_common::profile::{self, SpanTotal};
 use d3former_common::PointCloud;
 use serde::Serialize;
 
+use super::output::write_json;
 use crate::choices::{EstimatorArg, LearnedModelArgs};
 use d3former_model::{load_weights, Method, RegisterOptions, Registrar, Scene};
 use d3former_train::{build_model, train_losses, Layout, Segmenter, TrainConfig};
@@ -342,9 +343,7 @@ pub fn run(args: ModelArgs) -> anyhow::Result<()> {
         method: Method::Learned,
         estimator: args.estimator.into(),
         ransac_iters: args.ransac_iters,
-        model: args.learned.model.clone(),
-        preset: args.learned.preset.clone(),
-        ..RegisterOptions::default()
+        ..args.learned.options()
     };
     let scene = opts.scene_for(&source, &target);
     let registrar = Registrar::new(&opts, scene)?;
@@ -378,15 +377,12 @@ pub fn run(args: ModelArgs) -> anyhow::Result<()> {
         rows,
         train,
     };
-    let table = format_report(&report);
-    match args.json.as_deref() {
-        Some("-") => println!("{}", serde_json::to_string_pretty(&report)?),
-        Some(path) => {
-            std::fs::write(path, serde_json::to_string_pretty(&report)?)
-                .with_context(|| format!("write {path}"))?;
-            print!("{table}");
-        }
-        None => print!("{table}"),
+    if let Some(dest) = &args.json {
+        write_json(dest, &report)?;
+    }
+    // JSON on stdout takes the table's place there.
+    if args.json.as_deref() != Some("-") {
+        print!("{}", format_report(&report));
     }
     std::io::stdout().flush()?;
     Ok(())

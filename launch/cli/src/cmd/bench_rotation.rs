@@ -14,13 +14,13 @@ use std::time::Instant;
 use anyhow::Context;
 use d3former_common::geometry::{centroid, so3_sweep, transform_points, turn_about};
 use d3former_common::io::{read_cloud, read_transform};
-use d3former_common::metrics::{
-    information_matrix, kitti_registered, rmse2, rre_deg, rte_m, RMSE2_THRESHOLD,
-};
+use d3former_common::metrics::information_matrix;
 use d3former_common::Transform;
 use serde::Serialize;
 
-use crate::choices::{EstimatorArg, LearnedModelArgs};
+use super::eval::PoseScore;
+use super::output::write_json;
+use crate::choices::{EstimatorArg, LearnedModelArgs, RansacArgs};
 use d3former_model::{Method, RegisterOptions, Registrar, Scene};
 
 #[derive(clap::Args, Debug)]
@@ -46,12 +46,8 @@ pub struct RotationArgs {
     /// Thresholds and defaults for this kind of scan; default: detected from the clouds' extent.
     #[arg(long, value_enum)]
     pub scene: Option<Scene>,
-    /// RANSAC iterations.
-    #[arg(long, default_value_t = 50_000)]
-    pub ransac_iters: usize,
-    /// Seed of every random choice (RANSAC sampling).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub ransac: RansacArgs,
     #[command(flatten)]
     pub learned: LearnedModelArgs,
     /// Only these rotations of the sweep, by label, separated by `;` (e.g. `identity;x 90;(1,1,1) 135`); default:
@@ -103,20 +99,17 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
     }
     let center = centroid(&source.points);
     let info = information_matrix(&source.points);
+    let outdoor = scene == Scene::Outdoor;
     let mut rows = Vec::new();
     for &method in &args.methods {
         let opts = RegisterOptions {
             method,
             estimator: args.estimator.into(),
             scene: Some(scene),
-            voxel_size_m: None,
-            ransac_iters: args.ransac_iters,
-            seed: args.seed,
-            model: args.learned.model.clone(),
-            preset: args.learned.preset.clone(),
-            samples: 5000,
+            ransac_iters: args.ransac.ransac_iters,
+            seed: args.ransac.seed,
             rotations: args.rotations,
-            ..RegisterOptions::default()
+            ..args.learned.options()
         };
         let registrar = Registrar::new(&opts, scene)?;
         let tgt = registrar
@@ -139,36 +132,23 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
                     .map(|r| r.t_target_source)
             };
             let time_ms = start.elapsed().as_secs_f64() * 1e3;
-            let mut row = RotationRow {
+            let (score, error) = match est {
+                // Scored in the unturned frame: the same physical estimate as `T_est M`.
+                Ok(t_turned) => (PoseScore::of(&(t_turned * m), &t_gt, &info, outdoor), None),
+                Err(e) => (PoseScore::default(), Some(format!("{e:#}"))),
+            };
+            rows.push(RotationRow {
                 rotation: rot.label.clone(),
                 axis: rot.axis,
                 angle_deg: rot.angle_deg,
                 method: method.name().to_string(),
-                registered: false,
-                rre_deg: None,
-                rte_m: None,
-                rmse_m: None,
+                registered: score.registered,
+                rre_deg: score.rre_deg,
+                rte_m: score.rte_m,
+                rmse_m: score.rmse2.map(f64::sqrt),
                 time_ms,
-                error: None,
-            };
-            match est {
-                Ok(t_turned) => {
-                    // Scored in the unturned frame: the same physical estimate as `T_est M`.
-                    let t = t_turned * m;
-                    row.rre_deg = Some(rre_deg(&t, &t_gt));
-                    row.rte_m = Some(rte_m(&t, &t_gt));
-                    row.registered = match scene {
-                        Scene::Outdoor => kitti_registered(&t, &t_gt),
-                        Scene::Indoor => {
-                            let e2 = rmse2(&t, &t_gt, &info);
-                            row.rmse_m = Some(e2.sqrt());
-                            e2 < RMSE2_THRESHOLD
-                        }
-                    };
-                }
-                Err(e) => row.error = Some(format!("{e:#}")),
-            }
-            rows.push(row);
+                error,
+            });
         }
     }
     print_table(
@@ -181,12 +161,7 @@ pub fn run(args: RotationArgs) -> anyhow::Result<()> {
         &sweep.iter().map(|r| r.label.clone()).collect::<Vec<_>>(),
     );
     if let Some(dest) = &args.json {
-        let text = serde_json::to_string_pretty(&rows)?;
-        if dest == "-" {
-            println!("{text}");
-        } else {
-            std::fs::write(dest, text + "\n").with_context(|| format!("writing {dest}"))?;
-        }
+        write_json(dest, &rows)?;
     }
     Ok(())
 }

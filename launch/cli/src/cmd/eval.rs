@@ -17,6 +17,7 @@ use d3former_common::metrics::{
 };
 use d3former_common::Transform;
 use d3former_pose::Estimator;
+use nalgebra::Matrix6;
 use serde::Serialize;
 use serde_json::json;
 
@@ -24,8 +25,9 @@ use d3former_common::Correspondences;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::eval_pairs::{load_pairs, EvalPair};
-use crate::choices::{Benchmark, EstimatorArg, FpfhNnArg, LearnedModelArgs};
+use super::eval_pairs::{EvalPair, PairSelection};
+use super::output::{progress_bar, write_json};
+use crate::choices::{Benchmark, EstimatorArg, FrontEndArgs};
 use d3former_model::{
     mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS,
 };
@@ -36,12 +38,8 @@ pub struct EvalArgs {
     /// Which benchmark the folder holds.
     #[arg(long, value_enum)]
     pub benchmark: Benchmark,
-    /// The benchmark root (3DMatch: scene folders; KITTI: sequences/, poses/, pairs_<split>.txt).
-    #[arg(long)]
-    pub root: PathBuf,
-    /// KITTI pair list to use (`pairs_<split>.txt`).
-    #[arg(long, default_value = "test")]
-    pub split: String,
+    #[command(flatten)]
+    pub pairs: PairSelection,
     /// Correspondence front end.
     #[arg(long, value_enum, default_value_t = Method::Fpfh)]
     pub method: Method,
@@ -62,21 +60,8 @@ pub struct EvalArgs {
     /// Seed of every random choice (RANSAC, FPFH's --samples subset, random keypoints).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Evaluate at most this many pairs (in file order).
-    #[arg(long)]
-    pub max_pairs: Option<usize>,
-    /// 3DMatch layouts: evaluate only the scenes listed in this file, one per line
-    /// (e.g. a synthetic dataset's `splits/test.txt`).
-    #[arg(long)]
-    pub scenes: Option<PathBuf>,
     #[command(flatten)]
-    pub learned: LearnedModelArgs,
-    /// Learned: superpoint budget per cloud (default: the preset's `max_superpoints`).
-    #[arg(long)]
-    pub max_superpoints: Option<usize>,
-    /// FPFH: nearest neighbours: auto, exact (brute force) or approx (kd-forest).
-    #[arg(long, value_enum, default_value_t = FpfhNnArg::Auto)]
-    pub fpfh_nn: FpfhNnArg,
+    pub front_end: FrontEndArgs,
     /// Write the JSON summary to this file, or `-` for stdout.
     #[arg(long)]
     pub json: Option<String>,
@@ -102,11 +87,9 @@ pub struct PairRecord {
     pub scene: String,
     pub target: String,
     pub source: String,
-    pub registered: bool,
-    /// 3DMatch error `e^T Sigma e / Sigma[0,0]` (null on KITTI or when no pose was found).
-    pub rmse2: Option<f64>,
-    pub rre_deg: Option<f64>,
-    pub rte_m: Option<f64>,
+    /// Flattened: the pair's JSON keeps `registered`, `rmse2`, ... as its own keys.
+    #[serde(flatten)]
+    pub score: PoseScore,
     pub ir: f64,
     /// Correspondences handed to the estimator.
     pub correspondences: usize,
@@ -121,6 +104,34 @@ pub struct PairRecord {
     pub error: Option<String>,
 }
 
+/// A pose estimate scored by its benchmark's own rule (`eval`'s pairs, `bench rotation`'s
+/// rows): the default is a pair without a pose.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PoseScore {
+    pub registered: bool,
+    /// 3DMatch error `e^T Sigma e / Sigma[0,0]` (null on KITTI or when no pose was found).
+    pub rmse2: Option<f64>,
+    pub rre_deg: Option<f64>,
+    pub rte_m: Option<f64>,
+}
+
+impl PoseScore {
+    /// `t` against `gt`: RRE and RTE, and registered by the KITTI rule (`kitti`) or else
+    /// by the 3DMatch RMSE with the information matrix `info`.
+    pub fn of(t: &Transform, gt: &Transform, info: &Matrix6<f64>, kitti: bool) -> Self {
+        let rmse2 = (!kitti).then(|| rmse2(t, gt, info));
+        PoseScore {
+            registered: match rmse2 {
+                Some(e2) => e2 < RMSE2_THRESHOLD,
+                None => kitti_registered(t, gt),
+            },
+            rmse2,
+            rre_deg: Some(rre_deg(t, gt)),
+            rte_m: Some(rte_m(t, gt)),
+        }
+    }
+}
+
 /// One run's summary (one run per `--samples` count): what `eval --json` prints.
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalSummary {
@@ -129,13 +140,9 @@ pub struct EvalSummary {
     pub estimator: Estimator,
     pub samples: Option<usize>,
     pub rotate_source: Option<u64>,
-    /// Pairs that count for RR (3DMatch: `j > i + 1`; KITTI: all).
-    pub pairs: usize,
-    pub registered: usize,
-    /// The benchmark's RR (3DMatch: mean over scenes).
-    pub rr: f64,
-    /// RR pooled over the counting pairs.
-    pub rr_pairs: f64,
+    /// Flattened, as `score` in [`PairRecord`]: `pairs`, `registered`, `rr`, `rr_pairs`.
+    #[serde(flatten)]
+    pub recall: Recall,
     pub fmr: f64,
     /// Learned method: patch inlier ratio of the superpoint matches.
     pub pir: Option<f64>,
@@ -149,6 +156,52 @@ pub struct EvalSummary {
     pub per_pair: Vec<PairRecord>,
 }
 
+/// A run's registration recall, by the benchmark's rule for which pairs count.
+#[derive(Clone, Debug, Serialize)]
+pub struct Recall {
+    /// Pairs that count for RR (3DMatch: `j > i + 1`; KITTI: all).
+    pub pairs: usize,
+    pub registered: usize,
+    /// The benchmark's RR (3DMatch: mean over scenes).
+    pub rr: f64,
+    /// RR pooled over the counting pairs.
+    pub rr_pairs: f64,
+}
+
+impl Recall {
+    /// KITTI: every pair counts and RR is pooled; 3DMatch: [`registration_recall`].
+    fn of(records: &[PairRecord], kitti: bool) -> Self {
+        if kitti {
+            let registered = records.iter().filter(|r| r.score.registered).count();
+            let rr = registered as f64 / records.len() as f64;
+            return Recall {
+                pairs: records.len(),
+                registered,
+                rr,
+                rr_pairs: rr,
+            };
+        }
+        let outcomes: Vec<PairOutcome> = records
+            .iter()
+            .filter_map(|r| {
+                Some(PairOutcome {
+                    scene: r.scene.clone(),
+                    target: r.target.parse().ok()?,
+                    source: r.source.parse().ok()?,
+                    registered: r.score.registered,
+                })
+            })
+            .collect();
+        let s = registration_recall(&outcomes);
+        Recall {
+            pairs: s.pairs,
+            registered: s.registered,
+            rr: s.rr,
+            rr_pairs: s.rr_pairs,
+        }
+    }
+}
+
 /// Keypoint repeatability at `counts` keypoints: dense saliency against random keypoints.
 #[derive(Clone, Debug, Serialize)]
 pub struct KrCurves {
@@ -160,40 +213,17 @@ pub struct KrCurves {
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let kitti = args.benchmark == Benchmark::Kitti;
     let scene_kind = if kitti { Scene::Outdoor } else { Scene::Indoor };
+    let root = &args.pairs.root;
     if args.rotation_stats {
-        let gts = super::rotation_stats::ground_truth_under(&args.root, args.scenes.as_deref())?;
+        let gts = super::rotation_stats::ground_truth_under(root, args.pairs.scenes.as_deref())?;
         let stats = super::rotation_stats::RotationStats::of(&gts);
-        eprintln!("{}", stats.table_row(&args.root.display().to_string()));
+        eprintln!("{}", stats.table_row(&root.display().to_string()));
         if let Some(dest) = &args.json {
-            let text = serde_json::to_string_pretty(&stats)?;
-            if dest == "-" {
-                println!("{text}");
-            } else {
-                std::fs::write(dest, text + "\n").with_context(|| format!("writing {dest}"))?;
-            }
+            write_json(dest, &stats)?;
         }
         return Ok(());
     }
-    let mut pairs = load_pairs(args.benchmark.name(), &args.root, &args.split)?;
-    if let Some(list) = &args.scenes {
-        let text = std::fs::read_to_string(list)
-            .with_context(|| format!("reading the scene list {}", list.display()))?;
-        let keep: std::collections::HashSet<&str> = text
-            .lines()
-            .map(str::trim)
-            .filter(|l| !l.is_empty())
-            .collect();
-        pairs.retain(|p| keep.contains(p.scene.as_str()));
-    }
-    let pairs: Vec<EvalPair> = pairs
-        .into_iter()
-        .take(args.max_pairs.unwrap_or(usize::MAX))
-        .collect();
-    anyhow::ensure!(
-        !pairs.is_empty(),
-        "{}: no pairs to evaluate",
-        args.root.display()
-    );
+    let pairs = args.pairs.load(args.benchmark.name())?;
 
     let method = args.method;
     let samples_list: Vec<Option<usize>> = match (&args.samples, method) {
@@ -215,13 +245,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             voxel_size_m: args.voxel_size,
             ransac_iters: args.ransac_iters,
             seed: args.seed,
-            model: args.learned.model.clone(),
-            preset: args.learned.preset.clone(),
             samples: samples.unwrap_or(5000),
-            fpfh_nn: args.fpfh_nn.into(),
-            max_superpoints: args.max_superpoints,
             // eval describes each cloud once for all its pairs: no rotation search here.
             rotations: 1,
+            ..args.front_end.options()
         };
         let registrar = Registrar::new(&opts, scene_kind)?;
         let fpfh_samples = if method == Method::Fpfh {
@@ -254,12 +281,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         } else {
             json!({ "runs": reports })
         };
-        let text = serde_json::to_string_pretty(&value)?;
-        if dest == "-" {
-            println!("{text}");
-        } else {
-            std::fs::write(dest, text + "\n").with_context(|| format!("writing {dest}"))?;
-        }
+        write_json(dest, &value)?;
     }
     Ok(())
 }
@@ -333,13 +355,7 @@ fn evaluate(
     fpfh_samples: Option<usize>,
     rotate_source: Option<u64>,
 ) -> anyhow::Result<Vec<PairRecord>> {
-    let bar = indicatif::ProgressBar::new(pairs.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} pairs  {elapsed_precise} eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = progress_bar(pairs.len() as u64, "pairs");
     // Per-cloud features, computed once per fragment and reused (the time is charged to
     // the first pair that needs the cloud).
     // Entries are dropped after their last pair, so memory stays bounded by the clouds
@@ -445,37 +461,25 @@ fn record(
     time_ms: f64,
     kitti: bool,
 ) -> PairRecord {
-    let gt = &pair.t_target_source;
-    let mut rec = PairRecord {
+    let (score, error) = match est {
+        Ok(t) => (
+            PoseScore::of(&t, &pair.t_target_source, &pair.info, kitti),
+            None,
+        ),
+        Err(e) => (PoseScore::default(), Some(format!("{e:#}"))),
+    };
+    PairRecord {
         scene: pair.scene.clone(),
         target: pair.target_id.clone(),
         source: pair.source_id.clone(),
-        registered: false,
-        rmse2: None,
-        rre_deg: None,
-        rte_m: None,
+        score,
         ir,
         correspondences: 0,
         time_ms,
         work_size: (0, 0),
         keypoints: None,
-        error: None,
-    };
-    match est {
-        Ok(t) => {
-            rec.rre_deg = Some(rre_deg(&t, gt));
-            rec.rte_m = Some(rte_m(&t, gt));
-            if kitti {
-                rec.registered = kitti_registered(&t, gt);
-            } else {
-                let e2 = rmse2(&t, gt, &pair.info);
-                rec.rmse2 = Some(e2);
-                rec.registered = e2 < RMSE2_THRESHOLD;
-            }
-        }
-        Err(e) => rec.error = Some(format!("{e:#}")),
+        error,
     }
-    rec
 }
 
 fn summarize(
@@ -488,29 +492,10 @@ fn summarize(
     let mut times: Vec<f64> = records.iter().map(|r| r.time_ms).collect();
     times.sort_by(f64::total_cmp);
     let median_time_ms = times.get(times.len() / 2).copied().unwrap_or(0.0);
-    let (rr, rr_pairs, counted, registered) = if kitti {
-        let reg = records.iter().filter(|r| r.registered).count();
-        let rr = reg as f64 / records.len() as f64;
-        (rr, rr, records.len(), reg)
-    } else {
-        let outcomes: Vec<PairOutcome> = records
-            .iter()
-            .filter_map(|r| {
-                Some(PairOutcome {
-                    scene: r.scene.clone(),
-                    target: r.target.parse().ok()?,
-                    source: r.source.parse().ok()?,
-                    registered: r.registered,
-                })
-            })
-            .collect();
-        let s = registration_recall(&outcomes);
-        (s.rr, s.rr_pairs, s.pairs, s.registered)
-    };
     let mean = |f: &dyn Fn(&PairRecord) -> Option<f64>| {
         let v: Vec<f64> = records
             .iter()
-            .filter(|r| r.registered)
+            .filter(|r| r.score.registered)
             .filter_map(f)
             .collect();
         if v.is_empty() {
@@ -541,16 +526,13 @@ fn summarize(
         estimator: Estimator::from(args.estimator),
         samples,
         rotate_source: args.rotate_source,
-        pairs: counted,
-        registered,
-        rr,
-        rr_pairs,
+        recall: Recall::of(&records, kitti),
         fmr: feature_match_recall(&irs, 0.05),
         pir,
         kr,
         ir: irs.iter().sum::<f64>() / irs.len().max(1) as f64,
-        rre_deg: mean(&|r| r.rre_deg),
-        rte_m: mean(&|r| r.rte_m),
+        rre_deg: mean(&|r| r.score.rre_deg),
+        rte_m: mean(&|r| r.score.rte_m),
         median_time_ms,
         per_pair: records,
     }
@@ -580,10 +562,10 @@ fn print_table(summary: &EvalSummary, kitti: bool) {
     for scene in scenes {
         let rs: Vec<&PairRecord> = records.iter().filter(|r| r.scene == scene).collect();
         let irs: Vec<f64> = rs.iter().map(|r| r.ir).collect();
-        let reg: Vec<&&PairRecord> = rs.iter().filter(|r| r.registered).collect();
+        let reg: Vec<&&PairRecord> = rs.iter().filter(|r| r.score.registered).collect();
         let rr_pairs: Vec<&&PairRecord> = rs.iter().filter(|r| counts_for_rr(r, kitti)).collect();
-        let rr =
-            rr_pairs.iter().filter(|r| r.registered).count() as f64 / rr_pairs.len().max(1) as f64;
+        let rr = rr_pairs.iter().filter(|r| r.score.registered).count() as f64
+            / rr_pairs.len().max(1) as f64;
         let avg = |f: &dyn Fn(&PairRecord) -> Option<f64>| {
             let v: Vec<f64> = reg.iter().filter_map(|r| f(r)).collect();
             if v.is_empty() {
@@ -602,8 +584,8 @@ fn print_table(summary: &EvalSummary, kitti: bool) {
             feature_match_recall(&irs, 0.05),
             irs.iter().sum::<f64>() / irs.len().max(1) as f64,
             rr,
-            avg(&|r| r.rre_deg),
-            avg(&|r| r.rte_m),
+            avg(&|r| r.score.rre_deg),
+            avg(&|r| r.score.rte_m),
             t[t.len() / 2],
         );
     }
@@ -615,11 +597,11 @@ fn print_table(summary: &EvalSummary, kitti: bool) {
         records.len(),
         summary.fmr,
         summary.ir,
-        summary.rr,
+        summary.recall.rr,
         summary.rre_deg.unwrap_or(nan),
         summary.rte_m.unwrap_or(nan),
         summary.median_time_ms,
-        summary.pairs,
+        summary.recall.pairs,
         if kitti {
             ""
         } else {
@@ -663,6 +645,42 @@ mod tests {
             t_target_source: t,
             info: Matrix6::identity(),
         }
+    }
+
+    /// `score` and `recall` are flattened: `eval --json` keeps its flat keys, in their order.
+    #[test]
+    fn records_and_summaries_serialise_with_flat_keys_in_order() {
+        let in_order = |json: String, keys: &[&str]| {
+            let at: Vec<usize> = keys
+                .iter()
+                .map(|k| json.find(&format!("\"{k}\":")).expect(k))
+                .collect();
+            assert!(at.windows(2).all(|w| w[0] < w[1]), "{json}");
+        };
+        let t = pair().t_target_source;
+        let rec = record(&pair(), Ok(t), 0.5, 3.0, false);
+        assert!(rec.score.registered && rec.score.rmse2 == Some(0.0));
+        in_order(
+            serde_json::to_string(&rec).unwrap(),
+            &[
+                "scene",
+                "target",
+                "source",
+                "registered",
+                "rmse2",
+                "rre_deg",
+                "rte_m",
+                "ir",
+            ],
+        );
+        let failed = record(&pair(), Err(anyhow::anyhow!("no pose")), 0.0, 1.0, true);
+        assert!(!failed.score.registered && failed.score.rre_deg.is_none());
+        let recall = Recall::of(&[rec, failed], true);
+        assert_eq!((recall.pairs, recall.registered, recall.rr), (2, 1, 0.5));
+        in_order(
+            serde_json::to_string(&recall).unwrap(),
+            &["pairs", "registered", "rr", "rr_pairs"],
+        );
     }
 
     /// Points of the turned source land, under the turned GT, where the unturned GT puts

@@ -21,8 +21,51 @@ pub struct EvalPair {
     pub info: Matrix6<f64>,
 }
 
+/// Which pairs of a benchmark folder `eval` reads (flattened into its arguments).
+#[derive(clap::Args, Debug)]
+pub struct PairSelection {
+    /// The benchmark root (3DMatch: scene folders; KITTI: sequences/, poses/, pairs_<split>.txt).
+    #[arg(long)]
+    pub root: PathBuf,
+    /// KITTI pair list to use (`pairs_<split>.txt`).
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Evaluate at most this many pairs (in file order).
+    #[arg(long)]
+    pub max_pairs: Option<usize>,
+    /// 3DMatch layouts: evaluate only the scenes listed in this file, one per line
+    /// (e.g. a synthetic dataset's `splits/test.txt`).
+    #[arg(long)]
+    pub scenes: Option<PathBuf>,
+}
+
+impl PairSelection {
+    /// The selected pairs of `benchmark` in file order: those of the listed scenes, at most
+    /// `--max-pairs` of them; an error when none is left.
+    pub fn load(&self, benchmark: &str) -> anyhow::Result<Vec<EvalPair>> {
+        let mut pairs = load_pairs(benchmark, &self.root, &self.split)?;
+        if let Some(list) = &self.scenes {
+            let text = std::fs::read_to_string(list)
+                .with_context(|| format!("reading the scene list {}", list.display()))?;
+            let keep: std::collections::HashSet<&str> = text
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect();
+            pairs.retain(|p| keep.contains(p.scene.as_str()));
+        }
+        pairs.truncate(self.max_pairs.unwrap_or(usize::MAX));
+        anyhow::ensure!(
+            !pairs.is_empty(),
+            "{}: no pairs to evaluate",
+            self.root.display()
+        );
+        Ok(pairs)
+    }
+}
+
 /// Reads the pairs of `root` for `benchmark` (`3dmatch`, `3dlomatch` or `kitti`).
-pub fn load_pairs(benchmark: &str, root: &Path, split: &str) -> anyhow::Result<Vec<EvalPair>> {
+fn load_pairs(benchmark: &str, root: &Path, split: &str) -> anyhow::Result<Vec<EvalPair>> {
     if benchmark == "kitti" {
         let bench = KittiBenchmark::open(root, split)?;
         return Ok(bench

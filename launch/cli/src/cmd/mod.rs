@@ -1,4 +1,5 @@
-//! One module per `d3former` subcommand; each owns its `Args` (clap) and `run`.
+//! One module per `d3former` subcommand; each owns its `Args` (clap) and `run`
+//! (`output`: the output helpers they share).
 
 pub mod bench;
 mod bench_model;
@@ -10,6 +11,7 @@ pub mod eval;
 mod eval_pairs;
 pub mod launch;
 pub mod node;
+mod output;
 mod plot;
 pub mod register;
 mod rotation_stats;

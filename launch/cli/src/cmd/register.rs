@@ -9,7 +9,7 @@ use d3former_common::metrics::{rre_deg, rte_m};
 use d3former_common::{PointCloud, Transform};
 use serde_json::json;
 
-use crate::choices::{EstimatorArg, FpfhNnArg, LearnedModelArgs};
+use crate::choices::{EstimatorArg, FrontEndArgs, RansacArgs};
 use d3former_model::{Method, RegisterOptions, Registrar, Registration, Scene};
 use d3former_pipeline::result_fields;
 
@@ -36,12 +36,8 @@ pub struct RegisterArgs {
     /// Thresholds and defaults for this kind of scan; default: detected from the clouds' extent.
     #[arg(long, value_enum)]
     pub scene: Option<Scene>,
-    /// RANSAC iterations.
-    #[arg(long, default_value_t = 50_000)]
-    pub ransac_iters: usize,
-    /// Seed of every random choice (RANSAC sampling).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub ransac: RansacArgs,
     /// Ground-truth T_target_source (4x4 text or .npy): adds rre_deg / rte_m to the output.
     /// Never read by the registration itself.
     #[arg(long)]
@@ -50,18 +46,10 @@ pub struct RegisterArgs {
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
-    pub learned: LearnedModelArgs,
+    pub front_end: FrontEndArgs,
     /// A NaN / infinite point is an error (exit 2) instead of being dropped and counted.
     #[arg(long)]
     pub strict: bool,
-    /// FPFH: feature-space nearest neighbours: auto (brute force up to 32M descriptor pairs,
-    /// the kd-forest above), exact (brute force) or approx (the kd-forest).
-    #[arg(long, value_enum, default_value_t = FpfhNnArg::Auto)]
-    pub fpfh_nn: FpfhNnArg,
-    /// Learned: at most this many superpoints per cloud go to FEDL / RKDL (spatially even,
-    /// seeded selection); default: the preset's `max_superpoints`.
-    #[arg(long)]
-    pub max_superpoints: Option<usize>,
     /// Test-time rotation search: register N turned copies of the source (the unturned
     /// one first; directions of a sphere lattice taken to +z, each at 0 and 180 deg about
     /// z) and keep the pose with the most inliers. 1 = off; 48 leaves any rotation within
@@ -82,21 +70,19 @@ impl RegisterArgs {
                 "--voxel-size must be a positive number, got {v}"
             );
         }
-        anyhow::ensure!(self.ransac_iters > 0, "--ransac-iters must be at least 1");
+        let ransac_iters = self.ransac.iters()?;
         anyhow::ensure!(self.samples != Some(0), "--samples must be at least 1");
+        let base = self.front_end.options();
         Ok(RegisterOptions {
             method: self.method,
             estimator: self.estimator.into(),
             scene: self.scene,
             voxel_size_m: self.voxel_size,
-            ransac_iters: self.ransac_iters,
-            seed: self.seed,
-            model: self.learned.model.clone(),
-            preset: self.learned.preset.clone(),
-            samples: self.samples.unwrap_or(RegisterOptions::default().samples),
-            fpfh_nn: self.fpfh_nn.into(),
-            max_superpoints: self.max_superpoints,
+            ransac_iters,
+            seed: self.ransac.seed,
+            samples: self.samples.unwrap_or(base.samples),
             rotations: self.rotations,
+            ..base
         })
     }
 }

@@ -12,7 +12,7 @@
 //! sequences and `--fragments-per-scene` sweeps per sequence. The output is
 //! byte-identical for a seed on any `--threads`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
@@ -20,6 +20,8 @@ use d3former_synth::top_view_png;
 use d3former_synth::{generate_indoor, IndoorConfig};
 use d3former_synth::{generate_outdoor, OutdoorConfig};
 use d3former_synth::{generate_pair, generate_sweep_pair};
+
+use super::output::progress_bar;
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SynthKind {
@@ -91,14 +93,34 @@ fn print_config<T: serde::Serialize>(cfg: &T) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn bar(total: u64, what: &str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(total);
-    let template = format!("{{bar:40}} {{pos}}/{{len}} {what}  {{elapsed_precise}} eta {{eta}}");
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(&template)
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar
+/// The progress callback the dataset generators report finished items to.
+type Progress<'p> = &'p (dyn Fn(u64) + Sync);
+
+/// The dataset part both kinds share: `generate` with `cfg` into `--out` under a progress
+/// bar over `total` items named `what`; its summary and the seconds it took, or `None` when
+/// only a preview was asked for (`--out` is required otherwise).
+fn generate_out<'a, C, S, E>(
+    args: &'a SynthArgs,
+    generate: impl FnOnce(&Path, &C, Progress) -> Result<S, E>,
+    cfg: &C,
+    (total, what): (usize, &str),
+) -> anyhow::Result<Option<(&'a Path, S, f64)>>
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
+    let Some(out) = &args.out else {
+        anyhow::ensure!(
+            args.preview.is_some(),
+            "--out DIR is required (or --preview FILE.png)"
+        );
+        return Ok(None);
+    };
+    let pb = progress_bar(total as u64, what);
+    let t0 = Instant::now();
+    let sum =
+        generate(out, cfg, &|n| pb.inc(n)).with_context(|| format!("writing {}", out.display()))?;
+    pb.finish_and_clear();
+    Ok(Some((out, sum, t0.elapsed().as_secs_f64())))
 }
 
 fn stats(v: &mut [usize]) -> String {
@@ -158,20 +180,10 @@ fn indoor(args: &SynthArgs) -> anyhow::Result<()> {
             pair.overlap
         );
     }
-    let Some(out) = &args.out else {
-        anyhow::ensure!(
-            args.preview.is_some(),
-            "--out DIR is required (or --preview FILE.png)"
-        );
+    let total = (cfg.scenes * cfg.fragments_per_scene, "fragments");
+    let Some((out, sum, dt)) = generate_out(args, generate_indoor, &cfg, total)? else {
         return Ok(());
     };
-    let total = (cfg.scenes * cfg.fragments_per_scene) as u64;
-    let pb = bar(total, "fragments");
-    let t0 = Instant::now();
-    let sum = generate_indoor(out, &cfg, &|n| pb.inc(n))
-        .with_context(|| format!("writing {}", out.display()))?;
-    pb.finish_and_clear();
-    let dt = t0.elapsed().as_secs_f64();
     let pairs = sum.pairs_3dmatch + sum.pairs_3dlomatch;
     println!(
         "{}: {} scenes, {} fragments in {dt:.1} s ({:.2} fragments/s, {:.2} pairs/s)",
@@ -227,20 +239,10 @@ fn outdoor(args: &SynthArgs) -> anyhow::Result<()> {
             pair.source.len()
         );
     }
-    let Some(out) = &args.out else {
-        anyhow::ensure!(
-            args.preview.is_some(),
-            "--out DIR is required (or --preview FILE.png)"
-        );
+    let total = (cfg.sequences * cfg.frames_per_sequence, "sweeps");
+    let Some((out, sum, dt)) = generate_out(args, generate_outdoor, &cfg, total)? else {
         return Ok(());
     };
-    let total = (cfg.sequences * cfg.frames_per_sequence) as u64;
-    let pb = bar(total, "sweeps");
-    let t0 = Instant::now();
-    let sum = generate_outdoor(out, &cfg, &|n| pb.inc(n))
-        .with_context(|| format!("writing {}", out.display()))?;
-    pb.finish_and_clear();
-    let dt = t0.elapsed().as_secs_f64();
     println!(
         "{}: {} sequences, {} sweeps in {dt:.1} s ({:.2} sweeps/s)",
         out.display(),

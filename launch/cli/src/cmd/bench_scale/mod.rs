@@ -1,7 +1,7 @@
 //! `d3former bench scale`: how each stage's time and the peak memory grow with the scan.
 //!
 //! The pair (default: the real 3DMatch pair in `shared/data`) is tiled `k` times side by
-//! side ([`tile::tile_pair`]: copies `--spacing` metres apart, the ground truth unchanged),
+//! side ([`tile::tile`]: copies `--spacing` metres apart, the ground truth unchanged),
 //! each size is registered in a fresh child process (`bench scale-run`, hidden) whose peak
 //! RSS comes from `wait4`, and the table gives per-stage wall times (the registration's
 //! own `Timings`), the exponent `a` of `time ~ n^a` fitted per stage, and the pose error.
@@ -18,11 +18,11 @@ use anyhow::Context;
 use d3former_common::io::{read_cloud, read_transform};
 use d3former_pose::Estimator;
 
-use crate::choices::{FpfhNnArg, LearnedModelArgs};
+use crate::choices::{FrontEndArgs, RansacArgs};
 
 pub use child::ScaleSample;
 pub use fit::growth_exponent;
-pub use tile::{tile_pair, tile_to_points};
+pub use tile::{tile, Tiling};
 
 use d3former_model::{Method, RegisterOptions, Scene};
 
@@ -39,23 +39,13 @@ pub struct ScaleOptions {
     /// Pose estimator.
     #[arg(long, default_value = "ransac", value_parser = ["lgr", "svd", "ransac"])]
     pub estimator: String,
-    /// RANSAC iterations.
-    #[arg(long, default_value_t = 50_000)]
-    pub ransac_iters: usize,
-    /// Seed of every random choice (RANSAC sampling).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub ransac: RansacArgs,
     /// Learned: Table 1 sample count.
     #[arg(long, default_value_t = 5000)]
     pub samples: usize,
     #[command(flatten)]
-    pub learned: LearnedModelArgs,
-    /// Learned: superpoint budget per cloud (default: the preset's `max_superpoints`).
-    #[arg(long)]
-    pub max_superpoints: Option<usize>,
-    /// FPFH: nearest neighbours, auto | exact | approx.
-    #[arg(long, value_enum, default_value_t = FpfhNnArg::Auto)]
-    pub fpfh_nn: FpfhNnArg,
+    pub front_end: FrontEndArgs,
 }
 
 impl ScaleOptions {
@@ -63,29 +53,30 @@ impl ScaleOptions {
         let mut a = vec![
             format!("--spacing={}", self.spacing),
             format!("--estimator={}", self.estimator),
-            format!("--ransac-iters={}", self.ransac_iters),
-            format!("--seed={}", self.seed),
+            format!("--ransac-iters={}", self.ransac.ransac_iters),
+            format!("--seed={}", self.ransac.seed),
             format!("--samples={}", self.samples),
         ];
         let path = |p: &Path| p.to_string_lossy().into_owned();
         if let Some(g) = &self.gt {
             a.push(format!("--gt={}", path(g)));
         }
-        if let Some(m) = &self.learned.model {
+        let front = &self.front_end;
+        if let Some(m) = &front.learned.model {
             a.push(format!("--model={}", path(m)));
         }
-        if let Some(p) = &self.learned.preset {
+        if let Some(p) = &front.learned.preset {
             a.push(format!("--preset={p}"));
         }
-        if let Some(n) = self.max_superpoints {
+        if let Some(n) = front.max_superpoints {
             a.push(format!("--max-superpoints={n}"));
         }
-        a.push(format!("--fpfh-nn={}", self.fpfh_nn.name()));
+        a.push(format!("--fpfh-nn={}", front.fpfh_nn.name()));
         a
     }
 
     fn register_options(&self, method: Method, scene: Scene) -> anyhow::Result<RegisterOptions> {
-        anyhow::ensure!(self.ransac_iters > 0, "--ransac-iters must be at least 1");
+        let ransac_iters = self.ransac.iters()?;
         anyhow::ensure!(
             self.spacing.is_finite() && self.spacing > 0.0,
             "--spacing must be positive, got {}",
@@ -95,14 +86,10 @@ impl ScaleOptions {
             method,
             estimator: self.estimator.parse::<Estimator>()?,
             scene: Some(scene),
-            ransac_iters: self.ransac_iters,
-            seed: self.seed,
-            model: self.learned.model.clone(),
-            preset: self.learned.preset.clone(),
+            ransac_iters,
+            seed: self.ransac.seed,
             samples: self.samples,
-            max_superpoints: self.max_superpoints,
-            fpfh_nn: self.fpfh_nn.into(),
-            ..RegisterOptions::default()
+            ..self.front_end.options()
         })
     }
 }
@@ -311,16 +298,11 @@ pub fn run_one(args: ScaleRunArgs) -> anyhow::Result<()> {
     let t_gt = args.opts.gt.as_ref().map(read_transform).transpose()?;
     // The scene kind of the pair itself: the tiled scene is wider but no less indoor.
     let scene = Scene::detect(&source, &target);
-    let (s, t) = match (args.tiles, args.points) {
-        (_, Some(n)) => tile_to_points(&source, &target, t_gt.as_ref(), n, args.opts.spacing),
-        (k, None) => tile_pair(
-            &source,
-            &target,
-            t_gt.as_ref(),
-            k.unwrap_or(1).max(1),
-            args.opts.spacing,
-        ),
+    let tiling = match (args.tiles, args.points) {
+        (_, Some(n)) => Tiling::Points(n),
+        (k, None) => Tiling::Copies(k.unwrap_or(1).max(1)),
     };
+    let (s, t) = tile(&source, &target, t_gt.as_ref(), tiling, args.opts.spacing);
     let opts = args.opts.register_options(method, scene)?;
     let sample = child::measure(&s, &t, &opts, scene, t_gt.as_ref())?;
     println!("{}", serde_json::to_string(&sample)?);
