@@ -40,7 +40,7 @@ mod xyz_text;
 #[cfg(test)]
 mod tests;
 
-pub use bytes::{finish_lenient, HEADER_LIMIT, MAX_POINTS};
+pub use bytes::{finish_lenient, Scalar, HEADER_LIMIT, MAX_POINTS};
 pub use e57_scan::read_e57;
 pub use error::{Pos, Result, ScanError};
 pub use gt_files::{

@@ -7,7 +7,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use prost::Message;
 use serde_json::Value;
 
-use super::packed::{decode, Layout, Num};
+use super::packed::{decode, Layout, Scalar};
 use super::records::ChannelInfo;
 
 /// The schemas this reader decodes.
@@ -53,17 +53,17 @@ pub fn decode_cloud(kind: CloudKind, data: &[u8]) -> Result<Decoded, String> {
     }
 }
 
-fn foxglove_num(t: i32) -> Result<Num, String> {
+fn foxglove_num(t: i32) -> Result<Scalar, String> {
     Ok(
         match NumericType::try_from(t).map_err(|_| format!("unknown numeric type {t}"))? {
-            NumericType::Uint8 => Num::U8,
-            NumericType::Int8 => Num::I8,
-            NumericType::Uint16 => Num::U16,
-            NumericType::Int16 => Num::I16,
-            NumericType::Uint32 => Num::U32,
-            NumericType::Int32 => Num::I32,
-            NumericType::Float32 => Num::F32,
-            NumericType::Float64 => Num::F64,
+            NumericType::Uint8 => Scalar::U8,
+            NumericType::Int8 => Scalar::I8,
+            NumericType::Uint16 => Scalar::U16,
+            NumericType::Int16 => Scalar::I16,
+            NumericType::Uint32 => Scalar::U32,
+            NumericType::Int32 => Scalar::I32,
+            NumericType::Float32 => Scalar::F32,
+            NumericType::Float64 => Scalar::F64,
             NumericType::Unknown => return Err("numeric type UNKNOWN".into()),
         },
     )
@@ -91,7 +91,7 @@ fn foxglove_points(
         .map(|(n, o, t)| (n.clone(), (*o, *t)))
         .collect();
     let xyz = xyz_fields(&named)?;
-    let mut spec = [(0usize, Num::F32); 3];
+    let mut spec = [(0usize, Scalar::F32); 3];
     for (s, (off, ty)) in spec.iter_mut().zip(xyz) {
         *s = (off as usize, foxglove_num(ty)?);
     }
@@ -247,16 +247,16 @@ impl<'a> Cdr<'a> {
     }
 }
 
-fn ros_num(t: u8) -> Result<Num, String> {
+fn ros_num(t: u8) -> Result<Scalar, String> {
     Ok(match t {
-        1 => Num::I8,
-        2 => Num::U8,
-        3 => Num::I16,
-        4 => Num::U16,
-        5 => Num::I32,
-        6 => Num::U32,
-        7 => Num::F32,
-        8 => Num::F64,
+        1 => Scalar::I8,
+        2 => Scalar::U8,
+        3 => Scalar::I16,
+        4 => Scalar::U16,
+        5 => Scalar::I32,
+        6 => Scalar::U32,
+        7 => Scalar::F32,
+        8 => Scalar::F64,
         other => return Err(format!("unknown PointField datatype {other}")),
     })
 }
@@ -297,7 +297,7 @@ fn ros2_cdr(b: &[u8]) -> Result<Decoded, String> {
     let n = c.u32("data length")? as usize;
     let data = c.take(n, 1, "data")?;
     let xyz = xyz_fields(&fields)?;
-    let mut spec = [(0usize, Num::F32); 3];
+    let mut spec = [(0usize, Scalar::F32); 3];
     for (s, (off, ty)) in spec.iter_mut().zip(xyz) {
         *s = (off, ros_num(ty)?);
     }

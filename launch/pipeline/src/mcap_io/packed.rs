@@ -2,53 +2,12 @@
 //! bytes for organised clouds) with x / y / z at given offsets and numeric types. Shared by
 //! `foxglove.PointCloud` (little endian, one row) and ROS 2 `sensor_msgs/PointCloud2`.
 
-/// Numeric types of a coordinate field.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Num {
-    I8,
-    U8,
-    I16,
-    U16,
-    I32,
-    U32,
-    F32,
-    F64,
-}
-
-impl Num {
-    pub fn size(self) -> usize {
-        match self {
-            Num::I8 | Num::U8 => 1,
-            Num::I16 | Num::U16 => 2,
-            Num::I32 | Num::U32 | Num::F32 => 4,
-            Num::F64 => 8,
-        }
-    }
-
-    fn get(self, b: &[u8], big: bool) -> f64 {
-        let mut a = [0u8; 8];
-        let n = self.size();
-        a[..n].copy_from_slice(&b[..n]);
-        if big {
-            a[..n].reverse();
-        }
-        match self {
-            Num::I8 => a[0] as i8 as f64,
-            Num::U8 => a[0] as f64,
-            Num::I16 => i16::from_le_bytes([a[0], a[1]]) as f64,
-            Num::U16 => u16::from_le_bytes([a[0], a[1]]) as f64,
-            Num::I32 => i32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
-            Num::U32 => u32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
-            Num::F32 => f32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
-            Num::F64 => f64::from_le_bytes(a),
-        }
-    }
-}
+pub use d3former_common::io::Scalar;
 
 /// Where x, y and z are in each point record.
 #[derive(Clone, Copy, Debug)]
 pub struct Layout {
-    pub xyz: [(usize, Num); 3],
+    pub xyz: [(usize, Scalar); 3],
     pub point_step: usize,
     /// Points per row and rows (1 row for unorganised clouds).
     pub width: usize,
@@ -102,7 +61,7 @@ pub fn decode(layout: &Layout, data: &[u8]) -> Result<Vec<[f64; 3]>, String> {
     for r in 0..l.height {
         for c in 0..l.width {
             let base = r * l.row_step + c * l.point_step;
-            let get = |(off, num): (usize, Num)| num.get(&data[base + off..], l.big_endian);
+            let get = |(off, num): (usize, Scalar)| num.get(data, base + off, l.big_endian);
             out.push([get(l.xyz[0]), get(l.xyz[1]), get(l.xyz[2])]);
         }
     }
