@@ -6,24 +6,32 @@
 mod support;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
 use serde_json::Value;
-use support::{d3former_bin, json, real, run, stderr, stdout};
-
-const PAIR: &str = "3dmatch-redkitchen-0-6";
+use support::{
+    assert_exit, assert_stderr_has, command, d3former_bin, json, launch_args, real, real_pair_args,
+    run, run_expect, run_json, run_ok, stderr, stdout, REAL_PAIR as PAIR,
+};
 
 fn pair() -> (String, String) {
-    let s = real(&format!("{PAIR}/source_cloud_bin_6.npy"));
-    let t = real(&format!("{PAIR}/target_cloud_bin_0.npy"));
-    (s.display().to_string(), t.display().to_string())
+    let [s, t, _] = real_pair_args();
+    (s, t)
+}
+
+/// Lines of `out`/results.jsonl.
+fn result_lines(out: &Path) -> usize {
+    std::fs::read_to_string(out.join("results.jsonl"))
+        .unwrap()
+        .lines()
+        .count()
 }
 
 #[test]
 fn failures_under_json_print_one_json_object_with_the_exit_code() {
     let (s, t) = pair();
     let missing = run(&["register", &s, "/nonexistent/cloud.ply", "--json"]);
-    assert_eq!(missing.status.code(), Some(2));
+    assert_exit(&missing, 2);
     let v = json(&missing);
     assert_eq!(v["exit_code"], 2);
     assert!(
@@ -35,7 +43,7 @@ fn failures_under_json_print_one_json_object_with_the_exit_code() {
     );
 
     let failed = run(&["register", &s, &t, "--ransac-iters", "1", "--json"]);
-    assert_eq!(failed.status.code(), Some(1), "stderr {}", stderr(&failed));
+    assert_exit(&failed, 1);
     let v = json(&failed);
     assert_eq!(v["exit_code"], 1);
     let err = v["error"].as_str().unwrap();
@@ -62,16 +70,16 @@ fn out_aligned_creates_missing_folders_and_the_matrix_is_printed() {
     let (s, t) = pair();
     let dir = tempfile::tempdir().unwrap();
     let ply = dir.path().join("not").join("yet").join("aligned.ply");
-    let out = run(&[
+    let ply_arg = ply.to_str().unwrap();
+    let out = run_ok(&[
         "register",
         &s,
         &t,
         "--ransac-iters",
         "2000",
         "--out-aligned",
-        ply.to_str().unwrap(),
+        ply_arg,
     ]);
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
     assert_eq!(
         stdout(&out).lines().count(),
         4,
@@ -95,39 +103,33 @@ fn clouds_in_millimetres_fail_with_a_hint_about_units_extent_and_voxel_size() {
         d3former_common::io::write_npy_cloud(&path, &mm).unwrap();
         paths.push(path.display().to_string());
     }
-    let out = run(&["register", &paths[0], &paths[1]]);
-    assert_eq!(out.status.code(), Some(1), "stderr {}", stderr(&out));
-    let err = stderr(&out);
-    for needle in [
+    let needles = [
         "correspondences",
         "metres",
         "millimetres",
         "--voxel-size",
         "the clouds span",
-    ] {
-        assert!(err.contains(needle), "no {needle:?} in: {err}");
-    }
+    ];
+    run_expect(&["register", &paths[0], &paths[1]], 1, &needles);
 }
 
 #[test]
 fn a_cause_is_printed_once() {
-    let out = run(&[
+    let args = [
         "eval",
         "--benchmark",
         "3dmatch",
         "--root",
         "/nonexistent-root",
-    ]);
-    assert_eq!(out.status.code(), Some(2));
+    ];
+    let out = run_expect(&args, 2, &[]);
     let err = stderr(&out);
     assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
 }
 
 #[test]
 fn top_level_help_lists_only_user_commands() {
-    let out = run(&["--help"]);
-    assert!(out.status.success());
-    let help = stdout(&out);
+    let help = stdout(&run_ok(&["--help"]));
     let commands: Vec<&str> = help
         .split("Commands:")
         .nth(1)
@@ -153,11 +155,7 @@ fn top_level_help_lists_only_user_commands() {
 /// keys instead of a source module. (A unit test, `cli::tests`, walks every option.)
 #[test]
 fn options_have_help_text_and_launch_help_lists_the_toml_keys() {
-    let help = |cmd: &str| {
-        let out = run(&[cmd, "--help"]);
-        assert!(out.status.success());
-        stdout(&out)
-    };
+    let help = |cmd: &str| stdout(&run_ok(&[cmd, "--help"]));
     let launch = help("launch");
     assert!(!launch.contains("pipeline::config"), "{launch}");
     for key in [
@@ -200,49 +198,22 @@ fn closed_sets_of_values_are_refused_while_parsing_with_the_valid_values() {
         &["demo", "--method", "icp"],
     ];
     for args in cases {
-        let out = run(args);
-        assert_eq!(out.status.code(), Some(2), "{args:?}");
-        assert!(
-            stderr(&out).contains("possible values:"),
-            "{args:?}: {}",
-            stderr(&out)
-        );
+        run_expect(args, 2, &["possible values:"]);
     }
 }
 
 #[test]
 fn register_samples_subsets_fpfh_correspondences() {
     let (s, t) = pair();
-    let all = json(&run(&[
-        "register",
-        &s,
-        &t,
-        "--ransac-iters",
-        "2000",
-        "--json",
-    ]));
-    let some = json(&run(&[
-        "register",
-        &s,
-        &t,
-        "--ransac-iters",
-        "2000",
-        "--samples",
-        "200",
-        "--json",
-    ]));
+    let register = |extra: &[&str]| {
+        let base = ["register", &s, &t, "--ransac-iters", "2000"];
+        run_json(&[&base[..], extra, &["--json"]].concat())
+    };
+    let all = register(&[]);
+    let some = register(&["--samples", "200"]);
     assert!(all["num_correspondences"].as_u64().unwrap() > 200, "{all}");
     assert_eq!(some["num_correspondences"], 200, "{some}");
-    let again = json(&run(&[
-        "register",
-        &s,
-        &t,
-        "--ransac-iters",
-        "2000",
-        "--samples",
-        "200",
-        "--json",
-    ]));
+    let again = register(&["--samples", "200"]);
     assert_eq!(
         again["T_target_source"], some["T_target_source"],
         "seeded: same subset, same pose"
@@ -250,16 +221,8 @@ fn register_samples_subsets_fpfh_correspondences() {
 }
 
 fn launch_cmd(out: &Path, extra: &[&str]) -> Command {
-    let mut cmd = Command::new(d3former_bin());
-    cmd.args([
-        "launch",
-        "--input",
-        real(PAIR).to_str().unwrap(),
-        "--output",
-        out.to_str().unwrap(),
-    ]);
-    cmd.args(["--ransac-iters", "2000"]).args(extra);
-    cmd
+    let extra = [&["--ransac-iters", "2000"][..], extra].concat();
+    command(&launch_args(&real(PAIR), out, &extra))
 }
 
 #[test]
@@ -267,35 +230,25 @@ fn launch_refuses_to_overwrite_results_without_force() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let first = launch_cmd(&out, &[]).output().unwrap();
-    assert!(first.status.success(), "{}", stderr(&first));
+    assert_exit(&first, 0);
     let before = std::fs::read_to_string(out.join("results.jsonl")).unwrap();
     let again = launch_cmd(&out, &[]).output().unwrap();
-    assert_eq!(again.status.code(), Some(2), "{}", stderr(&again));
-    assert!(stderr(&again).contains("--force"), "{}", stderr(&again));
+    assert_exit(&again, 2);
+    assert_stderr_has(&again, &["--force"]);
     assert_eq!(
         std::fs::read_to_string(out.join("results.jsonl")).unwrap(),
         before,
         "results untouched"
     );
     let forced = launch_cmd(&out, &["--force"]).output().unwrap();
-    assert!(forced.status.success(), "{}", stderr(&forced));
-    assert_eq!(
-        std::fs::read_to_string(out.join("results.jsonl"))
-            .unwrap()
-            .lines()
-            .count(),
-        1
-    );
+    assert_exit(&forced, 0);
+    assert_eq!(result_lines(&out), 1);
     // --samples is the learned pipeline's; with FPFH it is an error, not ignored.
     let samples = launch_cmd(&dir.path().join("s"), &["--samples", "250"])
         .output()
         .unwrap();
-    assert_eq!(samples.status.code(), Some(2));
-    assert!(
-        stderr(&samples).contains("--method learned"),
-        "{}",
-        stderr(&samples)
-    );
+    assert_exit(&samples, 2);
+    assert_stderr_has(&samples, &["--method learned"]);
 }
 
 /// Log lines: info by default, none with `-q`, debug with `-v` (and from `RUST_LOG`), and
@@ -307,12 +260,8 @@ fn logs_follow_verbosity_flags_and_rust_log_and_stages_log_json() {
         .env_remove("RUST_LOG")
         .output()
         .unwrap();
-    assert!(plain.status.success(), "{}", stderr(&plain));
-    assert!(
-        stderr(&plain).contains("INFO") && stderr(&plain).contains("1 pairs"),
-        "{}",
-        stderr(&plain)
-    );
+    assert_exit(&plain, 0);
+    assert_stderr_has(&plain, &["INFO", "1 pairs"]);
     assert!(!stderr(&plain).contains("DEBUG"), "{}", stderr(&plain));
     // No progress bar: stderr is a pipe here.
     assert!(
@@ -325,7 +274,7 @@ fn logs_follow_verbosity_flags_and_rust_log_and_stages_log_json() {
         .env_remove("RUST_LOG")
         .output()
         .unwrap();
-    assert!(quiet.status.success());
+    assert_exit(&quiet, 0);
     assert!(!stderr(&quiet).contains("INFO"), "{}", stderr(&quiet));
 
     for (name, flags, env) in [
@@ -338,7 +287,7 @@ fn logs_follow_verbosity_flags_and_rust_log_and_stages_log_json() {
             None => cmd.env_remove("RUST_LOG"),
         };
         let verbose = cmd.output().unwrap();
-        assert!(verbose.status.success(), "{}", stderr(&verbose));
+        assert_exit(&verbose, 0);
         let err = stderr(&verbose);
         let stage_lines: Vec<Value> = err
             .lines()
@@ -379,31 +328,29 @@ fn launch_draws_a_progress_bar_on_a_terminal() {
         .stdin(std::process::Stdio::null())
         .output()
         .unwrap();
-    assert!(status.status.success(), "{}", stderr(&status));
+    assert_exit(&status, 0);
     let screen = String::from_utf8_lossy(&std::fs::read(&typescript).unwrap()).into_owned();
     assert!(
         screen.contains("/1 pairs"),
         "no bar on the terminal:\n{screen}"
     );
-    assert_eq!(
-        std::fs::read_to_string(out.join("results.jsonl"))
-            .unwrap()
-            .lines()
-            .count(),
-        1
-    );
+    assert_eq!(result_lines(&out), 1);
 }
 
 #[test]
 fn synth_config_is_toml_and_round_trips() {
     let dir = tempfile::tempdir().unwrap();
-    let printed = run(&["synth", "indoor", "--print-config", "--scenes", "3"]);
-    assert!(printed.status.success(), "{}", stderr(&printed));
-    let text = stdout(&printed);
+    let text = stdout(&run_ok(&[
+        "synth",
+        "indoor",
+        "--print-config",
+        "--scenes",
+        "3",
+    ]));
     assert!(text.contains("scenes = 3"), "{text}");
     let file = dir.path().join("indoor.toml");
     std::fs::write(&file, &text).unwrap();
-    let again = run(&[
+    let again = run_ok(&[
         "synth",
         "indoor",
         "--print-config",
@@ -412,7 +359,6 @@ fn synth_config_is_toml_and_round_trips() {
         "--scenes",
         "3",
     ]);
-    assert!(again.status.success(), "{}", stderr(&again));
     assert_eq!(
         stdout(&again),
         text,
@@ -420,15 +366,9 @@ fn synth_config_is_toml_and_round_trips() {
     );
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "scenes = \"many\"\n").unwrap();
-    let out = run(&[
-        "synth",
-        "indoor",
-        "--print-config",
-        "--config",
-        bad.to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(stderr(&out).contains("bad.toml"), "{}", stderr(&out));
+    let bad_arg = bad.to_str().unwrap();
+    let args = ["synth", "indoor", "--print-config", "--config", bad_arg];
+    run_expect(&args, 2, &["bad.toml"]);
 }
 
 fn demo_leftovers(tmp: &Path) -> Vec<PathBuf> {
@@ -445,15 +385,16 @@ fn demo_leftovers(tmp: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
+/// `d3former ARGS` with `TMPDIR=tmp`, where the demo makes its temporary folder.
+fn demo(tmp: &Path, args: &[&str]) -> Output {
+    command(args).env("TMPDIR", tmp).output().unwrap()
+}
+
 #[test]
 fn demo_removes_its_temp_folder_and_keeps_an_out_folder() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = Command::new(d3former_bin())
-        .args(["demo", "--ransac-iters", "5000"])
-        .env("TMPDIR", tmp.path())
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
+    let out = demo(tmp.path(), &["demo", "--ransac-iters", "5000"]);
+    assert_exit(&out, 0);
     assert!(stdout(&out).contains("pose error"), "{}", stdout(&out));
     assert!(
         demo_leftovers(tmp.path()).is_empty(),
@@ -469,18 +410,10 @@ fn demo_removes_its_temp_folder_and_keeps_an_out_folder() {
         "--out",
         kept.to_str().unwrap(),
     ];
-    let out = Command::new(d3former_bin())
-        .args(args)
-        .env("TMPDIR", tmp.path())
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
+    let out = demo(tmp.path(), &args);
+    assert_exit(&out, 0);
     assert!(kept.join("results.jsonl").is_file() && kept.join("pair/source.npy").is_file());
-    let again = Command::new(d3former_bin())
-        .args(args)
-        .env("TMPDIR", tmp.path())
-        .output()
-        .unwrap();
+    let again = demo(tmp.path(), &args);
     assert_eq!(
         again.status.code(),
         Some(2),

@@ -15,7 +15,10 @@ use std::process::{Command, Output};
 use d3former_common::io::{read_npy_cloud, write_npy_cloud, write_npy_f64};
 use d3former_common::{PointCloud, Transform};
 use serde_json::Value;
-use support::{real, run, stderr, stdout};
+use support::{
+    assert_exit, assert_stderr_has, launch_args, real, register_json, run, run_expect, stderr,
+    stdout,
+};
 
 const PAIR: &str = "3dmatch-redkitchen-0-6";
 const ITERS: &str = "5000";
@@ -36,6 +39,16 @@ fn python_ready() -> bool {
         eprintln!("skipping: python3 with {PY_MODULES} is not installed (pip install mcap mcap-ros2-support ...)");
     }
     ok
+}
+
+/// The start of a test that needs the Python side: `None` (skip) without it, else the real
+/// pair's source and target and a scratch folder.
+fn python_case() -> Option<(PathBuf, PathBuf, tempfile::TempDir)> {
+    if !python_ready() {
+        return None;
+    }
+    let (s, t) = pair();
+    Some((s, t, tempfile::tempdir().unwrap()))
 }
 
 fn fixture(name: &str) -> PathBuf {
@@ -80,18 +93,30 @@ fn read_mcap(path: &Path) -> Value {
     serde_json::from_slice(&out.stdout).expect("read_mcap.py prints JSON")
 }
 
+/// The real pair's clouds: source and target.
+fn pair() -> (PathBuf, PathBuf) {
+    (
+        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
+        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
+    )
+}
+
 fn launch(input: &Path, output: &Path, extra: &[&str]) -> Output {
-    let mut args = vec![
-        "launch",
-        "--input",
-        input.to_str().unwrap(),
-        "--output",
-        output.to_str().unwrap(),
-        "--ransac-iters",
-        ITERS,
-    ];
-    args.extend_from_slice(extra);
-    run(&args)
+    let extra = [&["--ransac-iters", ITERS][..], extra].concat();
+    run(&launch_args(input, output, &extra))
+}
+
+/// [`launch`], checked to exit 0.
+fn launch_ok(input: &Path, output: &Path, extra: &[&str]) -> Output {
+    let out = launch(input, output, extra);
+    assert!(out.status.success(), "launch failed:\n{}", stderr(&out));
+    out
+}
+
+/// A JSON array of numbers.
+fn numbers(v: &Value) -> Vec<f64> {
+    let a = v.as_array().unwrap_or_else(|| panic!("not an array: {v}"));
+    a.iter().map(|x| x.as_f64().expect("number")).collect()
 }
 
 fn matrix(v: &Value) -> [[f64; 4]; 4] {
@@ -99,20 +124,40 @@ fn matrix(v: &Value) -> [[f64; 4]; 4] {
     std::array::from_fn(|r| std::array::from_fn(|c| rows[r][c].as_f64().expect("number")))
 }
 
-/// `register --json` of one pair.
+/// `register --json` of one pair, however it exits.
+fn register_out(source: &Path, target: &Path, extra: &[&str]) -> Output {
+    register_json(source, target, ITERS, extra)
+}
+
+/// [`register_out`], checked to exit 0: its JSON.
 fn register(source: &Path, target: &Path, extra: &[&str]) -> Value {
-    let mut args = vec![
-        "register",
-        source.to_str().unwrap(),
-        target.to_str().unwrap(),
-        "--ransac-iters",
-        ITERS,
-        "--json",
-    ];
-    args.extend_from_slice(extra);
-    let out = run(&args);
+    let out = register_out(source, target, extra);
     assert!(out.status.success(), "register failed: {}", stderr(&out));
     serde_json::from_str(stdout(&out).trim()).unwrap()
+}
+
+/// Each `cuts` prefix of `bytes`, named by its length: truncated copies of a good file.
+fn truncations(bytes: &[u8], cuts: &[usize]) -> Vec<(String, Vec<u8>)> {
+    cuts.iter()
+        .map(|&k| (format!("cut at {k}"), bytes[..k].to_vec()))
+        .collect()
+}
+
+/// A damaged input (`what`, written to `file`) was refused: exit 2, no panic, and an error
+/// naming the file and, where `positioned` says so, where in it.
+fn assert_refused(out: &Output, what: &str, file: &str, positioned: impl Fn(&str) -> bool) {
+    let err = stderr(out);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{what}: exit {:?}\n{err}",
+        out.status.code()
+    );
+    assert!(!err.contains("panicked"), "{what}: {err}");
+    assert!(
+        err.contains(file) && positioned(&err),
+        "{what}: no file and position in {err}"
+    );
 }
 
 fn jsonl(path: &Path) -> Vec<Value> {
@@ -155,20 +200,15 @@ fn ros2_nan_slots(n: usize) -> usize {
 
 #[test]
 fn mcap_from_python_writers_registers_like_register_and_the_output_reads_back_in_python() {
-    if !python_ready() {
+    let Some((s, t, dir)) = python_case() else {
         return;
-    }
-    let (t, s) = (
-        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
-        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
-    );
+    };
     // Messages t, s, t: pair 0 registers s onto t, pair 1 t onto s.
     let expected = [register(&s, &t, &[]), register(&t, &s, &[])];
     let sizes = [
         read_npy_cloud(&t).unwrap().len(),
         read_npy_cloud(&s).unwrap().len(),
     ];
-    let dir = tempfile::tempdir().unwrap();
     for kind in ["foxglove-protobuf", "foxglove-json", "ros2"] {
         let input = dir.path().join(format!("{kind}.mcap"));
         make_mcap(kind, &input, &[&t, &s, &t], None);
@@ -233,24 +273,13 @@ fn mcap_from_python_writers_registers_like_register_and_the_output_reads_back_in
                 Some((i as u64 + 2) * 1_000_000_000),
                 "the source scan's time"
             );
-            let tr: Vec<f64> = m["translation"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_f64().unwrap())
-                .collect();
+            let tr = numbers(&m["translation"]);
             assert_eq!(
                 tr,
                 [t[0][3], t[1][3], t[2][3]],
                 "{kind} pair {i}: translation"
             );
-            let q: Vec<f64> = m["rotation"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_f64().unwrap())
-                .collect();
-            let r = quat_matrix(&q);
+            let r = quat_matrix(&numbers(&m["rotation"]));
             for a in 0..3 {
                 for b in 0..3 {
                     assert!(
@@ -283,19 +312,13 @@ fn mcap_from_python_writers_registers_like_register_and_the_output_reads_back_in
 
 #[test]
 fn a_bad_message_is_an_error_line_naming_topic_and_sequence_and_the_run_goes_on() {
-    if !python_ready() {
+    let Some((s, t, dir)) = python_case() else {
         return;
-    }
-    let (t, s) = (
-        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
-        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
-    );
-    let dir = tempfile::tempdir().unwrap();
+    };
     let input = dir.path().join("bad.mcap");
     make_mcap("ros2", &input, &[&t, &s, &t, &s], Some(2));
     let out_dir = dir.path().join("out");
-    let out = launch(&input, &out_dir, &[]);
-    assert!(out.status.success(), "launch failed:\n{}", stderr(&out));
+    let out = launch_ok(&input, &out_dir, &[]);
     let lines = jsonl(&out_dir.join("results.jsonl"));
     assert_eq!(lines.len(), 3);
     assert!(lines[0].get("error").is_none(), "{}", lines[0]);
@@ -320,15 +343,10 @@ fn a_bad_message_is_an_error_line_naming_topic_and_sequence_and_the_run_goes_on(
         2,
         "{tum}"
     );
-    assert!(
-        stderr(&out).contains("trajectory: pair 1 failed"),
-        "{}",
-        stderr(&out)
-    );
+    assert_stderr_has(&out, &["trajectory: pair 1 failed"]);
     // The first message bad: the scene is detected from the first pair that loads.
     make_mcap("ros2", &input, &[&t, &s, &t], Some(0));
-    let out = launch(&input, &dir.path().join("out0"), &[]);
-    assert!(out.status.success(), "launch failed:\n{}", stderr(&out));
+    launch_ok(&input, &dir.path().join("out0"), &[]);
     let lines = jsonl(&dir.path().join("out0").join("results.jsonl"));
     let mut errors: Vec<bool> = vec![false; 2];
     for l in &lines {
@@ -339,41 +357,31 @@ fn a_bad_message_is_an_error_line_naming_topic_and_sequence_and_the_run_goes_on(
 
 #[test]
 fn truncated_and_lying_mcap_files_exit_2_with_file_and_byte() {
-    if !python_ready() {
+    let Some((s, t, dir)) = python_case() else {
         return;
-    }
-    let (t, s) = (
-        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
-        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
-    );
-    let dir = tempfile::tempdir().unwrap();
+    };
     let good = dir.path().join("good.mcap");
     make_mcap("foxglove-protobuf", &good, &[&t, &s], None);
     // A topic that is not there, or --topic on a folder: usage errors naming what exists.
     let out = launch(&good, &dir.path().join("out"), &["--topic", "/nope"]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(
-        stderr(&out).contains("no topic \"/nope\" (point-cloud topics: [\"/points\"])"),
-        "{}",
-        stderr(&out)
+    assert_exit(&out, 2);
+    assert_stderr_has(
+        &out,
+        &["no topic \"/nope\" (point-cloud topics: [\"/points\"])"],
     );
     let out = launch(
         &real(PAIR),
         &dir.path().join("out"),
         &["--topic", "/points"],
     );
-    assert_eq!(out.status.code(), Some(2));
-    assert!(
-        stderr(&out).contains("--topic is for an .mcap input"),
-        "{}",
-        stderr(&out)
-    );
+    assert_exit(&out, 2);
+    assert_stderr_has(&out, &["--topic is for an .mcap input"]);
     let bytes = std::fs::read(&good).unwrap();
     let n = bytes.len();
-    let mut cases: Vec<(String, Vec<u8>)> = [0, 5, 8, 12, 40, n / 3, n / 2, n - 40, n - 9, n - 1]
-        .iter()
-        .map(|&k| (format!("cut at {k}"), bytes[..k].to_vec()))
-        .collect();
+    let mut cases = truncations(
+        &bytes,
+        &[0, 5, 8, 12, 40, n / 3, n / 2, n - 40, n - 9, n - 1],
+    );
     let mut magic = bytes.clone();
     magic[1] = b'X';
     cases.push(("bad magic".into(), magic));
@@ -394,18 +402,7 @@ fn truncated_and_lying_mcap_files_exit_2_with_file_and_byte() {
         let path = dir.path().join("damaged.mcap");
         std::fs::write(&path, &data).unwrap();
         let out = launch(&path, &dir.path().join("out"), &[]);
-        let err = stderr(&out);
-        assert_eq!(
-            out.status.code(),
-            Some(2),
-            "{what}: exit {:?}\n{err}",
-            out.status.code()
-        );
-        assert!(!err.contains("panicked"), "{what}: {err}");
-        assert!(
-            err.contains("damaged.mcap") && err.contains("byte "),
-            "{what}: no file and position in {err}"
-        );
+        assert_refused(&out, &what, "damaged.mcap", |e| e.contains("byte "));
     }
 }
 
@@ -440,8 +437,7 @@ fn a_scan_folder_is_paired_in_natural_order_and_gets_kitti_and_tum_trajectories(
     }
     std::fs::write(scans.join("notes.txt"), "not a scan\n").unwrap();
     let out_dir = dir.path().join("out");
-    let out = launch(&scans, &out_dir, &[]);
-    assert!(out.status.success(), "launch failed:\n{}", stderr(&out));
+    launch_ok(&scans, &out_dir, &[]);
     let lines = jsonl(&out_dir.join("results.jsonl"));
     let mut pairs: Vec<(u64, String, String)> = lines
         .iter()
@@ -499,10 +495,7 @@ fn a_scan_folder_is_paired_in_natural_order_and_gets_kitti_and_tum_trajectories(
 
 #[test]
 fn other_formats_and_nan_points_register_like_the_npy() {
-    let (s, t) = (
-        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
-        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
-    );
+    let (s, t) = pair();
     let reference = register(&s, &t, &[]);
     let src = read_npy_cloud(&s).unwrap();
     let dir = tempfile::tempdir().unwrap();
@@ -545,33 +538,16 @@ fn other_formats_and_nan_points_register_like_the_npy() {
     let n_nan = (0..src.len()).filter(|i| i % 50 == 7).count();
     let nan = dir.path().join("source_nan.npy");
     write_npy_f64(&nan, &[with_nan.len() / 3, 3], &with_nan).unwrap();
-    let out = run(&[
-        "register",
-        nan.to_str().unwrap(),
-        t.to_str().unwrap(),
-        "--ransac-iters",
-        ITERS,
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains(&format!("dropped {n_nan} NaN / infinite points")),
-        "{}",
-        stderr(&out)
-    );
+    let out = register_out(&nan, &t, &[]);
+    assert_exit(&out, 0);
+    assert_stderr_has(&out, &[&format!("dropped {n_nan} NaN / infinite points")]);
     let v: Value = serde_json::from_str(stdout(&out).trim()).unwrap();
     assert_eq!(v["T_target_source"], reference["T_target_source"]);
-    let strict = run(&[
-        "register",
-        nan.to_str().unwrap(),
-        t.to_str().unwrap(),
-        "--strict",
-    ]);
-    assert_eq!(strict.status.code(), Some(2));
-    assert!(
-        stderr(&strict).contains("source_nan.npy: point 7: coordinate NaN"),
-        "{}",
-        stderr(&strict)
+    let (nan, t) = (nan.to_str().unwrap(), t.to_str().unwrap());
+    run_expect(
+        &["register", nan, t, "--strict"],
+        2,
+        &["source_nan.npy: point 7: coordinate NaN"],
     );
 }
 
@@ -582,25 +558,27 @@ fn make_scan(args: &[&str]) {
     python(&all);
 }
 
+/// `{name}.{kind}` (LAS or LAZ by laspy) in `dir` from `source`'s points, and beside it
+/// `{name}_{kind}.npy`, the same points as read back from it.
+fn make_las(dir: &Path, kind: &str, name: &str, source: &Path) -> (PathBuf, PathBuf) {
+    let scan = dir.join(format!("{name}.{kind}"));
+    let same = dir.join(format!("{name}_{kind}.npy"));
+    make_scan(&[
+        kind,
+        scan.to_str().unwrap(),
+        source.to_str().unwrap(),
+        same.to_str().unwrap(),
+    ]);
+    (scan, same)
+}
+
 #[test]
 fn las_and_laz_by_laspy_and_e57_by_libe57format_register_like_the_same_points_in_npy() {
-    if !python_ready() {
+    let Some((s, t, dir)) = python_case() else {
         return;
-    }
-    let (s, t) = (
-        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
-        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
-    );
-    let dir = tempfile::tempdir().unwrap();
+    };
     for kind in ["las", "laz"] {
-        let scan = dir.path().join(format!("source.{kind}"));
-        let same = dir.path().join(format!("source_{kind}.npy"));
-        make_scan(&[
-            kind,
-            scan.to_str().unwrap(),
-            s.to_str().unwrap(),
-            same.to_str().unwrap(),
-        ]);
+        let (scan, same) = make_las(dir.path(), kind, "source", &s);
         let (a, b) = (register(&scan, &t, &[]), register(&same, &t, &[]));
         assert_eq!(
             a["T_target_source"], b["T_target_source"],
@@ -619,25 +597,12 @@ fn las_and_laz_by_laspy_and_e57_by_libe57format_register_like_the_same_points_in
 
 #[test]
 fn truncated_and_lying_las_laz_and_e57_exit_2_with_file_and_byte() {
-    if !python_ready() {
+    let Some((s, t, dir)) = python_case() else {
         return;
-    }
-    let (s, t) = (
-        real(&format!("{PAIR}/source_cloud_bin_6.npy")),
-        real(&format!("{PAIR}/target_cloud_bin_0.npy")),
-    );
-    let dir = tempfile::tempdir().unwrap();
+    };
     let mut files = Vec::new();
     for kind in ["las", "laz"] {
-        let scan = dir.path().join(format!("good.{kind}"));
-        let same = dir.path().join(format!("same_{kind}.npy"));
-        make_scan(&[
-            kind,
-            scan.to_str().unwrap(),
-            s.to_str().unwrap(),
-            same.to_str().unwrap(),
-        ]);
-        files.push(scan);
+        files.push(make_las(dir.path(), kind, "good", &s).0);
     }
     let e57 = dir.path().join("good.e57");
     make_scan(&["e57", e57.to_str().unwrap(), s.to_str().unwrap()]);
@@ -646,11 +611,10 @@ fn truncated_and_lying_las_laz_and_e57_exit_2_with_file_and_byte() {
         let ext = good.extension().unwrap().to_str().unwrap().to_string();
         let bytes = std::fs::read(&good).unwrap();
         let n = bytes.len();
-        let mut cases: Vec<(String, Vec<u8>)> =
-            [0, 3, 47, 100, 226, 300, 1000, n / 2, n - 20, n - 1]
-                .iter()
-                .map(|&k| (format!("cut at {k}"), bytes[..k].to_vec()))
-                .collect();
+        let mut cases = truncations(
+            &bytes,
+            &[0, 3, 47, 100, 226, 300, 1000, n / 2, n - 20, n - 1],
+        );
         let mut lying = bytes.clone();
         if ext == "e57" {
             // Physical length (u64 at 16) far beyond the file; then an XML section past the end.
@@ -668,19 +632,13 @@ fn truncated_and_lying_las_laz_and_e57_exit_2_with_file_and_byte() {
             let path = dir.path().join(format!("damaged.{ext}"));
             std::fs::write(&path, &data).unwrap();
             let out = run(&["register", path.to_str().unwrap(), t.to_str().unwrap()]);
-            let err = stderr(&out);
-            assert_eq!(
-                out.status.code(),
-                Some(2),
-                "{ext} {what}: exit {:?}\n{err}",
-                out.status.code()
-            );
-            assert!(!err.contains("panicked"), "{ext} {what}: {err}");
             // The position: a byte offset, or for LAZ (decoded by the laz crate) a point index.
-            let at = err.contains("byte ") || (ext == "laz" && err.contains("point "));
-            assert!(
-                err.contains(&format!("damaged.{ext}")) && at,
-                "{ext} {what}: no file and position in {err}"
+            let at = |e: &str| e.contains("byte ") || (ext == "laz" && e.contains("point "));
+            assert_refused(
+                &out,
+                &format!("{ext} {what}"),
+                &format!("damaged.{ext}"),
+                at,
             );
         }
     }
@@ -705,10 +663,8 @@ fn the_las_inputs_that_crashed_the_fuzzer_exit_2_without_a_panic() {
         std::fs::copy(entry.path(), &path).unwrap();
         let p = path.to_str().unwrap();
         let out = run(&["register", p, p]);
-        let err = stderr(&out);
-        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
-        assert!(!err.contains("panicked"), "{name}: {err}");
-        assert!(err.contains(&format!("{name}.{ext}")), "{name}: {err}");
+        // The file is named; these inputs need not say where in it.
+        assert_refused(&out, &name, &format!("{name}.{ext}"), |_| true);
         n += 1;
     }
     assert!(n >= 7, "only {n} regression inputs");

@@ -2,25 +2,16 @@
 
 mod support;
 
-use support::{assemble_real_benchmark as assemble, eval_json, json, run, stderr};
+use support::{
+    assemble_real_benchmark as assemble, assert_exit, assert_stderr_has, command, eval_args,
+    eval_json, eval_out, json, run_expect,
+};
 
 #[test]
 fn fpfh_eval_on_the_real_pair_reports_rr_and_per_pair_records() {
     let dir = tempfile::tempdir().unwrap();
     assemble(dir.path());
-    let root = dir.path().to_str().unwrap();
-    let out = run(&[
-        "eval",
-        "--benchmark",
-        "3dmatch",
-        "--root",
-        root,
-        "--method",
-        "fpfh",
-        "--json",
-        "-",
-    ]);
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    let out = eval_out(dir.path(), "fpfh", &[]);
     let v = json(&out);
     assert_eq!(v["benchmark"], "3dmatch");
     assert_eq!(v["pairs"], 1, "{v}");
@@ -36,11 +27,7 @@ fn fpfh_eval_on_the_real_pair_reports_rr_and_per_pair_records() {
     assert!(rec["rmse2"].as_f64().unwrap() < 0.04, "{rec}");
     assert!(rec["ir"].as_f64().unwrap() > 0.05, "{rec}");
     // The table goes to stderr, one row per scene plus the mean.
-    assert!(
-        stderr(&out).contains("7-scenes-redkitchen"),
-        "{}",
-        stderr(&out)
-    );
+    assert_stderr_has(&out, &["7-scenes-redkitchen"]);
 }
 
 #[test]
@@ -54,15 +41,12 @@ fn eval_on_a_broken_layout_exits_2() {
     let text = std::fs::read_to_string(&gt).unwrap();
     let cut: String = text.lines().take(3).map(|l| format!("{l}\n")).collect();
     std::fs::write(&gt, cut).unwrap();
-    let out = run(&[
-        "eval",
-        "--benchmark",
-        "3dmatch",
-        "--root",
-        dir.path().to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(2), "stderr: {}", stderr(&out));
-    assert!(stderr(&out).contains("gt.log"), "{}", stderr(&out));
+    let root = dir.path().to_str().unwrap();
+    run_expect(
+        &["eval", "--benchmark", "3dmatch", "--root", root],
+        2,
+        &["gt.log"],
+    );
 }
 
 #[test]
@@ -86,34 +70,15 @@ fn fpfh_samples_keep_a_seeded_subset_of_the_correspondences() {
 fn learned_eval_reports_pir_and_the_repeatability_curve() {
     let dir = tempfile::tempdir().unwrap();
     assemble(dir.path());
-    let root = dir.path().to_str().unwrap();
     let png = dir.path().join("kr.png");
+    let extra = ["--samples", "250,1000", "--kr-plot", png.to_str().unwrap()];
     // Without a font (as on a bare machine) the plot is still written, without text.
-    let out = std::process::Command::new(support::d3former_bin())
-        .args([
-            "eval",
-            "--benchmark",
-            "3dmatch",
-            "--root",
-            root,
-            "--method",
-            "learned",
-            "--samples",
-            "250,1000",
-            "--kr-plot",
-            png.to_str().unwrap(),
-            "--json",
-            "-",
-        ])
+    let out = command(&eval_args(dir.path(), "learned", &extra))
         .env("D3FORMER_FONT", "none")
         .output()
         .unwrap();
-    assert!(
-        stderr(&out).contains("drawn without text"),
-        "{}",
-        stderr(&out)
-    );
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    assert_stderr_has(&out, &["drawn without text"]);
+    assert_exit(&out, 0);
     let v = json(&out);
     for run in v["runs"].as_array().unwrap() {
         let pir = run["pir"].as_f64().unwrap();

@@ -32,8 +32,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use support::{
-    d3former_bin, lines, parse, planned_by_pair, random_weights, real, register_learned_real, run,
-    stderr, stdout, synth_pair_count, synth_set, t_text,
+    assert_contains_all, d3former_bin, launch_args, lines, parse, planned_by_pair, random_weights,
+    real, register_learned_real, run_ok, stderr, stdout, synth_pair_count, synth_set, t_text,
 };
 
 const PAIR: &str = support::REAL_PAIR;
@@ -326,13 +326,15 @@ fn a_pipeline_with_stages_on_another_host_equals_register_bit_for_bit() {
         );
         // The messages did cross: the launcher's link table counts frames both ways, the
         // stage table has the link's timing and the trace a track for it.
-        assert!(
-            log.contains("fedl in from b") && log.contains("pairs out"),
-            "{placed:?}: no link table in the launcher's log:\n{log}"
+        assert_contains_all(
+            &log,
+            &["fedl in from b", "pairs out"],
+            &format!("{placed:?}: no link table in the launcher's log"),
         );
-        assert!(
-            log.contains("link_fedl "),
-            "{placed:?}: no link_fedl row:\n{log}"
+        assert_contains_all(
+            &log,
+            &["link_fedl "],
+            &format!("{placed:?}: no link_fedl row"),
         );
         let trace = std::fs::read_to_string(&trace).unwrap();
         assert!(
@@ -348,18 +350,8 @@ fn a_pipeline_with_stages_on_another_host_equals_register_bit_for_bit() {
 /// on one host.
 fn one_host_run_with(dir: &Path, root: &Path, extra: &[&str]) -> BTreeMap<u64, String> {
     let out = dir.join("one-host");
-    let mut args = vec![
-        "launch",
-        "--input",
-        root.to_str().unwrap(),
-        "--output",
-        out.to_str().unwrap(),
-        "--no-progress",
-        "--force",
-    ];
-    args.extend_from_slice(extra);
-    let r = run(&args);
-    assert!(r.status.success(), "one-host launch: {}", stderr(&r));
+    let extra = [&["--no-progress", "--force"][..], extra].concat();
+    run_ok(&launch_args(root, &out, &extra));
     outcomes(&out.join("results.jsonl"))
 }
 
@@ -411,6 +403,16 @@ fn assert_every_pair_once(results: &Path, expected: &BTreeMap<u64, String>, what
     }
 }
 
+/// What a faulted run left: the launcher's and the node's logs, the result lines, and the
+/// hosts and files, kept until the test is over (an injector may still run in host b).
+struct Finished {
+    log: String,
+    node: String,
+    lines: Vec<String>,
+    _net: Net,
+    _dir: tempfile::TempDir,
+}
+
 /// A fault test's setup: a generated 8-pair set, random weights, the one-host run's
 /// outcomes, the node up, and the learned pipeline launched with `fedl` on host b and the
 /// source at 2 pairs/s (so that a fault lands mid-stream); returns after the first line.
@@ -455,21 +457,28 @@ impl Faulted {
         self.out.join("results.jsonl")
     }
 
-    /// Waits for the launcher; panics with both logs unless it succeeded.
-    fn finish(
-        self,
-    ) -> (
-        Net,
-        String,
-        BTreeMap<u64, String>,
-        PathBuf,
-        tempfile::TempDir,
-    ) {
+    /// The pipeline id, from the launcher's process list.
+    fn pipeline(&self) -> String {
+        let pids = std::fs::read_to_string(self.out.join("results.pids.json")).unwrap();
+        let pids: Value = serde_json::from_str(&pids).unwrap();
+        pids["pipeline"].as_str().unwrap().to_string()
+    }
+
+    /// Waits for the launcher; panics with both logs unless it succeeded, and unless every
+    /// planned pair has the one-host run's outcome (`what` names the fault).
+    fn finish(self, what: &str) -> Finished {
         let results = self.results();
         let (status, log) = wait(self.child, &self.log);
         let node = std::fs::read_to_string(&self.node_log).unwrap_or_default();
         assert!(status.success(), "launch failed:\n{log}\nnode:\n{node}");
-        (self.net, log, self.expected, results, self.dir)
+        assert_every_pair_once(&results, &self.expected, what);
+        Finished {
+            log,
+            node,
+            lines: lines(&results),
+            _net: self.net,
+            _dir: self.dir,
+        }
     }
 }
 
@@ -483,12 +492,12 @@ fn the_remote_node_killed_mid_stream_and_started_again_leaves_one_result_per_pai
     std::thread::sleep(Duration::from_secs(2));
     let node_log = f.node_log.clone();
     f.net.start_node(&node_log);
-    let (_net, log, expected, results, _dir) = f.finish();
-    assert!(
-        log.contains("node b is gone") && log.contains("node b back"),
-        "the launcher did not see the node go and come back:\n{log}"
+    let done = f.finish("node killed");
+    assert_contains_all(
+        &done.log,
+        &["node b is gone", "node b back"],
+        "the launcher did not see the node go and come back",
     );
-    assert_every_pair_once(&results, &expected, "node killed");
 }
 
 #[test]
@@ -496,23 +505,18 @@ fn a_remote_stage_killed_mid_stream_is_restarted_by_its_node() {
     let Some(f) = Faulted::start("remote_stage_sigkill", "lossless") else {
         return;
     };
-    let pids: Value =
-        serde_json::from_str(&std::fs::read_to_string(f.out.join("results.pids.json")).unwrap())
-            .unwrap();
-    let pipeline = pids["pipeline"].as_str().unwrap().to_string();
+    let pipeline = f.pipeline();
     // The fedl process on host b (same pid namespace: the hosts differ in network and mounts).
     let pid =
         stage_pid(&pipeline, "fedl").unwrap_or_else(|| panic!("no fedl process of {pipeline}"));
     // SAFETY: kill(2) on a stage process of this test's pipeline.
     unsafe { libc::kill(pid, libc::SIGKILL) };
-    let node_log = f.node_log.clone();
-    let (_net, _log, expected, results, _dir) = f.finish();
-    let node = std::fs::read_to_string(node_log).unwrap();
-    assert!(
-        node.contains("stage fedl #0 exited") && node.contains("restart 1"),
-        "the node did not restart its stage:\n{node}"
+    let done = f.finish("remote stage killed");
+    assert_contains_all(
+        &done.node,
+        &["stage fedl #0 exited", "restart 1"],
+        "the node did not restart its stage",
     );
-    assert_every_pair_once(&results, &expected, "remote stage killed");
 }
 
 #[test]
@@ -524,13 +528,12 @@ fn the_link_down_for_5_s_delays_the_results_and_loses_none() {
     std::thread::sleep(Duration::from_secs(5));
     let during = lines(&f.results()).len();
     f.net.link(true);
-    let (_net, _log, expected, results, _dir) = f.finish();
+    let n = f.expected.len();
+    f.finish("link down 5 s");
     assert!(
-        during < expected.len(),
-        "the stream was over before the link came back ({during} of {} lines)",
-        expected.len()
+        during < n,
+        "the stream was over before the link came back ({during} of {n} lines)"
     );
-    assert_every_pair_once(&results, &expected, "link down 5 s");
 }
 
 #[test]
@@ -541,10 +544,7 @@ fn a_malformed_message_that_crosses_hosts_becomes_an_error_record() {
     // The injector runs on host b inside the node's namespaces (its /dev/shm) and sends, on
     // `fedl` (fedl on b -> rkdl on a: it crosses the link), a message whose tensor table
     // points past its payload.
-    let pids: Value =
-        serde_json::from_str(&std::fs::read_to_string(f.out.join("results.pids.json")).unwrap())
-            .unwrap();
-    let pipeline = pids["pipeline"].as_str().unwrap();
+    let pipeline = f.pipeline();
     let spec = f.net.tmp[1]
         .path()
         .join(format!("d3former-part-{pipeline}-b"))
@@ -575,14 +575,14 @@ fn a_malformed_message_that_crosses_hosts_becomes_an_error_record() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn nsenter d3former debug inject");
-    let (_net, _log, expected, results, _dir) = f.finish();
+    let done = f.finish("malformed message");
+    let all = &done.lines;
     let inject = inject.wait_with_output().unwrap();
     assert!(
         inject.status.success(),
         "inject failed: {}",
         String::from_utf8_lossy(&inject.stderr)
     );
-    let all = lines(&results);
     let bad = all
         .iter()
         .map(|l| parse(l))
@@ -594,7 +594,6 @@ fn a_malformed_message_that_crosses_hosts_becomes_an_error_record() {
         err.contains("fedl") && err.contains("beyond payload"),
         "{err}"
     );
-    assert_every_pair_once(&results, &expected, "malformed message");
 }
 
 /// Live mode across hosts: a source far faster than the pipeline; stale frames are dropped

@@ -4,28 +4,27 @@
 
 mod support;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use support::{json, real, run, stderr};
+use support::{
+    assert_exit, assert_stderr_has, json, real, real_pair_args, run, run_json, stderr, weights_init,
+};
 
 fn init_weights(dir: &Path, preset: &str) -> String {
     let file = dir.join(format!("{preset}.safetensors"));
-    let out = run(&[
-        "weights",
-        "init",
-        "--preset",
-        preset,
-        "--seed",
-        "3",
-        "--out",
-        file.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "weights init {preset}: {}",
-        stderr(&out)
-    );
+    weights_init(&file, preset, "3");
     file.to_str().unwrap().to_string()
+}
+
+/// The real 3DMatch pair: source, target, ground truth.
+fn threedmatch() -> [PathBuf; 3] {
+    real_pair_args().map(PathBuf::from)
+}
+
+/// The real LiDAR pair: source, target, ground truth.
+fn lidar() -> [PathBuf; 3] {
+    let r = real("lidar-urban-pair");
+    ["source.pcd", "target.pcd", "T_target_source.txt"].map(|f| r.join(f))
 }
 
 fn register(
@@ -64,7 +63,7 @@ fn register(
     }
 }
 
-fn check_preset(preset: &str, src: &Path, tgt: &Path, gt: &Path, estimators: &[&str]) {
+fn check_preset(preset: &str, [src, tgt, gt]: &[PathBuf; 3], estimators: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
     let model = init_weights(dir.path(), preset);
     for &e in estimators {
@@ -110,56 +109,25 @@ fn check_preset(preset: &str, src: &Path, tgt: &Path, gt: &Path, estimators: &[&
 
 #[test]
 fn indoor_small_random_weights_every_estimator() {
-    let r = real("3dmatch-redkitchen-0-6");
-    check_preset(
-        "indoor-small",
-        &r.join("source_cloud_bin_6.npy"),
-        &r.join("target_cloud_bin_0.npy"),
-        &r.join("T_target_source.txt"),
-        &["svd", "lgr", "ransac"],
-    );
+    check_preset("indoor-small", &threedmatch(), &["svd", "lgr", "ransac"]);
 }
 
 #[test]
 fn threedmatch_random_weights() {
-    let r = real("3dmatch-redkitchen-0-6");
-    check_preset(
-        "3dmatch",
-        &r.join("source_cloud_bin_6.npy"),
-        &r.join("target_cloud_bin_0.npy"),
-        &r.join("T_target_source.txt"),
-        &["lgr"],
-    );
+    check_preset("3dmatch", &threedmatch(), &["lgr"]);
 }
 
 #[test]
 fn outdoor_presets_random_weights_on_the_lidar_pair() {
-    let r = real("lidar-urban-pair");
     for preset in ["outdoor-small", "kitti"] {
-        check_preset(
-            preset,
-            &r.join("source.pcd"),
-            &r.join("target.pcd"),
-            &r.join("T_target_source.txt"),
-            &["lgr", "ransac"],
-        );
+        check_preset(preset, &lidar(), &["lgr", "ransac"]);
     }
 }
 
 /// `register SOURCE TARGET --method learned EXTRA..` on the real 3DMatch pair.
 fn learned_on_real_3dmatch_pair(extra: &[&str]) -> std::process::Output {
-    let r = real("3dmatch-redkitchen-0-6");
-    let (src, tgt) = (
-        r.join("source_cloud_bin_6.npy"),
-        r.join("target_cloud_bin_0.npy"),
-    );
-    let mut args = vec![
-        "register",
-        src.to_str().unwrap(),
-        tgt.to_str().unwrap(),
-        "--method",
-        "learned",
-    ];
+    let [src, tgt, _] = real_pair_args();
+    let mut args = vec!["register", &src, &tgt, "--method", "learned"];
     args.extend_from_slice(extra);
     run(&args)
 }
@@ -169,19 +137,16 @@ fn a_model_of_the_wrong_preset_is_bad_input() {
     let dir = tempfile::tempdir().unwrap();
     let model = init_weights(dir.path(), "indoor-small");
     let out = learned_on_real_3dmatch_pair(&["--model", &model, "--preset", "outdoor-small"]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains(&model),
-        "the error names the file: {}",
-        stderr(&out)
-    );
+    assert_exit(&out, 2);
+    // The error names the file.
+    assert_stderr_has(&out, &[&model]);
 }
 
 /// The shipped model is embedded: `--method learned` needs no `--model`.
 #[test]
 fn the_embedded_indoor_model_runs_without_model_flag() {
     let out = learned_on_real_3dmatch_pair(&["--estimator", "lgr", "--json"]);
-    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert_exit(&out, 0);
     let v = json(&out);
     assert_eq!(v["method"], "learned");
     assert!(v["num_correspondences"].as_u64().unwrap() >= 3, "{v}");
@@ -191,27 +156,20 @@ fn the_embedded_indoor_model_runs_without_model_flag() {
 /// RTE < 2 m; measured RRE ~0.2 deg) with both LGR and RANSAC, with no `--model`.
 #[test]
 fn the_embedded_outdoor_model_registers_the_lidar_pair() {
-    let r = real("lidar-urban-pair");
-    let (src, tgt, gt) = (
-        r.join("source.pcd"),
-        r.join("target.pcd"),
-        r.join("T_target_source.txt"),
-    );
+    let [src, tgt, gt] = lidar().map(|p| p.display().to_string());
     for estimator in ["lgr", "ransac"] {
-        let out = run(&[
+        let v = run_json(&[
             "register",
-            src.to_str().unwrap(),
-            tgt.to_str().unwrap(),
+            &src,
+            &tgt,
             "--method",
             "learned",
             "--estimator",
             estimator,
             "--gt",
-            gt.to_str().unwrap(),
+            &gt,
             "--json",
         ]);
-        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-        let v = json(&out);
         assert_eq!(v["scene"], "outdoor", "{v}");
         let (rre, rte) = (v["rre_deg"].as_f64().unwrap(), v["rte_m"].as_f64().unwrap());
         assert!(
@@ -224,16 +182,9 @@ fn the_embedded_outdoor_model_registers_the_lidar_pair() {
 /// The shipped indoor model registers the real 3DMatch pair with RANSAC (RTE < 0.2 m).
 #[test]
 fn the_embedded_indoor_model_registers_the_3dmatch_pair_with_ransac() {
-    let r = real("3dmatch-redkitchen-0-6");
-    let gt = r.join("T_target_source.txt");
-    let out = learned_on_real_3dmatch_pair(&[
-        "--estimator",
-        "ransac",
-        "--gt",
-        gt.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let [_, _, gt] = real_pair_args();
+    let out = learned_on_real_3dmatch_pair(&["--estimator", "ransac", "--gt", &gt, "--json"]);
+    assert_exit(&out, 0);
     let v = json(&out);
     let (rre, rte) = (v["rre_deg"].as_f64().unwrap(), v["rte_m"].as_f64().unwrap());
     assert!(rre < 5.0 && rte < 0.2, "RRE {rre} deg, RTE {rte} m");

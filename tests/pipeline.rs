@@ -19,8 +19,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use support::{
-    d3former_bin, lines, parse, planned_by_pair, random_weights, real, register_learned_real, run,
-    stderr, stdout, synth_pair_count, synth_set, t_text,
+    command, d3former_bin, launch_args, lines, parse, planned_by_pair, random_weights, real,
+    register_json, register_learned_real, run, stderr, stdout, synth_pair_count, synth_set, t_text,
 };
 
 const PAIR: &str = support::REAL_PAIR;
@@ -39,16 +39,7 @@ impl Launch {
     fn start(input: &Path, out: &Path, extra: &[&str]) -> Launch {
         let log = out.with_extension("log");
         let err = std::fs::File::create(&log).unwrap();
-        let child = Command::new(d3former_bin())
-            .args([
-                "launch",
-                "--input",
-                input.to_str().unwrap(),
-                "--output",
-                out.to_str().unwrap(),
-                "--ransac-iters",
-                ITERS,
-            ])
+        let child = command(&launch_args(input, out, &["--ransac-iters", ITERS]))
             .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -102,6 +93,15 @@ impl Launch {
             (k >= n).then_some(k)
         });
         got
+    }
+
+    /// [`Launch::wait`], checked to exit 0 (`what` leads the failure, the log follows): the
+    /// results file and the log.
+    fn finish(self, what: &str) -> (PathBuf, String) {
+        let results = self.results();
+        let (status, log) = self.wait();
+        assert!(status.success(), "{what}:\n{log}");
+        (results, log)
     }
 
     fn wait(mut self) -> (ExitStatus, String) {
@@ -174,14 +174,7 @@ const SHARED_FIELDS: [&str; 8] = [
 
 /// `register --json` for one pair: `Ok(T text, its JSON)` or `Err(stderr)` when it exits 1.
 fn register(source: &Path, target: &Path) -> Result<(String, Value), String> {
-    let out = run(&[
-        "register",
-        source.to_str().unwrap(),
-        target.to_str().unwrap(),
-        "--ransac-iters",
-        ITERS,
-        "--json",
-    ]);
+    let out = register_json(source, target, ITERS, &[]);
     match out.status.code() {
         Some(0) => {
             let text = stdout(&out);
@@ -193,6 +186,26 @@ fn register(source: &Path, target: &Path) -> Result<(String, Value), String> {
             source.display(),
             stderr(&out)
         ),
+    }
+}
+
+/// A generated set in `dir` and a launch on it into `dir/NAME`, checked to succeed (`what`
+/// leads the failure): the set's root and its planned lines by pair.
+fn synth_run(dir: &Path, name: &str, what: &str) -> (PathBuf, BTreeMap<u64, String>) {
+    let root = synth_set(dir);
+    let (results, _) = Launch::start(&root, &dir.join(name), &[]).finish(what);
+    (root, planned_by_pair(&lines(&results)))
+}
+
+/// Every pair of `want` has the same outcome in `got`: the same error, or the same pose to
+/// the bit (`what` says what was done to get `got`).
+fn assert_same_outcomes(want: &BTreeMap<u64, String>, got: &BTreeMap<u64, String>, what: &str) {
+    for (pair, line) in want {
+        let other = &got[pair];
+        match parse(line).get("error") {
+            Some(err) => assert_eq!(parse(other).get("error"), Some(err), "pair {pair}"),
+            None => assert_eq!(t_text(other), t_text(line), "pair {pair}: {what}"),
+        }
     }
 }
 
@@ -239,9 +252,7 @@ fn assert_equals_register(
 fn pipeline_equals_register_bit_for_bit_on_the_real_pair() {
     let dir = tempfile::tempdir().unwrap();
     let launch = Launch::start(&real(PAIR), &dir.path().join("out"), &[]);
-    let results = launch.results();
-    let (status, log) = launch.wait();
-    assert!(status.success(), "launch failed:\n{log}");
+    let (results, _) = launch.finish("launch failed");
     let by_pair = planned_by_pair(&lines(&results));
     assert_eq!(by_pair.len(), 1, "one pair, one line");
     let v = parse(&by_pair[&0]);
@@ -258,12 +269,7 @@ fn pipeline_equals_register_bit_for_bit_on_the_real_pair() {
 #[test]
 fn pipeline_equals_register_bit_for_bit_on_a_synthetic_set() {
     let dir = tempfile::tempdir().unwrap();
-    let root = synth_set(dir.path());
-    let launch = Launch::start(&root, &dir.path().join("out"), &[]);
-    let results = launch.results();
-    let (status, log) = launch.wait();
-    assert!(status.success(), "launch failed:\n{log}");
-    let by_pair = planned_by_pair(&lines(&results));
+    let (root, by_pair) = synth_run(dir.path(), "out", "launch failed");
     let expected = synth_pair_count(&root);
     assert_eq!(
         by_pair.keys().copied().collect::<Vec<_>>(),
@@ -301,22 +307,10 @@ fn pipeline_equals_register_bit_for_bit_on_a_synthetic_set() {
             .count()
     };
     assert_eq!((count("describe"), count("match")), (2, 2), "{pids}");
-    let results = launch.results();
-    let (status, log) = launch.wait();
-    assert!(status.success(), "launch with replicas failed:\n{log}");
+    let (results, _) = launch.finish("launch with replicas failed");
     let replicated = planned_by_pair(&lines(&results));
     assert_eq!(replicated.len(), by_pair.len());
-    for (pair, line) in &by_pair {
-        let (a, b) = (parse(line), parse(&replicated[pair]));
-        match a.get("error") {
-            Some(err) => assert_eq!(b.get("error"), Some(err), "pair {pair}"),
-            None => assert_eq!(
-                t_text(&replicated[pair]),
-                t_text(line),
-                "pair {pair}: replicas changed the result"
-            ),
-        }
-    }
+    assert_same_outcomes(&by_pair, &replicated, "replicas changed the result");
 }
 
 /// The learned path as processes (source -> backbone -> fedl -> rkdl -> pose -> sink, the
@@ -361,9 +355,7 @@ fn learned_pipeline_equals_register_bit_for_bit_on_the_real_pair() {
             ["backbone", "fedl", "pose", "rkdl", "sink", "source"],
             "{name}: {pids}"
         );
-        let results = launch.results();
-        let (status, log) = launch.wait();
-        assert!(status.success(), "{name}: launch failed:\n{log}");
+        let (results, _) = launch.finish(&format!("{name}: launch failed"));
         let by_pair = planned_by_pair(&lines(&results));
         assert_eq!(by_pair.len(), 1, "{name}: one pair, one line");
         let v = parse(&by_pair[&0]);
@@ -388,17 +380,10 @@ fn learned_pipeline_equals_register_bit_for_bit_on_the_real_pair() {
     }
 }
 
-/// Pairs in the gt.log files of a 3DMatch-layout root (3 lines of header + 4 of matrix each).
-
 #[test]
 fn sigkill_of_stages_mid_stream_still_gives_one_result_per_pair() {
     let dir = tempfile::tempdir().unwrap();
-    let root = synth_set(dir.path());
-    let reference = Launch::start(&root, &dir.path().join("ref"), &[]);
-    let ref_results = reference.results();
-    let (status, log) = reference.wait();
-    assert!(status.success(), "reference run failed:\n{log}");
-    let want = planned_by_pair(&lines(&ref_results));
+    let (root, want) = synth_run(dir.path(), "ref", "reference run failed");
     let n = want.len();
     assert!(n >= 4, "the stream should have a few pairs, got {n}");
 
@@ -422,9 +407,7 @@ fn sigkill_of_stages_mid_stream_still_gives_one_result_per_pair() {
             (launch.stage_pid(stage) != pid).then_some(())
         });
     }
-    let results = launch.results();
-    let (status, log) = launch.wait();
-    assert!(status.success(), "launch failed after the kills:\n{log}");
+    let (results, log) = launch.finish("launch failed after the kills");
     assert!(
         !log.contains("re-sending unfinished pairs"),
         "recovery needed the watchdog:\n{log}"
@@ -442,17 +425,7 @@ fn sigkill_of_stages_mid_stream_still_gives_one_result_per_pair() {
         "one line per pair:\n{}",
         lines(&results).join("\n")
     );
-    for (pair, line) in &want {
-        let other = &got[pair];
-        match parse(line).get("error") {
-            Some(err) => assert_eq!(parse(other).get("error"), Some(err), "pair {pair}"),
-            None => assert_eq!(
-                t_text(other),
-                t_text(line),
-                "pair {pair} differs after the restarts"
-            ),
-        }
-    }
+    assert_same_outcomes(&want, &got, "differs after the restarts");
 }
 
 #[test]
@@ -564,17 +537,7 @@ fn interrupt_leaves_nothing(to_group: bool) {
     let n = synth_pair_count(&root);
     let got = launch.wait_lines(1);
     assert!(got < n, "the stream ended before the interrupt");
-    let shm_prefix = format!("d3f_{id}_");
-    let shm = || -> Vec<String> {
-        std::fs::read_dir("/dev/shm")
-            .map(|d| {
-                d.flatten()
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| n.starts_with(&shm_prefix))
-                    .collect()
-            })
-            .unwrap_or_default()
-    };
+    let shm = || shm_of(&id);
     let iox_root = std::env::temp_dir().join("d3former-iox2").join(&id);
     assert!(
         !shm().is_empty() && iox_root.exists(),
@@ -626,13 +589,33 @@ fn ctrl_c_to_the_process_group_leaves_no_process_and_no_shared_memory() {
 
 /// A launch on the synthetic set with `toml` as the pipeline config; returns the run and the
 /// number of planned pairs.
-fn launch_with(dir: &Path, toml: &str) -> (Launch, usize) {
+fn launch_with(dir: &Path, toml: &str, extra: &[&str]) -> (Launch, usize) {
     let root = synth_set(dir);
     let n = synth_pair_count(&root);
     let cfg = dir.join("pipeline.toml");
     std::fs::write(&cfg, toml).unwrap();
-    let launch = Launch::start(&root, &dir.join("out"), &[cfg.to_str().unwrap()]);
+    let args = [&[cfg.to_str().unwrap()][..], extra].concat();
+    let launch = Launch::start(&root, &dir.join("out"), &args);
     (launch, n)
+}
+
+/// The pipeline TOML whose pose stage is `sh -c SCRIPT` (its arguments those of the stage).
+fn pose_command(script: &str) -> String {
+    format!(
+        "[stages.pose]\ncommand = [\"sh\", \"-c\", {}, \"sh\"]\n",
+        serde_json::to_string(script).unwrap()
+    )
+}
+
+/// The names of pipeline `id`'s files in /dev/shm.
+fn shm_of(id: &str) -> Vec<String> {
+    let prefix = format!("d3f_{id}_");
+    std::fs::read_dir("/dev/shm")
+        .expect("read /dev/shm")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&prefix))
+        .collect()
 }
 
 /// Every planned pair has exactly one line: a pose, or RANSAC's own failure (a few of the
@@ -660,7 +643,7 @@ fn a_stage_resumed_after_sigstop_keeps_working() {
     // Linux ends a stopped process's epoll wait with EINTR on SIGCONT; the stage used to
     // take that for a stop request and exit 0, and nothing restarted it.
     let dir = tempfile::tempdir().unwrap();
-    let (mut launch, n) = launch_with(dir.path(), "window = 1\n");
+    let (mut launch, n) = launch_with(dir.path(), "window = 1\n", &[]);
     launch.wait_lines(1);
     let pid = launch.stage_pid("match");
     signal(&pid.to_string(), "-STOP");
@@ -669,9 +652,7 @@ fn a_stage_resumed_after_sigstop_keeps_working() {
     launch.wait_lines(n.min(2));
     assert!(alive(pid), "match exited after SIGCONT");
     assert_eq!(launch.stage_pid("match"), pid, "match was restarted");
-    let results = launch.results();
-    let (status, log) = launch.wait();
-    assert!(status.success(), "launch failed:\n{log}");
+    let (results, log) = launch.finish("launch failed");
     assert!(!log.contains("exited"), "a stage exited:\n{log}");
     assert_every_pair_registered(&results, n);
 }
@@ -680,7 +661,7 @@ fn a_stage_resumed_after_sigstop_keeps_working() {
 fn a_stopped_stage_is_killed_by_the_heartbeat_watchdog_and_restarted() {
     let dir = tempfile::tempdir().unwrap();
     let toml = "window = 1\n[stages.match]\nhang_ms = 2000\n";
-    let (mut launch, n) = launch_with(dir.path(), toml);
+    let (mut launch, n) = launch_with(dir.path(), toml, &[]);
     launch.wait_lines(1);
     let pid = launch.stage_pid("match");
     let stopped = Instant::now();
@@ -693,9 +674,7 @@ fn a_stopped_stage_is_killed_by_the_heartbeat_watchdog_and_restarted() {
         after >= Duration::from_millis(2000),
         "killed before its deadline, after {after:?}"
     );
-    let results = launch.results();
-    let (status, log) = launch.wait();
-    assert!(status.success(), "launch failed:\n{log}");
+    let (results, log) = launch.finish("launch failed");
     assert!(
         log.contains("stage match #0 sent no heartbeat") && log.contains("hung, killing it"),
         "no watchdog line:\n{log}"
@@ -719,15 +698,9 @@ fn a_stage_that_exits_0_mid_run_is_restarted() {
         m = mark.display(),
         bin = d3former_bin().display()
     );
-    let toml = format!(
-        "[stages.pose]\ncommand = [\"sh\", \"-c\", {}, \"sh\"]\n",
-        serde_json::to_string(&script).unwrap()
-    );
-    let (launch, n) = launch_with(dir.path(), &toml);
-    let results = launch.results();
-    let (status, log) = launch.wait();
+    let (launch, n) = launch_with(dir.path(), &pose_command(&script), &[]);
+    let (results, log) = launch.finish("launch failed");
     assert!(mark.exists(), "the early-exit start did not run");
-    assert!(status.success(), "launch failed:\n{log}");
     assert!(
         log.contains("stage pose #0 exited (exit status: 0 while the run was not over)"),
         "the early exit was not taken for a failure:\n{log}"
@@ -738,10 +711,7 @@ fn a_stage_that_exits_0_mid_run_is_restarted() {
 /// A pose stage that signals readiness and then sleeps for ever (no heartbeat, no output).
 fn sleeping_pose(extra: &str) -> String {
     let script = "echo $$ > \"$D3FORMER_READY_FILE\"; exec sleep 100000";
-    format!(
-        "[stages.pose]\ncommand = [\"sh\", \"-c\", {}, \"sh\"]\n{extra}",
-        serde_json::to_string(script).unwrap()
-    )
+    pose_command(script) + extra
 }
 
 /// The run ended with exit 1 and every planned pair has one line; the unfinished ones carry
@@ -765,7 +735,7 @@ fn assert_gave_up(status: ExitStatus, log: &str, results: &Path, n: usize, why: 
 fn a_stage_that_sleeps_for_ever_ends_the_run_with_an_error_line_per_pair() {
     let dir = tempfile::tempdir().unwrap();
     let toml = sleeping_pose("hang_ms = 1000\nmax_restarts = 1\nbackoff_ms = 10\n");
-    let (launch, n) = launch_with(dir.path(), &toml);
+    let (launch, n) = launch_with(dir.path(), &toml, &[]);
     let results = launch.results();
     let (status, log) = launch.wait();
     assert!(log.contains("hung, killing it"), "{log}");
@@ -780,22 +750,8 @@ fn live_mode_waits_for_a_slow_stage_to_start() {
     let dir = tempfile::tempdir().unwrap();
     let bin = d3former_bin();
     let script = format!("sleep 5; exec {} stage pose \"$@\"", bin.to_str().unwrap());
-    let toml = format!(
-        "[stages.pose]\ncommand = [\"sh\", \"-c\", {}, \"sh\"]\n",
-        serde_json::to_string(&script).unwrap()
-    );
-    let root = synth_set(dir.path());
-    let n = synth_pair_count(&root);
-    let cfg = dir.path().join("pipeline.toml");
-    std::fs::write(&cfg, toml).unwrap();
-    let launch = Launch::start(
-        &root,
-        &dir.path().join("out"),
-        &[cfg.to_str().unwrap(), "--mode", "live"],
-    );
-    let results = launch.results();
-    let (status, log) = launch.wait();
-    assert!(status.success(), "{log}");
+    let (launch, n) = launch_with(dir.path(), &pose_command(&script), &["--mode", "live"]);
+    let (results, _) = launch.finish("launch failed");
     let all = lines(&results);
     let by_pair = planned_by_pair(&all);
     assert_eq!(by_pair.len(), n, "one line per pair:\n{}", all.join("\n"));
@@ -814,7 +770,7 @@ fn re_sends_are_bounded_and_the_run_ends() {
         "watchdog_ms = 1000\nmax_resends = 2\n{}",
         sleeping_pose("hang_ms = 3600000\n")
     );
-    let (launch, n) = launch_with(dir.path(), &toml);
+    let (launch, n) = launch_with(dir.path(), &toml, &[]);
     let results = launch.results();
     let (status, log) = launch.wait();
     assert!(
@@ -852,16 +808,10 @@ fn two_pipelines_at_once_stay_apart_and_keep_their_files_private() {
     b.wait_lines(1);
     // While both run: every shared-memory file and the iceoryx2 root are the owner's only.
     for id in [&ida, &idb] {
-        let prefix = format!("d3f_{id}_");
-        let shm: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
-            .unwrap()
-            .flatten()
-            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-            .map(|e| e.path())
-            .collect();
+        let shm = shm_of(id);
         assert!(!shm.is_empty(), "no shared memory of pipeline {id}");
-        for f in &shm {
-            if let Some(m) = mode(f) {
+        for f in shm.iter().map(|name| Path::new("/dev/shm").join(name)) {
+            if let Some(m) = mode(&f) {
                 assert_eq!(m & 0o077, 0, "{} is {m:o}", f.display());
             }
         }
@@ -873,13 +823,8 @@ fn two_pipelines_at_once_stay_apart_and_keep_their_files_private() {
     assert!(sa.success() && sb.success(), "a:\n{la}\nb:\n{lb}");
     let (ga, gb) = (planned_by_pair(&lines(&ra)), planned_by_pair(&lines(&rb)));
     assert_eq!((ga.len(), gb.len()), (n, n));
-    for (pair, line) in &ga {
-        // Each run saw only its own messages: the same pairs, the same poses (or errors).
-        match parse(line).get("error") {
-            Some(err) => assert_eq!(parse(&gb[pair]).get("error"), Some(err), "pair {pair}"),
-            None => assert_eq!(t_text(line), t_text(&gb[pair]), "pair {pair}"),
-        }
-    }
+    // Each run saw only its own messages: the same pairs, the same poses (or errors).
+    assert_same_outcomes(&ga, &gb, "the two runs differ");
 }
 
 /// A tmpfs of `size` mounted on `dir` for the guard's life (root only; the test says so
@@ -940,12 +885,7 @@ fn a_full_disk_ends_the_run_with_exit_2_naming_the_file_and_no_half_line() {
         .and_then(|s| s.split(':').next())
         .expect("pipeline id in the log")
         .to_string();
-    let leftover: Vec<String> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&format!("d3f_{id}_")))
-        .collect();
+    let leftover = shm_of(&id);
     assert!(leftover.is_empty(), "left in /dev/shm: {leftover:?}");
     let procs: Vec<String> = std::fs::read_dir("/proc")
         .unwrap()
@@ -971,6 +911,21 @@ fn bench_json(what: &str, dir: &Path, args: &[&str]) -> Value {
         stderr(&out)
     );
     serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap()
+}
+
+/// `bench overload` at 350 pairs/s (10x what the pipeline does) for `seconds` in `mode`.
+fn overload(dir: &Path, seconds: &str, mode: &str) -> Value {
+    let args = [
+        "--rate-hz",
+        "350",
+        "--seconds",
+        seconds,
+        "--mode",
+        mode,
+        "--clouds",
+        "10",
+    ];
+    bench_json("overload", dir, &args)
 }
 
 /// Per process, RSS at the end at most 10 % + `slack_kb` above `early`'s.
@@ -1040,20 +995,7 @@ fn memory_files_and_shared_memory_stay_flat_over_a_long_stream_and_under_overloa
 
     // Overload, live: 10x what the pipeline does. The joins kept every cloud whose pair a
     // live channel had dropped (match grew by 30 MB a second) before they were capped.
-    let r = bench_json(
-        "overload",
-        dir,
-        &[
-            "--rate-hz",
-            "350",
-            "--seconds",
-            "8",
-            "--mode",
-            "live",
-            "--clouds",
-            "10",
-        ],
-    );
+    let r = overload(dir, "8", "live");
     assert_eq!(
         r["lines_planned"], 2800,
         "every pair one line: {}",
@@ -1071,20 +1013,7 @@ fn memory_files_and_shared_memory_stay_flat_over_a_long_stream_and_under_overloa
     assert_rss_flat(&samples[samples.len() / 2], samples.last().unwrap(), 2048.0);
 
     // Overload, lossless: held back by the window, nothing lost, memory bounded.
-    let r = bench_json(
-        "overload",
-        dir,
-        &[
-            "--rate-hz",
-            "350",
-            "--seconds",
-            "2",
-            "--mode",
-            "lossless",
-            "--clouds",
-            "10",
-        ],
-    );
+    let r = overload(dir, "2", "lossless");
     assert_eq!(
         (r["lines_planned"].as_u64(), r["dropped"].as_u64()),
         (Some(700), Some(0))

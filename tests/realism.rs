@@ -5,11 +5,11 @@
 
 mod support;
 
-use support::{json, real, run, stderr};
+use support::{real_pair_args, run_json, synth_indoor};
 
 fn fpfh_eval(root: &std::path::Path, benchmark: &str) -> serde_json::Value {
     let root = root.join(benchmark);
-    let out = run(&[
+    run_json(&[
         "eval",
         "--benchmark",
         benchmark,
@@ -21,42 +21,18 @@ fn fpfh_eval(root: &std::path::Path, benchmark: &str) -> serde_json::Value {
         "20000",
         "--json",
         "-",
-    ]);
-    assert!(out.status.success(), "{benchmark}: {}", stderr(&out));
-    json(&out)
+    ])
 }
 
 #[test]
 fn fpfh_recall_on_synthetic_pairs_beside_the_real_pair() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("indoor");
-    let out = run(&[
-        "synth",
-        "indoor",
-        "--out",
-        data.to_str().unwrap(),
-        "--scenes",
-        "2",
-        "--fragments-per-scene",
-        "6",
-        "--seed",
-        "11",
-    ]);
-    assert!(out.status.success(), "synth: {}", stderr(&out));
+    synth_indoor(&data, "2", "6", "11");
     let m = fpfh_eval(&data, "3dmatch");
     let lo = fpfh_eval(&data, "3dlomatch");
-    let r = real("3dmatch-redkitchen-0-6");
-    let reg = run(&[
-        "register",
-        r.join("source_cloud_bin_6.npy").to_str().unwrap(),
-        r.join("target_cloud_bin_0.npy").to_str().unwrap(),
-        "--method",
-        "fpfh",
-        "--gt",
-        r.join("T_target_source.txt").to_str().unwrap(),
-        "--json",
-    ]);
-    let reg = json(&reg);
+    let [s, t, g] = real_pair_args();
+    let reg = run_json(&["register", &s, &t, "--method", "fpfh", "--gt", &g, "--json"]);
     let real_ok = reg["rre_deg"].as_f64().unwrap() < 15.0 && reg["rte_m"].as_f64().unwrap() < 0.3;
     eprintln!(
         "FPFH RR: synthetic 3DMatch-like {} ({} pairs), 3DLoMatch-like {} ({} pairs); real pair registered: {real_ok}",

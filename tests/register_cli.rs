@@ -2,33 +2,31 @@
 
 mod support;
 
-use support::{json, real, run, stderr, stdout};
+use std::process::Output;
 
-const PAIR: &str = "3dmatch-redkitchen-0-6";
+use support::{assert_exit, assert_stderr_has, json, real, real_pair_args, run, run_json, stdout};
 
-fn pair_paths() -> (String, String, String) {
-    let s = real(&format!("{PAIR}/source_cloud_bin_6.npy"));
-    let t = real(&format!("{PAIR}/target_cloud_bin_0.npy"));
-    let g = real(&format!("{PAIR}/T_target_source.txt"));
-    (
-        s.display().to_string(),
-        t.display().to_string(),
-        g.display().to_string(),
-    )
+/// `register SOURCE TARGET --method fpfh EXTRA..`.
+fn fpfh(source: &str, target: &str, extra: &[&str]) -> Output {
+    let mut args = vec!["register", source, target, "--method", "fpfh"];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+/// The registration error of `v` (`--gt` given) is within `rre_deg` and `rte_m`.
+fn assert_registered(v: &serde_json::Value, rre_deg: f64, rte_m: f64) {
+    let (rre, rte) = (v["rre_deg"].as_f64().unwrap(), v["rte_m"].as_f64().unwrap());
+    assert!(
+        rre < rre_deg && rte < rte_m,
+        "not registered: rre {rre} deg, rte {rte} m"
+    );
 }
 
 #[test]
 fn fpfh_registers_the_real_3dmatch_pair() {
-    let (s, t, g) = pair_paths();
-    let out = run(&["register", &s, &t, "--method", "fpfh", "--gt", &g, "--json"]);
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
-    let v = json(&out);
-    let rre = v["rre_deg"].as_f64().unwrap();
-    let rte = v["rte_m"].as_f64().unwrap();
-    assert!(
-        rre < 5.0 && rte < 0.2,
-        "not registered: rre {rre} deg, rte {rte} m"
-    );
+    let [s, t, g] = real_pair_args();
+    let v = run_json(&["register", &s, &t, "--method", "fpfh", "--gt", &g, "--json"]);
+    assert_registered(&v, 5.0, 0.2);
     assert_eq!(v["method"], "fpfh");
     assert_eq!(v["estimator"], "ransac");
     assert!(v["num_correspondences"].as_u64().unwrap() >= 3);
@@ -51,61 +49,21 @@ fn fpfh_registers_the_real_lidar_pair() {
     let g = real("lidar-urban-pair/T_target_source.txt")
         .display()
         .to_string();
-    let out = run(&[
-        "register",
-        &s,
-        &t,
-        "--method",
-        "fpfh",
-        "--voxel-size",
-        "0.3",
-        "--gt",
-        &g,
-        "--json",
-    ]);
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    let out = fpfh(&s, &t, &["--voxel-size", "0.3", "--gt", &g, "--json"]);
+    assert_exit(&out, 0);
     let v = json(&out);
     assert_eq!(v["scene"], "outdoor");
-    let (rre, rte) = (v["rre_deg"].as_f64().unwrap(), v["rte_m"].as_f64().unwrap());
-    assert!(
-        rre < 5.0 && rte < 2.0,
-        "not registered: rre {rre} deg, rte {rte} m"
-    );
+    assert_registered(&v, 5.0, 2.0);
 }
 
 #[test]
 fn output_is_deterministic_and_independent_of_gt() {
-    let (s, t, g) = pair_paths();
-    let plain_a = run(&[
-        "register",
-        &s,
-        &t,
-        "--method",
-        "fpfh",
-        "--ransac-iters",
-        "5000",
-    ]);
-    let plain_b = run(&[
-        "register",
-        &s,
-        &t,
-        "--method",
-        "fpfh",
-        "--ransac-iters",
-        "5000",
-    ]);
-    let with_gt = run(&[
-        "register",
-        &s,
-        &t,
-        "--method",
-        "fpfh",
-        "--ransac-iters",
-        "5000",
-        "--gt",
-        &g,
-    ]);
-    assert!(plain_a.status.success(), "stderr: {}", stderr(&plain_a));
+    let [s, t, g] = real_pair_args();
+    let iters = ["--ransac-iters", "5000"];
+    let plain_a = fpfh(&s, &t, &iters);
+    let plain_b = fpfh(&s, &t, &iters);
+    let with_gt = fpfh(&s, &t, &[&iters[..], &["--gt", &g]].concat());
+    assert_exit(&plain_a, 0);
     assert_eq!(stdout(&plain_a), stdout(&plain_b), "two runs differ");
     assert_eq!(
         stdout(&plain_a),
@@ -120,21 +78,20 @@ fn output_is_deterministic_and_independent_of_gt() {
 
 #[test]
 fn out_aligned_writes_a_readable_ply() {
-    let (s, t, _) = pair_paths();
+    let [s, t, _] = real_pair_args();
     let dir = tempfile::tempdir().unwrap();
     let ply = dir.path().join("aligned.ply");
-    let out = run(&[
-        "register",
+    let out = fpfh(
         &s,
         &t,
-        "--method",
-        "fpfh",
-        "--ransac-iters",
-        "2000",
-        "--out-aligned",
-        ply.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
+        &[
+            "--ransac-iters",
+            "2000",
+            "--out-aligned",
+            ply.to_str().unwrap(),
+        ],
+    );
+    assert_exit(&out, 0);
     let cloud = d3former_common::io::read_cloud(&ply).unwrap();
     assert_eq!(cloud.len(), 15_953 + 18_977);
 }
@@ -142,7 +99,7 @@ fn out_aligned_writes_a_readable_ply() {
 #[test]
 fn bad_input_exits_2_and_names_the_file() {
     let dir = tempfile::tempdir().unwrap();
-    let (s, _, _) = pair_paths();
+    let [s, _, _] = real_pair_args();
     let truncated = dir.path().join("truncated.npy");
     let bytes = std::fs::read(&s).unwrap();
     std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
@@ -151,24 +108,13 @@ fn bad_input_exits_2_and_names_the_file() {
     std::fs::write(&unknown, "v 0 0 0\n").unwrap();
     for bad in [&truncated, &missing, &unknown] {
         let out = run(&["register", bad.to_str().unwrap(), &s]);
-        assert_eq!(
-            out.status.code(),
-            Some(2),
-            "{}: stderr {}",
-            bad.display(),
-            stderr(&out)
-        );
-        let name = bad.file_name().unwrap().to_str().unwrap();
-        assert!(
-            stderr(&out).contains(name),
-            "error does not name {name}: {}",
-            stderr(&out)
-        );
+        assert_exit(&out, 2);
+        // The error names the file.
+        assert_stderr_has(&out, &[bad.file_name().unwrap().to_str().unwrap()]);
     }
-    let usage = run(&["register", &s]);
-    assert_eq!(usage.status.code(), Some(2));
+    assert_exit(&run(&["register", &s]), 2);
     let bad_gt = run(&["register", &s, &s, "--gt", unknown.to_str().unwrap()]);
-    assert_eq!(bad_gt.status.code(), Some(2), "stderr {}", stderr(&bad_gt));
+    assert_exit(&bad_gt, 2);
 }
 
 #[test]
@@ -186,43 +132,18 @@ fn unregistrable_input_exits_1_with_a_reason() {
     };
     d3former_common::io::write_ply(&a, &sparse(0.0)).unwrap();
     d3former_common::io::write_ply(&b, &sparse(0.5)).unwrap();
-    let out = run(&[
-        "register",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--method",
-        "fpfh",
-    ]);
-    assert_eq!(
-        out.status.code(),
-        Some(1),
-        "stdout {} stderr {}",
-        stdout(&out),
-        stderr(&out)
-    );
-    assert!(
-        stderr(&out).contains("registration failed"),
-        "{}",
-        stderr(&out)
-    );
+    let out = fpfh(a.to_str().unwrap(), b.to_str().unwrap(), &[]);
+    assert_exit(&out, 1);
+    assert_stderr_has(&out, &["registration failed"]);
 }
 
 /// `fitness` / `inlier_rmse_m` (Open3D's `evaluate_registration` at `fitness_threshold_m`)
 /// against a brute-force nearest-neighbour search over the whole clouds, in f64, here.
 #[test]
 fn fitness_and_inlier_rmse_match_a_brute_force_evaluation() {
-    let (s, t, _) = pair_paths();
-    let out = run(&[
-        "register",
-        &s,
-        &t,
-        "--method",
-        "fpfh",
-        "--ransac-iters",
-        "5000",
-        "--json",
-    ]);
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    let [s, t, _] = real_pair_args();
+    let out = fpfh(&s, &t, &["--ransac-iters", "5000", "--json"]);
+    assert_exit(&out, 0);
     let v = json(&out);
     let thr = v["fitness_threshold_m"]
         .as_f64()

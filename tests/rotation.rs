@@ -3,17 +3,7 @@
 
 mod support;
 
-use support::{assemble_real_benchmark, json, real, run, stderr};
-
-fn pair_args() -> (String, String, String) {
-    let p = real("3dmatch-redkitchen-0-6");
-    let s = |f: &str| p.join(f).to_string_lossy().into_owned();
-    (
-        s("source_cloud_bin_6.npy"),
-        s("target_cloud_bin_0.npy"),
-        s("T_target_source.txt"),
-    )
-}
+use support::{assemble_real_benchmark, eval_json, real_pair_args, run_expect, run_json};
 
 /// The sweep's rows for one method, as JSON.
 fn sweep(method: &str) -> Vec<serde_json::Value> {
@@ -22,12 +12,10 @@ fn sweep(method: &str) -> Vec<serde_json::Value> {
 
 /// `bench rotation` on the real pair with `args`, its rows as JSON.
 fn sweep_with(args: &[&str]) -> Vec<serde_json::Value> {
-    let (src, tgt, gt) = pair_args();
+    let [src, tgt, gt] = real_pair_args();
     let mut all = vec!["bench", "rotation", &src, &tgt, "--gt", &gt, "--json", "-"];
     all.extend_from_slice(args);
-    let out = run(&all);
-    assert!(out.status.success(), "stderr: {}", stderr(&out));
-    json(&out).as_array().cloned().unwrap_or_default()
+    run_json(&all).as_array().cloned().unwrap_or_default()
 }
 
 /// The test-time rotation search (`--rotations 48`) lets the embedded learned model, which
@@ -49,8 +37,8 @@ fn the_rotation_search_registers_the_learned_model_under_tilts_and_a_half_turn()
 
 #[test]
 fn only_names_rotations_of_the_sweep() {
-    let (src, tgt, gt) = pair_args();
-    let out = run(&[
+    let [src, tgt, gt] = real_pair_args();
+    let args = [
         "bench",
         "rotation",
         &src,
@@ -61,13 +49,8 @@ fn only_names_rotations_of_the_sweep() {
         "fpfh",
         "--only",
         "x 91",
-    ]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains("no rotation \"x 91\"") && stderr(&out).contains("x 90"),
-        "{}",
-        stderr(&out)
-    );
+    ];
+    run_expect(&args, 2, &["no rotation \"x 91\"", "x 90"]);
 }
 
 /// FPFH no longer depends on the clouds' frame: every turn of the source (yaw about the
@@ -98,24 +81,7 @@ fn fpfh_registers_the_real_pair_under_every_rotation_of_the_sweep() {
 fn rotate_source_is_seeded_and_registers_under_the_turned_gt() {
     let dir = tempfile::tempdir().unwrap();
     assemble_real_benchmark(dir.path());
-    let root = dir.path().to_str().unwrap();
-    let eval = |seed: &str| {
-        let out = run(&[
-            "eval",
-            "--benchmark",
-            "3dmatch",
-            "--root",
-            root,
-            "--method",
-            "fpfh",
-            "--rotate-source",
-            seed,
-            "--json",
-            "-",
-        ]);
-        assert!(out.status.success(), "stderr: {}", stderr(&out));
-        json(&out)
-    };
+    let eval = |seed: &str| eval_json(dir.path(), "fpfh", &["--rotate-source", seed]);
     let (a, b, c) = (eval("7"), eval("7"), eval("8"));
     assert_eq!(a["rotate_source"], 7);
     let rec = |v: &serde_json::Value, k: &str| v["per_pair"][0][k].clone();

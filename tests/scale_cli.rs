@@ -3,19 +3,15 @@
 
 mod support;
 
-use support::{json, real, run, stderr, stdout};
+use support::{real_pair_args as pair, run_expect, run_json, run_ok, stdout};
 
-fn pair() -> [String; 3] {
-    let p = |f: &str| {
-        real(&format!("3dmatch-redkitchen-0-6/{f}"))
-            .display()
-            .to_string()
-    };
-    [
-        p("source_cloud_bin_6.npy"),
-        p("target_cloud_bin_0.npy"),
-        p("T_target_source.txt"),
-    ]
+/// `bench scale SOURCE TARGET --gt GT --method METHOD EXTRA..` on the real pair, checked to
+/// exit 0: its stdout (the table).
+fn bench_scale(method: &str, extra: &[&str]) -> String {
+    let [s, t, g] = pair();
+    let mut args = vec!["bench", "scale", &s, &t, "--gt", &g, "--method", method];
+    args.extend_from_slice(extra);
+    stdout(&run_ok(&args))
 }
 
 /// The table's data rows: `| points | work size | ...`.
@@ -33,23 +29,7 @@ fn rows(out: &str) -> Vec<Vec<String>> {
 
 #[test]
 fn fpfh_scale_table_tiles_the_pair_and_keeps_it_registered() {
-    let [s, t, g] = pair();
-    let out = run(&[
-        "bench",
-        "scale",
-        &s,
-        &t,
-        "--gt",
-        &g,
-        "--method",
-        "fpfh",
-        "--tiles",
-        "1,2",
-        "--ransac-iters",
-        "20000",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let text = stdout(&out);
+    let text = bench_scale("fpfh", &["--tiles", "1,2", "--ransac-iters", "20000"]);
     let r = rows(&text);
     assert_eq!(r.len(), 2, "{text}");
     // Twice the points in the second row, source + target.
@@ -74,34 +54,16 @@ fn fpfh_scale_table_tiles_the_pair_and_keeps_it_registered() {
 
 #[test]
 fn the_superpoint_budget_is_honoured_end_to_end() {
-    let [s, t, g] = pair();
-    let out = run(&[
-        "bench",
-        "scale",
-        &s,
-        &t,
-        "--gt",
-        &g,
-        "--method",
-        "learned",
-        "--tiles",
-        "1",
-        "--max-superpoints",
-        "200",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let text = stdout(&out);
+    let text = bench_scale("learned", &["--tiles", "1", "--max-superpoints", "200"]);
     let r = rows(&text);
     // The real pair has 299 + 411 superpoints: both capped to 200.
     assert_eq!(r[0][1], "200 + 200", "{text}");
     // The default budget (1024) leaves the real pair's superpoints as they are.
-    let out = run(&[
-        "bench", "scale", &s, &t, "--gt", &g, "--method", "learned", "--tiles", "1",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    assert_eq!(rows(&stdout(&out))[0][1], "299 + 411", "{}", stdout(&out));
+    let text = bench_scale("learned", &["--tiles", "1"]);
+    assert_eq!(rows(&text)[0][1], "299 + 411", "{text}");
     // A zero budget is bad input.
-    let out = run(&[
+    let [s, t, _] = pair();
+    let args = [
         "register",
         &s,
         &t,
@@ -109,19 +71,14 @@ fn the_superpoint_budget_is_honoured_end_to_end() {
         "learned",
         "--max-superpoints",
         "0",
-    ]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains("--max-superpoints"),
-        "{}",
-        stderr(&out)
-    );
+    ];
+    run_expect(&args, 2, &["--max-superpoints"]);
 }
 
 #[test]
 fn model_profile_names_every_stage_and_its_flops_add_up() {
     let [s, t, g] = pair();
-    let out = run(&[
+    let r = run_json(&[
         "bench",
         "model",
         &s,
@@ -135,8 +92,6 @@ fn model_profile_names_every_stage_and_its_flops_add_up() {
         "--json",
         "-",
     ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let r = json(&out);
     assert_eq!(r["preset"], "indoor-small");
     let rows = r["rows"].as_array().unwrap();
     let row = |step: &str| {

@@ -73,16 +73,27 @@ fn with_threads<T: Send>(n: usize, f: impl FnOnce() -> T + Send) -> T {
         .install(f)
 }
 
+/// `generate` into `dir/a` on one thread and into `dir/b` on two; panics unless the two trees
+/// are the same bytes. Returns `dir/a`, the first run's summary and its number of files.
+fn generate_on_1_and_2_threads<S: Send>(
+    dir: &Path,
+    generate: impl Fn(&Path) -> S + Sync,
+) -> (PathBuf, S, usize) {
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    let sum = with_threads(1, || generate(&a));
+    with_threads(2, || generate(&b));
+    let (sa, sb) = (snapshot(&a), snapshot(&b));
+    assert_eq!(sa, sb, "output depends on the thread count");
+    (a, sum, sa.len())
+}
+
 #[test]
 fn indoor_dataset_reads_back_with_consistent_ground_truth_and_is_thread_independent() {
     let tmp = tempfile::tempdir().unwrap();
-    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     let cfg = tiny_indoor();
-    let sum = with_threads(1, || generate_indoor(&a, &cfg, &|_| {}).unwrap());
-    with_threads(2, || generate_indoor(&b, &cfg, &|_| {}).unwrap());
-    let (sa, sb) = (snapshot(&a), snapshot(&b));
-    assert!(sa.len() > 30);
-    assert_eq!(sa, sb, "output depends on the thread count");
+    let (a, sum, files) =
+        generate_on_1_and_2_threads(tmp.path(), |d| generate_indoor(d, &cfg, &|_| {}).unwrap());
+    assert!(files > 30);
     assert_eq!(sum.fragments, 15);
 
     // Splits: every scene exactly once.
@@ -173,15 +184,9 @@ fn indoor_dataset_reads_back_with_consistent_ground_truth_and_is_thread_independ
 #[test]
 fn outdoor_dataset_reads_back_with_consistent_ground_truth_and_is_thread_independent() {
     let tmp = tempfile::tempdir().unwrap();
-    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     let cfg = tiny_outdoor();
-    let sum = with_threads(1, || generate_outdoor(&a, &cfg, &|_| {}).unwrap());
-    with_threads(2, || generate_outdoor(&b, &cfg, &|_| {}).unwrap());
-    assert_eq!(
-        snapshot(&a),
-        snapshot(&b),
-        "output depends on the thread count"
-    );
+    let (a, sum, _) =
+        generate_on_1_and_2_threads(tmp.path(), |d| generate_outdoor(d, &cfg, &|_| {}).unwrap());
     assert_eq!(sum.sweeps, 42);
     let mut total = 0;
     for split in ["train", "val", "test"] {

@@ -39,12 +39,108 @@ pub fn real(rel: &str) -> PathBuf {
     shared_data().join("real").join(rel)
 }
 
+/// The binary with `args`, not started: for a test that sets the environment or the folder.
+pub fn command(args: &[&str]) -> Command {
+    let mut cmd = Command::new(d3former_bin());
+    cmd.args(args);
+    cmd
+}
+
 /// Runs the binary with `args`, returning its output (never panics on a non-zero exit).
 pub fn run(args: &[&str]) -> Output {
-    Command::new(d3former_bin())
-        .args(args)
-        .output()
-        .expect("spawn d3former")
+    command(args).output().expect("spawn d3former")
+}
+
+/// [`run`], checked to exit 0: a failure shows the arguments and stderr.
+pub fn run_ok(args: &[&str]) -> Output {
+    let out = run(args);
+    assert!(out.status.success(), "{args:?} failed: {}", stderr(&out));
+    out
+}
+
+/// [`run_ok`], its stdout as JSON.
+pub fn run_json(args: &[&str]) -> serde_json::Value {
+    json(&run_ok(args))
+}
+
+/// `out` exited with `code` (a failure shows stderr, where the reason is).
+pub fn assert_exit(out: &Output, code: i32) {
+    assert_eq!(
+        out.status.code(),
+        Some(code),
+        "expected exit {code}; stdout {} stderr {}",
+        stdout(out),
+        stderr(out)
+    );
+}
+
+/// `out`'s stderr contains every one of `needles`.
+pub fn assert_stderr_has(out: &Output, needles: &[&str]) {
+    assert_contains_all(&stderr(out), needles, "stderr");
+}
+
+/// `text` contains every one of `needles` (`what` leads the failure, `text` follows).
+pub fn assert_contains_all(text: &str, needles: &[&str], what: &str) {
+    for needle in needles {
+        assert!(text.contains(needle), "{what}: no {needle:?} in\n{text}");
+    }
+}
+
+/// Runs `args`, checks that it exits with `code` and that stderr contains every one of
+/// `needles` (a failure names the arguments); returns the output.
+pub fn run_expect(args: &[&str], code: i32, needles: &[&str]) -> Output {
+    let out = run(args);
+    let err = stderr(&out);
+    assert_eq!(
+        out.status.code(),
+        Some(code),
+        "{args:?}: expected exit {code}, stderr:\n{err}"
+    );
+    for needle in needles {
+        assert!(
+            err.contains(needle),
+            "{args:?}: no {needle:?} in stderr:\n{err}"
+        );
+    }
+    out
+}
+
+/// `register SOURCE TARGET --ransac-iters ITERS --json EXTRA..`, however it exits.
+pub fn register_json(source: &Path, target: &Path, iters: &str, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "register",
+        source.to_str().unwrap(),
+        target.to_str().unwrap(),
+        "--ransac-iters",
+        iters,
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+/// The files of [`REAL_PAIR`] as arguments: source, target and ground truth.
+pub fn real_pair_args() -> [String; 3] {
+    let pair = real(REAL_PAIR);
+    [
+        "source_cloud_bin_6.npy",
+        "target_cloud_bin_0.npy",
+        "T_target_source.txt",
+    ]
+    .map(|f| pair.join(f).display().to_string())
+}
+
+/// `launch --input INPUT --output OUTPUT EXTRA..`, the arguments every launch test starts from.
+pub fn launch_args<'a>(input: &'a Path, output: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
+        "launch",
+        "--input",
+        input.to_str().unwrap(),
+        "--output",
+        output.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    args
 }
 
 pub fn stdout(out: &Output) -> String {
@@ -65,23 +161,28 @@ pub fn json(out: &Output) -> serde_json::Value {
     })
 }
 
-/// A generated 3DMatch-layout set (2 scenes x 4 fragments); returns the benchmark root.
-pub fn synth_set(dir: &Path) -> PathBuf {
-    let out = dir.join("synth");
+/// `synth indoor --out OUT --scenes SCENES --fragments-per-scene FRAGMENTS --seed SEED`,
+/// checked to exit 0.
+pub fn synth_indoor(out: &Path, scenes: &str, fragments: &str, seed: &str) {
     let o = out.to_str().unwrap();
-    let r = run(&[
+    run_ok(&[
         "synth",
         "indoor",
         "--out",
         o,
         "--scenes",
-        "2",
+        scenes,
         "--fragments-per-scene",
-        "4",
+        fragments,
         "--seed",
-        "3",
+        seed,
     ]);
-    assert!(r.status.success(), "synth failed: {}", stderr(&r));
+}
+
+/// A generated 3DMatch-layout set (2 scenes x 4 fragments); returns the benchmark root.
+pub fn synth_set(dir: &Path) -> PathBuf {
+    let out = dir.join("synth");
+    synth_indoor(&out, "2", "4", "3");
     out.join("3dmatch")
 }
 
@@ -103,38 +204,39 @@ pub fn synth_pair_count(root: &Path) -> usize {
 /// The real 3DMatch pair the end-to-end tests register.
 pub const REAL_PAIR: &str = "3dmatch-redkitchen-0-6";
 
-/// Random indoor-small weights (seed 1: the same bits every time) in `dir`.
-pub fn random_weights(dir: &Path) -> PathBuf {
-    let w = dir.join("rand.safetensors");
-    let init = run(&[
+/// `weights init --preset PRESET --seed SEED --out FILE`, checked to exit 0.
+pub fn weights_init(file: &Path, preset: &str, seed: &str) {
+    run_ok(&[
         "weights",
         "init",
         "--preset",
-        "indoor-small",
+        preset,
         "--seed",
-        "1",
+        seed,
         "--out",
-        w.to_str().unwrap(),
+        file.to_str().unwrap(),
     ]);
-    assert!(init.status.success(), "weights init: {}", stderr(&init));
+}
+
+/// Random indoor-small weights (seed 1: the same bits every time) in `dir`.
+pub fn random_weights(dir: &Path) -> PathBuf {
+    let w = dir.join("rand.safetensors");
+    weights_init(&w, "indoor-small", "1");
     w
 }
 
 /// `register --method learned --model W --estimator lgr --json` on [`REAL_PAIR`].
 pub fn register_learned_real(w: &Path) -> Output {
-    let pair = real(REAL_PAIR);
-    let (source, target) = (
-        pair.join("source_cloud_bin_6.npy"),
-        pair.join("target_cloud_bin_0.npy"),
-    );
+    let [source, target, _] = real_pair_args();
+    let model = w.to_str().unwrap();
     run(&[
         "register",
-        source.to_str().unwrap(),
-        target.to_str().unwrap(),
+        &source,
+        &target,
         "--method",
         "learned",
         "--model",
-        w.to_str().unwrap(),
+        model,
         "--estimator",
         "lgr",
         "--json",
@@ -227,22 +329,28 @@ pub fn assemble_real_benchmark(root: &Path) {
     .unwrap();
 }
 
-/// `eval --benchmark 3dmatch --root ROOT --method METHOD [extra..] --json -`, checked to exit 0,
-/// its JSON summary.
-pub fn eval_json(root: &Path, method: &str, extra: &[&str]) -> serde_json::Value {
-    let root = root.to_str().unwrap();
+/// `eval --benchmark 3dmatch --root ROOT --method METHOD [extra..] --json -`.
+pub fn eval_args<'a>(root: &'a Path, method: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut args = vec![
         "eval",
         "--benchmark",
         "3dmatch",
         "--root",
-        root,
+        root.to_str().unwrap(),
         "--method",
         method,
     ];
     args.extend_from_slice(extra);
     args.extend_from_slice(&["--json", "-"]);
-    let out = run(&args);
-    assert!(out.status.success(), "{args:?}: {}", stderr(&out));
-    json(&out)
+    args
+}
+
+/// [`eval_args`] run and checked to exit 0 (stderr has the table).
+pub fn eval_out(root: &Path, method: &str, extra: &[&str]) -> Output {
+    run_ok(&eval_args(root, method, extra))
+}
+
+/// [`eval_out`]'s JSON summary.
+pub fn eval_json(root: &Path, method: &str, extra: &[&str]) -> serde_json::Value {
+    json(&eval_out(root, method, extra))
 }
