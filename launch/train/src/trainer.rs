@@ -352,7 +352,11 @@ impl Trainer {
         while self.state.step < total && !stop.load(Ordering::SeqCst) {
             let t0 = Instant::now();
             let mut rec = self.step()?;
-            self.state.elapsed_s += t0.elapsed().as_secs_f64();
+            let step_s = t0.elapsed().as_secs_f64();
+            self.state.elapsed_s += step_s;
+            // The whole step's wall time (sample, forward, backward, clipping, update): the
+            // number the training-speed goal is about (`log_every = 1` logs every step).
+            rec["step_ms"] = json!((step_s * 1e3).round());
             let done = self.state.step;
             if done.is_multiple_of(self.cfg.log_every.max(1)) || done == 1 || done == total {
                 let rate = (done - window.1) as f64 / window.0.elapsed().as_secs_f64().max(1e-9);
