@@ -226,13 +226,7 @@ fn fused_gradients_equal_generic(cfg: &BackboneConfig) {
             f.get(var.as_tensor()).unwrap(),
         );
         // Biases right before a GroupNorm get ~0 gradients: compare with an absolute floor.
-        let scale = a
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let scale = max_abs(a);
         let diff = max_abs_diff(a, b);
         assert!(
             diff <= 5e-3 * scale + 1e-5,
