@@ -203,8 +203,7 @@ impl FilePlan {
         *self.index.entry(path.clone()).or_insert_with(|| {
             self.clouds.push(CloudRef {
                 name,
-                source: CloudSource::File(path),
-                stamp_ns: None,
+                ..cloud(&path)
             });
             self.clouds.len() - 1
         })
