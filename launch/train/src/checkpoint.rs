@@ -1,7 +1,8 @@
 //! Checkpoints: `RUN_DIR/checkpoint/{model,optimizer}.safetensors` + `state.json`,
 //! written into `checkpoint.tmp/` and swapped in by renames, so a kill at any
 //! moment leaves a complete checkpoint (`checkpoint/`, or `checkpoint.old/` during
-//! the swap). `RUN_DIR/model.safetensors` is refreshed at every checkpoint.
+//! the swap). `RUN_DIR/model.safetensors` is refreshed at every checkpoint; the models of
+//! every `snapshot_every`-th step stay in `RUN_DIR/snapshots/`.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -60,11 +61,24 @@ pub fn save_checkpoint(
     if old.exists() {
         std::fs::remove_dir_all(&old)?;
     }
-    let out = run_dir.join("model.safetensors");
-    let part = run_dir.join("model.safetensors.part");
+    write_model(&run_dir.join("model.safetensors"), model)
+}
+
+/// Keeps the model of step `step` as `RUN_DIR/snapshots/step-NNNNNN.safetensors` (with its
+/// checksum), a candidate for a selection rule; a resumed run rewrites it identically.
+pub fn save_snapshot(run_dir: &Path, model: &HashMap<String, Tensor>, step: u64) -> Result<()> {
+    let dir = run_dir.join("snapshots");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    write_model(&dir.join(format!("step-{step:06}.safetensors")), model)
+}
+
+/// Writes `model` to `out` through `out.part` and a rename (a kill leaves the old file or
+/// the new one, never half of one), then its `.sha256`.
+fn write_model(out: &Path, model: &HashMap<String, Tensor>) -> Result<()> {
+    let part = out.with_extension("safetensors.part");
     candle_core::safetensors::save(model, &part)?;
-    std::fs::rename(&part, &out)?;
-    d3former_model::write_checksum(&out)?;
+    std::fs::rename(&part, out)?;
+    d3former_model::write_checksum(out)?;
     Ok(())
 }
 

@@ -57,6 +57,9 @@ pub struct TrainConfig {
     pub val_pairs: usize,
     /// Checkpoint interval in seconds.
     pub checkpoint_every_s: f64,
+    /// Keep the model of every this many steps as `snapshots/step-NNNNNN.safetensors`
+    /// (0 = none): the candidates of a selection rule.
+    pub snapshot_every: u64,
     /// Phase `full`: where the segmentation comes from.
     pub segment_with: SegmentWith,
     /// Also validate with every val pair's source turned by a seeded uniform rotation

@@ -19,7 +19,7 @@ use candle_nn::VarMap;
 use d3former_backbone::{frozen_var_builder, is_buffer, seeded_var_builder, KpConvFpn};
 use serde_json::json;
 
-use super::checkpoint::{load_checkpoint, save_checkpoint, TrainState};
+use super::checkpoint::{load_checkpoint, save_checkpoint, save_snapshot, TrainState};
 use super::config::{Phase, SegmentWith, TrainConfig};
 use super::data::{epoch_order, load_sample, mix_seed, Layout, PairSet};
 use super::forward::{train_losses, Segmenter};
@@ -371,6 +371,9 @@ impl Trainer {
             bar.set_position(done);
             if self.cfg.val_every > 0 && done.is_multiple_of(self.cfg.val_every) && done < total {
                 self.validate()?;
+            }
+            if self.cfg.snapshot_every > 0 && done.is_multiple_of(self.cfg.snapshot_every) {
+                save_snapshot(&self.run_dir, &self.model.tensors(), done)?;
             }
             if last_ck.elapsed().as_secs_f64() >= self.cfg.checkpoint_every_s {
                 self.checkpoint()?;

@@ -31,6 +31,7 @@ fn tiny_cfg(phase: Phase, steps: u64) -> TrainConfig {
         val_every: 0,
         val_pairs: 1,
         checkpoint_every_s: 1e9,
+        snapshot_every: 2,
         ..TrainConfig::defaults(crate::Layout::ThreeDMatch).unwrap()
     };
     cfg.loss.matching_radius_m = 0.1;
@@ -41,12 +42,15 @@ fn tiny_cfg(phase: Phase, steps: u64) -> TrainConfig {
 }
 
 fn weights(dir: &Path) -> Vec<(String, Vec<f32>)> {
-    let mut w: Vec<(String, Vec<f32>)> =
-        candle_core::safetensors::load(dir.join("model.safetensors"), &Device::Cpu)
-            .unwrap()
-            .into_iter()
-            .map(|(k, t)| (k, t.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
-            .collect();
+    weights_of(&dir.join("model.safetensors"))
+}
+
+fn weights_of(file: &Path) -> Vec<(String, Vec<f32>)> {
+    let mut w: Vec<(String, Vec<f32>)> = candle_core::safetensors::load(file, &Device::Cpu)
+        .unwrap()
+        .into_iter()
+        .map(|(k, t)| (k, t.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+        .collect();
     w.sort_by(|a, b| a.0.cmp(&b.0));
     w
 }
@@ -95,6 +99,12 @@ fn straight_run_equals_half_resume_half_and_full_phase_starts_from_baseline() {
     t.cfg.steps = n / 2;
     t.run(&go, &bar).unwrap();
     drop(t);
+    // Snapshots (every 2nd step): the half run's model is the straight run's of step 2, and
+    // the straight run's last snapshot is its final model.
+    let snap = |dir: &Path, step: u64| dir.join(format!("snapshots/step-{step:06}.safetensors"));
+    assert_eq!(weights_of(&snap(a.path(), 2)), weights(b.path()));
+    assert_eq!(weights_of(&snap(a.path(), n)), straight);
+    assert!(!snap(a.path(), 1).exists() && !snap(a.path(), 3).exists());
     let mut t = Trainer::resume(b.path(), data.path()).unwrap();
     assert_eq!(t.state.step, n / 2);
     t.run(&go, &bar).unwrap();
