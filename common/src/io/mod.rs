@@ -56,7 +56,7 @@ pub use npy::{read_npy, read_npy_cloud, write_npy_cloud, write_npy_f64, NpyArray
 pub use pcd::read_pcd;
 pub use ply::read_ply;
 pub use ply_write::{write_ply, write_ply_rgb};
-pub use text::check_rigid;
+pub use text::{check_rigid, read_name_list};
 pub use threedmatch::{Scene, ThreeDMatchBenchmark};
 pub use transform::{read_transform, write_transform};
 pub use velodyne::{read_velodyne, write_velodyne};

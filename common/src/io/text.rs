@@ -23,6 +23,12 @@ pub fn text_lines(path: &Path) -> Result<Vec<(usize, String)>> {
         .collect())
 }
 
+/// A list of names, one per line (a dataset's `splits/*.txt`, `eval --scenes`): the
+/// trimmed non-blank lines of [`text_lines`], comments skipped.
+pub fn read_name_list(path: &Path) -> Result<Vec<String>> {
+    Ok(text_lines(path)?.into_iter().map(|(_, l)| l).collect())
+}
+
 /// Every token of `text` (split on whitespace and `,`) as a number.
 pub fn numbers(path: &Path, line: usize, text: &str) -> Result<Vec<f64>> {
     text.split(|c: char| c.is_whitespace() || c == ',')

@@ -77,8 +77,9 @@ impl TrainConfig {
     }
 
     /// `text` (TOML) over the defaults of its family: the layout `text`'s `data.layout`
-    /// names, else `layout`. `origin` names the text in errors.
-    pub fn from_toml(text: &str, layout: Layout, origin: &Path) -> Result<Self> {
+    /// names, else `layout` (an error when that is `None` too). `origin` names the text in
+    /// errors.
+    pub fn from_toml(text: &str, layout: impl Into<Option<Layout>>, origin: &Path) -> Result<Self> {
         let over: toml::Table =
             toml::from_str(text).with_context(|| format!("parsing {}", origin.display()))?;
         let layout = match over.get("data").and_then(|d| d.get("layout")) {
@@ -86,7 +87,12 @@ impl TrainConfig {
                 .clone()
                 .try_into::<Layout>()
                 .with_context(|| format!("{}: data.layout", origin.display()))?,
-            None => layout,
+            None => layout.into().with_context(|| {
+                format!(
+                    "{} names no data.layout and the dataset's is unknown",
+                    origin.display()
+                )
+            })?,
         };
         let (name, defaults) = match layout {
             Layout::ThreeDMatch => ("configs/train/threedmatch.toml", THREEDMATCH_TOML),
@@ -101,7 +107,7 @@ impl TrainConfig {
     }
 
     /// [`Self::from_toml`] of a file.
-    pub fn load(path: &Path, layout: Layout) -> Result<Self> {
+    pub fn load(path: &Path, layout: impl Into<Option<Layout>>) -> Result<Self> {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         Self::from_toml(&text, layout, path)
@@ -200,5 +206,16 @@ mod tests {
         let text = toml::to_string(&cfg).unwrap();
         let back = TrainConfig::from_toml(&text, Layout::ThreeDMatch, Path::new("t")).unwrap();
         assert_eq!(back, cfg);
+        // A saved config names its family, so it reads with the dataset's layout unknown
+        // (a resumed run's); a file that names none then fails, naming itself.
+        assert_eq!(
+            TrainConfig::from_toml(&text, None, Path::new("t")).unwrap(),
+            cfg
+        );
+        let err = TrainConfig::from_toml("steps = 5", None, Path::new("p.toml")).unwrap_err();
+        assert!(
+            format!("{err:#}").contains("p.toml names no data.layout"),
+            "{err:#}"
+        );
     }
 }

@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use d3former_common::io::{read_cloud, KittiBenchmark, ThreeDMatchBenchmark};
+use d3former_common::io::{read_cloud, read_name_list, KittiBenchmark, ThreeDMatchBenchmark};
 use d3former_common::Transform;
 use nalgebra::{Matrix4, Vector3, Vector4};
 use rand::seq::index::sample;
@@ -96,14 +96,7 @@ pub struct PairSet {
 
 fn read_split(root: &Path, split: &str) -> Result<Vec<String>> {
     let path = root.join("splits").join(format!("{split}.txt"));
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("reading the split list {}", path.display()))?;
-    Ok(text
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .map(String::from)
-        .collect())
+    read_name_list(&path).with_context(|| format!("reading the split list {}", path.display()))
 }
 
 impl PairSet {

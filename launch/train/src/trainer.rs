@@ -154,10 +154,12 @@ impl Trainer {
     /// Continues the run in `run_dir` from its newest checkpoint.
     pub fn resume(run_dir: &Path, data_dir: &Path) -> Result<Self> {
         // Read over the defaults: a run saved before a key existed resumes with the key's
-        // default (its `data.layout` names the family).
+        // default. The saved `data.layout` names the family; the data folder's layout is
+        // only asked for where it does not, so an undetectable folder fails where its pairs
+        // are opened, naming what is missing there.
         let cfg = TrainConfig::load(
             &run_dir.join("train_config.toml"),
-            Layout::detect(data_dir)?,
+            Layout::detect(data_dir).ok(),
         )?;
         let mcfg = ModelConfig::from_toml(
             &std::fs::read_to_string(run_dir.join("config.toml"))?,

@@ -160,3 +160,16 @@ fn split_roots() {
         ScanError::BadLayout { .. }
     ));
 }
+
+#[test]
+fn a_name_list_skips_blanks_and_comments_and_a_missing_one_names_its_file() {
+    let d = tmp();
+    let list = d.path().join("val.txt");
+    fs::write(&list, "# val scenes\n  scene-a \n\n\tscene-b\r\n").unwrap();
+    assert_eq!(read_name_list(&list).unwrap(), ["scene-a", "scene-b"]);
+    let gone = d.path().join("test.txt");
+    assert!(read_name_list(&gone)
+        .unwrap_err()
+        .to_string()
+        .contains("test.txt"));
+}

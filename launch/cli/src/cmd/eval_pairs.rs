@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use d3former_common::io::{KittiBenchmark, ThreeDMatchBenchmark};
+use d3former_common::io::{read_name_list, KittiBenchmark, ThreeDMatchBenchmark};
 use d3former_common::Transform;
 use nalgebra::Matrix6;
 
@@ -45,14 +45,11 @@ impl PairSelection {
     pub fn load(&self, benchmark: &str) -> anyhow::Result<Vec<EvalPair>> {
         let mut pairs = load_pairs(benchmark, &self.root, &self.split)?;
         if let Some(list) = &self.scenes {
-            let text = std::fs::read_to_string(list)
-                .with_context(|| format!("reading the scene list {}", list.display()))?;
-            let keep: std::collections::HashSet<&str> = text
-                .lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty())
+            let keep: std::collections::HashSet<String> = read_name_list(list)
+                .with_context(|| format!("reading the scene list {}", list.display()))?
+                .into_iter()
                 .collect();
-            pairs.retain(|p| keep.contains(p.scene.as_str()));
+            pairs.retain(|p| keep.contains(&p.scene));
         }
         pairs.truncate(self.max_pairs.unwrap_or(usize::MAX));
         anyhow::ensure!(
