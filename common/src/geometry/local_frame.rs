@@ -99,6 +99,23 @@ pub fn to_frame(frame: &LocalFrame, d: [f32; 3]) -> [f32; 3] {
     [dot(&frame[0]), dot(&frame[1]), dot(&frame[2])]
 }
 
+/// `d` in cylindrical coordinates about the frame's normal (its `z` axis): the distance
+/// from the normal's line, zero, and the height along the normal, `[sqrt(|d|^2 - h^2), 0,
+/// h]` with `h = z . d`.
+///
+/// Why: only the normal enters, and the in-plane axes are what noise decides on the
+/// near-flat neighbourhoods of real scans (`benches/lrf_agreement.py`: on the real 3DMatch
+/// pair the full frames of corresponding points agree within 30 deg for 8 % of them, the
+/// normals as lines for 79 %). The price is the azimuth of the offsets, as a spin image
+/// (Johnson and Hebert 1999) gives it up.
+#[inline]
+pub fn to_cylinder(frame: &LocalFrame, d: [f32; 3]) -> [f32; 3] {
+    let z = &frame[2];
+    let h = z[0] * d[0] + z[1] * d[1] + z[2] * d[2];
+    let rho2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] - h * h;
+    [rho2.max(0.0).sqrt(), 0.0, h]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -168,6 +185,37 @@ mod tests {
         assert!(f[2][2] > 0.95, "z axis {:?}", f[2]);
         // The longer side of the patch (u, along x) is the first axis.
         assert!(f[0][0].abs() > 0.95, "x axis {:?}", f[0]);
+    }
+
+    #[test]
+    fn cylindrical_offsets_ignore_a_turn_about_the_normal_and_keep_the_length() {
+        let pts = patch();
+        let f = local_frames(&pts[..1], &pts, &table_all(pts.len()))[0];
+        // The same frame turned about its normal by 50 deg: the in-plane axes that noise
+        // decides on a flat neighbourhood.
+        let (c, s) = (50f32.to_radians().cos(), 50f32.to_radians().sin());
+        let mix = |a: [f32; 3], b: [f32; 3], u: f32, v: f32| {
+            [
+                u * a[0] + v * b[0],
+                u * a[1] + v * b[1],
+                u * a[2] + v * b[2],
+            ]
+        };
+        let g = [mix(f[0], f[1], c, s), mix(f[0], f[1], -s, c), f[2]];
+        let mut moved = 0f32;
+        for p in &pts {
+            let (a, b) = (to_cylinder(&f, *p), to_cylinder(&g, *p));
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() < 1e-5, "{a:?} vs {b:?}");
+            }
+            assert_eq!(a[1], 0.0);
+            let len = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+            assert!((len - (a[0] * a[0] + a[2] * a[2]).sqrt()).abs() < 1e-5);
+            let (x, y) = (to_frame(&f, *p), to_frame(&g, *p));
+            moved = moved.max((x[0] - y[0]).abs());
+        }
+        // The full frame's offsets do move, so the test can fail.
+        assert!(moved > 0.01, "{moved}");
     }
 
     #[test]

@@ -19,7 +19,7 @@ mod voxel;
 pub use calibrate::{calibrate_neighbor_limits, neighbor_count_limit};
 pub use error::GeometryError;
 pub use knn::{knn_batch, nearest_batch, radius_neighbors, radius_neighbors_with_tree, KdTree3};
-pub use local_frame::{local_frames, to_frame, LocalFrame};
+pub use local_frame::{local_frames, to_cylinder, to_frame, LocalFrame};
 pub use normals::{
     estimate_normals, estimate_normals_with_tree, normal_of_neighbourhood, NormalConfig,
     NormalOrientation,

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use candle_core::{DType, Result as CResult, Tensor};
 use candle_nn::VarBuilder;
-use d3former_common::geometry::{local_frames, LocalFrame};
+use d3former_common::geometry::local_frames;
 use d3former_common::profile;
 
 use crate::blocks::{ConvBlock, ConvGeometry, LastUnaryBlock, UnaryBlock};
@@ -12,6 +12,7 @@ use crate::config::{BackboneConfig, KernelFrame};
 use crate::error::{BackboneError, Result};
 use crate::flops::block_flops;
 use crate::kpconv::{KpConv, KpConvPath, Neighborhood};
+use crate::kpconv_fused::KernelFrames;
 use crate::ops::nearest_upsample;
 use crate::output::BackboneOutput;
 use crate::pyramid_tensors::PyramidTensors;
@@ -36,22 +37,28 @@ impl EncoderBlock {
 /// same-level table of level `l`, `subsampling[l]` for the strided table `l -> l+1`.
 /// Computed once per forward, from the points alone (no gradient flows through them).
 struct LevelFrames {
-    same: Vec<Arc<Vec<LocalFrame>>>,
-    subsampling: Vec<Arc<Vec<LocalFrame>>>,
+    same: Vec<Arc<KernelFrames>>,
+    subsampling: Vec<Arc<KernelFrames>>,
 }
 
 impl LevelFrames {
-    fn new(pyr: &PyramidTensors) -> Self {
+    fn new(pyr: &PyramidTensors, cylindrical: bool) -> Self {
         let lv = &pyr.levels;
+        let frames = |query, support, table| {
+            Arc::new(KernelFrames {
+                frames: local_frames(query, support, table),
+                cylindrical,
+            })
+        };
         let same = lv
             .iter()
-            .map(|l| Arc::new(local_frames(&l.points, &l.points, &l.neighbors.table)))
+            .map(|l| frames(&l.points, &l.points, &l.neighbors.table))
             .collect();
         let subsampling = pyr
             .subsampling
             .iter()
             .enumerate()
-            .map(|(l, t)| Arc::new(local_frames(&lv[l + 1].points, &lv[l].points, &t.table)))
+            .map(|(l, t)| frames(&lv[l + 1].points, &lv[l].points, &t.table))
             .collect();
         Self { same, subsampling }
     }
@@ -212,7 +219,8 @@ impl KpConvFpn {
         let lv = &pyr.levels;
         let frames = match self.cfg.kernel_frame {
             KernelFrame::Global => None,
-            KernelFrame::Local => Some(LevelFrames::new(pyr)),
+            KernelFrame::Local => Some(LevelFrames::new(pyr, false)),
+            KernelFrame::Cylindrical => Some(LevelFrames::new(pyr, true)),
         };
         let dev = lv[0].points_t.device();
         let mut x = Tensor::ones((lv[0].points.len(), self.cfg.input_dim), DType::F32, dev)?;

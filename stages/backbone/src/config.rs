@@ -44,6 +44,10 @@ pub enum KernelFrame {
     /// In each query's local reference frame (`d3former_common::geometry::local_frame`):
     /// the features do not depend on the cloud's rotation, up to sampling.
     Local,
+    /// In cylindrical coordinates about each query's local normal
+    /// (`d3former_common::geometry::to_cylinder`): rotation independent like `local`, and
+    /// the in-plane axes, unstable on near-flat real surfaces, do not enter.
+    Cylindrical,
 }
 
 /// GeoTransformer's 3DMatch backbone: 4 stages, 0.025 m, 64 -> 1024, dense 256-d at

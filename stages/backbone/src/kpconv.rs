@@ -8,10 +8,9 @@ use std::sync::Arc;
 
 use candle_core::{DType, Result, Tensor, D};
 use candle_nn::{Init, VarBuilder};
-use d3former_common::geometry::LocalFrame;
 
 use crate::kernel_points::disposition;
-use crate::kpconv_fused;
+use crate::kpconv_fused::{self, KernelFrames};
 use crate::pyramid_tensors::{LevelTensors, NeighborIndex};
 
 /// Where a KPConv layer runs: the queries' level, the support level (whose points carry
@@ -22,7 +21,7 @@ pub struct Neighborhood<'a> {
     pub query: &'a LevelTensors,
     pub support: &'a LevelTensors,
     pub neighbors: &'a NeighborIndex,
-    pub frames: Option<&'a Arc<Vec<LocalFrame>>>,
+    pub frames: Option<&'a Arc<KernelFrames>>,
 }
 
 /// Which implementation runs the gather + kernel correlation.
@@ -178,9 +177,21 @@ impl KpConv {
                 );
             }
             // Rows of each frame are its axes: offset_local = F d, i.e. rel @ F^T.
-            let f = Tensor::from_iter(frames.iter().flatten().flatten().copied(), rel.device())?
-                .reshape((m, 3, 3))?;
-            rel = rel.matmul(&f.transpose(1, 2)?.contiguous()?)?;
+            let f = Tensor::from_iter(
+                frames.frames.iter().flatten().flatten().copied(),
+                rel.device(),
+            )?
+            .reshape((m, 3, 3))?;
+            let local = rel.matmul(&f.transpose(1, 2)?.contiguous()?)?;
+            rel = match frames.cylindrical {
+                // [sqrt(|d|^2 - h^2), 0, h], h = the coordinate along the normal.
+                true => {
+                    let h = local.narrow(2, 2, 1)?;
+                    let rho = (rel.sqr()?.sum_keepdim(2)? - h.sqr()?)?.relu()?.sqrt()?;
+                    Tensor::cat(&[&rho, &h.zeros_like()?, &h], 2)?
+                }
+                false => local,
+            };
         }
         let mut sq: Option<Tensor> = None;
         for d in 0..3 {

@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Storage, Tensor};
 use d3former_common::geometry::NeighborTable;
-use d3former_common::geometry::{to_frame, LocalFrame};
+use d3former_common::geometry::{to_cylinder, to_frame, LocalFrame};
 use rayon::prelude::*;
 
 /// Runs `f` on the contiguous f32 CPU data of `t`.
@@ -41,9 +41,34 @@ pub struct Correlate {
     pub table: Arc<NeighborTable>,
     pub kernel_points: Vec<[f32; 3]>,
     pub sigma: f32,
-    /// Per-query local frames (`BackboneConfig::kernel_frame = local`): the neighbour
-    /// offsets are expressed in them before the kernel points are met.
-    pub frames: Option<Arc<Vec<LocalFrame>>>,
+    /// Per-query local frames (`BackboneConfig::kernel_frame = local | cylindrical`): the
+    /// neighbour offsets are expressed in them before the kernel points are met.
+    pub frames: Option<Arc<KernelFrames>>,
+}
+
+/// The local frame of every query of one neighbour table, and how an offset meets it.
+#[derive(Clone, Debug)]
+pub struct KernelFrames {
+    pub frames: Vec<LocalFrame>,
+    /// Cylindrical coordinates about the frame's normal ([`to_cylinder`]) instead of the
+    /// whole frame ([`to_frame`]).
+    pub cylindrical: bool,
+}
+
+impl KernelFrames {
+    /// The offset `d` of a neighbour of query `q` as the kernel points see it.
+    #[inline]
+    pub fn offset(&self, q: usize, d: [f32; 3]) -> [f32; 3] {
+        match self.cylindrical {
+            true => to_cylinder(&self.frames[q], d),
+            false => to_frame(&self.frames[q], d),
+        }
+    }
+
+    /// Number of queries (one frame each).
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
 }
 
 impl Correlate {
@@ -53,7 +78,7 @@ impl Correlate {
         let (p, qp) = (self.support[j], self.query[q]);
         let mut rel = [p[0] - qp[0], p[1] - qp[1], p[2] - qp[2]];
         if let Some(frames) = &self.frames {
-            rel = to_frame(&frames[q], rel);
+            rel = frames.offset(q, rel);
         }
         let inv_sigma = 1.0 / self.sigma;
         for (wk, kp) in w.iter_mut().zip(&self.kernel_points) {

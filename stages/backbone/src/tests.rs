@@ -103,17 +103,20 @@ fn key_paths_mirror_geotransformer() {
     assert_eq!(buffers[0].1.dims(), &[15, 3]);
 }
 
-/// indoor-small with both kernel frames (global and local).
-fn both_kernel_frames() -> [BackboneConfig; 2] {
+/// indoor-small with every kernel frame (global, local, cylindrical).
+fn all_kernel_frames() -> [BackboneConfig; 3] {
     let global = crate::test_preset("indoor-small");
-    let mut local = global.clone();
-    local.kernel_frame = KernelFrame::Local;
-    [global, local]
+    let with = |kernel_frame| BackboneConfig {
+        kernel_frame,
+        ..global.clone()
+    };
+    let (local, cylindrical) = (with(KernelFrame::Local), with(KernelFrame::Cylindrical));
+    [global, local, cylindrical]
 }
 
 #[test]
 fn fused_inference_equals_the_generic_path() {
-    both_kernel_frames().iter().for_each(fused_equals_generic);
+    all_kernel_frames().iter().for_each(fused_equals_generic);
 }
 
 fn fused_equals_generic(cfg: &BackboneConfig) {
@@ -204,7 +207,7 @@ fn pyramid_of_the_wrong_depth_is_an_error() {
 
 #[test]
 fn fused_gradients_equal_the_generic_gradients() {
-    both_kernel_frames()
+    all_kernel_frames()
         .iter()
         .for_each(fused_gradients_equal_generic);
 }
@@ -281,10 +284,16 @@ fn local_kernel_frames_make_the_features_independent_of_a_rotation() {
     let about_x: fn([f32; 3]) -> [f32; 3] = |p| [p[0], -p[2], p[1]];
     let about_y: fn([f32; 3]) -> [f32; 3] = |p| [p[2], p[1], -p[0]];
     let about_z: fn([f32; 3]) -> [f32; 3] = |p| [-p[1], p[0], p[2]];
-    let [_, cfg] = both_kernel_frames();
+    let [_, local, cylindrical] = all_kernel_frames();
     for turn in [about_x, about_y, about_z] {
-        let change = feature_change_under(&cfg, &pts, turn);
-        assert!(change < 1e-3, "local frames: features changed by {change}");
+        for cfg in [&local, &cylindrical] {
+            let change = feature_change_under(cfg, &pts, turn);
+            assert!(
+                change < 1e-3,
+                "{:?} frames: features changed by {change}",
+                cfg.kernel_frame
+            );
+        }
         let global = feature_change_under(&crate::test_preset("indoor-small"), &pts, turn);
         assert!(
             global > 0.05,
