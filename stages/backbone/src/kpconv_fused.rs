@@ -203,6 +203,7 @@ impl CustomOp1 for Correlate {
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let _span = d3former_common::profile::span("backward.kpconv");
         let (n, c) = arg.dims2()?;
         let g = with_f32_slice(grad_res, |g| self.backward_rows(g, c))?;
         Ok(Some(Tensor::from_vec(g, (n, c), arg.device())?))

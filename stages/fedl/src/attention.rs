@@ -1,12 +1,15 @@
 //! Building blocks shared by the FEDL layers: LayerNorm, multi-head projections
 //! and the feed-forward output block (GeoTransformer's `AttentionOutput`).
 //!
-//! `diff = true` selects differentiable compositions of candle ops; `false` the
-//! fused inference kernels (candle's fused LayerNorm / last-dim softmax have no
-//! backward pass).
+//! `diff = true` selects the differentiable paths (custom ops with their own backward,
+//! or compositions of candle ops); `false` candle's fused inference kernels (its fused
+//! LayerNorm / last-dim softmax have no backward pass).
 
-use candle_core::{Module, Result, Tensor, D};
+use candle_core::{Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
+
+use crate::layer_norm_op::layer_norm;
+use crate::softmax_op::scaled_softmax;
 
 /// `nn.Linear` with PyTorch's default initialisation: weight and bias uniform in
 /// `±1 / sqrt(in_dim)` (weight std `1 / sqrt(3 in_dim)`). candle_nn's `linear` draws
@@ -54,21 +57,17 @@ impl Norm {
                 self.eps as f32,
             );
         }
-        let mean = x.mean_keepdim(D::Minus1)?;
-        let xc = x.broadcast_sub(&mean)?;
-        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
-        xc.broadcast_div(&(var + self.eps)?.sqrt()?)?
-            .broadcast_mul(&self.weight)?
-            .broadcast_add(&self.bias)
+        layer_norm(x, &self.weight, &self.bias, self.eps)
     }
 }
 
-/// Softmax over the last dimension.
-pub fn softmax(x: &Tensor, diff: bool) -> Result<Tensor> {
+/// `softmax(scale x)` over the last dimension (`scale > 0`): differentiable as one
+/// custom op ([`scaled_softmax`]) or candle's fused inference kernel.
+pub fn softmax(x: &Tensor, scale: f64, diff: bool) -> Result<Tensor> {
     if diff {
-        candle_nn::ops::softmax(x, D::Minus1)
+        scaled_softmax(x, scale)
     } else {
-        candle_nn::ops::softmax_last_dim(&x.contiguous()?)
+        candle_nn::ops::softmax_last_dim(&(x * scale)?.contiguous()?)
     }
 }
 
@@ -125,7 +124,7 @@ impl QkvProj {
     pub fn attend(&self, x: &Tensor, mem: &Tensor, diff: bool) -> Result<Tensor> {
         let (_, v, e) = self.project(x, mem)?;
         let c = x.dim(1)? / self.heads;
-        let a = softmax(&(e / (c as f64).sqrt())?, diff)?; // [H, n, m]
+        let a = softmax(&e, 1.0 / (c as f64).sqrt(), diff)?; // [H, n, m]
         merge_heads(&a.matmul(&v)?)
     }
 }

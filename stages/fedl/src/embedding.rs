@@ -236,8 +236,21 @@ mod tests {
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
         let d = 16;
         let emb = GeoEmbedding::new(vb, d, AngleReduction::Max).unwrap();
-        for v in vm.all_vars() {
-            v.set(&(v.as_tensor() * 4.0).unwrap()).unwrap();
+        // Fixed weights (the init is unseeded): with random ones a near-tie of two
+        // angle embeddings, closer than the tables' error, made the max pick different
+        // winners in the two paths now and then. Scale: 4x the init's bound.
+        let mut vars: Vec<_> = vm.data().lock().unwrap().clone().into_iter().collect();
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        for (k, (_, v)) in vars.iter().enumerate() {
+            let len = v.as_tensor().elem_count();
+            let vals: Vec<f32> = (0..len)
+                .map(|e| {
+                    (((e * 31 + k * 7) as f32 * 0.37).sin() * 43758.5).fract() * 4.0
+                        / (d as f32).sqrt()
+                })
+                .collect();
+            v.set(&Tensor::from_vec(vals, v.shape(), &Device::Cpu).unwrap())
+                .unwrap();
         }
         let pts: Vec<[f32; 3]> = (0..7)
             .map(|i| {

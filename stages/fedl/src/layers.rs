@@ -108,7 +108,7 @@ impl GeoSelfLayer {
             Some(b) => s.broadcast_add(&q.matmul(&b.reshape((heads, c, 1))?)?)?,
             None => s,
         };
-        let a = softmax(&((e + p_scores)? / (c as f64).sqrt())?, diff)?; // [H, n, n]
+        let a = softmax(&(e + p_scores)?, 1.0 / (c as f64).sqrt(), diff)?; // [H, n, n]
         self.tail.forward(&merge_heads(&a.matmul(&v)?)?, x, diff)
     }
 }

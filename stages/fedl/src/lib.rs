@@ -11,12 +11,14 @@ mod embedding;
 mod error;
 pub mod flops;
 mod geometry;
+mod layer_norm_op;
 mod layers;
 mod lerp_table;
 mod lookup_op;
 mod sal;
 mod segmentation;
 mod simd;
+mod softmax_op;
 mod transformer;
 
 pub use attention::{Ffn, Norm, QkvProj};

@@ -621,8 +621,25 @@ mod tests {
     #[test]
     fn scores_op_equals_lookup_then_matmul() {
         let dev = Device::Cpu;
-        let (heads, d) = (2, 3);
-        let geo = Arc::new(geo());
+        // Channels below, across and at multiples of the kernels' 8 lanes; more points
+        // and angles than the hand-made indices.
+        let big = |n: usize, k: usize| GeoIndices {
+            n,
+            k,
+            rho: (0..n * n)
+                .map(|e| (e as f32 * 0.29).sin().abs() * 1.6)
+                .collect(),
+            theta: (0..n * n * k)
+                .map(|e| (e as f32 * 0.83).cos().abs() * 2.2)
+                .collect(),
+        };
+        for (heads, d, geo) in [(2, 3, geo()), (4, 20, big(9, 3)), (6, 16, big(5, 2))] {
+            scores_op_case(&dev, heads, d, Arc::new(geo));
+        }
+    }
+
+    fn scores_op_case(dev: &Device, heads: usize, d: usize, geo: Arc<GeoIndices>) {
+        let dev = dev.clone();
         let n = geo.n;
         for reduction in [AngleReduction::Max, AngleReduction::Mean] {
             let op = GeoLookup {

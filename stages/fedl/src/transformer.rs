@@ -277,8 +277,8 @@ mod timing {
                 feats: &feats,
                 salient: &sal,
             };
-            let (a, b) = fedl
-                .forward_mode(
+            let ((a, b), fwd_spans) = d3former_common::profile::record(|| {
+                fedl.forward_mode(
                     inp,
                     FedlInput {
                         points: &pts,
@@ -287,7 +287,11 @@ mod timing {
                     },
                     mode,
                 )
-                .unwrap();
+                .unwrap()
+            });
+            for t in d3former_common::profile::totals(&fwd_spans) {
+                eprintln!("  {} x{}: {:.0} ms", t.name, t.calls, t.seconds * 1e3);
+            }
             let loss = (a.sum_all().unwrap() + b.sqr().unwrap().sum_all().unwrap()).unwrap();
             let fwd = t.elapsed().as_secs_f64();
             let t = std::time::Instant::now();

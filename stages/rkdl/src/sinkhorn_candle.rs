@@ -153,6 +153,7 @@ impl CustomOp1 for SinkhornOp {
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let _span = d3former_common::profile::span("backward.sinkhorn");
         let (r1, c1) = (self.rows + 1, self.cols + 1);
         let z = arg.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let g = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
