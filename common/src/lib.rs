@@ -13,6 +13,7 @@ pub mod io;
 pub mod metrics;
 pub mod profile;
 pub mod saliency;
+pub mod threads;
 
 pub use cloud::{PointCloud, Transform};
 pub use correspondence::Correspondences;

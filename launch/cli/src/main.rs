@@ -13,6 +13,10 @@ fn main() {
     // Stage processes write JSON log lines (one object per event, tagged with the stage);
     // every other command writes plain lines for a person.
     let stage = matches!(cli.command, Command::Stage(_));
+    if stage {
+        // Still single-threaded here, and no candle op has run.
+        d3former_common::threads::tune_thread_pools();
+    }
     let format = if stage {
         LogFormat::Json
     } else {
