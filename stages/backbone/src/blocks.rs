@@ -5,7 +5,6 @@ use candle_nn::{linear, Linear, Module, VarBuilder};
 
 use crate::group_norm::GroupNorm;
 use crate::kpconv::{KpConv, KpConvPath, Neighborhood};
-use crate::ops::leaky_relu;
 
 /// Weights: `<prefix>.mlp.{weight [out, in], bias [out]}`, `<prefix>.norm.norm.{weight, bias}`.
 #[derive(Clone, Debug)]
@@ -33,11 +32,11 @@ impl UnaryBlock {
     /// # Shapes
     /// `[n, in]` -> `[n, out]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let x = self.norm.forward(&self.mlp.forward(x)?)?;
+        let x = self.mlp.forward(x)?;
         if self.relu {
-            leaky_relu(&x)
+            self.norm.forward_leaky(&x)
         } else {
-            Ok(x)
+            self.norm.forward(&x)
         }
     }
 }
@@ -98,6 +97,6 @@ impl ConvBlock {
     /// `feats: [n, in]` -> `[m, out]` (`m` queries of `neighbors`).
     pub fn forward(&self, feats: &Tensor, at: Neighborhood, path: KpConvPath) -> Result<Tensor> {
         let x = self.kpconv.forward(feats, at, path)?;
-        leaky_relu(&self.norm.forward(&x)?)
+        self.norm.forward_leaky(&x)
     }
 }

@@ -2,10 +2,15 @@
 //!
 //! PyTorch normalises `[1, c, n]`; here the same statistics are taken directly on
 //! `[n, c]`: group `g` covers channels `g*c/G .. (g+1)*c/G` of all `n` points, biased
-//! variance, `eps = 1e-5`, then a per-channel affine map.
+//! variance, `eps = 1e-5`, then a per-channel affine map. One custom op with its own
+//! backward ([`crate::group_norm_op`]), with the following LeakyReLU fused where a block
+//! has one.
 
 use candle_core::{Result, Tensor};
 use candle_nn::{Init, VarBuilder};
+
+use crate::group_norm_op::group_norm;
+use crate::ops::LEAKY_SLOPE;
 
 /// Weights: `<prefix>.norm.weight [c]` (init 1), `<prefix>.norm.bias [c]` (init 0).
 #[derive(Clone, Debug)]
@@ -36,27 +41,24 @@ impl GroupNorm {
 
     /// # Shapes
     /// `x: [n, c]` -> `[n, c]`.
-    ///
-    /// Column sums run as `ones[1, n] x [n, c]` matmuls (candle's reductions over a
-    /// non-last dimension are slow); the variance is taken two-pass, on centred values.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (n, c) = x.dims2()?;
-        let g = self.num_groups;
-        let cg = c / g;
-        let count = (n * cg) as f64;
-        let ones = Tensor::ones((1, n), x.dtype(), x.device())?;
-        let group_mean = |v: &Tensor| -> Result<Tensor> {
-            // [1, c] column sums -> [g, 1] group means -> [1, c] per channel.
-            let s = ones.matmul(v)?.reshape((g, cg))?.sum_keepdim(1)?;
-            (s / count)?.broadcast_as((g, cg))?.reshape((1, c))
-        };
-        let centred = x.broadcast_sub(&group_mean(x)?)?; // [n, c]
-        let var = group_mean(&centred.sqr()?)?; // [1, c]
-        let scale = self
-            .weight
-            .unsqueeze(0)?
-            .broadcast_div(&(var + self.eps)?.sqrt()?)?; // [1, c]
-        centred.broadcast_mul(&scale)?.broadcast_add(&self.bias)
+        group_norm(x, &self.weight, &self.bias, self.num_groups, self.eps, None)
+    }
+
+    /// `LeakyReLU(GroupNorm(x))` with the backbone's slope, as one op.
+    ///
+    /// # Shapes
+    /// `x: [n, c]` -> `[n, c]`.
+    pub fn forward_leaky(&self, x: &Tensor) -> Result<Tensor> {
+        let slope = Some(LEAKY_SLOPE as f32);
+        group_norm(
+            x,
+            &self.weight,
+            &self.bias,
+            self.num_groups,
+            self.eps,
+            slope,
+        )
     }
 }
 
@@ -88,5 +90,160 @@ mod tests {
         }
         assert!(map.data().lock().unwrap().contains_key("n.norm.weight"));
         assert!(GroupNorm::new(vb.pp("m"), 3, 4).is_err());
+    }
+
+    /// Fixed pseudo-random values, none exactly zero (a zero weight and bias make a
+    /// channel's output exactly 0, where LeakyReLU's derivative is a convention: this op
+    /// takes the slope, as PyTorch; candle's `maximum` splits the gradient).
+    fn vals(len: usize, s: f32, a: f32) -> Vec<f32> {
+        (0..len)
+            .map(|e| (((e + 1) as f32 * s).sin() * 43758.5).fract() * a)
+            .collect()
+    }
+
+    /// The composition of candle ops this op replaced (column sums as matmuls).
+    fn composed(x: &Tensor, w: &Tensor, b: &Tensor, g: usize, leaky: bool) -> Tensor {
+        let (n, c) = x.dims2().unwrap();
+        let cg = c / g;
+        let count = (n * cg) as f64;
+        let ones = Tensor::ones((1, n), x.dtype(), x.device()).unwrap();
+        let group_mean = |v: &Tensor| -> Tensor {
+            let s = ones
+                .matmul(v)
+                .unwrap()
+                .reshape((g, cg))
+                .unwrap()
+                .sum_keepdim(1)
+                .unwrap();
+            (s / count)
+                .unwrap()
+                .broadcast_as((g, cg))
+                .unwrap()
+                .reshape((1, c))
+                .unwrap()
+        };
+        let centred = x.broadcast_sub(&group_mean(x)).unwrap();
+        let var = group_mean(&centred.sqr().unwrap());
+        let scale = w
+            .unsqueeze(0)
+            .unwrap()
+            .broadcast_div(&(var + 1e-5).unwrap().sqrt().unwrap())
+            .unwrap();
+        let y = centred
+            .broadcast_mul(&scale)
+            .unwrap()
+            .broadcast_add(b)
+            .unwrap();
+        if leaky {
+            crate::ops::leaky_relu(&y).unwrap()
+        } else {
+            y
+        }
+    }
+
+    /// Values and the gradients of input, weight and bias against candle's autograd of
+    /// the composition, with and without the LeakyReLU, under a loss that weights every
+    /// output differently; and the input gradient against finite differences.
+    #[test]
+    fn equals_the_composition_in_value_and_all_gradients() {
+        let dev = Device::Cpu;
+        for (n, c, g) in [(5usize, 4usize, 2usize), (700, 32, 8), (300, 64, 32)] {
+            for leaky in [false, true] {
+                let x = candle_core::Var::from_vec(vals(n * c, 0.37, 4.0), (n, c), &dev).unwrap();
+                let w = candle_core::Var::from_vec(vals(c, 0.71, 2.0), c, &dev).unwrap();
+                let b = candle_core::Var::from_vec(vals(c, 0.23, 1.0), c, &dev).unwrap();
+                let wts = Tensor::from_vec(vals(n * c, 0.61, 2.0), (n, c), &dev).unwrap();
+                let slope = leaky.then_some(LEAKY_SLOPE as f32);
+                let ours = group_norm(x.as_tensor(), w.as_tensor(), b.as_tensor(), g, 1e-5, slope)
+                    .unwrap();
+                let reference = composed(x.as_tensor(), w.as_tensor(), b.as_tensor(), g, leaky);
+                let diff = |a: &Tensor, b: &Tensor| {
+                    (a - b)
+                        .unwrap()
+                        .abs()
+                        .unwrap()
+                        .max_all()
+                        .unwrap()
+                        .to_scalar::<f32>()
+                        .unwrap()
+                };
+                let dv = diff(&ours, &reference);
+                assert!(
+                    dv < 2e-5,
+                    "{n}x{c}/{g} leaky {leaky}: values differ by {dv}"
+                );
+                let g1 = (&ours * &wts)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .backward()
+                    .unwrap();
+                let g2 = (&reference * &wts)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .backward()
+                    .unwrap();
+                for (name, v) in [("x", &x), ("weight", &w), ("bias", &b)] {
+                    let (a, r) = (g1.get(v).unwrap(), g2.get(v).unwrap());
+                    let size = r
+                        .abs()
+                        .unwrap()
+                        .max_all()
+                        .unwrap()
+                        .to_scalar::<f32>()
+                        .unwrap();
+                    assert!(size > 1e-3, "{name}: degenerate gradient");
+                    let dg = diff(a, r);
+                    assert!(
+                        dg < 1e-4 * size.max(1.0),
+                        "{n}x{c}/{g} leaky {leaky} {name}: gradients differ by {dg} (size {size})"
+                    );
+                }
+            }
+        }
+        // Finite differences of the op itself, small case with the activation.
+        let (n, c, g) = (3usize, 4usize, 2usize);
+        let x0 = vals(n * c, 0.37, 3.0);
+        let w = Tensor::from_vec(vals(c, 0.71, 2.0), c, &dev).unwrap();
+        let b = Tensor::from_vec(vals(c, 0.23, 1.0), c, &dev).unwrap();
+        let wts = Tensor::from_vec(vals(n * c, 0.61, 2.0), (n, c), &dev).unwrap();
+        let slope = Some(LEAKY_SLOPE as f32);
+        let loss = |x: &Tensor| -> f64 {
+            (group_norm(x, &w, &b, g, 1e-5, slope).unwrap() * &wts)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap() as f64
+        };
+        let x = candle_core::Var::from_vec(x0.clone(), (n, c), &dev).unwrap();
+        let grads = (group_norm(x.as_tensor(), &w, &b, g, 1e-5, slope).unwrap() * &wts)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let gx = grads
+            .get(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let h = 1e-3f32;
+        for i in 0..n * c {
+            let (mut p, mut m) = (x0.clone(), x0.clone());
+            p[i] += h;
+            m[i] -= h;
+            let fd = (loss(&Tensor::from_vec(p, (n, c), &dev).unwrap())
+                - loss(&Tensor::from_vec(m, (n, c), &dev).unwrap()))
+                / (2.0 * h as f64);
+            assert!(
+                (fd - gx[i] as f64).abs() < 5e-3,
+                "{i}: fd {fd} vs {}",
+                gx[i]
+            );
+        }
     }
 }

@@ -24,6 +24,7 @@ mod config;
 mod error;
 mod flops;
 mod group_norm;
+mod group_norm_op;
 mod init;
 mod kernel_points;
 mod kpconv;

@@ -83,7 +83,7 @@ impl ResidualBlock {
             None => feats.clone(),
         }; // [n, mid]
         let x = self.kpconv.forward(&x, at, path)?; // [m, mid]
-        let x = leaky_relu(&self.norm_conv.forward(&x)?)?;
+        let x = self.norm_conv.forward_leaky(&x)?;
         let x = self.unary2.forward(&x)?; // [m, out]
         let shortcut = if self.strided {
             maxpool(feats, at.neighbors)?
