@@ -6,6 +6,8 @@
 //! points into the target frame), metres, `f32` storage, `f64` pose math.
 
 pub mod alloc;
+#[cfg(feature = "candle")]
+pub mod candle_ops;
 pub mod cloud;
 pub mod correspondence;
 pub mod geometry;

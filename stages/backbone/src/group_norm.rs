@@ -67,6 +67,7 @@ mod tests {
     use super::*;
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
+    use d3former_common::candle_ops::check::{self, values};
 
     #[test]
     fn matches_a_hand_computation() {
@@ -90,15 +91,6 @@ mod tests {
         }
         assert!(map.data().lock().unwrap().contains_key("n.norm.weight"));
         assert!(GroupNorm::new(vb.pp("m"), 3, 4).is_err());
-    }
-
-    /// Fixed pseudo-random values, none exactly zero (a zero weight and bias make a
-    /// channel's output exactly 0, where LeakyReLU's derivative is a convention: this op
-    /// takes the slope, as PyTorch; candle's `maximum` splits the gradient).
-    fn vals(len: usize, s: f32, a: f32) -> Vec<f32> {
-        (0..len)
-            .map(|e| (((e + 1) as f32 * s).sin() * 43758.5).fract() * a)
-            .collect()
     }
 
     /// The composition of candle ops this op replaced (column sums as matmuls).
@@ -142,108 +134,45 @@ mod tests {
     }
 
     /// Values and the gradients of input, weight and bias against candle's autograd of
-    /// the composition, with and without the LeakyReLU, under a loss that weights every
-    /// output differently; and the input gradient against finite differences.
+    /// the composition, with and without the LeakyReLU; and the input gradient against
+    /// finite differences. (The values are never exactly zero: where a channel's output
+    /// is exactly 0, LeakyReLU's derivative is a convention; this op takes the slope, as
+    /// PyTorch, where candle's `maximum` splits the gradient.)
     #[test]
     fn equals_the_composition_in_value_and_all_gradients() {
         let dev = Device::Cpu;
         for (n, c, g) in [(5usize, 4usize, 2usize), (700, 32, 8), (300, 64, 32)] {
             for leaky in [false, true] {
-                let x = candle_core::Var::from_vec(vals(n * c, 0.37, 4.0), (n, c), &dev).unwrap();
-                let w = candle_core::Var::from_vec(vals(c, 0.71, 2.0), c, &dev).unwrap();
-                let b = candle_core::Var::from_vec(vals(c, 0.23, 1.0), c, &dev).unwrap();
-                let wts = Tensor::from_vec(vals(n * c, 0.61, 2.0), (n, c), &dev).unwrap();
+                let x = candle_core::Var::from_vec(values(n * c, 0.37, 4.0), (n, c), &dev).unwrap();
+                let w = candle_core::Var::from_vec(values(c, 0.71, 2.0), c, &dev).unwrap();
+                let b = candle_core::Var::from_vec(values(c, 0.23, 1.0), c, &dev).unwrap();
+                let wts = Tensor::from_vec(values(n * c, 0.61, 2.0), (n, c), &dev).unwrap();
                 let slope = leaky.then_some(LEAKY_SLOPE as f32);
                 let ours = group_norm(x.as_tensor(), w.as_tensor(), b.as_tensor(), g, 1e-5, slope)
                     .unwrap();
                 let reference = composed(x.as_tensor(), w.as_tensor(), b.as_tensor(), g, leaky);
-                let diff = |a: &Tensor, b: &Tensor| {
-                    (a - b)
-                        .unwrap()
-                        .abs()
-                        .unwrap()
-                        .max_all()
-                        .unwrap()
-                        .to_scalar::<f32>()
-                        .unwrap()
-                };
-                let dv = diff(&ours, &reference);
-                assert!(
-                    dv < 2e-5,
-                    "{n}x{c}/{g} leaky {leaky}: values differ by {dv}"
-                );
-                let g1 = (&ours * &wts)
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .backward()
-                    .unwrap();
-                let g2 = (&reference * &wts)
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .backward()
-                    .unwrap();
-                for (name, v) in [("x", &x), ("weight", &w), ("bias", &b)] {
-                    let (a, r) = (g1.get(v).unwrap(), g2.get(v).unwrap());
-                    let size = r
-                        .abs()
-                        .unwrap()
-                        .max_all()
-                        .unwrap()
-                        .to_scalar::<f32>()
-                        .unwrap();
-                    assert!(size > 1e-3, "{name}: degenerate gradient");
-                    let dg = diff(a, r);
-                    assert!(
-                        dg < 1e-4 * size.max(1.0),
-                        "{n}x{c}/{g} leaky {leaky} {name}: gradients differ by {dg} (size {size})"
-                    );
-                }
+                let what = format!("{n}x{c}/{g} leaky {leaky}");
+                let vars = [("x", &x), ("weight", &w), ("bias", &b)];
+                check::same_values_and_gradients(&what, &ours, &reference, &wts, &vars, 2e-5, 1e-4);
             }
         }
-        // Finite differences of the op itself, small case with the activation.
         let (n, c, g) = (3usize, 4usize, 2usize);
-        let x0 = vals(n * c, 0.37, 3.0);
-        let w = Tensor::from_vec(vals(c, 0.71, 2.0), c, &dev).unwrap();
-        let b = Tensor::from_vec(vals(c, 0.23, 1.0), c, &dev).unwrap();
-        let wts = Tensor::from_vec(vals(n * c, 0.61, 2.0), (n, c), &dev).unwrap();
+        let w = Tensor::from_vec(values(c, 0.71, 2.0), c, &dev).unwrap();
+        let b = Tensor::from_vec(values(c, 0.23, 1.0), c, &dev).unwrap();
+        let wts = Tensor::from_vec(values(n * c, 0.61, 2.0), (n, c), &dev).unwrap();
         let slope = Some(LEAKY_SLOPE as f32);
-        let loss = |x: &Tensor| -> f64 {
+        let loss = |x: &Tensor| {
             (group_norm(x, &w, &b, g, 1e-5, slope).unwrap() * &wts)
                 .unwrap()
                 .sum_all()
                 .unwrap()
-                .to_scalar::<f32>()
-                .unwrap() as f64
         };
-        let x = candle_core::Var::from_vec(x0.clone(), (n, c), &dev).unwrap();
-        let grads = (group_norm(x.as_tensor(), &w, &b, g, 1e-5, slope).unwrap() * &wts)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let gx = grads
-            .get(&x)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        let h = 1e-3f32;
-        for i in 0..n * c {
-            let (mut p, mut m) = (x0.clone(), x0.clone());
-            p[i] += h;
-            m[i] -= h;
-            let fd = (loss(&Tensor::from_vec(p, (n, c), &dev).unwrap())
-                - loss(&Tensor::from_vec(m, (n, c), &dev).unwrap()))
-                / (2.0 * h as f64);
-            assert!(
-                (fd - gx[i] as f64).abs() < 5e-3,
-                "{i}: fd {fd} vs {}",
-                gx[i]
-            );
-        }
+        check::gradient_matches_finite_differences(
+            &values(n * c, 0.37, 3.0),
+            &[n, c],
+            loss,
+            1e-3,
+            5e-3,
+        );
     }
 }

@@ -16,59 +16,31 @@
 //!
 //! Sums over the points run over fixed row chunks, combined in chunk order (f64), so
 //! the result does not depend on the thread count. The parallel loops run on candle's
-//! own CPU thread pool (see [`pool_chunks_mut`]).
-
-use std::sync::Mutex;
+//! own CPU thread pool ([`pool_chunks_mut`]).
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use d3former_common::candle_ops::{contiguous_f32, pool_chunks_mut};
 
 /// Row chunks of the column sums (fixed: thread-count independent).
 const CHUNKS: usize = 16;
 /// Rows per task of the elementwise passes.
 const ROWS_PER_TASK: usize = 256;
 
-/// `f(k, chunk_k)` for the consecutive `len`-long chunks of `out`, on candle's CPU
-/// thread pool: the op runs between candle ops, whose pool workers are still spinning
-/// for the next one; a rayon pool here would compete with them for the cores.
-fn pool_chunks_mut(out: &mut [f32], len: usize, f: impl Fn(usize, &mut [f32]) + Sync) {
-    let cells: Vec<Mutex<&mut [f32]>> = out.chunks_mut(len.max(1)).map(Mutex::new).collect();
-    candle_core::utils::barrier_pool().execute_chunked(cells.len(), |ks| {
-        for k in ks {
-            // Each chunk is taken by exactly one task: the lock is never contended.
-            f(k, &mut cells[k].lock().unwrap());
-        }
-    });
-}
-
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
-    let data = s.as_slice::<f32>()?;
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("group-norm: {what} must be contiguous"),
-    }
-}
-
 /// Per-channel sums of `f(row, channel, value)` over the rows of `x` (`[n, c]`), in f64.
 fn column_sums(x: &[f32], c: usize, f: impl Fn(usize, usize, f32) -> f64 + Sync) -> Vec<f64> {
     let n = x.len() / c.max(1);
     let per = n.div_ceil(CHUNKS).max(1);
-    let partial: Vec<Mutex<Vec<f64>>> = (0..CHUNKS).map(|_| Mutex::new(vec![0.0; c])).collect();
-    candle_core::utils::barrier_pool().execute_chunked(CHUNKS, |chs| {
-        for ch in chs {
-            let mut s = partial[ch].lock().unwrap();
-            for r in (ch * per).min(n)..((ch + 1) * per).min(n) {
-                for (j, (acc, &v)) in s.iter_mut().zip(&x[r * c..(r + 1) * c]).enumerate() {
-                    *acc += f(r, j, v);
-                }
+    let mut partial = vec![0.0f64; CHUNKS * c];
+    pool_chunks_mut(&mut partial, c, |ch, s| {
+        for r in (ch * per).min(n)..((ch + 1) * per).min(n) {
+            for (j, (acc, &v)) in s.iter_mut().zip(&x[r * c..(r + 1) * c]).enumerate() {
+                *acc += f(r, j, v);
             }
         }
     });
     let mut total = vec![0.0f64; c];
-    for p in partial {
-        total
-            .iter_mut()
-            .zip(p.into_inner().unwrap())
-            .for_each(|(t, v)| *t += v);
+    for p in partial.chunks(c) {
+        total.iter_mut().zip(p).for_each(|(t, v)| *t += v);
     }
     total
 }
@@ -156,8 +128,9 @@ impl CustomOp3 for GroupNormOp {
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (_, c) = self.check(l1, l2, l3)?;
-        let x = contiguous(s1, l1, "input")?;
-        let (w, b) = (contiguous(s2, l2, "weight")?, contiguous(s3, l3, "bias")?);
+        let x = contiguous_f32(s1, l1, "group-norm", &"input")?;
+        let w = contiguous_f32(s2, l2, "group-norm", &"weight")?;
+        let b = contiguous_f32(s3, l3, "group-norm", &"bias")?;
         let st = self.stats(x, c);
         // y = x a + a0 per channel, then the activation as a select (no branch).
         let a: Vec<f32> = st.rstd.iter().zip(w).map(|(r, w)| r * w).collect();

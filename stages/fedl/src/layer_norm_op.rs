@@ -15,15 +15,7 @@
 //! rows serially in row order, so the result does not depend on the thread count.
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
-use rayon::prelude::*;
-
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
-    let data = s.as_slice::<f32>()?;
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("layer-norm: {what} must be contiguous"),
-    }
-}
+use d3former_common::candle_ops::{contiguous_f32, pool_chunks_mut};
 
 /// `(mean, 1 / sqrt(var + eps))` of one row (biased variance, as PyTorch).
 fn moments(x: &[f32], eps: f32) -> (f32, f32) {
@@ -33,7 +25,7 @@ fn moments(x: &[f32], eps: f32) -> (f32, f32) {
     (mean, 1.0 / (var + eps).sqrt())
 }
 
-/// Rows per rayon task (rows are short: `d` = 128-256).
+/// Rows per task (rows are short: `d` = 128-256).
 const ROWS_PER_TASK: usize = 64;
 
 #[derive(Clone, Copy, Debug)]
@@ -64,19 +56,19 @@ impl CustomOp3 for LayerNorm {
                 l3.shape().dims()
             );
         }
-        let x = contiguous(s1, l1, "input")?;
-        let (w, b) = (contiguous(s2, l2, "weight")?, contiguous(s3, l3, "bias")?);
+        let x = contiguous_f32(s1, l1, "layer-norm", &"input")?;
+        let w = contiguous_f32(s2, l2, "layer-norm", &"weight")?;
+        let b = contiguous_f32(s3, l3, "layer-norm", &"bias")?;
         let mut y = vec![0.0f32; x.len()];
-        y.par_chunks_mut(d * ROWS_PER_TASK)
-            .zip(x.par_chunks(d * ROWS_PER_TASK))
-            .for_each(|(yc, xc)| {
-                for (yr, xr) in yc.chunks_mut(d).zip(xc.chunks(d)) {
-                    let (mean, rstd) = moments(xr, self.eps);
-                    for (((o, &v), &w), &b) in yr.iter_mut().zip(xr).zip(w).zip(b) {
-                        *o = (v - mean) * rstd * w + b;
-                    }
+        pool_chunks_mut(&mut y, d * ROWS_PER_TASK, |k, yc| {
+            let xc = &x[k * d * ROWS_PER_TASK..][..yc.len()];
+            for (yr, xr) in yc.chunks_mut(d).zip(xc.chunks(d)) {
+                let (mean, rstd) = moments(xr, self.eps);
+                for (((o, &v), &w), &b) in yr.iter_mut().zip(xr).zip(w).zip(b) {
+                    *o = (v - mean) * rstd * w + b;
                 }
-            });
+            }
+        });
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -94,27 +86,24 @@ impl CustomOp3 for LayerNorm {
         let ws = w.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let gs = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let mut dx = vec![0.0f32; xs.len()];
-        dx.par_chunks_mut(d * ROWS_PER_TASK)
-            .zip(
-                xs.par_chunks(d * ROWS_PER_TASK)
-                    .zip(gs.par_chunks(d * ROWS_PER_TASK)),
-            )
-            .for_each(|(dc, (xc, gc))| {
-                let mut dxh = vec![0.0f32; d];
-                for ((dr, xr), gr) in dc.chunks_mut(d).zip(xc.chunks(d)).zip(gc.chunks(d)) {
-                    let (mean, rstd) = moments(xr, self.eps);
-                    let (mut m1, mut m2) = (0.0f32, 0.0f32);
-                    for (((h, &g), &w), &v) in dxh.iter_mut().zip(gr).zip(&ws).zip(xr) {
-                        *h = g * w;
-                        m1 += *h;
-                        m2 += *h * (v - mean) * rstd;
-                    }
-                    let (m1, m2) = (m1 / d as f32, m2 / d as f32);
-                    for ((o, &h), &v) in dr.iter_mut().zip(&dxh).zip(xr) {
-                        *o = (h - m1 - (v - mean) * rstd * m2) * rstd;
-                    }
+        pool_chunks_mut(&mut dx, d * ROWS_PER_TASK, |k, dc| {
+            let off = k * d * ROWS_PER_TASK;
+            let (xc, gc) = (&xs[off..][..dc.len()], &gs[off..][..dc.len()]);
+            let mut dxh = vec![0.0f32; d];
+            for ((dr, xr), gr) in dc.chunks_mut(d).zip(xc.chunks(d)).zip(gc.chunks(d)) {
+                let (mean, rstd) = moments(xr, self.eps);
+                let (mut m1, mut m2) = (0.0f32, 0.0f32);
+                for (((h, &g), &w), &v) in dxh.iter_mut().zip(gr).zip(&ws).zip(xr) {
+                    *h = g * w;
+                    m1 += *h;
+                    m2 += *h * (v - mean) * rstd;
                 }
-            });
+                let (m1, m2) = (m1 / d as f32, m2 / d as f32);
+                for ((o, &h), &v) in dr.iter_mut().zip(&dxh).zip(xr) {
+                    *o = (h - m1 - (v - mean) * rstd * m2) * rstd;
+                }
+            }
+        });
         let (mut dw, mut db) = (vec![0.0f32; d], vec![0.0f32; d]);
         for (xr, gr) in xs.chunks(d).zip(gs.chunks(d)) {
             let (mean, rstd) = moments(xr, self.eps);
@@ -149,12 +138,7 @@ pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) -> Resul
 mod tests {
     use super::*;
     use candle_core::{Device, Var, D};
-
-    fn vals(len: usize, s: f32, a: f32) -> Vec<f32> {
-        (0..len)
-            .map(|e| ((e as f32 * s).sin() * 43758.5).fract() * a)
-            .collect()
-    }
+    use d3former_common::candle_ops::check;
 
     /// The composed reference (as `Norm::forward` did before this op).
     fn composed(x: &Tensor, w: &Tensor, b: &Tensor, eps: f64) -> Tensor {
@@ -169,58 +153,29 @@ mod tests {
             .unwrap()
     }
 
-    /// Values and the gradients of input, weight and bias against candle's autograd
-    /// of the composition, under a loss that weights every output differently.
+    /// Values and the gradients of input, weight and bias against candle's autograd of
+    /// the composition.
     #[test]
     fn equals_the_composition_in_value_and_all_gradients() {
         let dev = Device::Cpu;
         for (rows, d) in [(3usize, 5usize), (150, 128)] {
-            let x = Var::from_vec(vals(rows * d, 0.37, 4.0), (rows, d), &dev).unwrap();
-            let w = Var::from_vec(vals(d, 0.71, 2.0), d, &dev).unwrap();
-            let b = Var::from_vec(vals(d, 0.23, 1.0), d, &dev).unwrap();
-            let wts = Tensor::from_vec(vals(rows * d, 0.61, 2.0), (rows, d), &dev).unwrap();
+            let x = Var::from_vec(check::values(rows * d, 0.37, 4.0), (rows, d), &dev).unwrap();
+            let w = Var::from_vec(check::values(d, 0.71, 2.0), d, &dev).unwrap();
+            let b = Var::from_vec(check::values(d, 0.23, 1.0), d, &dev).unwrap();
+            let wts =
+                Tensor::from_vec(check::values(rows * d, 0.61, 2.0), (rows, d), &dev).unwrap();
             let ours = layer_norm(x.as_tensor(), w.as_tensor(), b.as_tensor(), 1e-5).unwrap();
             let reference = composed(x.as_tensor(), w.as_tensor(), b.as_tensor(), 1e-5);
-            let diff = |a: &Tensor, b: &Tensor| {
-                (a - b)
-                    .unwrap()
-                    .abs()
-                    .unwrap()
-                    .max_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap()
-            };
-            let dv = diff(&ours, &reference);
-            assert!(dv < 1e-5, "values differ by {dv}");
-            let g1 = (&ours * &wts)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            let g2 = (&reference * &wts)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            for (name, v) in [("x", &x), ("weight", &w), ("bias", &b)] {
-                let (a, r) = (g1.get(v).unwrap(), g2.get(v).unwrap());
-                let size = r
-                    .abs()
-                    .unwrap()
-                    .max_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap();
-                assert!(size > 1e-3, "{name}: degenerate gradient");
-                let dg = diff(a, r);
-                assert!(
-                    dg < 2e-5 * size.max(1.0),
-                    "{name}: gradients differ by {dg}"
-                );
-            }
+            let vars = [("x", &x), ("weight", &w), ("bias", &b)];
+            check::same_values_and_gradients(
+                "layer norm",
+                &ours,
+                &reference,
+                &wts,
+                &vars,
+                1e-5,
+                2e-5,
+            );
         }
     }
 
@@ -229,42 +184,17 @@ mod tests {
     fn input_gradient_matches_finite_differences() {
         let dev = Device::Cpu;
         let (rows, d) = (2, 6);
-        let x0 = vals(rows * d, 0.37, 3.0);
-        let w = Tensor::from_vec(vals(d, 0.71, 2.0), d, &dev).unwrap();
-        let b = Tensor::from_vec(vals(d, 0.23, 1.0), d, &dev).unwrap();
-        let wts = Tensor::from_vec(vals(rows * d, 0.61, 2.0), (rows, d), &dev).unwrap();
-        let loss = |x: &Tensor| -> f64 {
+        let w = Tensor::from_vec(check::values(d, 0.71, 2.0), d, &dev).unwrap();
+        let b = Tensor::from_vec(check::values(d, 0.23, 1.0), d, &dev).unwrap();
+        let wts = Tensor::from_vec(check::values(rows * d, 0.61, 2.0), (rows, d), &dev).unwrap();
+        let loss = |x: &Tensor| {
             (layer_norm(x, &w, &b, 1e-5).unwrap() * &wts)
                 .unwrap()
                 .sum_all()
                 .unwrap()
-                .to_scalar::<f32>()
-                .unwrap() as f64
         };
-        let x = Var::from_vec(x0.clone(), (rows, d), &dev).unwrap();
-        let g = (layer_norm(x.as_tensor(), &w, &b, 1e-5).unwrap() * &wts)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let g = g
-            .get(&x)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        let h = 1e-2f32;
-        for i in 0..rows * d {
-            let (mut p, mut m) = (x0.clone(), x0.clone());
-            p[i] += h;
-            m[i] -= h;
-            let fd = (loss(&Tensor::from_vec(p, (rows, d), &dev).unwrap())
-                - loss(&Tensor::from_vec(m, (rows, d), &dev).unwrap()))
-                / (2.0 * h as f64);
-            assert!((fd - g[i] as f64).abs() < 3e-3, "{i}: fd {fd} vs {}", g[i]);
-        }
+        let x0 = check::values(rows * d, 0.37, 3.0);
+        check::gradient_matches_finite_differences(&x0, &[rows, d], loss, 1e-2, 3e-3);
     }
 
     #[test]

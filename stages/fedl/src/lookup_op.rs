@@ -44,11 +44,7 @@ pub struct GeoLookup {
 }
 
 fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
-    let data = s.as_slice::<f32>()?;
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("geo-lookup: {what} table must be contiguous"),
-    }
+    d3former_common::candle_ops::contiguous_f32(s, l, "geo-lookup", &format_args!("{what} table"))
 }
 
 impl GeoLookup {

@@ -8,19 +8,11 @@
 //! result does not depend on the thread count.
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
-use rayon::prelude::*;
+use d3former_common::candle_ops::{contiguous_f32, pool_chunks_mut};
 
-/// Rows per rayon task: a task of ~64 K floats amortises the scheduling.
+/// Rows per task: a task of ~64 K floats amortises the scheduling.
 fn rows_per_task(cols: usize) -> usize {
     (65_536 / cols.max(1)).max(1)
-}
-
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
-    let data = s.as_slice::<f32>()?;
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("scaled-softmax: {what} must be contiguous"),
-    }
 }
 
 /// `y = softmax(scale x)` of one row (`scale > 0`, so the max of `scale x` is at the
@@ -57,18 +49,17 @@ impl CustomOp1 for ScaledSoftmax {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = contiguous(s, l, "input")?;
+        let x = contiguous_f32(s, l, "scaled-softmax", &"input")?;
         let cols = l.shape().dims().last().copied().unwrap_or(1);
         let mut y = vec![0.0f32; x.len()];
         if cols > 0 {
             let chunk = cols * rows_per_task(cols);
-            y.par_chunks_mut(chunk)
-                .zip(x.par_chunks(chunk))
-                .for_each(|(yc, xc)| {
-                    for (yr, xr) in yc.chunks_mut(cols).zip(xc.chunks(cols)) {
-                        softmax_row(xr, self.scale, yr);
-                    }
-                });
+            pool_chunks_mut(&mut y, chunk, |k, yc| {
+                let xc = &x[k * chunk..][..yc.len()];
+                for (yr, xr) in yc.chunks_mut(cols).zip(xc.chunks(cols)) {
+                    softmax_row(xr, self.scale, yr);
+                }
+            });
         }
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
@@ -108,25 +99,22 @@ impl CustomOp2 for ScaledSoftmaxGrad {
                 l2.shape().dims()
             );
         }
-        let (y, g) = (
-            contiguous(s1, l1, "output")?,
-            contiguous(s2, l2, "gradient")?,
-        );
+        let y = contiguous_f32(s1, l1, "scaled-softmax-grad", &"output")?;
+        let g = contiguous_f32(s2, l2, "scaled-softmax-grad", &"gradient")?;
         let cols = l1.shape().dims().last().copied().unwrap_or(1);
         let mut dx = vec![0.0f32; y.len()];
         if cols > 0 {
             let chunk = cols * rows_per_task(cols);
-            dx.par_chunks_mut(chunk)
-                .zip(y.par_chunks(chunk).zip(g.par_chunks(chunk)))
-                .for_each(|(dc, (yc, gc))| {
-                    for ((dr, yr), gr) in dc
-                        .chunks_mut(cols)
-                        .zip(yc.chunks(cols))
-                        .zip(gc.chunks(cols))
-                    {
-                        softmax_grad_row(yr, gr, self.scale, dr);
-                    }
-                });
+            pool_chunks_mut(&mut dx, chunk, |k, dc| {
+                let (yc, gc) = (&y[k * chunk..][..dc.len()], &g[k * chunk..][..dc.len()]);
+                for ((dr, yr), gr) in dc
+                    .chunks_mut(cols)
+                    .zip(yc.chunks(cols))
+                    .zip(gc.chunks(cols))
+                {
+                    softmax_grad_row(yr, gr, self.scale, dr);
+                }
+            });
         }
         Ok((CpuStorage::F32(dx), l1.shape().clone()))
     }
@@ -149,58 +137,27 @@ pub fn scaled_softmax(x: &Tensor, scale: f64) -> Result<Tensor> {
 mod tests {
     use super::*;
     use candle_core::{Device, Var, D};
+    use d3former_common::candle_ops::check;
 
-    /// Values and input gradients against candle's composed softmax under autograd,
-    /// with a loss that weights every output differently (a plain sum would have a
-    /// zero gradient).
+    /// Values and input gradients against candle's composed softmax under autograd.
     #[test]
     fn equals_candle_softmax_in_value_and_gradient() {
         let dev = Device::Cpu;
         for (shape, scale) in [((3usize, 5usize, 7usize), 0.17f64), ((2, 40, 300), 1.0)] {
             let len = shape.0 * shape.1 * shape.2;
-            // Fixed pseudo-random values (a failure must reproduce).
-            let vals = |s: f32, a: f32| {
-                (0..len)
-                    .map(|e| ((e as f32 * s).sin() * 43758.5).fract() * a)
-                    .collect::<Vec<f32>>()
-            };
-            let x = Var::from_vec(vals(0.37, 6.0), shape, &dev).unwrap();
-            let w = Tensor::from_vec(vals(0.61, 2.0), shape, &dev).unwrap();
+            let x = Var::from_vec(check::values(len, 0.37, 6.0), shape, &dev).unwrap();
+            let w = Tensor::from_vec(check::values(len, 0.61, 2.0), shape, &dev).unwrap();
             let ours = scaled_softmax(x.as_tensor(), scale).unwrap();
             let reference =
                 candle_nn::ops::softmax(&(x.as_tensor() * scale).unwrap(), D::Minus1).unwrap();
-            let max_diff = |a: &Tensor, b: &Tensor| {
-                (a - b)
-                    .unwrap()
-                    .abs()
-                    .unwrap()
-                    .max_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap()
-            };
-            let d = max_diff(&ours, &reference);
-            assert!(d < 2e-6, "values differ by {d}");
-            let g_ours = (&ours * &w).unwrap().sum_all().unwrap().backward().unwrap();
-            let g_ref = (&reference * &w)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
-            let (a, b) = (g_ours.get(&x).unwrap(), g_ref.get(&x).unwrap());
-            let scale_of = b
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
-            assert!(scale_of > 1e-3, "the test's gradient is degenerate");
-            assert!(
-                max_diff(a, b) < 1e-5 * scale_of.max(1.0),
-                "{}",
-                max_diff(a, b)
+            check::same_values_and_gradients(
+                "softmax",
+                &ours,
+                &reference,
+                &w,
+                &[("x", &x)],
+                2e-6,
+                1e-5,
             );
         }
     }
@@ -209,42 +166,20 @@ mod tests {
     #[test]
     fn gradient_matches_finite_differences() {
         let dev = Device::Cpu;
-        let x0: Vec<f32> = (0..12).map(|i| ((i * 7 % 5) as f32 - 2.0) * 0.6).collect();
-        let w: Vec<f32> = (0..12).map(|i| ((i * 3 % 7) as f32 - 3.0) * 0.4).collect();
-        let wt = Tensor::from_vec(w, (3, 4), &dev).unwrap();
-        let loss = |x: &Tensor| -> f64 {
-            (scaled_softmax(x, 0.8).unwrap() * &wt)
+        let w = Tensor::from_vec(check::values(12, 0.43, 1.2), (3, 4), &dev).unwrap();
+        let loss = |x: &Tensor| {
+            (scaled_softmax(x, 0.8).unwrap() * &w)
                 .unwrap()
                 .sum_all()
                 .unwrap()
-                .to_scalar::<f32>()
-                .unwrap() as f64
         };
-        let x = Var::from_vec(x0.clone(), (3, 4), &dev).unwrap();
-        let g = (scaled_softmax(x.as_tensor(), 0.8).unwrap() * &wt)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let g = g
-            .get(&x)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        let h = 1e-2f32;
-        for i in 0..12 {
-            let mut p = x0.clone();
-            p[i] += h;
-            let mut m = x0.clone();
-            m[i] -= h;
-            let fd = (loss(&Tensor::from_vec(p, (3, 4), &dev).unwrap())
-                - loss(&Tensor::from_vec(m, (3, 4), &dev).unwrap()))
-                / (2.0 * h as f64);
-            assert!((fd - g[i] as f64).abs() < 2e-3, "{i}: fd {fd} vs {}", g[i]);
-        }
+        check::gradient_matches_finite_differences(
+            &check::values(12, 0.29, 1.5),
+            &[3, 4],
+            loss,
+            1e-2,
+            2e-3,
+        );
     }
 
     #[test]
