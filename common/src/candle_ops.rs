@@ -23,7 +23,9 @@ pub fn contiguous_f32<'a>(
 /// `f(k, chunk_k)` for the consecutive `len`-long chunks of `out`, on candle's CPU thread
 /// pool. A custom op runs between candle ops, whose pool workers are still spinning for
 /// the next one; a second pool (rayon) there competes with them for the cores (measured
-/// on the backbone's GroupNorm: ~10 ms a forward on the real pair).
+/// on the backbone's GroupNorm: ~10 ms a forward on the real pair). `f` must not call
+/// candle ops: the calling thread holds the pool while `f` runs (candle's own workers
+/// would run them inline, the caller would wait for itself).
 pub fn pool_chunks_mut<T: Send>(out: &mut [T], len: usize, f: impl Fn(usize, &mut [T]) + Sync) {
     let cells: Vec<Mutex<&mut [T]>> = out.chunks_mut(len.max(1)).map(Mutex::new).collect();
     candle_core::utils::barrier_pool().execute_chunked(cells.len(), |ks| {

@@ -1,6 +1,6 @@
 //! The fused KPConv kernel: neighbour gather + kernel-point correlation in one pass over
-//! each query's neighbours, as a candle `CustomOp1` with its own backward, parallel
-//! with rayon.
+//! each query's neighbours, as a candle `CustomOp1` with its own backward, parallel on
+//! candle's thread pool (`common::candle_ops::pool_chunks_mut`).
 //!
 //! The generic candle path materialises `[m, h, c]` gathered features and `[m, h, K]`
 //! influences; this kernel reads each neighbour's feature row once and accumulates
@@ -11,9 +11,12 @@
 use std::sync::Arc;
 
 use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Storage, Tensor};
+use d3former_common::candle_ops::pool_chunks_mut;
 use d3former_common::geometry::NeighborTable;
 use d3former_common::geometry::{to_cylinder, to_frame, LocalFrame};
-use rayon::prelude::*;
+
+/// Rows per task of the parallel loops.
+const ROWS_PER_TASK: usize = 16;
 
 /// Runs `f` on the contiguous f32 CPU data of `t`.
 pub fn with_f32_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
@@ -116,11 +119,10 @@ impl Correlate {
         let (n, kk) = (self.support.len(), self.kernel_points.len());
         let row_len = kk * c;
         let mut out = vec![0f32; self.table.num_queries * row_len];
-        out.par_chunks_mut(row_len.max(1))
-            .enumerate()
-            .with_min_len(16)
-            .for_each(|(q, row)| {
-                let mut w = vec![0f32; kk];
+        pool_chunks_mut(&mut out, row_len.max(1) * ROWS_PER_TASK, |t, rows| {
+            let mut w = vec![0f32; kk];
+            for (i, row) in rows.chunks_mut(row_len.max(1)).enumerate() {
+                let q = t * ROWS_PER_TASK + i;
                 for &j in self.table.row(q) {
                     let j = j as usize;
                     if j >= n {
@@ -136,7 +138,8 @@ impl Correlate {
                         }
                     }
                 }
-            });
+            }
+        });
         out
     }
 
@@ -165,11 +168,10 @@ impl Correlate {
             }
         }
         let mut out = vec![0f32; n * c];
-        out.par_chunks_mut(c.max(1))
-            .enumerate()
-            .with_min_len(16)
-            .for_each(|(j, row)| {
-                let mut w = vec![0f32; kk];
+        pool_chunks_mut(&mut out, c.max(1) * ROWS_PER_TASK, |t, rows| {
+            let mut w = vec![0f32; kk];
+            for (i, row) in rows.chunks_mut(c.max(1)).enumerate() {
+                let j = t * ROWS_PER_TASK + i;
                 for &q in &queries[start[j]..start[j + 1]] {
                     let q = q as usize;
                     self.influences(q, j, &mut w);
@@ -182,7 +184,8 @@ impl Correlate {
                         }
                     }
                 }
-            });
+            }
+        });
         out
     }
 }

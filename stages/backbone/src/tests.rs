@@ -150,6 +150,18 @@ fn deterministic_for_a_seed_and_any_thread_count() {
             .unwrap()
     };
     assert_eq!(run(1), run(2));
+    // The custom ops run on candle's pool, whose size is fixed per process; run inside
+    // one of its workers everything runs inline on that thread: one thread against all.
+    // (Not through `run`: a rayon thread would call back into the busy pool.)
+    let (_, m) = model(&cfg, 11);
+    let serial = std::sync::Mutex::new(None);
+    candle_core::utils::barrier_pool().execute(|tid| {
+        if tid == 0 {
+            let out = m.forward_inference(&pyr).unwrap().dense_feats;
+            *serial.lock().unwrap() = Some(out.to_vec2::<f32>().unwrap());
+        }
+    });
+    assert_eq!(serial.into_inner().unwrap().unwrap(), run(2));
     let (_, other) = model(&cfg, 12);
     assert_ne!(
         run(1),
