@@ -36,6 +36,16 @@ pub fn pool_chunks_mut<T: Send>(out: &mut [T], len: usize, f: impl Fn(usize, &mu
     });
 }
 
+/// `[f(0), .., f(n - 1)]` computed on candle's CPU thread pool (see [`pool_chunks_mut`];
+/// the same rule for `f`).
+pub fn pool_map<R: Send>(n: usize, f: impl Fn(usize) -> R + Sync) -> Vec<R> {
+    let mut out: Vec<Option<R>> = (0..n).map(|_| None).collect();
+    pool_chunks_mut(&mut out, 1, |i, slot| slot[0] = Some(f(i)));
+    out.into_iter()
+        .map(|r| r.expect("every item ran"))
+        .collect()
+}
+
 /// Checks for the tests of custom ops.
 pub mod check {
     use super::*;

@@ -5,7 +5,7 @@
 //! nearest other superpoints of `p_i`, the angle as `atan2(|a x b|, a . b)`.
 //! Computed in plain `f32` on the CPU (no gradients flow through points).
 
-use rayon::prelude::*;
+use d3former_common::candle_ops::pool_map;
 
 /// Distance and angle indices of one cloud's superpoints.
 ///
@@ -61,32 +61,29 @@ fn knn_others(points: &[[f32; 3]], i: usize, k: usize) -> Vec<usize> {
 pub fn geo_indices(points: &[[f32; 3]], sigma_d: f32, sigma_a_deg: f32, k: usize) -> GeoIndices {
     let n = points.len();
     let factor_a = 180.0 / (sigma_a_deg * std::f32::consts::PI);
-    let rows: Vec<(Vec<f32>, Vec<f32>)> = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let refs: Vec<[f32; 3]> = knn_others(points, i, k)
-                .iter()
-                .map(|&m| sub(&points[m], &points[i]))
-                .collect();
-            let mut rho = Vec::with_capacity(n);
-            let mut theta = Vec::with_capacity(n * k);
-            for pj in points {
-                let b = sub(pj, &points[i]);
-                rho.push((b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt() / sigma_d);
-                for a in &refs {
-                    let c = [
-                        a[1] * b[2] - a[2] * b[1],
-                        a[2] * b[0] - a[0] * b[2],
-                        a[0] * b[1] - a[1] * b[0],
-                    ];
-                    let sin = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
-                    let cos = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-                    theta.push(sin.atan2(cos) * factor_a);
-                }
+    let rows: Vec<(Vec<f32>, Vec<f32>)> = pool_map(n, |i| {
+        let refs: Vec<[f32; 3]> = knn_others(points, i, k)
+            .iter()
+            .map(|&m| sub(&points[m], &points[i]))
+            .collect();
+        let mut rho = Vec::with_capacity(n);
+        let mut theta = Vec::with_capacity(n * k);
+        for pj in points {
+            let b = sub(pj, &points[i]);
+            rho.push((b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt() / sigma_d);
+            for a in &refs {
+                let c = [
+                    a[1] * b[2] - a[2] * b[1],
+                    a[2] * b[0] - a[0] * b[2],
+                    a[0] * b[1] - a[1] * b[0],
+                ];
+                let sin = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+                let cos = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+                theta.push(sin.atan2(cos) * factor_a);
             }
-            (rho, theta)
-        })
-        .collect();
+        }
+        (rho, theta)
+    });
     let mut out = GeoIndices {
         n,
         k,

@@ -15,7 +15,7 @@
 use std::sync::Arc;
 
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
-use rayon::prelude::*;
+use d3former_common::candle_ops::{pool_chunks_mut, pool_map};
 
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
@@ -173,10 +173,7 @@ impl candle_core::CustomOp3 for GeoScores {
         // Each table as (value, forward difference) blocks, so that one lookup reads one
         // contiguous `2 d` block and interpolates with one multiply-add per component.
         let (bd, ba) = (Blocks::new(td, d, lk.step_d), Blocks::new(ta, d, lk.step_a));
-        let rows: Vec<Vec<f32>> = (0..n)
-            .into_par_iter()
-            .map(|i| scores_row(lk, qt, &bd, &ba, heads, i))
-            .collect();
+        let rows: Vec<Vec<f32>> = pool_map(n, |i| scores_row(lk, qt, &bd, &ba, heads, i));
         Ok((
             CpuStorage::F32(heads_major(&rows, heads, n)),
             Shape::from((heads, n, n)),
@@ -202,22 +199,19 @@ impl candle_core::CustomOp3 for GeoScores {
             .flops(|| 2 * crate::flops::geo_scores(n, d, heads, lk.geo.k));
         let per_chunk = n.div_ceil(CHUNKS).max(1);
         // Per chunk of rows: dqt rows [rows, H, d] and table gradients.
-        let parts: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = (0..CHUNKS)
-            .into_par_iter()
-            .map(|ch| {
-                scores_grad_rows(
-                    lk,
-                    &q,
-                    &td,
-                    &ta,
-                    &g,
-                    heads,
-                    d,
-                    (ch * per_chunk).min(n),
-                    ((ch + 1) * per_chunk).min(n),
-                )
-            })
-            .collect();
+        let parts: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = pool_map(CHUNKS, |ch| {
+            scores_grad_rows(
+                lk,
+                &q,
+                &td,
+                &ta,
+                &g,
+                heads,
+                d,
+                (ch * per_chunk).min(n),
+                ((ch + 1) * per_chunk).min(n),
+            )
+        });
         let mut dqt = vec![0.0f32; heads * n * d];
         let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
         for (ch, (dq, pd, pa)) in parts.iter().enumerate() {
@@ -266,9 +260,9 @@ impl CustomOp2 for GeoLookup {
         let n = self.geo.n;
         let mut out = vec![0.0f32; n * n * d];
         if d > 0 {
-            out.par_chunks_mut(n * d)
-                .enumerate()
-                .for_each(|(i, row)| lookup_row(self, td, ta, d, i, row));
+            pool_chunks_mut(&mut out, n * d, |i, row| {
+                lookup_row(self, td, ta, d, i, row)
+            });
         }
         Ok((CpuStorage::F32(out), Shape::from((n, n, d))))
     }
@@ -287,20 +281,17 @@ impl CustomOp2 for GeoLookup {
         let grad = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?; // [n, n, d]
         let n = self.geo.n;
         let per_chunk = n.div_ceil(CHUNKS).max(1);
-        let partial: Vec<(Vec<f32>, Vec<f32>)> = (0..CHUNKS)
-            .into_par_iter()
-            .map(|ch| {
-                lookup_grad_rows(
-                    self,
-                    &td,
-                    &ta,
-                    &grad,
-                    d,
-                    (ch * per_chunk).min(n),
-                    ((ch + 1) * per_chunk).min(n),
-                )
-            })
-            .collect();
+        let partial: Vec<(Vec<f32>, Vec<f32>)> = pool_map(CHUNKS, |ch| {
+            lookup_grad_rows(
+                self,
+                &td,
+                &ta,
+                &grad,
+                d,
+                (ch * per_chunk).min(n),
+                ((ch + 1) * per_chunk).min(n),
+            )
+        });
         let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
         for (pd, pa) in &partial {
             gd.iter_mut().zip(pd).for_each(|(a, b)| *a += b);
