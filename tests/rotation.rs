@@ -100,3 +100,30 @@ fn rotate_source_is_seeded_and_registers_under_the_turned_gt() {
     assert_eq!(a["registered"], 1, "{a}");
     assert!(rec(&a, "rmse2").as_f64().unwrap() < 0.04, "{a}");
 }
+
+/// The shipped rotation-invariant model (`models/indoor-small-cyl`, embedded, preset
+/// `indoor-small-cyl`) registers the real pair upright, under tilts and under turns about
+/// oblique axes, without a rotation search (issue 12); the shipped `indoor-small`, trained
+/// upright, fails the two tilts about `x` of the same list.
+#[test]
+fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
+    let turns = "identity;z 90;x 135;x 180;y 90;(1,-1,0) 90;(0,1,-1) 180";
+    let args = [
+        "--methods",
+        "learned",
+        "--preset",
+        "indoor-small-cyl",
+        "--only",
+        turns,
+    ];
+    let rows = sweep_with(&args);
+    assert_eq!(rows.len(), 7, "{rows:?}");
+    for r in &rows {
+        assert_eq!(r["registered"], true, "indoor-small-cyl: {r}");
+    }
+    let upright_model = sweep_with(&["--methods", "learned", "--only", "x 135;x 180"]);
+    assert_eq!(upright_model.len(), 2);
+    for r in &upright_model {
+        assert_eq!(r["registered"], false, "indoor-small: {r}");
+    }
+}

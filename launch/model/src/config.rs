@@ -38,6 +38,7 @@ pub const PRESETS: &[Preset] = &[
     preset!("3dmatch"),
     preset!("kitti"),
     preset!("indoor-small"),
+    preset!("indoor-small-cyl"),
     preset!("outdoor-small"),
 ];
 
@@ -196,7 +197,7 @@ mod tests {
             assert!(Preset::named(name).is_some(), "models/{name} is no preset");
             assert!(!bytes.is_empty() && sha256.len() == 64, "{name}");
         }
-        for name in ["indoor-small", "outdoor-small"] {
+        for name in ["indoor-small", "indoor-small-cyl", "outdoor-small"] {
             assert!(
                 Preset::named(name).unwrap().embedded_weights().is_some(),
                 "{name}"

@@ -118,7 +118,7 @@ fn truncated_or_altered_weights_are_refused_with_a_typed_error() {
 
 #[test]
 fn the_embedded_models_match_the_sha256_of_their_model_cards() {
-    for preset in ["indoor-small", "outdoor-small"] {
+    for preset in ["indoor-small", "indoor-small-cyl", "outdoor-small"] {
         let card = std::fs::read_to_string(format!(
             "{}/../../models/{preset}/MODEL_CARD.md",
             env!("CARGO_MANIFEST_DIR")

@@ -161,7 +161,13 @@ mod tests {
 
     #[test]
     fn presets_validate_and_widths_follow_geotransformer() {
-        for name in ["3dmatch", "kitti", "indoor-small", "outdoor-small"] {
+        for name in [
+            "3dmatch",
+            "kitti",
+            "indoor-small",
+            "indoor-small-cyl",
+            "outdoor-small",
+        ] {
             crate::test_preset(name).validate().unwrap();
         }
         assert_eq!(crate::test_preset("3dmatch"), BackboneConfig::default());
