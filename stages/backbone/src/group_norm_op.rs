@@ -64,10 +64,31 @@ struct GroupNormOp {
     slope: Option<f32>,
 }
 
-/// Per channel: the group's mean and `1 / sqrt(var + eps)` (biased variance, two-pass).
+/// Per channel: the group's mean and `1 / sqrt(var + eps)` (biased variance, two-pass),
+/// and the number of values in a group.
 struct Stats {
     mean: Vec<f32>,
     rstd: Vec<f32>,
+    count: f64,
+}
+
+impl Stats {
+    /// `y = x a + a0` per channel: the normalisation and the affine map in one.
+    fn affine(&self, w: &[f32], b: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let a: Vec<f32> = self.rstd.iter().zip(w).map(|(r, w)| r * w).collect();
+        let a0 = (0..a.len()).map(|j| b[j] - self.mean[j] * a[j]).collect();
+        (a, a0)
+    }
+}
+
+/// The activation's derivative at `y` (`slope` 1 without one), as a select (no branch).
+#[inline(always)]
+fn gain(y: f32, slope: f32) -> f32 {
+    if y > 0.0 {
+        1.0
+    } else {
+        slope
+    }
 }
 
 impl GroupNormOp {
@@ -91,6 +112,7 @@ impl GroupNormOp {
                 .map(|v| (1.0 / (v / count + self.eps).sqrt()) as f32)
                 .collect(),
             mean: mean.into_iter().map(|m| m as f32).collect(),
+            count,
         }
     }
 
@@ -132,9 +154,7 @@ impl CustomOp3 for GroupNormOp {
         let w = contiguous_f32(s2, l2, "group-norm", &"weight")?;
         let b = contiguous_f32(s3, l3, "group-norm", &"bias")?;
         let st = self.stats(x, c);
-        // y = x a + a0 per channel, then the activation as a select (no branch).
-        let a: Vec<f32> = st.rstd.iter().zip(w).map(|(r, w)| r * w).collect();
-        let a0: Vec<f32> = (0..c).map(|j| b[j] - st.mean[j] * a[j]).collect();
+        let (a, a0) = st.affine(w, b);
         let slope = self.slope.unwrap_or(1.0);
         let mut out = vec![0.0f32; x.len()];
         pool_chunks_mut(&mut out, c * ROWS_PER_TASK, |k, oc| {
@@ -142,7 +162,7 @@ impl CustomOp3 for GroupNormOp {
             for (o_row, x_row) in oc.chunks_mut(c).zip(xc.chunks(c)) {
                 for (((o, &v), &a), &a0) in o_row.iter_mut().zip(x_row).zip(&a).zip(&a0) {
                     let y = v * a + a0;
-                    *o = y * if y > 0.0 { 1.0 } else { slope };
+                    *o = y * gain(y, slope);
                 }
             }
         });
@@ -169,8 +189,7 @@ impl CustomOp3 for GroupNormOp {
         let dy: Vec<f32> = match self.slope {
             None => gz,
             Some(slope) => {
-                let a: Vec<f32> = st.rstd.iter().zip(&ws).map(|(r, w)| r * w).collect();
-                let a0: Vec<f32> = (0..c).map(|j| bs[j] - st.mean[j] * a[j]).collect();
+                let (a, a0) = st.affine(&ws, &bs);
                 let mut dy = vec![0.0f32; n * c];
                 pool_chunks_mut(&mut dy, c * ROWS_PER_TASK, |k, dc| {
                     let off = k * c * ROWS_PER_TASK;
@@ -181,8 +200,7 @@ impl CustomOp3 for GroupNormOp {
                         for ((((d, &v), &g), &a), &a0) in
                             d_row.iter_mut().zip(x_row).zip(g_row).zip(&a).zip(&a0)
                         {
-                            let y = v * a + a0;
-                            *d = g * if y > 0.0 { 1.0 } else { slope };
+                            *d = g * gain(v * a + a0, slope);
                         }
                     }
                 });
@@ -191,7 +209,7 @@ impl CustomOp3 for GroupNormOp {
         };
         let db = column_sums(&dy, c, |_, _, g| g as f64);
         let dw = column_sums(&dy, c, |r, j, g| g as f64 * xh(r, j) as f64);
-        let count = (n * (c / self.groups)).max(1) as f64;
+        let count = st.count;
         let wdb: Vec<f64> = db.iter().zip(&ws).map(|(d, &w)| d * w as f64).collect();
         let wdw: Vec<f64> = dw.iter().zip(&ws).map(|(d, &w)| d * w as f64).collect();
         let m1: Vec<f32> = group_totals(&wdb, self.groups)

@@ -243,12 +243,9 @@ mod tests {
         vars.sort_by(|a, b| a.0.cmp(&b.0));
         for (k, (_, v)) in vars.iter().enumerate() {
             let len = v.as_tensor().elem_count();
-            let vals: Vec<f32> = (0..len)
-                .map(|e| {
-                    (((e * 31 + k * 7) as f32 * 0.37).sin() * 43758.5).fract() * 4.0
-                        / (d as f32).sqrt()
-                })
-                .collect();
+            let step = 0.37 + 0.11 * k as f32;
+            let vals =
+                d3former_common::candle_ops::check::values(len, step, 4.0 / (d as f32).sqrt());
             v.set(&Tensor::from_vec(vals, v.shape(), &Device::Cpu).unwrap())
                 .unwrap();
         }

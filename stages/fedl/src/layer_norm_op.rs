@@ -85,13 +85,20 @@ impl CustomOp3 for LayerNorm {
         let xs = x.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let ws = w.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let gs = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        // Per row (mean, 1 / std), once for both passes below.
+        let rows: Vec<(f32, f32)> = xs.chunks(d).map(|r| moments(r, self.eps)).collect();
         let mut dx = vec![0.0f32; xs.len()];
         pool_chunks_mut(&mut dx, d * ROWS_PER_TASK, |k, dc| {
             let off = k * d * ROWS_PER_TASK;
             let (xc, gc) = (&xs[off..][..dc.len()], &gs[off..][..dc.len()]);
             let mut dxh = vec![0.0f32; d];
-            for ((dr, xr), gr) in dc.chunks_mut(d).zip(xc.chunks(d)).zip(gc.chunks(d)) {
-                let (mean, rstd) = moments(xr, self.eps);
+            let stats = &rows[off / d..];
+            for (((dr, xr), gr), &(mean, rstd)) in dc
+                .chunks_mut(d)
+                .zip(xc.chunks(d))
+                .zip(gc.chunks(d))
+                .zip(stats)
+            {
                 let (mut m1, mut m2) = (0.0f32, 0.0f32);
                 for (((h, &g), &w), &v) in dxh.iter_mut().zip(gr).zip(&ws).zip(xr) {
                     *h = g * w;
@@ -105,8 +112,7 @@ impl CustomOp3 for LayerNorm {
             }
         });
         let (mut dw, mut db) = (vec![0.0f32; d], vec![0.0f32; d]);
-        for (xr, gr) in xs.chunks(d).zip(gs.chunks(d)) {
-            let (mean, rstd) = moments(xr, self.eps);
+        for ((xr, gr), &(mean, rstd)) in xs.chunks(d).zip(gs.chunks(d)).zip(&rows) {
             for (((dw, db), &g), &v) in dw.iter_mut().zip(db.iter_mut()).zip(gr).zip(xr) {
                 *dw += g * (v - mean) * rstd;
                 *db += g;

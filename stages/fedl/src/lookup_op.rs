@@ -137,10 +137,6 @@ impl GeoLookup {
 #[derive(Clone, Debug)]
 pub struct GeoScores(pub GeoLookup);
 
-fn slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
-    contiguous(s, l, what)
-}
-
 impl candle_core::CustomOp3 for GeoScores {
     fn name(&self) -> &'static str {
         "geo-scores"
@@ -166,9 +162,9 @@ impl candle_core::CustomOp3 for GeoScores {
             );
         }
         let (qt, td, ta) = (
-            slice(s1, l1, "qt")?,
-            slice(s2, l2, "distance")?,
-            slice(s3, l3, "angle")?,
+            contiguous(s1, l1, "qt")?,
+            contiguous(s2, l2, "distance")?,
+            contiguous(s3, l3, "angle")?,
         );
         // Each table as (value, forward difference) blocks, so that one lookup reads one
         // contiguous `2 d` block and interpolates with one multiply-add per component.
