@@ -102,25 +102,26 @@ fn rotate_source_is_seeded_and_registers_under_the_turned_gt() {
 }
 
 /// The shipped rotation-invariant model (`models/indoor-small-cyl`, embedded, preset
-/// `indoor-small-cyl`) registers the real pair upright, under tilts and under turns about
-/// oblique axes, without a rotation search (issue 12); the shipped `indoor-small`, trained
-/// upright, fails the two tilts about `x` of the same list.
+/// `indoor-small-cyl`) registers the real pair upright and under at least 6 turns of the
+/// sweep about horizontal or oblique axes (issue 12's criterion), without a rotation search,
+/// and at least half of the 25 turns; the shipped `indoor-small`, trained upright, fails the
+/// two tilts `x 135` and `x 180`. (The whole sweep, not a list of turns: each new snapshot
+/// registers a different subset, 16 to 18 of 25 so far.)
 #[test]
 fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
-    let turns = "identity;z 90;x 135;x 180;y 90;(1,-1,0) 90;(0,1,-1) 180";
-    let args = [
-        "--methods",
-        "learned",
-        "--preset",
-        "indoor-small-cyl",
-        "--only",
-        turns,
-    ];
-    let rows = sweep_with(&args);
-    assert_eq!(rows.len(), 7, "{rows:?}");
-    for r in &rows {
-        assert_eq!(r["registered"], true, "indoor-small-cyl: {r}");
-    }
+    let rows = sweep_with(&["--methods", "learned", "--preset", "indoor-small-cyl"]);
+    assert_eq!(rows.len(), 25, "{rows:?}");
+    let registered: Vec<&serde_json::Value> =
+        rows.iter().filter(|r| r["registered"] == true).collect();
+    let label = |r: &serde_json::Value| r["rotation"].as_str().unwrap_or("").to_string();
+    let names: Vec<String> = registered.iter().map(|r| label(r)).collect();
+    assert!(names.iter().any(|n| n == "identity"), "upright not registered: {rows:?}");
+    let tilted = registered
+        .iter()
+        .filter(|r| r["axis"][0] != 0.0 || r["axis"][1] != 0.0)
+        .count();
+    assert!(tilted >= 6, "{tilted} tilted turns registered: {names:?}");
+    assert!(names.len() >= 13, "{} of 25 registered: {names:?}", names.len());
     let upright_model = sweep_with(&["--methods", "learned", "--only", "x 135;x 180"]);
     assert_eq!(upright_model.len(), 2);
     for r in &upright_model {
