@@ -115,13 +115,20 @@ fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
         rows.iter().filter(|r| r["registered"] == true).collect();
     let label = |r: &serde_json::Value| r["rotation"].as_str().unwrap_or("").to_string();
     let names: Vec<String> = registered.iter().map(|r| label(r)).collect();
-    assert!(names.iter().any(|n| n == "identity"), "upright not registered: {rows:?}");
+    assert!(
+        names.iter().any(|n| n == "identity"),
+        "upright not registered: {rows:?}"
+    );
     let tilted = registered
         .iter()
         .filter(|r| r["axis"][0] != 0.0 || r["axis"][1] != 0.0)
         .count();
     assert!(tilted >= 6, "{tilted} tilted turns registered: {names:?}");
-    assert!(names.len() >= 13, "{} of 25 registered: {names:?}", names.len());
+    assert!(
+        names.len() >= 13,
+        "{} of 25 registered: {names:?}",
+        names.len()
+    );
     let upright_model = sweep_with(&["--methods", "learned", "--only", "x 135;x 180"]);
     assert_eq!(upright_model.len(), 2);
     for r in &upright_model {
