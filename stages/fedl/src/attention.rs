@@ -2,14 +2,14 @@
 //! and the feed-forward output block (GeoTransformer's `AttentionOutput`).
 //!
 //! `diff = true` selects the differentiable paths (custom ops with their own backward,
-//! or compositions of candle ops); `false` candle's fused inference kernels (its fused
-//! LayerNorm / last-dim softmax have no backward pass).
+//! or compositions of candle ops); `false` the inference kernels: candle's fused
+//! LayerNorm (no backward pass), the attention weights' op without its graph.
 
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
+use crate::attention_op::attention_weights;
 use crate::layer_norm_op::layer_norm;
-use crate::softmax_op::scaled_softmax;
 
 /// `nn.Linear` with PyTorch's default initialisation: weight and bias uniform in
 /// `±1 / sqrt(in_dim)` (weight std `1 / sqrt(3 in_dim)`). candle_nn's `linear` draws
@@ -61,16 +61,6 @@ impl Norm {
     }
 }
 
-/// `softmax(scale x)` over the last dimension (`scale > 0`): differentiable as one
-/// custom op ([`scaled_softmax`]) or candle's fused inference kernel.
-pub fn softmax(x: &Tensor, scale: f64, diff: bool) -> Result<Tensor> {
-    if diff {
-        scaled_softmax(x, scale)
-    } else {
-        candle_nn::ops::softmax_last_dim(&(x * scale)?.contiguous()?)
-    }
-}
-
 /// `[n, H * c]` -> `[H, n, c]`.
 pub fn split_heads(x: &Tensor, heads: usize) -> Result<Tensor> {
     let (n, d) = x.dims2()?;
@@ -104,17 +94,15 @@ impl QkvProj {
         })
     }
 
-    /// Queries, keys, values split into heads, and the content scores
-    /// `q k^T` (not yet scaled).
+    /// Queries, keys and values split into heads.
     ///
     /// # Shapes
-    /// `x`: `[n, d]`, `mem`: `[m, d]` -> `q [H, n, c]`, `v [H, m, c]`, `e [H, n, m]`.
-    pub fn project(&self, x: &Tensor, mem: &Tensor) -> Result<(Tensor, Tensor, Tensor)> {
-        let q = split_heads(&self.proj_q.forward(x)?, self.heads)?; // [H, n, c]
-        let k = split_heads(&self.proj_k.forward(mem)?, self.heads)?; // [H, m, c]
-        let v = split_heads(&self.proj_v.forward(mem)?, self.heads)?; // [H, m, c]
-        let e = q.matmul(&k.transpose(1, 2)?)?; // [H, n, m]
-        Ok((q, v, e))
+    /// `x`: `[n, d]`, `mem`: `[m, d]` -> `q [H, n, c]`, `k [H, m, c]`, `v [H, m, c]`.
+    pub fn heads(&self, x: &Tensor, mem: &Tensor) -> Result<(Tensor, Tensor, Tensor)> {
+        let q = split_heads(&self.proj_q.forward(x)?, self.heads)?;
+        let k = split_heads(&self.proj_k.forward(mem)?, self.heads)?;
+        let v = split_heads(&self.proj_v.forward(mem)?, self.heads)?;
+        Ok((q, k, v))
     }
 
     /// Full attention `softmax(q k^T / sqrt(c)) v`, heads merged.
@@ -122,9 +110,9 @@ impl QkvProj {
     /// # Shapes
     /// `x`: `[n, d]`, `mem`: `[m, d]` -> `[n, d]`.
     pub fn attend(&self, x: &Tensor, mem: &Tensor, diff: bool) -> Result<Tensor> {
-        let (_, v, e) = self.project(x, mem)?;
+        let (q, k, v) = self.heads(x, mem)?;
         let c = x.dim(1)? / self.heads;
-        let a = softmax(&e, 1.0 / (c as f64).sqrt(), diff)?; // [H, n, m]
+        let a = attention_weights(&q, &k, None, 1.0 / (c as f64).sqrt(), diff)?; // [H, n, m]
         merge_heads(&a.matmul(&v)?)
     }
 }

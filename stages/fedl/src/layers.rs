@@ -6,7 +6,8 @@
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
-use crate::attention::{merge_heads, softmax, torch_linear, Ffn, Norm, QkvProj};
+use crate::attention::{merge_heads, torch_linear, Ffn, Norm, QkvProj};
+use crate::attention_op::attention_weights;
 use d3former_common::profile;
 
 use crate::embedding::LookupTables;
@@ -71,6 +72,12 @@ impl GeoSelfLayer {
 
     /// `e_ij = (q_i . k_j + q_i . (W_P r_ij + b_P)) / sqrt(d / H)`, softmax over j.
     ///
+    /// The term `q_i . b_P` is the same for every key `j` of a row, and a softmax does not
+    /// change when a row is shifted by a constant, so it is left out: the weights are
+    /// those of the formula (up to rounding; test
+    /// `dropping_the_position_bias_leaves_the_layer_unchanged`), and `b_P` gets no
+    /// gradient (its true gradient is zero).
+    ///
     /// # Shapes
     /// `x`: `[n, d]` -> `[n, d]`.
     pub fn forward(&self, x: &Tensor, pos: Position<'_>, diff: bool) -> Result<Tensor> {
@@ -83,9 +90,9 @@ impl GeoSelfLayer {
             Position::Lookup(lt) => flops::self_layer(n, d, heads, lt.op.geo.k),
             Position::Direct(_) => 0,
         });
-        let (q, v, e) = self.qkv.project(x, x)?; // q [H, n, c], e [H, n, n]
-                                                 // q^h . (W_P r_ij + b_P)^h = ((W_P^h)^T q^h) . r_ij + q^h . b_P^h: never builds
-                                                 // W_P r ([n, n, d]) per layer. qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].
+        let (q, k, v) = self.qkv.heads(x, x)?; // [H, n, c] each
+                                               // q^h . W_P^h r_ij = ((W_P^h)^T q^h) . r_ij: never builds W_P r ([n, n, d]) per
+                                               // layer. qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].
         let w = self.proj_p.weight().reshape((heads, c, d))?;
         let s = match pos {
             Position::Direct(r) => {
@@ -103,12 +110,7 @@ impl GeoSelfLayer {
                 } // [H, n, n]
             }
         };
-        let p_scores = match self.proj_p.bias() {
-            // + q^h . b_P^h, [H, n, 1]
-            Some(b) => s.broadcast_add(&q.matmul(&b.reshape((heads, c, 1))?)?)?,
-            None => s,
-        };
-        let a = softmax(&(e + p_scores)?, 1.0 / (c as f64).sqrt(), diff)?; // [H, n, n]
+        let a = attention_weights(&q, &k, Some(&s), 1.0 / (c as f64).sqrt(), diff)?; // [H, n, n]
         self.tail.forward(&merge_heads(&a.matmul(&v)?)?, x, diff)
     }
 }
@@ -169,6 +171,55 @@ mod tests {
         let b = layer.forward(&x, Position::Lookup(&tabs), false).unwrap();
         let diff = (a - b).and_then(|d| d.abs()?.max_all()?.to_scalar::<f32>());
         let diff = diff.unwrap();
+        assert!(diff < 1e-4, "max diff {diff}");
+    }
+
+    /// The layer without `q . b_P` equals GeoTransformer's formula with it, written out
+    /// with candle ops (`W_P r_ij + b_P` built in full), for a large bias.
+    #[test]
+    fn dropping_the_position_bias_leaves_the_layer_unchanged() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+        let (n, d, heads) = (9, 16, 4);
+        let c = d / heads;
+        let emb = GeoEmbedding::new(vb.pp("embedding"), d, AngleReduction::Max).unwrap();
+        let layer = GeoSelfLayer::new(vb.pp("layer"), d, heads, 1e-5).unwrap();
+        let bias = vm
+            .data()
+            .lock()
+            .unwrap()
+            .get("layer.attention.attention.proj_p.bias")
+            .cloned()
+            .unwrap();
+        let big = d3former_common::candle_ops::check::values(d, 0.37, 3.0);
+        bias.set(&Tensor::from_vec(big, d, &dev).unwrap()).unwrap();
+        let pts: Vec<[f32; 3]> = (0..n)
+            .map(|i| [i as f32 * 0.1, (i * i) as f32 * 0.03, (i % 3) as f32 * 0.05])
+            .collect();
+        let g = geo_indices(&pts, 0.2, 15.0, 3);
+        let x = Tensor::randn(0f32, 1.0, (n, d), &dev).unwrap();
+        let r = emb.forward_direct(&g, &dev).unwrap(); // [n, n, d]
+        let ours = layer.forward(&x, Position::Direct(&r), false).unwrap();
+
+        let (q, k, v) = layer.qkv.heads(&x, &x).unwrap();
+        let p = layer.proj_p.forward(&r).unwrap(); // W_P r + b_P, [n, n, d]
+        let p = p
+            .reshape((n, n, heads, c))
+            .unwrap()
+            .permute((2, 0, 1, 3))
+            .unwrap();
+        let s_p = p
+            .broadcast_mul(&q.unsqueeze(2).unwrap())
+            .unwrap()
+            .sum(3)
+            .unwrap();
+        let e = (q.matmul(&k.t().unwrap()).unwrap() + s_p).unwrap();
+        let scale = 1.0 / (c as f64).sqrt();
+        let a = candle_nn::ops::softmax(&(e * scale).unwrap(), candle_core::D::Minus1).unwrap();
+        let att = merge_heads(&a.matmul(&v).unwrap()).unwrap();
+        let theirs = layer.tail.forward(&att, &x, false).unwrap();
+        let diff = d3former_common::candle_ops::check::max_abs_diff(&ours, &theirs);
         assert!(diff < 1e-4, "max diff {diff}");
     }
 }

@@ -6,6 +6,7 @@
 //! ```
 
 mod attention;
+mod attention_op;
 mod config;
 mod embedding;
 mod error;
@@ -18,7 +19,6 @@ mod lookup_op;
 mod sal;
 mod segmentation;
 mod simd;
-mod softmax_op;
 mod transformer;
 
 pub use attention::{Ffn, Norm, QkvProj};
