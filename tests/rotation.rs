@@ -105,8 +105,9 @@ fn rotate_source_is_seeded_and_registers_under_the_turned_gt() {
 /// `indoor-small-cyl`) registers the real pair upright and under at least 6 turns of the
 /// sweep about horizontal or oblique axes (issue 12's criterion), without a rotation search,
 /// and at least half of the 25 turns; the shipped `indoor-small`, trained upright, fails the
-/// two tilts `x 135` and `x 180`. (The whole sweep, not a list of turns: each new snapshot
-/// registers a different subset, 16 to 18 of 25 so far.)
+/// two tilts `x 135` and `x 180`. The image's vertical is `y`, so a tilt is a turn about
+/// any other axis. (The whole sweep, not a list of turns: each snapshot of the run
+/// registers a different subset.)
 #[test]
 fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
     let rows = sweep_with(&["--methods", "learned", "--preset", "indoor-small-cyl"]);
@@ -121,7 +122,7 @@ fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
     );
     let tilted = registered
         .iter()
-        .filter(|r| r["axis"][0] != 0.0 || r["axis"][1] != 0.0)
+        .filter(|r| r["axis"][0] != 0.0 || r["axis"][2] != 0.0)
         .count();
     assert!(tilted >= 6, "{tilted} tilted turns registered: {names:?}");
     assert!(

@@ -13,6 +13,9 @@
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Device, Layout, Result, Shape, Tensor};
 use d3former_common::candle_ops::{contiguous_f32, pool_chunks_mut};
 
+/// The op's name, in its errors too.
+const OP: &str = "attention-weights";
+
 /// Rows per task: a task of ~64 K floats amortises the scheduling.
 fn rows_per_task(cols: usize) -> usize {
     (65_536 / cols.max(1)).max(1)
@@ -107,7 +110,6 @@ impl AttentionWeights {
         (sk, lk): (&CpuStorage, &Layout),
         s: Option<(&CpuStorage, &Layout)>,
     ) -> Result<(CpuStorage, Shape)> {
-        const OP: &str = "attention-weights";
         let ((h, n, c), (hk, m, ck)) = (lq.shape().dims3()?, lk.shape().dims3()?);
         if h != hk || c != ck || s.is_some_and(|(_, l)| l.shape().dims() != [h, n, m]) {
             candle_core::bail!(
@@ -164,7 +166,7 @@ impl AttentionWeights {
 
 impl CustomOp2 for AttentionWeights {
     fn name(&self) -> &'static str {
-        "attention-weights"
+        OP
     }
 
     fn cpu_fwd(
@@ -191,7 +193,7 @@ impl CustomOp2 for AttentionWeights {
 
 impl CustomOp3 for AttentionWeights {
     fn name(&self) -> &'static str {
-        "attention-weights"
+        OP
     }
 
     fn cpu_fwd(
@@ -232,7 +234,7 @@ pub fn attention_weights(
     diff: bool,
 ) -> Result<Tensor> {
     if !(scale > 0.0 && scale.is_finite()) {
-        candle_core::bail!("attention-weights: scale {scale} must be positive and finite");
+        candle_core::bail!("{OP}: scale {scale} must be positive and finite");
     }
     let op = AttentionWeights {
         scale: scale as f32,

@@ -91,8 +91,9 @@ impl GeoSelfLayer {
             Position::Direct(_) => 0,
         });
         let (q, k, v) = self.qkv.heads(x, x)?; // [H, n, c] each
-                                               // q^h . W_P^h r_ij = ((W_P^h)^T q^h) . r_ij: never builds W_P r ([n, n, d]) per
-                                               // layer. qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].
+
+        // q^h . W_P^h r_ij = ((W_P^h)^T q^h) . r_ij: never builds W_P r ([n, n, d]) per
+        // layer. qt = (W_P^h)^T q^h: [H, n, c] x [H, c, d] -> [H, n, d].
         let w = self.proj_p.weight().reshape((heads, c, d))?;
         let s = match pos {
             Position::Direct(r) => {
