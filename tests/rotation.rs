@@ -101,6 +101,55 @@ fn rotate_source_is_seeded_and_registers_under_the_turned_gt() {
     assert!(rec(&a, "rmse2").as_f64().unwrap() < 0.04, "{a}");
 }
 
+/// `--rotate-tilt-max`: LiDAR-like turns (uniform yaw about z, tilt <= DEG) instead of
+/// SO(3), seeded like them, reported in the summary, registered under the turned GT; the
+/// bound needs `--rotate-source` and degrees in [0, 180] (exit 2 otherwise).
+#[test]
+fn rotate_tilt_max_turns_the_source_about_the_vertical() {
+    let dir = tempfile::tempdir().unwrap();
+    assemble_real_benchmark(dir.path());
+    let root = dir.path().to_str().unwrap();
+    let lidar = |seed: &str| {
+        eval_json(
+            dir.path(),
+            "fpfh",
+            &["--rotate-source", seed, "--rotate-tilt-max", "5"],
+        )
+    };
+    let (a, b) = (lidar("7"), lidar("7"));
+    let so3 = eval_json(dir.path(), "fpfh", &["--rotate-source", "7"]);
+    assert_eq!(
+        (a["rotate_source"].clone(), a["rotate_tilt_max_deg"].clone()),
+        (7.into(), 5.0.into())
+    );
+    assert!(so3.get("rotate_tilt_max_deg").is_none(), "{so3}");
+    let rec = |v: &serde_json::Value, k: &str| v["per_pair"][0][k].clone();
+    assert_eq!(rec(&a, "ir"), rec(&b, "ir"));
+    assert_ne!(
+        rec(&a, "ir"),
+        rec(&so3, "ir"),
+        "the LiDAR turn equals the SO(3) one"
+    );
+    assert_eq!(a["registered"], 1, "{a}");
+    let base = [
+        "eval",
+        "--benchmark",
+        "3dmatch",
+        "--root",
+        root,
+        "--method",
+        "fpfh",
+    ];
+    let alone = [&base[..], &["--rotate-tilt-max", "5"]].concat();
+    run_expect(&alone, 2, &["--rotate-source"]);
+    let wide = [
+        &base[..],
+        &["--rotate-source", "1", "--rotate-tilt-max", "200"],
+    ]
+    .concat();
+    run_expect(&wide, 2, &["outside [0, 180]"]);
+}
+
 /// The shipped rotation-invariant model (`models/indoor-small-cyl`, embedded, preset
 /// `indoor-small-cyl`) registers the real pair upright and under at least 6 turns of the
 /// sweep about horizontal or oblique axes (issue 12's criterion), without a rotation search,

@@ -27,7 +27,7 @@ pub use normals::{
 pub use pyramid::{build_pyramid, NeighborTable, Pyramid, PyramidConfig, PyramidLevel};
 pub use rotation::{
     centroid, rotation_angle_axis, search_rotations, so3_sweep, transform_points, turn_about,
-    uniform_rotation, SweepRotation,
+    uniform_rotation, yaw_tilt_rotation, SweepRotation,
 };
 pub use subset::{limit_points, seeded_subset};
 pub use voxel::{voxel_downsample, VoxelGrid};

@@ -20,6 +20,22 @@ pub fn uniform_rotation<R: Rng + ?Sized>(rng: &mut R) -> UnitQuaternion<f64> {
     UnitQuaternion::from_quaternion(Quaternion::new(w, i, j, k))
 }
 
+/// A LiDAR-like turn: about z by a uniform angle in `[-yaw_cap_deg, yaw_cap_deg]`, then a
+/// tilt by a uniform angle in `[0, tilt_max_deg]` about a uniform horizontal axis (full yaw
+/// and a few degrees of pitch / roll, where a sweep's z is the sensor's vertical).
+pub fn yaw_tilt_rotation<R: Rng + ?Sized>(
+    rng: &mut R,
+    yaw_cap_deg: f64,
+    tilt_max_deg: f64,
+) -> UnitQuaternion<f64> {
+    let yaw = rng.random_range(-1.0..=1.0) * yaw_cap_deg.clamp(0.0, 180.0).to_radians();
+    let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
+    let tilt = rng.random_range(0.0..=1.0) * tilt_max_deg.clamp(0.0, 180.0).to_radians();
+    let horizontal = Unit::new_unchecked(Vector3::new(azimuth.cos(), azimuth.sin(), 0.0));
+    UnitQuaternion::from_axis_angle(&horizontal, tilt)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
+}
+
 /// The centroid of `points` in `f64` (the origin for an empty cloud).
 pub fn centroid(points: &[[f32; 3]]) -> Vector3<f64> {
     let mut c = Vector3::zeros();

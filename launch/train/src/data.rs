@@ -46,6 +46,13 @@ pub struct DataConfig {
     /// end of the ramp the rotations are exactly uniform over SO(3) (Haar).
     pub rotation_start_deg: f64,
     pub rotation_ramp_steps: u64,
+    /// LiDAR-like turns instead of SO(3): with `Some(t)`, `rotate` turns the cloud about
+    /// its sensor's vertical (z, through the origin, where a sweep's sensor sits) by a
+    /// uniform angle, then tilts it by at most `t` degrees (uniform angle, axis uniform in
+    /// the horizontal plane): full yaw and a few degrees of pitch / roll. The curriculum's
+    /// cap scales the yaw. `None` (the default): uniform over SO(3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tilt_max_deg: Option<f64>,
     /// Both clouds scaled by U(min, max) .
     pub scale_min: f64,
     pub scale_max: f64,
@@ -246,7 +253,11 @@ pub fn augment(
     let mut a_t = Matrix4::<f64>::identity();
     let mut a_s = Matrix4::<f64>::identity();
     if cfg.rotate {
-        let r = capped_rotation(rng, rotation_cap_deg);
+        let r = match cfg.tilt_max_deg {
+            None => capped_rotation(rng, rotation_cap_deg),
+            Some(t) => d3former_common::geometry::yaw_tilt_rotation(rng, rotation_cap_deg, t)
+                .to_homogeneous(),
+        };
         if rng.random::<f64>() > 0.5 {
             a_t = r;
         } else {

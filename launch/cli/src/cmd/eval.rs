@@ -9,7 +9,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use d3former_common::geometry::{centroid, transform_points, turn_about, uniform_rotation};
+use d3former_common::geometry::{
+    centroid, transform_points, turn_about, uniform_rotation, yaw_tilt_rotation,
+};
 use d3former_common::io::read_cloud;
 use d3former_common::metrics::{
     feature_match_recall, inlier_ratio, kitti_registered, registration_recall, rmse2, rre_deg,
@@ -70,6 +72,11 @@ pub struct EvalArgs {
     /// the information matrix of the RMSE follow the turned frame).
     #[arg(long, value_name = "SEED")]
     pub rotate_source: Option<u64>,
+    /// With --rotate-source: LiDAR-like turns instead of SO(3), a uniform yaw about the
+    /// vertical (z) through the source's centroid, then a tilt of at most DEG degrees about
+    /// a uniform horizontal axis.
+    #[arg(long, value_name = "DEG", requires = "rotate_source", value_parser = tilt_degrees)]
+    pub rotate_tilt_max: Option<f64>,
     /// Print the relative-rotation statistics of the pairs' ground truth (angle median /
     /// 90th percentile, rotation axis against the camera's vertical image axis) and stop:
     /// nothing is registered.
@@ -140,6 +147,9 @@ pub struct EvalSummary {
     pub estimator: Estimator,
     pub samples: Option<usize>,
     pub rotate_source: Option<u64>,
+    /// The LiDAR-like turns' largest tilt (`--rotate-tilt-max`); absent: SO(3) turns.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotate_tilt_max_deg: Option<f64>,
     /// Flattened, as `score` in [`PairRecord`]: `pairs`, `registered`, `rr`, `rr_pairs`.
     #[serde(flatten)]
     pub recall: Recall,
@@ -256,7 +266,16 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         } else {
             None
         };
-        let records = evaluate(&registrar, &pairs, kitti, fpfh_samples, args.rotate_source)?;
+        let records = evaluate(
+            &registrar,
+            &pairs,
+            kitti,
+            fpfh_samples,
+            args.rotate_source.map(|seed| SourceTurns {
+                seed,
+                tilt_max_deg: args.rotate_tilt_max,
+            }),
+        )?;
         let summary = summarize(&args, samples, records, kitti);
         print_table(&summary, kitti);
         reports.push(summary);
@@ -322,17 +341,38 @@ fn learned_pair(
     Ok((out.correspondences, rec))
 }
 
-/// The RotatedMatch turn of `pair`'s source: a uniform rotation about the source's
-/// centroid, drawn from `seed` and the pair's names (so a subset of the pairs, or another
-/// order, gives every pair the same turn).
-fn source_turn(pair: &EvalPair, source: &[[f32; 3]], seed: u64) -> Transform {
+/// How `--rotate-source` turns each pair's source.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct SourceTurns {
+    seed: u64,
+    /// `None`: uniform over SO(3) (RotatedMatch); `Some(t)`: uniform yaw, tilt <= t degrees.
+    tilt_max_deg: Option<f64>,
+}
+
+/// `--rotate-tilt-max`: degrees in `[0, 180]`.
+fn tilt_degrees(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(t) if (0.0..=180.0).contains(&t) => Ok(t),
+        Ok(t) => Err(format!("{t} is outside [0, 180] degrees")),
+        Err(e) => Err(format!("{s:?} is no number of degrees: {e}")),
+    }
+}
+
+/// The turn of `pair`'s source about the source's centroid, drawn from the seed and the
+/// pair's names (so a subset of the pairs, or another order, gives every pair the same
+/// turn): uniform over SO(3) (the RotatedMatch protocol) or LiDAR-like.
+fn source_turn(pair: &EvalPair, source: &[[f32; 3]], turns: SourceTurns) -> Transform {
     // FNV-1a: a hash that stays the same across Rust versions and platforms.
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in format!("{}/{}/{}", pair.scene, pair.target_id, pair.source_id).bytes() {
         h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ h);
-    turn_about(&uniform_rotation(&mut rng), &centroid(source))
+    let mut rng = ChaCha8Rng::seed_from_u64(turns.seed ^ h);
+    let rotation = match turns.tilt_max_deg {
+        None => uniform_rotation(&mut rng),
+        Some(t) => yaw_tilt_rotation(&mut rng, 180.0, t),
+    };
+    turn_about(&rotation, &centroid(source))
 }
 
 /// `pair` with its source turned by `m`: `T' = T M^-1`, `gt.info` moved with the frame
@@ -353,7 +393,7 @@ fn evaluate(
     pairs: &[EvalPair],
     kitti: bool,
     fpfh_samples: Option<usize>,
-    rotate_source: Option<u64>,
+    rotate_source: Option<SourceTurns>,
 ) -> anyhow::Result<Vec<PairRecord>> {
     let bar = progress_bar(pairs.len() as u64, "pairs");
     // Per-cloud features, computed once per fragment and reused (the time is charged to
@@ -526,6 +566,7 @@ fn summarize(
         estimator: Estimator::from(args.estimator),
         samples,
         rotate_source: args.rotate_source,
+        rotate_tilt_max_deg: args.rotate_tilt_max,
         recall: Recall::of(&records, kitti),
         fmr: feature_match_recall(&irs, 0.05),
         pir,
@@ -689,22 +730,53 @@ mod tests {
     fn the_turned_gt_maps_turned_points_where_the_gt_maps_the_originals() {
         let p = pair();
         let source = vec![[1.0f32, 2.0, 0.5], [1.5, 2.2, 0.7], [0.8, 1.1, 2.0]];
-        let m = source_turn(&p, &source, 7);
-        assert_eq!(m, source_turn(&p, &source, 7));
-        assert_ne!(m, source_turn(&p, &source, 8));
-        let turned = turned_pair(&p, &m).unwrap();
-        let mut moved = source.clone();
-        transform_points(&m, &mut moved);
-        for (a, b) in source.iter().zip(&moved) {
-            let (x, y) = (
-                transform_point(&p.t_target_source, a),
-                transform_point(&turned.t_target_source, b),
-            );
-            for k in 0..3 {
-                assert!((x[k] - y[k]).abs() < 1e-5, "{x:?} vs {y:?}");
+        let so3 = |seed| SourceTurns {
+            seed,
+            tilt_max_deg: None,
+        };
+        let lidar = |seed| SourceTurns {
+            seed,
+            tilt_max_deg: Some(5.0),
+        };
+        let m = source_turn(&p, &source, so3(7));
+        assert_eq!(m, source_turn(&p, &source, so3(7)));
+        assert_ne!(m, source_turn(&p, &source, so3(8)));
+        for m in [m, source_turn(&p, &source, lidar(7))] {
+            let turned = turned_pair(&p, &m).unwrap();
+            let mut moved = source.clone();
+            transform_points(&m, &mut moved);
+            for (a, b) in source.iter().zip(&moved) {
+                let (x, y) = (
+                    transform_point(&p.t_target_source, a),
+                    transform_point(&turned.t_target_source, b),
+                );
+                for k in 0..3 {
+                    assert!((x[k] - y[k]).abs() < 1e-5, "{x:?} vs {y:?}");
+                }
             }
+            // The turn is about the source's centroid: the centroid stays.
+            assert!((centroid(&moved) - centroid(&source)).norm() < 1e-5);
         }
-        // The turn is about the source's centroid: the centroid stays.
-        assert!((centroid(&moved) - centroid(&source)).norm() < 1e-5);
+        // LiDAR-like turns keep z within the tilt; over many seeds they reach large yaws.
+        let mut largest_yaw = 0.0f64;
+        for seed in 0..64 {
+            let m = source_turn(&p, &source, lidar(seed));
+            let r = m.fixed_view::<3, 3>(0, 0).into_owned();
+            let z = r * nalgebra::Vector3::z();
+            assert!(z.z.acos().to_degrees() <= 5.0 + 1e-9, "seed {seed}: {z:?}");
+            let x = r * nalgebra::Vector3::x();
+            largest_yaw = largest_yaw.max(x.y.atan2(x.x).to_degrees().abs());
+        }
+        assert!(largest_yaw > 150.0, "{largest_yaw}");
+    }
+
+    #[test]
+    fn the_tilt_bound_is_degrees_in_range() {
+        assert_eq!(tilt_degrees("5"), Ok(5.0));
+        assert!(tilt_degrees("181")
+            .unwrap_err()
+            .contains("outside [0, 180]"));
+        assert!(tilt_degrees("-1").is_err() && tilt_degrees("five").is_err());
+        assert!(tilt_degrees("NaN").is_err());
     }
 }
