@@ -153,7 +153,9 @@ fn rotate_tilt_max_turns_the_source_about_the_vertical() {
 /// The shipped rotation-invariant model (`models/indoor-small-cyl`, embedded, preset
 /// `indoor-small-cyl`) registers the real pair upright and under at least 6 turns of the
 /// sweep about horizontal or oblique axes (issue 12's criterion), without a rotation search,
-/// and at least half of the 25 turns; the shipped `indoor-small`, trained upright, fails the
+/// and at least 23 of the 25 turns (the model shipped since 2026-12-24's roughness run
+/// registers all 25; the margin is for float rounding of later kernels at a RANSAC draw's
+/// edge); the shipped `indoor-small`, trained upright, fails the
 /// two tilts `x 135` and `x 180`. The image's vertical is `y`, so a tilt is a turn about
 /// any other axis. (The whole sweep, not a list of turns: each snapshot of the run
 /// registers a different subset.)
@@ -175,7 +177,7 @@ fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
         .count();
     assert!(tilted >= 6, "{tilted} tilted turns registered: {names:?}");
     assert!(
-        names.len() >= 13,
+        names.len() >= 23,
         "{} of 25 registered: {names:?}",
         names.len()
     );
