@@ -980,8 +980,15 @@ fn memory_files_and_shared_memory_stay_flat_over_a_long_stream_and_under_overloa
         last["pairs_done"].as_u64().unwrap() >= 1300,
         "no sample after 1300 pairs with every process running: {last}"
     );
-    assert_eq!(
-        early["fds"], last["fds"],
+    // A leak grows with the pairs (256 and more between these samples); one or two more
+    // descriptors at one sampling instant are a process's transient file (CI saw 296 -> 297
+    // once, 2026-12-24, and not on the rerun).
+    let (fds_early, fds_last) = (
+        early["fds"].as_u64().unwrap(),
+        last["fds"].as_u64().unwrap(),
+    );
+    assert!(
+        fds_last <= fds_early + 2,
         "open files grew: {early} -> {last}"
     );
     // The segments' count and size are what a leak grows; their resident pages may still
