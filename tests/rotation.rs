@@ -155,8 +155,8 @@ fn rotate_tilt_max_turns_the_source_about_the_vertical() {
 /// sweep about horizontal or oblique axes (issue 12's criterion), without a rotation search,
 /// and at least 23 of the 25 turns (the model shipped since 2026-12-24's roughness run
 /// registers all 25; the margin is for float rounding of later kernels at a RANSAC draw's
-/// edge); the shipped `indoor-small`, trained upright, fails the
-/// two tilts `x 135` and `x 180`. The image's vertical is `y`, so a tilt is a turn about
+/// edge); the shipped `indoor-small`, trained upright, fails the two tilts `x 135` and
+/// `x 180`. The image's vertical is `y`, so a tilt is a turn about
 /// any other axis. (The whole sweep, not a list of turns: each snapshot of the run
 /// registers a different subset.)
 #[test]

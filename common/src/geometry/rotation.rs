@@ -238,6 +238,47 @@ mod tests {
     }
 
     #[test]
+    fn yaw_tilt_turns_keep_the_vertical_within_the_tilt_and_cover_every_yaw() {
+        let (mut max_tilt, mut yaws) = (0.0f64, Vec::new());
+        for k in 0..400u64 {
+            let q = yaw_tilt_rotation(&mut ChaCha8Rng::seed_from_u64(k), 180.0, 5.0);
+            let r = q.to_rotation_matrix().into_inner();
+            assert!(((r.transpose() * r) - nalgebra::Matrix3::identity()).norm() < 1e-12);
+            assert!((r.determinant() - 1.0).abs() < 1e-12);
+            // The image of z leaves the vertical by the tilt only.
+            let z = r * Vector3::z();
+            max_tilt = max_tilt.max(z.z.clamp(-1.0, 1.0).acos().to_degrees());
+            // The image of x, seen from above: the yaw (up to the tilt's few degrees).
+            let x = r * Vector3::x();
+            yaws.push(x.y.atan2(x.x).to_degrees());
+            // A rotation about the origin: no translation in its transform.
+            assert!(q.to_homogeneous().fixed_view::<3, 1>(0, 3).norm() == 0.0);
+        }
+        assert!(
+            max_tilt <= 5.0 + 1e-9 && max_tilt > 4.0,
+            "max tilt {max_tilt}"
+        );
+        // Every 45-degree sector of yaw is hit.
+        for sector in 0..8 {
+            let lo = -180.0 + 45.0 * sector as f64;
+            assert!(
+                yaws.iter().any(|&y| y >= lo && y < lo + 45.0),
+                "no yaw in [{lo}, {})",
+                lo + 45.0
+            );
+        }
+        // The cap bounds the yaw; without a tilt the vertical stays.
+        for k in 0..50u64 {
+            let r = yaw_tilt_rotation(&mut ChaCha8Rng::seed_from_u64(k), 30.0, 0.0)
+                .to_rotation_matrix()
+                .into_inner();
+            let x = r * Vector3::x();
+            assert!(x.y.atan2(x.x).to_degrees().abs() <= 30.0 + 1e-9);
+            assert!((r * Vector3::z() - Vector3::z()).norm() < 1e-12);
+        }
+    }
+
+    #[test]
     fn the_sweep_has_24_turns_and_horizontal_axes() {
         let s = so3_sweep();
         assert_eq!(s.len(), 25);

@@ -50,6 +50,11 @@ fn augmentation_keeps_the_ground_truth_consistent() {
             noise_m: 0.0,
             ..defaults(Layout::Kitti)
         },
+        DataConfig {
+            noise_m: 0.0,
+            tilt_max_deg: Some(5.0),
+            ..defaults(Layout::Kitti)
+        },
     ] {
         for k in 0..8u64 {
             let mut rng = ChaCha8Rng::seed_from_u64(k);
@@ -68,6 +73,12 @@ fn augmentation_keeps_the_ground_truth_consistent() {
             // The transform stays rigid (KITTI scales both clouds alike).
             let r = out.t_target_source.fixed_view::<3, 3>(0, 0).into_owned();
             assert!(((r.transpose() * r) - nalgebra::Matrix3::identity()).norm() < 1e-9);
+            // LiDAR-like turns (T has no rotation, so r is the turn or its inverse): the
+            // vertical leaves z by the tilt only.
+            if let Some(tilt) = cfg.tilt_max_deg {
+                let z = (r * Vector3::z()).z.clamp(-1.0, 1.0);
+                assert!(z.acos().to_degrees() <= tilt + 1e-6, "tilt {}", z.acos());
+            }
         }
     }
     // Noise moves points by at most noise / 2 per coordinate (uniform, GeoTransformer's code).
@@ -89,82 +100,6 @@ fn augmentation_keeps_the_ground_truth_consistent() {
         .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
         .fold(0.0f32, f32::max);
     assert!(moved > 0.0 && moved <= 0.0025 + 1e-6, "{moved}");
-}
-
-#[test]
-fn lidar_turns_keep_the_vertical_within_the_tilt_and_cover_every_yaw() {
-    let cfg = DataConfig {
-        tilt_max_deg: Some(5.0),
-        ..defaults(Layout::Kitti)
-    };
-    let (mut max_tilt, mut yaws) = (0.0f64, Vec::new());
-    for k in 0..400u64 {
-        let r = d3former_common::geometry::yaw_tilt_rotation(
-            &mut ChaCha8Rng::seed_from_u64(k),
-            180.0,
-            5.0,
-        )
-        .to_homogeneous();
-        let r3 = r.fixed_view::<3, 3>(0, 0).into_owned();
-        assert!(((r3.transpose() * r3) - nalgebra::Matrix3::identity()).norm() < 1e-12);
-        assert!((r3.determinant() - 1.0).abs() < 1e-12);
-        // The image of z leaves the vertical by the tilt only.
-        let z = r3 * Vector3::z();
-        max_tilt = max_tilt.max(z.z.clamp(-1.0, 1.0).acos().to_degrees());
-        // The image of x, seen from above: the yaw (up to the tilt's few degrees).
-        let x = r3 * Vector3::x();
-        yaws.push(x.y.atan2(x.x).to_degrees());
-        assert!(
-            r.fixed_view::<3, 1>(0, 3).norm() == 0.0,
-            "turns about the origin"
-        );
-    }
-    assert!(
-        max_tilt <= 5.0 + 1e-9 && max_tilt > 4.0,
-        "max tilt {max_tilt}"
-    );
-    // Every 45-degree sector of yaw is hit.
-    for sector in 0..8 {
-        let lo = -180.0 + 45.0 * sector as f64;
-        assert!(
-            yaws.iter().any(|&y| y >= lo && y < lo + 45.0),
-            "no yaw in [{lo}, {})",
-            lo + 45.0
-        );
-    }
-    // The curriculum's cap bounds the yaw; without a tilt the vertical stays.
-    for k in 0..50u64 {
-        let r = d3former_common::geometry::yaw_tilt_rotation(
-            &mut ChaCha8Rng::seed_from_u64(k),
-            30.0,
-            0.0,
-        )
-        .to_homogeneous();
-        let x = r.fixed_view::<3, 3>(0, 0) * Vector3::x();
-        assert!(x.y.atan2(x.x).to_degrees().abs() <= 30.0 + 1e-9);
-        assert!((r.fixed_view::<3, 3>(0, 0) * Vector3::z() - Vector3::z()).norm() < 1e-12);
-    }
-    // Through augment: the ground truth stays consistent.
-    let target: Vec<[f32; 3]> = (0..20)
-        .map(|i| [i as f32 * 0.3, (i % 5) as f32, 1.0 - (i % 3) as f32])
-        .collect();
-    let s = Sample {
-        name: "x".into(),
-        target: target.clone(),
-        source: target.clone(),
-        t_target_source: Transform::identity(),
-    };
-    let out = augment(
-        s,
-        &DataConfig {
-            noise_m: 0.0,
-            ..cfg
-        },
-        &mut ChaCha8Rng::seed_from_u64(3),
-        180.0,
-    );
-    let pairs: Vec<(usize, usize)> = (0..20).map(|i| (i, i)).collect();
-    assert!(residual(&out, &pairs) < 1e-4);
 }
 
 #[test]
