@@ -18,13 +18,21 @@ fn sweep_with(args: &[&str]) -> Vec<serde_json::Value> {
     run_json(&all).as_array().cloned().unwrap_or_default()
 }
 
-/// The test-time rotation search (`--rotations 48`) lets the embedded learned model, which
-/// was trained on scans turned mostly about the vertical, register the real pair tilted by
-/// 90 deg, turned half a turn about the vertical (the image's `y`) and 90 deg about an
-/// oblique axis; the model alone registers none of the three (issue 12's sweep).
+/// The test-time rotation search (`--rotations 48`) lets the embedded `indoor-small`, which
+/// is not rotation invariant and was trained on scans turned mostly about the vertical,
+/// register the real pair tilted by 90 deg, turned half a turn about the vertical (the
+/// image's `y`) and 90 deg about an oblique axis; the model alone registers none of the
+/// three (issue 12's sweep). Named with `--preset`: the default indoor model is invariant.
 #[test]
 fn the_rotation_search_registers_the_learned_model_under_tilts_and_a_half_turn() {
-    let only = ["--methods", "learned", "--only", "x 90;y 180;(0,1,-1) 90"];
+    let only = [
+        "--methods",
+        "learned",
+        "--preset",
+        "indoor-small",
+        "--only",
+        "x 90;y 180;(0,1,-1) 90",
+    ];
     let plain = sweep_with(&only);
     let searched = sweep_with(&[&only[..], &["--rotations", "48"]].concat());
     assert_eq!((plain.len(), searched.len()), (3, 3));
@@ -150,18 +158,18 @@ fn rotate_tilt_max_turns_the_source_about_the_vertical() {
     run_expect(&wide, 2, &["outside [0, 180]"]);
 }
 
-/// The shipped rotation-invariant model (`models/indoor-small-cyl`, embedded, preset
-/// `indoor-small-cyl`) registers the real pair upright and under at least 6 turns of the
-/// sweep about horizontal or oblique axes (issue 12's criterion), without a rotation search,
-/// and at least 23 of the 25 turns (the model shipped since 2026-12-24's roughness run
-/// registers all 25; the margin is for float rounding of later kernels at a RANSAC draw's
-/// edge); the shipped `indoor-small`, trained upright, fails the two tilts `x 135` and
-/// `x 180`. The image's vertical is `y`, so a tilt is a turn about
-/// any other axis. (The whole sweep, not a list of turns: each snapshot of the run
-/// registers a different subset.)
+/// The shipped rotation-invariant model (`models/indoor-small-cyl`, embedded; the indoor
+/// default of `--method learned`, so no `--preset` here) registers the real pair upright
+/// and under at least 6 turns of the sweep about horizontal or oblique axes (issue 12's
+/// criterion), without a rotation search, and at least 23 of the 25 turns (the model
+/// shipped since 2026-12-24's roughness run registers all 25; the margin is for float
+/// rounding of later kernels at a RANSAC draw's edge); the shipped `indoor-small`, trained
+/// upright, fails the two tilts `x 135` and `x 180`. The image's vertical is `y`, so a tilt
+/// is a turn about any other axis. (The whole sweep, not a list of turns: each snapshot of
+/// the run registers a different subset.)
 #[test]
 fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
-    let rows = sweep_with(&["--methods", "learned", "--preset", "indoor-small-cyl"]);
+    let rows = sweep("learned");
     assert_eq!(rows.len(), 25, "{rows:?}");
     let registered: Vec<&serde_json::Value> =
         rows.iter().filter(|r| r["registered"] == true).collect();
@@ -181,7 +189,14 @@ fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
         "{} of 25 registered: {names:?}",
         names.len()
     );
-    let upright_model = sweep_with(&["--methods", "learned", "--only", "x 135;x 180"]);
+    let upright_model = sweep_with(&[
+        "--methods",
+        "learned",
+        "--preset",
+        "indoor-small",
+        "--only",
+        "x 135;x 180",
+    ]);
     assert_eq!(upright_model.len(), 2);
     for r in &upright_model {
         assert_eq!(r["registered"], false, "indoor-small: {r}");

@@ -92,7 +92,7 @@ fn model_profile_names_every_stage_and_its_flops_add_up() {
         "--json",
         "-",
     ]);
-    assert_eq!(r["preset"], "indoor-small");
+    assert_eq!(r["preset"], "indoor-small-cyl");
     let rows = r["rows"].as_array().unwrap();
     let row = |step: &str| {
         rows.iter()
@@ -100,7 +100,7 @@ fn model_profile_names_every_stage_and_its_flops_add_up() {
             .unwrap_or_else(|| panic!("no row {step} in {rows:?}"))
     };
     let f = |step: &str, key: &str| row(step)[key].as_f64().unwrap();
-    // indoor-small: 3 stages (2 + 3 + 3 encoder blocks and a decoder) per cloud, and
+    // indoor-small(-cyl): 3 stages (2 + 3 + 3 encoder blocks and a decoder) per cloud, and
     // 3 x (self, sal, cross) on each cloud.
     for step in [
         "pyramid",

@@ -115,7 +115,7 @@ pub struct LearnedModelArgs {
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
     /// Learned method: preset name or config TOML (default: config.toml beside --model,
-    /// else indoor-small / outdoor-small by scene).
+    /// else the scene's default: indoor-small-cyl indoors, outdoor-small outdoors).
     #[arg(long)]
     pub preset: Option<String>,
 }

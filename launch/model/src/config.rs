@@ -40,6 +40,7 @@ pub const PRESETS: &[Preset] = &[
     preset!("indoor-small"),
     preset!("indoor-small-cyl"),
     preset!("outdoor-small"),
+    preset!("outdoor-small-cyl"),
 ];
 
 /// Weights embedded by `build.rs`: `(preset name, safetensors bytes, sha256 from the MODEL_CARD)`
@@ -86,7 +87,7 @@ pub struct ModelConfig {
 }
 
 impl ModelConfig {
-    /// A named preset (`3dmatch`, `kitti`, `indoor-small`, `outdoor-small`).
+    /// A named preset (one of [`PRESETS`]).
     pub fn preset(name: &str) -> Result<Self, ModelError> {
         let preset = Preset::named(name).ok_or_else(|| ModelError::UnknownPreset {
             name: name.to_string(),

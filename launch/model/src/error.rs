@@ -6,7 +6,10 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum ModelError {
-    #[error("unknown model preset {name:?} (known: 3dmatch, kitti, indoor-small, outdoor-small)")]
+    #[error(
+        "unknown model preset {name:?} (known: {})",
+        crate::config::PRESETS.iter().map(|p| p.name).collect::<Vec<_>>().join(", ")
+    )]
     UnknownPreset { name: String },
     #[error("{origin}: {msg}")]
     ConfigParse { origin: String, msg: String },

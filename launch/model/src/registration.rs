@@ -162,7 +162,7 @@ pub struct RegisterOptions {
     /// Learned path: weights (`None`: the model embedded in the binary).
     pub model: Option<PathBuf>,
     /// Learned path: preset name or config TOML (`None`: `config.toml` beside
-    /// `model`, else `indoor-small` / `outdoor-small` by scene).
+    /// `model`, else the scene's [`default_preset`]).
     pub preset: Option<String>,
     /// Learned path: Table 1 sampling plan (250 .. 5000).
     pub samples: usize,
@@ -276,9 +276,15 @@ pub enum CloudFeatures {
 pub use crate::learned::LearnedCloud;
 
 /// The preset a learned registration uses when none is named.
+///
+/// Indoors the rotation-invariant `indoor-small-cyl`: real scans come turned (3DMatch pairs:
+/// median relative rotation 19 deg, 3DLoMatch 72 deg, 90th percentiles 48 / 151 deg), and on
+/// the synthetic val split's four RRs (3DMatch-like and 3DLoMatch-like, plain and turned) it
+/// scores 0.612 against `indoor-small`'s 0.303, which registers no pair turned by more than
+/// about 50 deg (`models/indoor-small-cyl/MODEL_CARD.md`).
 pub fn default_preset(scene: Scene) -> &'static str {
     match scene {
-        Scene::Indoor => "indoor-small",
+        Scene::Indoor => "indoor-small-cyl",
         Scene::Outdoor => "outdoor-small",
     }
 }

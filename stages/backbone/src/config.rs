@@ -167,6 +167,7 @@ mod tests {
             "indoor-small",
             "indoor-small-cyl",
             "outdoor-small",
+            "outdoor-small-cyl",
         ] {
             crate::test_preset(name).validate().unwrap();
         }

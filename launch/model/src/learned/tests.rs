@@ -164,8 +164,10 @@ fn recomputed_dense_neighbors_equal_the_pyramid() {
 #[test]
 fn a_stage_built_alone_from_the_weights_computes_what_the_whole_model_does() {
     let bits = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let model = crate::embedded("indoor-small").unwrap();
-    let weights = || crate::embedded_weights("indoor-small").unwrap();
+    // The indoor default: what the backbone stage loads below without a preset.
+    let name = crate::default_preset(crate::registration::Scene::Indoor);
+    let model = crate::embedded(name).unwrap();
+    let weights = || crate::embedded_weights(name).unwrap();
     let (fedl, rkdl) = (weights().fedl().unwrap(), weights().rkdl().unwrap());
     let (src, tgt) = (room([0.0; 3]), room([0.05, -0.03, 0.02]));
     let s = describe_learned(&model, &src, None).unwrap();
