@@ -152,8 +152,9 @@ fn the_embedded_indoor_model_runs_without_model_flag() {
     assert!(v["num_correspondences"].as_u64().unwrap() >= 3, "{v}");
 }
 
-/// The shipped outdoor model registers the real LiDAR pair (KITTI criterion: RRE < 5 deg,
-/// RTE < 2 m; measured RRE ~0.2 deg) with both LGR and RANSAC, with no `--model`.
+/// The shipped outdoor model (`outdoor-small-cyl`, the default) registers the real LiDAR
+/// pair (KITTI criterion: RRE < 5 deg, RTE < 2 m; measured RRE 1.24 / 0.14 deg) with both
+/// LGR and RANSAC, with no `--model`.
 #[test]
 fn the_embedded_outdoor_model_registers_the_lidar_pair() {
     let [src, tgt, gt] = lidar().map(|p| p.display().to_string());

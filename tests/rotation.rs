@@ -202,3 +202,48 @@ fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
         assert_eq!(r["registered"], false, "indoor-small: {r}");
     }
 }
+
+/// The shipped outdoor model of `--method learned` (`models/outdoor-small-cyl`, embedded;
+/// rotation invariant like the indoor one) registers the real LiDAR pair upright and under
+/// at least 23 of the 25 turns of the sweep by the KITTI rule (RRE < 5 deg, RTE < 2 m), and
+/// within 3 deg / 0.5 m at every turn it registers; `outdoor-small`, trained upright,
+/// registers none of the three turns named here (it fails from `z 45` on).
+#[test]
+fn the_embedded_outdoor_model_registers_the_lidar_pair_under_the_sweep() {
+    let pair = support::real("lidar-urban-pair");
+    let [src, tgt, gt] = ["source.pcd", "target.pcd", "T_target_source.txt"]
+        .map(|f| pair.join(f).display().to_string());
+    let sweep = |extra: &[&str]| {
+        let mut all = vec!["bench", "rotation", &src, &tgt, "--gt", &gt, "--json", "-"];
+        all.extend_from_slice(&["--methods", "learned"]);
+        all.extend_from_slice(extra);
+        run_json(&all).as_array().cloned().unwrap_or_default()
+    };
+    let rows = sweep(&[]);
+    assert_eq!(rows.len(), 25, "{rows:?}");
+    let registered: Vec<&serde_json::Value> =
+        rows.iter().filter(|r| r["registered"] == true).collect();
+    assert!(
+        registered.iter().any(|r| r["rotation"] == "identity"),
+        "upright not registered: {rows:?}"
+    );
+    assert!(
+        registered.len() >= 23,
+        "{} of 25: {rows:?}",
+        registered.len()
+    );
+    for r in &registered {
+        let (rre, rte) = (r["rre_deg"].as_f64().unwrap(), r["rte_m"].as_f64().unwrap());
+        assert!(rre < 3.0 && rte < 0.5, "{r}");
+    }
+    let upright_model = sweep(&[
+        "--preset",
+        "outdoor-small",
+        "--only",
+        "z 90;x 90;(1,1,1) 135",
+    ]);
+    assert_eq!(upright_model.len(), 3);
+    for r in &upright_model {
+        assert_eq!(r["registered"], false, "outdoor-small: {r}");
+    }
+}

@@ -115,7 +115,7 @@ pub struct LearnedModelArgs {
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
     /// Learned method: preset name or config TOML (default: config.toml beside --model,
-    /// else the scene's default: indoor-small-cyl indoors, outdoor-small outdoors).
+    /// else the scene's default: indoor-small-cyl indoors, outdoor-small-cyl outdoors).
     #[arg(long)]
     pub preset: Option<String>,
 }

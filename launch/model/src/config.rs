@@ -198,7 +198,12 @@ mod tests {
             assert!(Preset::named(name).is_some(), "models/{name} is no preset");
             assert!(!bytes.is_empty() && sha256.len() == 64, "{name}");
         }
-        for name in ["indoor-small", "indoor-small-cyl", "outdoor-small"] {
+        for name in [
+            "indoor-small",
+            "indoor-small-cyl",
+            "outdoor-small",
+            "outdoor-small-cyl",
+        ] {
             assert!(
                 Preset::named(name).unwrap().embedded_weights().is_some(),
                 "{name}"

@@ -281,11 +281,14 @@ pub use crate::learned::LearnedCloud;
 /// median relative rotation 19 deg, 3DLoMatch 72 deg, 90th percentiles 48 / 151 deg), and on
 /// the synthetic val split's four RRs (3DMatch-like and 3DLoMatch-like, plain and turned) it
 /// scores 0.612 against `indoor-small`'s 0.303, which registers no pair turned by more than
-/// about 50 deg (`models/indoor-small-cyl/MODEL_CARD.md`).
+/// about 50 deg (`models/indoor-small-cyl/MODEL_CARD.md`). Outdoors the rotation-invariant
+/// `outdoor-small-cyl`: the same val recall as `outdoor-small` on upright pairs (1.000) and
+/// on turned ones (1.000 vs 0.276), and every turn of the real LiDAR pair (25 vs 1 of 25;
+/// `runs/outdoor-small-cyl/MODEL_CARD.md`).
 pub fn default_preset(scene: Scene) -> &'static str {
     match scene {
         Scene::Indoor => "indoor-small-cyl",
-        Scene::Outdoor => "outdoor-small",
+        Scene::Outdoor => "outdoor-small-cyl",
     }
 }
 
