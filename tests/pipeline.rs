@@ -339,7 +339,16 @@ fn learned_pipeline_equals_register_bit_for_bit_on_the_real_pair() {
         ),
     )
     .unwrap();
-    let cli = ["--method", "learned", "--model", w, "--estimator", "lgr"];
+    let cli = [
+        "--method",
+        "learned",
+        "--model",
+        w,
+        "--preset",
+        "indoor-small",
+        "--estimator",
+        "lgr",
+    ];
     for (name, extra) in [("cli", &cli[..]), ("toml", &[toml.to_str().unwrap()][..])] {
         let launch = Launch::start(&real(PAIR), &dir.path().join(name), extra);
         let pids = launch.pids();

@@ -12,10 +12,22 @@ fn sweep(method: &str) -> Vec<serde_json::Value> {
 
 /// `bench rotation` on the real pair with `args`, its rows as JSON.
 fn sweep_with(args: &[&str]) -> Vec<serde_json::Value> {
-    let [src, tgt, gt] = real_pair_args();
+    sweep_on(real_pair_args(), args)
+}
+
+/// `bench rotation SOURCE TARGET --gt T` with `args`, its rows as JSON.
+fn sweep_on([src, tgt, gt]: [String; 3], args: &[&str]) -> Vec<serde_json::Value> {
     let mut all = vec!["bench", "rotation", &src, &tgt, "--gt", &gt, "--json", "-"];
     all.extend_from_slice(args);
     run_json(&all).as_array().cloned().unwrap_or_default()
+}
+
+/// `rows` are `n` rows and none of them registered (`who` names the model in the message).
+fn none_registered(rows: &[serde_json::Value], n: usize, who: &str) {
+    assert_eq!(rows.len(), n, "{who}: {rows:?}");
+    for r in rows {
+        assert_eq!(r["registered"], false, "{who}: {r}");
+    }
 }
 
 /// The test-time rotation search (`--rotations 48`) lets the embedded `indoor-small`, which
@@ -197,10 +209,7 @@ fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
         "--only",
         "x 135;x 180",
     ]);
-    assert_eq!(upright_model.len(), 2);
-    for r in &upright_model {
-        assert_eq!(r["registered"], false, "indoor-small: {r}");
-    }
+    none_registered(&upright_model, 2, "indoor-small");
 }
 
 /// The shipped outdoor model of `--method learned` (`models/outdoor-small-cyl`, embedded;
@@ -211,15 +220,11 @@ fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
 #[test]
 fn the_embedded_outdoor_model_registers_the_lidar_pair_under_the_sweep() {
     let pair = support::real("lidar-urban-pair");
-    let [src, tgt, gt] = ["source.pcd", "target.pcd", "T_target_source.txt"]
-        .map(|f| pair.join(f).display().to_string());
-    let sweep = |extra: &[&str]| {
-        let mut all = vec!["bench", "rotation", &src, &tgt, "--gt", &gt, "--json", "-"];
-        all.extend_from_slice(&["--methods", "learned"]);
-        all.extend_from_slice(extra);
-        run_json(&all).as_array().cloned().unwrap_or_default()
+    let lidar = || {
+        ["source.pcd", "target.pcd", "T_target_source.txt"]
+            .map(|f| pair.join(f).display().to_string())
     };
-    let rows = sweep(&[]);
+    let rows = sweep_on(lidar(), &["--methods", "learned"]);
     assert_eq!(rows.len(), 25, "{rows:?}");
     let registered: Vec<&serde_json::Value> =
         rows.iter().filter(|r| r["registered"] == true).collect();
@@ -236,14 +241,16 @@ fn the_embedded_outdoor_model_registers_the_lidar_pair_under_the_sweep() {
         let (rre, rte) = (r["rre_deg"].as_f64().unwrap(), r["rte_m"].as_f64().unwrap());
         assert!(rre < 3.0 && rte < 0.5, "{r}");
     }
-    let upright_model = sweep(&[
-        "--preset",
-        "outdoor-small",
-        "--only",
-        "z 90;x 90;(1,1,1) 135",
-    ]);
-    assert_eq!(upright_model.len(), 3);
-    for r in &upright_model {
-        assert_eq!(r["registered"], false, "outdoor-small: {r}");
-    }
+    let upright_model = sweep_on(
+        lidar(),
+        &[
+            "--methods",
+            "learned",
+            "--preset",
+            "outdoor-small",
+            "--only",
+            "z 90;x 90;(1,1,1) 135",
+        ],
+    );
+    none_registered(&upright_model, 3, "outdoor-small");
 }

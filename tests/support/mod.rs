@@ -225,7 +225,10 @@ pub fn random_weights(dir: &Path) -> PathBuf {
     w
 }
 
-/// `register --method learned --model W --estimator lgr --json` on [`REAL_PAIR`].
+/// `register --method learned --model W --preset indoor-small --estimator lgr --json` on
+/// [`REAL_PAIR`]: `W` holds [`random_weights`] (indoor-small's), and the pipelines compared
+/// with it name that preset (the indoor default, `indoor-small-cyl`, has the same tensors
+/// but another kernel frame, so it would load them and compute something else).
 pub fn register_learned_real(w: &Path) -> Output {
     let [source, target, _] = real_pair_args();
     let model = w.to_str().unwrap();
@@ -237,6 +240,8 @@ pub fn register_learned_real(w: &Path) -> Output {
         "learned",
         "--model",
         model,
+        "--preset",
+        "indoor-small",
         "--estimator",
         "lgr",
         "--json",
