@@ -60,12 +60,15 @@ def test_float32_input_and_read_cloud_give_the_same_bits(pair_paths, pair):
 
 def test_registrar_loads_once_and_registers_many_pairs(pair):
     source, target = pair
-    registrar = d3former.Registrar(method="learned", estimator="lgr", scene="indoor")
-    assert (registrar.method, registrar.estimator) == ("learned", "lgr")
+    # RANSAC, the default estimator: with the default indoor model (the invariant
+    # indoor-small-cyl, 3 % inliers on this pair) LGR misses the swapped pair (RRE 128 deg;
+    # models/indoor-small-cyl/MODEL_CARD.md, Limits).
+    registrar = d3former.Registrar(method="learned", estimator="ransac", scene="indoor")
+    assert (registrar.method, registrar.estimator) == ("learned", "ransac")
     first = registrar.register(source, target)
     again = registrar.register(source, target)
     swapped = registrar.register(target, source)
-    one_off = d3former.register(source, target, method="learned", estimator="lgr", scene="indoor")
+    one_off = d3former.register(source, target, method="learned", estimator="ransac", scene="indoor")
     assert first.T_target_source.tolist() == again.T_target_source.tolist() == one_off.T_target_source.tolist()
     # The reverse pair gives (roughly) the inverse transform.
     product = swapped.T_target_source @ first.T_target_source
