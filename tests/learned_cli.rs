@@ -7,7 +7,8 @@ mod support;
 use std::path::{Path, PathBuf};
 
 use support::{
-    assert_exit, assert_stderr_has, json, real, real_pair_args, run, run_json, stderr, weights_init,
+    assert_exit, assert_stderr_has, json, lidar_pair_args, real_pair_args, run, run_json, stderr,
+    weights_init,
 };
 
 fn init_weights(dir: &Path, preset: &str) -> String {
@@ -23,8 +24,7 @@ fn threedmatch() -> [PathBuf; 3] {
 
 /// The real LiDAR pair: source, target, ground truth.
 fn lidar() -> [PathBuf; 3] {
-    let r = real("lidar-urban-pair");
-    ["source.pcd", "target.pcd", "T_target_source.txt"].map(|f| r.join(f))
+    lidar_pair_args().map(PathBuf::from)
 }
 
 fn register(
@@ -157,7 +157,7 @@ fn the_embedded_indoor_model_runs_without_model_flag() {
 /// LGR and RANSAC, with no `--model`.
 #[test]
 fn the_embedded_outdoor_model_registers_the_lidar_pair() {
-    let [src, tgt, gt] = lidar().map(|p| p.display().to_string());
+    let [src, tgt, gt] = lidar_pair_args();
     for estimator in ["lgr", "ransac"] {
         let v = run_json(&[
             "register",

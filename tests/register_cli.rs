@@ -4,7 +4,9 @@ mod support;
 
 use std::process::Output;
 
-use support::{assert_exit, assert_stderr_has, json, real, real_pair_args, run, run_json, stdout};
+use support::{
+    assert_exit, assert_stderr_has, json, lidar_pair_args, real_pair_args, run, run_json, stdout,
+};
 
 /// `register SOURCE TARGET --method fpfh EXTRA..`.
 fn fpfh(source: &str, target: &str, extra: &[&str]) -> Output {
@@ -44,11 +46,7 @@ fn fpfh_registers_the_real_3dmatch_pair() {
 
 #[test]
 fn fpfh_registers_the_real_lidar_pair() {
-    let s = real("lidar-urban-pair/source.pcd").display().to_string();
-    let t = real("lidar-urban-pair/target.pcd").display().to_string();
-    let g = real("lidar-urban-pair/T_target_source.txt")
-        .display()
-        .to_string();
+    let [s, t, g] = lidar_pair_args();
     let out = fpfh(&s, &t, &["--voxel-size", "0.3", "--gt", &g, "--json"]);
     assert_exit(&out, 0);
     let v = json(&out);

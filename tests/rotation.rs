@@ -219,12 +219,7 @@ fn the_embedded_invariant_model_registers_the_real_pair_upright_and_tilted() {
 /// registers none of the three turns named here (it fails from `z 45` on).
 #[test]
 fn the_embedded_outdoor_model_registers_the_lidar_pair_under_the_sweep() {
-    let pair = support::real("lidar-urban-pair");
-    let lidar = || {
-        ["source.pcd", "target.pcd", "T_target_source.txt"]
-            .map(|f| pair.join(f).display().to_string())
-    };
-    let rows = sweep_on(lidar(), &["--methods", "learned"]);
+    let rows = sweep_on(support::lidar_pair_args(), &["--methods", "learned"]);
     assert_eq!(rows.len(), 25, "{rows:?}");
     let registered: Vec<&serde_json::Value> =
         rows.iter().filter(|r| r["registered"] == true).collect();
@@ -242,7 +237,7 @@ fn the_embedded_outdoor_model_registers_the_lidar_pair_under_the_sweep() {
         assert!(rre < 3.0 && rte < 0.5, "{r}");
     }
     let upright_model = sweep_on(
-        lidar(),
+        support::lidar_pair_args(),
         &[
             "--methods",
             "learned",

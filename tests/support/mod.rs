@@ -130,6 +130,13 @@ pub fn real_pair_args() -> [String; 3] {
     .map(|f| pair.join(f).display().to_string())
 }
 
+/// The files of the real LiDAR pair (`lidar-urban-pair`) as arguments: source, target and
+/// ground truth.
+pub fn lidar_pair_args() -> [String; 3] {
+    let pair = real("lidar-urban-pair");
+    ["source.pcd", "target.pcd", "T_target_source.txt"].map(|f| pair.join(f).display().to_string())
+}
+
 /// `launch --input INPUT --output OUTPUT EXTRA..`, the arguments every launch test starts from.
 pub fn launch_args<'a>(input: &'a Path, output: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
     let mut args = vec![
