@@ -4,7 +4,9 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use criterion::{criterion_group, criterion_main, Criterion};
-use d3former_fedl::{geo_indices, Fedl, FedlConfig, FedlInput, GeoEmbedding, TableSteps};
+use d3former_fedl::{
+    geo_indices, Fedl, FedlConfig, FedlInput, GeoEmbedding, GeoScores, TableSteps,
+};
 
 fn cloud(n: usize, seed: f32) -> Vec<[f32; 3]> {
     (0..n)
@@ -71,6 +73,34 @@ fn bench(c: &mut Criterion) {
                     ..TableSteps::INFERENCE
                 };
                 emb.lookup_tables(&g, 12.0, steps).unwrap()
+            })
+        });
+        // The position-score kernel alone (one cloud, one layer): forward as inference
+        // runs it, and forward + backward as training does.
+        let g = geo_indices(&cloud(400, 0.0), cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
+        let steps = TableSteps {
+            tolerance: cfg.table_tolerance,
+            ..TableSteps::INFERENCE
+        };
+        let lt = emb.lookup_tables(&g, 12.0, steps).unwrap();
+        let (heads, d) = (cfg.num_heads, cfg.hidden_dim);
+        let qt = candle_core::Var::randn(0f32, 1.0, (heads, 400, d), &dev).unwrap();
+        let op = GeoScores(lt.op.clone());
+        c.bench_function(&format!("geo_scores_{name}_n400"), |b| {
+            b.iter(|| {
+                qt.as_tensor()
+                    .apply_op3_no_bwd(&lt.dist, &lt.angle, &op)
+                    .unwrap()
+            })
+        });
+        let w = Tensor::randn(0f32, 1.0, (heads, 400, 400), &dev).unwrap();
+        c.bench_function(&format!("geo_scores_backward_{name}_n400"), |b| {
+            b.iter(|| {
+                let s = qt
+                    .as_tensor()
+                    .apply_op3(&lt.dist, &lt.angle, op.clone())
+                    .unwrap();
+                (s * &w).unwrap().sum_all().unwrap().backward().unwrap()
             })
         });
     }

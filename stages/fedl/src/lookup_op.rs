@@ -19,7 +19,10 @@ use d3former_common::candle_ops::{pool_chunks_mut, pool_map};
 
 use crate::config::AngleReduction;
 use crate::geometry::GeoIndices;
-use crate::simd::{dot8, heads_major};
+use crate::scores_kernels::{scores_grad_rows, scores_row, GradOut};
+#[cfg(test)]
+use crate::simd::dot8;
+use crate::simd::heads_major;
 
 /// Row chunks of the backward's partial sums (fixed: thread-count independent).
 const CHUNKS: usize = 16;
@@ -130,6 +133,29 @@ impl GeoLookup {
     }
 }
 
+/// The backward's per-chunk buffers (`dq` rows, both tables' partial sums), kept between
+/// calls. Freshly allocated on every call (16 chunks x the two tables, ~12 MB at 400
+/// superpoints, up to ~80 MB with the training tables' finest step), their pages faulted
+/// in anew each time: ~10-30 % of the backward's time in the kernel's page-fault and
+/// TLB-shootdown paths (`perf record` on `cargo bench -p d3former-fedl --bench fedl --
+/// geo_scores_backward`). Reused, they are only cleared. One set serves one call at a
+/// time; a concurrent call allocates its own.
+type Partials = Vec<(Vec<f32>, Vec<f32>, Vec<f32>)>;
+static PARTIALS: std::sync::Mutex<Partials> = std::sync::Mutex::new(Vec::new());
+
+fn take_partials() -> Partials {
+    PARTIALS
+        .lock()
+        .map(|mut p| std::mem::take(&mut *p))
+        .unwrap_or_default()
+}
+
+fn give_back_partials(parts: Partials) {
+    if let Ok(mut p) = PARTIALS.lock() {
+        *p = parts;
+    }
+}
+
 /// Position scores of geometric self-attention straight from the sample tables:
 /// `s[h, i, j] = qt[h, i] . r_ij` with `r_ij` interpolated on the fly (never stored).
 /// Inputs `qt` `[H, n, d]` (`(W_P^h)^T q^h`), `table_d`, `table_a`; output `[H, n, n]`.
@@ -194,19 +220,30 @@ impl candle_core::CustomOp3 for GeoScores {
         let _span = d3former_common::profile::span("backward.geo_scores")
             .flops(|| 2 * crate::flops::geo_scores(n, d, heads, lk.geo.k));
         let per_chunk = n.div_ceil(CHUNKS).max(1);
-        // Per chunk of rows: dqt rows [rows, H, d] and table gradients.
-        let parts: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = pool_map(CHUNKS, |ch| {
-            scores_grad_rows(
-                lk,
-                &q,
-                &td,
-                &ta,
-                &g,
-                heads,
-                d,
-                (ch * per_chunk).min(n),
-                ((ch + 1) * per_chunk).min(n),
-            )
+        let (bd, ba) = (
+            Blocks::new(&td, d, lk.step_d),
+            Blocks::new(&ta, d, lk.step_a),
+        );
+        // Per chunk of rows: its dq rows and its partial sums of both table gradients,
+        // in buffers kept from the last call (see `PARTIALS`).
+        let mut parts = take_partials();
+        parts.resize_with(CHUNKS, Default::default);
+        for (ch, (dq, pd, pa)) in parts.iter_mut().enumerate() {
+            let rows = ((ch + 1) * per_chunk).min(n) - (ch * per_chunk).min(n);
+            for (buf, len) in [(dq, rows * heads * d), (pd, rows_d * d), (pa, rows_a * d)] {
+                buf.clear();
+                buf.resize(len, 0.0);
+            }
+        }
+        pool_chunks_mut(&mut parts, 1, |ch, part| {
+            let (dq, pd, pa) = &mut part[0];
+            let rows = ((ch * per_chunk).min(n), ((ch + 1) * per_chunk).min(n));
+            let out = GradOut {
+                dq,
+                table_d: pd,
+                table_a: pa,
+            };
+            scores_grad_rows(lk, &q, &bd, &ba, &g, heads, rows, out);
         });
         let mut dqt = vec![0.0f32; heads * n * d];
         let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
@@ -218,9 +255,10 @@ impl candle_core::CustomOp3 for GeoScores {
                         .copy_from_slice(&rows[h * d..(h + 1) * d]);
                 }
             }
-            gd.iter_mut().zip(pd).for_each(|(a, b)| *a += b);
-            ga.iter_mut().zip(pa).for_each(|(a, b)| *a += b);
+            gd.iter_mut().zip(pd.iter()).for_each(|(a, b)| *a += b);
+            ga.iter_mut().zip(pa.iter()).for_each(|(a, b)| *a += b);
         }
+        give_back_partials(parts);
         let dev = qt.device();
         Ok((
             Some(Tensor::from_vec(dqt, (heads, n, d), dev)?),
@@ -305,15 +343,15 @@ impl CustomOp2 for GeoLookup {
 // `avx2_dispatch!`): same operations in the same order, bit-identical results.
 
 /// A sample table `[rows, d]` as `rows - 1` blocks `[value_g, value_{g+1} - value_g]`.
-struct Blocks {
+pub(crate) struct Blocks {
     data: Vec<f32>,
-    d: usize,
+    pub(crate) d: usize,
     segments: usize,
     inv_step: f32,
 }
 
 impl Blocks {
-    fn new(table: &[f32], d: usize, step: f32) -> Self {
+    pub(crate) fn new(table: &[f32], d: usize, step: f32) -> Self {
         let segments = (table.len() / d.max(1)).saturating_sub(1).max(1);
         let mut data = Vec::with_capacity(segments * 2 * d);
         for g in 0..segments {
@@ -329,27 +367,34 @@ impl Blocks {
         }
     }
 
-    /// The block of `x` (clamped to the table, as [`cell`]) and the weight `t`.
+    /// Rows of the table the blocks were made of.
+    pub(crate) fn rows(&self) -> usize {
+        self.segments + 1
+    }
+
+    /// The cell `g` of `x` and the weight `t` (clamped to the table, as [`cell`]).
     #[inline(always)]
-    fn lookup(&self, x: f32) -> (&[f32], &[f32], f32) {
+    pub(crate) fn cell(&self, x: f32) -> (usize, f32) {
         let u = (x * self.inv_step).clamp(0.0, self.segments as f32);
         let g = (u as usize).min(self.segments - 1);
+        (g, u - g as f32)
+    }
+
+    /// The block of `x` (clamped to the table, as [`cell`]) and the weight `t`.
+    #[inline(always)]
+    pub(crate) fn lookup(&self, x: f32) -> (&[f32], &[f32], f32) {
+        let (g, t) = self.cell(x);
         let blk = &self.data[g * 2 * self.d..(g + 1) * 2 * self.d];
         let (v, dv) = blk.split_at(self.d);
-        (v, dv, u - g as f32)
+        (v, dv, t)
     }
 }
 
-crate::avx2_dispatch! {
-    /// Row `i` of the scores, `[H, n]` (head-major).
-    fn scores_row => scores_row_impl(lk: &GeoLookup, qt: &[f32], bd: &Blocks, ba: &Blocks, heads: usize, i: usize) -> Vec<f32>
-}
-
-/// Per pair: the angle reduction over `k` lerps, then `r`, then one dot product per head,
-/// each a straight loop over `d` (zipped slices, 8-lane accumulators) that the compiler
-/// vectorises without bounds checks.
-#[inline(always)]
-fn scores_row_impl(
+/// The unfused loop (the reduction into a buffer, then `r`, then one [`dot8`] per head,
+/// plain multiplies and adds): the reference of the fused kernel
+/// ([`crate::scores_kernels`]), which agrees with it to rounding.
+#[cfg(test)]
+pub(crate) fn scores_row_reference(
     lk: &GeoLookup,
     qt: &[f32],
     bd: &Blocks,
@@ -395,56 +440,6 @@ fn scores_row_impl(
         }
     }
     out
-}
-
-crate::avx2_dispatch! {
-    /// Gradients from rows `lo..hi`: `dqt` rows `[hi - lo, H, d]` and both tables' partial sums.
-    fn scores_grad_rows => scores_grad_rows_impl(lk: &GeoLookup, q: &[f32], td: &[f32], ta: &[f32], g: &[f32], heads: usize, d: usize, lo: usize, hi: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>)
-}
-
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn scores_grad_rows_impl(
-    lk: &GeoLookup,
-    q: &[f32],
-    td: &[f32],
-    ta: &[f32],
-    g: &[f32],
-    heads: usize,
-    d: usize,
-    lo: usize,
-    hi: usize,
-) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let n = lk.geo.n;
-    let (mut gd, mut ga) = (vec![0.0f32; td.len()], vec![0.0f32; ta.len()]);
-    let mut dq = vec![0.0f32; (hi - lo) * heads * d];
-    let (mut r, mut acc, mut win, mut gr) = (
-        vec![0.0f32; d],
-        vec![0.0f32; d],
-        vec![0u8; d],
-        vec![0.0f32; d],
-    );
-    for i in lo..hi {
-        for j in 0..n {
-            let p = i * n + j;
-            lk.eval_with(td, ta, d, p, &mut r, &mut acc, &mut win);
-            gr.fill(0.0);
-            for h in 0..heads {
-                let gh = g[(h * n + i) * n + j];
-                if gh == 0.0 {
-                    continue;
-                }
-                let dqh = &mut dq[((i - lo) * heads + h) * d..((i - lo) * heads + h + 1) * d];
-                let qh = &q[(h * n + i) * d..(h * n + i + 1) * d];
-                for (((dq, gr), r), q) in dqh.iter_mut().zip(gr.iter_mut()).zip(&r).zip(qh) {
-                    *dq += gh * r;
-                    *gr += gh * q;
-                }
-            }
-            lk.scatter(d, p, &gr, &win, &mut gd, &mut ga);
-        }
-    }
-    (dq, gd, ga)
 }
 
 crate::avx2_dispatch! {

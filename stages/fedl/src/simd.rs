@@ -1,7 +1,7 @@
 //! The CPU kernels' shared pieces: AVX2 dispatch with a bit-identical baseline, an
 //! 8-lane dot product, and the head-major layout of per-row score blocks.
 
-const LANES: usize = 8;
+pub(crate) const LANES: usize = 8;
 
 /// Per-row `[H, n]` score blocks -> one `[H, n, n]` row-major buffer.
 pub(crate) fn heads_major(rows: &[Vec<f32>], heads: usize, n: usize) -> Vec<f32> {
@@ -43,6 +43,7 @@ macro_rules! avx2_dispatch {
 }
 
 /// `a . b` with 8 lane accumulators summed in order at the end.
+#[cfg(test)]
 #[inline(always)]
 pub(crate) fn dot8(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; LANES];
