@@ -281,7 +281,10 @@ impl Trainer {
             Some(l) => {
                 let loss = l.total.to_dtype(DType::F64)?.to_scalar::<f64>()?;
                 let t_bwd = std::time::Instant::now();
-                let mut grads = l.total.backward()?;
+                // The custom ops' backward spans (`backward.kpconv`, `.geo_scores`, ...)
+                // are logged beside the total: the rest is candle's generic backward.
+                let (grads, spans) = d3former_common::profile::record(|| l.total.backward());
+                let mut grads = grads?;
                 let backward_ms = t_bwd.elapsed().as_secs_f64() * 1e3;
                 let vars = self.adam.vars().into_iter().cloned().collect::<Vec<_>>();
                 let refs: Vec<&Var> = vars.iter().collect();
@@ -307,6 +310,9 @@ impl Trainer {
                     .map(|(k, v)| (k.to_string(), json!(v.round())))
                     .collect();
                 ms.insert("backward".into(), json!(backward_ms.round()));
+                for t in d3former_common::profile::totals(&spans) {
+                    ms.insert(t.name, json!((t.seconds * 1e4).round() / 10.0));
+                }
                 rec["ms"] = serde_json::Value::Object(ms);
                 if loss.is_finite() && norm.is_finite() {
                     self.adam.step(&grads, lr)?;
