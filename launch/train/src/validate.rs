@@ -46,10 +46,27 @@ fn rmse_under(t_gt: &Transform, t_est: &Transform, pts: &[[f32; 3]]) -> f64 {
     (sum / pts.len().max(1) as f64).sqrt()
 }
 
+/// The turn of validation pair `i`'s source, seeded by `seed` and `i`: uniform over SO(3)
+/// (the RotatedMatch protocol), or, where the recipe turns its training pairs LiDAR-like
+/// (`data.tilt_max_deg`), a uniform yaw with a tilt up to that bound, as `d3former eval
+/// --rotate-tilt-max` turns them.
+fn val_turn(data: &DataConfig, seed: u64, i: usize) -> nalgebra::UnitQuaternion<f64> {
+    use d3former_common::geometry::{uniform_rotation, yaw_tilt_rotation};
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(super::data::mix_seed(&[
+        seed,
+        0x0007_07a7,
+        i as u64,
+    ]));
+    match data.tilt_max_deg {
+        None => uniform_rotation(&mut rng),
+        Some(t) => yaw_tilt_rotation(&mut rng, 180.0, t),
+    }
+}
+
 /// Runs the inference path on the first `max_pairs` pairs of `set` (no
-/// augmentation; with `rotated`, each source turned about its centroid by a uniform
-/// rotation seeded by `seed` and the pair's index: the RotatedMatch protocol) and scores
-/// them.
+/// augmentation; with `rotated`, each source turned about its centroid by
+/// [`val_turn`]) and scores them.
 pub fn validate(
     model: &Model,
     set: &PairSet,
@@ -71,16 +88,8 @@ pub fn validate(
     for (i, pair) in set.pairs.iter().take(max_pairs).enumerate() {
         let mut s = load_sample(pair, data, seed, (0, i as u64, 0), false)?;
         if rotated {
-            use d3former_common::geometry::{
-                centroid, transform_points, turn_about, uniform_rotation,
-            };
-            use rand::SeedableRng;
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(super::data::mix_seed(&[
-                seed,
-                0x0007_07a7,
-                i as u64,
-            ]));
-            let m = turn_about(&uniform_rotation(&mut rng), &centroid(&s.source));
+            use d3former_common::geometry::{centroid, transform_points, turn_about};
+            let m = turn_about(&val_turn(data, seed, i), &centroid(&s.source));
             transform_points(&m, &mut s.source);
             s.t_target_source *= m.try_inverse().unwrap_or_else(Transform::identity);
         }
@@ -120,4 +129,43 @@ pub fn validate(
         registration_recall: registered as f64 / n.max(1) as f64,
         patch_inlier_ratio: pirs.iter().sum::<f64>() / n.max(1) as f64,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    /// Without a tilt bound the validation turns are uniform over SO(3) (large tilts
+    /// occur); with one they stay within it (z moves by at most the bound) while the yaw
+    /// still covers the circle; the same seed and pair give the same turn.
+    #[test]
+    fn validation_turns_follow_the_recipes_tilt_bound() {
+        let mut data = crate::TrainConfig::defaults(Layout::Kitti).unwrap().data;
+        let tilt_deg = |q: &nalgebra::UnitQuaternion<f64>| {
+            (q * Vector3::z())
+                .dot(&Vector3::z())
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees()
+        };
+        data.tilt_max_deg = None;
+        let free: Vec<f64> = (0..64).map(|i| tilt_deg(&val_turn(&data, 7, i))).collect();
+        assert!(
+            free.iter().any(|&t| t > 60.0),
+            "uniform turns tilt far: {free:?}"
+        );
+        data.tilt_max_deg = Some(5.0);
+        let turns: Vec<_> = (0..64).map(|i| val_turn(&data, 7, i)).collect();
+        assert!(turns.iter().all(|q| tilt_deg(q) <= 5.0 + 1e-9));
+        let yaws: Vec<f64> = turns
+            .iter()
+            .map(|q| {
+                let x = q * Vector3::x();
+                x.y.atan2(x.x).to_degrees()
+            })
+            .collect();
+        assert!(yaws.iter().any(|&y| y > 90.0) && yaws.iter().any(|&y| y < -90.0));
+        assert_eq!(val_turn(&data, 7, 3), val_turn(&data, 7, 3));
+    }
 }
