@@ -128,7 +128,7 @@ impl GeoEmbedding {
         angle_max: f32,
         steps: TableSteps,
     ) -> candle_core::Result<LookupTables> {
-        let mut one = self.shared_lookup_tables(&[g], angle_max, steps)?;
+        let mut one = self.shared_lookup_tables(&[Arc::new(g.clone())], angle_max, steps)?;
         Ok(one.remove(0))
     }
 
@@ -136,7 +136,7 @@ impl GeoEmbedding {
     /// up to the largest distance of them all).
     pub fn shared_lookup_tables(
         &self,
-        clouds: &[&GeoIndices],
+        clouds: &[Arc<GeoIndices>],
         angle_max: f32,
         steps: TableSteps,
     ) -> candle_core::Result<Vec<LookupTables>> {
@@ -162,7 +162,7 @@ impl GeoEmbedding {
                 dist: td.clone(),
                 angle: ta.clone(),
                 op: GeoLookup {
-                    geo: Arc::new((*g).clone()),
+                    geo: g.clone(),
                     step_d,
                     step_a,
                     reduction: self.reduction,

@@ -5,6 +5,9 @@
 //! nearest other superpoints of `p_i`, the angle as `atan2(|a x b|, a . b)`.
 //! Computed in plain `f32` on the CPU (no gradients flow through points).
 
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
+
 use d3former_common::candle_ops::pool_map;
 
 /// Distance and angle indices of one cloud's superpoints.
@@ -97,6 +100,92 @@ pub fn geo_indices(points: &[[f32; 3]], sigma_d: f32, sigma_a_deg: f32, k: usize
     out
 }
 
+/// How many clouds' indices [`geo_indices_shared`] keeps: two serve a stream of
+/// consecutive pairs (each pair shares a cloud with the one before). At most
+/// `2 x 4 n^2` floats (16 MB at the 1024-superpoint budget).
+const RECENT: usize = 2;
+
+/// A cloud's indices with the inputs they were computed from (points compared by bits).
+struct Recent {
+    points: Vec<[u32; 3]>,
+    params: (u32, u32, usize),
+    indices: Arc<GeoIndices>,
+}
+
+/// The indices of the last `capacity` clouds, looked up by the exact bits of their inputs.
+struct RecentIndices {
+    slots: Mutex<VecDeque<Recent>>,
+    capacity: usize,
+}
+
+impl RecentIndices {
+    const fn new(capacity: usize) -> Self {
+        Self {
+            slots: Mutex::new(VecDeque::new()),
+            capacity,
+        }
+    }
+
+    fn slots(&self) -> std::sync::MutexGuard<'_, VecDeque<Recent>> {
+        self.slots.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn get(
+        &self,
+        points: &[[f32; 3]],
+        sigma_d: f32,
+        sigma_a_deg: f32,
+        k: usize,
+    ) -> Arc<GeoIndices> {
+        let bits: Vec<[u32; 3]> = points.iter().map(|p| p.map(f32::to_bits)).collect();
+        let params = (sigma_d.to_bits(), sigma_a_deg.to_bits(), k);
+        if let Some(hit) = self
+            .slots()
+            .iter()
+            .find(|r| r.params == params && r.points == bits)
+        {
+            return hit.indices.clone();
+        }
+        // Computed outside the lock: other callers are not held up meanwhile.
+        let indices = Arc::new(geo_indices(points, sigma_d, sigma_a_deg, k));
+        let mut slots = self.slots();
+        if slots.len() >= self.capacity {
+            slots.pop_front();
+        }
+        if self.capacity > 0 {
+            slots.push_back(Recent {
+                points: bits,
+                params,
+                indices: indices.clone(),
+            });
+        }
+        indices
+    }
+}
+
+static RECENT_CLOUDS: RecentIndices = RecentIndices::new(RECENT);
+
+/// [`geo_indices`], shared: a stream registers each cloud with the one before and the one
+/// after it, so the indices of the last two clouds (keyed by the exact bits of the points
+/// and parameters) are kept and handed out again instead of being recomputed (the `n^2 k`
+/// angles are most of FEDL's `geometry` step, ~8 ms a cloud on the real 3DMatch pair).
+/// The same inputs give the same indices either way: a pure function, looked up by
+/// value.
+pub fn geo_indices_shared(
+    points: &[[f32; 3]],
+    sigma_d: f32,
+    sigma_a_deg: f32,
+    k: usize,
+) -> Arc<GeoIndices> {
+    RECENT_CLOUDS.get(points, sigma_d, sigma_a_deg, k)
+}
+
+/// Forgets the indices [`geo_indices_shared`] keeps, so that the next call of every cloud
+/// computes them (`d3former bench model` times each run from scratch).
+pub fn forget_shared_indices() {
+    RECENT_CLOUDS.slots().clear();
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -130,5 +219,34 @@ mod tests {
         assert_eq!(knn_others(&[[0.0; 3]], 0, 2), vec![0, 0]);
         let g = geo_indices(&[[0.0; 3]], 0.2, 15.0, 3);
         assert_eq!(g.theta, vec![0.0; 3]);
+    }
+
+    #[test]
+    fn shared_indices_equal_fresh_ones_and_are_reused_for_the_same_cloud() {
+        // A cache of its own: the process-wide one is shared with the other tests' threads.
+        let recent = RecentIndices::new(2);
+        let pts: Vec<[f32; 3]> = (0..9)
+            .map(|i| {
+                let t = i as f32;
+                [(t * 0.7).sin(), (t * 1.3).cos(), t * 0.1]
+            })
+            .collect();
+        let a = recent.get(&pts, 0.2, 15.0, 3);
+        assert_eq!(*a, geo_indices(&pts, 0.2, 15.0, 3));
+        // The same cloud again: the same indices, not recomputed.
+        assert!(Arc::ptr_eq(&a, &recent.get(&pts, 0.2, 15.0, 3)));
+        // Another parameter, or a point moved by one ulp: computed anew.
+        let b = recent.get(&pts, 0.25, 15.0, 3);
+        assert!(!Arc::ptr_eq(&a, &b));
+        assert_eq!(*b, geo_indices(&pts, 0.25, 15.0, 3));
+        let mut moved = pts.clone();
+        moved[4][1] = f32::from_bits(moved[4][1].to_bits() + 1);
+        let c = recent.get(&moved, 0.2, 15.0, 3);
+        assert!(!Arc::ptr_eq(&a, &c));
+        assert_eq!(*c, geo_indices(&moved, 0.2, 15.0, 3));
+        // Two slots: the first cloud has been pushed out by the two after it.
+        assert!(!Arc::ptr_eq(&a, &recent.get(&pts, 0.2, 15.0, 3)));
+        // The process-wide cache gives the same values.
+        assert_eq!(*geo_indices_shared(&pts, 0.2, 15.0, 3), *a);
     }
 }

@@ -26,7 +26,7 @@ pub use attention::{Ffn, Norm, QkvProj};
 pub use config::{AngleReduction, BlockKind, EmbeddingMode, FedlConfig};
 pub use embedding::{sinusoidal, GeoEmbedding, LookupTables, TableSteps};
 pub use error::FedlError;
-pub use geometry::{geo_indices, GeoIndices};
+pub use geometry::{forget_shared_indices, geo_indices, geo_indices_shared, GeoIndices};
 pub use layers::{CrossLayer, GeoSelfLayer, Position};
 pub use lookup_op::{GeoLookup, GeoScores};
 pub use sal::SalLayer;

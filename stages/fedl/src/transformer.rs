@@ -15,7 +15,7 @@ use crate::attention::torch_linear;
 use crate::config::{BlockKind, EmbeddingMode, FedlConfig};
 use crate::embedding::{GeoEmbedding, LookupTables, TableSteps};
 use crate::flops;
-use crate::geometry::geo_indices;
+use crate::geometry::geo_indices_shared;
 use crate::layers::{CrossLayer, GeoSelfLayer, Position};
 use crate::sal::SalLayer;
 use crate::FedlError;
@@ -141,8 +141,8 @@ impl Fedl {
         let diff = mode != EmbeddingMode::Tabulated;
         let dev = src.feats.device().clone();
         let geometry = profile::span("fedl.geometry");
-        let g_s = geo_indices(src.points, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
-        let g_t = geo_indices(tgt.points, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
+        let g_s = geo_indices_shared(src.points, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
+        let g_t = geo_indices_shared(tgt.points, cfg.sigma_d, cfg.sigma_a_deg, cfg.angle_k);
         drop(geometry);
         let angle_max = 180.0 / cfg.sigma_a_deg;
         let direct = |g| -> Result<Option<Tensor>, FedlError> {
@@ -169,7 +169,7 @@ impl Fedl {
             _ => {
                 let mut t = self
                     .embedding
-                    .shared_lookup_tables(&[&g_s, &g_t], angle_max, steps)?
+                    .shared_lookup_tables(&[g_s.clone(), g_t.clone()], angle_max, steps)?
                     .into_iter();
                 (t.next(), t.next())
             }

@@ -135,6 +135,9 @@ fn profiled_runs<T>(
 ) -> anyhow::Result<(f64, Vec<ModelRow>)> {
     let (mut runs, mut walls) = (Vec::with_capacity(repeat), Vec::with_capacity(repeat));
     for _ in 0..repeat {
+        // Every run computes FEDL's geometric indices itself: the pair repeats, and a
+        // stream's reuse of a cloud's indices is not what a run of one pair costs.
+        d3former_fedl::forget_shared_indices();
         let t = Instant::now();
         let (out, records) = profile::record(&f);
         walls.push(t.elapsed().as_secs_f64() * 1e3);
