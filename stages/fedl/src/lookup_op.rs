@@ -220,6 +220,7 @@ impl candle_core::CustomOp3 for GeoScores {
         let _span = d3former_common::profile::span("backward.geo_scores")
             .flops(|| 2 * crate::flops::geo_scores(n, d, heads, lk.geo.k));
         let per_chunk = n.div_ceil(CHUNKS).max(1);
+        let chunk_rows = |ch: usize| ((ch * per_chunk).min(n), ((ch + 1) * per_chunk).min(n));
         let (bd, ba) = (
             Blocks::new(&td, d, lk.step_d),
             Blocks::new(&ta, d, lk.step_a),
@@ -229,7 +230,8 @@ impl candle_core::CustomOp3 for GeoScores {
         let mut parts = take_partials();
         parts.resize_with(CHUNKS, Default::default);
         for (ch, (dq, pd, pa)) in parts.iter_mut().enumerate() {
-            let rows = ((ch + 1) * per_chunk).min(n) - (ch * per_chunk).min(n);
+            let (lo, hi) = chunk_rows(ch);
+            let rows = hi - lo;
             for (buf, len) in [(dq, rows * heads * d), (pd, rows_d * d), (pa, rows_a * d)] {
                 buf.clear();
                 buf.resize(len, 0.0);
@@ -237,7 +239,7 @@ impl candle_core::CustomOp3 for GeoScores {
         }
         pool_chunks_mut(&mut parts, 1, |ch, part| {
             let (dq, pd, pa) = &mut part[0];
-            let rows = ((ch * per_chunk).min(n), ((ch + 1) * per_chunk).min(n));
+            let rows = chunk_rows(ch);
             let out = GradOut {
                 dq,
                 table_d: pd,
@@ -248,7 +250,7 @@ impl candle_core::CustomOp3 for GeoScores {
         let mut dqt = vec![0.0f32; heads * n * d];
         let (mut gd, mut ga) = (vec![0.0f32; rows_d * d], vec![0.0f32; rows_a * d]);
         for (ch, (dq, pd, pa)) in parts.iter().enumerate() {
-            let lo = (ch * per_chunk).min(n);
+            let lo = chunk_rows(ch).0;
             for (ii, rows) in dq.chunks(heads * d).enumerate() {
                 for h in 0..heads {
                     dqt[(h * n + lo + ii) * d..(h * n + lo + ii + 1) * d]
@@ -372,20 +374,23 @@ impl Blocks {
         self.segments + 1
     }
 
-    /// The cell `g` of `x` and the weight `t` (clamped to the table, as [`cell`]).
+    /// The cell `g` of `x` and the weight `t` ([`cell`] of this table).
     #[inline(always)]
     pub(crate) fn cell(&self, x: f32) -> (usize, f32) {
-        let u = (x * self.inv_step).clamp(0.0, self.segments as f32);
-        let g = (u as usize).min(self.segments - 1);
-        (g, u - g as f32)
+        cell(x, self.inv_step, self.rows())
+    }
+
+    /// Cell `g`'s block: the values at `g` and their differences to `g + 1`.
+    #[inline(always)]
+    pub(crate) fn block(&self, g: usize) -> (&[f32], &[f32]) {
+        self.data[g * 2 * self.d..(g + 1) * 2 * self.d].split_at(self.d)
     }
 
     /// The block of `x` (clamped to the table, as [`cell`]) and the weight `t`.
     #[inline(always)]
     pub(crate) fn lookup(&self, x: f32) -> (&[f32], &[f32], f32) {
         let (g, t) = self.cell(x);
-        let blk = &self.data[g * 2 * self.d..(g + 1) * 2 * self.d];
-        let (v, dv) = blk.split_at(self.d);
+        let (v, dv) = self.block(g);
         (v, dv, t)
     }
 }

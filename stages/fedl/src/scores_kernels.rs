@@ -32,13 +32,10 @@ pub(crate) fn scores_row(
     i: usize,
 ) -> Vec<f32> {
     #[cfg(target_arch = "x86_64")]
-    if bd.d.is_multiple_of(LANES)
-        && matches!(heads, 1 | 2 | 4 | 8)
-        && std::is_x86_feature_detected!("avx2")
-        && std::is_x86_feature_detected!("fma")
-    {
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has AVX2 and FMA (checked just above), the only requirement
-        // of `x86::scores_row` beyond its arguments' (which it checks itself).
+        // of `x86::scores_row` beyond its arguments' (which it checks itself; shapes
+        // it is not built for take the portable path).
         return unsafe { x86::scores_row(lk, qt, bd, ba, heads, i) };
     }
     portable_row(lk, qt, bd, ba, heads, i)
@@ -176,11 +173,12 @@ pub(crate) fn portable_grad_rows(
             let p = i * n + j;
             angles.clear();
             for &theta in &lk.geo.theta[p * k..(p + 1) * k] {
-                let (v, dv, t) = ba.lookup(theta);
-                angles.push((v, dv, ba.cell(theta).0, t));
+                let (cm, t) = ba.cell(theta);
+                let (v, dv) = ba.block(cm);
+                angles.push((v, dv, cm, t));
             }
-            let (dist, ddist, td) = bd.lookup(lk.geo.rho[p]);
-            let cd = bd.cell(lk.geo.rho[p]).0;
+            let (cd, td) = bd.cell(lk.geo.rho[p]);
+            let (dist, ddist) = bd.block(cd);
             let gh: Vec<f32> = (0..heads).map(|h| g[(h * n + i) * n + j]).collect();
             for c in 0..d {
                 let (mut red, mut win) = (init, 0usize);
@@ -289,15 +287,8 @@ mod x86 {
         assert!(d.is_multiple_of(LANES) && lk.geo.k == K);
         let (init, scale) = reduction_constants(lk);
         let (init, scale) = (_mm256_set1_ps(init), _mm256_set1_ps(scale));
-        // Row `i` of every head, interleaved by chunk: `qi[(c / 8 * H + h) * 8 + c % 8]`,
-        // so that one chunk's `H` query vectors are adjacent.
         let mut qi = vec![0.0f32; H * d];
-        for h in 0..H {
-            let row = &qt[(h * n + i) * d..(h * n + i + 1) * d];
-            for (c8, x) in row.chunks_exact(LANES).enumerate() {
-                qi[(c8 * H + h) * LANES..(c8 * H + h + 1) * LANES].copy_from_slice(x);
-            }
-        }
+        interleave::<H>(qt, n, d, i, &mut qi);
         let mut out = vec![0.0f32; H * n];
         for j in 0..n {
             let a = pair::<K>(lk, bd, ba, i * n + j);
@@ -306,7 +297,7 @@ mod x86 {
                 let c = c8 * LANES;
                 // SAFETY: `c + 8 <= d` (`c8 < d / 8`) and `pair` checked that every
                 // slice holds `d` channels.
-                let ra = unsafe { a.r::<MAX>(c, init, scale) };
+                let ra = unsafe { a.r_win::<MAX>(c, init, scale).0 };
                 for (h, acc) in acc.iter_mut().enumerate() {
                     // SAFETY: `qi` holds `H d` values; this reads below `(c8 + 1) H 8`.
                     let q = unsafe { load(&qi, (c8 * H + h) * LANES) };
@@ -318,6 +309,18 @@ mod x86 {
             }
         }
         out
+    }
+
+    /// Row `i` of every head of `q` (`[H, n, d]`) interleaved by chunk into `qi`:
+    /// `qi[(c / 8 * H + h) * 8 + c % 8] = q[h, i, c]`, so that one chunk's `H` query
+    /// vectors are adjacent.
+    fn interleave<const H: usize>(q: &[f32], n: usize, d: usize, i: usize, qi: &mut [f32]) {
+        for h in 0..H {
+            let row = &q[(h * n + i) * d..(h * n + i + 1) * d];
+            for (c8, x) in row.chunks_exact(LANES).enumerate() {
+                qi[(c8 * H + h) * LANES..(c8 * H + h + 1) * LANES].copy_from_slice(x);
+            }
+        }
     }
 
     /// One pair's table blocks: `K` angle cells and the distance cell.
@@ -332,7 +335,7 @@ mod x86 {
     }
 
     /// The cells of pair `p`; panics unless every block holds `d` channels (the bound
-    /// of [`Pair::r`]'s loads).
+    /// of [`Pair::r_win`]'s loads).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     fn pair<'a, const K: usize>(
@@ -348,13 +351,13 @@ mod x86 {
         let mut t = [_mm256_setzero_ps(); K];
         let mut cells = [(0, 0.0); K];
         for m in 0..K {
-            let theta = lk.geo.theta[p * K + m];
-            let (v, dv, tm) = ba.lookup(theta);
-            ang[m] = (v, dv);
+            let (cm, tm) = ba.cell(lk.geo.theta[p * K + m]);
+            ang[m] = ba.block(cm);
             t[m] = _mm256_set1_ps(tm);
-            cells[m] = (ba.cell(theta).0, tm);
+            cells[m] = (cm, tm);
         }
-        let (dist, ddist, td) = bd.lookup(lk.geo.rho[p]);
+        let (cd, td) = bd.cell(lk.geo.rho[p]);
+        let (dist, ddist) = bd.block(cd);
         let d = bd.d;
         assert!(ang.iter().all(|(v, dv)| v.len() == d && dv.len() == d));
         assert!(dist.len() == d && ddist.len() == d && ba.d == d);
@@ -364,44 +367,16 @@ mod x86 {
             dist: (dist, ddist),
             td: _mm256_set1_ps(td),
             cells,
-            dist_cell: (bd.cell(lk.geo.rho[p]).0, td),
+            dist_cell: (cd, td),
         }
     }
 
     impl<const K: usize> Pair<'_, K> {
-        /// `r` of channels `c..c + 8`: the angle lerps reduced in order `m = 0..K`
-        /// (`vmaxps(x, red)`: x where x > red, else red), plus the distance lerp.
-        ///
-        /// # Safety
-        /// `c + 8 <= d`.
-        #[inline]
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn r<const MAX: bool>(&self, c: usize, init: __m256, scale: __m256) -> __m256 {
-            let mut red = init;
-            for m in 0..K {
-                // SAFETY: every block holds `d` channels (checked in `pair`), `c + 8 <= d`.
-                let x = unsafe {
-                    _mm256_fmadd_ps(self.t[m], load(self.ang[m].1, c), load(self.ang[m].0, c))
-                };
-                red = if MAX {
-                    _mm256_max_ps(x, red)
-                } else {
-                    _mm256_add_ps(red, x)
-                };
-            }
-            // SAFETY: as above.
-            let lerp_d =
-                unsafe { _mm256_fmadd_ps(self.td, load(self.dist.1, c), load(self.dist.0, c)) };
-            if MAX {
-                _mm256_add_ps(lerp_d, red)
-            } else {
-                _mm256_fmadd_ps(red, scale, lerp_d)
-            }
-        }
-    }
-
-    impl<const K: usize> Pair<'_, K> {
-        /// [`Pair::r`] and, for the max, the winner `m` per lane (as f32; 0 for the mean).
+        /// `r` of channels `c..c + 8` (the angle lerps reduced in order `m = 0..K`, as
+        /// `vmaxps(x, red)`: x where x > red, else red; plus the distance lerp) and, for
+        /// the max, the winner `m` per lane (as f32; 0 for the mean). The forward uses
+        /// `r` alone; the winner's compare and blend are then dead code, removed once
+        /// inlined.
         ///
         /// # Safety
         /// `c + 8 <= d`.
@@ -490,15 +465,10 @@ mod x86 {
             table_d: gd,
             table_a: ga,
         } = out;
-        // Row `i`'s queries and their gradient, interleaved by chunk as in `row`.
+        // Row `i`'s queries and their gradient, interleaved by chunk ([`interleave`]).
         let (mut qi, mut dqi) = (vec![0.0f32; H * d], vec![0.0f32; H * d]);
         for i in lo..hi {
-            for h in 0..H {
-                let row = &q[(h * n + i) * d..(h * n + i + 1) * d];
-                for (c8, x) in row.chunks_exact(LANES).enumerate() {
-                    qi[(c8 * H + h) * LANES..(c8 * H + h + 1) * LANES].copy_from_slice(x);
-                }
-            }
+            interleave::<H>(q, n, d, i, &mut qi);
             dqi.fill(0.0);
             for j in 0..n {
                 let a = pair::<K>(lk, bd, ba, i * n + j);
