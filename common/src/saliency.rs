@@ -129,14 +129,23 @@ pub fn joint_saliency(
 /// The neighbour means are summed row by row (contiguous, vectorised) in neighbour order:
 /// per channel the same additions in the same order as a channel-by-channel loop, so the
 /// same bits.
+///
+/// The softplus (an `exp` and a `log1p` per channel, scalar libm calls) was most of the
+/// time: ~18 ms of the real 3DMatch pair's RKDL in `d3former bench model`. Only the
+/// channels that can hold the row's maximum need it exactly: [`softplus_bound`] bounds
+/// each channel's `alpha * beta` from above with a few multiply-adds, the channel of the
+/// largest bound is evaluated exactly, and then only channels whose bound reaches that
+/// value. The maximum of the same exact values is taken (a maximum does not depend on the
+/// order), so the scores have the bits of evaluating every channel (test
+/// `row_wise_sums_give_the_bits_of_the_channel_loop`).
 fn cloud_saliency(inp: &SaliencyInput<'_>, c: usize, lo: f32, scale: f32) -> Vec<f32> {
     let rows = inp.feats.len() / c;
     let norm: Vec<f32> = inp.feats.iter().map(|&x| (x - lo) * scale).collect();
     (0..rows)
         .into_par_iter()
         .map_init(
-            || vec![0.0f32; c],
-            |sum, i| {
+            || (vec![0.0f32; c], vec![0.0f32; c]),
+            |(sum, bound), i| {
                 let f = &norm[i * c..(i + 1) * c];
                 sum.fill(0.0);
                 let mut count = 0usize;
@@ -150,17 +159,61 @@ fn cloud_saliency(inp: &SaliencyInput<'_>, c: usize, lo: f32, scale: f32) -> Vec
                     }
                 }
                 let row_max = f.iter().fold(0.0f32, |m, &x| m.max(x));
-                let mut best = 0.0f32;
-                for (&f, &s) in f.iter().zip(sum.iter()) {
-                    let mean = if count == 0 { f } else { s / count as f32 };
-                    let alpha = softplus(f - mean);
-                    let beta = f / (row_max + 1e-6);
-                    best = best.max(alpha * beta);
+                // `x = f - mean` and `beta` exactly as the exact term below computes them.
+                let x_beta = |k: usize| {
+                    let mean = if count == 0 {
+                        f[k]
+                    } else {
+                        sum[k] / count as f32
+                    };
+                    (f[k] - mean, f[k] / (row_max + 1e-6))
+                };
+                let exact = |k: usize| {
+                    let (x, beta) = x_beta(k);
+                    softplus(x) * beta
+                };
+                let (mut top, mut top_bound) = (0usize, f32::NEG_INFINITY);
+                for (k, b) in bound.iter_mut().enumerate() {
+                    let (x, beta) = x_beta(k);
+                    *b = softplus_bound(x) * beta;
+                    if *b > top_bound {
+                        (top, top_bound) = (k, *b);
+                    }
+                }
+                let mut best = 0.0f32.max(exact(top));
+                for (k, &b) in bound.iter().enumerate() {
+                    if k != top && b >= best {
+                        best = best.max(exact(k));
+                    }
                 }
                 best
             },
         )
         .collect()
+}
+
+/// Chord segments of [`softplus_bound`] over `[-1, 1]`.
+const BOUND_SEGMENTS: usize = 16;
+
+/// An upper bound of [`softplus`]`(x)` (with margin for its rounding): on `[-1, 1]` (every
+/// `f - mean` of features normalised to `[0, 1]`) the chords of the convex function over
+/// [`BOUND_SEGMENTS`] equal segments (at most 0.002 above it), raised by `1e-4`; `+inf`
+/// elsewhere, so that such channels are always evaluated.
+#[inline]
+fn softplus_bound(x: f32) -> f32 {
+    static Y: std::sync::LazyLock<[f32; BOUND_SEGMENTS + 1]> = std::sync::LazyLock::new(|| {
+        std::array::from_fn(|e| {
+            let x = -1.0 + 2.0 * e as f64 / BOUND_SEGMENTS as f64;
+            (x.max(0.0) + (-x.abs()).exp().ln_1p()) as f32
+        })
+    });
+    if !(-1.0..=1.0).contains(&x) {
+        return f32::INFINITY;
+    }
+    let t = (x + 1.0) * (BOUND_SEGMENTS as f32 / 2.0);
+    let s = (t as usize).min(BOUND_SEGMENTS - 1);
+    let (y0, y1) = (Y[s], Y[s + 1]);
+    y0 + (y1 - y0) * (t - s as f32) + 1e-4
 }
 
 /// Indices of the top `fraction` of `scores` (at least one when non-empty),
@@ -277,6 +330,22 @@ mod tests {
                 })
             })
             .collect()
+    }
+
+    #[test]
+    fn the_softplus_bound_is_above_softplus_on_its_range_and_infinite_outside() {
+        let n = 200_000;
+        for e in 0..=n {
+            let x = -1.0 + 2.0 * e as f32 / n as f32;
+            let (b, s) = (softplus_bound(x), softplus(x));
+            assert!(b >= s && b - s < 0.003, "x {x}: bound {b}, softplus {s}");
+        }
+        for x in [-1.0f32, 1.0, -0.5, 0.0, 0.5, f32::EPSILON, -f32::EPSILON] {
+            assert!(softplus_bound(x) >= softplus(x), "x {x}");
+        }
+        for x in [1.0000001f32, -1.0000001, 3.0, -7.0] {
+            assert_eq!(softplus_bound(x), f32::INFINITY, "x {x}");
+        }
     }
 
     #[test]
