@@ -13,6 +13,8 @@ pub mod correspondence;
 pub mod geometry;
 pub mod io;
 pub mod metrics;
+#[cfg(feature = "candle")]
+pub mod nn;
 pub mod profile;
 pub mod saliency;
 pub mod threads;

@@ -1,10 +1,18 @@
 //! Unary (Linear + GroupNorm [+ LeakyReLU]), last unary (Linear) and KPConv blocks.
 
 use candle_core::{Result, Tensor};
-use candle_nn::{linear, Linear, Module, VarBuilder};
+use candle_nn::VarBuilder;
+use d3former_common::nn::Linear;
 
 use crate::group_norm::GroupNorm;
 use crate::kpconv::{KpConv, KpConvPath, Neighborhood};
+
+/// candle-nn's `linear` (its initialisation and keys) as the common crate's [`Linear`],
+/// whose bias has its own backward.
+fn linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linear> {
+    let l = candle_nn::linear(in_dim, out_dim, vb)?;
+    Ok(Linear::new(l.weight().clone(), l.bias().cloned()))
+}
 
 /// Weights: `<prefix>.mlp.{weight [out, in], bias [out]}`, `<prefix>.norm.norm.{weight, bias}`.
 #[derive(Clone, Debug)]

@@ -8,9 +8,10 @@ use crate::pyramid_tensors::NeighborIndex;
 /// LeakyReLU slope used throughout the backbone.
 pub const LEAKY_SLOPE: f64 = 0.1;
 
-/// `max(x, 0.1 x)` (= LeakyReLU for a slope below 1), two tensor ops.
+/// `max(x, 0.1 x)` (= LeakyReLU for a slope below 1), one op with its own backward
+/// (the bits of candle's `maximum`, see `d3former_common::nn`).
 pub fn leaky_relu(x: &Tensor) -> Result<Tensor> {
-    x.maximum(&(x * LEAKY_SLOPE)?)
+    d3former_common::nn::leaky_relu(x, LEAKY_SLOPE)
 }
 
 /// Appends a zero row (the shadow point's features).

@@ -5,8 +5,9 @@
 //! or compositions of candle ops); `false` the inference kernels: candle's fused
 //! LayerNorm (no backward pass), the attention weights' op without its graph.
 
-use candle_core::{Module, Result, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_core::{Result, Tensor};
+use candle_nn::VarBuilder;
+use d3former_common::nn::Linear;
 
 use crate::attention_op::attention_weights;
 use crate::layer_norm_op::layer_norm;

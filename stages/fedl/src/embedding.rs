@@ -3,8 +3,9 @@
 
 use std::sync::Arc;
 
-use candle_core::{DType, Device, Module, Tensor, D};
-use candle_nn::{Linear, VarBuilder};
+use candle_core::{DType, Device, Tensor, D};
+use candle_nn::VarBuilder;
+use d3former_common::nn::Linear;
 
 use crate::attention::torch_linear;
 use crate::config::AngleReduction;

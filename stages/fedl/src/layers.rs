@@ -3,8 +3,9 @@
 //! Key paths: `attention.attention.{proj_q,proj_k,proj_v[,proj_p]}`,
 //! `attention.linear`, `attention.norm`, `output.{expand,squeeze,norm}`.
 
-use candle_core::{Module, Result, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_core::{Result, Tensor};
+use candle_nn::VarBuilder;
+use d3former_common::nn::Linear;
 
 use crate::attention::{merge_heads, torch_linear, Ffn, Norm, QkvProj};
 use crate::attention_op::attention_weights;

@@ -7,8 +7,9 @@
 //! numbered in order, as in GeoTransformer), `out_proj`; FEDL's layers live under
 //! `transformer.saliency_layers.{j}`.
 
-use candle_core::{Device, Module, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_core::{Device, Tensor};
+use candle_nn::VarBuilder;
+use d3former_common::nn::Linear;
 use d3former_common::profile;
 
 use crate::attention::torch_linear;
