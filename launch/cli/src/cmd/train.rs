@@ -30,17 +30,19 @@ pub struct TrainArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// `baseline` = model [A] (phase 1); `full` = model [D] from the baseline (phase 2).
-    #[arg(long, value_enum, default_value = "baseline")]
-    pub phase: Phase,
+    /// Default: the training config's `phase` (`baseline` in the family defaults).
+    #[arg(long, value_enum)]
+    pub phase: Option<Phase>,
     /// Initial weights (phase full: the baseline's model.safetensors).
     #[arg(long)]
     pub init: Option<PathBuf>,
     /// Total steps of the run (one pair each). Default: the training config's.
     #[arg(long)]
     pub steps: Option<u64>,
-    /// Seed of the initialisation, the pair order and the augmentations.
-    #[arg(long, default_value_t = 7351)]
-    pub seed: u64,
+    /// Seed of the initialisation, the pair order and the augmentations. Default: the
+    /// training config's `seed` (7351 in the shipped configs).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Continue the run in --out from its last checkpoint (other flags but --steps ignored).
     #[arg(long)]
     pub resume: bool,
@@ -74,8 +76,14 @@ fn train_config(args: &TrainArgs) -> Result<TrainConfig> {
         Some(p) => TrainConfig::load(p, layout)?,
         None => TrainConfig::defaults(layout)?,
     };
-    cfg.phase = args.phase;
-    cfg.seed = args.seed;
+    // The flags override the file only when given: a config that says `phase = "full"`
+    // trained phase baseline while `--phase` had a default.
+    if let Some(p) = args.phase {
+        cfg.phase = p;
+    }
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
     if let Some(s) = args.steps {
         cfg.steps = s;
     }
@@ -138,6 +146,31 @@ pub fn run(args: TrainArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The file's phase and seed hold unless the flags are given.
+    #[test]
+    fn the_flags_override_the_training_config_only_when_given() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            train: TrainArgs,
+        }
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("splits")).unwrap(); // a 3DMatch-like folder
+        let file = dir.path().join("t.toml");
+        std::fs::write(&file, "phase = \"full\"\nseed = 11\n").unwrap();
+        let cfg = |flags: &[&str]| {
+            let mut argv = vec!["t", "--data", dir.path().to_str().unwrap(), "--out", "o"];
+            argv.extend(["--train-config", file.to_str().unwrap()]);
+            argv.extend(flags);
+            train_config(&Cli::parse_from(argv).train).unwrap()
+        };
+        let c = cfg(&[]);
+        assert_eq!((c.phase, c.seed), (Phase::Full, 11));
+        let c = cfg(&["--phase", "baseline", "--seed", "5"]);
+        assert_eq!((c.phase, c.seed), (Phase::Baseline, 5));
+    }
 
     /// A real SIGTERM to this process sets the flag (and, through signal-hook, does not kill it).
     #[test]
