@@ -243,6 +243,11 @@ mod tests {
             .collect()
     }
 
+    /// The gradients of `sum(y * w)`, weighting every output differently.
+    fn grads(y: Tensor, w: &Tensor) -> candle_core::backprop::GradStore {
+        (y * w).unwrap().sum_all().unwrap().backward().unwrap()
+    }
+
     fn var(shape: &[usize], s: f32, a: f32) -> Var {
         let n = shape.iter().product();
         Var::from_tensor(&Tensor::from_vec(values(n, s, a), shape, &Device::Cpu).unwrap()).unwrap()
@@ -262,13 +267,7 @@ mod tests {
             let ours = bias_add(&x, &b).unwrap();
             let theirs = x.broadcast_add(&b).unwrap();
             assert_eq!(bits(&ours), bits(&theirs), "{shape:?}: forward");
-            let g1 = (ours * &w).unwrap().sum_all().unwrap().backward().unwrap();
-            let g2 = (theirs * &w)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
+            let (g1, g2) = (grads(ours, &w), grads(theirs, &w));
             for v in [&x, &b] {
                 assert_eq!(
                     bits(g1.get(v).unwrap()),
@@ -292,13 +291,7 @@ mod tests {
         let ours = leaky_relu(&x, 0.1).unwrap();
         let theirs = x.maximum(&(x.as_tensor() * 0.1).unwrap()).unwrap();
         assert_eq!(bits(&ours), bits(&theirs), "forward");
-        let g1 = (ours * &w).unwrap().sum_all().unwrap().backward().unwrap();
-        let g2 = (theirs * &w)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
+        let (g1, g2) = (grads(ours, &w), grads(theirs, &w));
         assert_eq!(
             bits(g1.get(&x).unwrap()),
             bits(g2.get(&x).unwrap()),
