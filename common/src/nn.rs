@@ -174,22 +174,26 @@ pub fn leaky_relu(x: &Tensor, slope: f64) -> Result<Tensor> {
     })
 }
 
-/// A linear layer, `x W^T + b`: candle-nn's `Linear` with the bias added by
-/// [`bias_add`]. The same weights and keys (`weight`, `bias`), the same output bits.
+/// A linear layer, `x W^T + b`: candle-nn's `Linear` computes the product (without a
+/// bias), [`bias_add`] adds the bias. The same weights and keys (`weight`, `bias`), the
+/// same output bits.
 #[derive(Clone, Debug)]
 pub struct Linear {
-    weight: Tensor,
+    product: candle_nn::Linear,
     bias: Option<Tensor>,
 }
 
 impl Linear {
     /// `weight`: `[out, in]`; `bias`: `[out]`.
     pub fn new(weight: Tensor, bias: Option<Tensor>) -> Self {
-        Self { weight, bias }
+        Self {
+            product: candle_nn::Linear::new(weight, None),
+            bias,
+        }
     }
 
     pub fn weight(&self) -> &Tensor {
-        &self.weight
+        self.product.weight()
     }
 
     pub fn bias(&self) -> Option<&Tensor> {
@@ -199,24 +203,19 @@ impl Linear {
     /// # Shapes
     /// `x`: `[.., in]` -> `[.., out]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        // The product as candle-nn computes it (a contiguous batch is one matrix).
-        let w = self.weight.t()?;
-        let y = match *x.dims() {
-            [b1, b2, m, k] if x.is_contiguous() => x
-                .reshape((b1 * b2 * m, k))?
-                .matmul(&w)?
-                .reshape((b1, b2, m, ()))?,
-            [b1, b2, _, _] => x.matmul(&self.weight.broadcast_left((b1, b2))?.t()?)?,
-            [b, m, k] if x.is_contiguous() => {
-                x.reshape((b * m, k))?.matmul(&w)?.reshape((b, m, ()))?
-            }
-            [b, _, _] => x.matmul(&self.weight.broadcast_left(b)?.t()?)?,
-            _ => x.matmul(&w)?,
-        };
+        let y = candle_core::Module::forward(&self.product, x)?;
         match &self.bias {
             None => Ok(y),
             Some(b) => bias_add(&y, b),
         }
+    }
+}
+
+/// candle-nn's layer (its initialisation and keys, e.g. from `candle_nn::linear`) with the
+/// bias added by [`bias_add`].
+impl From<candle_nn::Linear> for Linear {
+    fn from(l: candle_nn::Linear) -> Self {
+        Self::new(l.weight().clone(), l.bias().cloned())
     }
 }
 

@@ -10,8 +10,7 @@ use crate::kpconv::{KpConv, KpConvPath, Neighborhood};
 /// candle-nn's `linear` (its initialisation and keys) as the common crate's [`Linear`],
 /// whose bias has its own backward.
 fn linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linear> {
-    let l = candle_nn::linear(in_dim, out_dim, vb)?;
-    Ok(Linear::new(l.weight().clone(), l.bias().cloned()))
+    Ok(candle_nn::linear(in_dim, out_dim, vb)?.into())
 }
 
 /// Weights: `<prefix>.mlp.{weight [out, in], bias [out]}`, `<prefix>.norm.norm.{weight, bias}`.
