@@ -132,7 +132,7 @@ pub fn joint_saliency(
 ///
 /// The softplus (an `exp` and a `log1p` per channel, scalar libm calls) was most of the
 /// time: ~18 ms of the real 3DMatch pair's RKDL in `d3former bench model`. Only the
-/// channels that can hold the row's maximum need it exactly: [`softplus_bound`] bounds
+/// channels that can hold the row's maximum need it exactly: [`SoftplusBound`] bounds
 /// each channel's `alpha * beta` from above with a few multiply-adds, the channel of the
 /// largest bound is evaluated exactly, and then only channels whose bound reaches that
 /// value. The maximum of the same exact values is taken (a maximum does not depend on the
@@ -141,6 +141,7 @@ pub fn joint_saliency(
 fn cloud_saliency(inp: &SaliencyInput<'_>, c: usize, lo: f32, scale: f32) -> Vec<f32> {
     let rows = inp.feats.len() / c;
     let norm: Vec<f32> = inp.feats.iter().map(|&x| (x - lo) * scale).collect();
+    let softplus_bound = SoftplusBound::new();
     (0..rows)
         .into_par_iter()
         .map_init(
@@ -175,7 +176,7 @@ fn cloud_saliency(inp: &SaliencyInput<'_>, c: usize, lo: f32, scale: f32) -> Vec
                 let (mut top, mut top_bound) = (0usize, f32::NEG_INFINITY);
                 for (k, b) in bound.iter_mut().enumerate() {
                     let (x, beta) = x_beta(k);
-                    *b = softplus_bound(x) * beta;
+                    *b = softplus_bound.at(x) * beta;
                     if *b > top_bound {
                         (top, top_bound) = (k, *b);
                     }
@@ -192,28 +193,37 @@ fn cloud_saliency(inp: &SaliencyInput<'_>, c: usize, lo: f32, scale: f32) -> Vec
         .collect()
 }
 
-/// Chord segments of [`softplus_bound`] over `[-1, 1]`.
+/// Chord segments of [`SoftplusBound`] over `[-1, 1]`.
 const BOUND_SEGMENTS: usize = 16;
 
 /// An upper bound of [`softplus`]`(x)` (with margin for its rounding): on `[-1, 1]` (every
 /// `f - mean` of features normalised to `[0, 1]`) the chords of the convex function over
 /// [`BOUND_SEGMENTS`] equal segments (at most 0.002 above it), raised by `1e-4`; `+inf`
 /// elsewhere, so that such channels are always evaluated.
-#[inline]
-fn softplus_bound(x: f32) -> f32 {
-    static Y: std::sync::LazyLock<[f32; BOUND_SEGMENTS + 1]> = std::sync::LazyLock::new(|| {
-        std::array::from_fn(|e| {
+struct SoftplusBound {
+    /// softplus at the segments' ends.
+    y: [f32; BOUND_SEGMENTS + 1],
+}
+
+impl SoftplusBound {
+    fn new() -> Self {
+        let y = std::array::from_fn(|e| {
             let x = -1.0 + 2.0 * e as f64 / BOUND_SEGMENTS as f64;
             (x.max(0.0) + (-x.abs()).exp().ln_1p()) as f32
-        })
-    });
-    if !(-1.0..=1.0).contains(&x) {
-        return f32::INFINITY;
+        });
+        Self { y }
     }
-    let t = (x + 1.0) * (BOUND_SEGMENTS as f32 / 2.0);
-    let s = (t as usize).min(BOUND_SEGMENTS - 1);
-    let (y0, y1) = (Y[s], Y[s + 1]);
-    y0 + (y1 - y0) * (t - s as f32) + 1e-4
+
+    #[inline]
+    fn at(&self, x: f32) -> f32 {
+        if !(-1.0..=1.0).contains(&x) {
+            return f32::INFINITY;
+        }
+        let t = (x + 1.0) * (BOUND_SEGMENTS as f32 / 2.0);
+        let s = (t as usize).min(BOUND_SEGMENTS - 1);
+        let (y0, y1) = (self.y[s], self.y[s + 1]);
+        y0 + (y1 - y0) * (t - s as f32) + 1e-4
+    }
 }
 
 /// Indices of the top `fraction` of `scores` (at least one when non-empty),
@@ -334,17 +344,18 @@ mod tests {
 
     #[test]
     fn the_softplus_bound_is_above_softplus_on_its_range_and_infinite_outside() {
+        let bound = SoftplusBound::new();
         let n = 200_000;
         for e in 0..=n {
             let x = -1.0 + 2.0 * e as f32 / n as f32;
-            let (b, s) = (softplus_bound(x), softplus(x));
+            let (b, s) = (bound.at(x), softplus(x));
             assert!(b >= s && b - s < 0.003, "x {x}: bound {b}, softplus {s}");
         }
         for x in [-1.0f32, 1.0, -0.5, 0.0, 0.5, f32::EPSILON, -f32::EPSILON] {
-            assert!(softplus_bound(x) >= softplus(x), "x {x}");
+            assert!(bound.at(x) >= softplus(x), "x {x}");
         }
         for x in [1.0000001f32, -1.0000001, 3.0, -7.0] {
-            assert_eq!(softplus_bound(x), f32::INFINITY, "x {x}");
+            assert_eq!(bound.at(x), f32::INFINITY, "x {x}");
         }
     }
 
