@@ -36,6 +36,9 @@ fn convex_side<'a>(
     }
 }
 
+/// The voxelised points, their normals and their neighbourhoods.
+pub(crate) type Neighboured = (Vec<[f32; 3]>, Vec<[f32; 3]>, Neighbourhoods);
+
 /// One described cloud.
 ///
 /// # Shapes
@@ -78,6 +81,21 @@ impl Fpfh {
     /// # Errors
     /// Non-finite coordinates, a grid too large for the voxel size.
     pub fn describe(&self, cloud: &PointCloud) -> Result<Described, FpfhError> {
+        let cfg = &self.cfg;
+        let (points, normals, nb) = self.neighbourhoods(cloud)?;
+        let rf2 = cfg.feature_radius_m() * cfg.feature_radius_m();
+        let s = spfh(&points, &normals, &nb, rf2, cfg.max_nn_feature);
+        let descriptors = fpfh(&s, &nb, rf2, cfg.max_nn_feature);
+        Ok(Described {
+            points,
+            normals,
+            descriptors,
+        })
+    }
+
+    /// The voxelised points, their normals and the sorted neighbourhoods that serve both
+    /// (what [`Fpfh::describe`] computes before the histograms).
+    pub(crate) fn neighbourhoods(&self, cloud: &PointCloud) -> Result<Neighboured, FpfhError> {
         let cfg = &self.cfg;
         let points = voxel_downsample(&cloud.points, cfg.voxel_size_m)?.points; // [m, 3]
         let tree = KdTree3::new(&points)?;
@@ -130,13 +148,7 @@ impl Fpfh {
                 }
             })
             .collect();
-        let s = spfh(&points, &normals, &nb, rf2, cfg.max_nn_feature);
-        let descriptors = fpfh(&s, &nb, rf2, cfg.max_nn_feature);
-        Ok(Described {
-            points,
-            normals,
-            descriptors,
-        })
+        Ok((points, normals, nb))
     }
 
     /// Nearest neighbours in descriptor space between two described clouds, mutual if

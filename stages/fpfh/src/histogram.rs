@@ -45,6 +45,10 @@ impl Neighbourhoods {
 /// Simplified point feature histograms: for every point, the 3 x 11-bin histograms of
 /// the pair features to its (other) neighbours, each sub-histogram summing to 100.
 ///
+/// Every increment of a point's histogram is the same `100 / m`, so a bin's value depends
+/// only on how many pairs fall in it, not on their order: the eight-lane path (x86 with
+/// AVX2, [`crate::pair::x86::bins8`]) gives the scalar path's bits.
+///
 /// # Shapes
 /// `points`, `normals`: `[n, 3]` -> `[n, 33]`.
 pub(crate) fn spfh(
@@ -54,27 +58,99 @@ pub(crate) fn spfh(
     r2: f32,
     limit: usize,
 ) -> Vec<[f32; FPFH_BINS]> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        return spfh_with(points, normals, nb, r2, limit, |i, others, h, incr| {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { add_pairs_x86(points, normals, i, others, h, incr) }
+        });
+    }
+    spfh_scalar(points, normals, nb, r2, limit)
+}
+
+/// [`spfh`] one pair at a time (the reference, and the path without AVX2).
+pub(crate) fn spfh_scalar(
+    points: &[[f32; 3]],
+    normals: &[[f32; 3]],
+    nb: &Neighbourhoods,
+    r2: f32,
+    limit: usize,
+) -> Vec<[f32; FPFH_BINS]> {
+    spfh_with(points, normals, nb, r2, limit, |i, others, h, incr| {
+        for &j in others {
+            let j = j as usize;
+            let f = pair_features(&points[i], &normals[i], &points[j], &normals[j]);
+            add_bins(h, feature_bins(&f), incr);
+        }
+    })
+}
+
+#[inline]
+fn add_bins(h: &mut [f32; FPFH_BINS], b: [usize; 3], incr: f32) {
+    h[b[0]] += incr;
+    h[FPFH_BINS_PER_FEATURE + b[1]] += incr;
+    h[2 * FPFH_BINS_PER_FEATURE + b[2]] += incr;
+}
+
+/// The SPFH loop: per point its other neighbours, then `add(i, others, histogram, incr)`.
+fn spfh_with(
+    points: &[[f32; 3]],
+    normals: &[[f32; 3]],
+    nb: &Neighbourhoods,
+    r2: f32,
+    limit: usize,
+    add: impl Fn(usize, &[u32], &mut [f32; FPFH_BINS], f32) + Sync,
+) -> Vec<[f32; FPFH_BINS]> {
+    debug_assert_eq!(points.len(), normals.len());
     (0..points.len())
         .into_par_iter()
-        .map(|i| {
+        .map_init(Vec::new, |others: &mut Vec<u32>, i| {
             let mut h = [0f32; FPFH_BINS];
-            let others = nb.prefix(i, r2, limit).filter(|&(j, _)| j as usize != i);
-            let m = others.clone().count();
-            if m == 0 {
+            others.clear();
+            others.extend(
+                nb.prefix(i, r2, limit)
+                    .map(|(j, _)| j)
+                    .filter(|&j| j as usize != i),
+            );
+            if others.is_empty() {
                 return h;
             }
-            let incr = 100.0 / m as f32;
-            for (j, _) in others {
-                let j = j as usize;
-                let f = pair_features(&points[i], &normals[i], &points[j], &normals[j]);
-                let b = feature_bins(&f);
-                h[b[0]] += incr;
-                h[FPFH_BINS_PER_FEATURE + b[1]] += incr;
-                h[2 * FPFH_BINS_PER_FEATURE + b[2]] += incr;
-            }
+            let incr = 100.0 / others.len() as f32;
+            add(i, others, &mut h, incr);
             h
         })
         .collect()
+}
+
+/// Adds the bins of the pairs `i -> others` eight at a time.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn add_pairs_x86(
+    points: &[[f32; 3]],
+    normals: &[[f32; 3]],
+    i: usize,
+    others: &[u32],
+    h: &mut [f32; FPFH_BINS],
+    incr: f32,
+) {
+    for chunk in others.chunks(8) {
+        let (mut p2, mut n2) = ([[0f32; 8]; 3], [[0f32; 8]; 3]);
+        for (l, &j) in chunk.iter().enumerate() {
+            for c in 0..3 {
+                p2[c][l] = points[j as usize][c];
+                n2[c][l] = normals[j as usize][c];
+            }
+        }
+        // SAFETY: the caller's AVX2. Lanes past the chunk hold zeros and are not read.
+        let b = unsafe { crate::pair::x86::bins8(&points[i], &normals[i], &p2, &n2) };
+        let lanes = b[0].iter().zip(&b[1]).zip(&b[2]).take(chunk.len());
+        for ((&theta, &alpha), &phi) in lanes {
+            add_bins(h, [theta, alpha, phi].map(|x| x as usize), incr);
+        }
+    }
 }
 
 /// FPFH: the neighbours' SPFHs weighted by 1 / squared distance (Open3D), each

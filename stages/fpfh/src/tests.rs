@@ -257,6 +257,25 @@ fn the_forest_keeps_the_mutual_matches_of_the_real_pair_and_auto_keeps_brute_for
 }
 
 #[test]
+fn the_eight_lane_spfh_gives_the_bits_of_the_scalar_one_on_the_real_pair() {
+    use crate::histogram::{spfh, spfh_scalar};
+    let fpfh = Fpfh::new(FpfhConfig::indoor(0.05)).unwrap();
+    let cfg = fpfh.config().clone();
+    let rf2 = cfg.feature_radius_m() * cfg.feature_radius_m();
+    let (s, t) = real_pair_tiled(1).expect("the real pair in shared/data");
+    for cloud in [s, t] {
+        let (points, normals, nb) = fpfh.neighbourhoods(&cloud).unwrap();
+        let bits = |h: Vec<[f32; crate::FPFH_BINS]>| -> Vec<[u32; crate::FPFH_BINS]> {
+            h.iter().map(|r| r.map(f32::to_bits)).collect()
+        };
+        let fast = spfh(&points, &normals, &nb, rf2, cfg.max_nn_feature);
+        let reference = spfh_scalar(&points, &normals, &nb, rf2, cfg.max_nn_feature);
+        assert!(fast.len() > 4000);
+        assert_eq!(bits(fast), bits(reference));
+    }
+}
+
+#[test]
 fn forest_matching_is_deterministic_across_thread_counts() {
     use crate::{match_descriptors_with, NnConfig, NnMode};
     let fpfh = Fpfh::new(FpfhConfig::indoor(0.05)).unwrap();
