@@ -18,8 +18,40 @@ pub struct KdTree3 {
     len: usize,
 }
 
-fn by_dist_then_index(a: &(f32, u32), b: &(f32, u32)) -> std::cmp::Ordering {
-    a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
+/// Sorts `v` by distance (`f32::total_cmp`), then index, through [`dist_index_key`]
+/// computed once per entry: sorting the integers is faster than sorting the pairs under
+/// a two-level comparison, or by a key recomputed at every comparison (both measured on
+/// FPFH's neighbourhoods of the real 3DMatch pair, `cargo bench -p d3former-fpfh --bench
+/// fpfh -- describe_source`: 15.3-16.6 ms with the comparison, 13.6-15.1 ms this way).
+fn sort_by_key_bits(v: &mut [(f32, u32)]) {
+    thread_local! {
+        static KEYS: std::cell::RefCell<Vec<u64>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    KEYS.with_borrow_mut(|keys| {
+        keys.clear();
+        keys.extend(v.iter().map(dist_index_key));
+        keys.sort_unstable();
+        for (slot, &k) in v.iter_mut().zip(keys.iter()) {
+            *slot = (key_distance(k), k as u32);
+        }
+    });
+}
+
+/// The distance of a [`dist_index_key`] (its inverse on the high half).
+#[inline]
+fn key_distance(k: u64) -> f32 {
+    let total = (((k >> 32) as u32) ^ 0x8000_0000) as i32;
+    f32::from_bits((total ^ ((((total >> 31) as u32) >> 1) as i32)) as u32)
+}
+
+/// One integer ordered as `(d, i)` is by distance (`f32::total_cmp`), then index: the
+/// distance's bits mapped as `total_cmp` maps them (a negative value's magnitude bits
+/// flipped, then the sign bit flipped so the order is unsigned) above the index.
+#[inline]
+fn dist_index_key(&(d, i): &(f32, u32)) -> u64 {
+    let b = d.to_bits() as i32;
+    let total = b ^ ((((b >> 31) as u32) >> 1) as i32);
+    ((((total as u32) ^ 0x8000_0000) as u64) << 32) | i as u64
 }
 
 fn check_radius(radius_m: f32) -> Result<(), GeometryError> {
@@ -80,10 +112,10 @@ impl KdTree3 {
                 out.clear();
                 return;
             }
-            out.select_nth_unstable_by(limit - 1, by_dist_then_index);
+            out.select_nth_unstable_by_key(limit - 1, dist_index_key);
             out.truncate(limit);
         }
-        out.sort_unstable_by(by_dist_then_index);
+        sort_by_key_bits(out);
     }
 
     /// The number of points strictly within `radius_m` of `query` (no truncation).
@@ -111,7 +143,7 @@ impl KdTree3 {
                 .iter()
                 .map(|it| (it.distance, it.item)),
         );
-        out.sort_unstable_by(by_dist_then_index);
+        sort_by_key_bits(out);
     }
 
     /// The nearest point `(squared distance, index)`; `None` when the tree is empty.
@@ -214,6 +246,44 @@ mod tests {
             .collect();
         v.sort_by(by_dist_then_index);
         v
+    }
+
+    /// The order every search returns: distance (`total_cmp`), then index.
+    fn by_dist_then_index(a: &(f32, u32), b: &(f32, u32)) -> std::cmp::Ordering {
+        a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
+    }
+
+    #[test]
+    fn the_sort_key_orders_as_distance_then_index() {
+        let values = [
+            f32::NEG_INFINITY,
+            -3.5,
+            -1e-40,
+            -0.0,
+            0.0,
+            1e-40,
+            f32::MIN_POSITIVE,
+            0.25,
+            0.25f32.next_up(),
+            1.0,
+            7e30,
+            f32::INFINITY,
+        ];
+        let items: Vec<(f32, u32)> = values
+            .iter()
+            .flat_map(|&d| [(d, 0u32), (d, 1), (d, 77), (d, u32::MAX)])
+            .collect();
+        for a in &items {
+            for b in &items {
+                assert_eq!(
+                    dist_index_key(a).cmp(&dist_index_key(b)),
+                    by_dist_then_index(a, b),
+                    "{a:?} vs {b:?}"
+                );
+                let k = dist_index_key(a);
+                assert_eq!((key_distance(k).to_bits(), k as u32), (a.0.to_bits(), a.1));
+            }
+        }
     }
 
     #[test]
