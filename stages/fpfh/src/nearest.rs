@@ -145,9 +145,18 @@ fn scan(s: &[Desc], lo: usize, hi: usize, blocks: &[Block], m_t: usize) -> (Vec<
 /// # Shapes
 /// `s`: `[m_s, 33]`, `t`: `[m_t, 33]` -> (`[m_s]`, `[m_t]`).
 pub(crate) fn nearest_both_ways(s: &[Desc], t: &[Desc]) -> (Vec<Best>, Vec<Best>) {
+    // The dot path's error bound holds for finite non-negative descriptors (histograms);
+    // anything else takes the exact scan.
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        return dot::nearest_both_ways(s, t);
+    {
+        let histograms = |x: &[Desc]| x.iter().flatten().all(|&v| (0.0..=1e6).contains(&v));
+        if std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+            && histograms(s)
+            && histograms(t)
+        {
+            return dot::nearest_both_ways(s, t);
+        }
     }
     exact_both_ways(s, t)
 }
