@@ -261,10 +261,12 @@ impl Trainer {
         let (step, seed) = (self.state.step, self.cfg.seed);
         let (epoch, index) = (step / n, step % n);
         let pair = &self.train.pairs[epoch_order(seed, epoch, n as usize)[index as usize]];
+        let t_sample = Instant::now();
         let s = load_sample(pair, &self.cfg.data, seed, (epoch, index, step), true)?;
         let sub = mix_seed(&[seed, 3, step]);
         let pt = self.model.prepare_training(&s.target, sub)?;
         let ps = self.model.prepare_training(&s.source, sub ^ 1)?;
+        let sample_ms = t_sample.elapsed().as_secs_f64() * 1e3;
         let lr = self.cfg.optim.lr_at(step, epoch);
         let out = train_losses(
             &self.model,
@@ -310,6 +312,8 @@ impl Trainer {
                     .map(|(k, v)| (k.to_string(), json!(v.round())))
                     .collect();
                 ms.insert("backward".into(), json!(backward_ms.round()));
+                // Loading, augmenting and preparing the pair (voxel grid, pyramid).
+                ms.insert("sample".into(), json!(sample_ms.round()));
                 for t in d3former_common::profile::totals(&spans) {
                     ms.insert(t.name, json!((t.seconds * 1e4).round() / 10.0));
                 }
