@@ -114,16 +114,27 @@ pub(crate) mod x86 {
     /// Three coordinates of eight points (structure of arrays).
     pub(crate) type Lanes3 = [[f32; 8]; 3];
 
-    #[inline(always)]
+    #[inline]
+    #[target_feature(enable = "avx2")]
     fn v3(a: &Lanes3) -> [__m256; 3] {
-        // SAFETY: each row holds 8 f32; AVX is implied by the callers' `avx2` feature.
-        std::array::from_fn(|c| unsafe { _mm256_loadu_ps(a[c].as_ptr()) })
+        // SAFETY: each row holds 8 f32; the loads are unaligned.
+        unsafe {
+            [
+                _mm256_loadu_ps(a[0].as_ptr()),
+                _mm256_loadu_ps(a[1].as_ptr()),
+                _mm256_loadu_ps(a[2].as_ptr()),
+            ]
+        }
     }
 
-    #[inline(always)]
+    #[inline]
+    #[target_feature(enable = "avx2")]
     fn splat3(a: &[f32; 3]) -> [__m256; 3] {
-        // SAFETY: AVX, as above.
-        std::array::from_fn(|c| unsafe { _mm256_set1_ps(a[c]) })
+        [
+            _mm256_set1_ps(a[0]),
+            _mm256_set1_ps(a[1]),
+            _mm256_set1_ps(a[2]),
+        ]
     }
 
     #[inline]
