@@ -245,8 +245,9 @@ mod dot {
             .collect()
     }
 
-    /// The exact nearest of `candidates` (ties to the lower index) among those whose lower
-    /// bound is at most `upper`.
+    /// Takes candidate `index` into `best` (by its exact `distance`, ties to the lower
+    /// index) if its lower bound is at most `upper`, the least upper bound of its row or
+    /// column; one above it cannot be the nearest.
     fn resolve(
         best: &mut Best,
         upper: f32,
@@ -392,10 +393,7 @@ mod dot {
                     }
                     // SAFETY: `b < nb`, and `col_upper` has `nb` rows of 8.
                     let cu = unsafe { _mm256_loadu_ps(col_upper[b].as_ptr()) };
-                    let least = _mm256_min_ps(
-                        _mm256_min_ps(lower[0], lower[1]),
-                        _mm256_min_ps(lower[2], lower[3]),
-                    );
+                    let least = lower.iter().fold(inf, |a, &x| _mm256_min_ps(a, x));
                     if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(least, cu)) != 0 {
                         // Rows in order, each against the minimum before it.
                         let mut run = cu;
@@ -416,10 +414,7 @@ mod dot {
                             }
                         }
                     }
-                    let group = _mm256_min_ps(
-                        _mm256_min_ps(upper[0], upper[1]),
-                        _mm256_min_ps(upper[2], upper[3]),
-                    );
+                    let group = upper.iter().fold(inf, |a, &x| _mm256_min_ps(a, x));
                     // SAFETY: as the load above.
                     unsafe {
                         _mm256_storeu_ps(col_upper[b].as_mut_ptr(), _mm256_min_ps(cu, group))
