@@ -87,27 +87,40 @@ fn proc_refs(procs: &[(String, usize, usize)]) -> anyhow::Result<Vec<super::plac
 }
 
 /// One query, one reply's payload (or the error a node replied with).
+///
+/// A query that no queryable matches ends at once without a reply; that happens when the
+/// node's token has reached us before its queryable did (another route, a node that is
+/// just starting), so such a query is asked again until `timeout` is spent.
 fn ask(
     session: &zenoh::Session,
     key: &str,
     payload: Vec<u8>,
     timeout: Duration,
 ) -> anyhow::Result<Vec<u8>> {
-    let replies = session
-        .get(key)
-        .payload(payload)
-        .timeout(timeout)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
-    match replies.recv() {
-        Ok(reply) => match reply.result() {
-            Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
-            Err(e) => bail!(
-                "{key}: {}",
-                String::from_utf8_lossy(&e.payload().to_bytes())
-            ),
-        },
-        Err(_) => bail!("{key}: no reply within {timeout:?}"),
+    let deadline = Instant::now() + timeout;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let replies = session
+            .get(key)
+            .payload(payload.clone())
+            .timeout(left.max(Duration::from_millis(100)))
+            .wait()
+            .map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+        match replies.recv() {
+            Ok(reply) => {
+                return match reply.result() {
+                    Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
+                    Err(e) => bail!(
+                        "{key}: {}",
+                        String::from_utf8_lossy(&e.payload().to_bytes())
+                    ),
+                }
+            }
+            Err(_) if Instant::now() + Duration::from_millis(50) < deadline => {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            Err(_) => bail!("{key}: no reply within {timeout:?}"),
+        }
     }
 }
 
@@ -424,11 +437,6 @@ pub fn run_node(name: &str, endpoints: &Endpoints, allow_commands: bool) -> anyh
     );
     super::stage_ctx::quiet_iceoryx();
     let session = open_session(endpoints)?;
-    let _token = session
-        .liveliness()
-        .declare_token(node_key(name))
-        .wait()
-        .map_err(|e| anyhow::anyhow!("declare the node's token: {e}"))?;
     let _clock = session
         .declare_queryable(format!("{}/clock", node_key(name)))
         .callback(|q| {
@@ -443,6 +451,14 @@ pub fn run_node(name: &str, endpoints: &Endpoints, allow_commands: bool) -> anyh
         .with(FifoChannel::new(16))
         .wait()
         .map_err(|e| anyhow::anyhow!("declare the start queryable: {e}"))?;
+    // The token says "ready", so it comes after the queryables: a launcher that sees it
+    // and asks for the clock at once must find the clock queryable there (declarations
+    // reach a peer in the order they were made).
+    let _token = session
+        .liveliness()
+        .declare_token(node_key(name))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("declare the node's token: {e}"))?;
     // The one watcher of SIGINT / SIGTERM in this process (the parts' nodes leave them alone).
     let signals = IpcNode::new(&format!("node-{name}"), "node")?;
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
