@@ -130,7 +130,7 @@ fn clock_offset(session: &zenoh::Session, host: &str) -> anyhow::Result<i64> {
     let mut best: Option<(u64, i64)> = None;
     for _ in 0..8 {
         let t0 = now_ns();
-        let reply = ask(session, &key, Vec::new(), Duration::from_secs(5))?;
+        let reply = ask(session, &key, Vec::new(), Duration::from_secs(20))?;
         let t1 = now_ns();
         let remote = u64::from_le_bytes(reply.as_slice().try_into().context("clock reply")?);
         let rtt = t1.saturating_sub(t0);
