@@ -10,6 +10,7 @@ mod eigen3;
 mod error;
 mod knn;
 mod local_frame;
+mod near_grid;
 mod normals;
 mod pyramid;
 mod rotation;
@@ -20,6 +21,7 @@ pub use calibrate::{calibrate_neighbor_limits, neighbor_count_limit};
 pub use error::GeometryError;
 pub use knn::{knn_batch, nearest_batch, radius_neighbors, radius_neighbors_with_tree, KdTree3};
 pub use local_frame::{local_frames, to_cylinder, to_frame, LocalFrame};
+pub use near_grid::NearGrid;
 pub use normals::{
     estimate_normals, estimate_normals_with_tree, normal_of_neighbourhood, NormalConfig,
     NormalOrientation,
@@ -49,8 +51,8 @@ pub(crate) fn check_points(points: &[[f32; 3]]) -> Result<(), GeometryError> {
     }
 }
 
-/// Squared Euclidean distance.
-#[cfg(test)]
+/// Squared Euclidean distance, summed as kiddo's `SquaredEuclidean` sums it (the same bits;
+/// `near_grid::tests` checks).
 #[inline]
 pub(crate) fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
     let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];

@@ -7,8 +7,9 @@
 //! are none). Unlike the estimator's `inliers`, these look at the whole clouds, not at the
 //! feature matches, so they say how much of the source the pose actually lays onto the target.
 
-use d3former_common::geometry::{nearest_batch, KdTree3};
+use d3former_common::geometry::{KdTree3, NearGrid};
 use d3former_common::{PointCloud, Transform};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// `fitness`, `inlier_rmse_m` and the distance threshold they were computed with.
@@ -22,27 +23,65 @@ pub struct Fitness {
     pub threshold_m: f64,
 }
 
-/// Evaluates `t` (source -> target) against a kd-tree of the target cloud.
+/// A target cloud indexed for one threshold: the nearest target point within it.
+///
+/// A [`NearGrid`] (cells of the threshold's size: 2.8x faster than the kd-tree's nearest
+/// on the real LiDAR pair, `cargo bench -p d3former-common --bench nearest`); a kd-tree
+/// for a cloud the grid refuses (a coordinate more than 2^30 thresholds from the origin).
+/// Both give the same squared distances, bit for bit.
+pub enum TargetIndex {
+    Grid(NearGrid),
+    Tree(KdTree3, f64),
+}
+
+impl TargetIndex {
+    pub fn new(target: &PointCloud, threshold_m: f64) -> anyhow::Result<Self> {
+        match NearGrid::new(&target.points, threshold_m) {
+            Ok(grid) => Ok(TargetIndex::Grid(grid)),
+            Err(_) => Ok(TargetIndex::Tree(
+                KdTree3::new(&target.points).map_err(|e| anyhow::anyhow!("target kd-tree: {e}"))?,
+                threshold_m,
+            )),
+        }
+    }
+
+    pub fn threshold_m(&self) -> f64 {
+        match self {
+            TargetIndex::Grid(g) => g.radius_m(),
+            TargetIndex::Tree(_, t) => *t,
+        }
+    }
+
+    /// The squared distance from `q` to its nearest target point, when that is within the
+    /// threshold (`d2 < threshold^2` in `f64`).
+    fn nearest_d2(&self, q: &[f32; 3]) -> Option<f32> {
+        match self {
+            TargetIndex::Grid(g) => g.nearest_d2(q),
+            TargetIndex::Tree(tree, t) => tree
+                .nearest(q)
+                .map(|(d2, _)| d2)
+                .filter(|&d2| (d2 as f64) < t * t),
+        }
+    }
+}
+
+/// Evaluates `t` (source -> target) against the indexed target cloud, at the index's
+/// threshold.
 ///
 /// # Shapes
-/// `source`: `[n, 3]`; `target`: the tree of `[m, 3]` target points.
-pub fn evaluate_fitness(
-    source: &PointCloud,
-    target: &KdTree3,
-    t: &Transform,
-    threshold_m: f64,
-) -> Fitness {
+/// `source`: `[n, 3]`; `target`: the index of `[m, 3]` target points.
+pub fn evaluate_fitness(source: &PointCloud, target: &TargetIndex, t: &Transform) -> Fitness {
     let moved = source.transformed(t);
-    let nearest = nearest_batch(target, &moved.points);
-    let thr2 = threshold_m * threshold_m;
+    let within: Vec<Option<f32>> = moved
+        .points
+        .par_iter()
+        .map(|q| target.nearest_d2(q))
+        .collect();
     let (mut count, mut sum2) = (0usize, 0.0f64);
     // Summed in order in f64, so the numbers do not depend on the thread count.
-    for &(d2, _) in &nearest {
-        let d2 = d2 as f64;
-        if d2 < thr2 {
-            count += 1;
-            sum2 += d2;
-        }
+    for d2 in within.into_iter().flatten() {
+        count += 1;
+        sum2 += d2 as f64;
     }
     let n = source.len().max(1) as f64;
     Fitness {
@@ -52,24 +91,80 @@ pub fn evaluate_fitness(
         } else {
             (sum2 / count as f64).sqrt()
         },
-        threshold_m,
+        threshold_m: target.threshold_m(),
     }
 }
 
-/// [`evaluate_fitness`] building the target's kd-tree first.
+/// [`evaluate_fitness`] indexing the target first.
 pub fn evaluate_clouds(
     source: &PointCloud,
     target: &PointCloud,
     t: &Transform,
     threshold_m: f64,
 ) -> anyhow::Result<Fitness> {
-    let tree = KdTree3::new(&target.points).map_err(|e| anyhow::anyhow!("target kd-tree: {e}"))?;
-    Ok(evaluate_fitness(source, &tree, t, threshold_m))
+    Ok(evaluate_fitness(
+        source,
+        &TargetIndex::new(target, threshold_m)?,
+        t,
+    ))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_grid_and_the_kd_tree_give_the_same_fitness_bits() {
+        // A dense cluster and a sparse spread (every 7th point), turned and shifted a little.
+        let pts = |seed: u32| -> Vec<[f32; 3]> {
+            (0..4000u32)
+                .map(|i| {
+                    let h = |k: u32| {
+                        let x = (i.wrapping_mul(2654435761) ^ (k + seed).wrapping_mul(40503))
+                            .wrapping_mul(2246822519);
+                        (x >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+                    };
+                    let s = if i % 7 == 0 { 8.0 } else { 0.3 };
+                    [h(1) * s, h(2) * s, h(3) * s]
+                })
+                .collect()
+        };
+        let (source, target) = (PointCloud::new(pts(0)), PointCloud::new(pts(9)));
+        let mut t = Transform::identity();
+        t[(0, 1)] = -0.05;
+        t[(1, 0)] = 0.05;
+        t[(0, 3)] = 0.02;
+        for threshold in [0.6, 0.05, 0.01] {
+            let grid = TargetIndex::new(&target, threshold).unwrap();
+            assert!(matches!(grid, TargetIndex::Grid(_)));
+            let tree = TargetIndex::Tree(KdTree3::new(&target.points).unwrap(), threshold);
+            let (a, b) = (
+                evaluate_fitness(&source, &grid, &t),
+                evaluate_fitness(&source, &tree, &t),
+            );
+            assert!(a.fitness > 0.0 && a.fitness < 1.0, "{a:?}");
+            assert_eq!(
+                (
+                    a.fitness.to_bits(),
+                    a.inlier_rmse_m.to_bits(),
+                    a.threshold_m
+                ),
+                (
+                    b.fitness.to_bits(),
+                    b.inlier_rmse_m.to_bits(),
+                    b.threshold_m
+                )
+            );
+        }
+        // A cloud the grid refuses (a point 3e8 m out) is indexed by the kd-tree.
+        let far = PointCloud::new(vec![[0.0, 0.0, 0.0], [0.0, 0.0, 3e8]]);
+        assert!(matches!(
+            TargetIndex::new(&far, 0.1).unwrap(),
+            TargetIndex::Tree(..)
+        ));
+        let f = evaluate_clouds(&far, &far, &Transform::identity(), 0.1).unwrap();
+        assert_eq!(f.fitness, 1.0);
+    }
 
     #[test]
     fn fitness_counts_source_points_within_the_threshold_after_alignment() {

@@ -27,7 +27,7 @@ use d3former_rkdl::Rkdl;
 pub use config::{ModelConfig, Preset, PRESETS};
 pub use error::ModelError;
 pub use exit::{error_json, exit_code, one_line, report, RegistrationFailed};
-pub use fitness::{evaluate_fitness, Fitness};
+pub use fitness::{evaluate_fitness, Fitness, TargetIndex};
 pub use keypoint_metrics::{
     mean_curve, repeatability_curves, superpoint_pir, KeypointRadii, KeypointRecord, KR_COUNTS,
 };

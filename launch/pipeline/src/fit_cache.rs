@@ -1,16 +1,15 @@
 //! The sink's [`d3former_model::fitness`] evaluation: it re-reads a pair's clouds (the stages pass
-//! only features and correspondences on) and keeps the last few, with the target's kd-tree,
-//! so a scan stream reads each cloud once.
+//! only features and correspondences on) and keeps the last few, with the target's index,
+//! so a scan stream reads and indexes each cloud once.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-use d3former_common::geometry::KdTree3;
 use d3former_common::{PointCloud, Transform};
 
 use super::cloud_loader::CloudLoader;
 use super::spec::Plan;
-use d3former_model::{evaluate_fitness, Fitness};
+use d3former_model::{evaluate_fitness, Fitness, TargetIndex};
 
 /// Clouds kept: a stream's pair `i` needs clouds `i` and `i + 1`, the next pair `i + 1`, `i + 2`.
 const KEEP: usize = 3;
@@ -18,7 +17,7 @@ const KEEP: usize = 3;
 struct Kept {
     id: usize,
     cloud: Arc<PointCloud>,
-    tree: Option<Arc<KdTree3>>,
+    index: Option<Arc<TargetIndex>>,
 }
 
 pub struct FitCache {
@@ -49,7 +48,7 @@ impl FitCache {
         self.kept.push_back(Kept {
             id,
             cloud,
-            tree: None,
+            index: None,
         });
         Ok(self.kept.len() - 1)
     }
@@ -63,14 +62,13 @@ impl FitCache {
             .ok_or_else(|| anyhow::anyhow!("pair {pair} is not in the plan"))?;
         let (target_id, source_id) = (p.target, p.source);
         let ti = self.slot(target_id)?;
-        if self.kept[ti].tree.is_none() {
-            let tree = KdTree3::new(&self.kept[ti].cloud.points)
-                .map_err(|e| anyhow::anyhow!("target kd-tree: {e}"))?;
-            self.kept[ti].tree = Some(Arc::new(tree));
+        if self.kept[ti].index.is_none() {
+            let index = TargetIndex::new(&self.kept[ti].cloud, self.threshold_m)?;
+            self.kept[ti].index = Some(Arc::new(index));
         }
-        let tree = self.kept[ti].tree.clone().expect("built above");
+        let index = self.kept[ti].index.clone().expect("built above");
         let si = self.slot(source_id)?;
         let source = self.kept[si].cloud.clone();
-        Ok(evaluate_fitness(&source, &tree, t, self.threshold_m))
+        Ok(evaluate_fitness(&source, &index, t))
     }
 }
