@@ -90,6 +90,12 @@ fn forward(c: &mut Criterion) {
     for (name, cfg, pts, pts2) in [
         ("3dmatch", BackboneConfig::default(), &target, &source),
         ("indoor-small", preset("indoor-small"), &target, &source),
+        (
+            "indoor-small-cyl",
+            preset("indoor-small-cyl"),
+            &target,
+            &source,
+        ),
         ("outdoor-small", preset("outdoor-small"), &lidar, &lidar_src),
     ] {
         let limits = calibrate_neighbor_limits(&[pts, pts2], &cfg.pyramid, 0.8).unwrap_or_default();
