@@ -210,7 +210,58 @@ impl Rkdl {
 
     /// The scaled dense-feature scores `[k, k]` of one superpoint match's two patches
     /// (rows = target patch; masked-out slots stay 0).
+    ///
+    /// Eight source columns at a time: the column block's features transposed once
+    /// (`[c, 8]`), then every lane sums its own products over the channels in channel
+    /// order, starting from `-0.0` as `Iterator::sum` does: the bits of the one-pair dot
+    /// products of [`Self::patch_scores_reference`] (a sequential sum does not vectorise
+    /// within one pair; across pairs it does).
     fn patch_scores(
+        m: &SuperpointMatch,
+        (p_src, p_tgt): (&Patches, &Patches),
+        (f_src, f_tgt): (&[f32], &[f32]),
+        c: usize,
+    ) -> Vec<f32> {
+        const L: usize = 8;
+        let (t_idx, t_mask) = p_tgt.row(m.tgt as usize);
+        let (s_idx, s_mask) = p_src.row(m.src as usize);
+        let (r, cols) = (t_idx.len(), s_idx.len());
+        let scale = 1.0 / (c as f32).sqrt();
+        let mut scores = vec![0.0f32; r * cols];
+        let mut block = vec![0.0f32; c * L];
+        // The unmasked columns (LiDAR patches are often mostly padding), eight at a time.
+        let valid: Vec<usize> = (0..cols).filter(|&j| s_mask[j]).collect();
+        for group in valid.chunks(L) {
+            // `block[ch * L + l]`: channel `ch` of column `group[l]` (0 past the end).
+            block.fill(0.0);
+            for (l, &j) in group.iter().enumerate() {
+                let b = &f_src[s_idx[j] as usize * c..(s_idx[j] as usize + 1) * c];
+                for (ch, &x) in b.iter().enumerate() {
+                    block[ch * L + l] = x;
+                }
+            }
+            for i in 0..r {
+                if !t_mask[i] {
+                    continue;
+                }
+                let a = &f_tgt[t_idx[i] as usize * c..(t_idx[i] as usize + 1) * c];
+                let mut acc = [-0.0f32; L];
+                for (&x, b) in a.iter().zip(block.chunks_exact(L)) {
+                    for l in 0..L {
+                        acc[l] += x * b[l];
+                    }
+                }
+                for (l, &j) in group.iter().enumerate() {
+                    scores[i * cols + j] = acc[l] * scale;
+                }
+            }
+        }
+        scores
+    }
+
+    /// [`Self::patch_scores`] one pair at a time (the reference of its test).
+    #[cfg(test)]
+    fn patch_scores_reference(
         m: &SuperpointMatch,
         (p_src, p_tgt): (&Patches, &Patches),
         (f_src, f_tgt): (&[f32], &[f32]),
@@ -297,4 +348,51 @@ fn check_cloud(cloud: &'static str, c: &RkdlCloud<'_>) -> Result<(), RkdlError> 
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lane_patch_scores_give_the_bits_of_one_pair_at_a_time() {
+        // Patches of 13 slots (a partial last block of 8), some masked; features with
+        // mixed signs and zeros; widths with and without a remainder.
+        let k = 13;
+        let patches = |n_dense: usize, seed: usize| Patches {
+            k,
+            n_dense,
+            knn: (0..3 * k)
+                .map(|e| ((e * 7 + seed) % n_dense) as u32)
+                .collect(),
+            knn_mask: (0..3 * k).map(|e| (e + seed) % 5 != 0).collect(),
+            node_mask: vec![true; 3],
+        };
+        for c in [32, 37, 1] {
+            let (p_src, p_tgt) = (patches(50, 1), patches(40, 3));
+            let feats = |n: usize, s: usize| -> Vec<f32> {
+                (0..n * c)
+                    .map(|i| match (i + s) % 17 {
+                        0 => 0.0,
+                        1 => -0.0,
+                        v => (v as f32 - 8.5) / (3.0 + (i % 5) as f32),
+                    })
+                    .collect()
+            };
+            let (f_src, f_tgt) = (feats(50, 2), feats(40, 5));
+            for (src, tgt) in [(0, 0), (1, 2), (2, 1)] {
+                let m = SuperpointMatch {
+                    src,
+                    tgt,
+                    score: 1.0,
+                };
+                let args = ((&p_src, &p_tgt), (f_src.as_slice(), f_tgt.as_slice()));
+                let got = Rkdl::patch_scores(&m, args.0, args.1, c);
+                let want = Rkdl::patch_scores_reference(&m, args.0, args.1, c);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "c {c}, match {src} -> {tgt}");
+                assert!(got.iter().any(|&x| x != 0.0));
+            }
+        }
+    }
 }
