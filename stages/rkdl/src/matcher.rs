@@ -365,7 +365,7 @@ mod tests {
             knn: (0..3 * k)
                 .map(|e| ((e * 7 + seed) % n_dense) as u32)
                 .collect(),
-            knn_mask: (0..3 * k).map(|e| (e + seed) % 5 != 0).collect(),
+            knn_mask: (0..3 * k).map(|e| !(e + seed).is_multiple_of(5)).collect(),
             node_mask: vec![true; 3],
         };
         for c in [32, 37, 1] {
