@@ -58,6 +58,14 @@ pub mod check {
             .collect()
     }
 
+    /// The bits of every element (row-major), for exact comparisons.
+    pub fn bits(t: &Tensor) -> Vec<u32> {
+        t.flatten_all()
+            .and_then(|f| f.to_vec1::<f32>())
+            .map(|v| v.iter().map(|x| x.to_bits()).collect())
+            .expect("an f32 tensor")
+    }
+
     /// `max |a - b|`.
     pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
         (a - b)

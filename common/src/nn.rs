@@ -230,17 +230,7 @@ mod tests {
     use candle_core::{Device, Var};
 
     use super::*;
-    use crate::candle_ops::check::values;
-
-    fn bits(t: &Tensor) -> Vec<u32> {
-        t.flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap()
-            .iter()
-            .map(|v| v.to_bits())
-            .collect()
-    }
+    use crate::candle_ops::check::{bits, values};
 
     /// The gradients of `sum(y * w)`, weighting every output differently.
     fn grads(y: Tensor, w: &Tensor) -> candle_core::backprop::GradStore {

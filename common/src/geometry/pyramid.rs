@@ -33,6 +33,35 @@ impl NeighborTable {
     pub fn shadow(&self) -> u32 {
         self.num_support as u32
     }
+
+    /// The table turned around: for every support point `j`, the entries `q k + s` that
+    /// name it, ascending, as `entries[start[j]..start[j + 1]]` (padding left out). What a
+    /// gather's backward walks so that every gradient row belongs to one task and is summed
+    /// in a fixed order.
+    ///
+    /// # Shapes
+    /// `start`: `[num_support + 1]`; `entries`: the non-padding entries.
+    pub fn entries_by_support(&self) -> (Vec<usize>, Vec<u32>) {
+        let n = self.num_support;
+        let mut start = vec![0usize; n + 1];
+        for &j in &self.indices {
+            if (j as usize) < n {
+                start[j as usize + 1] += 1;
+            }
+        }
+        for j in 0..n {
+            start[j + 1] += start[j];
+        }
+        let mut fill = start.clone();
+        let mut entries = vec![0u32; start[n]];
+        for (e, &j) in self.indices.iter().enumerate() {
+            if (j as usize) < n {
+                entries[fill[j as usize]] = e as u32;
+                fill[j as usize] += 1;
+            }
+        }
+        (start, entries)
+    }
 }
 
 /// One stage of the pyramid.

@@ -147,33 +147,16 @@ impl Correlate {
     /// `grad: [m, K*c]` -> `[n, c]`.
     fn backward_rows(&self, grad: &[f32], c: usize) -> Vec<f32> {
         let (n, kk) = (self.support.len(), self.kernel_points.len());
-        // Transposed table: for every support point, its queries in ascending order.
-        let mut start = vec![0usize; n + 1];
-        for &j in &self.table.indices {
-            if (j as usize) < n {
-                start[j as usize + 1] += 1;
-            }
-        }
-        for j in 0..n {
-            start[j + 1] += start[j];
-        }
-        let mut fill = start.clone();
-        let mut queries = vec![0u32; start[n]];
-        for q in 0..self.table.num_queries {
-            for &j in self.table.row(q) {
-                if (j as usize) < n {
-                    queries[fill[j as usize]] = q as u32;
-                    fill[j as usize] += 1;
-                }
-            }
-        }
+        // For every support point, the entries that name it, in ascending query order.
+        let (start, entries) = self.table.entries_by_support();
+        let k = self.table.k;
         let mut out = vec![0f32; n * c];
         pool_chunks_mut(&mut out, c.max(1) * ROWS_PER_TASK, |t, rows| {
             let mut w = vec![0f32; kk];
             for (i, row) in rows.chunks_mut(c.max(1)).enumerate() {
                 let j = t * ROWS_PER_TASK + i;
-                for &q in &queries[start[j]..start[j + 1]] {
-                    let q = q as usize;
+                for &e in &entries[start[j]..start[j + 1]] {
+                    let q = e as usize / k;
                     self.influences(q, j, &mut w);
                     let g = &grad[q * kk * c..(q + 1) * kk * c];
                     for (k, &wk) in w.iter().enumerate() {

@@ -121,24 +121,7 @@ impl CustomOp1 for MaxPool {
     fn bwd(&self, arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
         let (n, c) = arg.dims2()?;
         let t = &self.table;
-        // For every support point, the table entries that name it, ascending.
-        let mut start = vec![0usize; n + 1];
-        for &j in &t.indices {
-            if (j as usize) < n {
-                start[j as usize + 1] += 1;
-            }
-        }
-        for j in 0..n {
-            start[j + 1] += start[j];
-        }
-        let mut fill = start.clone();
-        let mut entries = vec![0u32; start[n]];
-        for (e, &j) in t.indices.iter().enumerate() {
-            if (j as usize) < n {
-                entries[fill[j as usize]] = e as u32;
-                fill[j as usize] += 1;
-            }
-        }
+        let (start, entries) = t.entries_by_support();
         let (x, y, g) = (
             arg.contiguous()?.flatten_all()?.to_vec1::<f32>()?,
             res.contiguous()?.flatten_all()?.to_vec1::<f32>()?,
@@ -178,6 +161,7 @@ pub fn nearest_upsample(x: &Tensor, neighbors: &NeighborIndex) -> Result<Tensor>
 mod tests {
     use super::*;
     use candle_core::{Device, Var};
+    use d3former_common::candle_ops::check::bits;
 
     /// Features with ties (values repeated across neighbours), zeros of both signs,
     /// negative rows (so the shadow's 0 wins) and a table with shadows and a repeated
@@ -219,15 +203,6 @@ mod tests {
         let n = table.num_support;
         let dev = Device::Cpu;
         let index = NeighborIndex::new(&table, &dev).unwrap();
-        let bits = |t: &Tensor| -> Vec<u32> {
-            t.flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()
-                .iter()
-                .map(|v| v.to_bits())
-                .collect()
-        };
         let g: Vec<f32> = (0..table.num_queries * c)
             .map(|i| ((i * 7 % 13) as f32 - 6.0) / 3.0)
             .collect();
