@@ -114,16 +114,13 @@ impl NearGrid {
         for i in (0..whole).step_by(L) {
             let (x, y, z) = (&xs[i..i + L], &ys[i..i + L], &zs[i..i + L]);
             for l in 0..L {
-                let d = [q[0] - x[l], q[1] - y[l], q[2] - z[l]];
-                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let d2 = super::dist2(q, &[x[l], y[l], z[l]]);
                 lanes[l] = if d2 < lanes[l] { d2 } else { lanes[l] };
             }
         }
-        let mut m = lanes.iter().fold(best, |m, &x| if x < m { x } else { m });
-        for i in whole..xs.len() {
-            m = m.min(super::dist2(q, &[xs[i], ys[i], zs[i]]));
-        }
-        m
+        let less = |m: f32, x: f32| if x < m { x } else { m };
+        let tail = (whole..xs.len()).map(|i| super::dist2(q, &[xs[i], ys[i], zs[i]]));
+        lanes.into_iter().chain(tail).fold(best, less)
     }
 
     /// The least squared distance from `q` to a grid point, when one is within the radius
